@@ -1,0 +1,136 @@
+"""The project config: the bundled example, mlmg init, and each kind of bad config."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import EXAMPLE_CONFIG, SAMPLES
+
+from mlmg.config import load_config, parse_config
+from mlmg.errors import ConfigError
+from mlmg.project import load_project
+from mlmg.scaffold import write_default_config
+
+MINIMAL = """
+clip_dir = "{clip_dir}"
+[[layers]]
+name = "Full-Body"
+root = "joint_Root"
+{extra_layers}
+[[clips]]
+file = "dataset-1_walk_normal_001.bvh"
+name = "walk"
+tags = ["WALK"]
+[[clips]]
+file = "dataset-1_bye_normal_001.bvh"
+name = "bye"
+tags = ["BYE", "IDLE"]
+{extra}
+"""
+
+
+def write(tmp_path: Path, extra: str = "", extra_layers: str = "") -> Path:
+    path = tmp_path / "p.toml"
+    path.write_text(MINIMAL.format(clip_dir=SAMPLES.as_posix(), extra=extra, extra_layers=extra_layers))
+    return path
+
+
+def test_bundled_example_loads(sample_project):
+    names = [layer.name for layer in sample_project.layers]
+    assert names == ["Full-Body", "Upper-Body", "Left-Arm", "Right-Arm"]
+    assert sample_project.parents == [-1, 0, 1, 1]
+    walk = [c.name for c in sample_project.clips].index("walk_normal")
+    assert "WALK" in sample_project.tags(walk, 0)
+    assert sample_project.tags(walk, 1) == ("SWING_HAND",)
+    assert len(sample_project.clips) == len(list(SAMPLES.glob("*.bvh")))
+
+
+def test_forbidden_group_in_example(sample_project):
+    names = [c.name for c in sample_project.clips]
+    allowed = sample_project.allowed_pairs(0)
+    bow, run = names.index("bow_normal"), names.index("run_happy")
+    assert not allowed[bow, run] and not allowed[run, bow]
+    assert allowed[bow, names.index("walk_normal")]
+    assert sample_project.allowed_pairs(1)[bow, run]  # the rule names Full-Body only
+
+
+def test_allow_rules_restrict_to_their_groups(tmp_path):
+    rule = '[[transitions]]\nrule = "allow"\nbetween = ["walk"]\nand = ["walk"]\n'
+    project = load_project(write(tmp_path, rule))
+    allowed = project.allowed_pairs(0)
+    assert np.array_equal(allowed, np.eye(2, dtype=bool))
+
+
+def test_init_writes_a_loadable_config(tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    for f in sorted(SAMPLES.glob("dataset-1_walk_*.bvh"))[:2] + [SAMPLES / "dataset-1_bye_normal_001.bvh"]:
+        shutil.copy(f, folder)
+    out = tmp_path / "project.toml"
+    config = write_default_config(folder, out)
+    assert [x["root"] for x in config["layers"]] == ["joint_Root", "Spine", "Shoulder_L", "Shoulder_R"]
+    project = load_project(out)
+    by_name = {c.name: c for c in project.clips}
+    assert "bye_normal_001" in by_name and by_name["bye_normal_001"].tags == ("BYE", "NORMAL")
+    with pytest.raises(ConfigError, match="already exists"):
+        write_default_config(folder, out)
+
+
+@pytest.mark.parametrize(
+    ("extra", "extra_layers", "message"),
+    [
+        ("[build]\nwindwo = 3\n", "", r"build\.windwo: unknown key"),
+        ("[build]\nwindow = 'ten'\n", "", r"build\.window: .*integer"),
+        ("[build]\nthreshold = -1\n", "", r"build\.threshold: .*greater than 0"),
+        ("[build]\nthreshold = 1\nthreshold_quantile = 0.1\n", "", "either threshold or threshold_quantile"),
+        ('[[transitions]]\nrule = "ban"\nbetween = ["a"]\nand = ["b"]\n', "", r"transitions\[0\]\.rule"),
+        ("", '[[layers]]\nname = "Arm"\nroot = "Shoulder_X"\n', "no joint named 'Shoulder_X'.*Shoulder_"),
+        ("", '[[layers]]\nname = "Arm"\nroot = "Shoulder_L"\nweights = { Head = 2.0 }\n', "not in the layer"),
+        ("", '[[layers]]\nname = "Arm"\nroot = "Shoulder_L"\nweights = { Hnad_L = 2.0 }\n', "Hnad_L"),
+        (
+            "",
+            '[[layers]]\nname = "A"\nroot = "Chest"\nexclude = ["Shoulder_L"]\n'
+            '[[layers]]\nname = "B"\nroot = "Shoulder_L"\n[[layers]]\nname = "C"\nroot = "Spine"\n'
+            'exclude = ["Neck"]\n',
+            "share joints but neither contains",
+        ),
+        ("", '[[layers]]\nname = "Full-Body"\nroot = "Spine"\n', "defined twice"),
+    ],
+)
+def test_bad_configs_name_the_key(tmp_path, extra, extra_layers, message):
+    path = write(tmp_path, extra, extra_layers)
+    with pytest.raises(ConfigError, match=message) as info:
+        load_project(path)
+    assert str(path) in str(info.value)
+
+
+def test_toml_syntax_error_names_the_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\n[[layers]\nname = 1\n')
+    with pytest.raises(ConfigError, match=r"bad\.toml:2: not valid TOML"):
+        load_config(path)
+
+
+def test_unknown_layer_in_clip_tags(tmp_path):
+    text = MINIMAL.format(clip_dir=SAMPLES.as_posix(), extra="", extra_layers="").replace(
+        'tags = ["WALK"]', 'tags = ["WALK"]\nlayer_tags = { Uper-Body = ["SWING"] }'
+    )
+    with pytest.raises(ConfigError, match="clips\\[0\\] names layer 'Uper-Body'"):
+        parse_config(text, "x.toml")
+
+
+def test_missing_clip_file_and_duplicate_names(tmp_path):
+    path = write(tmp_path, '[[clips]]\nfile = "nope.bvh"\n')
+    with pytest.raises(ConfigError, match="'nope.bvh' not found"):
+        load_project(path)
+    path = write(tmp_path, '[[clips]]\nfile = "dataset-1_run_happy_001.bvh"\nname = "walk"\n')
+    with pytest.raises(ConfigError, match="two clips are named 'walk'"):
+        load_project(path)
+
+
+def test_example_config_parses_on_its_own():
+    config = load_config(EXAMPLE_CONFIG)
+    assert config.build.window == 10 and config.build.threshold_quantile == 0.05
