@@ -59,3 +59,50 @@ def to_matrix(q: np.ndarray) -> np.ndarray:
         axis=-1,
     )
     return m.reshape(q.shape[:-1] + (3, 3))
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """The inverse of a unit quaternion."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def about_y(theta: np.ndarray | float) -> np.ndarray:
+    """Quaternions for rotations by ``theta`` radians about +Y (right-hand rule)."""
+    theta = np.asarray(theta, dtype=np.float64)
+    out = np.zeros(theta.shape + (4,))
+    out[..., 1] = np.sin(theta / 2)
+    out[..., 3] = np.cos(theta / 2)
+    return out
+
+
+def rotate_y(theta: np.ndarray | float, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (..., 3) rotated about +Y by ``theta`` radians."""
+    c, s = np.cos(theta), np.sin(theta)
+    x, y, z = np.moveaxis(v, -1, 0)
+    return np.stack((c * x + s * z, y, -s * x + c * z), axis=-1)
+
+
+def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation from ``a`` (t=0) to ``b`` (t=1), the short way round.
+
+    ``t`` broadcasts against the quaternions' leading axes (shape (...,) or (..., 1)).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim == a.ndim - 1:
+        t = t[..., None]
+    dot = np.sum(a * b, axis=-1, keepdims=True)
+    b = np.where(dot < 0, -b, b)
+    dot = np.abs(dot)
+    close = dot > 0.9995
+    omega = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_omega = np.where(close, 1.0, np.sin(omega))
+    wa = np.where(close, 1.0 - t, np.sin((1.0 - t) * omega) / sin_omega)
+    wb = np.where(close, t, np.sin(t * omega) / sin_omega)
+    out = wa * a + wb * b
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def yaw(q: np.ndarray) -> np.ndarray:
+    """The heading (radians about +Y) of the rotated +Z axis, for facing and alignment."""
+    m = to_matrix(q)
+    return np.arctan2(m[..., 0, 2], m[..., 2, 2])

@@ -68,6 +68,34 @@ class Skeleton:
             inside[j] = p >= 0 and inside[p] and j not in excluded
         return tuple(int(j) for j in np.flatnonzero(inside))
 
+    def leaves(self) -> list[int]:
+        return [j for j in range(self.n_joints) if not np.any(self.parents == j)]
+
+    def ancestors(self, joint: int) -> list[int]:
+        """The chain from the root down to ``joint``, both included."""
+        chain = [joint]
+        while self.parents[chain[-1]] >= 0:
+            chain.append(int(self.parents[chain[-1]]))
+        return chain[::-1]
+
+    def common_ancestor(self, joints: Iterable[int]) -> int:
+        """The deepest joint whose subtree holds all of ``joints``."""
+        chains = [self.ancestors(j) for j in joints]
+        lca = chains[0][0]
+        for level in zip(*chains, strict=False):
+            if len(set(level)) != 1:
+                break
+            lca = level[0]
+        return lca
+
+    def pelvis(self) -> int:
+        """The joint where legs and spine meet: the common ancestor of all end joints.
+
+        Root motion lives here in files (like Bandai's) whose root joint stands still.
+        """
+        leaves = self.leaves()
+        return self.common_ancestor(leaves) if len(leaves) > 1 else 0
+
     def rotation_order(self, joint: int) -> str:
         """Euler axes of the joint's rotation channels in file order, e.g. ``"ZXY"``."""
         return "".join(c[0] for c in self.channels[joint] if c in ROTATION_CHANNELS)
@@ -190,28 +218,12 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
     """
     rest = skeleton.rest_positions() if pose is None else pose
     layers = [("Full-Body", skeleton.names[0])]
-    leaves = [j for j in range(skeleton.n_joints) if not skeleton.children(j)]
+    leaves = skeleton.leaves()
     if len(leaves) < 3:
         return layers
-
-    def ancestors(j: int) -> list[int]:
-        chain = [j]
-        while skeleton.parents[chain[-1]] >= 0:
-            chain.append(int(skeleton.parents[chain[-1]]))
-        return chain[::-1]
-
-    def common_ancestor(joints: list[int]) -> int:
-        chains = [ancestors(j) for j in joints]
-        lca = chains[0][0]
-        for level in zip(*chains, strict=False):
-            if len(set(level)) != 1:
-                break
-            lca = level[0]
-        return lca
-
     head = max(leaves, key=lambda j: rest[j, 1])
-    pelvis = common_ancestor(leaves)
-    head_chain = ancestors(head)
+    pelvis = skeleton.pelvis()
+    head_chain = skeleton.ancestors(head)
     if pelvis not in head_chain or head_chain[-1] == pelvis:
         return layers
     upper_root = head_chain[head_chain.index(pelvis) + 1]
@@ -222,7 +234,7 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
     upper_leaves = [j for j in leaves if j in upper and j != head]
     if not upper_leaves:
         return layers
-    chest = common_ancestor(upper_leaves + [head])
+    chest = skeleton.common_ancestor(upper_leaves + [head])
     for child in skeleton.children(chest):
         if child in head_chain:
             continue

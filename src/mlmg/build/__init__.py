@@ -1,0 +1,1 @@
+"""Graph build: distances, transitions, per-layer graphs, OMS."""

@@ -1,0 +1,112 @@
+"""Transitions from distance minima: the threshold, both directions (thesis eq. 3.3), the cost
+t = 1 - exp(-s / sigma) (thesis eq. 3.5), and the config's allowed/forbidden groups.
+
+Alignment convention: (theta, x0, z0) maps the destination clip onto the source clip: rotate
+the destination's points about +Y by theta (right-hand rule), then add (x0, 0, z0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from mlmg.errors import BuildError
+
+
+def inverse_alignment(theta: np.ndarray, x0: np.ndarray, z0: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The alignment that undoes (theta, x0, z0): rotate by -theta, then translate back."""
+    c, s = np.cos(-theta), np.sin(-theta)
+    return -theta, -(c * x0 + s * z0), -(-s * x0 + c * z0)
+
+
+@dataclass
+class TransitionTable:
+    """Columnar transitions: leave ``src_clip`` at ``src_frame``, blend ``window`` frames into
+    ``dst_clip`` from ``dst_frame``, then play on from ``dst_frame + window``."""
+
+    src_clip: np.ndarray
+    src_frame: np.ndarray
+    dst_clip: np.ndarray
+    dst_frame: np.ndarray
+    rms: np.ndarray
+    theta: np.ndarray
+    x0: np.ndarray
+    z0: np.ndarray
+    cost: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.src_clip.size)
+
+    def subset(self, mask: np.ndarray) -> TransitionTable:
+        return TransitionTable(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionTable:
+        return cls(**{f.name: np.asarray(arrays[f.name]) for f in fields(cls)})
+
+
+def pick_threshold(minima: np.ndarray, threshold: float | None, quantile: float | None) -> float:
+    """The RMS threshold: given, or a quantile of the local minima (default quantile 0.05)."""
+    if threshold is not None:
+        return float(threshold)
+    if minima.size == 0:
+        raise BuildError("the distance pass found no local minima: are the clips longer than the window?")
+    return float(np.quantile(minima, 0.05 if quantile is None else quantile))
+
+
+def make_transitions(
+    clip_a: np.ndarray,
+    frame_a: np.ndarray,
+    clip_b: np.ndarray,
+    frame_b: np.ndarray,
+    rms: np.ndarray,
+    theta: np.ndarray,
+    x0: np.ndarray,
+    z0: np.ndarray,
+    *,
+    threshold: float,
+    allowed: np.ndarray,
+    members: np.ndarray,
+    layer: str,
+    minima_for_hint: np.ndarray,
+) -> TransitionTable:
+    """Accepted window pairs as transitions in both directions.
+
+    A pair (A, i) ~ (B, j) whose alignment maps B onto A gives A->B with that alignment and
+    B->A with its inverse. ``allowed`` is the clips x clips matrix of the config's rules and
+    ``members`` the clips that take part in this layer.
+    """
+    in_layer = np.zeros(allowed.shape[0], dtype=bool)
+    in_layer[members] = True
+    keep = (rms <= threshold) & in_layer[clip_a] & in_layer[clip_b]
+    forward = keep & allowed[clip_a, clip_b]
+    backward = keep & allowed[clip_b, clip_a]
+    if not (forward.any() or backward.any()):
+        hint = ""
+        if minima_for_hint.size:
+            q = np.quantile(minima_for_hint, [0.0, 0.02, 0.05, 0.1])
+            hint = (
+                f"; the smallest local minimum is {q[0]:.3g}, the 2/5/10 % quantiles are "
+                f"{q[1]:.3g}/{q[2]:.3g}/{q[3]:.3g}: try threshold = {q[2]:.3g} (or threshold_quantile = 0.05)"
+            )
+        raise BuildError(f"layer {layer!r}: threshold {threshold:.3g} leaves no transition{hint}")
+    inv = inverse_alignment(theta[backward], x0[backward], z0[backward])
+    table = TransitionTable(
+        src_clip=np.concatenate([clip_a[forward], clip_b[backward]]).astype(np.int32),
+        src_frame=np.concatenate([frame_a[forward], frame_b[backward]]).astype(np.int32),
+        dst_clip=np.concatenate([clip_b[forward], clip_a[backward]]).astype(np.int32),
+        dst_frame=np.concatenate([frame_b[forward], frame_a[backward]]).astype(np.int32),
+        rms=np.concatenate([rms[forward], rms[backward]]).astype(np.float64),
+        theta=np.concatenate([theta[forward], inv[0]]).astype(np.float64),
+        x0=np.concatenate([x0[forward], inv[1]]).astype(np.float64),
+        z0=np.concatenate([z0[forward], inv[2]]).astype(np.float64),
+        cost=np.zeros(0),
+    )
+    table.cost = 1.0 - np.exp(-table.rms / threshold)
+    order = np.lexsort((table.src_frame, table.src_clip))
+    return table.subset(order)

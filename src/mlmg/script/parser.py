@@ -1,0 +1,374 @@
+"""Motion Script text -> syntax tree (``ast.py``), with errors a user can act on.
+
+The grammar is ``grammar.lark`` (LALR, basic lexer). Lark is fed one token at a time so that a
+syntax error knows the token just before it and what the grammar would have taken there, and can
+say so in plain words, with a caret under the spot, instead of lark's terminal names.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import unicodedata
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cache
+from importlib.resources import files
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from lark import Lark, Token, Tree
+from lark.exceptions import UnexpectedCharacters, UnexpectedToken
+
+from mlmg.errors import ScriptError
+from mlmg.script.ast import Command, Hybrid, Link, Operator, Script, Term
+
+if TYPE_CHECKING:
+    from lark.parsers.lalr_interactive_parser import InteractiveParser
+
+MAX_LINE_CHARS = 10_000  # per command / script line: longer input is refused, never slow
+MAX_SCRIPT_CHARS = 1_000_000  # a whole script
+
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_UNIT_SECONDS = {"SEC": 1.0, "MIN": 60.0}
+
+# How a message names what the grammar would have taken, in the order it lists them.
+# SEC and MIN are always acceptable together, so SEC speaks for both.
+_EXPECTED_WORDS = (
+    ("WORD", "a motion name or tag"),
+    ("NUMBER", "a number"),
+    ("SEC", "'sec' or 'min'"),
+    ("AND", "'and'"),
+    ("WITH", "'with'"),
+    ("FOR", "'for'"),
+    ("$END", "the end of the line"),
+)
+_KINDS = {
+    "AND": "and",
+    "WITH": "with",
+    "FOR": "for",
+    "NUMBER": "number",
+    "SEC": "unit",
+    "MIN": "unit",
+    "$END": "end",
+}
+_EXCERPT_BEFORE = 50  # a long line is shown as a window this far left of the caret ...
+_EXCERPT_WIDTH = 100  # ... and this wide
+_QUOTE_MAX = 40  # longest word quoted whole in a message
+
+
+@dataclass(frozen=True, slots=True)
+class SyntaxProblem:
+    """One bad line: where, what went wrong in plain words, and the line itself for the caret."""
+
+    line: int
+    column: int
+    message: str
+    text: str  # the whole line as written, without its line break
+
+    @property
+    def caret(self) -> str:
+        """The line (a window of it if long) and, below it, a caret under the column."""
+        i = self.column - 1
+        start = max(0, min(i - _EXCERPT_BEFORE, len(self.text) - _EXCERPT_WIDTH))
+        end = start + _EXCERPT_WIDTH
+        head = "..." if start else ""
+        tail = "..." if end < len(self.text) else ""
+        shown = "".join(_shown(ch) for ch in self.text[start:end])
+        pad = "".join(_pad(_shown(ch)) for ch in self.text[start:i])
+        return f"{head}{shown}{tail}\n{' ' * len(head)}{pad}^"
+
+    def render(self) -> str:
+        """'line L, column C: message' and the indented caret excerpt."""
+        return f"line {self.line}, column {self.column}: {self.message}\n{_indent(self.caret)}"
+
+
+class ScriptSyntaxError(ScriptError):
+    """Motion Script that does not parse: every bad line, each with its column and caret.
+
+    ``problems`` lists them all; ``column`` and ``caret`` are the first one's, for callers that
+    show a single command.
+    """
+
+    def __init__(
+        self,
+        problems: Sequence[SyntaxProblem],
+        path: str | Path | None = None,
+        *,
+        single_command: bool = False,
+    ):
+        self.problems = tuple(problems)
+        first = self.problems[0]
+        self.column = first.column
+        self.caret = first.caret
+        if len(self.problems) == 1:
+            message = f"column {first.column}: {first.message}\n{_indent(first.caret)}"
+            line = None if single_command else first.line
+        else:
+            listed = "\n".join(p.render() for p in self.problems)
+            message = f"{len(self.problems)} lines have syntax errors:\n{listed}"
+            line = None
+        super().__init__(message, path=path, line=line)
+
+
+def parse_command(text: str) -> Command:
+    """Parse one command (a REPL line); a trailing comment or line break is allowed."""
+    line = text.removesuffix("\n").removesuffix("\r")
+    brk = _LINE_BREAK.search(line)
+    if brk is not None:
+        problem = SyntaxProblem(
+            1, brk.start() + 1, "a command is one line (a script takes one per line)", line
+        )
+    else:
+        result = _parse_line(line, 1)
+        if isinstance(result, Command):
+            return result
+        problem = result
+    raise ScriptSyntaxError([problem], single_command=True)
+
+
+def parse_script(text: str, source: str | Path | None = None) -> Script:
+    """Parse a script, one command per line; blank lines and ``#`` comments are skipped.
+
+    Every bad line is reported at once, in one :class:`ScriptSyntaxError`.
+    """
+    if len(text) > MAX_SCRIPT_CHARS:
+        raise ScriptError(
+            f"script is too long: {len(text):,} characters (at most {MAX_SCRIPT_CHARS:,})",
+            path=source,
+        )
+    commands: list[Command] = []
+    problems: list[SyntaxProblem] = []
+    for number, line in enumerate(_LINE_BREAK.split(text.removeprefix("\ufeff")), start=1):
+        if not line.split("#", 1)[0].strip():
+            continue
+        result = _parse_line(line, number)
+        if isinstance(result, Command):
+            commands.append(result)
+        else:
+            problems.append(result)
+    if problems:
+        raise ScriptSyntaxError(problems, path=source)
+    return Script(tuple(commands), None if source is None else str(source))
+
+
+def completion_context(text: str) -> tuple[str, frozenset[str]]:
+    """Split REPL input before the cursor into the word being typed and what may stand there.
+
+    The kinds are "graph", "motion", "and", "with", "for", "number", "unit" and "end". They are
+    empty when the input before the word is already wrong or the cursor is in a comment, so the
+    REPL offers nothing rather than something that cannot parse.
+    """
+    start = len(text)
+    while start and _is_word_char(text[start - 1]):
+        start -= 1
+    partial, before = text[start:], text[:start]
+    if len(text) > MAX_LINE_CHARS or "#" in before or _LINE_BREAK.search(before):
+        return partial, frozenset()
+    parser, tokens, stop = _read(before)
+    if stop is not None:
+        return partial, frozenset()
+    kinds: set[str] = set()
+    for name in parser.accepts():
+        if name == "WORD":
+            after_word = bool(tokens) and tokens[-1].type == "WORD"
+            kinds.update(("motion",) if after_word else ("graph", "motion"))
+        else:
+            kinds.add(_KINDS[name])
+    return partial, frozenset(kinds)
+
+
+@cache
+def _lark() -> Lark:
+    """The parser, built on first use (about 15 ms) so importing mlmg stays fast."""
+    grammar = files("mlmg.script").joinpath("grammar.lark").read_text(encoding="utf-8")
+    return Lark(grammar, parser="lalr", lexer="basic")
+
+
+def _parse_line(text: str, number: int) -> Command | SyntaxProblem:
+    """One command from one line (comment included): the command, or why it is not one."""
+    if len(text) > MAX_LINE_CHARS:
+        return SyntaxProblem(
+            number,
+            MAX_LINE_CHARS + 1,
+            f"line is too long: {len(text):,} characters (at most {MAX_LINE_CHARS:,})",
+            text,
+        )
+    code = text.split("#", 1)[0]
+    parser, tokens, stop = _read(code)
+    if isinstance(stop, UnexpectedToken):
+        token = tokens.pop()
+        found = _found_token(token)
+        return _problem(text, number, tokens, token.type, found, token.start_pos + 1)
+    if isinstance(stop, UnexpectedCharacters):
+        found = _found_char(code[stop.pos_in_stream])
+        return _problem(text, number, tokens, "CHAR", found, stop.pos_in_stream + 1)
+    end = tokens[-1].end_pos if tokens else len(code.rstrip())
+    try:
+        tree = parser.feed_token(Token("$END", "", start_pos=end))
+    except UnexpectedToken:
+        found = "the end of the line"
+        return _problem(text, number, tokens, "$END", found, end + 1)
+    return _command(tree, text, number, tokens)
+
+
+def _read(
+    code: str,
+) -> tuple[InteractiveParser, list[Token], UnexpectedToken | UnexpectedCharacters | None]:
+    """Lex and parse ``code`` token by token, stopping at the first error (without ``$END``).
+
+    Returns the parser, the tokens read (the last one is the rejected one if a token stopped
+    it) and what stopped it, if anything.
+    """
+    parser = _lark().parse_interactive(code)
+    tokens: list[Token] = []
+    try:
+        for token in parser.iter_parse():
+            tokens.append(token)
+    except (UnexpectedToken, UnexpectedCharacters) as exc:
+        return parser, tokens, exc
+    return parser, tokens, None
+
+
+def _problem(
+    text: str,
+    number: int,
+    tokens: Sequence[Token],
+    kind: str,
+    found: str,
+    column: int,
+) -> SyntaxProblem:
+    """Say what the grammar expected after ``tokens`` and what stood there instead.
+
+    ``kind`` is the type of what stood there: a terminal name, "$END", or "CHAR" for a character
+    no token starts with.
+    """
+    # A rejected token leaves lark's parser half-reduced: ask a fresh one what it would take.
+    parser = _lark().parse_interactive()
+    for token in tokens:
+        parser.feed_token(token)
+    expected = parser.accepts()
+    prev = tokens[-1] if tokens else None
+    wanted = [words for name, words in _EXPECTED_WORDS if name in expected]
+    where = "at the start of the command" if prev is None else f"after {_said(prev)}"
+    message = f"expected {_or(wanted)} {where}, found {found}{_hint(expected, kind)}"
+    return SyntaxProblem(number, column, message, text)
+
+
+def _hint(expected: set[str], kind: str) -> str:
+    """A reason to add to the message when the plain 'expected X, found Y' may puzzle."""
+    if "WORD" in expected:
+        return {
+            "NUMBER": " (names cannot start with a digit)",
+            "SEC": " (time units are reserved words)",
+            "MIN": " (time units are reserved words)",
+            "CHAR": " (names use letters, digits, '_', '-' and '.')",
+        }.get(kind, "")
+    if expected == {"$END"}:
+        return " (the time ends the command)"
+    if "AND" in expected and kind == "WORD":
+        return " (a term is at most a graph name and a motion name)"
+    return ""
+
+
+def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Command | SyntaxProblem:
+    """Build the AST from the parse tree; the duration's value is checked here."""
+    hybrid_tree, *timed = tree.children
+    terms: list[Term] = []
+    links: list[Link] = []
+    for child in hybrid_tree.children:
+        if isinstance(child, Tree):
+            terms.append(_term(child.children, number))
+        else:
+            op: Operator = "and" if child.type == "AND" else "with"
+            links.append(Link(op, child.start_pos + 1))
+    duration_s: float | None = None
+    duration_text: str | None = None
+    if timed:
+        _for, value, unit_tree = timed
+        unit = unit_tree.children[0]
+        duration_s = float(value) * _UNIT_SECONDS[unit.type]
+        if duration_s <= 0:
+            return SyntaxProblem(
+                number, value.start_pos + 1, f"duration must be positive, found {_clip(value.value)}", text
+            )
+        if not math.isfinite(duration_s):
+            return SyntaxProblem(number, value.start_pos + 1, "duration is too long", text)
+        duration_text = text[value.start_pos : unit.end_pos]
+    start, end = tokens[0].start_pos, tokens[-1].end_pos
+    return Command(
+        Hybrid(tuple(terms), tuple(links)),
+        duration_s,
+        number,
+        start + 1,
+        text[start:end],
+        duration_text,
+    )
+
+
+def _term(words: Sequence[Token], number: int) -> Term:
+    """A <simple-command>: one word is the motion term, two are graph name and motion term."""
+    word = words[-1]
+    if len(words) == 1:
+        return Term(None, word.value, False, number, word.start_pos + 1, word.start_pos + 1)
+    graph = words[0]
+    sub = graph.value.casefold() == "sub"
+    return Term(graph.value, word.value, sub, number, graph.start_pos + 1, word.start_pos + 1)
+
+
+def _said(token: Token) -> str:
+    """A token as a message quotes it: numbers bare (``after 2``), the rest in quotes."""
+    return _clip(token.value) if token.type == "NUMBER" else _quote(token.value)
+
+
+def _found_token(token: Token) -> str:
+    """What stood where the grammar expected something else."""
+    if token.type in ("AND", "WITH", "FOR"):
+        return f"the keyword {_quote(token.value)}"
+    if token.type in ("SEC", "MIN"):
+        return f"the time unit {_quote(token.value)}"
+    if token.type == "NUMBER":
+        return f"the number {_clip(token.value)}"
+    return _quote(token.value)
+
+
+def _found_char(ch: str) -> str:
+    """A character no token starts with; invisible ones by code point."""
+    return f"the character '{ch}'" if ch.isprintable() else f"the character U+{ord(ch):04X}"
+
+
+def _or(items: Sequence[str]) -> str:
+    """'a', 'a or b', 'a, b or c'."""
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " or " + items[-1]
+
+
+def _quote(word: str) -> str:
+    return f"'{_clip(word)}'"
+
+
+def _clip(word: str) -> str:
+    """Keep messages short even for a 10,000-character word."""
+    return word if len(word) <= _QUOTE_MAX else word[: _QUOTE_MAX - 3] + "..."
+
+
+def _indent(block: str) -> str:
+    return "\n".join("  " + row for row in block.split("\n"))
+
+
+def _is_word_char(ch: str) -> bool:
+    """The characters of a WORD or NUMBER in the grammar (``\\w``, ``.``, ``-``)."""
+    return ch.isalnum() or ch in "_.-"
+
+
+def _shown(ch: str) -> str:
+    """Invisible characters become U+FFFD in an excerpt, so the caret still lines up."""
+    return ch if ch.isprintable() or ch == "\t" else "\ufffd"
+
+
+def _pad(ch: str) -> str:
+    """The blank under one shown character: a tab under a tab, two columns under wide ones."""
+    if ch == "\t":
+        return "\t"
+    if unicodedata.combining(ch):
+        return ""
+    return "  " if unicodedata.east_asian_width(ch) in "WF" else " "

@@ -1,0 +1,477 @@
+"""Motion Script syntax: every grammar rule, the thesis' scripts, exact errors, and fuzzing."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mlmg.errors import ScriptError
+from mlmg.script import (
+    MAX_LINE_CHARS,
+    MAX_SCRIPT_CHARS,
+    Command,
+    Hybrid,
+    Link,
+    ScriptSyntaxError,
+    Term,
+    completion_context,
+    parse_command,
+    parse_script,
+)
+
+RESERVED = {"and", "with", "for", "s", "sec", "secs", "second", "seconds"}
+RESERVED |= {"min", "mins", "minute", "minutes"}
+LARK_NAMES = re.compile(r"\b(WORD|NUMBER|SEC|MIN|AND|WITH|FOR|RULE|Token)\b|\$END")
+LINE_BREAK = re.compile(r"\r\n|\r|\n")
+
+parse_command("IDLE")  # build the parser once, outside any hypothesis deadline
+
+
+def shape(command: Command) -> tuple:
+    """A command as plain data: ((graph, word, sub), op, (graph, word, sub), ...), seconds."""
+    items: list = []
+    for i, term in enumerate(command.hybrid.terms):
+        if i:
+            items.append(command.hybrid.links[i - 1].op)
+        items.append((term.graph, term.word, term.sub))
+    return tuple(items), command.duration_s
+
+
+def syntax_error(text: str) -> ScriptSyntaxError:
+    with pytest.raises(ScriptSyntaxError) as info:
+        parse_command(text)
+    return info.value
+
+
+# --- every rule ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        # the thesis' scripts
+        ("IDLE", (((None, "IDLE", False),), None)),
+        ("WALK", (((None, "WALK", False),), None)),
+        ("Upper-Body TALK", ((("Upper-Body", "TALK", False),), None)),
+        ("TALK and IDLE", (((None, "TALK", False), "and", (None, "IDLE", False)), None)),
+        (
+            "WALK with Upper-Body TALK",
+            (((None, "WALK", False), "with", ("Upper-Body", "TALK", False)), None),
+        ),
+        (
+            "WALK with Upper-Body TALK for 10 sec",
+            (((None, "WALK", False), "with", ("Upper-Body", "TALK", False)), 10.0),
+        ),
+        (
+            "WALK with Upper-Body TALK with Left-Hand WAVE",
+            (
+                (
+                    (None, "WALK", False),
+                    "with",
+                    ("Upper-Body", "TALK", False),
+                    "with",
+                    ("Left-Hand", "WAVE", False),
+                ),
+                None,
+            ),
+        ),
+        ("walk and bye for 2 min", (((None, "walk", False), "and", (None, "bye", False)), 120.0)),
+        # Sub, any case, only in graph position
+        ("Sub TALK", ((("Sub", "TALK", True),), None)),
+        ("WALK with SUB TALK", (((None, "WALK", False), "with", ("SUB", "TALK", True)), None)),
+        ("WALK with Sub", (((None, "WALK", False), "with", (None, "Sub", False)), None)),
+        # chains of three, mixed operators, kept in order
+        (
+            "A and Upper-Body B with C",
+            (((None, "A", False), "and", ("Upper-Body", "B", False), "with", (None, "C", False)), None),
+        ),
+        (
+            "A with B and Left-Arm C for 1.5 min",
+            (((None, "A", False), "with", (None, "B", False), "and", ("Left-Arm", "C", False)), 90.0),
+        ),
+        # durations: decimals, every unit spelling, no blank needed before the unit
+        ("WALK for 2.5 sec", (((None, "WALK", False),), 2.5)),
+        ("WALK for 0.25 min", (((None, "WALK", False),), 15.0)),
+        ("WALK for 3 s", (((None, "WALK", False),), 3.0)),
+        ("WALK for 3 secs", (((None, "WALK", False),), 3.0)),
+        ("WALK for 1 second", (((None, "WALK", False),), 1.0)),
+        ("WALK for 3 seconds", (((None, "WALK", False),), 3.0)),
+        ("WALK for 2 mins", (((None, "WALK", False),), 120.0)),
+        ("WALK for 1 minute", (((None, "WALK", False),), 60.0)),
+        ("WALK for 2 minutes", (((None, "WALK", False),), 120.0)),
+        ("WALK for 10sec", (((None, "WALK", False),), 10.0)),
+        # keywords in any case; words that merely start with one are words
+        (
+            "WALK WITH Upper-Body TALK FOR 10 SEC",
+            (((None, "WALK", False), "with", ("Upper-Body", "TALK", False)), 10.0),
+        ),
+        ("walk AnD bye fOr 2 MiN", (((None, "walk", False), "and", (None, "bye", False)), 120.0)),
+        ("android and formal", (((None, "android", False), "and", (None, "formal", False)), None)),
+        ("withdraw sec_1", ((("withdraw", "sec_1", False),), None)),
+        ("s1 minute-2", ((("s1", "minute-2", False),), None)),
+        # names: digits, '_', '-', '.', unicode letters
+        ("dataset-1_walk_normal_001", (((None, "dataset-1_walk_normal_001", False),), None)),
+        ("Left-Arm walk.v2", ((("Left-Arm", "walk.v2", False),), None)),
+        ("_idle", (((None, "_idle", False),), None)),
+        ("走路 with 上身 說話", (((None, "走路", False), "with", ("上身", "說話", False)), None)),
+        # blanks and comments around and between
+        (
+            "  WALK \t with  Upper-Body\tTALK   # the thesis' example",
+            (((None, "WALK", False), "with", ("Upper-Body", "TALK", False)), None),
+        ),
+        ("WALK#no blank before the comment", (((None, "WALK", False),), None)),
+        ("WALK\n", (((None, "WALK", False),), None)),
+        ("WALK\r\n", (((None, "WALK", False),), None)),
+    ],
+)
+def test_command_shapes(text: str, expected: tuple) -> None:
+    assert shape(parse_command(text)) == expected
+
+
+def test_positions_and_spelling_are_kept() -> None:
+    text = "  Walk  WITH Upper-Body TALK and Sub wave FOR 2.5  Sec  # comment"
+    command = parse_command(text)
+    walk, talk, wave = command.hybrid.terms
+    assert (walk.line, walk.column, walk.word_column) == (1, 3, 3)
+    assert (talk.graph, talk.column, talk.word_column) == ("Upper-Body", 14, 25)
+    assert (wave.graph, wave.sub, wave.column, wave.word_column) == ("Sub", True, 34, 38)
+    assert command.hybrid.links == (Link("with", 9), Link("and", 30))
+    assert command.hybrid.ops == ("with", "and")
+    assert command.column == 3
+    assert command.source_text == "Walk  WITH Upper-Body TALK and Sub wave FOR 2.5  Sec"
+    assert command.duration_text == "2.5  Sec"
+    assert command.duration_s == 2.5
+    assert str(talk) == "Upper-Body TALK"
+    assert str(walk) == "Walk"
+
+
+def test_hybrid_needs_one_link_between_each_pair_of_terms() -> None:
+    term = Term(None, "WALK", False, 1, 1, 1)
+    with pytest.raises(ValueError):
+        Hybrid((), ())
+    with pytest.raises(ValueError):
+        Hybrid((term, term), ())
+    assert Hybrid((term, term), (Link("and", 6),)).ops == ("and",)
+
+
+# --- scripts ------------------------------------------------------------------------------------
+
+
+def test_script_lines_comments_blank_lines_and_line_endings() -> None:
+    text = (
+        "\ufeff# warm up\r\n"
+        "IDLE\r\n"
+        "\r\n"
+        "   \t  \n"
+        "WALK with Upper-Body TALK for 10 sec   # talk while walking\r"
+        "walk and bye for 2 min\n"
+        "  # done\n"
+    )
+    script = parse_script(text, source="demo.ms")
+    assert script.source == "demo.ms"
+    assert [c.line for c in script.commands] == [2, 5, 6]
+    assert [c.source_text for c in script.commands] == [
+        "IDLE",
+        "WALK with Upper-Body TALK for 10 sec",
+        "walk and bye for 2 min",
+    ]
+    assert [c.duration_s for c in script.commands] == [None, 10.0, 120.0]
+    assert all(t.line == c.line for c in script.commands for t in c.hybrid.terms)
+
+
+def test_empty_script_has_no_commands() -> None:
+    script = parse_script("# nothing yet\n\n")
+    assert script.commands == ()
+    assert script.source is None
+
+
+def test_script_lists_every_bad_line() -> None:
+    text = "IDLE\nWALK with\n# fine\nWALK for 10 hours  # typo\nTALK and IDLE\r\nfor 2 sec\n"
+    with pytest.raises(ScriptSyntaxError) as info:
+        parse_script(text, source="demo.ms")
+    error = info.value
+    assert isinstance(error, ScriptError)
+    assert [(p.line, p.column) for p in error.problems] == [(2, 10), (4, 13), (6, 1)]
+    assert error.line is None and error.path == "demo.ms"
+    assert str(error) == (
+        "demo.ms: 3 lines have syntax errors:\n"
+        "line 2, column 10: expected a motion name or tag after 'with', found the end of the line\n"
+        "  WALK with\n"
+        "           ^\n"
+        "line 4, column 13: expected 'sec' or 'min' after 10, found 'hours'\n"
+        "  WALK for 10 hours  # typo\n"
+        "              ^\n"
+        "line 6, column 1: expected a motion name or tag at the start of the command,"
+        " found the keyword 'for'\n"
+        "  for 2 sec\n"
+        "  ^"
+    )
+
+
+def test_script_with_one_bad_line_names_file_and_line() -> None:
+    with pytest.raises(ScriptSyntaxError) as info:
+        parse_script("IDLE\n\nWALK and and BYE\n", source="demo.ms")
+    error = info.value
+    assert (error.line, error.column) == (3, 10)
+    assert str(error) == (
+        "demo.ms:3: column 10: expected a motion name or tag after 'and', found the keyword 'and'\n"
+        "  WALK and and BYE\n"
+        "           ^"
+    )
+
+
+# --- syntax errors ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "column", "message"),
+    [
+        ("WALK with", 10, "expected a motion name or tag after 'with', found the end of the line"),
+        (
+            "for 10 sec",
+            1,
+            "expected a motion name or tag at the start of the command, found the keyword 'for'",
+        ),
+        ("WALK for ten sec", 10, "expected a number after 'for', found 'ten'"),
+        ("WALK for 10 hours", 13, "expected 'sec' or 'min' after 10, found 'hours'"),
+        ("WALK for 2", 11, "expected 'sec' or 'min' after 2, found the end of the line"),
+        ("WALK and and BYE", 10, "expected a motion name or tag after 'and', found the keyword 'and'"),
+        ("WALK for 0 sec", 10, "duration must be positive, found 0"),
+        ("WALK for 0.0 min", 10, "duration must be positive, found 0.0"),
+        ("WALK for " + "9" * 400 + " min", 10, "duration is too long"),
+        (
+            "",
+            1,
+            "expected a motion name or tag at the start of the command, found the end of the line",
+        ),
+        (
+            "WALK TALK IDLE",
+            11,
+            "expected 'and', 'with', 'for' or the end of the line after 'TALK', found 'IDLE'"
+            " (a term is at most a graph name and a motion name)",
+        ),
+        (
+            "WALK for 10 sec and TALK",
+            17,
+            "expected the end of the line after 'sec', found the keyword 'and' (the time ends the command)",
+        ),
+        (
+            "WALK with min",
+            11,
+            "expected a motion name or tag after 'with', found the time unit 'min'"
+            " (time units are reserved words)",
+        ),
+        (
+            "WALK with 2WAVE",
+            11,
+            "expected a motion name or tag after 'with', found the number 2"
+            " (names cannot start with a digit)",
+        ),
+        (
+            "WALK, TALK",
+            5,
+            "expected a motion name or tag, 'and', 'with', 'for' or the end of the line after"
+            " 'WALK', found the character ',' (names use letters, digits, '_', '-' and '.')",
+        ),
+        ("WALK for -5 sec", 10, "expected a number after 'for', found the character '-'"),
+        (
+            "WALK with -x",
+            11,
+            "expected a motion name or tag after 'with', found the character '-'"
+            " (names use letters, digits, '_', '-' and '.')",
+        ),
+        ("WALK\nTALK", 5, "a command is one line (a script takes one per line)"),
+    ],
+)
+def test_syntax_errors(text: str, column: int, message: str) -> None:
+    error = syntax_error(text)
+    assert isinstance(error, ScriptError)
+    assert (error.column, error.line, error.path) == (column, None, None)
+    (problem,) = error.problems
+    assert (problem.line, problem.column, problem.message) == (1, column, message)
+    shown, caret = error.caret.split("\n")
+    assert caret == " " * (column - 1) + "^"
+    assert str(error).startswith(f"column {column}: {message}\n")
+    assert not LARK_NAMES.search(str(error))
+
+
+def test_error_text_with_caret() -> None:
+    assert str(syntax_error("WALK with")) == (
+        "column 10: expected a motion name or tag after 'with', found the end of the line\n"
+        "  WALK with\n"
+        "           ^"
+    )
+
+
+def test_caret_lines_up_under_tabs_wide_and_invisible_characters() -> None:
+    assert syntax_error("\tWALK !").caret == "\tWALK !\n\t     ^"
+    assert syntax_error("走路 with !").caret == "走路 with !\n          ^"
+    error = syntax_error("WALK\x00")
+    assert error.caret == "WALK\ufffd\n    ^"
+    assert "the character U+0000" in error.problems[0].message
+
+
+def test_long_line_shows_a_window_around_the_caret() -> None:
+    text = "a and " * 1000 + "and"
+    error = syntax_error(text)
+    shown, caret = error.caret.split("\n")
+    assert shown.startswith("...") and len(shown) <= 110
+    assert shown[caret.index("^") :].startswith("and")
+
+
+def test_overlong_input_is_refused_fast() -> None:
+    parse_command("a" * MAX_LINE_CHARS)
+    error = syntax_error("a" * (MAX_LINE_CHARS + 1))
+    assert "too long" in str(error)
+    with pytest.raises(ScriptSyntaxError) as info:
+        parse_script("IDLE\n" + "b " * MAX_LINE_CHARS + "\nWALK with\n")
+    assert [p.line for p in info.value.problems] == [2, 3]
+    with pytest.raises(ScriptError, match="script is too long"):
+        parse_script("IDLE\n" * (MAX_SCRIPT_CHARS // 5 + 1))
+
+
+# --- completion ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "partial", "kinds"),
+    [
+        ("", "", {"graph", "motion"}),
+        ("WA", "WA", {"graph", "motion"}),
+        ("WALK ", "", {"motion", "and", "with", "for", "end"}),
+        ("WALK with Upper-Body T", "T", {"motion", "and", "with", "for", "end"}),
+        ("WALK with Upper-Body TALK ", "", {"and", "with", "for", "end"}),
+        ("WALK and ", "", {"graph", "motion"}),
+        ("WALK for ", "", {"number"}),
+        ("WALK for 10 s", "s", {"unit"}),
+        ("WALK for 10 sec ", "", {"end"}),
+        ("WALK and and ", "", set()),
+        ("WALK # and ", "", set()),
+        ("WALK ! ", "", set()),
+    ],
+)
+def test_completion_context(text: str, partial: str, kinds: set[str]) -> None:
+    assert completion_context(text) == (partial, frozenset(kinds))
+
+
+# --- generated and fuzzed input -----------------------------------------------------------------
+
+ASCII_WORDS = st.from_regex(r"[A-Za-z_][A-Za-z0-9_.\-]{0,12}", fullmatch=True).filter(
+    lambda w: w.lower() not in RESERVED
+)
+KEYWORD_CASES = st.sampled_from(sorted(RESERVED)).flatmap(
+    lambda w: st.tuples(*(st.sampled_from((c.lower(), c.upper())) for c in w)).map("".join)
+)
+VOCABULARY = st.one_of(
+    KEYWORD_CASES,
+    ASCII_WORDS,
+    st.sampled_from(["Sub", "Upper-Body", "WALK", "IDLE", "10", "2.5", "0", "-", ".", "#", "!"]),
+    st.from_regex(r"[0-9]{1,4}(\.[0-9]{1,3})?", fullmatch=True),
+)
+BLANKS = st.sampled_from([" ", "  ", "\t", " # note ", "\n", "\r\n", "\r", ""])
+FUZZ = settings(max_examples=300, deadline=500, suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def valid_commands(draw: st.DrawFn) -> tuple[str, tuple]:
+    """A command drawn from the grammar itself, with the shape it must parse to."""
+    items: list = []
+    parts: list[str] = []
+    for i in range(draw(st.integers(1, 4))):
+        if i:
+            op = draw(st.sampled_from(["and", "with"]))
+            items.append(op)
+            parts.append(draw(st.sampled_from([op, op.upper(), op.title()])))
+        graph = draw(st.one_of(st.none(), ASCII_WORDS, st.sampled_from(["Sub", "sub"])))
+        word = draw(ASCII_WORDS)
+        items.append((graph, word, graph is not None and graph.lower() == "sub"))
+        parts.extend([word] if graph is None else [graph, word])
+    seconds = None
+    if draw(st.booleans()):
+        value = draw(st.integers(1, 10_000))
+        unit = draw(st.sampled_from(["s", "sec", "SECS", "second", "min", "Minutes"]))
+        seconds = float(value) * (60.0 if unit.lower().startswith("min") else 1.0)
+        parts.extend(["for", str(value), unit])
+    gaps = draw(st.lists(st.sampled_from([" ", "  ", "\t"]), min_size=len(parts), max_size=len(parts)))
+    text = "".join(g + p for g, p in zip(gaps, parts, strict=True))
+    return text, (tuple(items), seconds)
+
+
+@FUZZ
+@given(valid_commands())
+def test_generated_commands_parse_to_their_shape(case: tuple[str, tuple]) -> None:
+    text, expected = case
+    command = parse_command(text)
+    assert shape(command) == expected
+    assert command.source_text == text.strip()
+
+
+def check_positions(command: Command, line: str) -> None:
+    """Every position the AST reports points at what it says is there."""
+    hybrid = command.hybrid
+    assert len(hybrid.links) == len(hybrid.terms) - 1
+    assert line[command.column - 1 :].startswith(command.source_text)
+    for term in hybrid.terms:
+        assert line[term.column - 1 :].startswith(term.graph or term.word)
+        assert line[term.word_column - 1 :].startswith(term.word)
+    for link in hybrid.links:
+        assert line[link.column - 1 : link.column - 1 + len(link.op)].lower() == link.op
+    if command.duration_s is not None:
+        assert 0 < command.duration_s < float("inf")
+
+
+def check_error(error: ScriptSyntaxError, lines: list[str]) -> None:
+    for problem in error.problems:
+        assert 1 <= problem.column <= len(problem.text) + 1
+        assert problem.text == lines[problem.line - 1]
+        assert problem.caret.split("\n")[1].endswith("^")
+        assert not LARK_NAMES.search(re.sub(r"'[^']*'", "", problem.message))
+
+
+def run_command(text: str) -> None:
+    try:
+        command = parse_command(text)
+    except ScriptSyntaxError as error:
+        check_error(error, [text.removesuffix("\n").removesuffix("\r")])
+    else:
+        check_positions(command, text)
+
+
+def run_script(text: str) -> None:
+    lines = LINE_BREAK.split(text.removeprefix("\ufeff"))
+    try:
+        script = parse_script(text)
+    except ScriptSyntaxError as error:
+        check_error(error, lines)
+    else:
+        for command in script.commands:
+            check_positions(command, lines[command.line - 1])
+
+
+@FUZZ
+@given(st.text(max_size=300))
+def test_fuzz_any_text(text: str) -> None:
+    run_command(text)
+    run_script(text)
+    completion_context(text)
+
+
+@FUZZ
+@given(st.lists(st.tuples(VOCABULARY, BLANKS), max_size=40))
+def test_fuzz_vocabulary_sequences(pairs: list[tuple[str, str]]) -> None:
+    text = "".join(w + b for w, b in pairs)
+    run_command(text)
+    run_script(text)
+    completion_context(text)
+
+
+@FUZZ
+@given(st.lists(st.one_of(VOCABULARY, st.text(max_size=4)), max_size=60))
+def test_fuzz_words_glued_and_spaced(words: list[str]) -> None:
+    for text in ("".join(words), " ".join(words)):
+        run_command(text)
+        run_script(text)
+        completion_context(text)
