@@ -32,3 +32,21 @@ def walk_clip():
     import mlmg
 
     return mlmg.load_bvh(SAMPLES / "dataset-1_walk_normal_001.bvh")
+
+
+@pytest.fixture(scope="session")
+def sample_graph_path(tmp_path_factory, sample_project):
+    """The bundled sample config built once per test session and saved as a .mlmg file."""
+    from mlmg.build.layered import build_multilayer
+    from mlmg.store import save_graph
+
+    path = tmp_path_factory.mktemp("graph") / "bandai.mlmg"
+    save_graph(build_multilayer(sample_project), path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def sample_graph(sample_graph_path):
+    from mlmg.store import load_graph
+
+    return load_graph(sample_graph_path)

@@ -133,4 +133,4 @@ def test_missing_clip_file_and_duplicate_names(tmp_path):
 
 def test_example_config_parses_on_its_own():
     config = load_config(EXAMPLE_CONFIG)
-    assert config.build.window == 10 and config.build.threshold_quantile == 0.05
+    assert config.build.window == 10 and config.build.threshold == 8.0

@@ -13,8 +13,15 @@ def table(edges: list[tuple[int, int, int, int]], cost: float = 0.1) -> Transiti
     e = np.array(edges, dtype=np.int32).reshape(-1, 4)
     n = len(edges)
     return TransitionTable(
-        src_clip=e[:, 0], src_frame=e[:, 1], dst_clip=e[:, 2], dst_frame=e[:, 3],
-        rms=np.full(n, 1.0), theta=np.zeros(n), x0=np.zeros(n), z0=np.zeros(n), cost=np.full(n, cost),
+        src_clip=e[:, 0],
+        src_frame=e[:, 1],
+        dst_clip=e[:, 2],
+        dst_frame=e[:, 3],
+        rms=np.full(n, 1.0),
+        theta=np.zeros(n),
+        x0=np.zeros(n),
+        z0=np.zeros(n),
+        cost=np.full(n, cost),
     )
 
 
@@ -49,9 +56,19 @@ def test_both_directions_and_groups():
     one = np.array([0])
     allowed = np.ones((2, 2), dtype=bool)
     t = make_transitions(
-        one, np.array([30]), np.array([1]), np.array([12]), np.array([2.0]),
-        np.array([0.3]), np.array([10.0]), np.array([-4.0]),
-        threshold=3.0, allowed=allowed, members=np.array([0, 1]), layer="L", minima_for_hint=np.array([2.0]),
+        one,
+        np.array([30]),
+        np.array([1]),
+        np.array([12]),
+        np.array([2.0]),
+        np.array([0.3]),
+        np.array([10.0]),
+        np.array([-4.0]),
+        threshold=3.0,
+        allowed=allowed,
+        members=np.array([0, 1]),
+        layer="L",
+        quantile_of_minima=lambda q: 2.0,
     )
     assert t.size == 2
     back = int(np.flatnonzero(t.src_clip == 1)[0])
@@ -61,9 +78,19 @@ def test_both_directions_and_groups():
     assert np.allclose(t.cost, 1 - np.exp(-2.0 / 3.0))
     allowed[0, 1] = False
     t = make_transitions(
-        one, np.array([30]), np.array([1]), np.array([12]), np.array([2.0]),
-        np.zeros(1), np.zeros(1), np.zeros(1),
-        threshold=3.0, allowed=allowed, members=np.array([0, 1]), layer="L", minima_for_hint=np.array([2.0]),
+        one,
+        np.array([30]),
+        np.array([1]),
+        np.array([12]),
+        np.array([2.0]),
+        np.zeros(1),
+        np.zeros(1),
+        np.zeros(1),
+        threshold=3.0,
+        allowed=allowed,
+        members=np.array([0, 1]),
+        layer="L",
+        quantile_of_minima=lambda q: 2.0,
     )
     assert t.size == 1 and t.src_clip[0] == 1
 

@@ -22,22 +22,37 @@ from mlmg.errors import BVHError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.skeleton import CHANNEL_NAMES, POSITION_CHANNELS, Skeleton
 
-_FRAMES = re.compile(rb"^[ \t]*Frames[ \t]*:?[ \t]*(\S*)[ \t]*\r?$", re.MULTILINE | re.IGNORECASE)
-_FRAME_TIME = re.compile(
-    rb"^[ \t]*Frame[ \t]+Time[ \t]*:?[ \t]*(\S*)[ \t]*\r?$", re.MULTILINE | re.IGNORECASE
-)
+_FRAMES = re.compile(rb"[ \t]*Frames[ \t]*:?[ \t]*(\S*)[ \t]*\r?", re.IGNORECASE)
+_FRAME_TIME = re.compile(rb"[ \t]*Frame[ \t]+Time[ \t]*:?[ \t]*(\S*)[ \t]*\r?", re.IGNORECASE)
+# Met where a channel name should be, these mean the CHANNELS count promised more names than it gave.
+_HIERARCHY_KEYWORDS = ("JOINT", "End", "}", "{", "OFFSET", "CHANNELS")
+
+
+def _quoted(raw: bytes) -> str:
+    """Text from the file for a message, quoted, with bytes that are not UTF-8 shown as ``\\xNN``."""
+    return "'" + raw.decode("utf-8", "backslashreplace") + "'"
+
+
+def _last_line(data: bytes) -> int:
+    """The number of the file's last line, where an error about its end points."""
+    return max(data.count(b"\n") + (not data.endswith(b"\n")), 1)
 
 
 class _Tokens:
-    """Whitespace tokens of the HIERARCHY with their line numbers, for precise errors."""
+    """Whitespace tokens of the HIERARCHY with their line numbers, for precise errors.
 
-    def __init__(self, text: str, path: str, first_line: int = 1):
+    Lines are split on ``\\n`` only, as the MOTION scanner counts them, so both agree on numbers.
+    ``end`` says what stops the tokens (the end of the file, or MOTION) and ``end_line`` where.
+    """
+
+    def __init__(self, text: str, path: str, end: str, end_line: int):
         self.items: list[tuple[str, int]] = []
-        for n, line in enumerate(text.splitlines(), start=first_line):
+        for n, line in enumerate(text.split("\n"), start=1):
             self.items.extend((tok, n) for tok in line.split())
         self.pos = 0
         self.path = path
-        self.last_line = first_line + max(text.count("\n") - 1, 0)
+        self.end = end
+        self.last_line = end_line
 
     def error(self, message: str, line: int | None = None) -> BVHError:
         return BVHError(message, self.path, line if line is not None else self.line())
@@ -49,7 +64,7 @@ class _Tokens:
 
     def next(self, what: str) -> str:
         if self.pos >= len(self.items):
-            raise self.error(f"file ends inside the HIERARCHY: expected {what}")
+            raise self.error(f"{self.end}: expected {what}")
         tok = self.items[self.pos][0]
         self.pos += 1
         return tok
@@ -99,8 +114,9 @@ def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
         end_sites.append([])
         tokens.expect("{")
         offsets.append(offset())
-        if tokens.peek() != "CHANNELS":
-            raise tokens.error(f"joint {name!r} has no CHANNELS line")
+        found = tokens.peek()
+        if found is not None and found != "CHANNELS":
+            raise tokens.error(f"joint {name!r} has no CHANNELS line after its OFFSET (found {found!r})")
         tokens.expect("CHANNELS")
         count_line = tokens.line()
         count_tok = tokens.next("the number of channels")
@@ -110,6 +126,10 @@ def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
         for _ in range(int(count_tok)):
             chan_line = tokens.line()
             chan = tokens.next("a channel name")
+            if chan in _HIERARCHY_KEYWORDS:
+                raise tokens.error(
+                    f"joint {name!r} declares {count_tok} channels but names {len(chans)}", count_line
+                )
             if chan not in CHANNEL_NAMES:
                 raise tokens.error(
                     f"unknown channel {chan!r} on joint {name!r}; "
@@ -155,9 +175,32 @@ def _decode_header(raw: bytes, path: str) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise BVHError(
-            f"bytes that are not UTF-8 ({raw[exc.start:exc.start + 4]!r}) in the HIERARCHY", path, line
-        ) from None
+        start = max(raw.rfind(c, 0, exc.start) for c in b" \t\n") + 1
+        token = raw[start:].split(None, 1)[0][:40]
+        raise BVHError(f"{token!r} is not UTF-8 text (the HIERARCHY must be UTF-8)", path, line) from None
+
+
+def _motion_field(
+    data: bytes, pos: int, line: int, pattern: re.Pattern[bytes], what: str, path: str
+) -> tuple[bytes, int, int]:
+    """The value on the ``Frames:`` or ``Frame Time:`` line that must come next.
+
+    Blank lines before it are skipped. Returns the value, its line number and the offset just past
+    the line, so the next field (or the frame data) is read from there.
+    """
+    while True:
+        end = data.find(b"\n", pos)
+        end = len(data) if end < 0 else end
+        text = data[pos:end]
+        if text.strip():
+            break
+        if end >= len(data):
+            raise BVHError(f"file ends before {what!r}", path, _last_line(data))
+        pos, line = end + 1, line + 1
+    match = pattern.fullmatch(text)
+    if match is None:
+        raise BVHError(f"expected {what!r}, found {_quoted(text.strip())}", path, line)
+    return match.group(1), line, end + 1
 
 
 def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip:
@@ -166,56 +209,61 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
         data = data[3:]
     motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?$", data, re.MULTILINE)
     header_end = motion.start() if motion else len(data)
-    tokens = _Tokens(_decode_header(data[:header_end], path), path)
+    motion_line = data[:header_end].count(b"\n") + 1
+    if motion:
+        tokens = _Tokens(_decode_header(data[:header_end], path), path,
+                         "'MOTION' comes before the HIERARCHY is complete", motion_line)
+    else:
+        tokens = _Tokens(_decode_header(data, path), path, "file ends inside the HIERARCHY", _last_line(data))
     if not tokens.items:
         raise BVHError("empty file: expected 'HIERARCHY'", path, 1)
     skeleton = _parse_hierarchy(tokens)
     if motion is None:
         raise BVHError("file ends after the HIERARCHY: no MOTION section", path, tokens.last_line)
-    motion_line = data[: motion.start()].count(b"\n") + 1
-    frames_match = _FRAMES.search(data, motion.end())
-    time_match = _FRAME_TIME.search(data, motion.end())
-    if frames_match is None or time_match is None or time_match.start() < frames_match.start():
-        raise BVHError("expected 'Frames: N' then 'Frame Time: T' after MOTION", path, motion_line)
-    frames_line = data[: frames_match.start()].count(b"\n") + 1
-    time_line = frames_line + data[frames_match.start() : time_match.start()].count(b"\n")
+    frames_text, frames_line, pos = _motion_field(
+        data, motion.end() + 1, motion_line + 1, _FRAMES, "Frames: N", path
+    )
+    time_text, time_line, pos = _motion_field(data, pos, frames_line + 1, _FRAME_TIME, "Frame Time: T", path)
     try:
-        n_frames = int(frames_match.group(1))
+        n_frames = int(frames_text)
     except ValueError:
-        found = frames_match.group(1).decode("utf-8", "replace")
-        raise BVHError(f"'Frames:' must be a whole number, found {found!r}", path, frames_line) from None
+        message = f"'Frames:' must be a whole number, found {_quoted(frames_text)}"
+        raise BVHError(message, path, frames_line) from None
     try:
-        frame_time = float(time_match.group(1))
+        frame_time = float(time_text)
     except ValueError:
-        found = time_match.group(1).decode("utf-8", "replace")
-        raise BVHError(f"'Frame Time:' must be a number, found {found!r}", path, time_line) from None
+        message = f"'Frame Time:' must be a number, found {_quoted(time_text)}"
+        raise BVHError(message, path, time_line) from None
     if n_frames <= 0:
         raise BVHError(f"the clip has no frames ('Frames: {n_frames}')", path, frames_line)
     if not np.isfinite(frame_time) or frame_time <= 0:
-        raise BVHError(f"'Frame Time: {frame_time:g}' must be a positive number of seconds", path, time_line)
+        message = f"'Frame Time:' must be a positive number of seconds, found {_quoted(time_text)}"
+        raise BVHError(message, path, time_line)
 
-    body_start = data.find(b"\n", time_match.end())
-    body = b"" if body_start < 0 else data[body_start + 1 :]
+    body = data[pos:]
     first_data_line = time_line + 1
     n_channels = skeleton.n_channels
     values, per_line, bad_line, bad_col = scan_numbers(body, n_frames * n_channels)
     if bad_line >= 0:
-        bad = body.split(b"\n")[bad_line][bad_col:].split()[0].decode("utf-8", "replace")
-        message = f"expected a number, found {bad!r} (column {bad_col + 1})"
+        bad = body.split(b"\n")[bad_line][bad_col:].split()[0]
+        message = f"expected a number, found {_quoted(bad)} (column {bad_col + 1})"
         raise BVHError(message, path, first_data_line + bad_line)
     filled = np.flatnonzero(per_line)
     wrong = filled[per_line[filled] != n_channels]
     if wrong.size:
         line = int(wrong[0])
         got = int(per_line[line])
-        raise BVHError(
-            f"frame {int(np.searchsorted(filled, line))} has {got} values, expected {n_channels} "
-            f"(one per channel)", path, first_data_line + line
-        )
+        frame = int(np.searchsorted(filled, line))
+        if line == filled[-1] and got < n_channels and frame < n_frames and not body.endswith(b"\n"):
+            message = (f"file is truncated: frame {frame}, its last line, has only {got} of its "
+                       f"{n_channels} values ('Frames: {n_frames}' was declared)")
+        else:
+            message = f"frame {frame} has {got} values, expected {n_channels} (one per channel)"
+        raise BVHError(message, path, first_data_line + line)
     if filled.size < n_frames:
         raise BVHError(
-            f"file is truncated: {filled.size} frame lines, but 'Frames: {n_frames}' was promised",
-            path, first_data_line + (int(filled[-1]) + 1 if filled.size else 0),
+            f"file is truncated: it ends after {filled.size} of the {n_frames} frames declared "
+            "by 'Frames:'", path, _last_line(data),
         )
     if filled.size > n_frames:
         raise BVHError(
@@ -227,7 +275,11 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
     if not finite.all():
         frame = int(np.flatnonzero(~finite)[0])
         line = first_data_line + int(filled[frame])
-        raise BVHError(f"frame {frame} holds a value that is NaN or infinite", path, line)
+        column = int(np.flatnonzero(~np.isfinite(table[frame]))[0])
+        joint, channel = [(n, c) for n, chans in zip(skeleton.names, skeleton.channels, strict=True)
+                          for c in chans][column]
+        raise BVHError(f"frame {frame}: {channel} of joint {joint!r} is {table[frame, column]}, "
+                       "expected a finite number", path, line)
     rotations, translations = channels_to_pose(skeleton, table)
     clip_name = name if name is not None else Path(path).stem
     return Clip(skeleton, rotations, translations, fps=1.0 / frame_time, name=clip_name,
@@ -270,8 +322,13 @@ def pose_to_channels(skeleton: Skeleton, rotations: np.ndarray, translations: np
         order = skeleton.rotation_order(j)
         if order:
             full = order + "".join(a for a in "XYZ" if a not in order)
-            angles = Rotation.from_quat(rotations[:, j]).as_euler(full, degrees=True)[:, : len(order)]
-            angles = np.unwrap(angles, period=360.0, axis=0)
+            angles = Rotation.from_quat(rotations[:, j]).as_euler(full, degrees=True)
+            if len(order) == 2:
+                # (a, b, c) and (a + 180, 180 - b, c + 180) are the same rotation; of the two, keep
+                # the one whose third angle, which has no channel, is zero.
+                flip = np.abs(angles[:, 2]) > 90.0
+                angles[flip] = angles[flip] * [1.0, -1.0, 1.0] + 180.0
+            angles = np.unwrap(angles[:, : len(order)], period=360.0, axis=0)
             by_axis = dict(zip(order, angles.T, strict=True))
         for chan in chans:
             if chan in POSITION_CHANNELS:
@@ -308,7 +365,7 @@ def _format_hierarchy(skeleton: Skeleton) -> list[str]:
     lines = ["HIERARCHY"]
 
     def num(v: float) -> str:
-        return f"{v:.9g}"
+        return f"{v:.15g}"
 
     def write(j: int, depth: int) -> None:
         pad = "\t" * depth
@@ -336,7 +393,9 @@ def format_bvh(clip: Clip) -> str:
         table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
     lines = _format_hierarchy(clip.skeleton)
     lines += ["MOTION", f"Frames: {clip.n_frames}", f"Frame Time: {1.0 / clip.fps:.9g}"]
-    row = " ".join(["%.9g"] * table.shape[1])
+    # 15 significant digits: a number read from a file is written back as the same text (whatever
+    # the scanner did with its last bit), and angles from quaternions keep ~1e-15 of their value.
+    row = " ".join(["%.15g"] * table.shape[1])
     lines += [row % tuple(r) for r in table.tolist()]
     return "\n".join(lines) + "\n"
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, TypeVar
@@ -61,7 +60,11 @@ def main(
 def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph.")]) -> None:
     """Describe a BVH clip (joints, channels, frames, guessed layers) or a built graph."""
     if path.suffix.lower() == ".mlmg":
-        raise MlmgError(f"{path}: graph files come with `mlmg build` (not built yet in this version)")
+        from mlmg.report import print_graph_info
+        from mlmg.store import load_graph
+
+        print_graph_info(load_graph(path), console)
+        return
     from mlmg.bvh import load_bvh
     from mlmg.skeleton import guess_layers
 
@@ -85,9 +88,7 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
 @user_errors
 def init(
     folder: Annotated[Path, typer.Argument(help="Folder of .bvh files.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path(
-        "project.toml"
-    ),
+    output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
 ) -> None:
     """Write a starting project config from a folder of BVH files."""
@@ -96,6 +97,106 @@ def init(
     config = write_default_config(folder, output, overwrite=force)
     layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
     console.print(f"wrote {output}: {len(config['clips'])} clips; layers {layers}")
+
+
+@app.command()
+@user_errors
+def build(
+    config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+) -> None:
+    """Build the multi-layered motion graph of a project and save it as one .mlmg file."""
+    graph = build_graph_file(config, output)
+    from mlmg.report import print_graph_info
+
+    print_graph_info(graph, console)
+
+
+def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGraph, imported lazily
+    """Load, build with a progress bar per layer, save; shared by `build` and `demo`."""
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mlmg.build.layered import build_multilayer
+    from mlmg.project import load_project
+    from mlmg.store import save_graph
+
+    t0 = time.perf_counter()
+    with console.status(f"loading {config}"):
+        project = load_project(config)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        tasks = {layer.name: bar.add_task(f"{layer.name} tiles", total=None) for layer in project.layers}
+
+        def progress(layer: str, done: int, total: int) -> None:
+            bar.update(tasks[layer], completed=done, total=total)
+
+        graph = build_multilayer(project, progress)
+    t1 = time.perf_counter()
+    size = save_graph(graph, output)
+    graph.build_info["seconds"] = t1 - t0
+    console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    return graph
+
+
+@app.command()
+@user_errors
+def run(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    script: Annotated[Path | None, typer.Argument(help="A Motion Script file (one command per line).")] = None,
+    command: Annotated[list[str] | None, typer.Option("-c", "--do", help="A command; repeat for more.")] = None,
+    seconds: Annotated[float | None, typer.Option(help="Length of the output; default: until done.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="BVH file to write.")] = Path("out.bvh"),
+    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+) -> None:
+    """Synthesize motion from Motion Script and write BVH plus NAME.events.json."""
+    from mlmg.script import parse_script
+    from mlmg.store import load_graph
+    from mlmg.synthesis import run_script, write_run
+
+    if script is None and not command:
+        raise MlmgError("give a script file or at least one -c/--do command")
+    lines = []
+    if script is not None:
+        try:
+            lines.append(script.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    lines += command or []
+    parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
+    graph = load_graph(graph_path)
+    with console.status("synthesizing"):
+        result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start)
+    for text in result.explanations:
+        console.print(text, highlight=False)
+    events_path = write_run(result, output)
+    m = result.metrics
+    console.print(
+        f"wrote {output} ({m.frames} frames, {m.frames / graph.fps:.1f} s) and {events_path}\n"
+        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, max {m.transition_rms_max:.2f}; "
+        f"foot skating {m.foot_skating_ratio:.1%}; velocity jump at blends {m.velocity_jump_boundary:.1f} "
+        f"vs {m.velocity_jump_elsewhere:.1f} elsewhere (units/s)",
+        highlight=False,
+    )
+    for problem in result.problems:
+        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
+
+
+@app.command()
+@user_errors
+def explain(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    command: Annotated[str, typer.Argument(help="A Motion Script command, e.g. 'WALK and BYE'.")],
+) -> None:
+    """Show which graph and clips each term of a command goes to, and why."""
+    from mlmg.script import parse_command
+    from mlmg.script.planner import Resolver
+    from mlmg.store import load_graph
+
+    graph = load_graph(graph_path)
+    console.print(Resolver(graph).resolve(parse_command(command)).explain(graph), highlight=False)
 
 
 @app.command()
@@ -118,8 +219,3 @@ def describe_channels(channels: tuple[str, ...]) -> str:
     rot = "".join(c[0] for c in channels if c.endswith("rotation"))
     parts = ([f"pos {pos}"] if pos else []) + ([f"rot {rot}"] if rot else [])
     return f"{len(channels)} ch: {', '.join(parts) or 'none'}"
-
-
-def run() -> None:
-    """Entry point that keeps the exit codes stable for scripts."""
-    sys.exit(app())

@@ -66,16 +66,25 @@ class Clip:
         )
 
 
-def layer_points(
-    world_rot: np.ndarray, world_pos: np.ndarray, skeleton: Skeleton, layer: Layer
-) -> np.ndarray:
-    """A layer's joint positions in the frame of the joint it hangs from (F, L, 3).
+def cloud_mask(skeleton: Skeleton, layer: Layer) -> np.ndarray:
+    """Which of a layer's joints belong in its point cloud.
+
+    Joints above the pelvis (a root joint that stays at the origin while the pelvis carries the
+    motion, as in Bandai's files) are not part of the body: their offset to the body grows as
+    the character walks away, and would swamp every distance.
+    """
+    carriers = set(skeleton.ancestors(skeleton.pelvis())[:-1])
+    return np.array([j not in carriers for j in layer.joints])
+
+
+def layer_points(world_rot: np.ndarray, world_pos: np.ndarray, skeleton: Skeleton, layer: Layer) -> np.ndarray:
+    """A layer's point cloud (F, L, 3): its body joints in the frame of the joint it hangs from.
 
     A child layer is compared in its attachment's frame so that what the rest of the body does
     does not count; a layer rooted at the skeleton root keeps world space (the distance's
     alignment removes facing and position).
     """
-    joints = np.asarray(layer.joints)
+    joints = np.asarray(layer.joints)[cloud_mask(skeleton, layer)]
     attach = int(skeleton.parents[skeleton.index(layer.root)])
     if attach < 0:
         return world_pos[:, joints]

@@ -26,9 +26,7 @@ class BuildParams(_Strict):
 
     window: int = Field(10, ge=2, description="frames compared (and blended) at a transition")
     threshold: float | None = Field(None, gt=0, description="largest RMS point error of a transition")
-    threshold_quantile: float | None = Field(
-        None, gt=0, lt=1, description="or: this quantile of all local minima"
-    )
+    threshold_quantile: float | None = Field(None, gt=0, lt=1, description="or: this quantile of all local minima")
     oms_segment: int = Field(10, ge=1, description="segment length s of the OMS table, in frames")
     tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
     same_clip_gap: int | None = Field(None, ge=1, description="frames; default: the window")
@@ -76,13 +74,16 @@ class ClipConfig(_Strict):
 
 
 class TransitionRule(_Strict):
-    """Manual marking (thesis): forbid or allow transitions between groups of clips.
+    """Manual marking (thesis): forbid, allow or re-threshold transitions between groups of clips.
 
     Patterns are clip names (shell-style wildcards allowed) or tags, matched case-insensitively.
-    Once a layer has an ``allow`` rule, transitions between two different clips need one.
+    Once a layer has an ``allow`` rule, transitions between two different clips need one. A
+    ``threshold`` rule sets the RMS threshold for its pairs (e.g. looser between walking and
+    standing clips, which never come closer); such transitions still cost by the layer's own.
     """
 
-    rule: Literal["forbid", "allow"]
+    rule: Literal["forbid", "allow", "threshold"]
+    threshold: float | None = Field(None, gt=0)
     between: tuple[str, ...] = Field(min_length=1)
     and_: tuple[str, ...] = Field(alias="and", min_length=1)
     layers: tuple[str, ...] = ()
@@ -108,10 +109,10 @@ class ProjectConfig(_Strict):
         for i, clip in enumerate(self.clips):
             for layer in list(clip.layer_tags) + list(clip.exclude_layers):
                 if layer.lower() not in known:
-                    raise ValueError(
-                        f"clips[{i}] names layer {layer!r}, which is not one of {', '.join(layer_names)}"
-                    )
+                    raise ValueError(f"clips[{i}] names layer {layer!r}, which is not one of {', '.join(layer_names)}")
         for i, rule in enumerate(self.transitions):
+            if (rule.rule == "threshold") != (rule.threshold is not None):
+                raise ValueError(f"transitions[{i}]: a 'threshold' value goes with rule = 'threshold' only")
             for layer in rule.layers:
                 if layer.lower() not in known:
                     raise ValueError(f"transitions[{i}] names unknown layer {layer!r}")

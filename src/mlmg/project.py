@@ -6,6 +6,7 @@ This is where names meet data: layer roots and weights must name real joints, la
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import numpy as np
 
 from mlmg.bvh import load_bvhs
 from mlmg.clip import Clip
-from mlmg.config import ProjectConfig, clip_paths, load_config, matches
+from mlmg.config import ProjectConfig, TransitionRule, clip_paths, load_config, matches
 from mlmg.errors import ConfigError, MlmgError
 from mlmg.skeleton import Layer, Skeleton
 
@@ -41,8 +42,7 @@ def layer_parents(layers: list[Layer]) -> list[int]:
     roots = [layers[i].name for i, p in enumerate(parents) if p < 0]
     if len(roots) != 1:
         raise ConfigError(
-            f"exactly one layer must contain all the others (the root graph); found {len(roots)}: "
-            + ", ".join(roots)
+            f"exactly one layer must contain all the others (the root graph); found {len(roots)}: " + ", ".join(roots)
         )
     return parents
 
@@ -84,15 +84,12 @@ class Project:
     def members(self, layer: int) -> np.ndarray:
         """Indices of the clips that take part in a layer's graph."""
         name = self.layers[layer].name.lower()
-        keep = [
-            i for i, c in enumerate(self.config.clips) if name not in {x.lower() for x in c.exclude_layers}
-        ]
+        keep = [i for i, c in enumerate(self.config.clips) if name not in {x.lower() for x in c.exclude_layers}]
         return np.array(keep, dtype=np.int64)
 
-    def allowed_pairs(self, layer: int) -> np.ndarray:
-        """A clips x clips boolean matrix: may a transition join clip a to clip b on this layer?"""
+    def _rules(self, layer: int) -> tuple[list[TransitionRule], Callable[[tuple[str, ...]], np.ndarray]]:
+        """The transition rules that apply to a layer, and a matcher from patterns to clips."""
         n = len(self.clips)
-        allowed = np.ones((n, n), dtype=bool)
         name = self.layers[layer].name.lower()
         rules = [r for r in self.config.transitions if not r.layers or name in {x.lower() for x in r.layers}]
         names = [c.name for c in self.clips]
@@ -100,6 +97,25 @@ class Project:
 
         def group(patterns: tuple[str, ...]) -> np.ndarray:
             return np.array([any(matches(p, names[i], tags[i]) for p in patterns) for i in range(n)])
+
+        return rules, group
+
+    def pair_thresholds(self, layer: int, base: float) -> np.ndarray:
+        """A clips x clips matrix of RMS thresholds: ``base``, except where a rule sets one."""
+        n = len(self.clips)
+        out = np.full((n, n), base)
+        rules, group = self._rules(layer)
+        for r in rules:
+            if r.rule == "threshold":
+                a, b = group(r.between), group(r.and_)
+                out[np.outer(a, b) | np.outer(b, a)] = r.threshold
+        return out
+
+    def allowed_pairs(self, layer: int) -> np.ndarray:
+        """A clips x clips boolean matrix: may a transition join clip a to clip b on this layer?"""
+        n = len(self.clips)
+        allowed = np.ones((n, n), dtype=bool)
+        rules, group = self._rules(layer)
 
         allows = [r for r in rules if r.rule == "allow"]
         if allows:
@@ -140,7 +156,8 @@ def load_project(path: str | Path) -> Project:
             except MlmgError as exc:
                 raise ConfigError(f"layer {lc.name!r} weights: {exc}", path) from None
             if j not in layer.joints:
-                raise ConfigError(f"layer {lc.name!r} weights joint {joint!r}, which is not in the layer", path)
+                message = f"layer {lc.name!r} weights joint {joint!r}, which is not in the layer"
+                raise ConfigError(message, path)
             w[layer.joints.index(j)] = value
         if w.sum() <= 0:
             raise ConfigError(f"layer {lc.name!r}: all joint weights are zero", path)

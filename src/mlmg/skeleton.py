@@ -161,9 +161,7 @@ def forward_kinematics(
             world_pos[:, j] = translations[:, j]
         else:
             world_rot[:, j] = world_rot[:, p] @ local[:, j]
-            world_pos[:, j] = world_pos[:, p] + np.einsum(
-                "fab,fb->fa", world_rot[:, p], translations[:, j]
-            )
+            world_pos[:, j] = world_pos[:, p] + np.einsum("fab,fb->fa", world_rot[:, p], translations[:, j])
     return world_rot, world_pos
 
 
@@ -177,9 +175,7 @@ class Layer:
     exclude: tuple[str, ...] = ()
 
     @classmethod
-    def from_root(
-        cls, skeleton: Skeleton, name: str, root: str, exclude: Sequence[str] = ()
-    ) -> Layer:
+    def from_root(cls, skeleton: Skeleton, name: str, root: str, exclude: Sequence[str] = ()) -> Layer:
         root_index = skeleton.index(root)
         excluded = [skeleton.index(e) for e in exclude]
         joints = skeleton.subtree(root_index, excluded)
@@ -212,29 +208,29 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
     rest pose of offsets is used without one, but many files (Bandai's among them) lay their
     bones along X at rest.
 
-    The pelvis is the lowest common ancestor of all end joints; the upper body is its child that
-    leads to the highest end joint (the head); the arms branch off the upper body's own lowest
-    common ancestor of its end joints, beside the head's chain.
+    The pelvis is the lowest common ancestor of all end joints; the upper body is its branch
+    with the most end joints; the head is the upper body's end joint nearest its root, and the
+    arms branch off the upper body's lowest common ancestor of its end joints, beside the head.
     """
     rest = skeleton.rest_positions() if pose is None else pose
     layers = [("Full-Body", skeleton.names[0])]
     leaves = skeleton.leaves()
     if len(leaves) < 3:
         return layers
-    head = max(leaves, key=lambda j: rest[j, 1])
     pelvis = skeleton.pelvis()
-    head_chain = skeleton.ancestors(head)
-    if pelvis not in head_chain or head_chain[-1] == pelvis:
-        return layers
-    upper_root = head_chain[head_chain.index(pelvis) + 1]
+    # the upper body is the pelvis' branch with the most end joints (head and hands beat a leg)
+    branches = skeleton.children(pelvis)
+    ends = {b: [j for j in leaves if b in skeleton.ancestors(j)] for b in branches}
+    upper_root = max(branches, key=lambda b: (len(ends[b]), np.mean(rest[ends[b], 1])))
     upper = set(skeleton.subtree(upper_root))
-    if len(upper) == skeleton.n_joints or len(upper) < 3:
+    if len(upper) == skeleton.n_joints or len(ends[upper_root]) < 2:
         return layers
     layers.append(("Upper-Body", skeleton.names[upper_root]))
-    upper_leaves = [j for j in leaves if j in upper and j != head]
-    if not upper_leaves:
-        return layers
-    chest = skeleton.common_ancestor(upper_leaves + [head])
+    # the head's chain is the shortest from the upper body's root (arms have more joints); a
+    # waving hand may be higher than the head, so height only breaks ties
+    head = min(ends[upper_root], key=lambda j: (len(skeleton.ancestors(j)), -rest[j, 1]))
+    head_chain = skeleton.ancestors(head)
+    chest = skeleton.common_ancestor(ends[upper_root])
     for child in skeleton.children(chest):
         if child in head_chain:
             continue

@@ -107,9 +107,7 @@ def _stats(node_clip: np.ndarray, node_frame: np.ndarray, n_trans: int, lengths:
     )
 
 
-def build_graph(
-    layer: str, transitions: TransitionTable, clip_lengths: np.ndarray, window: int
-) -> MotionGraph:
+def build_graph(layer: str, transitions: TransitionTable, clip_lengths: np.ndarray, window: int) -> MotionGraph:
     """Nodes and edges from a transition table, then the largest strongly connected component."""
     lengths = np.asarray(clip_lengths, dtype=np.int64)
     land_frame = transitions.dst_frame + window

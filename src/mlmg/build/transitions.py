@@ -7,6 +7,7 @@ the destination's points about +Y by theta (right-hand rule), then add (x0, 0, z
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -50,13 +51,13 @@ class TransitionTable:
         return cls(**{f.name: np.asarray(arrays[f.name]) for f in fields(cls)})
 
 
-def pick_threshold(minima: np.ndarray, threshold: float | None, quantile: float | None) -> float:
-    """The RMS threshold: given, or a quantile of the local minima (default quantile 0.05)."""
+def pick_threshold(
+    quantile_of_minima: Callable[[float], float], threshold: float | None, quantile: float | None
+) -> float:
+    """The RMS threshold: given, or a quantile of all local minima (default quantile 0.05)."""
     if threshold is not None:
         return float(threshold)
-    if minima.size == 0:
-        raise BuildError("the distance pass found no local minima: are the clips longer than the window?")
-    return float(np.quantile(minima, 0.05 if quantile is None else quantile))
+    return float(quantile_of_minima(0.05 if quantile is None else quantile))
 
 
 def make_transitions(
@@ -71,29 +72,30 @@ def make_transitions(
     *,
     threshold: float,
     allowed: np.ndarray,
+    pair_threshold: np.ndarray | None = None,
     members: np.ndarray,
     layer: str,
-    minima_for_hint: np.ndarray,
+    quantile_of_minima: Callable[[float], float],
 ) -> TransitionTable:
     """Accepted window pairs as transitions in both directions.
 
     A pair (A, i) ~ (B, j) whose alignment maps B onto A gives A->B with that alignment and
     B->A with its inverse. ``allowed`` is the clips x clips matrix of the config's rules and
-    ``members`` the clips that take part in this layer.
+    ``members`` the clips that take part in this layer. ``pair_threshold`` (clips x clips)
+    overrides the threshold for some pairs; the cost's sigma stays ``threshold``.
     """
     in_layer = np.zeros(allowed.shape[0], dtype=bool)
     in_layer[members] = True
-    keep = (rms <= threshold) & in_layer[clip_a] & in_layer[clip_b]
+    limit = threshold if pair_threshold is None else pair_threshold[clip_a, clip_b]
+    keep = (rms <= limit) & in_layer[clip_a] & in_layer[clip_b]
     forward = keep & allowed[clip_a, clip_b]
     backward = keep & allowed[clip_b, clip_a]
     if not (forward.any() or backward.any()):
-        hint = ""
-        if minima_for_hint.size:
-            q = np.quantile(minima_for_hint, [0.0, 0.02, 0.05, 0.1])
-            hint = (
-                f"; the smallest local minimum is {q[0]:.3g}, the 2/5/10 % quantiles are "
-                f"{q[1]:.3g}/{q[2]:.3g}/{q[3]:.3g}: try threshold = {q[2]:.3g} (or threshold_quantile = 0.05)"
-            )
+        q = [quantile_of_minima(x) for x in (0.0, 0.02, 0.05, 0.1)]
+        hint = (
+            f"; the smallest local minimum is {q[0]:.3g}, the 2/5/10 % quantiles are "
+            f"{q[1]:.3g}/{q[2]:.3g}/{q[3]:.3g}: try threshold = {q[2]:.3g} (or threshold_quantile = 0.05)"
+        )
         raise BuildError(f"layer {layer!r}: threshold {threshold:.3g} leaves no transition{hint}")
     inv = inverse_alignment(theta[backward], x0[backward], z0[backward])
     table = TransitionTable(

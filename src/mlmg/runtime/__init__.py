@@ -1,0 +1,1 @@
+"""Run time: blending, search and the layered controller."""

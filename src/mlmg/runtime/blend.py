@@ -1,0 +1,106 @@
+"""Transition frames, made on demand from a stored edge (thesis 4.2.3.2): the graph keeps no
+blended frames, only the alignment, and the frames are cached once made.
+
+The root motion is blended in world space at the pelvis: in files whose root joint stands still
+(Bandai's) the pelvis carries the trajectory, and blending the root's transform and the pelvis'
+local translation separately would swing the body along an arc.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from mlmg import quat
+from mlmg.skeleton import Skeleton
+
+
+@lru_cache(maxsize=64)
+def source_weights(window: int) -> np.ndarray:
+    """Kovar's smooth weight of the source clip: 1 before the blend, 0 after, C1 at both ends."""
+    p = (np.arange(window) + 1.0) / (window + 1.0)
+    return 2 * p**3 - 3 * p**2 + 1
+
+
+def align_root(
+    skeleton: Skeleton,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    theta: float,
+    x0: float,
+    z0: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A pose sequence (F, J, ...) moved by an alignment: the body turned about +Y by theta,
+    then shifted by (x0, 0, z0).
+
+    The move is applied to the pelvis' world transform, and the joints above it (a root joint
+    that stays put while the pelvis carries the motion) keep their own values, so they never
+    jump when one alignment replaces another. Where the pelvis is the root, this is simply the
+    root's transform.
+    """
+    rotations = rotations.copy()
+    translations = translations.copy()
+    chain = skeleton.ancestors(skeleton.pelvis())
+    pelvis = chain[-1]
+    shift = np.array([x0, 0.0, z0])
+    if len(chain) == 1:
+        rotations[:, pelvis] = quat.multiply(quat.about_y(theta), rotations[:, pelvis])
+        translations[:, pelvis] = quat.rotate_y(theta, translations[:, pelvis]) + shift
+        return rotations, translations
+    q_parent, p_parent = _chain_world(skeleton, chain[:-1], rotations, translations)
+    r_parent = quat.to_matrix(q_parent)
+    q_world = quat.multiply(q_parent, rotations[:, pelvis])
+    p_world = p_parent + np.einsum("fab,fb->fa", r_parent, translations[:, pelvis])
+    q_world = quat.multiply(quat.about_y(theta), q_world)
+    p_world = quat.rotate_y(theta, p_world) + shift
+    rotations[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
+    translations[:, pelvis] = np.einsum("fba,fb->fa", r_parent, p_world - p_parent)
+    return rotations, translations
+
+
+def _chain_world(
+    skeleton: Skeleton, chain: list[int], rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World quaternion and position of the last joint of ``chain`` (root first)."""
+    q = rotations[:, chain[0]]
+    p = translations[:, chain[0]]
+    for j in chain[1:]:
+        p = p + np.einsum("fab,fb->fa", quat.to_matrix(q), translations[:, j])
+        q = quat.multiply(q, rotations[:, j])
+    return q, p
+
+
+def blend_poses(
+    skeleton: Skeleton,
+    src_rot: np.ndarray,
+    src_trans: np.ndarray,
+    dst_rot: np.ndarray,
+    dst_trans: np.ndarray,
+    *,
+    world_pelvis: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Blend two aligned pose windows (k, J, ...) from all-source to all-destination.
+
+    Local rotations are slerped and local translations lerped with Kovar's weight; with
+    ``world_pelvis`` (whole-body transitions) the pelvis is blended in world space and written
+    back relative to the source's joints above it.
+    """
+    k = src_rot.shape[0]
+    w_dst = 1.0 - source_weights(k)
+    rot = quat.slerp(src_rot, dst_rot, w_dst[:, None])
+    trans = src_trans + (dst_trans - src_trans) * w_dst[:, None, None]
+    chain = skeleton.ancestors(skeleton.pelvis())
+    if world_pelvis and len(chain) > 1:
+        q_src, p_src = _chain_world(skeleton, chain, src_rot, src_trans)
+        q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
+        q_world = quat.slerp(q_src, q_dst, w_dst)
+        p_world = p_src + (p_dst - p_src) * w_dst[:, None]
+        above = chain[:-1]
+        rot[:, above] = src_rot[:, above]
+        trans[:, above] = src_trans[:, above]
+        q_parent, p_parent = _chain_world(skeleton, above, src_rot, src_trans)
+        pelvis = chain[-1]
+        rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
+        trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
+    return rot, trans

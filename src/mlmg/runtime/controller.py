@@ -1,0 +1,522 @@
+"""The layered run-time controller: one playback track per layer, the thesis' switching rules,
+synchronization, and composition of the pose.
+
+A track is either *following* its parent (it shows the parent's motion) or *active* on its own
+graph. Requests name a layer and candidate clips. Rule 1: a child may take over only when the
+parent's current clip is in the child's graph. Rule 2: before a layer changes motion, its active
+children first return to its clip and synchronize to its frame (time-warp within a bounded
+rate, then a forced blend), deepest first. Everything is deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mlmg import quat
+from mlmg.errors import RequestError
+from mlmg.multilayer import MultiLayerGraph
+from mlmg.runtime.blend import align_root, blend_poses, source_weights
+from mlmg.runtime.search import LayerSearch, Plan
+
+FOLLOW, PLAY, RETURN, SYNC, FADE = "follow", "play", "return", "sync", "fade"
+LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+
+
+@dataclass
+class Event:
+    """One line of the run log: motion time, layer, clip, frame and what happened."""
+
+    time: float
+    layer: str
+    clip: str
+    frame: int
+    event: str
+    detail: str = ""
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if v != "" or k != "detail"}
+
+
+@dataclass
+class RequestResult:
+    accepted: bool
+    reason: str = ""
+
+
+@dataclass
+class Settings:
+    """Tunable behaviour; the defaults are the thesis' rules with bounded synchronization."""
+
+    min_rate: float = 0.8
+    max_rate: float = 1.25
+    return_seconds: float = 4.0  # longest return + time-warp before a forced blend
+    keep_compatible: bool = False  # keep a child's motion across a parent change when it fits
+    keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x its own
+    request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+
+
+@dataclass
+class _Blend:
+    rotations: np.ndarray
+    translations: np.ndarray
+    edge: int
+    t: int = 0
+
+
+@dataclass
+class _Track:
+    layer: int
+    mode: str = FOLLOW
+    clip: int = -1
+    frame: float = 0.0
+    rate: float = 1.0
+    align: tuple[float, float, float] = (0.0, 0.0, 0.0)  # root only: theta, x0, z0
+    plan: list[int] = field(default_factory=list)
+    blend: _Blend | None = None
+    home: int = -1
+    pending: np.ndarray | None = None
+    pending_since: float = 0.0
+    fade_t: int = 0
+    return_since: float = 0.0
+    sync_checked: float = -1.0  # the parent frame expected on the next sync step
+    sync_hops: int = 0
+    arrived: bool = True
+
+
+class Controller:
+    """Plays a multi-layered graph frame by frame; ``step()`` returns the composed pose."""
+
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        start: str | int | None = None,
+        *,
+        frame: int | None = None,
+        seed: int = 0,
+        settings: Settings | None = None,
+    ):
+        self.graph = graph
+        self.settings = settings or Settings()
+        self.rng = np.random.default_rng(seed)
+        self.fps = graph.fps
+        self.window = graph.window
+        self.searches = [LayerSearch(lg.graph, self.fps) for lg in graph.layers]
+        self.order = sorted(range(len(graph.layers)), key=graph.depth)
+        self.root = graph.root_layer
+        self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
+        self.events: list[Event] = []
+        self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
+        self.n_steps = 0
+        root_graph = graph.layers[self.root].graph
+        present = root_graph.clips_present()
+        if start is None:
+            clip = int(present[self.rng.integers(present.size)])
+        else:
+            clip = start if isinstance(start, int) else graph.clip_index(start)
+        if clip not in present:
+            names = ", ".join(graph.clip_names[c] for c in present)
+            raise RequestError(f"clip {graph.clip_names[clip]!r} is not in the root graph; it has: {names}")
+        nodes = root_graph.node_frame[root_graph.node_clip == clip]
+        first = int(nodes[0]) if frame is None else int(frame)
+        if not nodes[0] <= first <= nodes[-1]:
+            raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
+        root = self.tracks[self.root]
+        root.mode, root.clip, root.frame, root.home = PLAY, clip, float(first), clip
+        self._log(self.root, "start")
+
+    # --- requests ---------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self.n_steps / self.fps
+
+    def layer_names(self) -> list[str]:
+        return [lg.name for lg in self.graph.layers]
+
+    def request(self, layer: str | int, clips: str | int | Sequence[str | int]) -> RequestResult:
+        """Ask ``layer`` to play one of ``clips`` (names or indices); the answer says why not."""
+        li = layer if isinstance(layer, int) else self.graph.layer_index(layer)
+        items = [clips] if isinstance(clips, str | int) else list(clips)
+        targets = np.array(
+            sorted({c if isinstance(c, int) else self.graph.clip_index(c) for c in items}), dtype=np.int64
+        )
+        lg = self.graph.layers[li]
+        present = lg.graph.clips_present()
+        usable = targets[np.isin(targets, present)]
+        names = ", ".join(self.graph.clip_names[c] for c in targets)
+        if usable.size == 0:
+            return self._refuse(li, f"{names}: not in the {lg.name} graph")
+        if li != self.root:
+            parent_clip = self.effective(lg.parent)[0]
+            if parent_clip not in present:
+                return self._refuse(
+                    li,
+                    f"rule 1: the {self.graph.layers[lg.parent].name} motion "
+                    f"{self.graph.clip_names[parent_clip]!r} is not in the {lg.name} graph",
+                )
+            if usable.size > 1:  # thesis 5.2: the candidate that fits the parent's motion best
+                usable = usable[np.argsort(lg.oms[parent_clip, usable], kind="stable")[:1]]
+        track = self.tracks[li]
+        track.pending = usable
+        track.pending_since = self.time
+        self._log(li, "request", ", ".join(self.graph.clip_names[c] for c in usable))
+        return RequestResult(True)
+
+    def release(self, layer: str | int) -> RequestResult:
+        """Hand ``layer`` back to its parent: return to the parent's clip and synchronize."""
+        li = layer if isinstance(layer, int) else self.graph.layer_index(layer)
+        if li == self.root:
+            return RequestResult(False, "the root layer cannot be released")
+        track = self.tracks[li]
+        track.pending = None
+        if track.mode in (PLAY,):
+            for child in self.graph.children(li):
+                self.release(child)
+            track.mode, track.plan, track.return_since, track.sync_hops = RETURN, [], self.time, 0
+            self._log(li, "return")
+        return RequestResult(True)
+
+    def transition_rms(self) -> list[float]:
+        """The RMS point error of every transition taken so far, in skeleton units."""
+        return [float(self.graph.layers[li].graph.transitions.rms[e]) for _, li, e in self.taken]
+
+    def blend_boundaries(self) -> list[int]:
+        """Output frames where a blend started or ended."""
+        return sorted({f for start, _, _ in self.taken for f in (start, start + self.window)})
+
+    def _refuse(self, li: int, reason: str) -> RequestResult:
+        self._log(li, "refused", reason)
+        return RequestResult(False, reason)
+
+    # --- state ------------------------------------------------------------------------------
+
+    def effective(self, li: int) -> tuple[int, float]:
+        """The clip and frame a layer shows: its own if active, else its parent's."""
+        track = self.tracks[li]
+        while track.mode == FOLLOW:
+            track = self.tracks[self.graph.layers[track.layer].parent]
+        return track.clip, track.frame
+
+    def active(self, li: int) -> bool:
+        return self.tracks[li].mode != FOLLOW
+
+    def arrived(self, li: int) -> bool:
+        """True once a layer's last request is answered: it plays the clip it was asked for."""
+        track = self.tracks[li]
+        return track.pending is None and track.arrived and track.mode == PLAY and track.blend is None
+
+    def status(self) -> dict[str, dict]:
+        out = {}
+        for li, track in enumerate(self.tracks):
+            clip, frame = self.effective(li)
+            out[self.graph.layers[li].name] = {
+                "mode": track.mode,
+                "clip": self.graph.clip_names[clip],
+                "frame": int(frame),
+                "blending": track.blend is not None,
+                "pending": None if track.pending is None else [self.graph.clip_names[c] for c in track.pending],
+                "planned_transitions": len(track.plan),
+            }
+        return out
+
+    def _log(self, li: int, event: str, detail: str = "") -> None:
+        clip, frame = self.effective(li)
+        self.events.append(
+            Event(
+                round(self.time, 4), self.graph.layers[li].name, self.graph.clip_names[clip], int(frame), event, detail
+            )
+        )
+
+    # --- stepping ---------------------------------------------------------------------------
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one frame; the composed local rotations (J, 4) and translations (J, 3)."""
+        for li in reversed(self.order):  # children settle before their parents decide
+            self._handle_pending(li)
+        for li in self.order:
+            track = self.tracks[li]
+            if track.mode != FOLLOW:
+                self._advance(track)
+        self.n_steps += 1
+        return self.pose()
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current composed pose: each joint from the deepest active layer that owns it."""
+        root = self.tracks[self.root]
+        rot, trans = self._track_pose(root)
+        rot, trans = rot.copy(), trans.copy()
+        for li in self.order:
+            track = self.tracks[li]
+            if li == self.root or track.mode == FOLLOW:
+                continue
+            joints = np.asarray(self.graph.layers[li].layer.joints)
+            r, t = self._track_pose(track)
+            if track.mode == FADE:
+                w = source_weights(self.window)[min(track.fade_t, self.window - 1)]
+                r = quat.slerp(rot[joints], r[joints], w)
+                t = trans[joints] + (t[joints] - trans[joints]) * w
+                rot[joints], trans[joints] = r, t
+            else:
+                rot[joints], trans[joints] = r[joints], t[joints]
+        return rot, trans
+
+    def _track_pose(self, track: _Track) -> tuple[np.ndarray, np.ndarray]:
+        if track.blend is not None:
+            return track.blend.rotations[track.blend.t], track.blend.translations[track.blend.t]
+        clip = self.graph.clips[track.clip]
+        f = min(track.frame, clip.n_frames - 1)
+        lo = int(np.floor(f))
+        if f - lo < 1e-6 or lo + 1 >= clip.n_frames:
+            rot, trans = clip.rotations[lo], clip.translations[lo]
+        else:
+            w = f - lo
+            rot = quat.slerp(clip.rotations[lo], clip.rotations[lo + 1], np.float64(w))
+            trans = clip.translations[lo] * (1 - w) + clip.translations[lo + 1] * w
+        if track.layer == self.root and track.align != (0.0, 0.0, 0.0):
+            r, t = align_root(self.graph.skeleton, rot[None], trans[None], *track.align)
+            return r[0], t[0]
+        return rot, trans
+
+    def _handle_pending(self, li: int) -> None:
+        track = self.tracks[li]
+        if track.pending is None or track.blend is not None:
+            return
+        busy = [c for c in self._descendants(li) if self.tracks[c].mode != FOLLOW]
+        if busy:
+            self._unwind(li, busy, track.pending)
+            if any(self.tracks[c].mode != FOLLOW for c in self._descendants(li) if c not in self._kept):
+                return
+        if li != self.root and track.mode == FOLLOW:
+            clip, frame = self.effective(li)
+            track.clip, track.frame, track.rate, track.mode = clip, frame, 1.0, PLAY
+            self._log(li, "take-over")
+        plan = self.searches[li].plan(track.clip, track.frame, track.pending)
+        if plan is None:
+            if self.time - track.pending_since > self.settings.request_timeout:
+                self._log(li, "refused", "no path to the target in time")
+                track.pending = None
+            return
+        self._adopt(track, plan)
+        track.pending = None
+
+    _kept: frozenset[int] = frozenset()
+
+    def _unwind(self, li: int, busy: list[int], targets: np.ndarray) -> None:
+        """Rule 2: the active layers below ``li`` return, deepest first (or stay if they fit)."""
+        kept = set()
+        if self.settings.keep_compatible:
+            for c in busy:
+                lg = self.graph.layers[c]
+                own = self.tracks[c].clip
+                fit = lg.oms[own, targets]
+                if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(
+                    fit <= self.settings.keep_oms_bound * max(lg.oms[own, own], 1e-9)
+                ):
+                    kept.add(c)
+        self._kept = frozenset(kept)
+        deepest = max(self.graph.depth(c) for c in busy if c not in kept) if set(busy) - kept else None
+        for c in busy:
+            if c in kept or self.graph.depth(c) != deepest:
+                continue
+            if self.tracks[c].mode == PLAY:
+                child = self.tracks[c]
+                child.pending, child.mode, child.plan, child.return_since = None, RETURN, [], self.time
+                child.sync_hops = 0
+                self._log(c, "return", "rule 2")
+
+    def _descendants(self, li: int) -> list[int]:
+        out = []
+        for c in self.graph.children(li):
+            out += [c] + self._descendants(c)
+        return out
+
+    def _adopt(self, track: _Track, plan: Plan) -> None:
+        track.plan = list(plan.transitions)
+        track.home = plan.target_clip
+        track.arrived = not plan.transitions
+        names = self.graph.clip_names
+        if not plan.transitions:
+            self._log(track.layer, "arrive", names[plan.target_clip])
+        else:
+            self._log(
+                track.layer,
+                "plan",
+                f"{len(plan.transitions)} transitions, {plan.arrival:.2f} s to {names[plan.target_clip]}",
+            )
+
+    def _advance(self, track: _Track) -> None:
+        li = track.layer
+        if track.blend is not None:
+            self._advance_blend(track)
+            return
+        if track.mode == FADE:
+            track.fade_t += 1
+            track.frame = min(track.frame + 1, self.graph.clips[track.clip].n_frames - 1)
+            if track.fade_t >= self.window:
+                self._to_follow(track, "forced blend done")
+            return
+        if track.mode in (RETURN, SYNC):
+            if self.time - track.return_since > self.settings.return_seconds:
+                self._start_fade(track, f"not back within {self.settings.return_seconds:g} s")
+                return
+            if not self._steer_back(track):
+                return
+        track.frame += track.rate
+        g = self.graph.layers[li].graph
+        if track.plan:
+            e = track.plan[0]
+            if int(g.transitions.src_clip[e]) != track.clip:
+                track.plan = []  # stale (we were moved): plan again below
+            elif track.frame >= g.transitions.src_frame[e]:
+                track.frame = float(g.transitions.src_frame[e])
+                self._start_blend(track, track.plan.pop(0))
+                return
+        last = self._last_node_frame(li, track.clip)
+        if track.plan or track.frame < last - LOOP_LOOKAHEAD * self.fps:
+            return
+        if track.mode != PLAY:  # returning or synchronizing and out of clip: blend back now
+            if track.frame >= last:
+                self._start_fade(track, "ran out of frames while returning")
+            return
+        # nearing the end of the clip's part of the graph: the cleanest way on, back home
+        search = self.searches[li]
+        plan = search.plan(track.clip, track.frame, np.array([track.home]), leave=True, smooth=True)
+        if plan is None:
+            plan = search.plan(track.clip, track.frame, g.clips_present(), leave=True, smooth=True)
+        if plan is None or not plan.transitions:
+            if li != self.root:
+                self._start_fade(track, "end of clip")
+                return
+            raise RequestError(
+                f"{self.graph.layers[li].name}: dead end at {self.graph.clip_names[track.clip]} frame {last}"
+            )
+        track.plan = list(plan.transitions)
+        self._log(li, "loop", f"via {len(plan.transitions)} transitions")
+
+    def _advance_blend(self, track: _Track) -> None:
+        blend = track.blend
+        assert blend is not None
+        blend.t += 1
+        if blend.t < self.window:
+            return
+        li, e = track.layer, blend.edge
+        t = self.graph.layers[li].graph.transitions
+        if li == self.root:
+            track.align = _compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
+        track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + self.window)
+        track.blend = None
+        if not track.plan and track.mode == PLAY and track.clip == track.home and not track.arrived:
+            track.arrived = True
+            self._log(li, "arrive")
+
+    def _sync_penalty(self, parent_frame: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """Seconds of time-warp a landing would need to meet a parent that plays on meanwhile."""
+        speed_up, slow_down = self.settings.max_rate - 1.0, 1.0 - self.settings.min_rate
+
+        def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+            gap = parent_frame + arrival * self.fps - frames
+            return np.where(gap > 0, gap / speed_up, -gap / slow_down) / self.fps
+
+        return penalty
+
+    def _steer_back(self, track: _Track) -> bool:
+        """Rule 2 for a returning layer: head for the parent's clip, then match its frame.
+
+        Returns False when the track must not play on this step (it was released or faded)."""
+        li = track.layer
+        parent_clip, parent_frame = self.effective(self.graph.layers[li].parent)
+        if track.clip != parent_clip:
+            if track.mode == SYNC:
+                track.mode, track.rate = RETURN, 1.0
+            planned_to = self.graph.layers[li].graph.transitions.dst_clip[track.plan[-1]] if track.plan else -1
+            if planned_to != parent_clip:
+                plan = self.searches[li].plan(
+                    track.clip,
+                    track.frame,
+                    np.array([parent_clip]),
+                    landing_penalty=self._sync_penalty(parent_frame),
+                )
+                if plan is None:
+                    self._start_fade(track, "no path back")
+                    return False
+                track.plan = list(plan.transitions)
+            return True
+        if track.mode == RETURN and track.plan:
+            return True  # a hop within the parent's clip is under way
+        if track.mode == RETURN:
+            track.mode = SYNC
+            track.sync_checked = -1.0
+            self._log(li, "sync-start", f"{parent_frame - track.frame:+.0f} frames from the parent")
+        gap = parent_frame - track.frame
+        if abs(gap) < 0.5:
+            self._to_follow(track, "synchronized")
+            return False
+        left = self.settings.return_seconds - (self.time - track.return_since)
+        warp = gap / (self.settings.max_rate - 1.0) if gap > 0 else -gap / (1.0 - self.settings.min_rate)
+        jumped = track.sync_checked >= 0 and abs(parent_frame - track.sync_checked) > 1.5
+        track.sync_checked = parent_frame + 1.0
+        if (warp / self.fps > left and track.sync_hops < 2) or jumped:
+            # too far to warp in time (or the parent just jumped): hop within the clip instead
+            plan = self.searches[li].plan(
+                track.clip,
+                track.frame,
+                np.array([parent_clip]),
+                leave=True,
+                landing_penalty=self._sync_penalty(parent_frame),
+            )
+            if plan is not None and plan.transitions:
+                track.mode, track.plan, track.rate = RETURN, list(plan.transitions), 1.0
+                track.sync_hops += 1
+                return True
+        # close the gap as fast as the rate bounds allow, without overshooting
+        track.rate = float(np.clip(1.0 + gap, self.settings.min_rate, self.settings.max_rate))
+        return True
+
+    def _last_node_frame(self, li: int, clip: int) -> int:
+        g = self.graph.layers[li].graph
+        hi = np.searchsorted(g.node_clip, clip, side="right")
+        if hi == 0 or g.node_clip[hi - 1] != clip:
+            return self.graph.clips[clip].n_frames - 1
+        return int(g.node_frame[hi - 1])
+
+    def _start_blend(self, track: _Track, e: int) -> None:
+        li = track.layer
+        t = self.graph.layers[li].graph.transitions
+        k = self.window
+        a, b = self.graph.clips[int(t.src_clip[e])], self.graph.clips[int(t.dst_clip[e])]
+        i, j = int(t.src_frame[e]), int(t.dst_frame[e])
+        src_r, src_t = a.rotations[i : i + k], a.translations[i : i + k]
+        dst_r, dst_t = b.rotations[j : j + k], b.translations[j : j + k]
+        if li == self.root:
+            src_r, src_t = align_root(self.graph.skeleton, src_r, src_t, *track.align)
+            aligned = _compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
+            dst_r, dst_t = align_root(self.graph.skeleton, dst_r, dst_t, *aligned)
+        rot, trans = blend_poses(self.graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=li == self.root)
+        track.blend = _Blend(rot, trans, e)
+        track.rate = 1.0
+        self.taken.append((self.n_steps, li, e))
+        self._log(li, "transition", f"to {self.graph.clip_names[int(t.dst_clip[e])]} frame {j + k}, rms {t.rms[e]:.2f}")
+
+    def _start_fade(self, track: _Track, why: str) -> None:
+        track.mode = FADE
+        track.fade_t = 0
+        track.plan = []
+        self._log(track.layer, "forced-blend", why)
+
+    def _to_follow(self, track: _Track, why: str) -> None:
+        track.mode = FOLLOW
+        track.rate = 1.0
+        track.plan = []
+        track.blend = None
+        self._log(track.layer, "release", why)
+
+
+def _compose(outer: tuple[float, float, float], inner: tuple[float, float, float]) -> tuple[float, float, float]:
+    """outer o inner for alignments (theta, x0, z0): first inner, then outer."""
+    th_o, x_o, z_o = outer
+    th_i, x_i, z_i = inner
+    c, s = np.cos(th_o), np.sin(th_o)
+    return (float(th_o + th_i), float(c * x_i + s * z_i + x_o), float(-s * x_i + c * z_i + z_o))

@@ -1,0 +1,127 @@
+"""Runs Motion Script on a live controller: stages each command's layer requests parent first
+(a child takes over only once its parent has arrived, rule 1), holds ``for`` durations once
+every part has arrived, and records every frame that played."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mlmg.errors import ScriptError
+from mlmg.runtime.controller import Controller
+from mlmg.script.ast import Command, Script
+from mlmg.script.parser import parse_command
+from mlmg.script.planner import Resolution, Resolver
+
+
+@dataclass
+class _Active:
+    resolution: Resolution
+    first_event: int
+    issued: set[int] = field(default_factory=set)
+    refused: set[int] = field(default_factory=set)
+    arrived_at: float | None = None
+
+
+class ScriptRunner:
+    """Applies commands to a controller and steps it; ``frames`` keeps what played."""
+
+    def __init__(self, controller: Controller):
+        self.controller = controller
+        self.graph = controller.graph
+        self.resolver = Resolver(self.graph)
+        self.current: _Active | None = None
+        self.queue: list[Resolution] = []
+        self.rotations: list[np.ndarray] = []
+        self.translations: list[np.ndarray] = []
+        self.problems: list[str] = []
+
+    def resolve_script(self, script: Script) -> list[Resolution]:
+        """Resolve every line first, so a script with bad lines plays nothing and lists them all."""
+        out, errors = [], []
+        for command in script.commands:
+            try:
+                out.append(self.resolver.resolve(command))
+            except ScriptError as exc:
+                errors.append(f"line {command.line}: {exc.message}")
+        if errors:
+            raise ScriptError(f"{len(errors)} line(s) cannot be played:\n" + "\n".join(errors), path=script.source)
+        return out
+
+    def submit(self, command: Command | str) -> Resolution:
+        """Start a command now (replacing the one running); returns how it was resolved."""
+        if isinstance(command, str):
+            command = parse_command(command)
+        resolution = self.resolver.resolve(command)
+        self.queue.clear()
+        self._start(resolution)
+        return resolution
+
+    def enqueue(self, resolutions: list[Resolution]) -> None:
+        """Play these after the current command (and each other), in order."""
+        self.queue.extend(resolutions)
+        if self.current is None and self.queue:
+            self._start(self.queue.pop(0))
+
+    def _start(self, resolution: Resolution) -> None:
+        self.current = _Active(resolution, first_event=len(self.controller.events))
+        for li in resolution.releases:
+            if self.controller.active(li):
+                self.controller.release(li)
+        self._issue()
+
+    def _issue(self) -> None:
+        """Send each request whose nearest named ancestor has arrived."""
+        active = self.current
+        if active is None:
+            return
+        named = {a.layer: a for a in active.resolution.assignments}
+        for a in active.resolution.assignments:
+            if a.layer in active.issued:
+                continue
+            p = self.graph.layers[a.layer].parent
+            while p >= 0 and p not in named:
+                p = self.graph.layers[p].parent
+            if p >= 0 and (p not in active.issued or not self.controller.arrived(p)):
+                continue
+            result = self.controller.request(a.layer, list(a.clips))
+            active.issued.add(a.layer)
+            if not result.accepted:
+                active.refused.add(a.layer)
+                self.problems.append(f"{active.resolution.command.source_text}: {result.reason}")
+
+    def done_with_current(self) -> bool:
+        """Every part of the current command arrived and its ``for`` time has passed."""
+        active = self.current
+        if active is None:
+            return True
+        layers = [a.layer for a in active.resolution.assignments]
+        if len(active.issued) < len(layers):
+            return False
+        late = {e.layer for e in self.controller.events[active.first_event :] if e.event == "refused"}
+        refused = active.refused | {li for li in layers if self.graph.layers[li].name in late}
+        if not all(self.controller.arrived(li) or li in refused for li in layers):
+            return False
+        if active.arrived_at is None:
+            active.arrived_at = self.controller.time
+        hold = active.resolution.command.duration_s or 0.0
+        return self.controller.time - active.arrived_at >= hold
+
+    def step(self) -> None:
+        rot, trans = self.controller.step()
+        self.rotations.append(rot)
+        self.translations.append(trans)
+        self._issue()
+        if self.current is not None and self.queue and self.done_with_current():
+            self._start(self.queue.pop(0))
+
+    def run(self, resolutions: list[Resolution], tail_seconds: float = 2.0, limit_seconds: float = 600.0) -> None:
+        """Play a whole script: each line in turn, then ``tail_seconds`` more."""
+        self.enqueue(resolutions)
+        fps = self.controller.fps
+        start = self.controller.time
+        while (self.queue or not self.done_with_current()) and self.controller.time - start < limit_seconds:
+            self.step()
+        for _ in range(int(round(tail_seconds * fps))):
+            self.step()

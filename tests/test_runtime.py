@@ -1,0 +1,180 @@
+"""The layered controller on the sample graph: rules 1 and 2, synchronization, composition,
+continuity, BVH output and reproducibility."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mlmg
+from mlmg.runtime.blend import align_root, blend_poses
+from mlmg.runtime.controller import FOLLOW, Controller
+from mlmg.skeleton import forward_kinematics
+
+
+def names(graph, layer):
+    return {graph.clip_names[c] for c in graph.layers[graph.layer_index(layer)].graph.clips_present()}
+
+
+def run(controller, steps):
+    frames = [controller.step() for _ in range(steps)]
+    return np.stack([f[0] for f in frames]), np.stack([f[1] for f in frames])
+
+
+def test_rule_one_refuses_and_playback_goes_on(sample_graph):
+    g = sample_graph
+    root_clips = names(g, "Full-Body")
+    pair = next((clip, lg.name) for lg in g.layers[1:] for clip in sorted(root_clips) if clip not in names(g, lg.name))
+    clip, layer = pair
+    c = Controller(g, start=clip, seed=0)
+    run(c, 5)
+    target = sorted(names(g, layer))[0]
+    result = c.request(layer, target)
+    assert not result.accepted
+    assert "rule 1" in result.reason and clip in result.reason and layer in result.reason
+    before = c.time
+    run(c, 10)
+    assert c.time > before and not c.active(g.layer_index(layer))
+    assert any(e.event == "refused" and e.layer == layer for e in c.events)
+
+
+def take_over(c, layer, clip, limit=600):
+    assert c.request(layer, clip).accepted
+    li = c.graph.layer_index(layer)
+    for _ in range(limit):
+        c.step()
+        if c.arrived(li):
+            return
+    pytest.fail(f"{layer} never reached {clip}")
+
+
+def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
+    g = sample_graph
+    c = Controller(g, start="walk_normal", seed=3)
+    take_over(c, "Upper-Body", "bye_happy")
+    take_over(c, "Left-Arm", "bye_normal")
+    start = len(c.events)
+    assert c.request("Full-Body", "call_normal").accepted
+    upper, left = g.layer_index("Upper-Body"), g.layer_index("Left-Arm")
+    synced_state = {}
+    for _ in range(900):
+        for li in (upper, left):
+            t = c.tracks[li]
+            if t.mode == "sync":
+                parent_clip, parent_frame = c.effective(g.layers[li].parent)
+                synced_state[li] = (t.clip == parent_clip, abs(t.frame - parent_frame))
+        c.step()
+        if c.arrived(0) and g.clip_names[c.tracks[0].clip] == "call_normal":
+            break
+    else:
+        pytest.fail("the root never reached call_normal")
+    log = [(e.layer, e.event) for e in c.events[start:]]
+    first_return = {layer: log.index((layer, "return")) for layer in ("Left-Arm", "Upper-Body")}
+    releases = {layer: log.index((layer, "release")) for layer in ("Left-Arm", "Upper-Body")}
+    assert first_return["Left-Arm"] < first_return["Upper-Body"]
+    assert releases["Left-Arm"] < releases["Upper-Body"] < log.index(("Full-Body", "plan"))
+    assert c.tracks[upper].mode == FOLLOW and c.tracks[left].mode == FOLLOW
+    for layer in ("Left-Arm", "Upper-Body"):
+        how = [e.detail for e in c.events[start:] if e.layer == layer and e.event == "release"][0]
+        if how == "synchronized":  # it met the parent: same clip, within half a frame
+            same_clip, gap = synced_state[g.layer_index(layer)]
+            assert same_clip and gap < 1.5
+
+
+def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
+    g = sample_graph
+    c = Controller(g, start="walk_normal", seed=1)
+    take_over(c, "Upper-Body", "bye_happy")
+    upper = g.layer_index("Upper-Body")
+    for _ in range(40):
+        rot, trans = c.step()
+        up, root = c.tracks[upper], c.tracks[0]
+        if up.blend is None and root.blend is None and up.rate == 1.0:
+            break
+    joints = np.array(g.layers[upper].layer.joints)
+    legs = np.array([j for j in range(g.skeleton.n_joints) if j not in joints and j != 0])
+    clip_up, clip_root = g.clips[up.clip], g.clips[root.clip]
+    np.testing.assert_allclose(rot[joints], clip_up.rotations[int(up.frame)][joints], atol=1e-12)
+    np.testing.assert_allclose(rot[legs][1:], clip_root.rotations[int(root.frame)][legs][1:], atol=1e-12)
+    assert g.clip_names[up.clip] != g.clip_names[root.clip]
+
+
+def test_root_path_is_continuous_and_output_reloads(sample_graph, tmp_path):
+    g = sample_graph
+    c = Controller(g, start="walk_proud", seed=2)
+    c.request("Full-Body", "bye_happy")
+    rot, trans = run(c, 300)
+    c.request("Full-Body", ["walk_normal", "walk_happy"])
+    rot2, trans2 = run(c, 300)
+    rot, trans = np.concatenate([rot, rot2]), np.concatenate([trans, trans2])
+    _, pos = forward_kinematics(g.skeleton, rot, trans)
+    pelvis = g.skeleton.pelvis()
+    step = np.linalg.norm(np.diff(pos[:, pelvis], axis=0), axis=1)
+    source_step = max(np.linalg.norm(np.diff(clip.positions()[:, pelvis], axis=0), axis=1).max() for clip in g.clips)
+    assert step.max() <= 1.5 * source_step
+    assert len(c.taken) >= 2
+
+    clip = mlmg.Clip(g.skeleton, rot, trans, fps=g.fps, name="out")
+    path = tmp_path / "out.bvh"
+    mlmg.save_bvh(clip, path)
+    back = mlmg.load_bvh(path)
+    assert back.skeleton.difference(g.skeleton) is None and back.n_frames == rot.shape[0]
+    _, pos_back = forward_kinematics(g.skeleton, back.rotations, back.translations)
+    np.testing.assert_allclose(pos_back, pos, atol=1e-4)
+
+
+def test_logged_clips_are_what_played(sample_graph):
+    g = sample_graph
+    c = Controller(g, start="walk_normal", seed=4)
+    c.request("Full-Body", "guide_normal")
+    rot, _ = run(c, 200)
+    blending = np.zeros(200, dtype=bool)
+    for start, _, _ in c.taken:
+        blending[start : start + g.window] = True
+    arrive = next(e for e in c.events if e.event == "arrive" and e.layer == "Full-Body")
+    f = int(round(arrive.time * g.fps))
+    clip = g.clips[g.clip_index(arrive.clip)]
+    assert not blending[f]
+    spine = g.skeleton.index("Spine")
+    assert np.allclose(rot[f, spine], clip.rotations[arrive.frame, spine], atol=1e-9) or np.allclose(
+        -rot[f, spine], clip.rotations[arrive.frame, spine], atol=1e-9
+    )
+
+
+def test_same_seed_same_motion(sample_graph):
+    a = Controller(sample_graph, seed=11)
+    b = Controller(sample_graph, seed=11)
+    for c in (a, b):
+        c.request("Upper-Body", "bye_happy")
+    ra, ta = run(a, 200)
+    rb, tb = run(b, 200)
+    np.testing.assert_array_equal(ra, rb)
+    np.testing.assert_array_equal(ta, tb)
+    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
+
+
+def test_blend_is_continuous_on_real_clips(sample_graph):
+    """No joint of a blended transition moves more in a frame than the largest frame-to-frame
+    motion of its two source clips, plus the share of the gap between them that the smooth
+    weight closes in one frame (at most 1.5 / (k + 1) of it): a blend, never a jump."""
+    g = sample_graph
+    t = g.layers[0].graph.transitions
+    order = np.argsort(t.rms)
+    k = g.window
+    for e in order[:: max(1, order.size // 25)]:
+        a, b = g.clips[t.src_clip[e]], g.clips[t.dst_clip[e]]
+        i, j = int(t.src_frame[e]), int(t.dst_frame[e])
+        src = a.rotations[i - 1 : i + k], a.translations[i - 1 : i + k]
+        dst_r, dst_t = align_root(
+            g.skeleton, b.rotations[j : j + k + 1], b.translations[j : j + k + 1], t.theta[e], t.x0[e], t.z0[e]
+        )
+        rot, trans = blend_poses(g.skeleton, src[0][1:], src[1][1:], dst_r[:k], dst_t[:k])
+        seq_r = np.concatenate([src[0][:1], rot, dst_r[k:]])
+        seq_t = np.concatenate([src[1][:1], trans, dst_t[k:]])
+        _, pos = forward_kinematics(g.skeleton, seq_r, seq_t)
+        _, pos_a = forward_kinematics(g.skeleton, src[0][1:], src[1][1:])
+        _, pos_b = forward_kinematics(g.skeleton, dst_r[:k], dst_t[:k])
+        gap = np.linalg.norm(pos_a - pos_b, axis=-1).max()
+        jump = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max()
+        largest = max(np.linalg.norm(np.diff(clip.positions(), axis=0), axis=-1).max() for clip in (a, b))
+        assert jump <= largest + 1.5 * gap / (k + 1) + 1e-6, (e, jump, largest, gap)
