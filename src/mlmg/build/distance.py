@@ -606,7 +606,9 @@ class ScanResult:
     ``hist_counts`` counts *all* strict minima (before keep_below) by rms in the bins
     ``hist_edges`` (log-spaced, 0.46 % wide), for picking a threshold as a quantile.
     ``oms`` is the clips x clips Overall Motion Similarity (rms units) or None.
-    ``timings`` holds seconds per stage, ``stats`` counts (pairs, GEMM flops, tiles, strips).
+    ``timings``: wall seconds of "prepare", "tiles", "finish", "total", and thread-seconds
+    (summed over the worker threads) of "gemm" and "kernel". ``stats``: "pairs" (window pairs
+    covered, a <= b, diagonal included), "gemm_flops", "tiles", "strips", "threads".
     """
 
     clip_a: np.ndarray
@@ -632,7 +634,7 @@ class ScanResult:
         """All strict local minima found, whether or not under keep_below."""
         return int(self.hist_counts.sum())
 
-    def minima_quantile(self, q):
+    def minima_quantile(self, q: ArrayLike) -> float | np.ndarray:
         """Approximate quantile(s) of all minima rms (geometric interpolation within a bin)."""
         q = np.asarray(q, dtype=np.float64)
         if self.n_minima == 0:
