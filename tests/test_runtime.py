@@ -8,7 +8,7 @@ import pytest
 
 import mlmg
 from mlmg.runtime.blend import align_root, blend_poses
-from mlmg.runtime.controller import FOLLOW, Controller
+from mlmg.runtime.controller import FOLLOW, PLAY, Controller, Settings
 from mlmg.skeleton import forward_kinematics
 
 
@@ -50,7 +50,7 @@ def take_over(c, layer, clip, limit=600):
 
 def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     g = sample_graph
-    c = Controller(g, start="walk_normal", seed=3)
+    c = Controller(g, start="walk_normal", seed=3, settings=Settings(keep_compatible=False))
     take_over(c, "Upper-Body", "bye_happy")
     take_over(c, "Left-Arm", "bye_normal")
     start = len(c.events)
@@ -83,7 +83,8 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
 
 def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
     g = sample_graph
-    c = Controller(g, start="walk_normal", seed=1)
+    plain = Settings(splice_posture=False, splice_timing=False)
+    c = Controller(g, start="walk_normal", seed=1, settings=plain)
     take_over(c, "Upper-Body", "bye_happy")
     upper = g.layer_index("Upper-Body")
     for _ in range(40):
@@ -178,3 +179,49 @@ def test_blend_is_continuous_on_real_clips(sample_graph):
         jump = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max()
         largest = max(np.linalg.norm(np.diff(clip.positions(), axis=0), axis=-1).max() for clip in (a, b))
         assert jump <= largest + 1.5 * gap / (k + 1) + 1e-6, (e, jump, largest, gap)
+
+
+def test_keep_compatible_keeps_a_child_that_fits_the_new_parent(sample_graph):
+    """Beyond the thesis: a parent change does not unwind a child whose motion fits the new
+    parent clip (OMS no worse than 1.25 x its fit to the current one); the thesis' rule does."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    oms = g.layers[upper].oms
+    walks = [g.clip_index(n) for n in ("walk_normal", "walk_happy", "walk_proud", "walk_tired")]
+    present = set(g.layers[upper].graph.clips_present().tolist())
+    child = g.clip_index("guide_normal")
+    fits = [w for w in walks if w in present and w in names_idx(g, 0)]
+    a, b = max(((x, y) for x in fits for y in fits if x != y), key=lambda p: oms[child, p[0]] - oms[child, p[1]])
+    assert oms[child, b] <= 1.25 * oms[child, a]
+    for keep, expect_return in ((True, False), (False, True)):
+        c = Controller(g, start=g.clip_names[a], seed=5, settings=Settings(keep_compatible=keep))
+        take_over(c, "Upper-Body", "guide_normal")
+        n = len(c.events)
+        assert c.request("Full-Body", g.clip_names[b]).accepted
+        for _ in range(600):
+            c.step()
+            if c.arrived(0) and c.tracks[0].clip == b:
+                break
+        returned = any(e.event == "return" and e.layer == "Upper-Body" for e in c.events[n:])
+        assert returned == expect_return
+        if keep:
+            assert c.tracks[upper].mode == PLAY
+
+
+def names_idx(graph, layer):
+    return set(graph.layers[layer].graph.clips_present().tolist())
+
+
+def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_graph):
+    """Over its own clip at the same frame, a part's posture relative to the heading is what it
+    already has: the correction must be the identity there."""
+    g = sample_graph
+    c = Controller(g, start="walk_normal", seed=0, settings=Settings(splice_posture=True, splice_timing=False))
+    upper = g.layer_index("Upper-Body")
+    run(c, 3)
+    rot, _ = c.pose()
+    track = c.tracks[upper]
+    track.clip, track.frame, track.mode = c.tracks[0].clip, c.tracks[0].frame, PLAY
+    corrected = c._splice_posture(upper, track, rot, rot)
+    spine = g.skeleton.index("Spine")
+    assert min(np.abs(corrected[spine] - rot[spine]).max(), np.abs(corrected[spine] + rot[spine]).max()) < 1e-6

@@ -20,9 +20,11 @@ from mlmg.errors import RequestError
 from mlmg.multilayer import MultiLayerGraph
 from mlmg.runtime.blend import align_root, blend_poses, source_weights
 from mlmg.runtime.search import LayerSearch, Plan
+from mlmg.runtime.splice import ClipRhythm, posture_rotation, timing_rate
 
 FOLLOW, PLAY, RETURN, SYNC, FADE = "follow", "play", "return", "sync", "fade"
 LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+MISSED_SYNC_SECONDS = 5.0  # what a return landing costs when the parent will have left by then
 
 
 @dataclass
@@ -48,14 +50,23 @@ class RequestResult:
 
 @dataclass
 class Settings:
-    """Tunable behaviour; the defaults are the thesis' rules with bounded synchronization."""
+    """Tunable behaviour: the thesis' rules with bounded synchronization, plus options beyond it.
+
+    ``keep_compatible`` is on by default: in benchmarks/runtime.py it halves the time of a parent
+    change under an active child and lowers hand and head jitter; ``Settings(keep_compatible=False)``
+    is the thesis' plain rule 2. The splice corrections are on by default too: in
+    benchmarks/splice.py together they cut hand and head jitter by about a quarter and halve how
+    far the chest strays from the body's heading; turn them off for plain composition.
+    """
 
     min_rate: float = 0.8
     max_rate: float = 1.25
-    return_seconds: float = 4.0  # longest return + time-warp before a forced blend
-    keep_compatible: bool = False  # keep a child's motion across a parent change when it fits
-    keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x its own
+    return_seconds: float = 3.0  # longest return + time-warp before a forced blend
+    keep_compatible: bool = True  # keep a child's motion across a parent change when it fits (measured better)
+    keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x to the current one
     request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+    splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
+    splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
 
 
 @dataclass
@@ -108,6 +119,8 @@ class Controller:
         self.root = graph.root_layer
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
         self.events: list[Event] = []
+        self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
+        self._kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
         self.n_steps = 0
         root_graph = graph.layers[self.root].graph
@@ -206,7 +219,9 @@ class Controller:
     def arrived(self, li: int) -> bool:
         """True once a layer's last request is answered: it plays the clip it was asked for."""
         track = self.tracks[li]
-        return track.pending is None and track.arrived and track.mode == PLAY and track.blend is None
+        if track.pending is not None or track.blend is not None:
+            return False
+        return track.mode == FOLLOW or (track.mode == PLAY and track.arrived)
 
     def status(self) -> dict[str, dict]:
         out = {}
@@ -254,6 +269,8 @@ class Controller:
                 continue
             joints = np.asarray(self.graph.layers[li].layer.joints)
             r, t = self._track_pose(track)
+            if self.settings.splice_posture:
+                r = self._splice_posture(li, track, rot, r)
             if track.mode == FADE:
                 w = source_weights(self.window)[min(track.fade_t, self.window - 1)]
                 r = quat.slerp(rot[joints], r[joints], w)
@@ -262,6 +279,33 @@ class Controller:
             else:
                 rot[joints], trans[joints] = r[joints], t[joints]
         return rot, trans
+
+    def _splice_posture(self, li: int, track: _Track, composed: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """The layer root re-oriented to keep its posture relative to the body's heading."""
+        sk = self.graph.skeleton
+        root_joint = sk.index(self.graph.layers[li].layer.root)
+        chain = sk.ancestors(int(sk.parents[root_joint]))
+        attach_world = composed[chain[0]]
+        for j in chain[1:]:
+            attach_world = quat.multiply(attach_world, composed[j])
+        body = self.tracks[self.root]
+        heading = self.rhythms[body.clip].heading[min(int(body.frame), self.graph.clips[body.clip].n_frames - 1)]
+        heading += body.align[0]
+
+        def corrected(clip: int, frame: float) -> np.ndarray:
+            f = min(int(frame), self.graph.clips[clip].n_frames - 1)
+            return posture_rotation(self.rhythms[clip], f, root_joint, attach_world, heading)
+
+        own = own.copy()
+        if track.blend is None:
+            own[root_joint] = corrected(track.clip, track.frame)
+        else:  # blend the corrected orientations, so the correction never jumps at a blend's ends
+            t, e = track.blend.t, track.blend.edge
+            table = self.graph.layers[li].graph.transitions
+            src = corrected(int(table.src_clip[e]), table.src_frame[e] + t)
+            dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + t)
+            own[root_joint] = quat.slerp(src, dst, np.float64(1.0 - source_weights(self.window)[t]))
+        return own
 
     def _track_pose(self, track: _Track) -> tuple[np.ndarray, np.ndarray]:
         if track.blend is not None:
@@ -284,13 +328,24 @@ class Controller:
         track = self.tracks[li]
         if track.pending is None or track.blend is not None:
             return
+        clip, frame = self.effective(li)
+        if clip in track.pending:  # already there: no change of motion, so nothing unwinds
+            if track.mode == PLAY:
+                track.home, track.arrived = clip, True
+            track.pending = None
+            self._log(li, "arrive", "already playing it")
+            return
         busy = [c for c in self._descendants(li) if self.tracks[c].mode != FOLLOW]
+        if busy and self.settings.keep_compatible and track.pending.size > 1:
+            # settle on the target first: whether a child may stay depends on which clip it is
+            plan = self.searches[li].plan(track.clip, track.frame, track.pending)
+            if plan is not None:
+                track.pending = np.array([plan.target_clip])
         if busy:
             self._unwind(li, busy, track.pending)
             if any(self.tracks[c].mode != FOLLOW for c in self._descendants(li) if c not in self._kept):
                 return
         if li != self.root and track.mode == FOLLOW:
-            clip, frame = self.effective(li)
             track.clip, track.frame, track.rate, track.mode = clip, frame, 1.0, PLAY
             self._log(li, "take-over")
         plan = self.searches[li].plan(track.clip, track.frame, track.pending)
@@ -302,8 +357,6 @@ class Controller:
         self._adopt(track, plan)
         track.pending = None
 
-    _kept: frozenset[int] = frozenset()
-
     def _unwind(self, li: int, busy: list[int], targets: np.ndarray) -> None:
         """Rule 2: the active layers below ``li`` return, deepest first (or stay if they fit)."""
         kept = set()
@@ -311,10 +364,10 @@ class Controller:
             for c in busy:
                 lg = self.graph.layers[c]
                 own = self.tracks[c].clip
-                fit = lg.oms[own, targets]
-                if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(
-                    fit <= self.settings.keep_oms_bound * max(lg.oms[own, own], 1e-9)
-                ):
+                parent_now = self.effective(lg.parent)[0]
+                fit_now = lg.oms[own, parent_now]
+                fits = lg.oms[own, targets] <= self.settings.keep_oms_bound * fit_now
+                if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(fits):
                     kept.add(c)
         self._kept = frozenset(kept)
         deepest = max(self.graph.depth(c) for c in busy if c not in kept) if set(busy) - kept else None
@@ -364,6 +417,11 @@ class Controller:
                 return
             if not self._steer_back(track):
                 return
+        if track.mode == PLAY and li != self.root and self.settings.splice_timing:
+            parent_clip = self.effective(self.graph.layers[li].parent)[0]
+            track.rate = timing_rate(
+                self.rhythms[track.clip], self.rhythms[parent_clip], self.settings.min_rate, self.settings.max_rate
+            )
         track.frame += track.rate
         g = self.graph.layers[li].graph
         if track.plan:
@@ -381,15 +439,23 @@ class Controller:
             if track.frame >= last:
                 self._start_fade(track, "ran out of frames while returning")
             return
-        # nearing the end of the clip's part of the graph: the cleanest way on, back home
+        self._plan_loop(track)
+
+    def _plan_loop(self, track: _Track) -> None:
+        """Commit to the cleanest way on from this clip, back home (the clip is ending, or a
+        child needs to know where its parent will be)."""
+        li = track.layer
         search = self.searches[li]
         plan = search.plan(track.clip, track.frame, np.array([track.home]), leave=True, smooth=True)
         if plan is None:
-            plan = search.plan(track.clip, track.frame, g.clips_present(), leave=True, smooth=True)
+            plan = search.plan(
+                track.clip, track.frame, self.graph.layers[li].graph.clips_present(), leave=True, smooth=True
+            )
         if plan is None or not plan.transitions:
             if li != self.root:
                 self._start_fade(track, "end of clip")
                 return
+            last = self._last_node_frame(li, track.clip)
             raise RequestError(
                 f"{self.graph.layers[li].name}: dead end at {self.graph.clip_names[track.clip]} frame {last}"
             )
@@ -412,15 +478,34 @@ class Controller:
             track.arrived = True
             self._log(li, "arrive")
 
-    def _sync_penalty(self, parent_frame: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """Seconds of time-warp a landing would need to meet a parent that plays on meanwhile."""
+    def _sync_penalty(self, child: _Track) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """Seconds of time-warp a landing in the parent's clip would need to meet the parent,
+        which plays on meanwhile; landings after the parent leaves its clip count as misses."""
+        parent = self._owner(self.graph.layers[child.layer].parent)
+        if parent.mode == PLAY and not parent.plan and parent.blend is None:
+            self._plan_loop(parent)  # commit the parent's way on now, so its future is known
+        parent_clip, parent_frame = parent.clip, parent.frame
+        leaves = self._last_node_frame(parent.layer, parent_clip)
+        if parent.plan:
+            e = parent.plan[0]
+            leaves = int(self.graph.layers[parent.layer].graph.transitions.src_frame[e])
         speed_up, slow_down = self.settings.max_rate - 1.0, 1.0 - self.settings.min_rate
 
         def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
-            gap = parent_frame + arrival * self.fps - frames
-            return np.where(gap > 0, gap / speed_up, -gap / slow_down) / self.fps
+            there = parent_frame + arrival * self.fps
+            gap = there - frames
+            warp = np.where(gap > 0, gap / speed_up, -gap / slow_down)
+            met = there + np.where(gap > 0, gap / speed_up, -gap / slow_down)
+            return warp / self.fps + np.where(met > leaves, MISSED_SYNC_SECONDS, 0.0)
 
         return penalty
+
+    def _owner(self, li: int) -> _Track:
+        """The track that actually plays for layer ``li`` (itself, or the ancestor it follows)."""
+        track = self.tracks[li]
+        while track.mode == FOLLOW:
+            track = self.tracks[self.graph.layers[track.layer].parent]
+        return track
 
     def _steer_back(self, track: _Track) -> bool:
         """Rule 2 for a returning layer: head for the parent's clip, then match its frame.
@@ -437,7 +522,7 @@ class Controller:
                     track.clip,
                     track.frame,
                     np.array([parent_clip]),
-                    landing_penalty=self._sync_penalty(parent_frame),
+                    landing_penalty=self._sync_penalty(track),
                 )
                 if plan is None:
                     self._start_fade(track, "no path back")
@@ -465,7 +550,7 @@ class Controller:
                 track.frame,
                 np.array([parent_clip]),
                 leave=True,
-                landing_penalty=self._sync_penalty(parent_frame),
+                landing_penalty=self._sync_penalty(track),
             )
             if plan is not None and plan.transitions:
                 track.mode, track.plan, track.rate = RETURN, list(plan.transitions), 1.0

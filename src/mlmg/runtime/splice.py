@@ -1,0 +1,89 @@
+"""Splice corrections for a body part played over another clip's body (after Heck, Kovar &
+Gleicher 2006, "Splicing upper-body actions with locomotion"), computed per clip once.
+
+- Posture: a part keeps its orientation relative to where the body is heading, not relative to
+  the pelvis it now sits on (a walking pelvis twists every step; the part's own clip had a
+  different pelvis under it). Heading is the pelvis' yaw, smoothed over about a second.
+- Timing: a periodic part (a swinging arm) plays at the rate that makes its rhythm match the
+  parent's (periods from the autocorrelation of the pelvis' height).
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+from scipy.spatial.transform import Rotation
+
+from mlmg import quat
+from mlmg.clip import Clip
+
+HEADING_SMOOTHING_SECONDS = 1.0
+MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0
+PERIODIC_CORRELATION = 0.5
+
+
+class ClipRhythm:
+    """Per-frame smoothed heading and world rotations, and the gait period, of one clip."""
+
+    def __init__(self, clip: Clip):
+        self.clip = clip
+        self.pelvis = clip.skeleton.pelvis()
+
+    @cached_property
+    def _world(self) -> tuple[np.ndarray, np.ndarray]:
+        world_rot, world_pos = self.clip.global_transforms()
+        return world_rot, world_pos
+
+    @cached_property
+    def world_quats(self) -> np.ndarray:
+        """World rotations (F, J, 4) of every joint, as quaternions."""
+        world_rot = self._world[0]
+        f, j = world_rot.shape[:2]
+        return Rotation.from_matrix(world_rot.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
+
+    @cached_property
+    def heading(self) -> np.ndarray:
+        """Smoothed yaw (radians) of the pelvis per frame."""
+        yaw = np.unwrap(quat.yaw(self.world_quats[:, self.pelvis]))
+        size = max(1, int(round(HEADING_SMOOTHING_SECONDS * self.clip.fps)))
+        return uniform_filter1d(yaw, size=size, mode="nearest")
+
+    @cached_property
+    def period(self) -> float | None:
+        """Frames per cycle of the pelvis' bob, or None if the clip is not periodic."""
+        height = self._world[1][:, self.pelvis, 1]
+        height = height - height.mean()
+        lo = int(MIN_PERIOD_SECONDS * self.clip.fps)
+        hi = min(int(MAX_PERIOD_SECONDS * self.clip.fps), height.size // 2)
+        if hi <= lo or not np.any(height):
+            return None
+        corr = np.array([np.dot(height[:-lag], height[lag:]) / np.dot(height, height) for lag in range(lo, hi)])
+        peaks = [i for i in range(1, corr.size - 1) if corr[i] >= corr[i - 1] and corr[i] >= corr[i + 1]]
+        good = [i for i in peaks if corr[i] > PERIODIC_CORRELATION]
+        return float(lo + good[0]) if good else None
+
+
+def timing_rate(child: ClipRhythm, parent: ClipRhythm, low: float, high: float) -> float:
+    """The child's playback rate that makes its rhythm follow the parent's (1 if either is not
+    periodic, or the rate would leave [low, high])."""
+    if child.period is None or parent.period is None:
+        return 1.0
+    rate = child.period / parent.period
+    return rate if low <= rate <= high else 1.0
+
+
+def posture_rotation(
+    child: ClipRhythm,
+    child_frame: int,
+    root_joint: int,
+    attach_world_now: np.ndarray,
+    parent_heading_now: float,
+) -> np.ndarray:
+    """The layer root's new local rotation: its world orientation relative to its own clip's
+    heading, carried over to the parent's heading, expressed under the parent's attachment."""
+    world_in_clip = child.world_quats[child_frame, root_joint]
+    turn = quat.about_y(parent_heading_now - child.heading[child_frame])
+    world_now = quat.multiply(turn, world_in_clip)
+    return quat.multiply(quat.conjugate(attach_world_now), world_now)
