@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import mlmg
+import mlmg.errors
 from mlmg.runtime.blend import align_root, blend_poses
 from mlmg.runtime.controller import FOLLOW, PLAY, Controller, Settings
 from mlmg.skeleton import forward_kinematics
@@ -100,9 +101,10 @@ def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
     assert g.clip_names[up.clip] != g.clip_names[root.clip]
 
 
-def test_root_path_is_continuous_and_output_reloads(sample_graph, tmp_path):
+@pytest.mark.parametrize("blending", ["crossfade", "inertialize"])
+def test_root_path_is_continuous_and_output_reloads(sample_graph, tmp_path, blending):
     g = sample_graph
-    c = Controller(g, start="walk_proud", seed=2)
+    c = Controller(g, start="walk_proud", seed=2, settings=Settings(blending=blending))
     c.request("Full-Body", "bye_happy")
     rot, trans = run(c, 300)
     c.request("Full-Body", ["walk_normal", "walk_happy"])
@@ -225,3 +227,10 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
     corrected = c._splice_posture(upper, track, rot, rot)
     spine = g.skeleton.index("Spine")
     assert min(np.abs(corrected[spine] - rot[spine]).max(), np.abs(corrected[spine] + rot[spine]).max()) < 1e-6
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(mlmg.errors.MlmgError, match="blending"):
+        Settings(blending="morph")
+    with pytest.raises(mlmg.errors.MlmgError, match="rates"):
+        Settings(min_rate=1.2)

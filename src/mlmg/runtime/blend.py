@@ -104,3 +104,50 @@ def blend_poses(
         rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
         trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
     return rot, trans
+
+
+def inertialize_poses(
+    skeleton: Skeleton,
+    src_rot: np.ndarray,
+    src_trans: np.ndarray,
+    dst_rot: np.ndarray,
+    dst_trans: np.ndarray,
+    *,
+    world_pelvis: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inertialization (offset decay): play the destination from the first frame, carrying the
+    difference between the source's and the destination's first pose, which fades out with the
+    same smooth weight. Only the source's first frame matters, so two motions never overlap
+    (no ghosting of a step that is half one clip and half the other).
+
+    Arguments as for ``blend_poses``; the windows are (k, J, ...) and aligned.
+    """
+    k = dst_rot.shape[0]
+    fade = source_weights(k)
+    rot_offset = quat.multiply(src_rot[0], quat.conjugate(dst_rot[0]))  # (J, 4), left offset
+    identity = np.zeros_like(rot_offset)
+    identity[:, 3] = 1.0
+    partial = quat.slerp(
+        np.broadcast_to(identity, (k,) + identity.shape),
+        np.broadcast_to(rot_offset, (k,) + identity.shape),
+        fade[:, None],
+    )
+    rot = quat.multiply(partial, dst_rot)
+    trans = dst_trans + (src_trans[0] - dst_trans[0]) * fade[:, None, None]
+    chain = skeleton.ancestors(skeleton.pelvis())
+    if world_pelvis and len(chain) > 1:
+        q_src, p_src = _chain_world(skeleton, chain, src_rot[:1], src_trans[:1])
+        q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
+        q_off = quat.multiply(q_src[0], quat.conjugate(q_dst[0]))
+        q_world = quat.multiply(
+            quat.slerp(np.broadcast_to(identity[0], (k, 4)), np.broadcast_to(q_off, (k, 4)), fade), q_dst
+        )
+        p_world = p_dst + (p_src[0] - p_dst[0]) * fade[:, None]
+        above = chain[:-1]
+        rot[:, above] = dst_rot[:, above]
+        trans[:, above] = dst_trans[:, above]
+        q_parent, p_parent = _chain_world(skeleton, above, dst_rot, dst_trans)
+        pelvis = chain[-1]
+        rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
+        trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
+    return rot, trans

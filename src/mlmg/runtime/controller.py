@@ -18,7 +18,7 @@ import numpy as np
 from mlmg import quat
 from mlmg.errors import RequestError
 from mlmg.multilayer import MultiLayerGraph
-from mlmg.runtime.blend import align_root, blend_poses, source_weights
+from mlmg.runtime.blend import align_root, blend_poses, inertialize_poses, source_weights
 from mlmg.runtime.search import LayerSearch, Plan
 from mlmg.runtime.splice import ClipRhythm, posture_rotation, timing_rate
 
@@ -67,6 +67,13 @@ class Settings:
     request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
+    blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
+
+    def __post_init__(self) -> None:
+        if self.blending not in ("crossfade", "inertialize"):
+            raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
+        if not 0 < self.min_rate <= 1 <= self.max_rate:
+            raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
 
 
 @dataclass
@@ -579,7 +586,8 @@ class Controller:
             src_r, src_t = align_root(self.graph.skeleton, src_r, src_t, *track.align)
             aligned = _compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
             dst_r, dst_t = align_root(self.graph.skeleton, dst_r, dst_t, *aligned)
-        rot, trans = blend_poses(self.graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=li == self.root)
+        make = inertialize_poses if self.settings.blending == "inertialize" else blend_poses
+        rot, trans = make(self.graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=li == self.root)
         track.blend = _Blend(rot, trans, e)
         track.rate = 1.0
         self.taken.append((self.n_steps, li, e))
