@@ -172,16 +172,7 @@ def run(
     for text in result.explanations:
         console.print(text, highlight=False)
     events_path = write_run(result, output)
-    m = result.metrics
-    console.print(
-        f"wrote {output} ({m.frames} frames, {m.frames / graph.fps:.1f} s) and {events_path}\n"
-        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, max {m.transition_rms_max:.2f}; "
-        f"foot skating {m.foot_skating_ratio:.1%}; velocity jump at blends {m.velocity_jump_boundary:.1f} "
-        f"vs {m.velocity_jump_elsewhere:.1f} elsewhere (units/s)",
-        highlight=False,
-    )
-    for problem in result.problems:
-        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
+    print_run_summary(result, output, events_path, graph.fps)
 
 
 @app.command()
@@ -204,13 +195,50 @@ def explain(
 def demo(
     config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
     out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),
+    script: Annotated[Path, typer.Option(help="Motion Script to run.")] = Path("examples/demo.ms"),
+    serve_viewer: Annotated[bool, typer.Option("--serve/--no-serve", help="Serve the viewer at the end.")] = True,
+    host: Annotated[str, typer.Option(help="Viewer address.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Viewer port.")] = 8000,
 ) -> None:
-    """The main job on a project: load and summarize it (graph, synthesis and viewer follow)."""
+    """The main job: build the graph, run a Motion Script, write BVH, serve the viewer."""
     from mlmg.project import load_project
     from mlmg.report import print_project_summary
+    from mlmg.script import parse_script
+    from mlmg.synthesis import run_script, write_run
 
-    project = load_project(config)
-    print_project_summary(project, console)
+    out.mkdir(parents=True, exist_ok=True)
+    print_project_summary(load_project(config), console)
+    graph_path = out / f"{config.stem}.mlmg"
+    graph = build_graph_file(config, graph_path)
+    try:
+        text = script.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    with console.status(f"running {script}"):
+        result = run_script(graph, parse_script(text, source=str(script)), seed=0)
+    bvh = out / f"{script.stem}.bvh"
+    events = write_run(result, bvh)
+    print_run_summary(result, bvh, events, graph.fps)
+    if serve_viewer:
+        from mlmg.server.commands import serve
+
+        console.print(f"serving the viewer on {graph_path}: open http://{host}:{port}/ (Ctrl-C stops)")
+        serve(graph_path, host=host, port=port, open_browser=False)
+
+
+def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # noqa: ANN001 - RunResult
+    """What a synthesis run wrote and how good it is."""
+    m = result.metrics
+    console.print(
+        f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
+        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
+        f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%}; "
+        f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
+        "elsewhere (units/s)",
+        highlight=False,
+    )
+    for problem in result.problems:
+        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
 
 
 def describe_channels(channels: tuple[str, ...]) -> str:

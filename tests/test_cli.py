@@ -1,0 +1,92 @@
+"""The command line as a user meets it: versions, summaries, errors without tracebacks, and the
+main job (build, run, write) end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
+from typer.testing import CliRunner
+
+import mlmg
+from mlmg.cli import app
+
+runner = CliRunner()
+
+
+def test_version_and_help():
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and mlmg.__version__ in result.output
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for command in ("info", "init", "build", "run", "explain", "demo"):
+        assert command in result.output
+
+
+def test_info_on_a_clip_and_a_graph(sample_graph_path):
+    result = runner.invoke(app, ["info", str(SAMPLES / "dataset-1_walk_normal_001.bvh")])
+    assert result.exit_code == 0
+    assert "Hand_L" in result.output and "frames 195" in result.output and "Upper-Body (Spine)" in result.output
+    result = runner.invoke(app, ["info", str(sample_graph_path)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    assert "Full-Body" in result.output and "transitions" in result.output and "best OMS match" in result.output
+
+
+def test_user_errors_are_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n")
+    # a real process: no traceback may reach the terminal
+    proc = subprocess.run([sys.executable, "-m", "mlmg", "info", str(bad)], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and "bad.bvh:4" in proc.stderr
+    result = runner.invoke(app, ["build", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "g.mlmg")])
+    assert result.exit_code == 2 and "cannot read the config" in result.output
+    result = runner.invoke(app, ["run", str(tmp_path / "missing.mlmg"), "-c", "WALK"])
+    assert result.exit_code == 2 and "no such graph file" in result.output
+
+
+def test_run_writes_bvh_and_events(sample_graph_path, tmp_path):
+    out = tmp_path / "walk.bvh"
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            str(sample_graph_path),
+            "-c",
+            "WALK for 2 sec",
+            "-c",
+            "WALK with Upper-Body TALK for 2 sec",
+            "-o",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    clip = mlmg.load_bvh(out)
+    assert clip.n_frames > 4 * 30
+    events = json.loads(out.with_suffix(".events.json").read_text())
+    assert {"metrics", "events", "problems"} <= events.keys()
+    layers = {e["layer"] for e in events["events"] if e["event"] == "arrive"}
+    assert {"Full-Body", "Upper-Body"} <= layers
+    assert "foot skating" in result.output
+
+
+def test_run_lists_every_bad_line_before_playing(sample_graph_path, tmp_path):
+    script = tmp_path / "bad.ms"
+    script.write_text("WALK\nWALK with Upper-Body TALKK\nIDLE for 2 sec\nFull-Body WAV\n")
+    out = tmp_path / "never.bvh"
+    result = runner.invoke(app, ["run", str(sample_graph_path), str(script), "-o", str(out)])
+    assert result.exit_code == 2
+    assert "line 2" in result.output and "line 4" in result.output and "TALKK" in result.output
+    assert not out.exists()
+
+
+def test_demo_without_serving(tmp_path, monkeypatch):
+    monkeypatch.chdir(REPO)
+    result = runner.invoke(
+        app, ["demo", str(EXAMPLE_CONFIG), "--out", str(tmp_path), "--no-serve"], env={"COLUMNS": "200"}
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "bandai.mlmg").is_file() and (tmp_path / "demo.bvh").is_file()
+    assert mlmg.load_bvh(tmp_path / "demo.bvh").n_frames > 30 * 20
