@@ -10,6 +10,7 @@ rate, then a forced blend), deepest first. Everything is deterministic for a see
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -24,6 +25,7 @@ from mlmg.runtime.splice import ClipRhythm, posture_rotation, timing_rate
 
 FOLLOW, PLAY, RETURN, SYNC, FADE = "follow", "play", "return", "sync", "fade"
 LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+BLEND_CACHE_SIZE = 512  # transitions whose blended frames are kept
 MISSED_SYNC_SECONDS = 5.0  # what a return landing costs when the parent will have left by then
 
 
@@ -127,7 +129,10 @@ class Controller:
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
         self.events: list[Event] = []
         self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
-        self._kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
+        self._kept: frozenset[int] = frozenset()
+        self._blend_cache: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = (
+            OrderedDict()
+        )  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
         self.n_steps = 0
         root_graph = graph.layers[self.root].graph
@@ -177,8 +182,11 @@ class Controller:
                     f"rule 1: the {self.graph.layers[lg.parent].name} motion "
                     f"{self.graph.clip_names[parent_clip]!r} is not in the {lg.name} graph",
                 )
-            if usable.size > 1:  # thesis 5.2: the candidate that fits the parent's motion best
-                usable = usable[np.argsort(lg.oms[parent_clip, usable], kind="stable")[:1]]
+            if usable.size > 1:  # thesis 5.2: the candidate that fits the parent's motion best,
+                fit = lg.oms[parent_clip, usable]  # ties broken by the global path from here
+                tied = usable[fit <= fit.min() + 1e-9]
+                here = self.effective(li)[0]
+                usable = tied[np.argsort(lg.level.dist[here, tied], kind="stable")[:1]]
         track = self.tracks[li]
         track.pending = usable
         track.pending_since = self.time
@@ -400,12 +408,14 @@ class Controller:
         names = self.graph.clip_names
         if not plan.transitions:
             self._log(track.layer, "arrive", names[plan.target_clip])
-        else:
-            self._log(
-                track.layer,
-                "plan",
-                f"{len(plan.transitions)} transitions, {plan.arrival:.2f} s to {names[plan.target_clip]}",
-            )
+            return
+        table = self.graph.layers[track.layer].graph.transitions
+        via = [names[track.clip]] + [names[int(table.dst_clip[e])] for e in plan.transitions]
+        self._log(
+            track.layer,
+            "plan",
+            f"{len(plan.transitions)} transitions, {plan.arrival:.2f} s, via {' -> '.join(via)}",
+        )
 
     def _advance(self, track: _Track) -> None:
         li = track.layer
@@ -577,21 +587,38 @@ class Controller:
     def _start_blend(self, track: _Track, e: int) -> None:
         li = track.layer
         t = self.graph.layers[li].graph.transitions
+        rot, trans = self._transition_frames(li, e)
+        if li == self.root and track.align != (0.0, 0.0, 0.0):
+            rot, trans = align_root(self.graph.skeleton, rot, trans, *track.align)
+        track.blend = _Blend(rot, trans, e)
+        track.rate = 1.0
+        self.taken.append((self.n_steps, li, e))
+        dst = self.graph.clip_names[int(t.dst_clip[e])]
+        self._log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + self.window}, rms {t.rms[e]:.2f}")
+
+    def _transition_frames(self, li: int, e: int) -> tuple[np.ndarray, np.ndarray]:
+        """A transition's blended frames in its source clip's own frame, made once and cached
+        (thesis 4.2.3.2: the graph stores no transition frames). A rigid move of the whole
+        blend equals the blend of the moved clips, so one cached copy serves every alignment."""
+        key = (li, e)
+        cached = self._blend_cache.get(key)
+        if cached is not None:
+            self._blend_cache.move_to_end(key)
+            return cached
+        t = self.graph.layers[li].graph.transitions
         k = self.window
         a, b = self.graph.clips[int(t.src_clip[e])], self.graph.clips[int(t.dst_clip[e])]
         i, j = int(t.src_frame[e]), int(t.dst_frame[e])
         src_r, src_t = a.rotations[i : i + k], a.translations[i : i + k]
         dst_r, dst_t = b.rotations[j : j + k], b.translations[j : j + k]
         if li == self.root:
-            src_r, src_t = align_root(self.graph.skeleton, src_r, src_t, *track.align)
-            aligned = _compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
-            dst_r, dst_t = align_root(self.graph.skeleton, dst_r, dst_t, *aligned)
+            dst_r, dst_t = align_root(self.graph.skeleton, dst_r, dst_t, t.theta[e], t.x0[e], t.z0[e])
         make = inertialize_poses if self.settings.blending == "inertialize" else blend_poses
-        rot, trans = make(self.graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=li == self.root)
-        track.blend = _Blend(rot, trans, e)
-        track.rate = 1.0
-        self.taken.append((self.n_steps, li, e))
-        self._log(li, "transition", f"to {self.graph.clip_names[int(t.dst_clip[e])]} frame {j + k}, rms {t.rms[e]:.2f}")
+        frames = make(self.graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=li == self.root)
+        self._blend_cache[key] = frames
+        if len(self._blend_cache) > BLEND_CACHE_SIZE:
+            self._blend_cache.popitem(last=False)
+        return frames
 
     def _start_fade(self, track: _Track, why: str) -> None:
         track.mode = FADE

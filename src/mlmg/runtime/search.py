@@ -23,6 +23,9 @@ from mlmg.build.graph import MotionGraph
 # latency balloons; looping a clip nobody is waiting for, quality comes first.
 COST_SECONDS = 0.5
 SMOOTH_COST_SECONDS = 10.0
+# No plan looks further than this (seconds of travel, or weighted cost): it bounds the local
+# search on large graphs, where the stored global paths say a target is near or not at all.
+SEARCH_LIMIT = 120.0
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,7 @@ class LayerSearch:
         if start < 0:
             return None
         lead = (g.node_frame[start] - frame) / self.fps
-        dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True)
+        dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True, limit=SEARCH_LIMIT)
         is_target = np.isin(g.node_clip, targets) & np.isfinite(dist)
         if leave:  # nodes reached by playing on from here do not count: a transition must come
             run_end = np.searchsorted(g.node_clip, clip, side="right")
