@@ -232,7 +232,8 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
     console.print(
         f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
         f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
-        f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%}; "
+        f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%} "
+        f"(the source clips: {result.source_foot_skating:.1%}); "
         f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
         "elsewhere (units/s)",
         highlight=False,

@@ -86,3 +86,15 @@ def evaluate(
         velocity_jump_boundary=float(jumps[mask].mean()) if mask.any() else 0.0,
         velocity_jump_elsewhere=float(jumps[~mask].mean()) if (~mask).any() else 0.0,
     )
+
+
+def source_foot_skating(skeleton: Skeleton, clips: list) -> float:
+    """The same foot-skating ratio over the captured clips themselves, weighted by length: the
+    level a synthesized run should be compared with (toes roll and slide a little in any take)."""
+    low_slides = []
+    for clip in clips:
+        positions = clip.positions()
+        feet = foot_joints(skeleton, positions[0])
+        low_slides.append((foot_skating_ratio(positions, feet, clip.fps), clip.n_frames))
+    total = sum(n for _, n in low_slides)
+    return float(sum(r * n for r, n in low_slides) / max(total, 1))

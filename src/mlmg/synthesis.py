@@ -11,7 +11,7 @@ import numpy as np
 from mlmg.bvh import save_bvh
 from mlmg.clip import Clip
 from mlmg.fileio import atomic_write_bytes
-from mlmg.metrics import Metrics, evaluate
+from mlmg.metrics import Metrics, evaluate, source_foot_skating
 from mlmg.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.ast import Script
@@ -25,6 +25,7 @@ class RunResult:
     metrics: Metrics
     problems: list[str]
     explanations: list[str]
+    source_foot_skating: float
 
 
 def run_script(
@@ -68,6 +69,7 @@ def run_script(
         metrics=metrics,
         problems=list(runner.problems),
         explanations=[r.explain(graph) for r in resolutions],
+        source_foot_skating=source_foot_skating(graph.skeleton, graph.clips),
     )
 
 
@@ -76,6 +78,11 @@ def write_run(result: RunResult, bvh_path: str | Path) -> Path:
     bvh_path = Path(bvh_path)
     save_bvh(result.clip, bvh_path)
     events_path = bvh_path.with_suffix(".events.json")
-    payload = {"metrics": result.metrics.as_dict(), "problems": result.problems, "events": result.events}
+    payload = {
+        "metrics": result.metrics.as_dict(),
+        "source_foot_skating_ratio": round(result.source_foot_skating, 4),
+        "problems": result.problems,
+        "events": result.events,
+    }
     atomic_write_bytes(events_path, json.dumps(payload, indent=1).encode("utf-8"))
     return events_path
