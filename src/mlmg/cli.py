@@ -13,6 +13,7 @@ from rich.tree import Tree
 
 from mlmg import __version__
 from mlmg.errors import MlmgError
+from mlmg.viz.cli import plot_app
 
 app = typer.Typer(
     name="mlmg",
@@ -21,6 +22,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
 console = Console()
 err_console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., object])

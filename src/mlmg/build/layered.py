@@ -51,12 +51,18 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
             if progress is not None:
                 progress(name, done, total)
 
+        own = project.config.layers[li].threshold
+        base = own if own is not None else params.threshold
+        # with a threshold in units, minima above every bound in force are of no use: drop them
+        # in the scan (a quantile needs the scan's histogram first, so it keeps them all)
+        keep_below = None if base is None else float(project.pair_thresholds(li, base).max())
         t = time.perf_counter()
         result = scan(
             points,
             project.weights[li][cloud_mask(project.skeleton, layer)],
             k,
             align=project.parents[li] < 0,
+            keep_below=keep_below,
             oms_segment=params.oms_segment,
             same_clip_gap=params.same_clip_gap,
             tile=params.tile,
@@ -64,12 +70,7 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         )
         t_layer["distance"] = time.perf_counter() - t
         t = time.perf_counter()
-        own = project.config.layers[li].threshold
-        threshold = pick_threshold(
-            result.minima_quantile,
-            own if own is not None else params.threshold,
-            None if own is not None else params.threshold_quantile,
-        )
+        threshold = pick_threshold(result.minima_quantile, base, None if own is not None else params.threshold_quantile)
         table = make_transitions(
             members[result.clip_a],
             result.frame_a,
