@@ -11,17 +11,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 from pathlib import Path
 
-from mlmg.build.layered import build_multilayer
-from mlmg.project import load_project
+from sample import sample_graph
+
 from mlmg.runtime.controller import Settings
 from mlmg.script import parse_script
-from mlmg.store import load_graph, save_graph
 from mlmg.synthesis import run_script
 
-REPO = Path(__file__).resolve().parents[1]
 SCRIPT = """
 WALK for 6 sec
 IDLE for 5 sec
@@ -39,10 +36,7 @@ def main() -> None:
     parser.add_argument("--graph", type=Path, default=None)
     parser.add_argument("--seconds", type=float, default=60.0)
     args = parser.parse_args()
-    if args.graph is None:
-        args.graph = Path(tempfile.mkdtemp()) / "bandai.mlmg"
-        save_graph(build_multilayer(load_project(REPO / "examples" / "bandai.toml")), args.graph)
-    graph = load_graph(args.graph)
+    graph = sample_graph(args.graph)
     script = parse_script(SCRIPT)
     result = {}
     for mode in ("crossfade", "inertialize"):

@@ -15,20 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from sample import sample_graph
 
-from mlmg.build.layered import build_multilayer
-from mlmg.project import load_project
 from mlmg.runtime import search as search_module
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.runner import ScriptRunner
-from mlmg.store import load_graph, save_graph
-
-REPO = Path(__file__).resolve().parents[1]
 
 # (start clip, command) pairs per number of layers: every command names that many layers
 COMMANDS = {
@@ -63,14 +58,6 @@ COMMANDS = {
         ("respond_normal", "WALK with Upper-Body WAVE with Right-Arm GESTURE"),
     ],
 }
-
-
-def sample_graph(path: Path | None):
-    if path is not None:
-        return load_graph(path)
-    out = Path(tempfile.mkdtemp()) / "bandai.mlmg"
-    save_graph(build_multilayer(load_project(REPO / "examples" / "bandai.toml")), out)
-    return load_graph(out)
 
 
 def random_start(graph, clip: str, rng: np.random.Generator, settings: Settings) -> Controller:

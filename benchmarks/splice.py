@@ -12,22 +12,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from sample import sample_graph
 
 from mlmg import quat
-from mlmg.build.layered import build_multilayer
 from mlmg.metrics import evaluate
-from mlmg.project import load_project
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
 from mlmg.skeleton import forward_kinematics
-from mlmg.store import load_graph, save_graph
 
-REPO = Path(__file__).resolve().parents[1]
 COMPOSITIONS = [
     ("walk_normal", "WALK with Upper-Body walk_happy"),
     ("walk_normal", "WALK with Upper-Body walk_proud"),
@@ -109,10 +105,7 @@ def main() -> None:
     parser.add_argument("--graph", type=Path, default=None)
     parser.add_argument("--seconds", type=float, default=8.0)
     args = parser.parse_args()
-    if args.graph is None:
-        args.graph = Path(tempfile.mkdtemp()) / "bandai.mlmg"
-        save_graph(build_multilayer(load_project(REPO / "examples" / "bandai.toml")), args.graph)
-    graph = load_graph(args.graph)
+    graph = sample_graph(args.graph)
     source = float(
         np.mean([chest_heading_error(graph, c.rotations, c.translations) for c in graph.clips if ClipRhythm(c).period])
     )

@@ -48,14 +48,10 @@ def align_root(
         rotations[:, pelvis] = quat.multiply(quat.about_y(theta), rotations[:, pelvis])
         translations[:, pelvis] = quat.rotate_y(theta, translations[:, pelvis]) + shift
         return rotations, translations
-    q_parent, p_parent = _chain_world(skeleton, chain[:-1], rotations, translations)
-    r_parent = quat.to_matrix(q_parent)
-    q_world = quat.multiply(q_parent, rotations[:, pelvis])
-    p_world = p_parent + np.einsum("fab,fb->fa", r_parent, translations[:, pelvis])
+    q_world, p_world = _chain_world(skeleton, chain, rotations, translations)
     q_world = quat.multiply(quat.about_y(theta), q_world)
     p_world = quat.rotate_y(theta, p_world) + shift
-    rotations[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
-    translations[:, pelvis] = np.einsum("fba,fb->fa", r_parent, p_world - p_parent)
+    _put_pelvis(skeleton, chain, rotations, translations, q_world, p_world, rotations, translations)
     return rotations, translations
 
 
@@ -69,6 +65,26 @@ def _chain_world(
         p = p + np.einsum("fab,fb->fa", quat.to_matrix(q), translations[:, j])
         q = quat.multiply(q, rotations[:, j])
     return q, p
+
+
+def _put_pelvis(
+    skeleton: Skeleton,
+    chain: list[int],
+    rot: np.ndarray,
+    trans: np.ndarray,
+    q_world: np.ndarray,
+    p_world: np.ndarray,
+    carrier_rot: np.ndarray,
+    carrier_trans: np.ndarray,
+) -> None:
+    """Give the joints above the pelvis the carrier pose's values and the pelvis the local
+    transform that puts it at (q_world, p_world) under them (in place)."""
+    above, pelvis = chain[:-1], chain[-1]
+    rot[:, above] = carrier_rot[:, above]
+    trans[:, above] = carrier_trans[:, above]
+    q_parent, p_parent = _chain_world(skeleton, above, carrier_rot, carrier_trans)
+    rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
+    trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
 
 
 def blend_poses(
@@ -96,13 +112,7 @@ def blend_poses(
         q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
         q_world = quat.slerp(q_src, q_dst, w_dst)
         p_world = p_src + (p_dst - p_src) * w_dst[:, None]
-        above = chain[:-1]
-        rot[:, above] = src_rot[:, above]
-        trans[:, above] = src_trans[:, above]
-        q_parent, p_parent = _chain_world(skeleton, above, src_rot, src_trans)
-        pelvis = chain[-1]
-        rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
-        trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
+        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world, src_rot, src_trans)
     return rot, trans
 
 
@@ -143,11 +153,5 @@ def inertialize_poses(
             quat.slerp(np.broadcast_to(identity[0], (k, 4)), np.broadcast_to(q_off, (k, 4)), fade), q_dst
         )
         p_world = p_dst + (p_src[0] - p_dst[0]) * fade[:, None]
-        above = chain[:-1]
-        rot[:, above] = dst_rot[:, above]
-        trans[:, above] = dst_trans[:, above]
-        q_parent, p_parent = _chain_world(skeleton, above, dst_rot, dst_trans)
-        pelvis = chain[-1]
-        rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
-        trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
+        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world, dst_rot, dst_trans)
     return rot, trans
