@@ -2,10 +2,11 @@
 
 Prints JSON and a table: controller steps per second with 1, 2 and 3 active layers; planning time
 per request (p50/p99); latency in motion seconds from a command to every named layer playing its
-target ("to") and from a plain root command back to a single active layer ("back", rule 2 with
-synchronization), for 1, 2 and 3 layers over start/target pairs x random start frames. The thesis
-measured about 1.5 s, 3 s and 4.4 s. "Back" is also measured with the beyond-the-thesis option
-that keeps a child's motion when it fits the new parent clip, on a parent change under an active child.
+target ("to"; also to the start of the last blend, when the target begins to show), and from a
+plain root command back to a single active layer ("back", rule 2 with synchronization), for 1, 2
+and 3 layers over start/target pairs x random start frames. The thesis measured about 1.5 s, 3 s
+and 4.4 s. Last, a parent change under an active child, by the thesis' rule 2 and with the
+beyond-the-thesis option that keeps the child's motion when it fits the new parent clip.
 
     python benchmarks/runtime.py [--graph bandai.mlmg] [--trials 20]
 """
@@ -99,8 +100,10 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
                     failed += 1
                 else:
                     back.append(t)
+    blend = graph.window / graph.fps  # every arrival ends with one blend into the target
     return {
         "to_median_s": statistics.median(to),
+        "to_blend_start_median_s": statistics.median([max(0.0, t - blend) for t in to]),
         "to_p90_s": float(np.percentile(to, 90)),
         "back_median_s": statistics.median(back) if back else None,
         "back_p90_s": float(np.percentile(back, 90)) if back else None,
@@ -202,7 +205,7 @@ def main() -> None:
     print(json.dumps(result, indent=1))
     print()
     print(
-        f"{'layers':>6} {'steps/s':>9} {'to med':>7} {'to p90':>7} {'back med':>9} {'back p90':>9} "
+        f"{'layers':>6} {'steps/s':>9} {'to med':>7} {'to p90':>7} {'shows':>6} {'back med':>9} {'back p90':>9} "
         f"{'thesis':>7} {'goal':>5}"
     )
     for n in (1, 2, 3):
@@ -211,6 +214,7 @@ def main() -> None:
         back_p90 = "-" if lat["back_p90_s"] is None else f"{lat['back_p90_s']:.2f}"
         print(
             f"{n:>6} {result['steps_per_second'][n]:>9} {lat['to_median_s']:>7.2f} {lat['to_p90_s']:>7.2f} "
+            f"{lat['to_blend_start_median_s']:>6.2f} "
             f"{back_med:>9} {back_p90:>9} {result['thesis_latency_s'][n]:>7} {result['goal_median_s'][n]:>5}"
         )
     p = result["planning"]
