@@ -194,6 +194,19 @@ def explain(
 
 @app.command()
 @user_errors
+def repl(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+) -> None:
+    """Type Motion Script at a live character (prompt Motion Script>>>, history, tab completion, :save)."""
+    from mlmg.repl import run_repl
+
+    run_repl(graph_path, seed=seed, start=start)
+
+
+@app.command()
+@user_errors
 def demo(
     config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
     out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),

@@ -377,6 +377,8 @@ class Controller:
         kept = set()
         if self.settings.keep_compatible:
             for c in busy:
+                if self.tracks[c].mode != PLAY:  # already handed back: it finishes returning first
+                    continue
                 lg = self.graph.layers[c]
                 own = self.tracks[c].clip
                 parent_now = self.effective(lg.parent)[0]

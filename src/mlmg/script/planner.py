@@ -16,7 +16,7 @@ import difflib
 import itertools
 from dataclasses import dataclass
 
-from mlmg.errors import ScriptError
+from mlmg.errors import MlmgError, ScriptError
 from mlmg.multilayer import MultiLayerGraph
 from mlmg.script.ast import Command, Term
 from mlmg.script.parser import SyntaxProblem
@@ -57,10 +57,13 @@ class Resolution:
 
 
 class _Problem(Exception):
-    def __init__(self, term: Term | None, message: str):
+    """Why a term cannot be placed; ``at_word`` puts the caret under its motion word, not its graph."""
+
+    def __init__(self, term: Term | None, message: str, *, at_word: bool = False):
         super().__init__(message)
         self.term = term
         self.message = message
+        self.column = term.word_column if term is not None and at_word else None
 
 
 class Resolver:
@@ -70,11 +73,11 @@ class Resolver:
         self.graph = graph
         self.order = sorted(range(len(graph.layers)), key=graph.depth)
         self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
-        vocab = {lg.name for lg in graph.layers} | set(graph.clip_names) | {"Sub"}
-        for lg in graph.layers:
-            for tags in lg.tags:
-                vocab.update(tags)
-        self.vocabulary = sorted(vocab)
+        # what a motion word may be on each layer: the names and layer tags of its graph's clips
+        self.motion_words = [
+            {graph.clip_names[c] for c in present} | {t for c in present for t in lg.tags[c]}
+            for lg, present in zip(graph.layers, self.present, strict=True)
+        ]
 
     # --- words -----------------------------------------------------------------------------
 
@@ -112,7 +115,7 @@ class Resolver:
             return allowed
         try:
             li = self.graph.layer_index(term.graph)
-        except Exception:
+        except MlmgError:
             names = [lg.name for lg in self.graph.layers]
             close = difflib.get_close_matches(term.graph, names, n=3, cutoff=0.5)
             hint = f"; did you mean {', '.join(close)}?" if close else f"; graphs: {', '.join(names)}"
@@ -126,16 +129,20 @@ class Resolver:
         elsewhere = [self.graph.layers[li].name for li in self.order if self.matching(li, term.word)]
         names = ", ".join(self.graph.layers[li].name for li in layers)
         if elsewhere:
-            return _Problem(term, f"{term.word!r} is not a motion of {names} (it is one of {', '.join(elsewhere)})")
-        close = difflib.get_close_matches(term.word, self.vocabulary, n=3, cutoff=0.6)
+            message = f"{term.word!r} is not a motion of {names} (it is one of {', '.join(elsewhere)})"
+            return _Problem(term, message, at_word=True)
+        vocabulary = sorted(set().union(*(self.motion_words[li] for li in layers)))  # close matches that would work
+        close = difflib.get_close_matches(term.word, vocabulary, n=3, cutoff=0.6)
         if not close:
-            lowered = {v.lower(): v for v in self.vocabulary}
+            lowered = {v.lower(): v for v in vocabulary}
             close = [lowered[m] for m in difflib.get_close_matches(term.word.lower(), list(lowered), n=3, cutoff=0.6)]
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        return _Problem(term, f"unknown motion {term.word!r}: no clip name or tag in {names}{hint}")
+        return _Problem(term, f"unknown motion {term.word!r}: no clip name or tag in {names}{hint}", at_word=True)
 
     def _place(self, term: Term, allowed: list[int], above: int | None) -> Assignment:
         layers = self._named_layer(term, allowed, above)
+        if not layers and above is not None:  # an ``and`` split ran past the deepest graph
+            raise _Problem(term, f"there is no graph below {self.graph.layers[above].name} for it")
         for li in layers:
             clips = self.matching(li, term.word)
             if clips:
@@ -175,6 +182,17 @@ class Resolver:
         joint = self._joint(terms, allowed, above)
         if joint is not None:
             return [joint]
+        # A split puts each term one graph deeper, so it needs as many nested graphs as terms;
+        # checking first keeps the search over orders (n!) to chains that can exist.
+        depths = [self.graph.depth(li) for li in allowed]
+        nested = max(depths) - min(depths) + 1
+        if len(terms) > nested:
+            n = len(terms)
+            raise _Problem(
+                terms[0],
+                f"no single motion has all {n} terms, and {n} motions at once need {n} nested graphs "
+                f"(there are {nested} here)",
+            )
         first_problem: _Problem | None = None
         for order in itertools.permutations(terms):
             try:
@@ -185,9 +203,11 @@ class Resolver:
                     chain.append(a)
                     scope, parent = self._descendants(a.layer), a.layer
                 words = " and ".join(t.word for t in terms)
-                top = self.graph.layers[chain[0].layer].name
-                split = f"no single motion has {words}; split: this part runs below {top}"
-                return [chain[0]] + [Assignment(a.layer, a.clips, a.terms, f"{split} ({a.why})") for a in chain[1:]]
+                split = f"no single motion has {words}; split: this part runs below"
+                return [chain[0]] + [
+                    Assignment(a.layer, a.clips, a.terms, f"{split} {self.graph.layers[up.layer].name} ({a.why})")
+                    for up, a in itertools.pairwise(chain)
+                ]
             except _Problem as problem:
                 first_problem = first_problem or problem
         assert first_problem is not None
@@ -200,7 +220,7 @@ class Resolver:
         try:
             return self._resolve(command)
         except _Problem as problem:
-            raise _error(command, problem) from None
+            raise term_error(command, problem.term, problem.message, problem.column) from None
 
     def _resolve(self, command: Command) -> Resolution:
         groups: list[list[Term]] = [[command.hybrid.terms[0]]]
@@ -261,9 +281,11 @@ class Resolver:
         return out
 
 
-def _error(command: Command, problem: _Problem) -> ScriptError:
-    column = problem.term.column if problem.term is not None else 1
+def term_error(command: Command, term: Term | None, message: str, column: int | None = None) -> ScriptError:
+    """A ScriptError about one term of a command, with a caret under it (or under ``column``)."""
+    if column is None:
+        column = term.column if term is not None else 1
     text = " " * (command.column - 1) + command.source_text
-    caret = SyntaxProblem(command.line, column, problem.message, text).caret
+    caret = SyntaxProblem(command.line, column, message, text).caret
     indented = "\n".join("  " + line for line in caret.splitlines())
-    return ScriptError(f"column {column}: {problem.message}\n{indented}", line=command.line)
+    return ScriptError(f"column {column}: {message}\n{indented}", line=command.line)

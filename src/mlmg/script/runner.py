@@ -12,7 +12,10 @@ from mlmg.errors import ScriptError
 from mlmg.runtime.controller import Controller
 from mlmg.script.ast import Command, Script
 from mlmg.script.parser import parse_command
-from mlmg.script.planner import Resolution, Resolver
+from mlmg.script.planner import Resolution, Resolver, term_error
+
+# Layers playing their own motion -> (the clips they may show, what chose them), None if unknown.
+_Showing = dict[int, tuple[tuple[int, ...], str] | None]
 
 
 @dataclass
@@ -38,16 +41,62 @@ class ScriptRunner:
         self.problems: list[str] = []
 
     def resolve_script(self, script: Script) -> list[Resolution]:
-        """Resolve every line first, so a script with bad lines plays nothing and lists them all."""
+        """Resolve every line first, so a script with bad lines plays nothing and lists them all.
+
+        Rule 1 is checked across lines too: a line that names only a child layer takes over from
+        whatever the lines before leave its parent showing, and that is known before playing.
+        """
         out, errors = [], []
+        showing = self._showing_now()
         for command in script.commands:
             try:
-                out.append(self.resolver.resolve(command))
+                resolution = self.resolver.resolve(command)
+                showing = self._showing_after(resolution, showing)
+                out.append(resolution)
             except ScriptError as exc:
                 errors.append(f"line {command.line}: {exc.message}")
+                showing = dict.fromkeys(range(len(self.graph.layers)))  # unknown after a bad line
         if errors:
             raise ScriptError(f"{len(errors)} line(s) cannot be played:\n" + "\n".join(errors), path=script.source)
         return out
+
+    def _showing_now(self) -> _Showing:
+        """The layers playing their own motion now and the clip each shows, where settled."""
+        n = len(self.graph.layers)
+        if self.queue:
+            return dict.fromkeys(range(n))
+        return {
+            li: ((self.controller.effective(li)[0],), "playing now") if self.controller.arrived(li) else None
+            for li in range(n)
+            if self.controller.active(li)
+        }
+
+    def _showing_after(self, resolution: Resolution, showing: _Showing) -> _Showing:
+        """What each layer shows once ``resolution`` has played; a ScriptError if a child is sure
+        to be refused by rule 1 (every clip its parent may show is outside the child's graph)."""
+        showing = dict(showing)
+        for li in resolution.releases:
+            showing.pop(li, None)
+        for a in resolution.assignments:  # parents first
+            parent = self.graph.layers[a.layer].parent
+            shown = self._shown(showing, parent) if parent >= 0 else None
+            if shown is not None and not set(shown[0]) & self.resolver.present[a.layer]:
+                clips, where = shown
+                child, above = self.graph.layers[a.layer].name, self.graph.layers[parent].name
+                listed = ", ".join(self.graph.clip_names[c] for c in clips)
+                message = (
+                    f"rule 1: {child} takes over from {above}, which will be showing {listed} ({where}), "
+                    f"and the {child} graph does not have {'it' if len(clips) == 1 else 'any of them'}"
+                )
+                raise term_error(resolution.command, a.terms[0], message)
+            showing[a.layer] = (a.clips, f"set by line {resolution.command.line}")
+        return showing
+
+    def _shown(self, showing: _Showing, li: int) -> tuple[tuple[int, ...], str] | None:
+        """The clips layer ``li`` may show and the line that chose them; None if not known."""
+        while li not in showing:
+            li = self.graph.layers[li].parent
+        return showing[li]
 
     def submit(self, command: Command | str) -> Resolution:
         """Start a command now (replacing the one running); returns how it was resolved."""
@@ -92,7 +141,9 @@ class ScriptRunner:
                 self.problems.append(f"{active.resolution.command.source_text}: {result.reason}")
 
     def done_with_current(self) -> bool:
-        """Every part of the current command arrived and its ``for`` time has passed."""
+        """Every part of the current command arrived, every layer it hands back is back with its
+        parent (a parent already playing the motion arrives at once, while a child may still be
+        returning), and its ``for`` time has passed."""
         active = self.current
         if active is None:
             return True
@@ -102,6 +153,8 @@ class ScriptRunner:
         late = {e.layer for e in self.controller.events[active.first_event :] if e.event == "refused"}
         refused = active.refused | {li for li in layers if self.graph.layers[li].name in late}
         if not all(self.controller.arrived(li) or li in refused for li in layers):
+            return False
+        if any(self.controller.active(li) for li in active.resolution.releases):
             return False
         if active.arrived_at is None:
             active.arrived_at = self.controller.time

@@ -1,0 +1,164 @@
+"""The Motion Script REPL: driven for real in a pseudo-terminal (pexpect), plus its parts alone."""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+
+import pexpect
+import pytest
+
+import mlmg
+from mlmg.repl import MAX_CATCH_UP_S, PROMPT, Completer, Session
+
+TIMEOUT = 20  # seconds for any one expectation; a session takes about 2 s
+
+
+def spawn(graph_path, history) -> pexpect.spawn:
+    code = f"from mlmg.repl import run_repl; run_repl({str(graph_path)!r}, history_file={str(history)!r})"
+    child = pexpect.spawn(
+        sys.executable,
+        ["-c", code],
+        encoding="utf-8",
+        timeout=TIMEOUT,
+        dimensions=(50, 200),
+        env={**os.environ, "TERM": "dumb", "HOME": str(history.parent)},  # never the user's history
+    )
+    child.expect_exact(PROMPT)
+    return child
+
+
+def command(child: pexpect.spawn, text: str) -> str:
+    """Send a line, wait for the next prompt, return what was printed in between."""
+    child.sendline(text)
+    child.expect_exact(PROMPT)
+    return child.before
+
+
+def test_a_session_in_a_terminal(sample_graph_path, tmp_path):
+    history = tmp_path / "history"
+    child = spawn(sample_graph_path, history)
+    assert "graphs Full-Body, Upper-Body, Left-Arm, Right-Arm" in child.before
+
+    out = command(child, "WALK")
+    assert "Full-Body   WALK: walk_happy" in out
+
+    # a syntax error: message, caret under the bad word, and the prompt comes back
+    out = command(child, "WALK wiht TALK")
+    assert "error: column 11: expected 'and', 'with', 'for' or the end of the line after 'wiht'" in out
+    assert "  WALK wiht TALK\r\n            ^" in out
+    # a meaning error, never a traceback
+    out = command(child, "Full-Body TALK")
+    assert "error: column 11: 'TALK' is not a motion of Full-Body" in out and "Traceback" not in out
+
+    assert "played 1 s" in command(child, ":play 1")
+
+    # tab completion: the graph name, then a motion of that graph
+    child.send("WALK with Upp\t")
+    child.expect_exact("Upper-Body ")
+    child.send("TA\t")
+    child.expect_exact("TALK ")
+    out = command(child, "")
+    assert "Upper-Body  TALK: call_normal" in out
+
+    command(child, ":play 2")
+    out = command(child, ":status")
+    assert "playing: WALK with Upper-Body TALK" in out
+    rows = {row.split()[0]: row.split() for row in out.splitlines() if row.startswith("  ") and " frame " in row}
+    assert set(rows) == {"Full-Body", "Upper-Body", "Left-Arm", "Right-Arm"}
+    assert rows["Full-Body"][1] == "play" and rows["Left-Arm"][1] == "follow"
+
+    out = command(child, ":explain TALK and IDLE")
+    assert "IDLE -> Full-Body" in out and "TALK -> Upper-Body" in out and "why:" in out
+
+    bvh = tmp_path / "out.bvh"
+    out = command(child, f":save {bvh}")
+    assert f"wrote {bvh}" in out
+    clip = mlmg.load_bvh(bvh)
+    assert clip.n_frames >= 3 * 30  # at least what :play played
+
+    assert "unknown meta-command ':sav'; did you mean :save" in command(child, ":sav x.bvh")
+    assert "meta-commands start with ':'" in command(child, "quit")
+
+    child.sendline(":quit")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    saved = history.read_text()
+    assert "WALK wiht TALK" in saved and ":quit" in saved
+
+
+def test_end_of_input_leaves_cleanly(sample_graph_path, tmp_path):
+    child = spawn(sample_graph_path, tmp_path / "history")
+    child.sendeof()
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+
+
+# --- the parts alone ---------------------------------------------------------------------------
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_the_controller_plays_on_with_the_wall_clock_capped(sample_graph):
+    clock, out = Clock(), io.StringIO()
+    session = Session(sample_graph, start="walk_normal", out=out, clock=clock)
+    clock.now = 2.0
+    session.handle("WALK")
+    assert len(session.runner.rotations) == 60  # 2 s at the prompt: 2 s of motion
+    clock.now += 1000.0
+    session.handle(":status")
+    assert len(session.runner.rotations) == 60 + int(MAX_CATCH_UP_S * 30)
+    session.handle(":play 1.5")
+    assert len(session.runner.rotations) == 60 + int(MAX_CATCH_UP_S * 30) + 45
+    for bad in (":play", ":play -1", ":play nan", ":play 1e9", ":save", ":explain"):
+        assert session.handle(bad)
+    text = out.getvalue()
+    assert "usage: :play SECONDS" in text and "above 0 and at most 600" in text
+    assert "usage: :save FILE.bvh" in text and "usage: :explain CMD" in text
+    assert not session.handle(":QUIT")
+
+
+def test_refusals_are_printed(sample_graph):
+    out = io.StringIO()
+    session = Session(sample_graph, start="respond_normal", out=out, clock=Clock())
+    session.handle("Left-Arm WAVE")  # respond_normal is not in the Left-Arm graph
+    assert "refused: Left-Arm: rule 1" in out.getvalue()
+
+
+def test_save_errors_are_messages(sample_graph, tmp_path):
+    out = io.StringIO()
+    session = Session(sample_graph, out=out, clock=Clock())
+    session.handle(f":save {tmp_path / 'early.bvh'}")
+    assert "nothing has played yet" in out.getvalue()
+    session.handle(":play 0.5")
+    session.handle(f":save {tmp_path / 'no' / 'such' / 'dir.bvh'}")
+    assert "error: cannot write" in out.getvalue()
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("before", "partial", "offered"),
+    [
+        ("Upp", "Upp", ["Upper-Body"]),
+        ("walk with upper-body ta", "ta", ["TALK"]),
+        ("WALK ", "", ["and", "for", "with"]),  # WALK is no graph: only keywords follow
+        ("WALK for 3 ", "", ["min", "sec"]),
+        ("Left-Arm WA", "WA", ["walk_happy", "walk_normal", "walk_proud", "walk_tired", "WAVE"]),
+        ("Sub WAVE_", "WAVE_", ["WAVE_BOTH"]),
+        (":st", ":st", [":status"]),
+        (":explain WALK w", "w", ["with"]),
+        ("WALK wiht T", "T", []),  # the input is already wrong: offer nothing
+        ("WALK # a comment W", "W", []),
+    ],
+)
+def test_completion_offers_what_the_grammar_takes(sample_graph, before, partial, offered):
+    assert Completer(sample_graph).candidates(before) == (partial, offered)

@@ -1,0 +1,417 @@
+"""Motion Script meaning on the sample graph (ARCHITECTURE section 7): where each term goes, the
+errors, scripts played on the controller, the thesis' test tables (figs. 6.13 and 6.15) and a fuzz
+test of parser + resolver."""
+
+from __future__ import annotations
+
+import contextlib
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from mlmg.cli import app
+from mlmg.errors import ScriptError
+from mlmg.runtime.controller import FOLLOW, Controller
+from mlmg.script import parse_command, parse_script
+from mlmg.script.planner import Resolution, Resolver
+from mlmg.script.runner import ScriptRunner
+from mlmg.synthesis import run_script
+
+LAYERS = ("Full-Body", "Upper-Body", "Left-Arm", "Right-Arm")
+
+
+@pytest.fixture(scope="module")
+def resolver(sample_graph) -> Resolver:
+    return Resolver(sample_graph)
+
+
+def resolve(resolver: Resolver, text: str) -> Resolution:
+    return resolver.resolve(parse_command(text))
+
+
+def placed(resolver: Resolver, text: str) -> dict[str, tuple[str, ...]]:
+    """Layer name -> the words placed there, for a command."""
+    graph = resolver.graph
+    return {graph.layers[a.layer].name: tuple(t.word for t in a.terms) for a in resolve(resolver, text).assignments}
+
+
+def error(resolver: Resolver, text: str) -> str:
+    with pytest.raises(ScriptError) as info:
+        resolve(resolver, text)
+    return str(info.value)
+
+
+def layer_tags(graph, layer: str, clip: int | str) -> set[str]:
+    """The tags ``clip`` carries on ``layer``, plus its name: what a term on that layer matches."""
+    c = clip if isinstance(clip, int) else graph.clip_index(clip)
+    return {t.upper() for t in graph.layers[graph.layer_index(layer)].tags[c]} | {graph.clip_names[c].upper()}
+
+
+def carries(resolution: Resolution, graph) -> None:
+    """Every clip a term was given carries every word of the term on that layer."""
+    for a in resolution.assignments:
+        name = graph.layers[a.layer].name
+        for c in a.clips:
+            assert {t.word.upper() for t in a.terms} <= layer_tags(graph, name, c), (name, graph.clip_names[c])
+
+
+# --- where a term goes -------------------------------------------------------------------------
+
+
+def test_root_first_then_sent_down_and_the_root_keeps_its_motion(sample_graph, resolver):
+    # BOW is a tag of the root and of every child: the root has it, so it stays there
+    assert placed(resolver, "BOW") == {"Full-Body": ("BOW",)}
+    # TALK is only an Upper-Body tag: sent down, and the root is not asked for anything
+    talk = resolve(resolver, "TALK")
+    assert placed(resolver, "TALK") == {"Upper-Body": ("TALK",)}
+    assert "sent down to Upper-Body" in talk.assignments[0].why
+    assert sample_graph.root_layer not in talk.releases
+    carries(talk, sample_graph)
+    # SWING_ARM lives two graphs down
+    assert placed(resolver, "SWING_ARM") == {"Left-Arm": ("SWING_ARM",)}
+
+    runner = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    before = len(runner.controller.events)
+    runner.submit(talk.command)
+    upper = sample_graph.layer_index("Upper-Body")
+    for _ in range(300):
+        runner.step()
+        if runner.controller.arrived(upper):
+            break
+    status = runner.controller.status()
+    assert "TALK" in layer_tags(sample_graph, "Upper-Body", status["Upper-Body"]["clip"])
+    assert status["Full-Body"]["clip"] == "walk_normal"  # the parent kept its motion
+    assert not [e for e in runner.controller.events[before:] if e.layer == "Full-Body" and e.event == "request"]
+
+
+def test_names_and_tags_match_in_any_case(resolver):
+    assert placed(resolver, "idle") == {"Full-Body": ("idle",)}
+    assert placed(resolver, "walk with upper-body talk") == {"Full-Body": ("walk",), "Upper-Body": ("talk",)}
+    assert placed(resolver, "WALK_NORMAL") == {"Full-Body": ("WALK_NORMAL",)}
+
+
+def test_a_named_graph_never_sends_down(resolver):
+    message = error(resolver, "Full-Body TALK")
+    assert "'TALK' is not a motion of Full-Body" in message and "Upper-Body" in message
+    assert "\n  Full-Body TALK\n            ^" in message  # the caret is under the word
+    message = error(resolver, "Upper-Body SWING_ARM")
+    assert "not a motion of Upper-Body" in message and "Left-Arm" in message and "Right-Arm" in message
+
+
+def test_with_chains_down_to_three_layers(sample_graph, resolver):
+    text = "WALK with Upper-Body WAVE with Left-Arm WAVE"
+    resolution = resolve(resolver, text)
+    assert placed(resolver, text) == {"Full-Body": ("WALK",), "Upper-Body": ("WAVE",), "Left-Arm": ("WAVE",)}
+    assert [sample_graph.layers[li].name for li in resolution.releases] == ["Right-Arm"]
+    carries(resolution, sample_graph)
+    # a bare term after `with` is looked for below the previous one, nearest first
+    assert placed(resolver, "WALK with TALK") == {"Full-Body": ("WALK",), "Upper-Body": ("TALK",)}
+    assert placed(resolver, "WALK with SWING_ARM") == {"Full-Body": ("WALK",), "Left-Arm": ("SWING_ARM",)}
+    assert "cannot be used below Upper-Body" in error(resolver, "Upper-Body TALK with Full-Body WALK")
+    assert "no graph below Left-Arm" in error(resolver, "WALK with Upper-Body TALK with Left-Arm WAVE with WAVE")
+
+    runner = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=1))
+    runner.run([resolution], tail_seconds=0.0, limit_seconds=30.0)
+    assert runner.done_with_current() and not runner.problems
+    expected = {"Full-Body": "WALK", "Upper-Body": "WAVE", "Left-Arm": "WAVE"}
+    check_layers(sample_graph, runner.controller.status(), expected, text)
+
+
+def test_sub_names_the_next_layer_down(resolver):
+    assert placed(resolver, "WALK with Sub SWING_HAND") == {"Full-Body": ("WALK",), "Upper-Body": ("SWING_HAND",)}
+    assert placed(resolver, "WALK with Upper-Body WAVE with sub WAVE") == {
+        "Full-Body": ("WALK",),
+        "Upper-Body": ("WAVE",),
+        "Left-Arm": ("WAVE",),
+    }
+    assert "nothing comes before it" in error(resolver, "Sub TALK")
+    assert "no graph below Left-Arm" in error(resolver, "Left-Arm WAVE with Sub WAVE")
+    # Sub never sends further down: SWING_ARM is not an Upper-Body motion
+    assert "not a motion of Upper-Body" in error(resolver, "WALK with Sub SWING_ARM")
+
+
+def test_and_finds_one_motion_with_both_tags(sample_graph, resolver):
+    resolution = resolve(resolver, "WALK and HAPPY")
+    (a,) = resolution.assignments
+    assert sample_graph.layers[a.layer].name == "Full-Body"
+    assert [sample_graph.clip_names[c] for c in a.clips] == ["walk_happy"]
+    assert "one motion of Full-Body has WALK and HAPPY" in a.why
+    assert placed(resolver, "IDLE and TIRED and GUIDE") == {"Full-Body": ("IDLE", "TIRED", "GUIDE")}
+
+
+def test_and_otherwise_splits_over_nested_graphs(sample_graph, resolver):
+    resolution = resolve(resolver, "TALK and IDLE")
+    assert placed(resolver, "TALK and IDLE") == {"Full-Body": ("IDLE",), "Upper-Body": ("TALK",)}
+    assert "split" in resolution.assignments[1].why and "below Full-Body" in resolution.assignments[1].why
+    carries(resolution, sample_graph)
+    three = resolve(resolver, "TALK and WAVE and BOW")
+    assert placed(resolver, "TALK and WAVE and BOW") == {
+        "Full-Body": ("BOW",),
+        "Upper-Body": ("TALK",),
+        "Left-Arm": ("WAVE",),
+    }
+    assert "below Upper-Body" in three.assignments[2].why
+    # siblings are not nested: two arms cannot split an `and`
+    assert "cannot be used below Left-Arm" in error(resolver, "Left-Arm WAVE and Right-Arm WAVE")
+    # more terms than nested graphs: refused at once, not after trying every order
+    message = error(resolver, " and ".join(["TALK", "WAVE", "BOW", "SWING_ARM", "POINT", "CALL", "GESTURE"] * 3))
+    assert "21 nested graphs (there are 3 here)" in message
+
+
+def test_unknown_words_get_close_matches(resolver):
+    assert "unknown motion 'WALKK'" in (m := error(resolver, "WALKK")) and "did you mean WALK" in m
+    assert "did you mean walk_normal" in error(resolver, "walk_norml")
+    message = error(resolver, "walk with Upper-Body TALKK")
+    assert "no clip name or tag in Upper-Body; did you mean TALK?" in message
+    assert "\n  walk with Upper-Body TALKK\n                       ^" in message  # under the word
+    # close matches come from the graphs searched: WALK is no Upper-Body motion, so not offered
+    assert "in Upper-Body; did you mean TALK?\n" in error(resolver, "Upper-Body WALKK")
+    message = error(resolver, "Uper-Body TALK")
+    assert "no graph named 'Uper-Body'; did you mean Upper-Body" in message
+    assert "\n  Uper-Body TALK\n  ^" in message
+    assert "did you mean" not in error(resolver, "XYZZY")
+
+
+def test_rule_one_is_reported_before_anything_plays(sample_graph, resolver):
+    # respond_normal is the only RESPOND clip, and it is not in the Left-Arm graph
+    message = error(resolver, "RESPOND with Left-Arm WAVE")
+    assert "rule 1" in message and "respond_normal" in message and "Left-Arm" in message
+    # the parent's candidates are narrowed to those the child can take over from, with a note
+    narrowed = resolve(resolver, "TALK with Left-Arm POINT")
+    upper = narrowed.assignments[0]
+    assert "respond_normal" not in {sample_graph.clip_names[c] for c in upper.clips}
+    assert any("rule 1" in n and "respond_normal" in n for n in narrowed.notes)
+    # across lines: a child-only line takes over from what the line before left playing
+    runner = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    with pytest.raises(ScriptError) as info:
+        runner.resolve_script(parse_script("RESPOND for 2 sec\nLeft-Arm WAVE\n"))
+    assert "line 2: column 1: rule 1: Left-Arm takes over from Upper-Body" in str(info.value)
+    assert "respond_normal (set by line 1)" in str(info.value)
+    assert runner.controller.n_steps == 0 and not runner.rotations
+    # ... or from what plays now, for the first line
+    runner = ScriptRunner(Controller(sample_graph, start="respond_normal", seed=0))
+    with pytest.raises(ScriptError, match=r"respond_normal \(playing now\)"):
+        runner.resolve_script(parse_script("Left-Arm WAVE"))
+    # but a parent that may show a clip the child has is left to the controller
+    ok = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    assert len(ok.resolve_script(parse_script("TALK\nLeft-Arm WAVE\nIDLE\nLeft-Arm WAVE"))) == 4
+
+
+def test_every_bad_line_is_listed_before_anything_plays(sample_graph):
+    script = parse_script(
+        "# a script with four bad lines among good ones\n"
+        "WALK for 2 sec\n"
+        "WALKK for 1 sec\n"
+        "Full-Body TALK\n"
+        "WALK with Upper-Body TALK\n"
+        "RESPOND with Left-Arm WAVE\n"
+        "Uper-Body WAVE\n"
+        "IDLE\n",
+        source="bad.ms",
+    )
+    with pytest.raises(ScriptError) as info:
+        run_script(sample_graph, script, start="walk_normal")
+    message = str(info.value)
+    assert message.startswith("bad.ms: 4 line(s) cannot be played:")
+    for line, what in [(3, "WALKK"), (4, "Full-Body"), (6, "rule 1"), (7, "Uper-Body")]:
+        assert f"\nline {line}: column" in message and what in message
+    assert "line 2:" not in message and "line 5:" not in message and "line 8:" not in message
+
+
+def test_for_holds_once_the_target_is_reached(sample_graph):
+    script = parse_script("WALK for 2 sec\nWALK with Upper-Body TALK for 3 sec\nIDLE for 1 sec\n")
+    controller = Controller(sample_graph, start="bye_normal", seed=0)  # far from WALK: the path takes time
+    runner = ScriptRunner(controller)
+    runner.run(runner.resolve_script(script), tail_seconds=0.0)
+    events = controller.events
+    starts = [e.time for e in events if e.layer == "Full-Body" and e.event == "request"]
+    assert len(starts) == 3
+
+    def arrival(start: float, end: float, layers: tuple[str, ...]) -> float:
+        return max(
+            min(e.time for e in events if e.layer == layer and e.event == "arrive" and start <= e.time < end)
+            for layer in layers
+        )
+
+    first = arrival(starts[0], starts[1], ("Full-Body",))
+    assert first > 0.2  # the walk had to be reached first ...
+    assert first + 2.0 <= starts[1] + 1e-9 <= first + 3.0  # ... and was then held for 2 s
+    second = arrival(starts[1], starts[2], ("Full-Body", "Upper-Body"))
+    assert second + 3.0 <= starts[2] + 1e-9 <= second + 4.0
+    third = arrival(starts[2], 1e9, ("Full-Body",))
+    assert third + 1.0 <= controller.time + 1e-9
+    assert not runner.problems
+
+
+def test_explain_cli(sample_graph_path):
+    cli = CliRunner()
+    result = cli.invoke(app, ["explain", str(sample_graph_path), "WALK and WAVE"])
+    assert result.exit_code == 0, result.output
+    assert "WALK and WAVE" in result.output and "why:" in result.output
+    assert "WALK -> Full-Body" in result.output and "WAVE -> Upper-Body" in result.output
+    assert "Left-Arm: handed back" in result.output
+    # with these tags BYE is a full-body motion only, so it cannot run below a walk
+    result = cli.invoke(app, ["explain", str(sample_graph_path), "WALK and BYE"])
+    assert result.exit_code == 2 and "'BYE' is not a motion of Upper-Body" in result.output
+    result = cli.invoke(app, ["explain", str(sample_graph_path), "TALK and IDLE"])
+    assert result.exit_code == 0
+    assert "IDLE -> Full-Body" in result.output and "TALK -> Upper-Body" in result.output
+    assert "split" in result.output
+    result = cli.invoke(app, ["explain", str(sample_graph_path), "WALK with Upper-Body TALK for 4 sec"])
+    assert "holds for 4 s once every part has arrived" in result.output
+    result = cli.invoke(app, ["explain", str(sample_graph_path), "Full-Body TALK"])
+    assert result.exit_code == 2
+    result = cli.invoke(app, ["run", str(sample_graph_path), "-c", "RESPOND", "-c", "Left-Arm WAVE", "-o", "never.bvh"])
+    assert result.exit_code == 2
+
+
+# --- the thesis' test tables -------------------------------------------------------------------
+
+# fig. 6.13: one command each, from a walk; the layers the command names and the tag each must show
+FIG_6_13 = [
+    ("IDLE", {"Full-Body": "IDLE"}),
+    ("WALK", {"Full-Body": "WALK"}),
+    ("Upper-Body TALK", {"Full-Body": "WALK", "Upper-Body": "TALK"}),  # the root keeps walking
+    ("WALK with Upper-Body TALK", {"Full-Body": "WALK", "Upper-Body": "TALK"}),
+    ("TALK and IDLE", {"Full-Body": "IDLE", "Upper-Body": "TALK"}),
+]
+
+# fig. 6.15: continuous scripts; after each line, the tag each layer shows (others follow their parent)
+FIG_6_15 = {
+    "a": [
+        ("WALK for 4 sec", {"Full-Body": "WALK"}),
+        ("WALK with Upper-Body TALK for 4 sec", {"Full-Body": "WALK", "Upper-Body": "TALK"}),
+        ("IDLE for 3 sec", {"Full-Body": "IDLE"}),
+    ],
+    "b": [
+        ("IDLE for 3 sec", {"Full-Body": "IDLE"}),
+        ("TALK and IDLE for 4 sec", {"Full-Body": "IDLE", "Upper-Body": "TALK"}),
+        ("WALK with Upper-Body WAVE for 4 sec", {"Full-Body": "WALK", "Upper-Body": "WAVE"}),
+        ("WALK for 3 sec", {"Full-Body": "WALK"}),
+    ],
+}
+
+
+def check_layers(graph, status: dict, expected: dict[str, str], where: str) -> None:
+    """Every named layer shows a clip with the expected tag on that layer (its own, or its
+    parent's when that already has it); every other child follows its parent."""
+    for layer in LAYERS:
+        if layer in expected:
+            clip = status[layer]["clip"]
+            assert expected[layer] in layer_tags(graph, layer, clip), (where, layer, clip)
+        else:
+            assert status[layer]["mode"] == FOLLOW, (where, layer, status[layer])
+
+
+@pytest.mark.parametrize(("text", "expected"), FIG_6_13, ids=[t for t, _ in FIG_6_13])
+def test_fig_6_13(sample_graph, resolver, text, expected):
+    resolution = resolve(resolver, text)
+    carries(resolution, sample_graph)
+    assert set(placed(resolver, text)) == set(expected) - ({"Full-Body"} if text == "Upper-Body TALK" else set())
+    runner = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    runner.run(runner.resolve_script(parse_script(text)), tail_seconds=0.0, limit_seconds=30.0)
+    assert runner.done_with_current() and not runner.problems
+    check_layers(sample_graph, runner.controller.status(), expected, text)
+
+
+def play_continuously(graph, lines: list[str]) -> tuple[ScriptRunner, list[dict], list[float], list[float]]:
+    """Run a script as `mlmg run` does; per line: the status once every part has arrived and
+    every layer it does not name is back with its parent, when that was, and when it started."""
+    runner = ScriptRunner(Controller(graph, start="walk_normal", seed=0))
+    resolutions = runner.resolve_script(parse_script("\n".join(lines)))
+    at_arrival: list[dict] = []
+    arrived: list[float] = []
+    started = [0.0]
+    runner.enqueue(resolutions)
+    for _ in range(int(120 * graph.fps)):
+        active = runner.current
+        assert active is not None
+        line = next(i for i, r in enumerate(resolutions) if r is active.resolution)
+        if line == len(started):
+            started.append(runner.controller.time)
+        settled = all(runner.controller.arrived(a.layer) for a in active.resolution.assignments)
+        handed_back = not any(runner.controller.active(li) for li in active.resolution.releases)
+        if len(at_arrival) == line and settled and handed_back:
+            at_arrival.append(runner.controller.status())
+            arrived.append(runner.controller.time)
+        if line == len(resolutions) - 1 and runner.done_with_current():
+            break
+        runner.step()
+    assert len(at_arrival) == len(resolutions)
+    return runner, at_arrival, arrived, started
+
+
+@pytest.mark.parametrize("name", sorted(FIG_6_15))
+def test_fig_6_15(sample_graph, name):
+    table = FIG_6_15[name]
+    runner, at_arrival, arrived, started = play_continuously(sample_graph, [text for text, _ in table])
+    assert not runner.problems
+    events = runner.controller.events
+    for i, (text, expected) in enumerate(table):
+        check_layers(sample_graph, at_arrival[i], expected, f"line {i + 1}: {text}")
+        duration = parse_command(text).duration_s
+        if i + 1 < len(table):
+            assert started[i + 1] - arrived[i] >= duration - 1e-9  # held once reached
+        # a child the line does not name hands back (returns and releases) before the line arrives
+        if i and "Upper-Body" in table[i - 1][1] and "Upper-Body" not in expected:
+            assert any(
+                e.layer == "Upper-Body" and e.event == "release" and started[i] <= e.time <= arrived[i] for e in events
+            )
+
+
+# --- robustness ------------------------------------------------------------------------------
+
+
+def fuzz_vocabulary(graph) -> list[str]:
+    words = [lg.name for lg in graph.layers] + list(graph.clip_names)
+    for lg in graph.layers:
+        for tags in lg.tags:
+            words += tags
+    keywords = ["and", "with", "for", "sec", "min", "s", "Sub", "AND", "With", "FOR", "2", "0", "1.5", "-3", "1e9"]
+    junk = ["#", "\n", "\t", "(", ")", ",", "..", "-", "_", "é", "\u200b", "日本", "", "x" * 200, "Upper-", "Body"]
+    return sorted(set(words)) + keywords + junk
+
+
+@pytest.fixture(scope="module")
+def vocabulary(sample_graph) -> list[str]:
+    return fuzz_vocabulary(sample_graph)
+
+
+FUZZ = settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def resolve_or_script_error(resolver: Resolver, text: str) -> None:
+    """Only a ScriptError (or subclass) may come out of parsing and resolving anything."""
+    with contextlib.suppress(ScriptError):
+        resolver.resolve(parse_command(text))
+
+
+@FUZZ
+@given(text=st.text(max_size=300))
+def test_fuzz_random_text(resolver, text):
+    resolve_or_script_error(resolver, text)
+
+
+@FUZZ
+@given(data=st.data())
+def test_fuzz_random_token_sequences(resolver, vocabulary, data):
+    tokens = data.draw(st.lists(st.sampled_from(vocabulary), max_size=40))
+    seps = data.draw(st.lists(st.sampled_from([" ", "  ", "\t", ""]), min_size=len(tokens), max_size=len(tokens)))
+    resolve_or_script_error(resolver, "".join(t + s for t, s in zip(tokens, seps, strict=True)))
+
+
+@settings(max_examples=40, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzz_long_well_formed_commands(resolver, vocabulary, data):
+    """Up to ~10,000 characters that mostly parse, so the resolver sees long and/with chains."""
+    reserved = {"and", "with", "for", "s", "sec", "min"}
+    words = [w for w in vocabulary if w[:1].isalpha() and w.isascii() and w.lower() not in reserved]
+    n = data.draw(st.integers(1, 1400))
+    terms = data.draw(st.lists(st.sampled_from(words), min_size=n, max_size=n))
+    ops = data.draw(st.lists(st.sampled_from(["and", "with"]), min_size=n - 1, max_size=n - 1))
+    text = terms[0] + "".join(f" {op} {term}" for op, term in zip(ops, terms[1:], strict=True))
+    if data.draw(st.booleans()):
+        text += " for 2 sec"
+    resolve_or_script_error(resolver, text[:10_000])
