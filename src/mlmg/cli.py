@@ -207,6 +207,34 @@ def repl(
 
 @app.command()
 @user_errors
+def serve(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    host: Annotated[str, typer.Option(help="Address to bind (loopback unless told otherwise).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port.")] = 8000,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
+) -> None:
+    """The interactive viewer: one live controller per browser tab, a button row per layer."""
+    from mlmg.server.commands import serve as serve_graph
+
+    serve_graph(graph_path, host=host, port=port, open_browser=open_browser)
+
+
+@app.command()
+@user_errors
+def view(
+    bvh_path: Annotated[Path, typer.Argument(metavar="BVH", help="A BVH file.")],
+    host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port.")] = 8000,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
+) -> None:
+    """Any BVH file in the same viewer, played in a loop."""
+    from mlmg.server.commands import view as view_bvh
+
+    view_bvh(bvh_path, host=host, port=port, open_browser=open_browser)
+
+
+@app.command()
+@user_errors
 def demo(
     config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
     out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),

@@ -1,0 +1,519 @@
+// mlmg viewer: draws the pose the server streams for this tab and sends the tab's requests back.
+// The server owns all motion state (one controller per tab); the page only draws and asks.
+
+import * as THREE from "three";
+import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+
+const LAYER_COLORS = ["#c3cede", "#f5a524", "#34d399", "#a78bfa", "#f472b6", "#38bdf8", "#facc15"];
+const MODE_HELP = {
+  play: "playing its own motion",
+  follow: "showing its parent's motion",
+  return: "going back to the parent's clip before handing control back (rule 2)",
+  sync: "time-warping to the parent's frame",
+  fade: "a forced blend back to the parent",
+};
+const MAX_EVENTS = 80;
+const UP = new THREE.Vector3(0, 1, 0);
+
+function h(tag, props = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [key, value] of Object.entries(props)) {
+    if (key === "class") node.className = value;
+    else if (key === "dataset") Object.assign(node.dataset, value);
+    else if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
+    else node.setAttribute(key, value);
+  }
+  node.append(...children);
+  return node;
+}
+
+function layerDepth(layers, i) {
+  let depth = 0;
+  for (let p = layers[i].parent; p >= 0; p = layers[p].parent) depth += 1;
+  return depth;
+}
+
+// --- the figure ----------------------------------------------------------------------------------
+
+class Figure {
+  constructor(scene, info) {
+    const sk = info.skeleton;
+    this.parents = sk.parents;
+    this.n = sk.parents.length;
+    this.header = info.limits.header_floats;
+    this.pelvis = sk.pelvis;
+    // Joints above the pelvis (a root that stands still while the hips carry the path) are not drawn.
+    this.hidden = new Set();
+    for (let p = this.parents[this.pelvis]; p >= 0; p = this.parents[p]) this.hidden.add(p);
+    this.rot = Array.from({ length: this.n }, () => new THREE.Quaternion());
+    this.pos = Array.from({ length: this.n }, () => new THREE.Vector3());
+    this.tips = [];
+    sk.end_sites.forEach((sites, j) => {
+      for (const o of sites) {
+        if (Math.hypot(...o) > 1e-6) this.tips.push({ joint: j, offset: new THREE.Vector3(...o), pos: new THREE.Vector3() });
+      }
+    });
+
+    // Each joint is drawn in the colour of the deepest active layer that owns it.
+    const byDepth = info.layers.map((_, i) => i).sort((a, b) => layerDepth(info.layers, a) - layerDepth(info.layers, b));
+    this.owners = Array.from({ length: this.n }, () => []);
+    for (const li of byDepth) for (const j of info.layers[li].joints) this.owners[j].push(li);
+    this.materials = info.layers.map((_, i) => new THREE.MeshStandardMaterial({
+      color: LAYER_COLORS[i % LAYER_COLORS.length], roughness: 0.5, metalness: 0.05,
+    }));
+    this.rootLayer = info.layers.findIndex((l) => l.parent < 0);
+
+    this.group = new THREE.Group();
+    scene.add(this.group);
+    const boneGeometry = new THREE.CylinderGeometry(1, 0.7, 1, 12);
+    boneGeometry.translate(0, 0.5, 0);
+    const jointGeometry = new THREE.SphereGeometry(1, 18, 12);
+    const mesh = (geometry, joint) => {
+      const m = new THREE.Mesh(geometry, this.materials[this.rootLayer]);
+      m.castShadow = true;
+      m.userData.joint = joint;
+      this.group.add(m);
+      return m;
+    };
+    this.bones = [];
+    for (let j = 0; j < this.n; j++) {
+      const p = this.parents[j];
+      if (p >= 0 && !this.hidden.has(p)) this.bones.push({ from: this.pos[p], to: this.pos[j], mesh: mesh(boneGeometry, j) });
+    }
+    for (const tip of this.tips) this.bones.push({ from: this.pos[tip.joint], to: tip.pos, mesh: mesh(boneGeometry, tip.joint) });
+    this.joints = [];
+    for (let j = 0; j < this.n; j++) {
+      if (!this.hidden.has(j)) this.joints.push({ at: this.pos[j], mesh: mesh(jointGeometry, j), head: /head/i.test(sk.names[j]) });
+    }
+    this.size = 1;
+    this.activeKey = "";
+  }
+
+  /** Forward kinematics of one streamed frame: header, J quaternions (x, y, z, w), J translations. */
+  setPose(data) {
+    const q = new THREE.Quaternion();
+    const t = new THREE.Vector3();
+    const r0 = this.header;
+    const t0 = this.header + 4 * this.n;
+    for (let j = 0; j < this.n; j++) {
+      q.set(data[r0 + 4 * j], data[r0 + 4 * j + 1], data[r0 + 4 * j + 2], data[r0 + 4 * j + 3]);
+      t.set(data[t0 + 3 * j], data[t0 + 3 * j + 1], data[t0 + 3 * j + 2]);
+      const p = this.parents[j];
+      if (p < 0) {
+        this.rot[j].copy(q);
+        this.pos[j].copy(t);
+      } else {
+        this.pos[j].copy(t).applyQuaternion(this.rot[p]).add(this.pos[p]);
+        this.rot[j].multiplyQuaternions(this.rot[p], q);
+      }
+    }
+    for (const tip of this.tips) tip.pos.copy(tip.offset).applyQuaternion(this.rot[tip.joint]).add(this.pos[tip.joint]);
+    this.layout();
+  }
+
+  layout() {
+    const r = this.size * 0.02;
+    const dir = new THREE.Vector3();
+    for (const bone of this.bones) {
+      dir.subVectors(bone.to, bone.from);
+      const length = dir.length();
+      bone.mesh.visible = length > 1e-6;
+      if (!bone.mesh.visible) continue;
+      bone.mesh.position.copy(bone.from);
+      bone.mesh.quaternion.setFromUnitVectors(UP, dir.divideScalar(length));
+      bone.mesh.scale.set(r, length, r);
+    }
+    for (const joint of this.joints) {
+      joint.mesh.position.copy(joint.at);
+      joint.mesh.scale.setScalar(joint.head ? r * 3.6 : r * 1.5);
+    }
+  }
+
+  /** The points drawn, for framing the figure. */
+  points() {
+    return this.pos.filter((_, j) => !this.hidden.has(j)).concat(this.tips.map((t) => t.pos));
+  }
+
+  /** Recolour by which layers drive which joints right now; says whether anything changed. */
+  setActive(active) {
+    const key = [...active].sort().join(",");
+    if (key === this.activeKey) return false;
+    this.activeKey = key;
+    const owner = (j) => {
+      const layers = this.owners[j].filter((li) => active.has(li));
+      return layers.length ? layers[layers.length - 1] : this.rootLayer;
+    };
+    for (const part of [...this.bones, ...this.joints]) part.mesh.material = this.materials[owner(part.mesh.userData.joint)];
+    return true;
+  }
+}
+
+// --- the 3D view ---------------------------------------------------------------------------------
+
+/** A ground grid of (2 half + 1) lines each way, ``cell`` apart, every line cut into one segment per
+ * cell: software WebGL (SwiftShader) drops a whole line that crosses the camera plane. */
+function makeGrid(cell, half) {
+  const positions = [];
+  const colors = [];
+  const major = new THREE.Color("#7d8aa3");
+  const minor = new THREE.Color("#3a4458");
+  const extent = cell * half;
+  for (let i = -half; i <= half; i++) {
+    const color = i === 0 ? major : minor;
+    for (let k = -half; k < half; k++) {
+      positions.push(i * cell, 0, k * cell, i * cell, 0, (k + 1) * cell);
+      positions.push(k * cell, 0, i * cell, (k + 1) * cell, 0, i * cell);
+      for (let n = 0; n < 4; n++) colors.push(color.r, color.g, color.b);
+    }
+  }
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute("position", new THREE.Float32BufferAttribute(positions, 3));
+  geometry.setAttribute("color", new THREE.Float32BufferAttribute(colors, 3));
+  geometry.boundingSphere = new THREE.Sphere(new THREE.Vector3(), extent * Math.SQRT2);
+  return new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ vertexColors: true, fog: true }));
+}
+
+class Stage {
+  constructor(container) {
+    this.container = container;
+    this.renderer = new THREE.WebGLRenderer({ antialias: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+    this.renderer.shadowMap.enabled = true;
+    this.renderer.shadowMap.type = THREE.PCFShadowMap;
+    container.prepend(this.renderer.domElement);
+    const background = new THREE.Color("#141922");
+    this.scene = new THREE.Scene();
+    this.scene.background = background;
+    this.camera = new THREE.PerspectiveCamera(40, 1, 1, 10000);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.enableDamping = true;
+    this.scene.add(new THREE.HemisphereLight("#dfe8ff", "#2a2f3a", 1.6));
+    this.sun = new THREE.DirectionalLight("#ffffff", 2.2);
+    this.sun.castShadow = true;
+    this.sun.shadow.mapSize.set(1024, 1024);
+    this.scene.add(this.sun, this.sun.target);
+    this.framed = false;
+    this.stale = true;
+    this.last = new THREE.Vector3();
+    new ResizeObserver(() => this.resize()).observe(container);
+    this.resize();
+  }
+
+  resize() {
+    const { clientWidth: w, clientHeight: hgt } = this.container;
+    if (!w || !hgt) return;
+    this.renderer.setSize(w, hgt);
+    this.camera.aspect = w / hgt;
+    this.camera.updateProjectionMatrix();
+    this.stale = true;
+  }
+
+  /** Camera, floor and light from the first pose: their size is the figure's. */
+  frame(figure) {
+    const points = figure.points();
+    const box = new THREE.Box3().setFromPoints(points);
+    const height = Math.max(box.max.y - box.min.y, 1e-3);
+    const floor = box.min.y;
+    figure.size = height;
+    figure.layout();
+    const center = box.getCenter(new THREE.Vector3());
+    this.height = height;
+    this.cell = height / 2;
+    this.grid = makeGrid(this.cell, 30);
+    this.grid.position.y = floor;
+    this.shadowFloor = new THREE.Mesh(new THREE.PlaneGeometry(height * 60, height * 60), new THREE.ShadowMaterial({ opacity: 0.35 }));
+    this.shadowFloor.rotation.x = -Math.PI / 2;
+    this.shadowFloor.position.y = floor + height * 0.001;
+    this.shadowFloor.receiveShadow = true;
+    this.scene.add(this.grid, this.shadowFloor);
+    this.scene.fog = new THREE.Fog(this.scene.background, height * 6, height * 16);
+    const cam = this.sun.shadow.camera;
+    Object.assign(cam, { left: -height, right: height, top: height, bottom: -height, near: height * 0.1, far: height * 6 });
+    cam.updateProjectionMatrix();
+    this.camera.near = height * 0.02;
+    this.camera.far = height * 40;
+    this.camera.updateProjectionMatrix();
+    const target = new THREE.Vector3(center.x, floor + height * 0.5, center.z);
+    this.camera.position.set(target.x + height * 1.1, floor + height * 1.35, target.z + height * 2.6);
+    this.controls.target.copy(target);
+    this.controls.maxDistance = height * 15;
+    this.controls.minDistance = height * 0.3;
+    this.last.copy(figure.pos[figure.pelvis]);
+    this.framed = true;
+  }
+
+  /** Keep the character in view: the camera moves with the pelvis over the ground, orbit kept. */
+  follow(figure) {
+    if (!this.framed) this.frame(figure);
+    const now = figure.pos[figure.pelvis];
+    const delta = new THREE.Vector3(now.x - this.last.x, 0, now.z - this.last.z);
+    this.last.copy(now);
+    this.camera.position.add(delta);
+    this.controls.target.add(delta);
+    this.grid.position.x = Math.round(now.x / this.cell) * this.cell;
+    this.grid.position.z = Math.round(now.z / this.cell) * this.cell;
+    this.shadowFloor.position.x = now.x;
+    this.shadowFloor.position.z = now.z;
+    this.sun.target.position.set(now.x, this.grid.position.y, now.z);
+    this.sun.position.set(now.x + this.height * 1.5, this.grid.position.y + this.height * 3, now.z + this.height);
+  }
+
+  /** Draw only when something changed: software WebGL spends most of a frame's time here. */
+  render(changed) {
+    const moved = this.controls.update();
+    if (!(changed || moved || this.stale)) return;
+    this.renderer.render(this.scene, this.camera);
+    this.stale = false;
+  }
+}
+
+// --- the panel -----------------------------------------------------------------------------------
+
+class Panel {
+  constructor(info, send) {
+    this.info = info;
+    this.send = send;
+    this.rows = new Map();
+    const layers = document.getElementById("layers");
+    const legend = document.getElementById("legend");
+    info.layers.forEach((layer, i) => {
+      const color = LAYER_COLORS[i % LAYER_COLORS.length];
+      const row = this.layerRow(layer);
+      row.element.style.setProperty("--layer", color);
+      layers.append(row.element);
+      this.rows.set(layer.name, row);
+      const item = h("span", { class: "legend-item" }, h("i", {}), layer.name);
+      item.style.setProperty("--layer", color);
+      legend.append(item);
+    });
+  }
+
+  layerRow(layer) {
+    const parent = layer.parent >= 0 ? this.info.layers[layer.parent].name : null;
+    const request = (clips) => this.send({ type: "request", layer: layer.name, clips });
+    const byTag = new Map();
+    for (const clip of layer.clips) for (const tag of clip.tags) byTag.set(tag, [...(byTag.get(tag) ?? []), clip.name]);
+    const buttons = new Map();
+    for (const clip of layer.clips) {
+      const tagged = clip.tags.length ? ` (${clip.tags.join(", ")})` : "";
+      buttons.set(clip.name, h("button", {
+        class: "clip", type: "button", dataset: { clip: clip.name }, title: `play ${clip.name} on ${layer.name}${tagged}`,
+        onclick: () => request([clip.name]),
+      }, clip.name));
+    }
+    // A tag chip asks for every clip with that tag (the controller picks the best fit) and,
+    // while hovered, marks those clips.
+    const mark = (clips, on) => { for (const name of clips) buttons.get(name).classList.toggle("tagged", on); };
+    const tags = [...byTag.entries()].map(([tag, clips]) => h("button", {
+      class: "tag", type: "button", dataset: { tag }, title: `the ${layer.name} motion tagged ${tag} that fits best: ${clips.join(", ")}`,
+      onclick: () => request(clips),
+      onmouseenter: () => mark(clips, true),
+      onmouseleave: () => mark(clips, false),
+    }, tag));
+    const status = h("div", { class: "status" });
+    const note = h("div", { class: "note" });
+    const head = h("div", { class: "layer-head" },
+      h("i", { class: "swatch" }),
+      h("h2", {}, layer.name),
+      h("span", { class: "parent" }, parent ? `under ${parent}` : "root"));
+    if (parent) {
+      head.append(h("button", { class: "release", type: "button", title: `hand ${layer.name} back to ${parent}`,
+        onclick: () => this.send({ type: "release", layer: layer.name }) }, "return"));
+    }
+    const element = h("div", { class: "layer card", dataset: { layer: layer.name } },
+      head, status,
+      ...(tags.length ? [h("div", { class: "tags" }, ...tags)] : []),
+      h("div", { class: "clips" }, ...buttons.values()),
+      note);
+    return { element, status, note, buttons, parent };
+  }
+
+  showStatus(layers) {
+    for (const [name, st] of Object.entries(layers)) {
+      const row = this.rows.get(name);
+      if (!row) continue;
+      const own = st.mode !== "follow";
+      const parts = [h("span", { class: `mode mode-${st.mode}`, title: MODE_HELP[st.mode] ?? "" }, own ? st.mode : `follows ${row.parent}`),
+        h("b", {}, st.clip), `frame ${st.frame}`];
+      if (st.blending) parts.push(h("span", { class: "flag" }, "blending"));
+      if (st.pending?.length) parts.push(h("span", { class: "pending" }, `→ ${st.pending.join(" | ")} pending`));
+      if (st.planned_transitions) parts.push(`${st.planned_transitions} transition${st.planned_transitions > 1 ? "s" : ""} planned`);
+      row.status.replaceChildren(...parts.flatMap((p, i) => (i ? [" · ", p] : [p])));
+      row.element.classList.toggle("active", own);
+      for (const [clip, button] of row.buttons) {
+        button.classList.toggle("current", clip === st.clip);
+        button.classList.toggle("own", own && clip === st.clip);
+        button.classList.toggle("wanted", Boolean(st.pending?.includes(clip)));
+      }
+    }
+  }
+
+  showReply(layer, ok, message) {
+    const row = this.rows.get(layer);
+    if (!row) return;
+    row.note.textContent = message;
+    row.note.classList.toggle("refused", !ok);
+  }
+}
+
+function showEvents(events) {
+  const list = document.getElementById("events");
+  for (const e of events) {
+    const text = `${e.time.toFixed(2)} s  ${e.layer}  ${e.event}  ${e.clip}:${e.frame}${e.detail ? `  ${e.detail}` : ""}`;
+    list.prepend(h("li", { class: `ev-${e.event}` }, text));
+  }
+  while (list.children.length > MAX_EVENTS) list.lastChild.remove();
+}
+
+// --- wiring --------------------------------------------------------------------------------------
+
+function setConnection(state, text) {
+  const conn = document.getElementById("conn");
+  conn.className = `conn ${state}`;
+  conn.textContent = text;
+}
+
+function showBanner(text) {
+  const banner = document.getElementById("banner");
+  banner.textContent = text;
+  banner.hidden = false;
+  banner.onclick = () => { banner.hidden = true; };
+}
+
+function connect(onText, onFrame) {
+  const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+  const ws = new WebSocket(`${scheme}//${location.host}/ws`);
+  ws.binaryType = "arraybuffer";
+  let ended = false;
+  ws.addEventListener("message", (ev) => (typeof ev.data === "string" ? onText(JSON.parse(ev.data)) : onFrame(new Float32Array(ev.data))));
+  ws.addEventListener("close", (ev) => {
+    if (ended) return;
+    setConnection("closed", "disconnected");
+    showBanner(ev.code === 1013 ? "The viewer is busy." : "The connection to the server ended. Reload the page to start again.");
+  });
+  return {
+    send(message) {
+      if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message));
+    },
+    end() {
+      ended = true;
+    },
+  };
+}
+
+async function main() {
+  const info = await (await fetch("/api/info")).json();
+  document.title = `mlmg · ${info.name}`;
+  document.getElementById("model-name").textContent = info.mode === "bvh" ? `BVH file ${info.name}` : `graph ${info.name}`;
+  document.getElementById("script").hidden = !info.script;
+  const speed = document.getElementById("speed");
+  speed.min = info.limits.min_speed;
+  speed.max = info.limits.max_speed;
+
+  const stage = new Stage(document.getElementById("view"));
+  const figure = new Figure(stage.scene, info);
+  const rootIndex = info.layers.findIndex((l) => l.parent < 0);
+  const pauseButton = document.getElementById("pause");
+  const download = document.getElementById("download");
+  const scriptError = document.getElementById("script-error");
+  const scriptResult = document.getElementById("script-result");
+  const clock = document.getElementById("clock");
+  download.title = `A BVH file of the poses this tab has played (the last ${Math.round(info.limits.record_seconds / 60)} minutes)`;
+  let latest = null; // the newest pose not drawn yet
+  let motionTime = 0;
+  let paused = false;
+  let conn = null;
+  const panel = new Panel(info, (message) => conn.send(message));
+  const showClock = () => { clock.textContent = `${motionTime.toFixed(2)} s${paused ? " · paused" : ""}`; };
+
+  const onText = (msg) => {
+    switch (msg.type) {
+      case "hello":
+        download.href = msg.download;
+        setConnection("live", "live");
+        break;
+      case "status": {
+        panel.showStatus(msg.layers);
+        const active = new Set([rootIndex]);
+        info.layers.forEach((l, i) => { if (msg.layers[l.name]?.mode !== "follow") active.add(i); });
+        if (figure.setActive(active)) stage.stale = true;
+        paused = msg.paused;
+        showClock();
+        pauseButton.textContent = paused ? "Play" : "Pause";
+        pauseButton.classList.toggle("on", paused);
+        break;
+      }
+      case "events":
+        showEvents(msg.events);
+        break;
+      case "reply":
+      case "error":
+        if (msg.re === "script") {
+          const ok = msg.type === "reply" && msg.ok;
+          scriptError.hidden = ok;
+          scriptResult.hidden = !ok;
+          (ok ? scriptResult : scriptError).textContent = msg.message;
+        } else if (msg.layer) {
+          panel.showReply(msg.layer, msg.type === "reply" && msg.ok, msg.message);
+        } else if (msg.type === "error") {
+          showBanner(msg.message);
+        }
+        break;
+      case "refused":
+      case "crashed":
+        conn.end();
+        setConnection("closed", msg.type === "refused" ? "refused" : "stopped");
+        showBanner(msg.message);
+        break;
+      default:
+        break;
+    }
+  };
+  const onFrame = (data) => {
+    latest = data;
+    download.classList.remove("disabled");
+    download.removeAttribute("aria-disabled");
+  };
+  conn = connect(onText, onFrame);
+
+  const togglePause = () => conn.send({ type: "pause", paused: !paused });
+  const step = () => conn.send({ type: "step" });
+  pauseButton.addEventListener("click", togglePause);
+  document.getElementById("step").addEventListener("click", step);
+  const speedValue = document.getElementById("speed-value");
+  speed.addEventListener("input", () => { speedValue.textContent = `×${Number(speed.value).toFixed(2)}`; });
+  speed.addEventListener("change", () => conn.send({ type: "speed", value: Number(speed.value) }));
+  document.getElementById("script-form").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    conn.send({ type: "script", text: document.getElementById("script-input").value });
+  });
+  document.addEventListener("keydown", (ev) => {
+    if (ev.target.closest("input, textarea, button")) return;
+    if (ev.key === " ") {
+      ev.preventDefault();
+      togglePause();
+    } else if (ev.key === ".") {
+      step();
+    }
+  });
+
+  const tick = () => {
+    const changed = latest !== null;
+    if (changed) {
+      figure.setPose(latest);
+      stage.follow(figure);
+      motionTime = latest[1];
+      showClock();
+      latest = null;
+    }
+    stage.render(changed);
+    requestAnimationFrame(tick);
+  };
+  requestAnimationFrame(tick);
+}
+
+main().catch((err) => {
+  setConnection("closed", "error");
+  showBanner(`The viewer could not start: ${err.message}`);
+  throw err;
+});

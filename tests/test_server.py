@@ -1,0 +1,432 @@
+"""The viewer's web API without a browser: info, the pose stream, messages, limits and safety."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+import pytest
+from conftest import SAMPLES
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from mlmg.bvh import load_bvh, parse_bvh
+from mlmg.errors import MlmgError, ScriptError
+from mlmg.runtime.controller import Controller
+from mlmg.server import create_app
+from mlmg.server.commands import _listen
+from mlmg.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
+
+WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
+
+
+@pytest.fixture(scope="module")
+def graph_app(sample_graph_path):
+    return create_app(graph_path=sample_graph_path, max_sessions=3)
+
+
+@pytest.fixture()
+def client(graph_app):
+    with TestClient(graph_app) as c:
+        yield c
+
+
+def next_text(ws, want=None, limit: int = 600) -> dict:
+    """The next JSON message (of type ``want``), skipping pose frames and other messages."""
+    for _ in range(limit):
+        message = ws.receive()
+        if message["type"] == "websocket.close":
+            raise WebSocketDisconnect(message.get("code", 1000), message.get("reason"))
+        if message.get("text") is None:
+            continue
+        data = json.loads(message["text"])
+        if want is None or data["type"] == want:
+            return data
+    raise AssertionError(f"no {want or 'text'} message in {limit} messages")
+
+
+def next_frame(ws, limit: int = 600) -> np.ndarray:
+    for _ in range(limit):
+        message = ws.receive()
+        if message.get("bytes") is not None:
+            return np.frombuffer(message["bytes"], dtype="<f4")
+    raise AssertionError("no pose frame")
+
+
+def hello(ws) -> dict:
+    data = next_text(ws)
+    assert data["type"] == "hello"
+    return data
+
+
+def root_and_other_clip(info: dict) -> tuple[str, list[str]]:
+    root = next(layer for layer in info["layers"] if layer["parent"] < 0)
+    return root["name"], [c["name"] for c in root["clips"]]
+
+
+# --- the page and the model ----------------------------------------------------------------------
+
+
+def test_page_and_vendored_three_are_served(client):
+    page = client.get("/")
+    assert page.status_code == 200 and "importmap" in page.text
+    for path in ("viewer.js", "style.css", "vendor/three/three.module.js", "vendor/three/three.core.js",
+                 "vendor/three/addons/controls/OrbitControls.js", "vendor/three/LICENSE"):
+        response = client.get(f"/static/{path}")
+        assert response.status_code == 200, path
+    assert "MIT License" in client.get("/static/vendor/three/LICENSE").text
+
+
+def test_info_lists_every_layer_with_its_clips_and_tags(client, sample_graph):
+    info = client.get("/api/info").json()
+    assert info["mode"] == "graph" and info["script"] is True
+    assert info["skeleton"]["names"] == list(sample_graph.skeleton.names)
+    assert [layer["name"] for layer in info["layers"]] == [lg.name for lg in sample_graph.layers]
+    for layer, lg in zip(info["layers"], sample_graph.layers, strict=True):
+        present = [sample_graph.clip_names[c] for c in lg.graph.clips_present()]
+        assert [c["name"] for c in layer["clips"]] == present
+        assert layer["joints"] == list(lg.layer.joints)
+        assert all(c["tags"] == list(lg.tags[sample_graph.clip_index(c["name"])]) for c in layer["clips"])
+
+
+# --- the stream ----------------------------------------------------------------------------------
+
+
+def test_stream_sends_float32_poses_and_status(client, sample_graph):
+    n_joints = sample_graph.skeleton.n_joints
+    with client.websocket_connect("/ws") as ws:
+        assert hello(ws)["session"]
+        first = next_frame(ws)
+        assert first.size == HEADER_FLOATS + n_joints * 7
+        quats = first[HEADER_FLOATS : HEADER_FLOATS + 4 * n_joints].reshape(n_joints, 4)
+        assert np.allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-4)
+        status = next_text(ws, "status")
+        assert set(status["layers"]) == {lg.name for lg in sample_graph.layers}
+        second = next_frame(ws)
+        assert second[0] > first[0] and second[1] > first[1]  # frame count and motion time advance
+
+
+def test_request_changes_the_layer_status(client):
+    info = client.get("/api/info").json()
+    root, clips = root_and_other_clip(info)
+    with client.websocket_connect("/ws") as ws:
+        current = next_text(ws, "status")["layers"][root]["clip"]
+        target = next(c for c in clips if c != current)
+        ws.send_json({"type": "request", "layer": root, "clips": [target], "id": 7})
+        reply = next_text(ws, "reply")
+        assert reply == {"type": "reply", "re": "request", "id": 7, "ok": True,
+                         "message": f"{root}: {target} requested", "layer": root}
+        status = next_text(ws, "status")["layers"][root]
+        assert status["pending"] == [target] or status["clip"] == target
+
+
+def test_refused_request_says_why(client, sample_graph):
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "request", "layer": sample_graph.layers[0].name, "clips": ["no_such_clip"]})
+        reply = next_text(ws, "reply")
+        assert reply["ok"] is False and "no clip named 'no_such_clip'" in reply["message"]
+        assert reply["layer"] == sample_graph.layers[0].name  # the page shows it in that layer's row
+
+
+def test_pause_step_and_speed(client):
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "pause", "paused": True})
+        assert next_text(ws, "reply")["message"] == "paused"
+        assert next_text(ws, "status")["paused"] is True
+        ws.send_json({"type": "step"})
+        stepped = next_frame(ws)
+        assert stepped[2] == 1.0  # the paused flag in the header
+        assert next_text(ws, "reply")["message"] == "stepped 1 frame"
+        ws.send_json({"type": "step", "frames": 3})
+        frames = [next_frame(ws) for _ in range(3)]
+        assert [f[0] for f in frames] == [stepped[0] + 1, stepped[0] + 2, stepped[0] + 3]
+        assert next_text(ws, "reply")["message"] == "stepped 3 frames"
+        ws.send_json({"type": "speed", "value": 2.5})
+        assert next_text(ws, "reply")["message"] == "speed x2.5"
+        ws.send_json({"type": "pause", "paused": False})
+        assert next_text(ws, "reply")["message"] == "playing"
+        assert next_frame(ws)[0] > frames[-1][0]
+
+
+def test_download_what_played_is_a_bvh_of_the_streamed_frames(client, sample_graph):
+    with client.websocket_connect("/ws") as ws:
+        session = hello(ws)
+        ws.send_json({"type": "pause", "paused": True})
+        next_text(ws, "reply")
+        ws.send_json({"type": "step", "frames": 5})
+        frames = [next_frame(ws) for _ in range(5)]
+        next_text(ws, "reply")
+        response = client.get(session["download"])
+        assert response.status_code == 200
+        assert "attachment" in response.headers["content-disposition"]
+        clip = parse_bvh(response.content, "played.bvh")
+        assert clip.skeleton.names == sample_graph.skeleton.names
+        assert clip.n_frames == int(frames[-1][0])
+        j = sample_graph.skeleton.n_joints
+        last = frames[-1][HEADER_FLOATS + 4 * j :].reshape(j, 3)
+        assert np.allclose(clip.translations[-1, 0], last[0], atol=1e-3)
+    assert client.get(session["download"]).status_code == 404  # gone with its page
+
+
+def test_recorder_keeps_the_last_frames_in_order():
+    recorder = Recorder(n_joints=1, capacity=3)
+    for i in range(5):
+        recorder.add(np.full((1, 4), i), np.full((1, 3), 10 + i))
+    rotations, translations = recorder.poses()
+    assert rotations[:, 0, 0].tolist() == [2, 3, 4] and translations[:, 0, 0].tolist() == [12, 13, 14]
+
+
+def test_clip_player_loops_and_restarts(walk_clip):
+    player = ClipPlayer(walk_clip.frames(0, 3))
+    shown = [player.step()[1][0, 0].copy() for _ in range(4)]
+    assert np.allclose(shown[3], shown[0]) and player.status()["Clip"]["frame"] == 0
+    assert [e.event for e in player.events] == ["start", "loop"]
+    assert player.request("Clip", walk_clip.name).accepted
+    assert player.step()[1] is not None and player.status()["Clip"]["frame"] == 0
+    assert not player.request("Clip", "other").accepted
+    assert not player.release("Clip").accepted
+
+
+# --- bad input gets an error reply, never a crash ------------------------------------------------
+
+
+BAD_MESSAGES = [
+    ("not json", "not JSON"),
+    ("[1, 2]", "JSON object"),
+    ('{"type": "fly"}', "unknown message type 'fly'"),
+    ('{"no": "type"}', "unknown message type"),
+    ('{"type": "request"}', "'layer' must be a name"),
+    ('{"type": "request", "layer": "Full-Body", "clips": 3}', "'clips' must be"),
+    ('{"type": "request", "layer": "Full-Body", "clips": []}', "'clips' must be"),
+    ('{"type": "pause", "paused": "yes"}', "'paused' must be true or false"),
+    ('{"type": "speed", "value": 100}', "'value' must be a number from"),
+    ('{"type": "speed", "value": NaN}', "'value' must be a number from"),
+    ('{"type": "step", "frames": 0}', "'frames' must be a whole number"),
+    ('{"type": "script", "text": 5}', "'text' must be"),
+    ('{"type": "release", "layer": "x' + "y" * 300 + '"}', "'layer' must be a name"),
+]
+
+
+def test_bad_messages_get_an_error_reply_and_the_session_lives_on(client):
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        for text, expected in BAD_MESSAGES:
+            ws.send_text(text)
+            error = next_text(ws, "error")
+            assert expected in error["message"], (text, error)
+        ws.send_bytes(b"\x00\x01")
+        assert "binary messages are not accepted" in next_text(ws, "error")["message"]
+        ws.send_json({"type": "speed", "value": 1})
+        assert next_text(ws, "reply")["ok"] is True
+        next_frame(ws)
+
+
+def test_oversized_message_is_refused(client):
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_text(json.dumps({"type": "script", "text": "a" * MAX_MESSAGE_BYTES}))
+        error = next_text(ws, "error")
+        assert "message too large" in error["message"] and f"{MAX_MESSAGE_BYTES:,}" in error["message"]
+        next_frame(ws)
+
+
+# --- Motion Script --------------------------------------------------------------------------------
+
+
+def test_bad_script_shows_the_caret_error(client):
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "script", "text": "walk_normal with with"})
+        reply = next_text(ws, "reply")
+        assert reply["re"] == "script" and reply["ok"] is False
+        assert "column 18" in reply["message"] and "^" in reply["message"]
+
+
+def test_script_names_are_checked_with_close_matches(client, sample_graph):
+    root = sample_graph.layers[sample_graph.root_layer]
+    clip = sample_graph.clip_names[int(root.graph.clips_present()[0])]
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "script", "text": clip[:-1] + "x"})
+        reply = next_text(ws, "reply")
+        assert reply["ok"] is False and "did you mean" in reply["message"] and clip in reply["message"]
+        ws.send_json({"type": "script", "text": clip})
+        reply = next_text(ws, "reply")
+        assert reply["ok"] is True and f"{root.name}: {clip}" in reply["message"]
+
+
+def test_script_layers_motions_like_the_thesis(client, sample_graph):
+    """`walk_normal with Upper-Body WAVE`: the full body walks while the upper body waves."""
+    upper = sample_graph.layers[sample_graph.layer_index("Upper-Body")]
+    wave = {sample_graph.clip_names[c] for c in upper.graph.clips_present() if "WAVE" in upper.tags[c]}
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "script", "text": "walk_normal with Upper-Body WAVE"})
+        reply = next_text(ws, "reply")
+        assert reply["ok"] is True and "Upper-Body WAVE -> Upper-Body" in reply["message"]
+        for _ in range(100):  # 10 s of status lines at most
+            layers = next_text(ws, "status")["layers"]
+            if layers["Upper-Body"]["mode"] == "play" and layers["Upper-Body"]["clip"] in wave:
+                break
+        else:
+            raise AssertionError(f"the upper body never waved: {layers}")
+        assert layers["Full-Body"]["clip"] == "walk_normal"
+
+
+def test_graph_player_runs_commands_through_the_runner(sample_graph):
+    player = GraphPlayer(Controller(sample_graph))
+    root = sample_graph.layers[sample_graph.root_layer]
+    clip = sample_graph.clip_names[int(root.graph.clips_present()[-1])]
+    assert f"-> {root.name}: {clip}" in player.run_script(f"{root.name} {clip}")
+    assert player.status()[root.name]["pending"] == [clip]
+    rotations, _ = player.step()
+    assert rotations.shape == (sample_graph.skeleton.n_joints, 4) and player.runner.rotations == []
+    with pytest.raises(ScriptError, match="Upper-Bdy"):
+        player.run_script(f"Upper-Bdy {clip}")
+
+
+# --- limits and safety ---------------------------------------------------------------------------
+
+
+def test_sessions_are_bounded_with_a_clear_refusal(graph_app):
+    with TestClient(graph_app) as client:
+        with client.websocket_connect("/ws") as a, client.websocket_connect("/ws") as b:
+            hello(a)
+            hello(b)
+            with client.websocket_connect("/ws") as c:
+                hello(c)
+                with client.websocket_connect("/ws") as d:
+                    refusal = d.receive_json()
+                    assert refusal["type"] == "refused" and "3 sessions are open" in refusal["message"]
+                    with pytest.raises(WebSocketDisconnect) as closed:
+                        d.receive_text()
+                    assert closed.value.code == 1013
+        assert graph_app.state.sessions == {}
+        with client.websocket_connect("/ws") as e:  # slots are freed when tabs close
+            hello(e)
+
+
+def test_a_crashed_session_does_not_affect_others(graph_app):
+    def explode():
+        raise RuntimeError("boom")
+
+    with (
+        TestClient(graph_app) as client,
+        client.websocket_connect("/ws") as good,
+        client.websocket_connect("/ws") as bad,
+    ):
+        hello(good)
+        session = graph_app.state.sessions[hello(bad)["session"]]
+        session.source.step = explode
+        crash = next_text(bad, "crashed")
+        assert "RuntimeError: boom" in crash["message"]
+        with pytest.raises(WebSocketDisconnect) as closed:
+            next_text(bad)
+        assert closed.value.code == 1011
+        assert session.id not in graph_app.state.sessions
+        before = next_frame(good)[0]
+        assert next_frame(good)[0] > before
+        good.send_json({"type": "speed", "value": 1.5})
+        assert next_text(good, "reply")["ok"] is True
+
+
+def test_two_connections_have_independent_state(client):
+    info = client.get("/api/info").json()
+    root, clips = root_and_other_clip(info)
+    with client.websocket_connect("/ws") as a, client.websocket_connect("/ws") as b:
+        assert hello(a)["session"] != hello(b)["session"]
+        a.send_json({"type": "pause", "paused": True})
+        next_text(a, "reply")
+        start = next_text(a, "status")["layers"][root]["clip"]
+        target = next(c for c in clips if c != start)
+        a.send_json({"type": "request", "layer": root, "clips": [target]})
+        assert next_text(a, "status")["layers"][root]["pending"] == [target]
+        status_b = next_text(b, "status")
+        assert status_b["paused"] is False and status_b["layers"][root]["pending"] is None
+
+
+@pytest.mark.parametrize("path", [
+    "/static/../pyproject.toml",
+    "/static/%2e%2e/%2e%2e/%2e%2e/pyproject.toml",
+    "/static/..%2f..%2f..%2fpyproject.toml",
+    "/static//etc/passwd",
+    "/static/%2fetc%2fpasswd",
+    "/api/sessions/..%2f..%2fpyproject.toml/played.bvh",
+    "/etc/passwd",
+])
+def test_no_path_outside_the_package_is_served(client, path):
+    response = client.get(path)
+    assert response.status_code == 404
+    assert "root:" not in response.text and "[project]" not in response.text
+
+
+def test_no_route_takes_a_file_path(graph_app):
+    """The only files served are the package's static ones; no route names a file to open."""
+    paths = sorted(getattr(route, "path", "") for route in graph_app.routes)
+    assert paths == ["/", "/api/info", "/api/sessions/{session_id}/played.bvh", "/static", "/ws"]
+
+
+def test_cross_site_pages_cannot_open_a_session(client):
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(
+        "/ws", headers={"origin": "http://evil.example"}
+    ):
+        pass
+    assert refused.value.code == 1008
+    with client.websocket_connect("/ws", headers={"origin": "http://testserver"}) as ws:
+        hello(ws)
+
+
+def test_loopback_server_refuses_foreign_host_names(sample_graph_path):
+    app = create_app(graph_path=sample_graph_path, allowed_hosts=["127.0.0.1", "localhost"])
+    with TestClient(app, base_url="http://127.0.0.1:8000") as ok:
+        assert ok.get("/api/info").status_code == 200
+    with TestClient(app, base_url="http://rebound.example:8000") as rebound:
+        assert rebound.get("/api/info").status_code == 400
+
+
+def test_create_app_needs_exactly_one_readable_file(tmp_path, sample_graph_path):
+    with pytest.raises(ValueError):
+        create_app()
+    with pytest.raises(ValueError):
+        create_app(graph_path=sample_graph_path, bvh_path=WALK_BVH)
+    with pytest.raises(MlmgError, match="no such graph file"):
+        create_app(graph_path=tmp_path / "missing.mlmg")
+    with pytest.raises(MlmgError, match="cannot read the file"):
+        create_app(bvh_path=tmp_path / "missing.bvh")
+
+
+def test_busy_port_is_a_clear_error():
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        with pytest.raises(MlmgError, match=f"cannot listen on 127.0.0.1:{port}.*--port"):
+            _listen("127.0.0.1", port)
+
+
+# --- mlmg view: one BVH file as a one-layer source -----------------------------------------------
+
+
+def test_view_mode_plays_the_file_and_loops(tmp_path):
+    app = create_app(bvh_path=WALK_BVH)
+    with TestClient(app) as client:
+        info = client.get("/api/info").json()
+        assert info["mode"] == "bvh" and info["script"] is False
+        assert info["layers"] == [{"name": "Clip", "parent": -1, "joints": list(range(22)),
+                                   "clips": [{"name": WALK_BVH.stem, "tags": []}]}]
+        with client.websocket_connect("/ws") as ws:
+            hello(ws)
+            ws.send_json({"type": "script", "text": "walk"})
+            assert "needs a motion graph" in next_text(ws, "reply")["message"]
+            ws.send_json({"type": "pause", "paused": True})
+            next_text(ws, "reply")
+            ws.send_json({"type": "request", "layer": "Clip", "clips": [WALK_BVH.stem]})
+            assert next_text(ws, "reply")["ok"] is True
+            ws.send_json({"type": "step", "frames": 2})
+            frames = [next_frame(ws) for _ in range(2)]
+            assert next_text(ws, "status")["layers"]["Clip"]["frame"] == 1
+            clip = load_bvh(WALK_BVH)
+            j = clip.skeleton.n_joints
+            got = frames[1][HEADER_FLOATS + 4 * j :].reshape(j, 3)
+            assert np.allclose(got, clip.translations[1], atol=1e-3)
