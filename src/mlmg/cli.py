@@ -265,7 +265,6 @@ def demo(
     if serve_viewer:
         from mlmg.server.commands import serve
 
-        console.print(f"serving the viewer on {graph_path}: open http://{host}:{port}/ (Ctrl-C stops)")
         serve(graph_path, host=host, port=port, open_browser=False)
 
 
