@@ -234,3 +234,17 @@ def test_bad_settings_are_refused():
         Settings(blending="morph")
     with pytest.raises(mlmg.errors.MlmgError, match="rates"):
         Settings(min_rate=1.2)
+
+
+def test_starting_on_a_clips_last_node_loops_on(sample_graph):
+    """A track standing on its clip's last graph node must plan its way on before it steps past
+    it (found by benchmarks/runtime.py: a start on guide_normal's last node hit a dead end)."""
+    g = sample_graph
+    root = g.layers[0].graph
+    for name in ("guide_normal", "walk_normal", "bye_happy"):
+        clip = g.clip_index(name)
+        last = int(root.node_frame[root.node_clip == clip][-1])
+        c = Controller(g, start=name, frame=last, seed=0)
+        c.request("Full-Body", name)
+        run(c, 120)
+        assert c.taken, name

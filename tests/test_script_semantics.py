@@ -252,9 +252,10 @@ def test_explain_cli(sample_graph_path):
     assert "WALK and WAVE" in result.output and "why:" in result.output
     assert "WALK -> Full-Body" in result.output and "WAVE -> Upper-Body" in result.output
     assert "Left-Arm: handed back" in result.output
-    # with these tags BYE is a full-body motion only, so it cannot run below a walk
+    # the issue's own example: no motion walks and waves bye at once, so the two are split
     result = cli.invoke(app, ["explain", str(sample_graph_path), "WALK and BYE"])
-    assert result.exit_code == 2 and "'BYE' is not a motion of Upper-Body" in result.output
+    assert result.exit_code == 0, result.output
+    assert "WALK -> Full-Body" in result.output and "BYE -> Upper-Body" in result.output
     result = cli.invoke(app, ["explain", str(sample_graph_path), "TALK and IDLE"])
     assert result.exit_code == 0
     assert "IDLE -> Full-Body" in result.output and "TALK -> Upper-Body" in result.output

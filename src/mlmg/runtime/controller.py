@@ -441,24 +441,24 @@ class Controller:
             track.rate = timing_rate(
                 self.rhythms[track.clip], self.rhythms[parent_clip], self.settings.min_rate, self.settings.max_rate
             )
-        track.frame += track.rate
         g = self.graph.layers[li].graph
-        if track.plan:
-            e = track.plan[0]
-            if int(g.transitions.src_clip[e]) != track.clip:
-                track.plan = []  # stale (we were moved): plan again below
-            elif track.frame >= g.transitions.src_frame[e]:
-                track.frame = float(g.transitions.src_frame[e])
-                self._start_blend(track, track.plan.pop(0))
-                return
         last = self._last_node_frame(li, track.clip)
-        if track.plan or track.frame < last - LOOP_LOOKAHEAD * self.fps:
-            return
-        if track.mode != PLAY:  # returning or synchronizing and out of clip: blend back now
-            if track.frame >= last:
-                self._start_fade(track, "ran out of frames while returning")
-            return
-        self._plan_loop(track)
+        if track.plan and int(g.transitions.src_clip[track.plan[0]]) != track.clip:
+            track.plan = []  # stale (we were moved): plan again
+        if not track.plan and track.frame + track.rate >= last - LOOP_LOOKAHEAD * self.fps:
+            # nearing the end of the clip's part of the graph (plan before stepping past it)
+            if track.mode != PLAY:  # returning or synchronizing and out of clip: blend back now
+                if track.frame + track.rate > last:
+                    self._start_fade(track, "ran out of frames while returning")
+                    return
+            else:
+                self._plan_loop(track)
+                if track.mode != PLAY:
+                    return
+        track.frame += track.rate
+        if track.plan and track.frame >= g.transitions.src_frame[track.plan[0]]:
+            track.frame = float(g.transitions.src_frame[track.plan[0]])
+            self._start_blend(track, track.plan.pop(0))
 
     def _plan_loop(self, track: _Track) -> None:
         """Commit to the cleanest way on from this clip, back home (the clip is ending, or a
