@@ -197,7 +197,7 @@ def main() -> None:
         "steps_per_second": {n: round(steps_per_second(graph, n)) for n in (1, 2, 3)},
         "planning": planning_times(graph, args.trials),
         "latency": {n: latency(graph, n, args.trials, Settings()) for n in (1, 2, 3)},
-        "parent_switch": switch_latency(graph, args.trials, Settings()),
+        "parent_switch": switch_latency(graph, args.trials, Settings(keep_compatible=False)),
         "parent_switch_keep_compatible": switch_latency(graph, args.trials, Settings(keep_compatible=True)),
         "thesis_latency_s": {1: 1.5, 2: 3.0, 3: 4.4},
         "goal_median_s": {1: 1.0, 2: 1.5, 3: 2.0},
