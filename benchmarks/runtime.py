@@ -197,6 +197,9 @@ def main() -> None:
         "steps_per_second": {n: round(steps_per_second(graph, n)) for n in (1, 2, 3)},
         "planning": planning_times(graph, args.trials),
         "latency": {n: latency(graph, n, args.trials, Settings()) for n in (1, 2, 3)},
+        "back_thesis_sync": {
+            n: latency(graph, n, args.trials, Settings(sync_blend=False))["back_median_s"] for n in (2, 3)
+        },
         "parent_switch": switch_latency(graph, args.trials, Settings(keep_compatible=False)),
         "parent_switch_keep_compatible": switch_latency(graph, args.trials, Settings(keep_compatible=True)),
         "thesis_latency_s": {1: 1.5, 2: 3.0, 3: 4.4},
@@ -219,6 +222,8 @@ def main() -> None:
         )
     p = result["planning"]
     print(f"planning: {p['count']} searches, p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms")
+    thesis = result["back_thesis_sync"]
+    print(f"back by time-warp to the exact frame only (no sync-blend): median {thesis[2]:.2f} / {thesis[3]:.2f} s")
     for key in ("parent_switch", "parent_switch_keep_compatible"):
         k = result[key]
         print(f"{key}: median {k['median_s']:.2f} s, p90 {k['p90_s']:.2f} s, child kept in {k['kept_share']:.0%}")

@@ -51,7 +51,7 @@ def take_over(c, layer, clip, limit=600):
 
 def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     g = sample_graph
-    c = Controller(g, start="walk_normal", seed=3, settings=Settings(keep_compatible=False))
+    c = Controller(g, start="walk_normal", seed=3, settings=Settings(keep_compatible=False, sync_blend=False))
     take_over(c, "Upper-Body", "bye_happy")
     take_over(c, "Left-Arm", "bye_normal")
     start = len(c.events)
@@ -248,3 +248,32 @@ def test_starting_on_a_clips_last_node_loops_on(sample_graph):
         c.request("Full-Body", name)
         run(c, 120)
         assert c.taken, name
+
+
+def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
+    """A returning part blends into its parent early only when the two windows are as close as
+    the layer's threshold demands of any transition; afterwards it follows the parent."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    seen = 0
+    for seed, start in enumerate(("walk_normal", "walk_happy", "guide_normal", "bye_happy")):
+        c = Controller(g, start=start, seed=seed)
+        take_over(c, "Upper-Body", "guide_normal" if start.startswith("walk") else "bye_normal")
+        c.release("Upper-Body")
+        for _ in range(200):
+            track = c.tracks[upper]
+            before = (track.clip, track.frame, *c.effective(0)) if track.mode in ("return", "sync") else None
+            n = len(c.events)
+            c.step()
+            if any(e.event == "sync-blend" for e in c.events[n:]):
+                seen += 1
+                clip, frame, parent_clip, parent_frame = before
+                a, b = c._cloud(upper, clip), c._cloud(upper, parent_clip)
+                k, w = g.window, c._cloud_weights[upper]
+                f, p = int(frame), int(parent_frame)
+                rms = np.sqrt(np.einsum("fj,j->", ((a[f : f + k] - b[p : p + k]) ** 2).sum(-1), w) / (k * w.sum()))
+                assert rms <= g.layers[upper].threshold
+            if c.tracks[upper].mode == FOLLOW:
+                break
+        assert c.tracks[upper].mode == FOLLOW
+    assert seen >= 1

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mlmg import quat
+from mlmg.clip import cloud_mask, layer_points
 from mlmg.errors import RequestError
 from mlmg.multilayer import MultiLayerGraph
 from mlmg.runtime.blend import align_root, blend_poses, inertialize_poses, source_weights
@@ -54,11 +55,14 @@ class RequestResult:
 class Settings:
     """Tunable behaviour: the thesis' rules with bounded synchronization, plus options beyond it.
 
-    ``keep_compatible`` is on by default: in benchmarks/runtime.py it halves the time of a parent
-    change under an active child and lowers hand and head jitter; ``Settings(keep_compatible=False)``
-    is the thesis' plain rule 2. The splice corrections are on by default too: in
-    benchmarks/splice.py together they cut hand and head jitter by about a quarter and halve how
-    far the chest strays from the body's heading; turn them off for plain composition.
+    Each option beyond the thesis is on by default because it measured better (benchmarks/):
+    ``keep_compatible`` shortens a parent change under an active child and lowers hand and head
+    jitter; ``sync_blend`` lets a returning part blend into its parent's motion the moment the two
+    are as close as a transition of the graph must be, rather than only after time-warping to the
+    parent's exact frame (the part is synchronized before the parent moves on either way, in half
+    the time); the splice corrections cut hand and head jitter by about a quarter and halve how far
+    the chest strays from the body's heading. ``Settings(keep_compatible=False, sync_blend=False,
+    splice_posture=False, splice_timing=False)`` is the thesis' plain behaviour.
     """
 
     min_rate: float = 0.8
@@ -70,6 +74,7 @@ class Settings:
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
     blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
+    sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
 
     def __post_init__(self) -> None:
         if self.blending not in ("crossfade", "inertialize"):
@@ -129,6 +134,8 @@ class Controller:
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
         self.events: list[Event] = []
         self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
+        self._clouds: dict[tuple[int, int], np.ndarray] = {}  # (layer, clip) -> point cloud, made lazily
+        self._cloud_weights = [lg.weights[cloud_mask(graph.skeleton, lg.layer)] for lg in graph.layers]
         self._kept: frozenset[int] = frozenset()
         self._blend_cache: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = (
             OrderedDict()
@@ -428,7 +435,7 @@ class Controller:
             track.fade_t += 1
             track.frame = min(track.frame + 1, self.graph.clips[track.clip].n_frames - 1)
             if track.fade_t >= self.window:
-                self._to_follow(track, "forced blend done")
+                self._to_follow(track, "blended into the parent")
             return
         if track.mode in (RETURN, SYNC):
             if self.time - track.return_since > self.settings.return_seconds:
@@ -532,6 +539,13 @@ class Controller:
         Returns False when the track must not play on this step (it was released or faded)."""
         li = track.layer
         parent_clip, parent_frame = self.effective(self.graph.layers[li].parent)
+        if (
+            self.settings.sync_blend
+            and track.blend is None
+            and self._matches_parent(li, track, parent_clip, parent_frame)
+        ):
+            self._start_fade(track, "matched the parent's motion", event="sync-blend")
+            return False
         if track.clip != parent_clip:
             if track.mode == SYNC:
                 track.mode, track.rate = RETURN, 1.0
@@ -622,11 +636,34 @@ class Controller:
             self._blend_cache.popitem(last=False)
         return frames
 
-    def _start_fade(self, track: _Track, why: str) -> None:
+    def _matches_parent(self, li: int, track: _Track, parent_clip: int, parent_frame: float) -> bool:
+        """Could a transition join the returning layer to its parent right now? The windowed
+        distance between the two (the layer's point cloud, in its own frame, over the next k
+        frames) is under the layer's threshold: then blending in is as good as any transition
+        of the graph, and far quicker than reaching the parent's exact frame by time-warping."""
+        k = self.window
+        mine, theirs = int(track.frame), int(parent_frame)
+        if track.clip == parent_clip and abs(mine - theirs) < 1:
+            return False  # already together: the time-warp finishes it
+        a, b = self._cloud(li, track.clip), self._cloud(li, parent_clip)
+        if mine + k > a.shape[0] or theirs + k > b.shape[0]:
+            return False
+        w = self._cloud_weights[li]
+        sq = np.einsum("fj,j->", np.square(a[mine : mine + k] - b[theirs : theirs + k]).sum(axis=-1), w)
+        return float(np.sqrt(sq / (k * w.sum()))) <= self.graph.layers[li].threshold
+
+    def _cloud(self, li: int, clip: int) -> np.ndarray:
+        key = (li, clip)
+        if key not in self._clouds:
+            world_rot, world_pos = self.rhythms[clip].world_transforms
+            self._clouds[key] = layer_points(world_rot, world_pos, self.graph.skeleton, self.graph.layers[li].layer)
+        return self._clouds[key]
+
+    def _start_fade(self, track: _Track, why: str, event: str = "forced-blend") -> None:
         track.mode = FADE
         track.fade_t = 0
         track.plan = []
-        self._log(track.layer, "forced-blend", why)
+        self._log(track.layer, event, why)
 
     def _to_follow(self, track: _Track, why: str) -> None:
         track.mode = FOLLOW

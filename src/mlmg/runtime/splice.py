@@ -32,14 +32,14 @@ class ClipRhythm:
         self.pelvis = clip.skeleton.pelvis()
 
     @cached_property
-    def _world(self) -> tuple[np.ndarray, np.ndarray]:
-        world_rot, world_pos = self.clip.global_transforms()
-        return world_rot, world_pos
+    def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+        """World rotation matrices (F, J, 3, 3) and positions (F, J, 3), computed once."""
+        return self.clip.global_transforms()
 
     @cached_property
     def world_quats(self) -> np.ndarray:
         """World rotations (F, J, 4) of every joint, as quaternions."""
-        world_rot = self._world[0]
+        world_rot = self.world_transforms[0]
         f, j = world_rot.shape[:2]
         return Rotation.from_matrix(world_rot.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
 
@@ -53,7 +53,7 @@ class ClipRhythm:
     @cached_property
     def period(self) -> float | None:
         """Frames per cycle of the pelvis' bob, or None if the clip is not periodic."""
-        height = self._world[1][:, self.pelvis, 1]
+        height = self.world_transforms[1][:, self.pelvis, 1]
         height = height - height.mean()
         lo = int(MIN_PERIOD_SECONDS * self.clip.fps)
         hi = min(int(MAX_PERIOD_SECONDS * self.clip.fps), height.size // 2)
