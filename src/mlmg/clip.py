@@ -39,10 +39,6 @@ class Clip:
     def duration(self) -> float:
         return self.n_frames / self.fps
 
-    @property
-    def root_translation(self) -> np.ndarray:
-        return self.translations[:, 0]
-
     def global_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotation matrices (F, J, 3, 3) and positions (F, J, 3)."""
         return forward_kinematics(self.skeleton, self.rotations, self.translations)

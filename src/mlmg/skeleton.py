@@ -108,11 +108,6 @@ class Skeleton:
             pos[j] = self.offsets[j] + (pos[p] if p >= 0 else 0.0)
         return pos
 
-    def height(self) -> float:
-        """Rest-pose height of the figure, the yardstick for unit-dependent thresholds."""
-        y = self.rest_positions()[:, 1]
-        return float(y.max() - y.min()) or 1.0
-
     def difference(self, other: Skeleton) -> str | None:
         """``None`` if both skeletons are the same, else the first joint that differs and how.
 

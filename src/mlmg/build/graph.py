@@ -85,11 +85,6 @@ class MotionGraph:
         k = lo + np.searchsorted(self.node_frame[lo:hi], frame, side="left")
         return int(k) if k < hi else -1
 
-    def node_index(self, clip: int, frame: int) -> int:
-        """The node at exactly (clip, frame), or -1."""
-        k = self.node_at_or_after(clip, frame)
-        return k if k >= 0 and self.node_frame[k] == frame else -1
-
 
 def _stats(node_clip: np.ndarray, node_frame: np.ndarray, n_trans: int, lengths: np.ndarray) -> GraphStats:
     coverage = np.zeros(lengths.size)

@@ -165,9 +165,6 @@ class Controller:
     def time(self) -> float:
         return self.n_steps / self.fps
 
-    def layer_names(self) -> list[str]:
-        return [lg.name for lg in self.graph.layers]
-
     def request(self, layer: str | int, clips: str | int | Sequence[str | int]) -> RequestResult:
         """Ask ``layer`` to play one of ``clips`` (names or indices); the answer says why not."""
         li = layer if isinstance(layer, int) else self.graph.layer_index(layer)
