@@ -129,9 +129,11 @@ def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGr
         project = load_project(config)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console, transient=False) as bar:
-        tasks = {layer.name: bar.add_task(f"{layer.name} tiles", total=None) for layer in project.layers}
+        tasks: dict[str, int] = {}
 
         def progress(layer: str, done: int, total: int) -> None:
+            if layer not in tasks:  # a bar per layer, started when the layer starts: honest times
+                tasks[layer] = bar.add_task(f"{layer} tiles", total=total)
             bar.update(tasks[layer], completed=done, total=total)
 
         graph = build_multilayer(project, progress)
