@@ -1,0 +1,65 @@
+"""Damaged BVH files of every kind give a BVHError, never another exception or a hang:
+random truncations, byte flips, deleted and repeated lines, and inserted junk tokens."""
+
+from __future__ import annotations
+
+from conftest import SAMPLES
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mlmg.bvh import parse_bvh
+from mlmg.errors import BVHError
+
+SOURCE = (SAMPLES / "dataset-1_guide_tired_001.bvh").read_bytes()
+LINES = SOURCE.split(b"\n")
+JUNK = [b"nan", b"-", b"1e", b"}", b"{", b"JOINT", b"CHANNELS 7", b"End Site", b"\xff\xfe", b"\t", b"MOTION"]
+
+
+def parse_or_bvh_error(data: bytes) -> None:
+    try:
+        clip = parse_bvh(data, "fuzz.bvh")
+    except BVHError as exc:
+        assert str(exc).startswith("fuzz.bvh"), str(exc)
+    else:
+        assert clip.n_frames > 0 and clip.rotations.shape[1] == clip.skeleton.n_joints
+
+
+fuzz = settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+
+
+@fuzz
+@given(st.integers(min_value=0, max_value=len(SOURCE)))
+def test_truncated_anywhere(cut):
+    parse_or_bvh_error(SOURCE[:cut])
+
+
+@fuzz
+@given(st.lists(st.tuples(st.integers(0, len(SOURCE) - 1), st.integers(0, 255)), min_size=1, max_size=8))
+def test_flipped_bytes(flips):
+    data = bytearray(SOURCE)
+    for at, value in flips:
+        data[at] = value
+    parse_or_bvh_error(bytes(data))
+
+
+@fuzz
+@given(
+    st.lists(
+        st.tuples(st.integers(0, len(LINES) - 1), st.sampled_from(["drop", "repeat", "junk"]), st.sampled_from(JUNK)),
+        min_size=1,
+        max_size=5,
+    )
+)
+def test_edited_lines(edits):
+    lines = list(LINES)
+    for at, how, junk in edits:
+        at %= len(lines)
+        if how == "drop":
+            del lines[at]
+        elif how == "repeat":
+            lines.insert(at, lines[at])
+        else:
+            lines[at] = lines[at] + b" " + junk
+        if not lines:
+            lines = [b""]
+    parse_or_bvh_error(b"\n".join(lines))
