@@ -204,7 +204,7 @@ class Controller:
             return RequestResult(False, "the root layer cannot be released")
         track = self.tracks[li]
         track.pending = None
-        if track.mode in (PLAY,):
+        if track.mode == PLAY:
             for child in self.graph.children(li):
                 self.release(child)
             track.mode, track.plan, track.return_since, track.sync_hops = RETURN, [], self.time, 0
@@ -227,9 +227,7 @@ class Controller:
 
     def effective(self, li: int) -> tuple[int, float]:
         """The clip and frame a layer shows: its own if active, else its parent's."""
-        track = self.tracks[li]
-        while track.mode == FOLLOW:
-            track = self.tracks[self.graph.layers[track.layer].parent]
+        track = self._owner(li)
         return track.clip, track.frame
 
     def active(self, li: int) -> bool:
