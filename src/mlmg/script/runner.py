@@ -28,10 +28,13 @@ class _Active:
 
 
 class ScriptRunner:
-    """Applies commands to a controller and steps it; ``frames`` keeps what played."""
+    """Applies commands to a controller and steps it; with ``record`` (the default),
+    ``rotations``/``translations`` keep every frame that played (a live server keeps its own,
+    bounded recording and passes ``record=False``)."""
 
-    def __init__(self, controller: Controller):
+    def __init__(self, controller: Controller, *, record: bool = True):
         self.controller = controller
+        self.record = record
         self.graph = controller.graph
         self.resolver = Resolver(self.graph)
         self.current: _Active | None = None
@@ -161,13 +164,16 @@ class ScriptRunner:
         hold = active.resolution.command.duration_s or 0.0
         return self.controller.time - active.arrived_at >= hold
 
-    def step(self) -> None:
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one frame, starting the next queued command when this one is done."""
         rot, trans = self.controller.step()
-        self.rotations.append(rot)
-        self.translations.append(trans)
+        if self.record:
+            self.rotations.append(rot)
+            self.translations.append(trans)
         self._issue()
         if self.current is not None and self.queue and self.done_with_current():
             self._start(self.queue.pop(0))
+        return rot, trans
 
     def run(self, resolutions: list[Resolution], tail_seconds: float = 2.0, limit_seconds: float = 600.0) -> None:
         """Play a whole script: each line in turn, then ``tail_seconds`` more."""

@@ -335,7 +335,7 @@ class GraphPlayer:
 
     def __init__(self, controller: Controller):
         self.controller = controller
-        self.runner = ScriptRunner(controller)
+        self.runner = ScriptRunner(controller, record=False)  # the session keeps its own, bounded recording
 
     @property
     def events(self) -> list[Event]:
@@ -346,9 +346,7 @@ class GraphPlayer:
         return self.controller.time
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
-        self.runner.step()
-        # The runner keeps every frame it plays; a session keeps its own, bounded, recording.
-        return self.runner.rotations.pop(), self.runner.translations.pop()
+        return self.runner.step()
 
     def status(self) -> dict[str, dict]:
         return self.controller.status()
