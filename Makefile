@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/mlmg demo examples/bandai.toml --out out --script examples/demo.ms
 
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks experiments
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

@@ -234,6 +234,24 @@ def test_bad_settings_are_refused():
         Settings(blending="morph")
     with pytest.raises(mlmg.errors.MlmgError, match="rates"):
         Settings(min_rate=1.2)
+    with pytest.raises(mlmg.errors.MlmgError, match="child_choice"):
+        Settings(child_choice="random")
+
+
+def test_child_choice_by_oms_or_by_path(sample_graph):
+    """By OMS a child takes the candidate that fits the parent's clip best; by path (the thesis'
+    local-search baseline) it keeps every candidate and takes the nearest."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    talk = [c for c in g.layers[upper].graph.clips_present() if "TALK" in g.layers[upper].tags[c]]
+    walk = g.clip_index("walk_normal")
+    best = min(talk, key=lambda c: g.layers[upper].oms[walk, c])
+    by_oms = Controller(g, start="walk_normal", seed=0)
+    by_oms.request("Upper-Body", [int(c) for c in talk])
+    assert by_oms.tracks[upper].pending.tolist() == [best]
+    by_path = Controller(g, start="walk_normal", seed=0, settings=Settings(child_choice="path"))
+    by_path.request("Upper-Body", [int(c) for c in talk])
+    assert sorted(by_path.tracks[upper].pending.tolist()) == sorted(int(c) for c in talk)
 
 
 def test_starting_on_a_clips_last_node_loops_on(sample_graph):

@@ -75,8 +75,11 @@ class Settings:
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
     blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
+    child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
 
     def __post_init__(self) -> None:
+        if self.child_choice not in ("oms", "path"):
+            raise RequestError(f"child_choice must be 'oms' or 'path', not {self.child_choice!r}")
         if self.blending not in ("crossfade", "inertialize"):
             raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
         if not 0 < self.min_rate <= 1 <= self.max_rate:
@@ -186,7 +189,8 @@ class Controller:
                     f"rule 1: the {self.graph.layers[lg.parent].name} motion "
                     f"{self.graph.clip_names[parent_clip]!r} is not in the {lg.name} graph",
                 )
-            if usable.size > 1:  # thesis 5.2: the candidate that fits the parent's motion best,
+            if usable.size > 1 and self.settings.child_choice == "oms":
+                # thesis 5.2: the candidate that fits the parent's motion best,
                 fit = lg.oms[parent_clip, usable]  # ties broken by the global path from here
                 tied = usable[fit <= fit.min() + 1e-9]
                 here = self.effective(li)[0]
