@@ -1,0 +1,154 @@
+"""New (full body x upper body) combinations (thesis section 6.1): how many compositions the
+multi-layered graph makes that no clip holds, how many of them fit, and a contact sheet to look.
+
+A combination is a full-body clip P with the upper body of another clip C. It can be played if
+P is in the root graph, P and C are in the Upper-Body graph (rule 1) and the Upper-Body graph
+leads from P to C. It is counted as usable when C's upper body fits P's by OMS as well as the
+upper bodies of P's own graph neighbours do (OMS <= the Upper-Body threshold x 1.5), which
+stands in for the thesis' visual judgement; the contact sheet shows each composition after one
+second of play, the upper body in orange, so a person can judge too. The thesis: 8 clips gave
+49 combinations, 24 visually usable.
+
+    python experiments/combinations.py [--graph bandai.mlmg] [--out experiments/out] [--sheet 24]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from sample import sample_graph  # noqa: E402
+
+from mlmg.fileio import atomic_write_bytes  # noqa: E402
+from mlmg.runtime.controller import Controller  # noqa: E402
+from mlmg.script.runner import ScriptRunner  # noqa: E402
+from mlmg.skeleton import forward_kinematics  # noqa: E402
+
+USABLE_FACTOR = 1.5
+
+
+def combinations(graph) -> list[dict]:
+    """Every playable (full body, upper body) pair with its OMS, best fit first."""
+    root = graph.layers[graph.root_layer]
+    upper = graph.layers[graph.layer_index("Upper-Body")]
+    in_root = set(root.graph.clips_present().tolist())
+    in_upper = set(upper.graph.clips_present().tolist())
+    out = []
+    for p in sorted(in_root & in_upper):
+        for c in sorted(in_upper - {p}):
+            if np.isfinite(upper.level.dist[p, c]):
+                fit = float(upper.oms[p, c])
+                out.append(
+                    {
+                        "body": graph.clip_names[p],
+                        "upper": graph.clip_names[c],
+                        "oms": fit,
+                        "usable": fit <= USABLE_FACTOR * upper.threshold,
+                    }
+                )
+    return sorted(out, key=lambda r: r["oms"])
+
+
+def pose_after(graph, body: str, upper: str, seconds: float = 1.0) -> tuple[np.ndarray, str]:
+    """World joint positions one second after the composition arrived, and the clip that plays
+    the upper body then (the request may have been answered by looping)."""
+    controller = Controller(graph, start=body, seed=0)
+    runner = ScriptRunner(controller, record=False)
+    resolution = runner.submit(f"{body} with Upper-Body {upper}")
+    for _ in range(int(8 * graph.fps)):
+        if all(controller.arrived(a.layer) for a in resolution.assignments):
+            break
+        runner.step()
+    for _ in range(int(seconds * graph.fps)):
+        rot, trans = runner.step()
+    _, pos = forward_kinematics(graph.skeleton, rot[None], trans[None])
+    li = graph.layer_index("Upper-Body")
+    return pos[0], graph.clip_names[controller.effective(li)[0]]
+
+
+def contact_sheet(graph, rows: list[dict], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    sk = graph.skeleton
+    upper_joints = set(graph.layers[graph.layer_index("Upper-Body")].layer.joints)
+    carriers = set(sk.ancestors(sk.pelvis())[:-1])
+    cols = 6
+    n_rows = -(-len(rows) // cols)
+    fig = Figure(figsize=(cols * 2.1, n_rows * 2.6), dpi=110)
+    FigureCanvasAgg(fig)
+    for i, row in enumerate(rows):
+        ax = fig.add_subplot(n_rows, cols, i + 1)
+        pos, playing = pose_after(graph, row["body"], row["upper"])
+        pos = pos - pos[sk.pelvis()] * np.array([1.0, 0.0, 1.0])
+        # look from the side the figure faces: project on the plane across its shoulders
+        shoulders = pos[sk.index("Shoulder_L")] - pos[sk.index("Shoulder_R")] if "Shoulder_L" in sk.names else None
+        across = np.array([1.0, 0.0, 0.0]) if shoulders is None else shoulders * np.array([1.0, 0.0, 1.0])
+        across /= np.linalg.norm(across) or 1.0
+        x = pos @ across
+        for j in range(sk.n_joints):
+            parent = int(sk.parents[j])
+            if parent < 0 or j in carriers or parent in carriers:
+                continue
+            colour = "#f5a623" if j in upper_joints else "#8a93a6"
+            ax.plot([x[parent], x[j]], [pos[parent, 1], pos[j, 1]], color=colour, lw=2.2, solid_capstyle="round")
+        ax.set_xlim(-90, 90)
+        ax.set_ylim(-5, 175)
+        ax.set_aspect("equal")
+        ax.axis("off")
+        mark = "usable" if row["usable"] else "poor fit"
+        ax.set_title(f"{row['body']}\n+ {playing}\nOMS {row['oms']:.1f} ({mark})", fontsize=7.5)
+    fig.suptitle("Full body (grey) with another clip's upper body (orange), 1 s after arriving", fontsize=11)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--graph", type=Path, default=None)
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
+    parser.add_argument("--sheet", type=int, default=24, help="compositions on the contact sheet")
+    args = parser.parse_args()
+    graph = sample_graph(args.graph)
+    rows = combinations(graph)
+    usable = [r for r in rows if r["usable"]]
+    bodies = sorted({r["body"] for r in rows})
+    result = {
+        "clips": len(graph.clips),
+        "bodies": len(bodies),
+        "combinations": len(rows),
+        "usable": len(usable),
+        "usable_bound_oms": USABLE_FACTOR * graph.layers[graph.layer_index("Upper-Body")].threshold,
+        "thesis": {"clips": 8, "combinations": 49, "usable": 24},
+        "rows": rows,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    # the best-fitting genuinely new ones (body and upper body from different kinds of clip,
+    # e.g. a walk that talks), then the worst few for contrast
+    kind = {c.name: graph.layers[graph.root_layer].tags[i][:1] for i, c in enumerate(graph.clips)}
+    new = [r for r in usable if kind[r["body"]] != kind[r["upper"]]]
+    result["usable_across_kinds"] = len(new)
+    shown = new[: max(args.sheet - 6, 0)] + rows[-6:]
+    contact_sheet(graph, shown, args.out / "combinations.png")
+    (args.out / "combinations.json").write_text(json.dumps(result, indent=1))
+    print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=1))
+    print()
+    print(
+        f"{len(rows)} playable (full body x upper body) combinations of {len(graph.clips)} clips; "
+        f"{len(usable)} fit (OMS <= {result['usable_bound_oms']:.1f} cm). Thesis: 49 of 8 clips, 24 usable."
+    )
+    print(f"{len(new)} of the usable ones join different kinds of clip (e.g. a walk with a talking upper body).")
+    print(f"wrote {args.out / 'combinations.png'} and {args.out / 'combinations.json'}")
+
+
+if __name__ == "__main__":
+    main()
