@@ -14,22 +14,15 @@ second of play, the upper body in orange, so a person can judge too. The thesis:
 
 from __future__ import annotations
 
-import argparse
-import io
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
+from common import arguments, save_figure, save_json
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from sample import sample_graph  # noqa: E402
-
-from mlmg.fileio import atomic_write_bytes  # noqa: E402
-from mlmg.runtime.controller import Controller  # noqa: E402
-from mlmg.script.runner import ScriptRunner  # noqa: E402
-from mlmg.skeleton import forward_kinematics  # noqa: E402
+from mlmg.runtime.controller import Controller
+from mlmg.script.runner import ScriptRunner
+from mlmg.skeleton import forward_kinematics
 
 USABLE_FACTOR = 1.5
 
@@ -107,18 +100,11 @@ def contact_sheet(graph, rows: list[dict], path: Path) -> None:
         ax.set_title(f"{row['body']}\n+ {playing}\nOMS {row['oms']:.1f} ({mark})", fontsize=7.5)
     fig.suptitle("Full body (grey) with another clip's upper body (orange), 1 s after arriving", fontsize=11)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--graph", type=Path, default=None)
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
-    parser.add_argument("--sheet", type=int, default=24, help="compositions on the contact sheet")
-    args = parser.parse_args()
-    graph = sample_graph(args.graph)
+    args, graph = arguments(__doc__, sheet=24)
     rows = combinations(graph)
     usable = [r for r in rows if r["usable"]]
     bodies = sorted({r["body"] for r in rows})
@@ -131,7 +117,6 @@ def main() -> None:
         "thesis": {"clips": 8, "combinations": 49, "usable": 24},
         "rows": rows,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
     # the best-fitting genuinely new ones (body and upper body from different kinds of clip,
     # e.g. a walk that talks), then the worst few for contrast
     kind = {c.name: graph.layers[graph.root_layer].tags[i][:1] for i, c in enumerate(graph.clips)}
@@ -139,7 +124,7 @@ def main() -> None:
     result["usable_across_kinds"] = len(new)
     shown = new[: max(args.sheet - 6, 0)] + rows[-6:]
     contact_sheet(graph, shown, args.out / "combinations.png")
-    (args.out / "combinations.json").write_text(json.dumps(result, indent=1))
+    save_json(result, args.out / "combinations.json")
     print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=1))
     print()
     print(

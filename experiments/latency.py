@@ -9,22 +9,14 @@ back to a single layer, beside the thesis' own means (about 1.5, 3 and 4.4 s).
 
 from __future__ import annotations
 
-import argparse
-import io
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
+from common import arguments, save_figure, save_json
+from runtime import COMMANDS, random_start, until
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from runtime import COMMANDS, random_start, until  # noqa: E402
-from sample import sample_graph  # noqa: E402
-
-from mlmg.fileio import atomic_write_bytes  # noqa: E402
-from mlmg.runtime.controller import Settings  # noqa: E402
-from mlmg.script.runner import ScriptRunner  # noqa: E402
+from mlmg.runtime.controller import Settings
+from mlmg.script.runner import ScriptRunner
 
 THESIS = {1: 1.5, 2: 3.0, 3: 4.4}
 
@@ -51,12 +43,7 @@ def samples(graph, layers: int, trials: int) -> tuple[list[float], list[float]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--graph", type=Path, default=None)
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
-    args = parser.parse_args()
-    graph = sample_graph(args.graph)
+    args, graph = arguments(__doc__, trials=20)
     data = {n: samples(graph, n, args.trials) for n in (1, 2, 3)}
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -93,10 +80,7 @@ def main() -> None:
     ax.set_title("Time to reach the commanded motion (boxes: quartiles, whiskers: 1.5 IQR)")
     ax.legend(frameon=False, loc="upper left")
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write_bytes(args.out / "latency.png", buf.getvalue())
+    save_figure(fig, args.out / "latency.png")
     summary = {
         n: {
             "to_median_s": float(np.median(data[n][0])),
@@ -106,7 +90,7 @@ def main() -> None:
         }
         for n in (1, 2, 3)
     }
-    (args.out / "latency.json").write_text(json.dumps(summary, indent=1))
+    save_json(summary, args.out / "latency.json")
     print(json.dumps(summary, indent=1))
     print(f"wrote {args.out / 'latency.png'}")
 

@@ -14,22 +14,16 @@ fell into a worse one 4 of 20 times.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
+from common import arguments, save_figure, save_json
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from sample import sample_graph  # noqa: E402
-
-from mlmg.clip import cloud_mask, layer_points  # noqa: E402
-from mlmg.fileio import atomic_write_bytes  # noqa: E402
-from mlmg.runtime.controller import Controller, Settings  # noqa: E402
-from mlmg.script.runner import ScriptRunner  # noqa: E402
-from mlmg.skeleton import forward_kinematics  # noqa: E402
+from mlmg.clip import cloud_mask, layer_points
+from mlmg.runtime.controller import Controller, Settings
+from mlmg.script.runner import ScriptRunner
+from mlmg.skeleton import forward_kinematics
 
 WALK = "walk_normal"
 COMMAND = f"{WALK} with Upper-Body TALK"
@@ -90,12 +84,7 @@ def trial(graph, frame: int, choice: str, seconds: float) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--graph", type=Path, default=None)
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
-    args = parser.parse_args()
-    graph = sample_graph(args.graph)
+    args, graph = arguments(__doc__, trials=20)
     upper = graph.layers[graph.layer_index("Upper-Body")]
     walk = graph.clip_index(WALK)
     talk = [c for c in range(len(graph.clips)) if "TALK" in upper.tags[c] and c in upper.graph.clips_present()]
@@ -135,16 +124,13 @@ def main() -> None:
             for h in HORIZONS
         )
         print(f"{choice:>6} {r['best_fit_picked']:>6}/{r['trials']:<5} {cells}")
-    args.out.mkdir(parents=True, exist_ok=True)
     plot(results, args.out / "oms_validation.png")
-    (args.out / "oms_validation.json").write_text(json.dumps(results, indent=1))
+    save_json(results, args.out / "oms_validation.json")
     print(f"wrote {args.out / 'oms_validation.png'}")
 
 
 def plot(results: dict, path: Path) -> None:
     """Grouped bars: mean summed distance per horizon, with OMS and by local search alone."""
-    import io
-
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -165,9 +151,7 @@ def plot(results: dict, path: Path) -> None:
     ax.set_title(f"{COMMAND}: lower = fits the body better")
     ax.legend(frameon=False)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":
