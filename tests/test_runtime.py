@@ -295,3 +295,22 @@ def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
                 break
         assert c.tracks[upper].mode == FOLLOW
     assert seen >= 1
+
+
+def test_event_log_drops_old_entries_without_moving_cursors():
+    from mlmg.runtime.controller import Event, EventLog
+
+    log = EventLog(limit=10)
+    for i in range(25):
+        log.append(Event(i / 30, "Full-Body", "walk", i, "step"))
+    assert log.end == 25 and len(log) <= 10
+    assert [e.frame for e in log.since(22)] == [22, 23, 24]
+    assert log.since(0)[0].frame == 25 - len(log)  # what was dropped is gone, the rest in order
+
+
+def test_a_long_session_keeps_a_bounded_log(sample_graph):
+    c = Controller(sample_graph, start="walk_normal", seed=0, event_limit=50)
+    for clip in ["bye_happy", "walk_proud", "guide_normal", "walk_happy"] * 6:
+        c.request("Full-Body", clip)
+        run(c, 60)
+    assert len(c.events) <= 50 < c.events.end

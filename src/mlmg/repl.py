@@ -126,7 +126,7 @@ class Session:
         self.clock = clock
         self.last = clock()
         self.owed = 0.0  # frames owed to the wall clock, below one
-        self.seen_events = len(self.controller.events)
+        self.seen_events = self.controller.events.end
         self.order = self._tree_order(graph.root_layer)
         self.width = max(len(lg.name) for lg in graph.layers)
 
@@ -179,11 +179,10 @@ class Session:
 
     def _report(self) -> None:
         """Refusals since the last report: immediate ones and those met while playing."""
-        events = self.controller.events
-        for event in events[self.seen_events :]:
+        for event in self.controller.events.since(self.seen_events):
             if event.event == "refused":
                 self.say(f"refused: {event.layer}: {event.detail}")
-        self.seen_events = len(events)
+        self.seen_events = self.controller.events.end
 
     def _command(self, text: str) -> None:
         was_active = [self.controller.active(li) for li in range(len(self.graph.layers))]

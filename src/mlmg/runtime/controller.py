@@ -45,6 +45,41 @@ class Event:
         return {k: v for k, v in self.__dict__.items() if v != "" or k != "detail"}
 
 
+class EventLog:
+    """The run log. Readers keep an absolute position (``end``) and ask for what came
+    ``since`` it, so a long-lived log (a browser session) can drop its oldest entries
+    (``limit``) without moving anyone's place."""
+
+    def __init__(self, limit: int | None = None):
+        self.limit = limit
+        self._items: list[Event] = []
+        self._dropped = 0
+
+    def append(self, event: Event) -> None:
+        self._items.append(event)
+        if self.limit is not None and len(self._items) > self.limit:
+            cut = len(self._items) - self.limit // 2
+            del self._items[:cut]
+            self._dropped += cut
+
+    @property
+    def end(self) -> int:
+        """How many events were ever logged: the position after the newest."""
+        return self._dropped + len(self._items)
+
+    def since(self, position: int) -> list[Event]:
+        return self._items[max(0, position - self._dropped) :]
+
+    def __iter__(self):  # noqa: ANN204 - an iterator of Event
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, index):  # noqa: ANN001, ANN204 - list indexing over the kept events
+        return self._items[index]
+
+
 @dataclass
 class RequestResult:
     accepted: bool
@@ -125,6 +160,7 @@ class Controller:
         frame: int | None = None,
         seed: int = 0,
         settings: Settings | None = None,
+        event_limit: int | None = None,
     ):
         self.graph = graph
         self.settings = settings or Settings()
@@ -135,7 +171,7 @@ class Controller:
         self.order = sorted(range(len(graph.layers)), key=graph.depth)
         self.root = graph.root_layer
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
-        self.events: list[Event] = []
+        self.events = EventLog(event_limit)
         self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
         self._clouds: dict[tuple[int, int], np.ndarray] = {}  # (layer, clip) -> point cloud, made lazily
         self._cloud_weights = [lg.weights[cloud_mask(graph.skeleton, lg.layer)] for lg in graph.layers]

@@ -117,7 +117,7 @@ class ScriptRunner:
             self._start(self.queue.pop(0))
 
     def _start(self, resolution: Resolution) -> None:
-        self.current = _Active(resolution, first_event=len(self.controller.events))
+        self.current = _Active(resolution, first_event=self.controller.events.end)
         for li in resolution.releases:
             if self.controller.active(li):
                 self.controller.release(li)
@@ -153,7 +153,7 @@ class ScriptRunner:
         layers = [a.layer for a in active.resolution.assignments]
         if len(active.issued) < len(layers):
             return False
-        late = {e.layer for e in self.controller.events[active.first_event :] if e.event == "refused"}
+        late = {e.layer for e in self.controller.events.since(active.first_event) if e.event == "refused"}
         refused = active.refused | {li for li in layers if self.graph.layers[li].name in late}
         if not all(self.controller.arrived(li) or li in refused for li in layers):
             return False

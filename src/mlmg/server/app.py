@@ -30,6 +30,7 @@ from mlmg.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller
 from mlmg.server.session import (
     CLIP_LAYER,
+    EVENT_LIMIT,
     HEADER_FLOATS,
     MAX_SPEED,
     MIN_SPEED,
@@ -74,7 +75,7 @@ def create_app(
         info = graph_info(graph)
 
         def new_session() -> Session:
-            player = GraphPlayer(Controller(graph))
+            player = GraphPlayer(Controller(graph, event_limit=EVENT_LIMIT))
             return Session(player, graph.skeleton, graph.fps, run_script=player.run_script, name=graph.name)
     else:
         clip = load_bvh(bvh_path)
@@ -129,11 +130,15 @@ def create_app(
             return
         await ws.accept()
         if len(sessions) >= max_sessions:
-            await ws.send_text(json.dumps({
-                "type": "refused",
-                "message": f"the viewer is busy: {max_sessions} sessions are open, its limit; "
-                "close another tab and reload this one",
-            }))
+            await ws.send_text(
+                json.dumps(
+                    {
+                        "type": "refused",
+                        "message": f"the viewer is busy: {max_sessions} sessions are open, its limit; "
+                        "close another tab and reload this one",
+                    }
+                )
+            )
             await ws.close(code=CLOSE_TRY_AGAIN_LATER, reason="too many sessions")
             return
         session: Session | None = None
@@ -147,10 +152,14 @@ def create_app(
             exc = failure.exceptions[0]
             log.error("viewer session %s crashed", session.id if session else "(starting)", exc_info=exc)
             with contextlib.suppress(Exception):
-                await ws.send_text(json.dumps({
-                    "type": "crashed",
-                    "message": f"this session stopped: {type(exc).__name__}: {exc}; reload for a new one",
-                }))
+                await ws.send_text(
+                    json.dumps(
+                        {
+                            "type": "crashed",
+                            "message": f"this session stopped: {type(exc).__name__}: {exc}; reload for a new one",
+                        }
+                    )
+                )
                 await ws.close(code=CLOSE_INTERNAL_ERROR)
         finally:
             if session is not None:
@@ -210,8 +219,16 @@ async def _receive(ws: WebSocket, session: Session, send: Send) -> None:
             return
         text = message.get("text")
         if text is None:
-            await send([{"type": "error", "re": None, "id": None,
-                         "message": "binary messages are not accepted; send JSON text"}])
+            await send(
+                [
+                    {
+                        "type": "error",
+                        "re": None,
+                        "id": None,
+                        "message": "binary messages are not accepted; send JSON text",
+                    }
+                ]
+            )
             continue
         await send(session.handle_text(text))
 
@@ -261,8 +278,14 @@ def clip_info(clip: Clip) -> dict:
         "name": clip.name,
         "fps": clip.fps,
         "skeleton": _skeleton_info(clip.skeleton),
-        "layers": [{"name": CLIP_LAYER, "parent": -1, "joints": joints,
-                    "clips": [{"name": clip.name, "tags": list(clip.tags)}]}],
+        "layers": [
+            {
+                "name": CLIP_LAYER,
+                "parent": -1,
+                "joints": joints,
+                "clips": [{"name": clip.name, "tags": list(clip.tags)}],
+            }
+        ],
         "frames": clip.n_frames,
         "script": False,
     }

@@ -60,8 +60,11 @@ def _serve(app: FastAPI, host: str, port: int, open_browser: bool, what: str) ->
     url = f"http://{shown}:{sock.getsockname()[1]}/"
     print(f"mlmg viewer for {what}: {url}  (Ctrl+C to stop)", flush=True)
     if host not in _LOOPBACK_NAMES and host != "::1":
-        print(f"warning: listening on {host}: anyone who can reach this machine can open the viewer",
-              file=sys.stderr, flush=True)
+        print(
+            f"warning: listening on {host}: anyone who can reach this machine can open the viewer",
+            file=sys.stderr,
+            flush=True,
+        )
     config = uvicorn.Config(app, ws_max_size=WS_MAX_BYTES, log_level="warning", access_log=False)
     server = uvicorn.Server(config)
     if open_browser:

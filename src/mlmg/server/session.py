@@ -19,12 +19,13 @@ import numpy as np
 
 from mlmg.clip import Clip
 from mlmg.errors import MlmgError
-from mlmg.runtime.controller import Controller, Event, RequestResult
+from mlmg.runtime.controller import Controller, Event, EventLog, RequestResult
 from mlmg.script.runner import ScriptRunner
 from mlmg.skeleton import Skeleton
 
 MAX_MESSAGE_BYTES = 16_384  # a Motion Script line is at most 10,000 characters
 RECORD_SECONDS = 300.0  # "download what played" keeps the last five minutes
+EVENT_LIMIT = 2_000  # a session's event log keeps about this many of its newest events
 STATUS_EVERY = 3  # status lines go out every few frames (10 Hz at 30 fps), and after commands
 MIN_SPEED, MAX_SPEED = 0.1, 4.0
 MAX_STEP_FRAMES = 300
@@ -37,7 +38,7 @@ CLIP_LAYER = "Clip"  # the one layer of a BVH file shown on its own
 class PoseSource(Protocol):
     """What a session plays: the Controller's interface, as far as the viewer uses it."""
 
-    events: list[Event]
+    events: EventLog
 
     @property
     def time(self) -> float: ...
@@ -62,7 +63,7 @@ class ClipPlayer:
         self.layer = layer
         self.frame = -1  # the frame last shown; the first step shows frame 0
         self.n_steps = 0
-        self.events: list[Event] = []
+        self.events = EventLog(EVENT_LIMIT)
         self._log("start")
 
     @property
@@ -187,10 +188,10 @@ class Session:
 
     def new_events(self) -> dict | None:
         events = self.source.events
-        if len(events) == self.events_sent:
+        if events.end == self.events_sent:
             return None
-        fresh = events[self.events_sent :]
-        self.events_sent = len(events)
+        fresh = events.since(self.events_sent)
+        self.events_sent = events.end
         return {"type": "events", "events": [e.as_dict() for e in fresh]}
 
     def recording(self) -> Clip:
@@ -221,8 +222,13 @@ class Session:
         handler = _HANDLERS.get(kind) if isinstance(kind, str) else None
         if handler is None:
             known = ", ".join(sorted(_HANDLERS))
-            return [_error(kind if isinstance(kind, str) else None, msg_id,
-                           f"unknown message type {str(kind)[:40]!r}; expected one of: {known}")]
+            return [
+                _error(
+                    kind if isinstance(kind, str) else None,
+                    msg_id,
+                    f"unknown message type {str(kind)[:40]!r}; expected one of: {known}",
+                )
+            ]
         try:
             return handler(self, message, msg_id)
         except _BadMessage as exc:
@@ -338,7 +344,7 @@ class GraphPlayer:
         self.runner = ScriptRunner(controller, record=False)  # the session keeps its own, bounded recording
 
     @property
-    def events(self) -> list[Event]:
+    def events(self) -> EventLog:
         return self.controller.events
 
     @property
