@@ -52,26 +52,11 @@ def main() -> None:
     fig = Figure(figsize=(7.5, 4.2), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    positions_to = np.array([1, 2, 3]) - 0.18
-    positions_back = np.array([2, 3]) + 0.18
-    ax.boxplot(
-        [data[n][0] for n in (1, 2, 3)],
-        positions=positions_to,
-        widths=0.3,
-        patch_artist=True,
-        boxprops={"facecolor": "#4c8bd6"},
-        medianprops={"color": "black"},
-        showfliers=False,
-    )
-    ax.boxplot(
-        [data[n][1] for n in (2, 3)],
-        positions=positions_back,
-        widths=0.3,
-        patch_artist=True,
-        boxprops={"facecolor": "#f5a623"},
-        medianprops={"color": "black"},
-        showfliers=False,
-    )
+    style = {"widths": 0.3, "patch_artist": True, "medianprops": {"color": "black"}, "showfliers": False}
+    ax.boxplot([data[n][0] for n in (1, 2, 3)], positions=np.array([1, 2, 3]) - 0.18,
+               boxprops={"facecolor": "#4c8bd6"}, **style)  # fmt: skip
+    ax.boxplot([data[n][1] for n in (2, 3)], positions=np.array([2, 3]) + 0.18,
+               boxprops={"facecolor": "#f5a623"}, **style)  # fmt: skip
     ax.plot([1, 2, 3], [THESIS[n] for n in (1, 2, 3)], "k--o", label="thesis (to target)")
     ax.plot([], [], "s", color="#4c8bd6", label="mlmg: to target")
     ax.plot([], [], "s", color="#f5a623", label="mlmg: back to one layer")

@@ -52,24 +52,18 @@ def test_motion_level_paths():
     assert np.isclose(level.dist[0, 2], 0.4)
 
 
+def one_pair(allowed: np.ndarray, theta: float = 0.3, x0: float = 10.0, z0: float = -4.0):
+    """Transitions from one accepted window pair, clip 0 frame 30 ~ clip 1 frame 12, rms 2."""
+    return make_transitions(
+        np.array([0]), np.array([30]), np.array([1]), np.array([12]), np.array([2.0]),
+        np.array([theta]), np.array([x0]), np.array([z0]),
+        threshold=3.0, allowed=allowed, members=np.array([0, 1]), layer="L", quantile_of_minima=lambda q: 2.0,
+    )  # fmt: skip
+
+
 def test_both_directions_and_groups():
-    one = np.array([0])
     allowed = np.ones((2, 2), dtype=bool)
-    t = make_transitions(
-        one,
-        np.array([30]),
-        np.array([1]),
-        np.array([12]),
-        np.array([2.0]),
-        np.array([0.3]),
-        np.array([10.0]),
-        np.array([-4.0]),
-        threshold=3.0,
-        allowed=allowed,
-        members=np.array([0, 1]),
-        layer="L",
-        quantile_of_minima=lambda q: 2.0,
-    )
+    t = one_pair(allowed)
     assert t.size == 2
     back = int(np.flatnonzero(t.src_clip == 1)[0])
     assert (t.src_frame[back], t.dst_clip[back], t.dst_frame[back]) == (12, 0, 30)
@@ -77,23 +71,8 @@ def test_both_directions_and_groups():
     assert np.allclose([t.theta[back], t.x0[back], t.z0[back]], [th[0], x[0], z[0]])
     assert np.allclose(t.cost, 1 - np.exp(-2.0 / 3.0))
     allowed[0, 1] = False
-    t = make_transitions(
-        one,
-        np.array([30]),
-        np.array([1]),
-        np.array([12]),
-        np.array([2.0]),
-        np.zeros(1),
-        np.zeros(1),
-        np.zeros(1),
-        threshold=3.0,
-        allowed=allowed,
-        members=np.array([0, 1]),
-        layer="L",
-        quantile_of_minima=lambda q: 2.0,
-    )
+    t = one_pair(allowed, 0.0, 0.0, 0.0)
     assert t.size == 1 and t.src_clip[0] == 1
-
 
 def test_inverse_alignment_undoes_the_alignment():
     rng = np.random.default_rng(1)
