@@ -1,7 +1,7 @@
 """Cross-fade blending (Kovar) against inertialization (offset decay), measured on one script.
 
 A 60-second Motion Script that walks, stands, talks and waves is played with each blending
-mode and the same seed; the table gives the metrics of mlmg.metrics: transition RMS error,
+mode and the same seed; the table gives the metrics of mlmg.runtime.metrics: transition RMS error,
 foot skating, and the velocity jump at blend boundaries next to the same statistic elsewhere.
 
     python benchmarks/blending.py [--graph bandai.mlmg]
@@ -15,9 +15,9 @@ from pathlib import Path
 
 from sample import sample_graph
 
+from mlmg.apps.synthesis import run_script
 from mlmg.runtime.controller import Settings
 from mlmg.script import parse_script
-from mlmg.synthesis import run_script
 
 SCRIPT = """
 WALK for 6 sec

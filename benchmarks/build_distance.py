@@ -58,7 +58,7 @@ def main() -> int:
     import numpy as np
 
     import mlmg
-    from mlmg.build import distance
+    from mlmg.construct import distance
 
     files = sorted(args.data.glob("*.bvh"))
     if not files:

@@ -96,7 +96,7 @@ def warm_up_kernels() -> float:
     """Seconds to compile (or load from numba's cache) the distance kernels on a tiny input."""
     import numpy as np
 
-    from mlmg.build.distance import scan
+    from mlmg.construct.distance import scan
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(0)
@@ -110,8 +110,8 @@ def reference_pairs_per_s(project: Project, layer_index: int, sample: int = 2000
     """Window pairs per second of the direct per-pair formula on random pairs of one layer."""
     import numpy as np
 
-    from mlmg.build.distance import reference_window_distance
-    from mlmg.clip import cloud_mask, layer_points
+    from mlmg.construct.distance import reference_window_distance
+    from mlmg.motion.clip import cloud_mask, layer_points
 
     layer = project.layers[layer_index]
     k = project.config.build.window
@@ -136,10 +136,10 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
     import numba
     import numpy as np
 
-    from mlmg.build.layered import build_multilayer
-    from mlmg.clip import cloud_mask
+    from mlmg.construct.layers import build_multilayer
+    from mlmg.graph.store import save_graph
+    from mlmg.motion.clip import cloud_mask
     from mlmg.project import load_project
-    from mlmg.store import save_graph
 
     files = sorted(data.glob("*.bvh"))
     config = write_config(files, workdir)

@@ -27,9 +27,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import mlmg
-from mlmg._motion_parse import _scan
-from mlmg.bvh import format_bvh
-from mlmg.clip import Clip
+from mlmg.motion._motion_parse import _scan
+from mlmg.motion.bvh import format_bvh
+from mlmg.motion.clip import Clip
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "bandai-namco-1" / "data"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from mlmg.build.layered import build_multilayer
-from mlmg.multilayer import MultiLayerGraph
+from mlmg.construct.layers import build_multilayer
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.graph.store import load_graph, save_graph
 from mlmg.project import load_project
-from mlmg.store import load_graph, save_graph
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 from sample import sample_graph
 
-from mlmg import quat
-from mlmg.metrics import evaluate
+from mlmg.motion import quat
+from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.metrics import evaluate
 from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
-from mlmg.skeleton import forward_kinematics
 
 COMPOSITIONS = [
     ("walk_normal", "WALK with Upper-Body walk_happy"),

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 from common import arguments, save_figure, save_json
 
+from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller
 from mlmg.script.runner import ScriptRunner
-from mlmg.skeleton import forward_kinematics
 
 USABLE_FACTOR = 1.5
 

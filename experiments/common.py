@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from sample import sample_graph  # noqa: E402
 
 from mlmg.fileio import atomic_write_bytes  # noqa: E402
-from mlmg.multilayer import MultiLayerGraph  # noqa: E402
+from mlmg.graph.multilayer import MultiLayerGraph  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 

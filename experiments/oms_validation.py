@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 from common import arguments, save_figure, save_json
 
-from mlmg.clip import cloud_mask, layer_points
+from mlmg.motion.clip import cloud_mask, layer_points
+from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.runner import ScriptRunner
-from mlmg.skeleton import forward_kinematics
 
 WALK = "walk_normal"
 COMMAND = f"{WALK} with Upper-Body TALK"

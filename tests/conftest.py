@@ -37,8 +37,8 @@ def walk_clip():
 @pytest.fixture(scope="session")
 def sample_graph_path(tmp_path_factory, sample_project):
     """The bundled sample config built once per test session and saved as a .mlmg file."""
-    from mlmg.build.layered import build_multilayer
-    from mlmg.store import save_graph
+    from mlmg.construct.layers import build_multilayer
+    from mlmg.graph.store import save_graph
 
     path = tmp_path_factory.mktemp("graph") / "bandai.mlmg"
     save_graph(build_multilayer(sample_project), path)
@@ -47,6 +47,6 @@ def sample_graph_path(tmp_path_factory, sample_project):
 
 @pytest.fixture(scope="session")
 def sample_graph(sample_graph_path):
-    from mlmg.store import load_graph
+    from mlmg.graph.store import load_graph
 
     return load_graph(sample_graph_path)

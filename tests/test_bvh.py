@@ -19,12 +19,12 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import mlmg
-from mlmg import quat
-from mlmg._motion_parse import scan_numbers
-from mlmg.bvh import format_bvh, parse_bvh
-from mlmg.clip import Clip
 from mlmg.errors import BVHError
-from mlmg.skeleton import Layer, Skeleton, guess_layers
+from mlmg.motion import quat
+from mlmg.motion._motion_parse import scan_numbers
+from mlmg.motion.bvh import format_bvh, parse_bvh
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Layer, Skeleton, guess_layers
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "bandai-namco-1"
@@ -368,7 +368,7 @@ def test_bandai_layers_from_every_first_frame(shared_clips: list[Clip]) -> None:
     assert not wrong, f"{len(wrong)} clips, e.g. {wrong[0]}"
 
 
-# --- mlmg.quat against scipy ----------------------------------------------------------------------
+# --- mlmg.motion.quat against scipy ----------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("order", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "ZX", "YZ", "X"])

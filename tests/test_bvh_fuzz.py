@@ -7,8 +7,8 @@ from conftest import SAMPLES
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mlmg.bvh import parse_bvh
 from mlmg.errors import BVHError
+from mlmg.motion.bvh import parse_bvh
 
 SOURCE = (SAMPLES / "dataset-1_guide_tired_001.bvh").read_bytes()
 LINES = SOURCE.split(b"\n")

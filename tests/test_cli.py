@@ -11,7 +11,7 @@ from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 from typer.testing import CliRunner
 
 import mlmg
-from mlmg.cli import app
+from mlmg.apps.cli import app
 
 runner = CliRunner()
 

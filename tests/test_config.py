@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from conftest import EXAMPLE_CONFIG, SAMPLES
 
-from mlmg.config import load_config, parse_config
 from mlmg.errors import ConfigError
 from mlmg.project import load_project
-from mlmg.scaffold import write_default_config
+from mlmg.project.config import load_config, parse_config
+from mlmg.project.init import write_default_config
 
 MINIMAL = """
 clip_dir = "{clip_dir}"

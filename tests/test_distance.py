@@ -10,7 +10,7 @@ from conftest import SAMPLES, shared_files
 from scipy.optimize import minimize_scalar
 
 import mlmg
-from mlmg.build.distance import (
+from mlmg.construct.distance import (
     apply_alignment,
     distance_block,
     find_local_minima,

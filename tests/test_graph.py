@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from mlmg.build.graph import build_graph
-from mlmg.build.motion_level import motion_level
-from mlmg.build.transitions import TransitionTable, inverse_alignment, make_transitions
+from mlmg.construct.motion_level import motion_level
+from mlmg.construct.prune import build_graph
+from mlmg.construct.transitions import make_transitions
+from mlmg.graph.transitions import TransitionTable
+from mlmg.motion.alignment import inverse_alignment
 
 
 def table(edges: list[tuple[int, int, int, int]], cost: float = 0.1) -> TransitionTable:

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from conftest import SAMPLES
 
-from mlmg.build.layered import build_multilayer
-from mlmg.clip import layer_points
+from mlmg.construct.layers import build_multilayer
+from mlmg.motion.clip import layer_points
 from mlmg.project import load_project
 
 

@@ -10,11 +10,11 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from mlmg.build.distance import reference_window_distance
-from mlmg.clip import cloud_mask, layer_points
+from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms
+from mlmg.apps.viz.cli import plot_app
+from mlmg.construct.distance import reference_window_distance
 from mlmg.errors import MlmgError
-from mlmg.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms
-from mlmg.viz.cli import plot_app
+from mlmg.motion.clip import cloud_mask, layer_points
 
 
 def _check_png(path, min_h: int = 500, min_w: int = 700) -> None:

@@ -10,13 +10,13 @@ import pexpect
 import pytest
 
 import mlmg
-from mlmg.repl import MAX_CATCH_UP_S, PROMPT, Completer, Session
+from mlmg.apps.repl import MAX_CATCH_UP_S, PROMPT, Completer, Session
 
 TIMEOUT = 20  # seconds for any one expectation; a session takes about 2 s
 
 
 def spawn(graph_path, history) -> pexpect.spawn:
-    code = f"from mlmg.repl import run_repl; run_repl({str(graph_path)!r}, history_file={str(history)!r})"
+    code = f"from mlmg.apps.repl import run_repl; run_repl({str(graph_path)!r}, history_file={str(history)!r})"
     child = pexpect.spawn(
         sys.executable,
         ["-c", code],

@@ -8,9 +8,10 @@ import pytest
 
 import mlmg
 import mlmg.errors
+from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
-from mlmg.runtime.controller import FOLLOW, PLAY, Controller, Settings
-from mlmg.skeleton import forward_kinematics
+from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.controller.controller import FOLLOW, PLAY
 
 
 def names(graph, layer):

@@ -11,13 +11,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from mlmg.cli import app
+from mlmg.apps.cli import app
+from mlmg.apps.synthesis import run_script
 from mlmg.errors import ScriptError
-from mlmg.runtime.controller import FOLLOW, Controller
+from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller.controller import FOLLOW
 from mlmg.script import parse_command, parse_script
-from mlmg.script.planner import Resolution, Resolver
+from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
-from mlmg.synthesis import run_script
 
 LAYERS = ("Full-Body", "Upper-Body", "Left-Arm", "Right-Arm")
 

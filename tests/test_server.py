@@ -11,12 +11,12 @@ from conftest import SAMPLES
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from mlmg.bvh import load_bvh, parse_bvh
+from mlmg.apps.server import create_app
+from mlmg.apps.server.commands import _listen
+from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
 from mlmg.errors import MlmgError, ScriptError
+from mlmg.motion.bvh import load_bvh, parse_bvh
 from mlmg.runtime.controller import Controller
-from mlmg.server import create_app
-from mlmg.server.commands import _listen
-from mlmg.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
 
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 

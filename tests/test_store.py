@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mlmg.errors import GraphFileError
-from mlmg.store import load_graph, save_graph
+from mlmg.graph.store import load_graph, save_graph
 
 
 def test_round_trip_is_equal(sample_graph, sample_graph_path, tmp_path):

@@ -36,8 +36,8 @@ expect = sync_api.expect
 
 
 def start_server(command: str, path: Path) -> Iterator[str]:
-    """Run ``mlmg.server.commands.<command>(path, port=0)`` and yield the address it prints."""
-    code = f"import sys; from mlmg.server.commands import {command}; {command}(sys.argv[1], port=0)"
+    """Run ``mlmg.apps.server.commands.<command>(path, port=0)`` and yield the address it prints."""
+    code = f"import sys; from mlmg.apps.server.commands import {command}; {command}(sys.argv[1], port=0)"
     proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

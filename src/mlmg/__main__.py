@@ -1,5 +1,5 @@
 """`python -m mlmg` runs the command line."""
 
-from mlmg.cli import app
+from mlmg.apps.cli import app
 
 app(prog_name="mlmg")

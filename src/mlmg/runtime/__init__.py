@@ -1,1 +1,1 @@
-"""Run time: blending, search and the layered controller."""
+"""Run time: the layered controller, search, blending, splicing and quality metrics."""

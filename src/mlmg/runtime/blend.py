@@ -12,8 +12,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from mlmg import quat
-from mlmg.skeleton import Skeleton
+from mlmg.motion import quat
+from mlmg.motion.skeleton import Skeleton
 
 
 @lru_cache(maxsize=64)

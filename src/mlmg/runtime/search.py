@@ -16,7 +16,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from mlmg.build.graph import MotionGraph
+from mlmg.graph.motion_graph import MotionGraph
 
 # A transition's cost t in [0, 1) weighs like this many seconds of travel. Answering a request,
 # enough to prefer a clean transition a little later over a poor one now, not so much that

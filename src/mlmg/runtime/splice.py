@@ -16,8 +16,8 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.spatial.transform import Rotation
 
-from mlmg import quat
-from mlmg.clip import Clip
+from mlmg.motion import quat
+from mlmg.motion.clip import Clip
 
 HEADING_SMOOTHING_SECONDS = 1.0
 MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0

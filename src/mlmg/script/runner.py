@@ -12,7 +12,7 @@ from mlmg.errors import ScriptError
 from mlmg.runtime.controller import Controller
 from mlmg.script.ast import Command, Script
 from mlmg.script.parser import parse_command
-from mlmg.script.planner import Resolution, Resolver, term_error
+from mlmg.script.resolver import Resolution, Resolver, term_error
 
 # Layers playing their own motion -> (the clips they may show, what chose them), None if unknown.
 _Showing = dict[int, tuple[tuple[int, ...], str] | None]

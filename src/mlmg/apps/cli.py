@@ -1,0 +1,277 @@
+"""The `mlmg` command line. Errors a user can fix print one line and exit with status 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.tree import Tree
+
+from mlmg._version import __version__
+from mlmg.apps.errors import err_console, user_errors
+from mlmg.apps.viz.cli import plot_app
+from mlmg.errors import MlmgError
+
+app = typer.Typer(
+    name="mlmg",
+    help="Multi-layered motion graphs: build layered graphs from BVH clips, synthesize with Motion Script.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
+console = Console()
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"mlmg {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    """mlmg command line."""
+
+
+@app.command()
+@user_errors
+def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph.")]) -> None:
+    """Describe a BVH clip (joints, channels, frames, guessed layers) or a built graph."""
+    if path.suffix.lower() == ".mlmg":
+        from mlmg.apps.report import print_graph_info
+        from mlmg.graph.store import load_graph
+
+        print_graph_info(load_graph(path), console)
+        return
+    from mlmg.motion.bvh import load_bvh
+    from mlmg.motion.skeleton import guess_layers
+
+    clip = load_bvh(path)
+    sk = clip.skeleton
+    nodes = {}
+    tree = Tree(f"[bold]{path.name}[/]")
+    for j, name in enumerate(sk.names):
+        parent = tree if sk.parents[j] < 0 else nodes[int(sk.parents[j])]
+        nodes[j] = parent.add(f"{name}  [dim]{describe_channels(sk.channels[j])}[/]")
+    console.print(tree)
+    console.print(
+        f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "
+        f"fps {clip.fps:.3f}, duration {clip.duration:.2f} s"
+    )
+    layers = guess_layers(sk, clip.positions()[0])
+    console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({r})" for n, r in layers))
+
+
+@app.command()
+@user_errors
+def init(
+    folder: Annotated[Path, typer.Argument(help="Folder of .bvh files.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
+    force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
+) -> None:
+    """Write a starting project config from a folder of BVH files."""
+    from mlmg.project.init import write_default_config
+
+    config = write_default_config(folder, output, overwrite=force)
+    layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
+    console.print(f"wrote {output}: {len(config['clips'])} clips; layers {layers}")
+
+
+@app.command()
+@user_errors
+def build(
+    config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+) -> None:
+    """Build the multi-layered motion graph of a project and save it as one .mlmg file."""
+    graph = build_graph_file(config, output)
+    from mlmg.apps.report import print_graph_info
+
+    print_graph_info(graph, console)
+
+
+def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGraph, imported lazily
+    """Load, build with a progress bar per layer, save; shared by `build` and `demo`."""
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mlmg.construct.layers import build_multilayer
+    from mlmg.graph.store import save_graph
+    from mlmg.project import load_project
+
+    t0 = time.perf_counter()
+    with console.status(f"loading {config}"):
+        project = load_project(config)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        tasks: dict[str, int] = {}
+
+        def progress(layer: str, done: int, total: int) -> None:
+            if layer not in tasks:  # a bar per layer, started when the layer starts: honest times
+                tasks[layer] = bar.add_task(f"{layer} tiles", total=total)
+            bar.update(tasks[layer], completed=done, total=total)
+
+        graph = build_multilayer(project, progress)
+    t1 = time.perf_counter()
+    size = save_graph(graph, output)
+    graph.build_info["seconds"] = t1 - t0
+    console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    return graph
+
+
+@app.command()
+@user_errors
+def run(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    script: Annotated[Path | None, typer.Argument(help="A Motion Script file (one command per line).")] = None,
+    command: Annotated[list[str] | None, typer.Option("-c", "--do", help="A command; repeat for more.")] = None,
+    seconds: Annotated[float | None, typer.Option(help="Length of the output; default: until done.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="BVH file to write.")] = Path("out.bvh"),
+    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+) -> None:
+    """Synthesize motion from Motion Script and write BVH plus NAME.events.json."""
+    from mlmg.apps.synthesis import run_script, write_run
+    from mlmg.graph.store import load_graph
+    from mlmg.script import parse_script
+
+    if script is None and not command:
+        raise MlmgError("give a script file or at least one -c/--do command")
+    lines = []
+    if script is not None:
+        try:
+            lines.append(script.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    lines += command or []
+    parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
+    graph = load_graph(graph_path)
+    with console.status("synthesizing"):
+        result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start)
+    for text in result.explanations:
+        console.print(text, highlight=False)
+    events_path = write_run(result, output)
+    print_run_summary(result, output, events_path, graph.fps)
+
+
+@app.command()
+@user_errors
+def explain(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    command: Annotated[str, typer.Argument(help="A Motion Script command, e.g. 'WALK and BYE'.")],
+) -> None:
+    """Show which graph and clips each term of a command goes to, and why."""
+    from mlmg.graph.store import load_graph
+    from mlmg.script import parse_command
+    from mlmg.script.resolver import Resolver
+
+    graph = load_graph(graph_path)
+    console.print(Resolver(graph).resolve(parse_command(command)).explain(graph), highlight=False)
+
+
+@app.command()
+@user_errors
+def repl(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+) -> None:
+    """Type Motion Script at a live character (prompt Motion Script>>>, history, tab completion, :save)."""
+    from mlmg.apps.repl import run_repl
+
+    run_repl(graph_path, seed=seed, start=start)
+
+
+@app.command()
+@user_errors
+def serve(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    host: Annotated[str, typer.Option(help="Address to bind (loopback unless told otherwise).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port.")] = 8000,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
+) -> None:
+    """The interactive viewer: one live controller per browser tab, a button row per layer."""
+    from mlmg.apps.server.commands import serve as serve_graph
+
+    serve_graph(graph_path, host=host, port=port, open_browser=open_browser)
+
+
+@app.command()
+@user_errors
+def view(
+    bvh_path: Annotated[Path, typer.Argument(metavar="BVH", help="A BVH file.")],
+    host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port.")] = 8000,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
+) -> None:
+    """Any BVH file in the same viewer, played in a loop."""
+    from mlmg.apps.server.commands import view as view_bvh
+
+    view_bvh(bvh_path, host=host, port=port, open_browser=open_browser)
+
+
+@app.command()
+@user_errors
+def demo(
+    config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
+    out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),
+    script: Annotated[Path, typer.Option(help="Motion Script to run.")] = Path("examples/demo.ms"),
+    serve_viewer: Annotated[bool, typer.Option("--serve/--no-serve", help="Serve the viewer at the end.")] = True,
+    host: Annotated[str, typer.Option(help="Viewer address.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Viewer port.")] = 8000,
+) -> None:
+    """The main job: build the graph, run a Motion Script, write BVH, serve the viewer."""
+    from mlmg.apps.report import print_project_summary
+    from mlmg.apps.synthesis import run_script, write_run
+    from mlmg.project import load_project
+    from mlmg.script import parse_script
+
+    out.mkdir(parents=True, exist_ok=True)
+    print_project_summary(load_project(config), console)
+    graph_path = out / f"{config.stem}.mlmg"
+    graph = build_graph_file(config, graph_path)
+    try:
+        text = script.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    with console.status(f"running {script}"):
+        result = run_script(graph, parse_script(text, source=str(script)), seed=0)
+    bvh = out / f"{script.stem}.bvh"
+    events = write_run(result, bvh)
+    print_run_summary(result, bvh, events, graph.fps)
+    if serve_viewer:
+        from mlmg.apps.server.commands import serve
+
+        serve(graph_path, host=host, port=port, open_browser=False)
+
+
+def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # noqa: ANN001 - RunResult
+    """What a synthesis run wrote and how good it is."""
+    m = result.metrics
+    console.print(
+        f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
+        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
+        f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%} "
+        f"(the source clips: {result.source_foot_skating:.1%}); "
+        f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
+        "elsewhere (units/s)",
+        highlight=False,
+    )
+    for problem in result.problems:
+        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
+
+
+def describe_channels(channels: tuple[str, ...]) -> str:
+    """A short form of a joint's channel list, e.g. ``6 ch: pos XYZ, rot ZXY``."""
+    pos = "".join(c[0] for c in channels if c.endswith("position"))
+    rot = "".join(c[0] for c in channels if c.endswith("rotation"))
+    parts = ([f"pos {pos}"] if pos else []) + ([f"rot {rot}"] if rot else [])
+    return f"{len(channels)} ch: {', '.join(parts) or 'none'}"

@@ -1,0 +1,364 @@
+"""The interactive Motion Script prompt (``mlmg repl GRAPH``): type a command, watch it resolve.
+
+A live controller plays on between commands: before each input is handled it is advanced by the
+wall-clock time spent at the prompt (capped, so a long pause does not record minutes of motion),
+or explicitly with ``:play SECONDS``. Everything the user can get wrong prints one message and
+the prompt comes back; what has played so far can be written out with ``:save out.bvh``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from mlmg.errors import MlmgError, ScriptError
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.motion.bvh import save_bvh
+from mlmg.motion.clip import Clip
+from mlmg.runtime.controller import Controller
+from mlmg.script.parser import completion_context, parse_command
+from mlmg.script.resolver import Resolution
+from mlmg.script.runner import ScriptRunner
+
+PROMPT = "Motion Script>>> "
+DEFAULT_HISTORY = "~/.mlmg_history"
+HISTORY_LENGTH = 1000
+MAX_CATCH_UP_S = 10.0  # motion played for time spent at the prompt, at most
+MAX_PLAY_S = 600.0  # one :play, at most (about 18,000 frames: a few seconds of work)
+SHOWN_CLIPS = 4  # a resolved term lists this many candidate clips, then "+N more"
+
+META = {
+    ":help": "this text",
+    ":status": "each layer's mode, clip and frame, and the command playing",
+    ":explain CMD": "which graph and clips each term of CMD would go to, and why (plays nothing)",
+    ":play SECONDS": "play on for that long",
+    ":save FILE.bvh": "write everything that has played so far as BVH",
+    ":quit": "leave (so does Ctrl-D)",
+}
+_META_NAMES = tuple(key.split()[0] for key in META) + (":exit",)
+_KEYWORDS = {"and": ("and",), "with": ("with",), "for": ("for",), "unit": ("sec", "min")}
+
+
+class Completer:
+    """Tab completion from the graph's vocabulary, offering only what the grammar takes there."""
+
+    def __init__(self, graph: MultiLayerGraph):
+        self.graphs = [lg.name for lg in graph.layers] + ["Sub"]
+        self.by_graph: dict[str, list[str]] = {}
+        for lg in graph.layers:
+            words = {graph.clip_names[c] for c in lg.graph.clips_present()}
+            for c in lg.graph.clips_present():
+                words.update(lg.tags[c])
+            self.by_graph[lg.name.casefold()] = sorted(words)
+        self.motions = sorted({w for words in self.by_graph.values() for w in words})
+        self._matches: list[str] = []
+
+    def candidates(self, before: str) -> tuple[str, list[str]]:
+        """For the input before the cursor: the partial word and the words that may replace it."""
+        stripped = before.lstrip()
+        if stripped.startswith(":"):
+            head, sep, rest = stripped.partition(" ")
+            if not sep:
+                return head, self._starting(head, list(_META_NAMES))
+            if head.casefold() != ":explain":
+                return "", []
+            before = rest
+        partial, kinds = completion_context(before)
+        words: list[str] = []
+        if "graph" in kinds:
+            words += self.graphs + self.motions
+        elif "motion" in kinds:
+            # Right after a word: a motion if that word is a graph name (then nothing else makes
+            # sense), otherwise the word was a motion and only keywords can follow.
+            previous = before[: len(before) - len(partial)].split()[-1].casefold()
+            if previous == "sub":
+                return partial, self._starting(partial, self.motions)
+            if previous in self.by_graph:
+                return partial, self._starting(partial, self.by_graph[previous])
+        for kind, keywords in _KEYWORDS.items():
+            if kind in kinds:
+                words += keywords
+        return partial, self._starting(partial, words)
+
+    @staticmethod
+    def _starting(partial: str, words: list[str]) -> list[str]:
+        """The words that start with ``partial``, any case, sorted and once each."""
+        folded = partial.casefold()
+        return sorted({w for w in words if w.casefold().startswith(folded)}, key=str.casefold)
+
+    def complete(self, text: str, state: int) -> str | None:
+        """The readline hook: the ``state``-th match for the word ``text`` under the cursor."""
+        import readline
+
+        if state == 0:
+            before = readline.get_line_buffer()[: readline.get_endidx()]
+            partial, words = self.candidates(before)
+            keep = text[: len(text) - len(partial)] if text.endswith(partial) else text
+            # Python's readline appends nothing to a completed word: add the blank that ends it.
+            self._matches = [keep + w + " " for w in words]
+        return self._matches[state] if state < len(self._matches) else None
+
+
+class Session:
+    """One REPL session: a controller, its script runner and the clock that drives them."""
+
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        *,
+        seed: int = 0,
+        start: str | None = None,
+        out: TextIO = sys.stdout,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self.graph = graph
+        self.controller = Controller(graph, start=start, seed=seed)
+        self.runner = ScriptRunner(self.controller)
+        self.out = out
+        self.clock = clock
+        self.last = clock()
+        self.owed = 0.0  # frames owed to the wall clock, below one
+        self.seen_events = self.controller.events.end
+        self.order = self._tree_order(graph.root_layer)
+        self.width = max(len(lg.name) for lg in graph.layers)
+
+    def _tree_order(self, li: int) -> list[int]:
+        """Layers parent first, each followed by its subtree: the order :status shows them in."""
+        return [li] + [c for child in self.graph.children(li) for c in self._tree_order(child)]
+
+    def say(self, text: str = "") -> None:
+        """Print one reply, flushed: the prompt must never overtake it."""
+        print(text, file=self.out, flush=True)
+
+    def banner(self, source: str) -> None:
+        names = ", ".join(self.graph.layers[li].name for li in self.order)
+        start = self.controller.status()[self.graph.layers[self.graph.root_layer].name]["clip"]
+        self.say(f"mlmg Motion Script on {source}: graphs {names}; {len(self.graph.clips)} clips; starting in {start}.")
+        self.say("Type a command (e.g. WALK with Upper-Body TALK), :help, or :quit (Ctrl-D) to leave.")
+
+    # --- one input line ------------------------------------------------------------------------
+
+    def handle(self, line: str) -> bool:
+        """Play on for the time since the last input, then act on ``line``; False means leave."""
+        try:
+            self.catch_up()
+            text = line.strip()
+            if text.startswith(":"):
+                return self._meta(text)
+            if text.split("#", 1)[0].strip():
+                self._command(text)
+        except ScriptError as exc:
+            self.say(f"error: {exc.message}{_meta_hint(line)}")
+        except MlmgError as exc:
+            self.say(f"error: {exc}")
+        finally:
+            self._report()
+            self.last = self.clock()
+        return True
+
+    def catch_up(self) -> None:
+        """Advance the controller by the wall-clock time since the last input, capped."""
+        elapsed = min(max(self.clock() - self.last, 0.0), MAX_CATCH_UP_S)
+        self.owed += elapsed * self.controller.fps
+        frames = int(self.owed)
+        self.owed -= frames
+        self.play(frames)
+
+    def play(self, frames: int) -> None:
+        """Step the runner, which records every frame for :save and stages pending requests."""
+        for _ in range(frames):
+            self.runner.step()
+
+    def _report(self) -> None:
+        """Refusals since the last report: immediate ones and those met while playing."""
+        for event in self.controller.events.since(self.seen_events):
+            if event.event == "refused":
+                self.say(f"refused: {event.layer}: {event.detail}")
+        self.seen_events = self.controller.events.end
+
+    def _command(self, text: str) -> None:
+        was_active = [self.controller.active(li) for li in range(len(self.graph.layers))]
+        resolution = self.runner.submit(parse_command(text))
+        for row in self.describe(resolution, was_active):
+            self.say(row)
+
+    def describe(self, resolution: Resolution, was_active: list[bool]) -> list[str]:
+        """One short line per layer the command asks something of or hands back, then notes."""
+        layers, names = self.graph.layers, self.graph.clip_names
+        rows = []
+        for a in resolution.assignments:
+            clips = [names[c] for c in a.clips]
+            shown = ", ".join(clips[:SHOWN_CLIPS])
+            if len(clips) > SHOWN_CLIPS:
+                shown += f" +{len(clips) - SHOWN_CLIPS} more"
+            words = " and ".join(t.word for t in a.terms)
+            rows.append(f"  {layers[a.layer].name:<{self.width}}  {words}: {shown}")
+        for li in resolution.releases:
+            if was_active[li]:
+                rows.append(f"  {layers[li].name:<{self.width}}  handed back to {layers[layers[li].parent].name}")
+        rows += [f"  note: {n}" for n in resolution.notes]
+        return rows
+
+    # --- meta-commands -------------------------------------------------------------------------
+
+    def _meta(self, text: str) -> bool:
+        head, _, rest = text.partition(" ")
+        name, rest = head.casefold(), rest.strip()
+        if name in (":quit", ":exit", ":q"):
+            return False
+        if name == ":help":
+            self.help()
+        elif name == ":status":
+            self.status()
+        elif name == ":explain":
+            if not rest:
+                raise MlmgError("usage: :explain CMD, e.g. :explain WALK and HAPPY")
+            self.say(self.runner.resolver.resolve(parse_command(rest)).explain(self.graph))
+        elif name == ":play":
+            self._play_seconds(rest)
+        elif name == ":save":
+            self.save(rest)
+        else:
+            close = difflib.get_close_matches(name, _META_NAMES, n=2, cutoff=0.5)
+            hint = f"did you mean {' or '.join(close)}?" if close else "type :help for the list"
+            raise MlmgError(f"unknown meta-command {head!r}; {hint}")
+        return True
+
+    def help(self) -> None:
+        self.say("Motion Script, one command per line (keywords, names and tags in any case):")
+        self.say("  MOTION                  a clip name or tag; the root graph first, else sent down")
+        self.say("  GRAPH MOTION            only that graph, e.g. Upper-Body TALK")
+        self.say("  A with B                B on a graph below A's ('Sub MOTION': the next layer down)")
+        self.say("  A and B                 one motion with both tags, else A and B on nested graphs")
+        self.say("  ... for N sec|min       hold once reached (the REPL plays on afterwards)")
+        for key, what in META.items():
+            self.say(f"  {key:<22}  {what}")
+        self.say("Tab completes graph names, clip names, tags and keywords.")
+
+    def status(self) -> None:
+        st = self.controller.status()
+        frames = len(self.runner.rotations)
+        self.say(f"t = {self.controller.time:.2f} s, {frames} frames played")
+        active = self.runner.current
+        if active is not None:
+            layers = [a.layer for a in active.resolution.assignments]
+            arrived = all(self.controller.arrived(li) for li in layers)
+            state = "arrived" if arrived else "on its way"
+            self.say(f"playing: {active.resolution.command.source_text} ({state})")
+        for li in self.order:
+            lg = self.graph.layers[li]
+            s = st[lg.name]
+            extra = " (blending)" if s["blending"] else ""
+            if s["pending"]:
+                extra += f" (heading for {', '.join(s['pending'])})"
+            name = "  " * self.graph.depth(li) + lg.name
+            self.say(f"  {name:<{self.width + 4}}  {s['mode']:<7} {s['clip']:<16} frame {s['frame']}{extra}")
+
+    def _play_seconds(self, rest: str) -> None:
+        try:
+            seconds = float(rest)
+        except ValueError:
+            raise MlmgError(f"usage: :play SECONDS, e.g. :play 2.5 (got {rest!r})") from None
+        if not (math.isfinite(seconds) and 0 < seconds <= MAX_PLAY_S):
+            raise MlmgError(f":play takes a number of seconds above 0 and at most {MAX_PLAY_S:g}")
+        self.play(int(round(seconds * self.controller.fps)))
+        self.say(f"played {seconds:g} s; t = {self.controller.time:.2f} s")
+
+    def save(self, rest: str) -> None:
+        """Write what has played as BVH (atomically: the old file or the whole new one)."""
+        if not rest:
+            raise MlmgError("usage: :save FILE.bvh")
+        if not self.runner.rotations:
+            raise MlmgError("nothing has played yet; :play SECONDS first")
+        path = Path(rest).expanduser()
+        rotations, translations = np.stack(self.runner.rotations), np.stack(self.runner.translations)
+        clip = Clip(self.graph.skeleton, rotations, translations, fps=self.graph.fps, name="repl")
+        try:
+            save_bvh(clip, path)
+        except OSError as exc:
+            raise MlmgError(f"cannot write {path}: {exc.strerror or exc}") from None
+        self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / self.graph.fps:.1f} s)")
+
+
+def _meta_hint(line: str) -> str:
+    """A word the user may have meant as a meta-command gets a pointer to the ``:`` form."""
+    if line.strip().casefold() in {"help", "quit", "exit", "status"}:
+        return "\n(meta-commands start with ':', e.g. :help or :quit)"
+    return ""
+
+
+def run_repl(
+    graph_path: str | Path,
+    *,
+    seed: int = 0,
+    start: str | None = None,
+    history_file: str | Path | None = None,
+) -> None:
+    """Run the prompt on a graph file until :quit or end of input.
+
+    Raises MlmgError only for a graph that cannot be opened or a start clip it does not have;
+    from then on every error is printed and the prompt returns.
+    """
+    from mlmg.graph.store import load_graph
+
+    graph = load_graph(graph_path)
+    session = Session(graph, seed=seed, start=start)
+    interactive = sys.stdin.isatty()
+    history = Path(history_file if history_file is not None else DEFAULT_HISTORY).expanduser()
+    restore = _setup_readline(Completer(graph), history) if interactive else None
+    session.banner(Path(graph_path).name)
+    session.last = session.clock()
+    try:
+        while True:
+            try:
+                line = input(PROMPT)
+            except EOFError:
+                session.say()
+                break
+            except KeyboardInterrupt:
+                session.say("\n(interrupted: :quit or Ctrl-D to leave)")
+                continue
+            try:
+                if not session.handle(line):
+                    break
+            except KeyboardInterrupt:
+                session.say("\n(interrupted)")
+            except Exception as exc:  # a bug must not lose the session and what it has played
+                session.say(f"internal error (a bug in mlmg, please report it): {type(exc).__name__}: {exc}")
+    finally:
+        if restore is not None:
+            restore()
+
+
+def _setup_readline(completer: Completer, history: Path) -> Callable[[], None] | None:
+    """History and tab completion through the stdlib readline; returns how to undo it."""
+    try:
+        import readline
+    except ImportError:  # e.g. Windows without pyreadline: plain input() still works
+        return None
+    with contextlib.suppress(OSError):  # no history yet, or unreadable: start a fresh one
+        readline.read_history_file(history)
+    readline.set_history_length(HISTORY_LENGTH)
+    old_completer, old_delims = readline.get_completer(), readline.get_completer_delims()
+    readline.set_completer(completer.complete)
+    readline.set_completer_delims(" \t\n")  # names hold '-', '.' and '_'
+    libedit = "libedit" in (readline.__doc__ or "")
+    readline.parse_and_bind("bind ^I rl_complete" if libedit else "tab: complete")
+
+    def restore() -> None:
+        try:
+            readline.write_history_file(history)
+        except OSError as exc:
+            print(f"warning: cannot save the history to {history}: {exc.strerror or exc}", file=sys.stderr)
+        readline.set_completer(old_completer)
+        readline.set_completer_delims(old_delims)
+
+    return restore

@@ -1,0 +1,291 @@
+"""The viewer's web app: the page, its static files, the model description and one websocket per
+browser tab, each with its own pose source.
+
+The only files read are the package's static files and the one graph or BVH path given to
+``create_app`` (read once, at creation); no request names a path. Each connection runs in its
+own tasks and a failure in one is reported to that tab and ends only that session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import re
+from collections.abc import Awaitable, Callable, Sequence
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import anyio
+from fastapi import FastAPI, HTTPException, WebSocket
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.websockets import WebSocketDisconnect, WebSocketDisconnected
+
+from mlmg.apps.server.session import (
+    CLIP_LAYER,
+    EVENT_LIMIT,
+    HEADER_FLOATS,
+    MAX_SPEED,
+    MIN_SPEED,
+    RECORD_SECONDS,
+    ClipPlayer,
+    GraphPlayer,
+    Session,
+)
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.graph.store import load_graph
+from mlmg.motion.bvh import format_bvh, load_bvh
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Skeleton
+from mlmg.runtime.controller import Controller
+
+STATIC = Path(__file__).parent / "static"
+LAG_RESET_SECONDS = 0.25  # a session that falls this far behind drops the backlog instead of bursting
+PAUSE_POLL_SECONDS = 0.05
+CLOSE_TRY_AGAIN_LATER = 1013
+CLOSE_INTERNAL_ERROR = 1011
+CLOSE_POLICY = 1008
+
+log = logging.getLogger("mlmg.apps.server")
+Send = Callable[[list[bytes | dict]], Awaitable[None]]
+
+
+def create_app(
+    graph_path: str | Path | None = None,
+    bvh_path: str | Path | None = None,
+    max_sessions: int = 32,
+    *,
+    allowed_hosts: Sequence[str] | None = None,
+) -> FastAPI:
+    """The app for one graph (``mlmg serve``) or one BVH file (``mlmg view``); exactly one is given.
+
+    The file is read here, so a bad path fails before any port is opened. ``allowed_hosts``
+    (Host header names) guards a loopback server against DNS rebinding; None allows any.
+    """
+    if (graph_path is None) == (bvh_path is None):
+        raise ValueError("give exactly one of graph_path and bvh_path")
+    if max_sessions < 1:
+        raise ValueError("max_sessions must be at least 1")
+    if graph_path is not None:
+        graph = load_graph(graph_path)
+        Controller(graph)  # fail now, not in the first tab, if the graph cannot be played
+        info = graph_info(graph)
+
+        def new_session() -> Session:
+            player = GraphPlayer(Controller(graph, event_limit=EVENT_LIMIT))
+            return Session(player, graph.skeleton, graph.fps, run_script=player.run_script, name=graph.name)
+    else:
+        clip = load_bvh(bvh_path)
+        info = clip_info(clip)
+
+        def new_session() -> Session:
+            return Session(ClipPlayer(clip), clip.skeleton, clip.fps, name=clip.name)
+
+    info["limits"] = {
+        "header_floats": HEADER_FLOATS,
+        "min_speed": MIN_SPEED,
+        "max_speed": MAX_SPEED,
+        "record_seconds": RECORD_SECONDS,
+    }
+    app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None)
+    if allowed_hosts is not None:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))
+    app.state.sessions = {}
+    sessions: dict[str, Session] = app.state.sessions
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/", include_in_schema=False)
+    async def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    @app.get("/api/info")
+    async def model_info() -> JSONResponse:
+        """The skeleton, the layers with their clips and tags: everything the page lays out."""
+        return JSONResponse(info)
+
+    @app.get("/api/sessions/{session_id}/played.bvh")
+    async def download(session_id: str) -> Response:
+        """The poses a live session has streamed (its last minutes), as a BVH file."""
+        session = sessions.get(session_id)
+        if session is None:
+            raise HTTPException(404, "no such session: a recording lives as long as its page is open")
+        if session.recorder.count == 0:
+            raise HTTPException(409, "nothing has played yet")
+        recording = session.recording()  # a copy taken here, on the loop the session plays on
+        text = await run_in_threadpool(format_bvh, recording)
+        filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + "-played.bvh"
+        return Response(
+            text,
+            media_type="text/plain; charset=utf-8",
+            headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+        )
+
+    @app.websocket("/ws")
+    async def stream(ws: WebSocket) -> None:
+        if not _same_origin(ws):
+            await ws.close(code=CLOSE_POLICY)  # another site's page may not drive this viewer
+            return
+        await ws.accept()
+        if len(sessions) >= max_sessions:
+            await ws.send_text(
+                json.dumps(
+                    {
+                        "type": "refused",
+                        "message": f"the viewer is busy: {max_sessions} sessions are open, its limit; "
+                        "close another tab and reload this one",
+                    }
+                )
+            )
+            await ws.close(code=CLOSE_TRY_AGAIN_LATER, reason="too many sessions")
+            return
+        session: Session | None = None
+        try:
+            session = new_session()
+            sessions[session.id] = session
+            await _run(ws, session)
+        except* (WebSocketDisconnect, WebSocketDisconnected):
+            pass  # the tab went away
+        except* Exception as failure:  # one session's failure must not reach the others
+            exc = failure.exceptions[0]
+            log.error("viewer session %s crashed", session.id if session else "(starting)", exc_info=exc)
+            with contextlib.suppress(Exception):
+                await ws.send_text(
+                    json.dumps(
+                        {
+                            "type": "crashed",
+                            "message": f"this session stopped: {type(exc).__name__}: {exc}; reload for a new one",
+                        }
+                    )
+                )
+                await ws.close(code=CLOSE_INTERNAL_ERROR)
+        finally:
+            if session is not None:
+                sessions.pop(session.id, None)
+
+    return app
+
+
+async def _run(ws: WebSocket, session: Session) -> None:
+    """Stream poses and answer messages until the tab goes away; the first failure ends both."""
+    lock = anyio.Lock()
+
+    async def send(items: list[bytes | dict]) -> None:
+        async with lock:
+            for item in items:
+                if isinstance(item, bytes):
+                    await ws.send_bytes(item)
+                else:
+                    await ws.send_text(json.dumps(item))
+
+    hello = {
+        "type": "hello",
+        "session": session.id,
+        "download": f"/api/sessions/{session.id}/played.bvh",
+    }
+    await send([hello, session.status_message()])
+    async with anyio.create_task_group() as tasks:
+
+        async def receive_until_closed() -> None:
+            await _receive(ws, session, send)
+            tasks.cancel_scope.cancel()
+
+        tasks.start_soon(_play, session, send)
+        tasks.start_soon(receive_until_closed)
+
+
+async def _play(session: Session, send: Send) -> None:
+    """One frame per 1 / (fps x speed) seconds of wall time, on a clock that does not drift."""
+    next_tick = anyio.current_time()
+    while True:
+        if session.paused:
+            await anyio.sleep(PAUSE_POLL_SECONDS)
+            next_tick = anyio.current_time()
+            continue
+        await send(session.advance())
+        next_tick += 1.0 / (session.fps * session.speed)
+        delay = next_tick - anyio.current_time()
+        if delay < -LAG_RESET_SECONDS:
+            next_tick, delay = anyio.current_time(), 0.0
+        await anyio.sleep(max(delay, 0.0))
+
+
+async def _receive(ws: WebSocket, session: Session, send: Send) -> None:
+    while True:
+        message = await ws.receive()
+        if message["type"] == "websocket.disconnect":
+            return
+        text = message.get("text")
+        if text is None:
+            await send(
+                [
+                    {
+                        "type": "error",
+                        "re": None,
+                        "id": None,
+                        "message": "binary messages are not accepted; send JSON text",
+                    }
+                ]
+            )
+            continue
+        await send(session.handle_text(text))
+
+
+def _same_origin(ws: WebSocket) -> bool:
+    """A browser always sends Origin on a websocket; it must be this server's own page."""
+    origin = ws.headers.get("origin")
+    if origin is None:
+        return True  # not a browser (a script or a test client): nothing to protect against
+    return urlsplit(origin).netloc.lower() == ws.headers.get("host", "").lower()
+
+
+# --- what the page is told about the model -----------------------------------------------------
+
+
+def _skeleton_info(skeleton: Skeleton) -> dict:
+    return {
+        "names": list(skeleton.names),
+        "parents": [int(p) for p in skeleton.parents],
+        "offsets": skeleton.offsets.tolist(),
+        "end_sites": [[list(map(float, s)) for s in sites] for sites in skeleton.end_sites],
+        "pelvis": skeleton.pelvis(),
+    }
+
+
+def graph_info(graph: MultiLayerGraph) -> dict:
+    """Skeleton and layers (tree, joints, the clips in each layer's graph with that layer's tags)."""
+    layers = []
+    for lg in graph.layers:
+        clips = [{"name": graph.clip_names[c], "tags": list(lg.tags[c])} for c in lg.graph.clips_present()]
+        layers.append({"name": lg.name, "parent": lg.parent, "joints": list(lg.layer.joints), "clips": clips})
+    return {
+        "mode": "graph",
+        "name": graph.name,
+        "fps": graph.fps,
+        "skeleton": _skeleton_info(graph.skeleton),
+        "layers": layers,
+        "script": True,
+    }
+
+
+def clip_info(clip: Clip) -> dict:
+    """A BVH file as a one-layer model with one clip."""
+    joints = list(range(clip.skeleton.n_joints))
+    return {
+        "mode": "bvh",
+        "name": clip.name,
+        "fps": clip.fps,
+        "skeleton": _skeleton_info(clip.skeleton),
+        "layers": [
+            {
+                "name": CLIP_LAYER,
+                "parent": -1,
+                "joints": joints,
+                "clips": [{"name": clip.name, "tags": list(clip.tags)}],
+            }
+        ],
+        "frames": clip.n_frames,
+        "script": False,
+    }

@@ -1,0 +1,376 @@
+"""One viewer connection: its own pose source, playback state, recording, and message handling.
+
+Everything here is synchronous and free of I/O, so it can be tested without a server; the
+websocket loop in ``app.py`` only moves bytes. A source is either a ``GraphPlayer`` (the run-time
+controller on a graph, driven through the Motion Script runner: ``mlmg serve``) or a
+``ClipPlayer`` looping one BVH file (``mlmg view``): the page treats both alike, a BVH file
+being a one-layer source with one clip.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import secrets
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import numpy as np
+
+from mlmg.errors import MlmgError
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Skeleton
+from mlmg.runtime.controller import Controller, Event, EventLog, RequestResult
+from mlmg.script.runner import ScriptRunner
+
+MAX_MESSAGE_BYTES = 16_384  # a Motion Script line is at most 10,000 characters
+RECORD_SECONDS = 300.0  # "download what played" keeps the last five minutes
+EVENT_LIMIT = 2_000  # a session's event log keeps about this many of its newest events
+STATUS_EVERY = 3  # status lines go out every few frames (10 Hz at 30 fps), and after commands
+MIN_SPEED, MAX_SPEED = 0.1, 4.0
+MAX_STEP_FRAMES = 300
+HEADER_FLOATS = 4  # frame count, motion time, paused flag, reserved
+MAX_NAME_CHARS = 200
+MAX_CLIPS_PER_REQUEST = 1000
+CLIP_LAYER = "Clip"  # the one layer of a BVH file shown on its own
+
+
+class PoseSource(Protocol):
+    """What a session plays: the Controller's interface, as far as the viewer uses it."""
+
+    events: EventLog
+
+    @property
+    def time(self) -> float: ...
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def status(self) -> dict[str, dict]: ...
+
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult: ...
+
+    def release(self, layer: str) -> RequestResult: ...
+
+
+ScriptHandler = Callable[[str], str]  # a command in, what it asked of whom out; raises MlmgError
+
+
+class ClipPlayer:
+    """A single BVH clip as a one-layer pose source that loops: ``mlmg view`` plays through it."""
+
+    def __init__(self, clip: Clip, layer: str = CLIP_LAYER):
+        self.clip = clip
+        self.layer = layer
+        self.frame = -1  # the frame last shown; the first step shows frame 0
+        self.n_steps = 0
+        self.events = EventLog(EVENT_LIMIT)
+        self._log("start")
+
+    @property
+    def time(self) -> float:
+        return self.n_steps / self.clip.fps
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        self.frame = (self.frame + 1) % self.clip.n_frames
+        if self.frame == 0 and self.n_steps:
+            self._log("loop")
+        self.n_steps += 1
+        return self.clip.rotations[self.frame], self.clip.translations[self.frame]
+
+    def status(self) -> dict[str, dict]:
+        return {
+            self.layer: {
+                "mode": "play",
+                "clip": self.clip.name,
+                "frame": max(self.frame, 0),
+                "blending": False,
+                "pending": None,
+                "planned_transitions": 0,
+            }
+        }
+
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult:
+        """Picking the one clip again restarts it; anything else is refused with the reason."""
+        names = [clips] if isinstance(clips, str) else list(clips)
+        if layer.lower() != self.layer.lower():
+            return RequestResult(False, f"no layer {layer!r}: a BVH file has one layer, {self.layer!r}")
+        if not any(n.lower() == self.clip.name.lower() for n in names):
+            return RequestResult(False, f"this file has one clip, {self.clip.name!r}")
+        self.frame = -1
+        self._log("restart")
+        return RequestResult(True)
+
+    def release(self, layer: str) -> RequestResult:
+        return RequestResult(False, "a BVH file has only the root layer, which cannot be released")
+
+    def _log(self, event: str) -> None:
+        self.events.append(Event(round(self.time, 4), self.layer, self.clip.name, max(self.frame, 0), event))
+
+
+class Recorder:
+    """The last ``capacity`` poses that were streamed, in a ring, for "download what played".
+
+    Kept in float32, as they were streamed: the file holds what the page showed, in half the
+    memory (pages of the ring are only touched once a frame lands there).
+    """
+
+    def __init__(self, n_joints: int, capacity: int):
+        self.rotations = np.zeros((capacity, n_joints, 4), dtype=np.float32)
+        self.translations = np.zeros((capacity, n_joints, 3), dtype=np.float32)
+        self.count = 0
+
+    def add(self, rotations: np.ndarray, translations: np.ndarray) -> None:
+        i = self.count % len(self.rotations)
+        self.rotations[i] = rotations
+        self.translations[i] = translations
+        self.count += 1
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Recorded rotations and translations in playing order (oldest first)."""
+        cap = len(self.rotations)
+        order = np.arange(self.count) if self.count <= cap else np.roll(np.arange(cap), -(self.count % cap))
+        return self.rotations[order].astype(np.float64), self.translations[order].astype(np.float64)
+
+
+class Session:
+    """A browser connection's state; ``handle`` turns one client message into replies."""
+
+    def __init__(
+        self,
+        source: PoseSource,
+        skeleton: Skeleton,
+        fps: float,
+        *,
+        run_script: ScriptHandler | None = None,
+        name: str = "played",
+    ):
+        self.id = secrets.token_urlsafe(16)
+        self.source = source
+        self.skeleton = skeleton
+        self.fps = fps
+        self.run_script = run_script
+        self.name = name
+        self.paused = False
+        self.speed = 1.0
+        self.frames_sent = 0
+        self.events_sent = 0
+        self.recorder = Recorder(skeleton.n_joints, max(1, int(round(RECORD_SECONDS * fps))))
+
+    # --- playback --------------------------------------------------------------------------
+
+    def advance(self) -> list[bytes | dict]:
+        """Play one frame: the binary pose, and the status and new events when they are due."""
+        rotations, translations = self.source.step()
+        self.recorder.add(rotations, translations)
+        self.frames_sent += 1
+        out: list[bytes | dict] = [self.pose_bytes(rotations, translations)]
+        if self.frames_sent % STATUS_EVERY == 0:
+            out.append(self.status_message())
+        events = self.new_events()
+        if events is not None:
+            out.append(events)
+        return out
+
+    def pose_bytes(self, rotations: np.ndarray, translations: np.ndarray) -> bytes:
+        """Little-endian float32: header, then J x 4 quaternions (x, y, z, w), then J x 3 translations."""
+        header = np.array([self.frames_sent, self.source.time, float(self.paused), 0.0])
+        parts = (header, np.ravel(rotations), np.ravel(translations))
+        return np.concatenate(parts).astype("<f4").tobytes()
+
+    def status_message(self) -> dict:
+        return {
+            "type": "status",
+            "time": round(self.source.time, 4),
+            "paused": self.paused,
+            "speed": self.speed,
+            "layers": self.source.status(),
+        }
+
+    def new_events(self) -> dict | None:
+        events = self.source.events
+        if events.end == self.events_sent:
+            return None
+        fresh = events.since(self.events_sent)
+        self.events_sent = events.end
+        return {"type": "events", "events": [e.as_dict() for e in fresh]}
+
+    def recording(self) -> Clip:
+        """What this session streamed (its last RECORD_SECONDS), as a clip of its own."""
+        rotations, translations = self.recorder.poses()
+        return Clip(self.skeleton, rotations, translations, self.fps, name=self.name)
+
+    # --- messages --------------------------------------------------------------------------
+
+    def handle_text(self, text: str) -> list[bytes | dict]:
+        """Decode one text message from the browser and answer it; bad input gets an error reply."""
+        size = len(text.encode("utf-8", "surrogatepass"))
+        if size > MAX_MESSAGE_BYTES:
+            return [_error(None, None, f"message too large: {size:,} bytes (at most {MAX_MESSAGE_BYTES:,})")]
+        try:
+            message = json.loads(text)
+        except ValueError as exc:
+            return [_error(None, None, f"not JSON: {exc}")]
+        if not isinstance(message, dict):
+            return [_error(None, None, "a message is a JSON object with a 'type'")]
+        return self.handle(message)
+
+    def handle(self, message: dict) -> list[bytes | dict]:
+        kind = message.get("type")
+        msg_id = message.get("id")
+        if not isinstance(msg_id, int | str | None) or isinstance(msg_id, bool):
+            msg_id = None
+        handler = _HANDLERS.get(kind) if isinstance(kind, str) else None
+        if handler is None:
+            known = ", ".join(sorted(_HANDLERS))
+            return [
+                _error(
+                    kind if isinstance(kind, str) else None,
+                    msg_id,
+                    f"unknown message type {str(kind)[:40]!r}; expected one of: {known}",
+                )
+            ]
+        try:
+            return handler(self, message, msg_id)
+        except _BadMessage as exc:
+            return [_error(kind, msg_id, str(exc))]
+        except MlmgError as exc:
+            layer = message.get("layer")
+            extra = {"layer": layer} if isinstance(layer, str) else {}
+            return [_reply(kind, msg_id, False, str(exc), **extra), self.status_message()]
+
+    def _on_request(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        layer = _name(message, "layer")
+        clips = message.get("clips")
+        if isinstance(clips, str):
+            clips = [clips]
+        if (
+            not isinstance(clips, list)
+            or not 1 <= len(clips) <= MAX_CLIPS_PER_REQUEST
+            or not all(isinstance(c, str) and 0 < len(c) <= MAX_NAME_CHARS for c in clips)
+        ):
+            raise _BadMessage("'clips' must be a clip name or a non-empty list of clip names")
+        result = self.source.request(layer, clips)
+        text = f"{layer}: {', '.join(clips)} requested" if result.accepted else f"{layer}: {result.reason}"
+        return self._answer("request", msg_id, result.accepted, text, layer=layer)
+
+    def _on_release(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        layer = _name(message, "layer")
+        result = self.source.release(layer)
+        text = f"{layer}: returning to its parent" if result.accepted else f"{layer}: {result.reason}"
+        return self._answer("release", msg_id, result.accepted, text, layer=layer)
+
+    def _on_script(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        text = message.get("text")
+        if not isinstance(text, str):
+            raise _BadMessage("'text' must be the Motion Script command as a string")
+        if self.run_script is None:
+            raise MlmgError("Motion Script needs a motion graph: this viewer plays one BVH file (mlmg view)")
+        return self._answer("script", msg_id, True, self.run_script(text))
+
+    def _on_pause(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        paused = message.get("paused")
+        if not isinstance(paused, bool):
+            raise _BadMessage("'paused' must be true or false")
+        self.paused = paused
+        return self._answer("pause", msg_id, True, "paused" if paused else "playing")
+
+    def _on_step(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        """Pause, then play ``frames`` frames (default 1) and send them."""
+        frames = message.get("frames", 1)
+        if not isinstance(frames, int) or isinstance(frames, bool) or not 1 <= frames <= MAX_STEP_FRAMES:
+            raise _BadMessage(f"'frames' must be a whole number from 1 to {MAX_STEP_FRAMES}")
+        self.paused = True
+        out: list[bytes | dict] = []
+        for _ in range(frames):
+            out += [m for m in self.advance() if not isinstance(m, dict) or m["type"] != "status"]
+        return out + self._answer("step", msg_id, True, f"stepped {frames} frame{'s' * (frames > 1)}")
+
+    def _on_speed(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        value = message.get("value")
+        if (
+            not isinstance(value, int | float)
+            or isinstance(value, bool)
+            or not math.isfinite(value)
+            or not MIN_SPEED <= value <= MAX_SPEED
+        ):
+            raise _BadMessage(f"'value' must be a number from {MIN_SPEED} to {MAX_SPEED}")
+        self.speed = float(value)
+        return self._answer("speed", msg_id, True, f"speed x{self.speed:g}")
+
+    def _answer(self, kind: str, msg_id: int | str | None, ok: bool, text: str, **extra: str) -> list:
+        out: list[bytes | dict] = [_reply(kind, msg_id, ok, text, **extra), self.status_message()]
+        events = self.new_events()
+        return out + ([events] if events is not None else [])
+
+
+class _BadMessage(Exception):
+    """A message that is not what the protocol says (as opposed to a request that is refused)."""
+
+
+_HANDLERS: dict[str, Callable[[Session, dict, int | str | None], list]] = {
+    "request": Session._on_request,
+    "release": Session._on_release,
+    "script": Session._on_script,
+    "pause": Session._on_pause,
+    "step": Session._on_step,
+    "speed": Session._on_speed,
+}
+
+
+def _name(message: dict, key: str) -> str:
+    value = message.get(key)
+    if not isinstance(value, str) or not 0 < len(value) <= MAX_NAME_CHARS:
+        raise _BadMessage(f"'{key}' must be a name (a string of 1 to {MAX_NAME_CHARS} characters)")
+    return value
+
+
+def _reply(kind: str | None, msg_id: int | str | None, ok: bool, text: str, **extra: str) -> dict:
+    return {"type": "reply", "re": kind, "id": msg_id, "ok": ok, "message": text, **extra}
+
+
+def _error(kind: str | None, msg_id: int | str | None, text: str) -> dict:
+    return {"type": "error", "re": kind, "id": msg_id, "message": text}
+
+
+# --- Motion Script -----------------------------------------------------------------------------
+
+
+class GraphPlayer:
+    """A graph's controller played through the Motion Script runner, so that a command's layer
+    requests are staged as the runner stages them (a child's once its parent has arrived)."""
+
+    def __init__(self, controller: Controller):
+        self.controller = controller
+        self.runner = ScriptRunner(controller, record=False)  # the session keeps its own, bounded recording
+
+    @property
+    def events(self) -> EventLog:
+        return self.controller.events
+
+    @property
+    def time(self) -> float:
+        return self.controller.time
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.runner.step()
+
+    def status(self) -> dict[str, dict]:
+        return self.controller.status()
+
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult:
+        return self.controller.request(layer, clips)
+
+    def release(self, layer: str) -> RequestResult:
+        return self.controller.release(layer)
+
+    def run_script(self, text: str) -> str:
+        return run_script_command(self.runner, text)
+
+
+def run_script_command(runner: ScriptRunner, text: str) -> str:
+    """Start one Motion Script command now; the planner's account of what goes to which layer.
+
+    Syntax and name errors raise ScriptError (with the caret); requests the controller refuses
+    later show up as "refused" events.
+    """
+    return runner.submit(text).explain(runner.graph)

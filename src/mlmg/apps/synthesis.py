@@ -1,0 +1,88 @@
+"""One synthesis run end to end: Motion Script in, BVH, an event log and metrics out."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mlmg.fileio import atomic_write_bytes
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.motion.bvh import save_bvh
+from mlmg.motion.clip import Clip
+from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
+from mlmg.script.ast import Script
+from mlmg.script.runner import ScriptRunner
+
+
+@dataclass
+class RunResult:
+    clip: Clip
+    events: list[dict]
+    metrics: Metrics
+    problems: list[str]
+    explanations: list[str]
+    source_foot_skating: float
+
+
+def run_script(
+    graph: MultiLayerGraph,
+    script: Script,
+    *,
+    seconds: float | None = None,
+    tail_seconds: float = 2.0,
+    seed: int = 0,
+    start: str | None = None,
+    settings: Settings | None = None,
+) -> RunResult:
+    """Play a script (every line resolved first) and measure what played.
+
+    ``seconds`` fixes the length of the output (the script is cut or the last command held);
+    without it the run lasts until the last command is done, then ``tail_seconds`` more.
+    """
+    controller = Controller(graph, start=start, seed=seed, settings=settings)
+    runner = ScriptRunner(controller)
+    resolutions = runner.resolve_script(script)
+    if seconds is None:
+        runner.run(resolutions, tail_seconds=tail_seconds)
+    else:
+        runner.enqueue(resolutions)
+        for _ in range(int(round(seconds * graph.fps))):
+            runner.step()
+    rotations = np.stack(runner.rotations)
+    translations = np.stack(runner.translations)
+    clip = Clip(graph.skeleton, rotations, translations, fps=graph.fps, name="synthesized")
+    metrics = evaluate(
+        graph.skeleton,
+        rotations,
+        translations,
+        graph.fps,
+        controller.transition_rms(),
+        controller.blend_boundaries(),
+    )
+    return RunResult(
+        clip=clip,
+        events=[e.as_dict() for e in controller.events],
+        metrics=metrics,
+        problems=list(runner.problems),
+        explanations=[r.explain(graph) for r in resolutions],
+        source_foot_skating=source_foot_skating(graph.skeleton, graph.clips),
+    )
+
+
+def write_run(result: RunResult, bvh_path: str | Path) -> Path:
+    """Write the BVH and, beside it, ``NAME.events.json``; returns the events path."""
+    bvh_path = Path(bvh_path)
+    save_bvh(result.clip, bvh_path)
+    events_path = bvh_path.with_suffix(".events.json")
+    payload = {
+        "metrics": result.metrics.as_dict(),
+        "source_foot_skating_ratio": round(result.source_foot_skating, 4),
+        "problems": result.problems,
+        "events": result.events,
+    }
+    atomic_write_bytes(events_path, json.dumps(payload, indent=1).encode("utf-8"))
+    return events_path

@@ -1,0 +1,72 @@
+"""`mlmg plot ...`: pictures of a built graph. Mounted by mlmg.apps.cli as ``app.add_typer(plot_app, name="plot")``.
+
+matplotlib and the graph are imported inside the commands so that `mlmg --help` stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from mlmg.apps.errors import user_errors
+
+plot_app = typer.Typer(
+    help="Pictures of a built graph: distance heatmaps, OMS tables, motion-level graphs (PNG).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console()
+
+GraphArg = Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")]
+
+
+@plot_app.command()
+@user_errors
+def distance(
+    graph_path: GraphArg,
+    clip_a: Annotated[str, typer.Argument(metavar="A", help="Clip on the rows (any case).")],
+    clip_b: Annotated[str, typer.Argument(metavar="B", help="Clip on the columns (any case).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("distance.png"),
+    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+) -> None:
+    """Heatmap of the windowed distance between two clips, with the graph's transitions marked."""
+    from mlmg.apps.viz.plots import plot_distance
+    from mlmg.graph.store import load_graph
+
+    console.print(f"wrote {plot_distance(load_graph(graph_path), clip_a, clip_b, layer, output)}")
+
+
+@plot_app.command()
+@user_errors
+def oms(
+    graph_path: GraphArg,
+    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the first child layer.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("oms.png"),
+) -> None:
+    """A layer's Overall Motion Similarity table, best match per row marked."""
+    from mlmg.apps.viz.plots import plot_oms
+    from mlmg.graph.store import load_graph
+
+    graph = load_graph(graph_path)
+    if layer is None:
+        children = graph.children(graph.root_layer)
+        layer = graph.layers[children[0] if children else graph.root_layer].name
+    console.print(f"wrote {plot_oms(graph, layer, output)}")
+
+
+@plot_app.command("graph")
+@user_errors
+def motion_graph(
+    graph_path: GraphArg,
+    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("graph.png"),
+) -> None:
+    """A layer's motion-level graph: clips, clip-to-clip transitions, clips pruned by SCC."""
+    from mlmg.apps.viz.plots import plot_motion_graph
+    from mlmg.graph.store import load_graph
+
+    console.print(f"wrote {plot_motion_graph(load_graph(graph_path), layer, output)}")

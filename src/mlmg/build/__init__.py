@@ -1,1 +1,0 @@
-"""Graph build: distances, transitions, per-layer graphs, OMS."""

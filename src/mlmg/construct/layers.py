@@ -1,0 +1,121 @@
+"""Build every layer's graph from one loaded project: forward kinematics once, then per layer the
+tiled distance pass (candidates and OMS block minima together), transitions, SCC pruning and
+the motion-level shortest paths."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from mlmg.construct.distance import scan
+from mlmg.construct.motion_level import motion_level
+from mlmg.construct.prune import build_graph
+from mlmg.construct.transitions import make_transitions, pick_threshold
+from mlmg.errors import BuildError
+from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
+from mlmg.motion.clip import cloud_mask, layer_points
+from mlmg.project import Project
+
+Progress = Callable[[str, int, int], None]
+
+
+def build_multilayer(project: Project, progress: Progress | None = None) -> MultiLayerGraph:
+    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles."""
+    params = project.config.build
+    k = params.window
+    for clip in project.clips:
+        if clip.n_frames < k + 1:
+            raise BuildError(
+                f"clip {clip.name!r} has {clip.n_frames} frames, fewer than the window ({k}) + 1; "
+                "drop it from the config or lower build.window"
+            )
+    timings: dict[str, dict[str, float]] = {}
+    t0 = time.perf_counter()
+    transforms = [clip.global_transforms() for clip in project.clips]
+    fk_seconds = time.perf_counter() - t0
+    n_clips = len(project.clips)
+    lengths = np.array([c.n_frames for c in project.clips])
+    layers: list[LayerGraph] = []
+    for li, layer in enumerate(project.layers):
+        t_layer: dict[str, float] = {}
+        t = time.perf_counter()
+        members = project.members(li)
+        if members.size == 0:
+            raise BuildError(f"layer {layer.name!r} has no clips (every clip excludes it)")
+        points = [layer_points(*transforms[c], project.skeleton, layer) for c in members]
+        t_layer["points"] = time.perf_counter() - t
+
+        def report(done: int, total: int, name: str = layer.name) -> None:
+            if progress is not None:
+                progress(name, done, total)
+
+        own = project.config.layers[li].threshold
+        base = own if own is not None else params.threshold
+        # with a threshold in units, minima above every bound in force are of no use: drop them
+        # in the scan (a quantile needs the scan's histogram first, so it keeps them all)
+        keep_below = None if base is None else float(project.pair_thresholds(li, base).max())
+        t = time.perf_counter()
+        result = scan(
+            points,
+            project.weights[li][cloud_mask(project.skeleton, layer)],
+            k,
+            align=project.parents[li] < 0,
+            keep_below=keep_below,
+            oms_segment=params.oms_segment,
+            same_clip_gap=params.same_clip_gap,
+            tile=params.tile,
+            progress=report,
+        )
+        t_layer["distance"] = time.perf_counter() - t
+        t = time.perf_counter()
+        threshold = pick_threshold(result.minima_quantile, base, None if own is not None else params.threshold_quantile)
+        table = make_transitions(
+            members[result.clip_a],
+            result.frame_a,
+            members[result.clip_b],
+            result.frame_b,
+            result.rms,
+            result.theta,
+            result.x0,
+            result.z0,
+            threshold=threshold,
+            allowed=project.allowed_pairs(li),
+            pair_threshold=project.pair_thresholds(li, threshold),
+            members=members,
+            layer=layer.name,
+            quantile_of_minima=result.minima_quantile,
+        )
+        t_layer["candidates"] = time.perf_counter() - t
+        t = time.perf_counter()
+        graph = build_graph(layer.name, table, lengths, k)
+        if graph.n_nodes == 0 or graph.transitions.size == 0:
+            raise BuildError(f"layer {layer.name!r}: no strongly connected part remains; raise the threshold")
+        level = motion_level(graph, n_clips)
+        t_layer["scc_and_paths"] = time.perf_counter() - t
+        oms = np.full((n_clips, n_clips), np.inf)
+        oms[np.ix_(members, members)] = result.oms
+        layers.append(
+            LayerGraph(
+                layer=layer,
+                parent=project.parents[li],
+                weights=project.weights[li],
+                threshold=threshold,
+                members=members,
+                tags=[project.tags(c, li) for c in range(n_clips)],
+                graph=graph,
+                level=level,
+                oms=oms,
+            )
+        )
+        timings[layer.name] = t_layer
+    return MultiLayerGraph(
+        name=project.config.name,
+        skeleton=project.skeleton,
+        clips=project.clips,
+        layers=layers,
+        window=k,
+        oms_segment=params.oms_segment,
+        build_info={"fk_seconds": fk_seconds, "layers": timings, "frames": int(lengths.sum())},
+    )

@@ -1,0 +1,224 @@
+"""The multi-layered motion graph: the clips' motion, one motion graph per layer, the layer tree,
+OMS tables and motion-level shortest paths. This is what a .mlmg file holds and what the run
+time reads; it needs no BVH file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mlmg.errors import MlmgError
+from mlmg.graph.motion_graph import GraphStats, MotionGraph
+from mlmg.graph.motion_level import MotionLevel
+from mlmg.graph.transitions import TransitionTable
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Layer, Skeleton
+
+
+@dataclass(eq=False)
+class LayerGraph:
+    """One layer: its joints, place in the tree, graph, OMS table and motion-level paths."""
+
+    layer: Layer
+    parent: int
+    weights: np.ndarray
+    threshold: float
+    members: np.ndarray
+    tags: list[tuple[str, ...]]
+    graph: MotionGraph
+    level: MotionLevel
+    oms: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return self.layer.name
+
+    def clips_in_graph(self) -> np.ndarray:
+        return self.graph.clips_present()
+
+
+@dataclass(eq=False)
+class MultiLayerGraph:
+    """Everything the run time needs, in memory."""
+
+    name: str
+    skeleton: Skeleton
+    clips: list[Clip]
+    layers: list[LayerGraph]
+    window: int
+    oms_segment: int
+    build_info: dict = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        return self.clips[0].fps
+
+    @property
+    def clip_names(self) -> list[str]:
+        return [c.name for c in self.clips]
+
+    @property
+    def root_layer(self) -> int:
+        return next(i for i, lg in enumerate(self.layers) if lg.parent < 0)
+
+    def layer_index(self, name: str) -> int:
+        for i, lg in enumerate(self.layers):
+            if lg.name.lower() == name.lower():
+                return i
+        raise MlmgError(f"no layer named {name!r}; layers: {', '.join(lg.name for lg in self.layers)}")
+
+    def clip_index(self, name: str) -> int:
+        for i, c in enumerate(self.clips):
+            if c.name.lower() == name.lower():
+                return i
+        raise MlmgError(f"no clip named {name!r}")
+
+    def children(self, layer: int) -> list[int]:
+        return [i for i, lg in enumerate(self.layers) if lg.parent == layer]
+
+    def depth(self, layer: int) -> int:
+        d = 0
+        while self.layers[layer].parent >= 0:
+            layer = self.layers[layer].parent
+            d += 1
+        return d
+
+    # --- (de)serialization into JSON metadata + named arrays, used by mlmg.graph.store -----------
+
+    def to_parts(self) -> tuple[dict, dict[str, np.ndarray]]:
+        sk = self.skeleton
+        arrays: dict[str, np.ndarray] = {
+            "skeleton/parents": sk.parents,
+            "skeleton/offsets": sk.offsets,
+            "clips/lengths": np.array([c.n_frames for c in self.clips], dtype=np.int64),
+            "clips/rotations": np.concatenate([c.rotations for c in self.clips]),
+            "clips/translations": np.concatenate([c.translations for c in self.clips]),
+        }
+        layers_meta = []
+        for i, lg in enumerate(self.layers):
+            g = lg.graph
+            prefix = f"layers/{i}/"
+            arrays[prefix + "joints"] = np.array(lg.layer.joints, dtype=np.int64)
+            arrays[prefix + "weights"] = lg.weights
+            arrays[prefix + "members"] = lg.members
+            arrays[prefix + "node_clip"] = g.node_clip
+            arrays[prefix + "node_frame"] = g.node_frame
+            arrays[prefix + "trans_src"] = g.trans_src
+            arrays[prefix + "trans_dst"] = g.trans_dst
+            for key, value in g.transitions.arrays().items():
+                arrays[prefix + "transitions/" + key] = value
+            arrays[prefix + "level_cost"] = lg.level.cost
+            arrays[prefix + "level_dist"] = lg.level.dist
+            arrays[prefix + "level_pred"] = lg.level.pred
+            arrays[prefix + "oms"] = lg.oms
+            arrays[prefix + "coverage_before"] = g.before.coverage
+            arrays[prefix + "coverage_after"] = g.after.coverage
+            before = {k: v for k, v in g.before.as_dict().items() if k != "coverage"}
+            after = {k: v for k, v in g.after.as_dict().items() if k != "coverage"}
+            layers_meta.append(
+                {
+                    "name": lg.name,
+                    "root": lg.layer.root,
+                    "exclude": list(lg.layer.exclude),
+                    "parent": lg.parent,
+                    "threshold": lg.threshold,
+                    "tags": [list(t) for t in lg.tags],
+                    "before": before,
+                    "after": after,
+                }
+            )
+        meta = {
+            "name": self.name,
+            "window": self.window,
+            "oms_segment": self.oms_segment,
+            "skeleton": {
+                "names": list(sk.names),
+                "channels": [list(c) for c in sk.channels],
+                "end_sites": [[list(s) for s in e] for e in sk.end_sites],
+            },
+            "clips": [{"name": c.name, "fps": c.fps, "tags": list(c.tags)} for c in self.clips],
+            "layers": layers_meta,
+            "build_info": self.build_info,
+        }
+        return meta, arrays
+
+    @classmethod
+    def from_parts(cls, meta: dict, arrays: dict[str, np.ndarray]) -> MultiLayerGraph:
+        sm = meta["skeleton"]
+        skeleton = Skeleton(
+            names=tuple(sm["names"]),
+            parents=arrays["skeleton/parents"],
+            offsets=arrays["skeleton/offsets"],
+            channels=tuple(tuple(c) for c in sm["channels"]),
+            end_sites=tuple(tuple(tuple(s) for s in e) for e in sm["end_sites"]),
+        )
+        lengths = arrays["clips/lengths"]
+        starts = np.concatenate([[0], np.cumsum(lengths)])
+        rotations, translations = arrays["clips/rotations"], arrays["clips/translations"]
+        clips = [
+            Clip(
+                skeleton=skeleton,
+                rotations=rotations[starts[i] : starts[i + 1]],
+                translations=translations[starts[i] : starts[i + 1]],
+                fps=cm["fps"],
+                name=cm["name"],
+                tags=tuple(cm["tags"]),
+            )
+            for i, cm in enumerate(meta["clips"])
+        ]
+        layers = []
+        for i, lm in enumerate(meta["layers"]):
+            prefix = f"layers/{i}/"
+            table = TransitionTable.from_arrays(
+                {
+                    k.removeprefix(prefix + "transitions/"): v
+                    for k, v in arrays.items()
+                    if k.startswith(prefix + "transitions/")
+                }
+            )
+            graph = MotionGraph(
+                layer=lm["name"],
+                window=meta["window"],
+                clip_lengths=lengths,
+                node_clip=arrays[prefix + "node_clip"],
+                node_frame=arrays[prefix + "node_frame"],
+                transitions=table,
+                trans_src=arrays[prefix + "trans_src"],
+                trans_dst=arrays[prefix + "trans_dst"],
+                before=GraphStats(**lm["before"], coverage=arrays[prefix + "coverage_before"]),
+                after=GraphStats(**lm["after"], coverage=arrays[prefix + "coverage_after"]),
+            )
+            layer = Layer(
+                name=lm["name"],
+                root=lm["root"],
+                joints=tuple(int(j) for j in arrays[prefix + "joints"]),
+                exclude=tuple(lm["exclude"]),
+            )
+            layers.append(
+                LayerGraph(
+                    layer=layer,
+                    parent=lm["parent"],
+                    weights=arrays[prefix + "weights"],
+                    threshold=lm["threshold"],
+                    members=arrays[prefix + "members"],
+                    tags=[tuple(t) for t in lm["tags"]],
+                    graph=graph,
+                    level=MotionLevel(
+                        cost=arrays[prefix + "level_cost"],
+                        dist=arrays[prefix + "level_dist"],
+                        pred=arrays[prefix + "level_pred"],
+                    ),
+                    oms=arrays[prefix + "oms"],
+                )
+            )
+        return cls(
+            name=meta["name"],
+            skeleton=skeleton,
+            clips=clips,
+            layers=layers,
+            window=meta["window"],
+            oms_segment=meta["oms_segment"],
+            build_info=meta.get("build_info", {}),
+        )

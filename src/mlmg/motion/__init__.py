@@ -1,0 +1,7 @@
+"""Motion data: the skeleton, clips, BVH in and out, quaternions and the planar alignment."""
+
+from mlmg.motion.bvh import format_bvh, load_bvh, load_bvhs, save_bvh
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Layer, Skeleton, forward_kinematics
+
+__all__ = ["Clip", "Layer", "Skeleton", "format_bvh", "forward_kinematics", "load_bvh", "load_bvhs", "save_bvh"]

@@ -1,0 +1,405 @@
+"""Read and write BVH for any skeleton: position channels on any joint, any Euler order.
+
+The HIERARCHY is parsed token by token (it is small); the MOTION block, which is nearly all of
+the file, is scanned in one fused numba pass. Errors name the file and the line.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from mlmg.errors import BVHError
+from mlmg.fileio import atomic_write_bytes
+from mlmg.motion import quat
+from mlmg.motion._motion_parse import scan_numbers
+from mlmg.motion.clip import Clip, check_same_skeleton
+from mlmg.motion.skeleton import CHANNEL_NAMES, POSITION_CHANNELS, Skeleton
+
+_FRAMES = re.compile(rb"[ \t]*Frames[ \t]*:?[ \t]*(\S*)[ \t]*\r?", re.IGNORECASE)
+_FRAME_TIME = re.compile(rb"[ \t]*Frame[ \t]+Time[ \t]*:?[ \t]*(\S*)[ \t]*\r?", re.IGNORECASE)
+# Met where a channel name should be, these mean the CHANNELS count promised more names than it gave.
+_HIERARCHY_KEYWORDS = ("JOINT", "End", "}", "{", "OFFSET", "CHANNELS")
+
+
+def _quoted(raw: bytes) -> str:
+    """Text from the file for a message, quoted, with bytes that are not UTF-8 shown as ``\\xNN``."""
+    return "'" + raw.decode("utf-8", "backslashreplace") + "'"
+
+
+def _last_line(data: bytes) -> int:
+    """The number of the file's last line, where an error about its end points."""
+    return max(data.count(b"\n") + (not data.endswith(b"\n")), 1)
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY with their line numbers, for precise errors.
+
+    Lines are split on ``\\n`` only, as the MOTION scanner counts them, so both agree on numbers.
+    ``end`` says what stops the tokens (the end of the file, or MOTION) and ``end_line`` where.
+    """
+
+    def __init__(self, text: str, path: str, end: str, end_line: int):
+        self.items: list[tuple[str, int]] = []
+        for n, line in enumerate(text.split("\n"), start=1):
+            self.items.extend((tok, n) for tok in line.split())
+        self.pos = 0
+        self.path = path
+        self.end = end
+        self.last_line = end_line
+
+    def error(self, message: str, line: int | None = None) -> BVHError:
+        return BVHError(message, self.path, line if line is not None else self.line())
+
+    def line(self) -> int:
+        if self.pos < len(self.items):
+            return self.items[self.pos][1]
+        return self.last_line
+
+    def next(self, what: str) -> str:
+        if self.pos >= len(self.items):
+            raise self.error(f"{self.end}: expected {what}")
+        tok = self.items[self.pos][0]
+        self.pos += 1
+        return tok
+
+    def peek(self) -> str | None:
+        return self.items[self.pos][0] if self.pos < len(self.items) else None
+
+    def expect(self, word: str) -> None:
+        line = self.line()
+        tok = self.next(repr(word))
+        if tok != word:
+            raise self.error(f"expected {word!r}, found {tok!r}", line)
+
+    def number(self, what: str) -> float:
+        line = self.line()
+        tok = self.next(what)
+        try:
+            value = float(tok)
+        except ValueError:
+            raise self.error(f"expected {what}, found {tok!r}", line) from None
+        if not np.isfinite(value):
+            raise self.error(f"{what} is {tok}, expected a finite number", line)
+        return value
+
+
+def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[tuple[str, ...]] = []
+    end_sites: list[list[tuple[float, float, float]]] = []
+
+    def offset() -> list[float]:
+        tokens.expect("OFFSET")
+        return [tokens.number(f"OFFSET {axis}") for axis in "xyz"]
+
+    def joint(parent: int) -> None:
+        line = tokens.line()
+        name = tokens.next("a joint name")
+        if name == "{":
+            raise tokens.error("a joint has no name", line)
+        if name in names:
+            raise tokens.error(f"duplicate joint name {name!r}", line)
+        index = len(names)
+        names.append(name)
+        parents.append(parent)
+        end_sites.append([])
+        tokens.expect("{")
+        offsets.append(offset())
+        found = tokens.peek()
+        if found is not None and found != "CHANNELS":
+            raise tokens.error(f"joint {name!r} has no CHANNELS line after its OFFSET (found {found!r})")
+        tokens.expect("CHANNELS")
+        count_line = tokens.line()
+        count_tok = tokens.next("the number of channels")
+        if not count_tok.isdigit() or int(count_tok) > 6:
+            raise tokens.error(f"expected a channel count from 0 to 6, found {count_tok!r}", count_line)
+        chans = []
+        for _ in range(int(count_tok)):
+            chan_line = tokens.line()
+            chan = tokens.next("a channel name")
+            if chan in _HIERARCHY_KEYWORDS:
+                raise tokens.error(
+                    f"joint {name!r} declares {count_tok} channels but names {len(chans)}", count_line
+                )
+            if chan not in CHANNEL_NAMES:
+                raise tokens.error(
+                    f"unknown channel {chan!r} on joint {name!r}; "
+                    f"expected one of {', '.join(CHANNEL_NAMES)}",
+                    chan_line,
+                )
+            if chan in chans:
+                raise tokens.error(f"channel {chan} appears twice on joint {name!r}", chan_line)
+            chans.append(chan)
+        channels.append(tuple(chans))
+        while True:
+            line = tokens.line()
+            tok = tokens.next("'JOINT', 'End Site' or '}'")
+            if tok == "}":
+                return
+            if tok == "JOINT":
+                joint(index)
+            elif tok == "End":
+                tokens.expect("Site")
+                tokens.expect("{")
+                end_sites[index].append(tuple(offset()))
+                tokens.expect("}")
+            else:
+                raise tokens.error(f"expected 'JOINT', 'End Site' or '}}', found {tok!r}", line)
+
+    tokens.expect("HIERARCHY")
+    tokens.expect("ROOT")
+    joint(-1)
+    if tokens.peek() is not None:
+        tok = tokens.peek()
+        raise tokens.error(f"expected 'MOTION' after the root joint's '}}', found {tok!r}")
+    return Skeleton(
+        names=tuple(names),
+        parents=np.array(parents, dtype=np.int64),
+        offsets=np.array(offsets, dtype=np.float64),
+        channels=tuple(channels),
+        end_sites=tuple(tuple(e) for e in end_sites),
+    )
+
+
+def _decode_header(raw: bytes, path: str) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        start = max(raw.rfind(c, 0, exc.start) for c in b" \t\n") + 1
+        token = raw[start:].split(None, 1)[0][:40]
+        raise BVHError(f"{token!r} is not UTF-8 text (the HIERARCHY must be UTF-8)", path, line) from None
+
+
+def _motion_field(
+    data: bytes, pos: int, line: int, pattern: re.Pattern[bytes], what: str, path: str
+) -> tuple[bytes, int, int]:
+    """The value on the ``Frames:`` or ``Frame Time:`` line that must come next.
+
+    Blank lines before it are skipped. Returns the value, its line number and the offset just past
+    the line, so the next field (or the frame data) is read from there.
+    """
+    while True:
+        end = data.find(b"\n", pos)
+        end = len(data) if end < 0 else end
+        text = data[pos:end]
+        if text.strip():
+            break
+        if end >= len(data):
+            raise BVHError(f"file ends before {what!r}", path, _last_line(data))
+        pos, line = end + 1, line + 1
+    match = pattern.fullmatch(text)
+    if match is None:
+        raise BVHError(f"expected {what!r}, found {_quoted(text.strip())}", path, line)
+    return match.group(1), line, end + 1
+
+
+def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip:
+    """Parse BVH bytes into a Clip; ``path`` is only used in error messages."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?$", data, re.MULTILINE)
+    header_end = motion.start() if motion else len(data)
+    motion_line = data[:header_end].count(b"\n") + 1
+    if motion:
+        tokens = _Tokens(_decode_header(data[:header_end], path), path,
+                         "'MOTION' comes before the HIERARCHY is complete", motion_line)
+    else:
+        tokens = _Tokens(_decode_header(data, path), path, "file ends inside the HIERARCHY", _last_line(data))
+    if not tokens.items:
+        raise BVHError("empty file: expected 'HIERARCHY'", path, 1)
+    skeleton = _parse_hierarchy(tokens)
+    if motion is None:
+        raise BVHError("file ends after the HIERARCHY: no MOTION section", path, tokens.last_line)
+    frames_text, frames_line, pos = _motion_field(
+        data, motion.end() + 1, motion_line + 1, _FRAMES, "Frames: N", path
+    )
+    time_text, time_line, pos = _motion_field(data, pos, frames_line + 1, _FRAME_TIME, "Frame Time: T", path)
+    try:
+        n_frames = int(frames_text)
+    except ValueError:
+        message = f"'Frames:' must be a whole number, found {_quoted(frames_text)}"
+        raise BVHError(message, path, frames_line) from None
+    try:
+        frame_time = float(time_text)
+    except ValueError:
+        message = f"'Frame Time:' must be a number, found {_quoted(time_text)}"
+        raise BVHError(message, path, time_line) from None
+    if n_frames <= 0:
+        raise BVHError(f"the clip has no frames ('Frames: {n_frames}')", path, frames_line)
+    if not np.isfinite(frame_time) or frame_time <= 0:
+        message = f"'Frame Time:' must be a positive number of seconds, found {_quoted(time_text)}"
+        raise BVHError(message, path, time_line)
+
+    body = data[pos:]
+    first_data_line = time_line + 1
+    n_channels = skeleton.n_channels
+    values, per_line, bad_line, bad_col = scan_numbers(body, n_frames * n_channels)
+    if bad_line >= 0:
+        bad = body.split(b"\n")[bad_line][bad_col:].split()[0]
+        message = f"expected a number, found {_quoted(bad)} (column {bad_col + 1})"
+        raise BVHError(message, path, first_data_line + bad_line)
+    filled = np.flatnonzero(per_line)
+    wrong = filled[per_line[filled] != n_channels]
+    if wrong.size:
+        line = int(wrong[0])
+        got = int(per_line[line])
+        frame = int(np.searchsorted(filled, line))
+        if line == filled[-1] and got < n_channels and frame < n_frames and not body.endswith(b"\n"):
+            message = (f"file is truncated: frame {frame}, its last line, has only {got} of its "
+                       f"{n_channels} values ('Frames: {n_frames}' was declared)")
+        else:
+            message = f"frame {frame} has {got} values, expected {n_channels} (one per channel)"
+        raise BVHError(message, path, first_data_line + line)
+    if filled.size < n_frames:
+        raise BVHError(
+            f"file is truncated: it ends after {filled.size} of the {n_frames} frames declared "
+            "by 'Frames:'", path, _last_line(data),
+        )
+    if filled.size > n_frames:
+        raise BVHError(
+            f"{filled.size} frame lines, but 'Frames: {n_frames}' was declared",
+            path, first_data_line + int(filled[n_frames]),
+        )
+    table = values.reshape(n_frames, n_channels)
+    finite = np.isfinite(table).all(axis=1)
+    if not finite.all():
+        frame = int(np.flatnonzero(~finite)[0])
+        line = first_data_line + int(filled[frame])
+        column = int(np.flatnonzero(~np.isfinite(table[frame]))[0])
+        joint, channel = [(n, c) for n, chans in zip(skeleton.names, skeleton.channels, strict=True)
+                          for c in chans][column]
+        raise BVHError(f"frame {frame}: {channel} of joint {joint!r} is {table[frame, column]}, "
+                       "expected a finite number", path, line)
+    rotations, translations = channels_to_pose(skeleton, table)
+    clip_name = name if name is not None else Path(path).stem
+    return Clip(skeleton, rotations, translations, fps=1.0 / frame_time, name=clip_name,
+                source=path, channel_values=table)
+
+
+def channels_to_pose(skeleton: Skeleton, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local quaternions (F, J, 4) and translations (F, J, 3) from a (F, channels) table.
+
+    Joints that share an Euler order are converted together, in one vectorized call.
+    """
+    n_frames = table.shape[0]
+    rotations = np.zeros((n_frames, skeleton.n_joints, 4))
+    rotations[..., 3] = 1.0
+    translations = np.broadcast_to(skeleton.offsets, (n_frames, skeleton.n_joints, 3)).copy()
+    by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
+    column = 0
+    for j, chans in enumerate(skeleton.channels):
+        cols = dict(zip(chans, range(column, column + len(chans)), strict=True))
+        column += len(chans)
+        for axis, chan in enumerate(POSITION_CHANNELS):
+            if chan in cols:
+                translations[:, j, axis] = table[:, cols[chan]]
+        order = skeleton.rotation_order(j)
+        if order:
+            joints, columns = by_order.setdefault(order, ([], []))
+            joints.append(j)
+            columns.append([cols[f"{a}rotation"] for a in order])
+    for order, (joints, columns) in by_order.items():
+        rotations[:, joints] = quat.from_euler(order, table[:, np.array(columns)])
+    return rotations, translations
+
+
+def pose_to_channels(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """The (F, channels) table for a pose sequence, Euler angles unwrapped to stay continuous."""
+    n_frames = rotations.shape[0]
+    table = np.empty((n_frames, skeleton.n_channels))
+    column = 0
+    for j, chans in enumerate(skeleton.channels):
+        order = skeleton.rotation_order(j)
+        if order:
+            full = order + "".join(a for a in "XYZ" if a not in order)
+            angles = Rotation.from_quat(rotations[:, j]).as_euler(full, degrees=True)
+            if len(order) == 2:
+                # (a, b, c) and (a + 180, 180 - b, c + 180) are the same rotation; of the two, keep
+                # the one whose third angle, which has no channel, is zero.
+                flip = np.abs(angles[:, 2]) > 90.0
+                angles[flip] = angles[flip] * [1.0, -1.0, 1.0] + 180.0
+            angles = np.unwrap(angles[:, : len(order)], period=360.0, axis=0)
+            by_axis = dict(zip(order, angles.T, strict=True))
+        for chan in chans:
+            if chan in POSITION_CHANNELS:
+                table[:, column] = translations[:, j, POSITION_CHANNELS.index(chan)]
+            else:
+                table[:, column] = by_axis[chan[0]]
+            column += 1
+    return table
+
+
+def load_bvh(path: str | os.PathLike[str], name: str | None = None, tags: Iterable[str] = ()) -> Clip:
+    """Read a BVH file into a Clip (name defaults to the file's stem)."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise BVHError(f"cannot read the file: {exc.strerror}", path) from None
+    clip = parse_bvh(data, path, name)
+    clip.tags = tuple(tags)
+    return clip
+
+
+def load_bvhs(paths: Sequence[str | os.PathLike[str]]) -> list[Clip]:
+    """Read several BVH files that must share one skeleton (the first difference is named)."""
+    # The number scanner releases the GIL, so threads really do read files side by side.
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        clips = list(pool.map(load_bvh, paths))
+    check_same_skeleton(clips)
+    return clips
+
+
+def _format_hierarchy(skeleton: Skeleton) -> list[str]:
+    lines = ["HIERARCHY"]
+
+    def num(v: float) -> str:
+        return f"{v:.15g}"
+
+    def write(j: int, depth: int) -> None:
+        pad = "\t" * depth
+        keyword = "ROOT" if skeleton.parents[j] < 0 else "JOINT"
+        lines.append(f"{pad}{keyword} {skeleton.names[j]}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}\tOFFSET {' '.join(num(v) for v in skeleton.offsets[j])}")
+        chans = skeleton.channels[j]
+        lines.append(f"{pad}\tCHANNELS {len(chans)}{''.join(' ' + c for c in chans)}")
+        for child in skeleton.children(j):
+            write(child, depth + 1)
+        for site in skeleton.end_sites[j]:
+            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{"])
+            lines.extend([f"{pad}\t\tOFFSET {' '.join(num(v) for v in site)}", f"{pad}\t}}"])
+        lines.append(f"{pad}}}")
+
+    write(0, 0)
+    return lines
+
+
+def format_bvh(clip: Clip) -> str:
+    """The BVH text of a clip: its own channel values if it has them, else from its pose."""
+    table = clip.channel_values
+    if table is None:
+        table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
+    lines = _format_hierarchy(clip.skeleton)
+    lines += ["MOTION", f"Frames: {clip.n_frames}", f"Frame Time: {1.0 / clip.fps:.9g}"]
+    # 15 significant digits: a number read from a file is written back as the same text (whatever
+    # the scanner did with its last bit), and angles from quaternions keep ~1e-15 of their value.
+    row = " ".join(["%.15g"] * table.shape[1])
+    lines += [row % tuple(r) for r in table.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def save_bvh(clip: Clip, path: str | os.PathLike[str]) -> None:
+    """Write a clip as BVH with its skeleton's joint order, channel layout and Euler orders."""
+    atomic_write_bytes(path, format_bvh(clip).encode("utf-8"))

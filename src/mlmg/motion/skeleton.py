@@ -1,0 +1,238 @@
+"""The joint tree, its channel layout, forward kinematics, and layers (named subtrees).
+
+Joints are stored in BVH (depth-first) order, so a parent always comes before its children and
+forward kinematics is one pass over the joints, vectorized over frames.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mlmg.errors import MlmgError
+from mlmg.motion import quat
+
+POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """A joint tree: names, parent indices (-1 for the root), rest offsets and BVH channels."""
+
+    names: tuple[str, ...]
+    parents: np.ndarray
+    offsets: np.ndarray
+    channels: tuple[tuple[str, ...], ...]
+    end_sites: tuple[tuple[tuple[float, float, float], ...], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not self.end_sites:
+            object.__setattr__(self, "end_sites", tuple(() for _ in self.names))
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def n_channels(self) -> int:
+        return sum(len(c) for c in self.channels)
+
+    def index(self, name: str) -> int:
+        """The index of a joint by name (exact first, then case-insensitive)."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            lowered = [n.lower() for n in self.names]
+            if name.lower() in lowered:
+                return lowered.index(name.lower())
+        close = difflib.get_close_matches(name, self.names, n=3)
+        hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+        raise MlmgError(f"no joint named {name!r} in the skeleton{hint}")
+
+    def children(self, joint: int) -> list[int]:
+        return [int(j) for j in np.flatnonzero(self.parents == joint)]
+
+    def subtree(self, root: int, exclude: Iterable[int] = ()) -> tuple[int, ...]:
+        """Joints below and including ``root``; an excluded joint drops its whole subtree."""
+        excluded = set(exclude)
+        inside = np.zeros(self.n_joints, dtype=bool)
+        inside[root] = root not in excluded
+        for j in range(root + 1, self.n_joints):
+            p = self.parents[j]
+            inside[j] = p >= 0 and inside[p] and j not in excluded
+        return tuple(int(j) for j in np.flatnonzero(inside))
+
+    def leaves(self) -> list[int]:
+        return [j for j in range(self.n_joints) if not np.any(self.parents == j)]
+
+    def ancestors(self, joint: int) -> list[int]:
+        """The chain from the root down to ``joint``, both included."""
+        chain = [joint]
+        while self.parents[chain[-1]] >= 0:
+            chain.append(int(self.parents[chain[-1]]))
+        return chain[::-1]
+
+    def common_ancestor(self, joints: Iterable[int]) -> int:
+        """The deepest joint whose subtree holds all of ``joints``."""
+        chains = [self.ancestors(j) for j in joints]
+        lca = chains[0][0]
+        for level in zip(*chains, strict=False):
+            if len(set(level)) != 1:
+                break
+            lca = level[0]
+        return lca
+
+    def pelvis(self) -> int:
+        """The joint where legs and spine meet: the common ancestor of all end joints.
+
+        Root motion lives here in files (like Bandai's) whose root joint stands still.
+        """
+        leaves = self.leaves()
+        return self.common_ancestor(leaves) if len(leaves) > 1 else 0
+
+    def rotation_order(self, joint: int) -> str:
+        """Euler axes of the joint's rotation channels in file order, e.g. ``"ZXY"``."""
+        return "".join(c[0] for c in self.channels[joint] if c in ROTATION_CHANNELS)
+
+    def rest_positions(self) -> np.ndarray:
+        """World positions of the joints in the rest pose (offsets only), shape (J, 3)."""
+        pos = np.zeros((self.n_joints, 3))
+        for j in range(self.n_joints):
+            p = self.parents[j]
+            pos[j] = self.offsets[j] + (pos[p] if p >= 0 else 0.0)
+        return pos
+
+    def difference(self, other: Skeleton) -> str | None:
+        """``None`` if both skeletons are the same, else the first joint that differs and how.
+
+        Offsets of joints whose position channels replace them are not compared: files of one
+        set often store the first frame there.
+        """
+        for j in range(max(self.n_joints, other.n_joints)):
+            if j >= self.n_joints or j >= other.n_joints:
+                extra = self.names[j] if j < self.n_joints else other.names[j]
+                return f"joint {extra!r} is present in only one of them (joint #{j})"
+            if self.names[j] != other.names[j]:
+                return f"joint #{j} is {self.names[j]!r} in one and {other.names[j]!r} in the other"
+            if self.parents[j] != other.parents[j]:
+                return f"joint {self.names[j]!r} has different parents"
+            if self.channels[j] != other.channels[j]:
+                return (
+                    f"joint {self.names[j]!r} has channels {' '.join(self.channels[j])} in one "
+                    f"and {' '.join(other.channels[j])} in the other"
+                )
+            replaced = all(c in self.channels[j] for c in POSITION_CHANNELS)
+            if not replaced and not np.allclose(self.offsets[j], other.offsets[j], rtol=1e-4, atol=1e-4):
+                return (
+                    f"joint {self.names[j]!r} has offset {self.offsets[j].tolist()} in one "
+                    f"and {other.offsets[j].tolist()} in the other"
+                )
+        return None
+
+
+def forward_kinematics(
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World rotation matrices (F, J, 3, 3) and positions (F, J, 3) from local quaternions.
+
+    ``rotations`` are local quaternions (F, J, 4) in scipy's (x, y, z, w) order and
+    ``translations`` the local joint translations (F, J, 3): the offset, or the position channels
+    where a joint has them.
+    """
+    n_frames, n_joints = rotations.shape[:2]
+    local = quat.to_matrix(rotations)
+    world_rot = np.empty_like(local)
+    world_pos = np.empty((n_frames, n_joints, 3))
+    for j in range(n_joints):
+        p = skeleton.parents[j]
+        if p < 0:
+            world_rot[:, j] = local[:, j]
+            world_pos[:, j] = translations[:, j]
+        else:
+            world_rot[:, j] = world_rot[:, p] @ local[:, j]
+            world_pos[:, j] = world_pos[:, p] + np.einsum("fab,fb->fa", world_rot[:, p], translations[:, j])
+    return world_rot, world_pos
+
+
+@dataclass(frozen=True)
+class Layer:
+    """A named body part: the subtree of ``root`` less any excluded subtrees."""
+
+    name: str
+    root: str
+    joints: tuple[int, ...]
+    exclude: tuple[str, ...] = ()
+
+    @classmethod
+    def from_root(cls, skeleton: Skeleton, name: str, root: str, exclude: Sequence[str] = ()) -> Layer:
+        root_index = skeleton.index(root)
+        excluded = [skeleton.index(e) for e in exclude]
+        joints = skeleton.subtree(root_index, excluded)
+        if not joints:
+            raise MlmgError(f"layer {name!r} has no joints left after its exclusions")
+        return cls(name=name, root=skeleton.names[root_index], joints=joints, exclude=tuple(exclude))
+
+    def contains(self, other: Layer) -> bool:
+        """True if every joint of ``other`` is one of ours (the thesis' nesting rule)."""
+        return set(other.joints) <= set(self.joints)
+
+    def overlaps(self, other: Layer) -> bool:
+        return bool(set(self.joints) & set(other.joints))
+
+
+def _side(skeleton: Skeleton, joint: int, rest: np.ndarray) -> str:
+    """'Left' or 'Right' from the joint's name, else from which side of the body it rests on."""
+    name = skeleton.names[joint]
+    tokens = {t.lower() for t in re.split(r"[_.\-:\s]+", name)}
+    for side, short in (("Left", "l"), ("Right", "r")):
+        if side.lower() in name.lower() or short in tokens or re.match(rf"^{short}[A-Z]", name):
+            return side
+    return "Left" if rest[joint, 0] > rest[0, 0] else "Right"
+
+
+def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tuple[str, str]]:
+    """Layer names and root joints read off the topology: full body, upper body, each arm.
+
+    ``pose`` is a (J, 3) world pose to read "up" and "left" from (a clip's first frame); the
+    rest pose of offsets is used without one, but many files (Bandai's among them) lay their
+    bones along X at rest.
+
+    The pelvis is the lowest common ancestor of all end joints; the upper body is its branch
+    with the most end joints; the head is the upper body's end joint nearest its root, and the
+    arms branch off the upper body's lowest common ancestor of its end joints, beside the head.
+    """
+    rest = skeleton.rest_positions() if pose is None else pose
+    layers = [("Full-Body", skeleton.names[0])]
+    leaves = skeleton.leaves()
+    if len(leaves) < 3:
+        return layers
+    pelvis = skeleton.pelvis()
+    # the upper body is the pelvis' branch with the most end joints (head and hands beat a leg)
+    branches = skeleton.children(pelvis)
+    ends = {b: [j for j in leaves if b in skeleton.ancestors(j)] for b in branches}
+    upper_root = max(branches, key=lambda b: (len(ends[b]), np.mean(rest[ends[b], 1])))
+    upper = set(skeleton.subtree(upper_root))
+    if len(upper) == skeleton.n_joints or len(ends[upper_root]) < 2:
+        return layers
+    layers.append(("Upper-Body", skeleton.names[upper_root]))
+    # the head's chain is the shortest from the upper body's root (arms have more joints); a
+    # waving hand may be higher than the head, so height only breaks ties
+    head = min(ends[upper_root], key=lambda j: (len(skeleton.ancestors(j)), -rest[j, 1]))
+    head_chain = skeleton.ancestors(head)
+    chest = skeleton.common_ancestor(ends[upper_root])
+    for child in skeleton.children(chest):
+        if child in head_chain:
+            continue
+        layers.append((f"{_side(skeleton, child, rest)}-Arm", skeleton.names[child]))
+    names = [n for n, _ in layers]
+    if len(set(names)) != len(names):  # both arms guessed on one side: number them instead
+        arms = [layer for layer in layers if layer[0].endswith("-Arm")]
+        layers = [layer for layer in layers if not layer[0].endswith("-Arm")]
+        layers += [(f"Arm-{i + 1}", root) for i, (_, root) in enumerate(arms)]
+    return layers

@@ -1,0 +1,6 @@
+"""The project: its TOML config, loading it with its clips, and writing a starting config from a folder."""
+
+from mlmg.project.config import ProjectConfig, load_config
+from mlmg.project.load import Project, load_project
+
+__all__ = ["Project", "ProjectConfig", "load_config", "load_project"]

@@ -1,0 +1,170 @@
+"""A loaded project: the config resolved against the clips' skeleton.
+
+This is where names meet data: layer roots and weights must name real joints, layers must nest
+(the thesis' rule that only nested graphs combine), and every clip must share one skeleton.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mlmg.errors import ConfigError, MlmgError
+from mlmg.motion.bvh import load_bvhs
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Layer, Skeleton
+from mlmg.project.config import ProjectConfig, TransitionRule, clip_paths, load_config, matches
+
+
+def layer_parents(layers: list[Layer]) -> list[int]:
+    """Each layer's parent index (-1 for the root): the smallest layer that contains it.
+
+    Exactly one layer may be the root (contain all others); two layers that share joints
+    without one containing the other cannot be combined, so they are an error.
+    """
+    for a in range(len(layers)):
+        for b in range(a + 1, len(layers)):
+            la, lb = layers[a], layers[b]
+            if la.overlaps(lb) and not (la.contains(lb) or lb.contains(la)):
+                raise ConfigError(
+                    f"layers {la.name!r} and {lb.name!r} share joints but neither contains the other; "
+                    "layers must nest (use 'exclude' to split them)"
+                )
+            if set(la.joints) == set(lb.joints):
+                raise ConfigError(f"layers {la.name!r} and {lb.name!r} have the same joints")
+    parents = []
+    for i, layer in enumerate(layers):
+        holders = [j for j, other in enumerate(layers) if j != i and other.contains(layer)]
+        parents.append(min(holders, key=lambda j: len(layers[j].joints)) if holders else -1)
+    roots = [layers[i].name for i, p in enumerate(parents) if p < 0]
+    if len(roots) != 1:
+        raise ConfigError(
+            f"exactly one layer must contain all the others (the root graph); found {len(roots)}: " + ", ".join(roots)
+        )
+    return parents
+
+
+@dataclass(eq=False)
+class Project:
+    """Config + clips + layers, ready to build."""
+
+    config: ProjectConfig
+    path: Path
+    clips: list[Clip]
+    layers: list[Layer]
+    parents: list[int]
+    weights: list[np.ndarray]
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return self.clips[0].skeleton
+
+    @property
+    def root_layer(self) -> int:
+        return self.parents.index(-1)
+
+    def layer_index(self, name: str) -> int:
+        lowered = [layer.name.lower() for layer in self.layers]
+        if name.lower() not in lowered:
+            raise MlmgError(f"no layer named {name!r}; layers: {', '.join(x.name for x in self.layers)}")
+        return lowered.index(name.lower())
+
+    def tags(self, clip: int, layer: int) -> tuple[str, ...]:
+        """A clip's tags on a layer: its per-layer tags if given, else the clip's own."""
+        cfg = self.config.clips[clip]
+        name = self.layers[layer].name.lower()
+        for key, tags in cfg.layer_tags.items():
+            if key.lower() == name:
+                return tags
+        return cfg.tags
+
+    def members(self, layer: int) -> np.ndarray:
+        """Indices of the clips that take part in a layer's graph."""
+        name = self.layers[layer].name.lower()
+        keep = [i for i, c in enumerate(self.config.clips) if name not in {x.lower() for x in c.exclude_layers}]
+        return np.array(keep, dtype=np.int64)
+
+    def _rules(self, layer: int) -> tuple[list[TransitionRule], Callable[[tuple[str, ...]], np.ndarray]]:
+        """The transition rules that apply to a layer, and a matcher from patterns to clips."""
+        n = len(self.clips)
+        name = self.layers[layer].name.lower()
+        rules = [r for r in self.config.transitions if not r.layers or name in {x.lower() for x in r.layers}]
+        names = [c.name for c in self.clips]
+        tags = [self.tags(i, layer) + self.config.clips[i].tags for i in range(n)]
+
+        def group(patterns: tuple[str, ...]) -> np.ndarray:
+            return np.array([any(matches(p, names[i], tags[i]) for p in patterns) for i in range(n)])
+
+        return rules, group
+
+    def pair_thresholds(self, layer: int, base: float) -> np.ndarray:
+        """A clips x clips matrix of RMS thresholds: ``base``, except where a rule sets one."""
+        n = len(self.clips)
+        out = np.full((n, n), base)
+        rules, group = self._rules(layer)
+        for r in rules:
+            if r.rule == "threshold":
+                a, b = group(r.between), group(r.and_)
+                out[np.outer(a, b) | np.outer(b, a)] = r.threshold
+        return out
+
+    def allowed_pairs(self, layer: int) -> np.ndarray:
+        """A clips x clips boolean matrix: may a transition join clip a to clip b on this layer?"""
+        n = len(self.clips)
+        allowed = np.ones((n, n), dtype=bool)
+        rules, group = self._rules(layer)
+
+        allows = [r for r in rules if r.rule == "allow"]
+        if allows:
+            allowed[:] = np.eye(n, dtype=bool)
+            for r in allows:
+                a, b = group(r.between), group(r.and_)
+                allowed |= np.outer(a, b) | np.outer(b, a)
+        for r in rules:
+            if r.rule == "forbid":
+                a, b = group(r.between), group(r.and_)
+                allowed &= ~(np.outer(a, b) | np.outer(b, a))
+        return allowed
+
+
+def load_project(path: str | Path) -> Project:
+    """Read a config and its clips, and resolve layers, weights and tags against the skeleton."""
+    path = Path(path)
+    config = load_config(path)
+    files = clip_paths(config, path)
+    for cfg, file in zip(config.clips, files, strict=True):
+        if not file.is_file():
+            raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
+    clips = load_bvhs(files)
+    for clip, cfg, name in zip(clips, config.clips, config.clip_names(), strict=True):
+        clip.name = name
+        clip.tags = cfg.tags
+    skeleton = clips[0].skeleton
+    layers, weights = [], []
+    for lc in config.layers:
+        try:
+            layer = Layer.from_root(skeleton, lc.name, lc.root, lc.exclude)
+        except MlmgError as exc:
+            raise ConfigError(f"layer {lc.name!r}: {exc}", path) from None
+        w = np.ones(len(layer.joints))
+        for joint, value in lc.weights.items():
+            try:
+                j = skeleton.index(joint)
+            except MlmgError as exc:
+                raise ConfigError(f"layer {lc.name!r} weights: {exc}", path) from None
+            if j not in layer.joints:
+                message = f"layer {lc.name!r} weights joint {joint!r}, which is not in the layer"
+                raise ConfigError(message, path)
+            w[layer.joints.index(j)] = value
+        if w.sum() <= 0:
+            raise ConfigError(f"layer {lc.name!r}: all joint weights are zero", path)
+        layers.append(layer)
+        weights.append(w)
+    try:
+        parents = layer_parents(layers)
+    except ConfigError as exc:
+        raise ConfigError(exc.message, path) from None
+    return Project(config=config, path=path, clips=clips, layers=layers, parents=parents, weights=weights)

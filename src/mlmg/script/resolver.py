@@ -1,0 +1,291 @@
+"""Motion Script meaning: which graph and which clips each term of a command goes to, and why.
+
+Semantics (thesis ch. 5, ARCHITECTURE section 7):
+- a bare term is looked up in the root graph first and sent down the hierarchy only if no
+  motion there has it (the parent keeps its motion); a named graph never sends down;
+- ``A with B``: B goes on a graph below A's (``Sub`` names the next layer down);
+- ``A and B``: one motion that has both if a graph has one, else A and B split over two
+  nested graphs that can run at once;
+- a command on layer L hands back every active layer below L that it does not name.
+Errors point at the word with a caret and list close matches.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+from dataclasses import dataclass
+
+from mlmg.errors import MlmgError, ScriptError
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.script.ast import Command, Term
+from mlmg.script.parser import SyntaxProblem
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """A term placed on a layer with the clips that may answer it."""
+
+    layer: int
+    clips: tuple[int, ...]
+    terms: tuple[Term, ...]
+    why: str
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """What a command asks of each layer, parents before children, and what it hands back."""
+
+    command: Command
+    assignments: tuple[Assignment, ...]
+    releases: tuple[int, ...]
+    notes: tuple[str, ...]
+
+    def explain(self, graph: MultiLayerGraph) -> str:
+        lines = [f"{self.command.source_text}"]
+        for a in self.assignments:
+            names = ", ".join(graph.clip_names[c] for c in a.clips)
+            words = " and ".join(str(t) for t in a.terms)
+            lines.append(f"  {words!s} -> {graph.layers[a.layer].name}: {names}")
+            lines.append(f"      why: {a.why}")
+        for li in self.releases:
+            lines.append(f"  {graph.layers[li].name}: handed back to its parent (not named by the command)")
+        lines += [f"  note: {n}" for n in self.notes]
+        if self.command.duration_s is not None:
+            lines.append(f"  holds for {self.command.duration_s:g} s once every part has arrived")
+        return "\n".join(lines)
+
+
+class _Problem(Exception):
+    """Why a term cannot be placed; ``at_word`` puts the caret under its motion word, not its graph."""
+
+    def __init__(self, term: Term | None, message: str, *, at_word: bool = False):
+        super().__init__(message)
+        self.term = term
+        self.message = message
+        self.column = term.word_column if term is not None and at_word else None
+
+
+class Resolver:
+    """Resolves commands against one graph; built once, used for every command."""
+
+    def __init__(self, graph: MultiLayerGraph):
+        self.graph = graph
+        self.order = sorted(range(len(graph.layers)), key=graph.depth)
+        self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
+        # what a motion word may be on each layer: the names and layer tags of its graph's clips
+        self.motion_words = [
+            {graph.clip_names[c] for c in present} | {t for c in present for t in lg.tags[c]}
+            for lg, present in zip(graph.layers, self.present, strict=True)
+        ]
+
+    # --- words -----------------------------------------------------------------------------
+
+    def matching(self, layer: int, word: str) -> list[int]:
+        """Clips of ``layer``'s graph whose name or tag on that layer is ``word``."""
+        w = word.lower()
+        lg = self.graph.layers[layer]
+        return [
+            c
+            for c in sorted(self.present[layer])
+            if self.graph.clip_names[c].lower() == w or any(t.lower() == w for t in lg.tags[c])
+        ]
+
+    def _descendants(self, layer: int) -> list[int]:
+        return [c for c in self.order if self._is_below(c, layer)]
+
+    def _is_below(self, child: int, ancestor: int) -> bool:
+        p = self.graph.layers[child].parent
+        while p >= 0:
+            if p == ancestor:
+                return True
+            p = self.graph.layers[p].parent
+        return False
+
+    def _named_layer(self, term: Term, allowed: list[int], above: int | None) -> list[int]:
+        """The layers a term may use: its named graph (checked), Sub's children, or ``allowed``."""
+        if term.sub:
+            if above is None:
+                raise _Problem(term, "'Sub' means the layer below the previous term, but nothing comes before it")
+            kids = self.graph.children(above)
+            if not kids:
+                raise _Problem(term, f"'Sub': {self.graph.layers[above].name} has no layer below it")
+            return kids
+        if term.graph is None:
+            return allowed
+        try:
+            li = self.graph.layer_index(term.graph)
+        except MlmgError:
+            names = [lg.name for lg in self.graph.layers]
+            close = difflib.get_close_matches(term.graph, names, n=3, cutoff=0.5)
+            hint = f"; did you mean {', '.join(close)}?" if close else f"; graphs: {', '.join(names)}"
+            raise _Problem(term, f"no graph named {term.graph!r}{hint}") from None
+        if li not in allowed:
+            where = "below " + self.graph.layers[above].name if above is not None else "here"
+            raise _Problem(term, f"graph {self.graph.layers[li].name} cannot be used {where}")
+        return [li]
+
+    def _unknown(self, term: Term, layers: list[int]) -> _Problem:
+        elsewhere = [self.graph.layers[li].name for li in self.order if self.matching(li, term.word)]
+        names = ", ".join(self.graph.layers[li].name for li in layers)
+        if elsewhere:
+            message = f"{term.word!r} is not a motion of {names} (it is one of {', '.join(elsewhere)})"
+            return _Problem(term, message, at_word=True)
+        vocabulary = sorted(set().union(*(self.motion_words[li] for li in layers)))  # close matches that would work
+        close = difflib.get_close_matches(term.word, vocabulary, n=3, cutoff=0.6)
+        if not close:
+            lowered = {v.lower(): v for v in vocabulary}
+            close = [lowered[m] for m in difflib.get_close_matches(term.word.lower(), list(lowered), n=3, cutoff=0.6)]
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        return _Problem(term, f"unknown motion {term.word!r}: no clip name or tag in {names}{hint}", at_word=True)
+
+    def _place(self, term: Term, allowed: list[int], above: int | None) -> Assignment:
+        layers = self._named_layer(term, allowed, above)
+        if not layers and above is not None:  # an ``and`` split ran past the deepest graph
+            raise _Problem(term, f"there is no graph below {self.graph.layers[above].name} for it")
+        for li in layers:
+            clips = self.matching(li, term.word)
+            if clips:
+                first = layers[0]
+                if term.graph is not None or term.sub:
+                    why = f"named graph {self.graph.layers[li].name}"
+                elif li == first:
+                    why = f"found on {self.graph.layers[li].name}, the first graph searched"
+                else:
+                    why = (
+                        f"no motion of {', '.join(self.graph.layers[x].name for x in layers[: layers.index(li)])} "
+                        f"has it, so it was sent down to {self.graph.layers[li].name}"
+                    )
+                return Assignment(li, tuple(clips), (term,), why)
+        raise self._unknown(term, layers)
+
+    def _joint(self, terms: list[Term], allowed: list[int], above: int | None) -> Assignment | None:
+        """One layer and clips that answer every term of an ``and`` group."""
+        candidates = allowed
+        for term in terms:
+            if term.graph is not None or term.sub:
+                named = self._named_layer(term, allowed, above)
+                candidates = [li for li in candidates if li in named]
+        for li in candidates:
+            sets = [set(self.matching(li, t.word)) for t in terms]
+            both = sorted(set.intersection(*sets))
+            if both:
+                words = " and ".join(t.word for t in terms)
+                why = f"one motion of {self.graph.layers[li].name} has {words}"
+                return Assignment(li, tuple(both), tuple(terms), why)
+        return None
+
+    def _group(self, terms: list[Term], allowed: list[int], above: int | None) -> list[Assignment]:
+        """An ``and`` group: jointly if possible, else split over a chain of nested layers."""
+        if len(terms) == 1:
+            return [self._place(terms[0], allowed, above)]
+        joint = self._joint(terms, allowed, above)
+        if joint is not None:
+            return [joint]
+        # A split puts each term one graph deeper, so it needs as many nested graphs as terms;
+        # checking first keeps the search over orders (n!) to chains that can exist.
+        depths = [self.graph.depth(li) for li in allowed]
+        nested = max(depths) - min(depths) + 1
+        if len(terms) > nested:
+            n = len(terms)
+            raise _Problem(
+                terms[0],
+                f"no single motion has all {n} terms, and {n} motions at once need {n} nested graphs "
+                f"(there are {nested} here)",
+            )
+        first_problem: _Problem | None = None
+        for order in itertools.permutations(terms):
+            try:
+                chain: list[Assignment] = []
+                scope, parent = allowed, above
+                for term in order:
+                    a = self._place(term, scope, parent)
+                    chain.append(a)
+                    scope, parent = self._descendants(a.layer), a.layer
+                words = " and ".join(t.word for t in terms)
+                split = f"no single motion has {words}; split: this part runs below"
+                return [chain[0]] + [
+                    Assignment(a.layer, a.clips, a.terms, f"{split} {self.graph.layers[up.layer].name} ({a.why})")
+                    for up, a in itertools.pairwise(chain)
+                ]
+            except _Problem as problem:
+                first_problem = first_problem or problem
+        assert first_problem is not None
+        raise first_problem
+
+    # --- commands --------------------------------------------------------------------------
+
+    def resolve(self, command: Command) -> Resolution:
+        """Place every term of a command, or raise a ScriptError pointing at the first bad one."""
+        try:
+            return self._resolve(command)
+        except _Problem as problem:
+            raise term_error(command, problem.term, problem.message, problem.column) from None
+
+    def _resolve(self, command: Command) -> Resolution:
+        groups: list[list[Term]] = [[command.hybrid.terms[0]]]
+        for link, term in zip(command.hybrid.links, command.hybrid.terms[1:], strict=True):
+            if link.op == "and":
+                groups[-1].append(term)
+            else:
+                groups.append([term])
+        assignments: list[Assignment] = []
+        scope, above = list(self.order), None
+        for group in groups:
+            if not scope:
+                raise _Problem(group[0], f"there is no graph below {self.graph.layers[above].name} for it")
+            placed = self._group(group, scope, above)
+            taken = {a.layer for a in assignments}
+            for a in placed:
+                if a.layer in taken:
+                    raise _Problem(a.terms[0], f"{self.graph.layers[a.layer].name} is already given a motion")
+                taken.add(a.layer)
+            assignments += placed
+            deepest = max(placed, key=lambda a: self.graph.depth(a.layer))
+            scope, above = self._descendants(deepest.layer), deepest.layer
+        assignments.sort(key=lambda a: self.graph.depth(a.layer))
+        notes: list[str] = []
+        assignments = self._rule_one(assignments, notes)
+        named = {a.layer for a in assignments}
+        releases = tuple(
+            li for li in self.order if li not in named and any(self._is_below(li, a.layer) for a in assignments)
+        )
+        return Resolution(command, tuple(assignments), releases, tuple(notes))
+
+    def _rule_one(self, assignments: list[Assignment], notes: list[str]) -> list[Assignment]:
+        """Rule 1 ahead of time: a child needs its parent's clip in its graph; narrow the
+        parent's candidates to those the child can take over from."""
+        by_layer = {a.layer: i for i, a in enumerate(assignments)}
+        out = list(assignments)
+        for i in sorted(range(len(out)), key=lambda i: -self.graph.depth(out[i].layer)):
+            a = out[i]
+            p = self.graph.layers[a.layer].parent
+            while p >= 0 and p not in by_layer:
+                p = self.graph.layers[p].parent
+            if p < 0:
+                continue
+            parent = out[by_layer[p]]
+            fits = tuple(c for c in parent.clips if c in self.present[a.layer])
+            lname, pname = self.graph.layers[a.layer].name, self.graph.layers[p].name
+            if not fits:
+                listed = ", ".join(self.graph.clip_names[c] for c in parent.clips)
+                raise _Problem(
+                    a.terms[0],
+                    f"rule 1: none of the {pname} motions ({listed}) is in the {lname} graph, "
+                    f"so {lname} cannot take over from it",
+                )
+            if len(fits) < len(parent.clips):
+                dropped = [self.graph.clip_names[c] for c in parent.clips if c not in fits]
+                notes.append(f"{pname} will not use {', '.join(dropped)}: not in the {lname} graph (rule 1)")
+                out[by_layer[p]] = Assignment(parent.layer, fits, parent.terms, parent.why)
+        return out
+
+
+def term_error(command: Command, term: Term | None, message: str, column: int | None = None) -> ScriptError:
+    """A ScriptError about one term of a command, with a caret under it (or under ``column``)."""
+    if column is None:
+        column = term.column if term is not None else 1
+    text = " " * (command.column - 1) + command.source_text
+    caret = SyntaxProblem(command.line, column, message, text).caret
+    indented = "\n".join("  " + line for line in caret.splitlines())
+    return ScriptError(f"column {column}: {message}\n{indented}", line=command.line)
