@@ -9,7 +9,6 @@ the prompt comes back; what has played so far can be written out with ``:save ou
 from __future__ import annotations
 
 import contextlib
-import difflib
 import math
 import sys
 import time
@@ -23,6 +22,7 @@ from mlmg.errors import MlmgError, ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import save_bvh
 from mlmg.motion.clip import Clip
+from mlmg.names import did_you_mean
 from mlmg.runtime.controller import Controller
 from mlmg.script.parser import completion_context, parse_command
 from mlmg.script.resolver import Resolution
@@ -132,7 +132,7 @@ class Session:
 
     def _tree_order(self, li: int) -> list[int]:
         """Layers parent first, each followed by its subtree: the order :status shows them in."""
-        return [li] + [c for child in self.graph.children(li) for c in self._tree_order(child)]
+        return [li] + [c for child in self.graph.tree.children[li] for c in self._tree_order(child)]
 
     def say(self, text: str = "") -> None:
         """Print one reply, flushed: the prompt must never overtake it."""
@@ -227,9 +227,8 @@ class Session:
         elif name == ":save":
             self.save(rest)
         else:
-            close = difflib.get_close_matches(name, _META_NAMES, n=2, cutoff=0.5)
-            hint = f"did you mean {' or '.join(close)}?" if close else "type :help for the list"
-            raise MlmgError(f"unknown meta-command {head!r}; {hint}")
+            hint = did_you_mean(name, _META_NAMES, cutoff=0.5) or "; type :help for the list"
+            raise MlmgError(f"unknown meta-command {head!r}{hint}")
         return True
 
     def help(self) -> None:
@@ -259,7 +258,7 @@ class Session:
             extra = " (blending)" if s["blending"] else ""
             if s["pending"]:
                 extra += f" (heading for {', '.join(s['pending'])})"
-            name = "  " * self.graph.depth(li) + lg.name
+            name = "  " * int(self.graph.tree.depth[li]) + lg.name
             self.say(f"  {name:<{self.width + 4}}  {s['mode']:<7} {s['clip']:<16} frame {s['frame']}{extra}")
 
     def _play_seconds(self, rest: str) -> None:

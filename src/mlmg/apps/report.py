@@ -71,7 +71,7 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
     root = graph.root_layer
     tree = Tree(label(root))
     nodes[root] = tree
-    for i in sorted(range(len(graph.layers)), key=graph.depth):
+    for i in [int(i) for i in graph.tree.order]:
         if i != root:
             nodes[i] = nodes[graph.layers[i].parent].add(label(i))
     console.print(tree)

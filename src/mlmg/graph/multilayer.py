@@ -5,16 +5,18 @@ time reads; it needs no BVH file.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from mlmg.errors import MlmgError
+from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
 from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton
+from mlmg.names import NameIndex
 
 
 @dataclass(eq=False)
@@ -59,31 +61,27 @@ class MultiLayerGraph:
     def clip_names(self) -> list[str]:
         return [c.name for c in self.clips]
 
+    @functools.cached_property
+    def tree(self) -> LayerTree:
+        return LayerTree.from_parents([lg.parent for lg in self.layers])
+
+    @functools.cached_property
+    def layer_names(self) -> NameIndex:
+        return NameIndex([lg.name for lg in self.layers], "layer")
+
+    @functools.cached_property
+    def clip_lookup(self) -> NameIndex:
+        return NameIndex(self.clip_names, "clip")
+
     @property
     def root_layer(self) -> int:
-        return next(i for i, lg in enumerate(self.layers) if lg.parent < 0)
+        return self.tree.root
 
     def layer_index(self, name: str) -> int:
-        for i, lg in enumerate(self.layers):
-            if lg.name.lower() == name.lower():
-                return i
-        raise MlmgError(f"no layer named {name!r}; layers: {', '.join(lg.name for lg in self.layers)}")
+        return self.layer_names.find(name)
 
     def clip_index(self, name: str) -> int:
-        for i, c in enumerate(self.clips):
-            if c.name.lower() == name.lower():
-                return i
-        raise MlmgError(f"no clip named {name!r}")
-
-    def children(self, layer: int) -> list[int]:
-        return [i for i, lg in enumerate(self.layers) if lg.parent == layer]
-
-    def depth(self, layer: int) -> int:
-        d = 0
-        while self.layers[layer].parent >= 0:
-            layer = self.layers[layer].parent
-            d += 1
-        return d
+        return self.clip_lookup.find(name)
 
     # --- (de)serialization into JSON metadata + named arrays, used by mlmg.graph.store -----------
 

@@ -6,7 +6,7 @@ forward kinematics is one pass over the joints, vectorized over frames.
 
 from __future__ import annotations
 
-import difflib
+import functools
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -15,6 +15,7 @@ import numpy as np
 
 from mlmg.errors import MlmgError
 from mlmg.motion import quat
+from mlmg.names import NameIndex, did_you_mean
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
@@ -35,6 +36,10 @@ class Skeleton:
         if not self.end_sites:
             object.__setattr__(self, "end_sites", tuple(() for _ in self.names))
 
+    @functools.cached_property
+    def _name_index(self) -> NameIndex:
+        return NameIndex(self.names, "joint")
+
     @property
     def n_joints(self) -> int:
         return len(self.names)
@@ -48,12 +53,11 @@ class Skeleton:
         try:
             return self.names.index(name)
         except ValueError:
-            lowered = [n.lower() for n in self.names]
-            if name.lower() in lowered:
-                return lowered.index(name.lower())
-        close = difflib.get_close_matches(name, self.names, n=3)
-        hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
-        raise MlmgError(f"no joint named {name!r} in the skeleton{hint}")
+            pass
+        found = self._name_index.get(name)
+        if found is None:
+            raise MlmgError(f"no joint named {name!r} in the skeleton{did_you_mean(name, self.names)}")
+        return found
 
     def children(self, joint: int) -> list[int]:
         return [int(j) for j in np.flatnonzero(self.parents == joint)]

@@ -16,6 +16,7 @@ from mlmg.errors import ConfigError, MlmgError
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton
+from mlmg.names import NameIndex
 from mlmg.project.config import ProjectConfig, TransitionRule, clip_paths, load_config, matches
 
 
@@ -67,10 +68,7 @@ class Project:
         return self.parents.index(-1)
 
     def layer_index(self, name: str) -> int:
-        lowered = [layer.name.lower() for layer in self.layers]
-        if name.lower() not in lowered:
-            raise MlmgError(f"no layer named {name!r}; layers: {', '.join(x.name for x in self.layers)}")
-        return lowered.index(name.lower())
+        return NameIndex([layer.name for layer in self.layers], "layer").find(name)
 
     def tags(self, clip: int, layer: int) -> tuple[str, ...]:
         """A clip's tags on a layer: its per-layer tags if given, else the clip's own."""

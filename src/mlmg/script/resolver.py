@@ -12,12 +12,12 @@ Errors point at the word with a caret and list close matches.
 
 from __future__ import annotations
 
-import difflib
 import itertools
 from dataclasses import dataclass
 
-from mlmg.errors import MlmgError, ScriptError
+from mlmg.errors import ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.names import did_you_mean
 from mlmg.script.ast import Command, Term
 from mlmg.script.parser import SyntaxProblem
 
@@ -71,7 +71,7 @@ class Resolver:
 
     def __init__(self, graph: MultiLayerGraph):
         self.graph = graph
-        self.order = sorted(range(len(graph.layers)), key=graph.depth)
+        self.order = [int(i) for i in graph.tree.order]
         self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
         # what a motion word may be on each layer: the names and layer tags of its graph's clips
         self.motion_words = [
@@ -91,35 +91,22 @@ class Resolver:
             if self.graph.clip_names[c].lower() == w or any(t.lower() == w for t in lg.tags[c])
         ]
 
-    def _descendants(self, layer: int) -> list[int]:
-        return [c for c in self.order if self._is_below(c, layer)]
-
-    def _is_below(self, child: int, ancestor: int) -> bool:
-        p = self.graph.layers[child].parent
-        while p >= 0:
-            if p == ancestor:
-                return True
-            p = self.graph.layers[p].parent
-        return False
-
     def _named_layer(self, term: Term, allowed: list[int], above: int | None) -> list[int]:
         """The layers a term may use: its named graph (checked), Sub's children, or ``allowed``."""
         if term.sub:
             if above is None:
                 raise _Problem(term, "'Sub' means the layer below the previous term, but nothing comes before it")
-            kids = self.graph.children(above)
+            kids = self.graph.tree.children[above]
             if not kids:
                 raise _Problem(term, f"'Sub': {self.graph.layers[above].name} has no layer below it")
             return kids
         if term.graph is None:
             return allowed
-        try:
-            li = self.graph.layer_index(term.graph)
-        except MlmgError:
-            names = [lg.name for lg in self.graph.layers]
-            close = difflib.get_close_matches(term.graph, names, n=3, cutoff=0.5)
-            hint = f"; did you mean {', '.join(close)}?" if close else f"; graphs: {', '.join(names)}"
-            raise _Problem(term, f"no graph named {term.graph!r}{hint}") from None
+        li = self.graph.layer_names.get(term.graph)
+        if li is None:
+            names = self.graph.layer_names.names
+            hint = did_you_mean(term.graph, names, cutoff=0.5) or f"; graphs: {', '.join(names)}"
+            raise _Problem(term, f"no graph named {term.graph!r}{hint}")
         if li not in allowed:
             where = "below " + self.graph.layers[above].name if above is not None else "here"
             raise _Problem(term, f"graph {self.graph.layers[li].name} cannot be used {where}")
@@ -132,11 +119,7 @@ class Resolver:
             message = f"{term.word!r} is not a motion of {names} (it is one of {', '.join(elsewhere)})"
             return _Problem(term, message, at_word=True)
         vocabulary = sorted(set().union(*(self.motion_words[li] for li in layers)))  # close matches that would work
-        close = difflib.get_close_matches(term.word, vocabulary, n=3, cutoff=0.6)
-        if not close:
-            lowered = {v.lower(): v for v in vocabulary}
-            close = [lowered[m] for m in difflib.get_close_matches(term.word.lower(), list(lowered), n=3, cutoff=0.6)]
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        hint = did_you_mean(term.word, vocabulary)
         return _Problem(term, f"unknown motion {term.word!r}: no clip name or tag in {names}{hint}", at_word=True)
 
     def _place(self, term: Term, allowed: list[int], above: int | None) -> Assignment:
@@ -184,7 +167,7 @@ class Resolver:
             return [joint]
         # A split puts each term one graph deeper, so it needs as many nested graphs as terms;
         # checking first keeps the search over orders (n!) to chains that can exist.
-        depths = [self.graph.depth(li) for li in allowed]
+        depths = [int(self.graph.tree.depth[li]) for li in allowed]
         nested = max(depths) - min(depths) + 1
         if len(terms) > nested:
             n = len(terms)
@@ -201,7 +184,7 @@ class Resolver:
                 for term in order:
                     a = self._place(term, scope, parent)
                     chain.append(a)
-                    scope, parent = self._descendants(a.layer), a.layer
+                    scope, parent = list(self.graph.tree.descendants[a.layer]), a.layer
                 words = " and ".join(t.word for t in terms)
                 split = f"no single motion has {words}; split: this part runs below"
                 return [chain[0]] + [
@@ -241,14 +224,16 @@ class Resolver:
                     raise _Problem(a.terms[0], f"{self.graph.layers[a.layer].name} is already given a motion")
                 taken.add(a.layer)
             assignments += placed
-            deepest = max(placed, key=lambda a: self.graph.depth(a.layer))
-            scope, above = self._descendants(deepest.layer), deepest.layer
-        assignments.sort(key=lambda a: self.graph.depth(a.layer))
+            deepest = max(placed, key=lambda a: int(self.graph.tree.depth[a.layer]))
+            scope, above = list(self.graph.tree.descendants[deepest.layer]), deepest.layer
+        assignments.sort(key=lambda a: int(self.graph.tree.depth[a.layer]))
         notes: list[str] = []
         assignments = self._rule_one(assignments, notes)
         named = {a.layer for a in assignments}
         releases = tuple(
-            li for li in self.order if li not in named and any(self._is_below(li, a.layer) for a in assignments)
+            li
+            for li in self.order
+            if li not in named and any(self.graph.tree.is_below(li, a.layer) for a in assignments)
         )
         return Resolution(command, tuple(assignments), releases, tuple(notes))
 
@@ -257,7 +242,7 @@ class Resolver:
         parent's candidates to those the child can take over from."""
         by_layer = {a.layer: i for i, a in enumerate(assignments)}
         out = list(assignments)
-        for i in sorted(range(len(out)), key=lambda i: -self.graph.depth(out[i].layer)):
+        for i in sorted(range(len(out)), key=lambda i: -int(self.graph.tree.depth[out[i].layer])):
             a = out[i]
             p = self.graph.layers[a.layer].parent
             while p >= 0 and p not in by_layer:

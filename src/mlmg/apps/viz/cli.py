@@ -53,7 +53,7 @@ def oms(
 
     graph = load_graph(graph_path)
     if layer is None:
-        children = graph.children(graph.root_layer)
+        children = graph.tree.children[graph.root_layer]
         layer = graph.layers[children[0] if children else graph.root_layer].name
     console.print(f"wrote {plot_oms(graph, layer, output)}")
 

@@ -9,7 +9,6 @@ viewer never sees half a file. Darker always means more similar (smaller distanc
 
 from __future__ import annotations
 
-import difflib
 import io
 import math
 import os
@@ -28,6 +27,7 @@ from mlmg.errors import MlmgError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
+from mlmg.names import NameIndex
 
 __all__ = ["PlotError", "distance_matrix", "plot_distance", "plot_motion_graph", "plot_oms"]
 
@@ -48,13 +48,7 @@ class PlotError(MlmgError):
 
 def _pick(kind: str, name: str, choices: list[str]) -> int:
     """Index of ``name`` among ``choices`` ignoring case, or a PlotError with close matches."""
-    lowered = [c.lower() for c in choices]
-    if name.lower() in lowered:
-        return lowered.index(name.lower())
-    close = difflib.get_close_matches(name.lower(), lowered, n=3, cutoff=0.5)
-    hint = f"; did you mean {', '.join(choices[lowered.index(c)] for c in close)}?" if close else ""
-    listing = "" if close or len(choices) > 12 else f"; {kind}s: {', '.join(choices)}"
-    raise PlotError(f"no {kind} named {name!r}{hint}{listing}")
+    return NameIndex(choices, kind, PlotError).find(name)
 
 
 def _layer(graph: MultiLayerGraph, layer: str | None) -> LayerGraph:

@@ -169,7 +169,7 @@ class Controller:
         self.fps = graph.fps
         self.window = graph.window
         self.searches = [LayerSearch(lg.graph, self.fps) for lg in graph.layers]
-        self.order = sorted(range(len(graph.layers)), key=graph.depth)
+        self.order = [int(i) for i in graph.tree.order]
         self.root = graph.root_layer
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
         self.events = EventLog(event_limit)
@@ -246,7 +246,7 @@ class Controller:
         track = self.tracks[li]
         track.pending = None
         if track.mode == PLAY:
-            for child in self.graph.children(li):
+            for child in self.graph.tree.children[li]:
                 self.release(child)
             track.mode, track.plan, track.return_since, track.sync_hops = RETURN, [], self.time, 0
             self._log(li, "return")
@@ -393,7 +393,7 @@ class Controller:
             track.pending = None
             self._log(li, "arrive", "already playing it")
             return
-        busy = [c for c in self._descendants(li) if self.tracks[c].mode != FOLLOW]
+        busy = [c for c in self.graph.tree.descendants[li] if self.tracks[c].mode != FOLLOW]
         if busy and self.settings.keep_compatible and track.pending.size > 1:
             # settle on the target first: whether a child may stay depends on which clip it is
             plan = self.searches[li].plan(track.clip, track.frame, track.pending)
@@ -401,7 +401,7 @@ class Controller:
                 track.pending = np.array([plan.target_clip])
         if busy:
             self._unwind(li, busy, track.pending)
-            if any(self.tracks[c].mode != FOLLOW for c in self._descendants(li) if c not in self._kept):
+            if any(self.tracks[c].mode != FOLLOW for c in self.graph.tree.descendants[li] if c not in self._kept):
                 return
         if li != self.root and track.mode == FOLLOW:
             track.clip, track.frame, track.rate, track.mode = clip, frame, 1.0, PLAY
@@ -430,21 +430,15 @@ class Controller:
                 if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(fits):
                     kept.add(c)
         self._kept = frozenset(kept)
-        deepest = max(self.graph.depth(c) for c in busy if c not in kept) if set(busy) - kept else None
+        deepest = max(int(self.graph.tree.depth[c]) for c in busy if c not in kept) if set(busy) - kept else None
         for c in busy:
-            if c in kept or self.graph.depth(c) != deepest:
+            if c in kept or int(self.graph.tree.depth[c]) != deepest:
                 continue
             if self.tracks[c].mode == PLAY:
                 child = self.tracks[c]
                 child.pending, child.mode, child.plan, child.return_since = None, RETURN, [], self.time
                 child.sync_hops = 0
                 self._log(c, "return", "rule 2")
-
-    def _descendants(self, li: int) -> list[int]:
-        out = []
-        for c in self.graph.children(li):
-            out += [c] + self._descendants(c)
-        return out
 
     def _adopt(self, track: _Track, plan: Plan) -> None:
         track.plan = list(plan.transitions)
