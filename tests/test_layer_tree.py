@@ -33,6 +33,6 @@ def test_tree_refuses_cycles_and_many_roots():
 def test_names_are_found_without_case_and_missed_with_hints():
     index = NameIndex(["walk_normal", "Bye_Happy", "guide_normal"], "clip")
     assert index.find("BYE_happy") == 1
-    with pytest.raises(MlmgError, match=r"no clip named 'walk_normall'; did you mean walk_normal\?"):
+    with pytest.raises(MlmgError, match=r"no clip named 'walk_normall'; did you mean walk_normal, guide_normal\?$"):
         index.find("walk_normall")
     assert close_matches("GUIDE_NORMAL", ["guide_normal", "walk"]) == ["guide_normal"]
