@@ -36,8 +36,16 @@ def main(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
+    max_input_mb: Annotated[
+        float | None,
+        typer.Option("--max-input-mb", min=1.0, max=1e7, help="Largest BVH file read, in MiB (default 1024)."),
+    ] = None,
 ) -> None:
     """mlmg command line."""
+    if max_input_mb is not None:
+        from mlmg.motion import bvh
+
+        bvh.MAX_BYTES = int(max_input_mb * 2**20)
 
 
 @app.command()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -28,9 +29,22 @@ _FRAME_TIME = re.compile(rb"[ \t]*Frame[ \t]+Time[ \t]*:?[ \t]*(\S*)[ \t]*\r?", 
 _HIERARCHY_KEYWORDS = ("JOINT", "End", "}", "{", "OFFSET", "CHANNELS")
 
 
+MAX_DEPTH = 512  # joints nested deeper than this are refused (real skeletons have a few dozen levels)
+MAX_JOINTS = 100_000
+MAX_BYTES = 1 << 30  # files larger than this are refused unless the limit is raised (mlmg --max-input-mb)
+_QUOTE_CHARS = 40  # what an error message quotes of a token or line at most
+
+
+def _clipped(text: str) -> str:
+    """A token for a message: quoted, at most _QUOTE_CHARS characters of it."""
+    return repr(text if len(text) <= _QUOTE_CHARS else text[:_QUOTE_CHARS] + "...")
+
+
 def _quoted(raw: bytes) -> str:
-    """Text from the file for a message, quoted, with bytes that are not UTF-8 shown as ``\\xNN``."""
-    return "'" + raw.decode("utf-8", "backslashreplace") + "'"
+    """Text from the file for a message: quoted, clipped, bytes that are not UTF-8 shown as ``\\xNN``."""
+    text = raw[: 4 * _QUOTE_CHARS].decode("utf-8", "backslashreplace")
+    clipped = len(text) > _QUOTE_CHARS or len(raw) > 4 * _QUOTE_CHARS
+    return "'" + (text[:_QUOTE_CHARS] + "..." if clipped else text) + "'"
 
 
 def _last_line(data: bytes) -> int:
@@ -76,7 +90,7 @@ class _Tokens:
         line = self.line()
         tok = self.next(repr(word))
         if tok != word:
-            raise self.error(f"expected {word!r}, found {tok!r}", line)
+            raise self.error(f"expected {word!r}, found {_clipped(tok)}", line)
 
     def number(self, what: str) -> float:
         line = self.line()
@@ -84,83 +98,95 @@ class _Tokens:
         try:
             value = float(tok)
         except ValueError:
-            raise self.error(f"expected {what}, found {tok!r}", line) from None
+            raise self.error(f"expected {what}, found {_clipped(tok)}", line) from None
         if not np.isfinite(value):
-            raise self.error(f"{what} is {tok}, expected a finite number", line)
+            raise self.error(f"{what} is {_clipped(tok)}, expected a finite number", line)
         return value
 
 
+def _joint_header(tokens: _Tokens, names: list[str], seen: set[str]) -> tuple[str, list[float], tuple[str, ...]]:
+    """A joint's name, ``{``, OFFSET and CHANNELS lines (the tokens after ROOT or JOINT)."""
+    line = tokens.line()
+    name = tokens.next("a joint name")
+    if name == "{":
+        raise tokens.error("a joint has no name", line)
+    if name in seen:
+        raise tokens.error(f"duplicate joint name {_clipped(name)}", line)
+    if len(names) >= MAX_JOINTS:
+        raise tokens.error(f"more than {MAX_JOINTS} joints", line)
+    tokens.expect("{")
+    offset = _offset(tokens)
+    found = tokens.peek()
+    if found is not None and found != "CHANNELS":
+        raise tokens.error(f"joint {_clipped(name)} has no CHANNELS line after its OFFSET (found {_clipped(found)})")
+    tokens.expect("CHANNELS")
+    count_line = tokens.line()
+    count_tok = tokens.next("the number of channels")
+    if not count_tok.isdigit() or int(count_tok) > 6:
+        raise tokens.error(f"expected a channel count from 0 to 6, found {_clipped(count_tok)}", count_line)
+    chans: list[str] = []
+    for _ in range(int(count_tok)):
+        chan_line = tokens.line()
+        chan = tokens.next("a channel name")
+        if chan in _HIERARCHY_KEYWORDS:
+            message = f"joint {_clipped(name)} declares {count_tok} channels but names {len(chans)}"
+            raise tokens.error(message, count_line)
+        if chan not in CHANNEL_NAMES:
+            expected = ", ".join(CHANNEL_NAMES)
+            message = f"unknown channel {_clipped(chan)} on joint {_clipped(name)}; expected one of {expected}"
+            raise tokens.error(message, chan_line)
+        if chan in chans:
+            raise tokens.error(f"channel {chan} appears twice on joint {_clipped(name)}", chan_line)
+        chans.append(chan)
+    return name, offset, tuple(chans)
+
+
+def _offset(tokens: _Tokens) -> list[float]:
+    tokens.expect("OFFSET")
+    return [tokens.number(f"OFFSET {axis}") for axis in "xyz"]
+
+
 def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
+    """The joint tree, read with an explicit stack of open joints (no recursion, any depth up to
+    MAX_DEPTH), so a hostile file cannot exhaust Python's stack."""
     names: list[str] = []
+    seen: set[str] = set()
     parents: list[int] = []
     offsets: list[list[float]] = []
     channels: list[tuple[str, ...]] = []
-    end_sites: list[list[tuple[float, float, float]]] = []
+    end_sites: list[list[tuple[float, ...]]] = []
 
-    def offset() -> list[float]:
-        tokens.expect("OFFSET")
-        return [tokens.number(f"OFFSET {axis}") for axis in "xyz"]
-
-    def joint(parent: int) -> None:
-        line = tokens.line()
-        name = tokens.next("a joint name")
-        if name == "{":
-            raise tokens.error("a joint has no name", line)
-        if name in names:
-            raise tokens.error(f"duplicate joint name {name!r}", line)
-        index = len(names)
+    def open_joint(parent: int) -> int:
+        name, offset, chans = _joint_header(tokens, names, seen)
         names.append(name)
+        seen.add(name)
         parents.append(parent)
+        offsets.append(offset)
+        channels.append(chans)
         end_sites.append([])
-        tokens.expect("{")
-        offsets.append(offset())
-        found = tokens.peek()
-        if found is not None and found != "CHANNELS":
-            raise tokens.error(f"joint {name!r} has no CHANNELS line after its OFFSET (found {found!r})")
-        tokens.expect("CHANNELS")
-        count_line = tokens.line()
-        count_tok = tokens.next("the number of channels")
-        if not count_tok.isdigit() or int(count_tok) > 6:
-            raise tokens.error(f"expected a channel count from 0 to 6, found {count_tok!r}", count_line)
-        chans = []
-        for _ in range(int(count_tok)):
-            chan_line = tokens.line()
-            chan = tokens.next("a channel name")
-            if chan in _HIERARCHY_KEYWORDS:
-                raise tokens.error(
-                    f"joint {name!r} declares {count_tok} channels but names {len(chans)}", count_line
-                )
-            if chan not in CHANNEL_NAMES:
-                raise tokens.error(
-                    f"unknown channel {chan!r} on joint {name!r}; "
-                    f"expected one of {', '.join(CHANNEL_NAMES)}",
-                    chan_line,
-                )
-            if chan in chans:
-                raise tokens.error(f"channel {chan} appears twice on joint {name!r}", chan_line)
-            chans.append(chan)
-        channels.append(tuple(chans))
-        while True:
-            line = tokens.line()
-            tok = tokens.next("'JOINT', 'End Site' or '}'")
-            if tok == "}":
-                return
-            if tok == "JOINT":
-                joint(index)
-            elif tok == "End":
-                tokens.expect("Site")
-                tokens.expect("{")
-                end_sites[index].append(tuple(offset()))
-                tokens.expect("}")
-            else:
-                raise tokens.error(f"expected 'JOINT', 'End Site' or '}}', found {tok!r}", line)
+        return len(names) - 1
 
     tokens.expect("HIERARCHY")
     tokens.expect("ROOT")
-    joint(-1)
+    stack = [open_joint(-1)]
+    while stack:
+        line = tokens.line()
+        tok = tokens.next("'JOINT', 'End Site' or '}'")
+        if tok == "}":
+            stack.pop()
+        elif tok == "JOINT":
+            if len(stack) >= MAX_DEPTH:
+                raise tokens.error(f"joints nested more than {MAX_DEPTH} deep", line)
+            stack.append(open_joint(stack[-1]))
+        elif tok == "End":
+            tokens.expect("Site")
+            tokens.expect("{")
+            end_sites[stack[-1]].append(tuple(_offset(tokens)))
+            tokens.expect("}")
+        else:
+            raise tokens.error(f"expected 'JOINT', 'End Site' or '}}', found {_clipped(tok)}", line)
     if tokens.peek() is not None:
-        tok = tokens.peek()
-        raise tokens.error(f"expected 'MOTION' after the root joint's '}}', found {tok!r}")
+        raise tokens.error(f"expected 'MOTION' after the root joint's '}}', found {_clipped(tokens.peek())}")
     return Skeleton(
         names=tuple(names),
         parents=np.array(parents, dtype=np.int64),
@@ -343,10 +369,17 @@ def load_bvh(path: str | os.PathLike[str], name: str | None = None, tags: Iterab
     """Read a BVH file into a Clip (name defaults to the file's stem)."""
     path = os.fspath(path)
     try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise BVHError("not a regular file (a BVH clip must be a file on disk)", path)
         with open(path, "rb") as fh:
-            data = fh.read()
+            data = fh.read(MAX_BYTES + 1)
     except OSError as exc:
         raise BVHError(f"cannot read the file: {exc.strerror}", path) from None
+    if len(data) > MAX_BYTES:
+        raise BVHError(
+            f"the file is over the {MAX_BYTES / 2**20:.0f} MiB limit (raise it with mlmg --max-input-mb N)", path
+        )
     clip = parse_bvh(data, path, name)
     clip.tags = tuple(tags)
     return clip
@@ -367,22 +400,25 @@ def _format_hierarchy(skeleton: Skeleton) -> list[str]:
     def num(v: float) -> str:
         return f"{v:.15g}"
 
-    def write(j: int, depth: int) -> None:
-        pad = "\t" * depth
+    stack: list[tuple[int, bool]] = [(0, False)]  # (joint, closing): depth-first without recursion
+    depth = skeleton.depths
+    while stack:
+        j, closing = stack.pop()
+        pad = "\t" * int(depth[j])
+        if closing:
+            for site in skeleton.end_sites[j]:
+                lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{"])
+                lines.extend([f"{pad}\t\tOFFSET {' '.join(num(v) for v in site)}", f"{pad}\t}}"])
+            lines.append(f"{pad}}}")
+            continue
         keyword = "ROOT" if skeleton.parents[j] < 0 else "JOINT"
         lines.append(f"{pad}{keyword} {skeleton.names[j]}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}\tOFFSET {' '.join(num(v) for v in skeleton.offsets[j])}")
         chans = skeleton.channels[j]
         lines.append(f"{pad}\tCHANNELS {len(chans)}{''.join(' ' + c for c in chans)}")
-        for child in skeleton.children(j):
-            write(child, depth + 1)
-        for site in skeleton.end_sites[j]:
-            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{"])
-            lines.extend([f"{pad}\t\tOFFSET {' '.join(num(v) for v in site)}", f"{pad}\t}}"])
-        lines.append(f"{pad}}}")
-
-    write(0, 0)
+        stack.append((j, True))
+        stack.extend((child, False) for child in reversed(skeleton.children(j)))
     return lines
 
 

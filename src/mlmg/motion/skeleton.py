@@ -35,6 +35,32 @@ class Skeleton:
     def __post_init__(self) -> None:
         if not self.end_sites:
             object.__setattr__(self, "end_sites", tuple(() for _ in self.names))
+        n = len(self.names)
+        parents = np.asarray(self.parents)
+        if n == 0 or parents.shape != (n,) or len(self.channels) != n or len(self.end_sites) != n:
+            raise MlmgError(f"a skeleton needs one parent, channel list and end-site list per joint ({n} joints)")
+        if np.shape(self.offsets) != (n, 3):
+            raise MlmgError(f"a skeleton needs (joints, 3) offsets, got shape {np.shape(self.offsets)}")
+        # joints come in depth-first file order: the root first, every parent before its children
+        # (FK and subtree walks rely on it, and it rules out cycles)
+        if parents[0] != -1 or (n > 1 and not ((parents[1:] >= 0) & (parents[1:] < np.arange(1, n))).all()):
+            raise MlmgError(
+                "skeleton joints must be in depth-first order: joint 0 the root, each parent before its children"
+            )
+
+    @functools.cached_property
+    def _child_lists(self) -> tuple[tuple[int, ...], ...]:
+        order = np.argsort(self.parents[1:], kind="stable") + 1
+        bounds = np.searchsorted(self.parents[order], np.arange(self.n_joints + 1))
+        return tuple(tuple(int(c) for c in order[bounds[j] : bounds[j + 1]]) for j in range(self.n_joints))
+
+    @functools.cached_property
+    def depths(self) -> np.ndarray:
+        """Each joint's number of ancestors (the root has 0)."""
+        depth = np.zeros(self.n_joints, dtype=np.int64)
+        for j in range(1, self.n_joints):
+            depth[j] = depth[self.parents[j]] + 1
+        return depth
 
     @functools.cached_property
     def _name_index(self) -> NameIndex:
@@ -60,7 +86,7 @@ class Skeleton:
         return found
 
     def children(self, joint: int) -> list[int]:
-        return [int(j) for j in np.flatnonzero(self.parents == joint)]
+        return list(self._child_lists[joint])
 
     def subtree(self, root: int, exclude: Iterable[int] = ()) -> tuple[int, ...]:
         """Joints below and including ``root``; an excluded joint drops its whole subtree."""
@@ -73,7 +99,8 @@ class Skeleton:
         return tuple(int(j) for j in np.flatnonzero(inside))
 
     def leaves(self) -> list[int]:
-        return [j for j in range(self.n_joints) if not np.any(self.parents == j)]
+        has_child = np.bincount(self.parents[1:], minlength=self.n_joints) > 0
+        return [int(j) for j in np.flatnonzero(~has_child)]
 
     def ancestors(self, joint: int) -> list[int]:
         """The chain from the root down to ``joint``, both included."""
@@ -219,7 +246,15 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
     pelvis = skeleton.pelvis()
     # the upper body is the pelvis' branch with the most end joints (head and hands beat a leg)
     branches = skeleton.children(pelvis)
-    ends = {b: [j for j in leaves if b in skeleton.ancestors(j)] for b in branches}
+    branch_of = np.full(skeleton.n_joints, -1)  # the pelvis child each joint hangs from, in one pass
+    branch_of[branches] = branches
+    for j in range(pelvis + 1, skeleton.n_joints):
+        if branch_of[j] < 0:
+            branch_of[j] = branch_of[skeleton.parents[j]]
+    ends: dict[int, list[int]] = {b: [] for b in branches}
+    for j in leaves:
+        if branch_of[j] >= 0:
+            ends[int(branch_of[j])].append(j)
     upper_root = max(branches, key=lambda b: (len(ends[b]), np.mean(rest[ends[b], 1])))
     upper = set(skeleton.subtree(upper_root))
     if len(upper) == skeleton.n_joints or len(ends[upper_root]) < 2:
@@ -227,7 +262,7 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
     layers.append(("Upper-Body", skeleton.names[upper_root]))
     # the head's chain is the shortest from the upper body's root (arms have more joints); a
     # waving hand may be higher than the head, so height only breaks ties
-    head = min(ends[upper_root], key=lambda j: (len(skeleton.ancestors(j)), -rest[j, 1]))
+    head = min(ends[upper_root], key=lambda j: (skeleton.depths[j], -rest[j, 1]))
     head_chain = skeleton.ancestors(head)
     chest = skeleton.common_ancestor(ends[upper_root])
     for child in skeleton.children(chest):
