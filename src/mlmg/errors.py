@@ -50,3 +50,7 @@ class RequestError(MlmgError):
 
 class ScriptError(LocatedError):
     """A Motion Script problem: syntax (with line, column and caret) or meaning."""
+
+
+class OutputError(LocatedError):
+    """An output that cannot be written: a missing or read-only folder, a directory, a read-only file."""

@@ -1,27 +1,145 @@
-"""Atomic file writes: a user's file is either the old one or the whole new one, never half."""
+"""Writing a user's files safely: each file is either the old one or the whole new one, a set of
+files written together lands as a unit, and targets are checked before long work starts.
+
+Temporary files are named ``.NAME.PID.RANDOM.tmp`` beside their target, so the next write to a
+target can tell the leftovers of a killed process (its PID is gone) from a live writer's. A set
+of files is committed through a journal (``.NAME.pair``) that lists the finished temporaries:
+if a kill comes between the renames, the next write to the same target rolls them forward.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
+
+from mlmg.errors import OutputError
+
+
+def check_writable(path: str | os.PathLike[str], *, force: bool = False) -> Path:
+    """Refuse, before any work, an output that could not be written (or that is read-only).
+
+    A read-only file (no write bit, whoever runs mlmg, root included) is only replaced with ``force``:
+    its mode says the user meant to keep it."""
+    text = os.fspath(path)
+    if not text.strip():
+        raise OutputError("the output path is empty")
+    target = Path(text)
+    folder = target.parent
+    if target.is_dir():
+        raise OutputError("is a directory, not a file to write", target)
+    if not folder.is_dir():
+        raise OutputError(f"the folder {folder} does not exist", target)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"the folder {folder} is not writable", target)
+    if target.exists() and not target.stat().st_mode & 0o222 and not force:
+        raise OutputError("the file is read-only; pass --force to replace it", target)
+    return target
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write a file so that it is either the old one or the whole new one, never half."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    """Write one file so that it is either the old one or the whole new one, never half."""
+    atomic_write_files({path: data})
+
+
+def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes]) -> None:
+    """Write several files as a unit: all the new ones, or (if a write fails) all the old ones.
+
+    Every file is written to a temporary beside it and synced first; the renames happen only when
+    all are complete, under a journal that lets the next write finish them after a kill."""
+    targets = [Path(p) for p in files]
+    if not targets:
+        return
+    journal = _journal(targets[0])
+    for target in targets:
+        _recover(_journal(target))
+        _remove_orphans(target)
+    temps: list[str] = []
+    try:
+        for target, data in zip(targets, files.values(), strict=True):
+            temps.append(_write_temp(target, data))
+        if len(targets) > 1:
+            record = [[tmp, str(target)] for tmp, target in zip(temps, targets, strict=True)]
+            _write_synced(journal, json.dumps(record).encode())
+        for tmp, target in zip(temps, targets, strict=True):
+            os.replace(tmp, target)
+        if len(targets) > 1:
+            journal.unlink()
+    except OSError as exc:
+        for tmp in temps:
+            _unlink_quietly(tmp)
+        _unlink_quietly(journal)
+        failed = Path(exc.filename) if exc.filename else targets[0]
+        raise OutputError(f"cannot write: {exc.strerror or exc}", failed) from None
+    except BaseException:
+        for tmp in temps:
+            _unlink_quietly(tmp)
+        _unlink_quietly(journal)
+        raise
+
+
+def _journal(target: Path) -> Path:
+    return target.with_name(f".{target.name}.pair")
+
+
+def _write_temp(target: Path, data: bytes) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent or ".")
     try:
         os.fchmod(fd, _default_mode())  # mkstemp makes 0600; a written file should look like any other
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _unlink_quietly(tmp)
         raise
+    return tmp
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _recover(journal: Path) -> None:
+    """Finish the renames of a set whose writer was killed after every temporary was complete."""
+    try:
+        record = json.loads(journal.read_bytes())
+    except (OSError, ValueError):
+        return
+    for tmp, target in record:
+        if os.path.exists(tmp):
+            os.replace(tmp, target)
+    _unlink_quietly(journal)
+
+
+def _remove_orphans(target: Path) -> None:
+    """Delete temporaries of ``target`` left by processes that no longer run."""
+    folder = target.parent if str(target.parent) else Path(".")
+    for leftover in folder.glob(f".{target.name}.*.tmp"):
+        pid = leftover.name[len(target.name) + 2 :].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            _unlink_quietly(leftover)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0 only asks whether the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, under another user
+        return True
+    return True
+
+
+def _unlink_quietly(path: str | os.PathLike[str]) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
 
 
 def _default_mode() -> int:

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.text import Text
 from rich.tree import Tree
 
 from mlmg._version import __version__
 from mlmg.apps.errors import err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
-from mlmg.errors import MlmgError
+from mlmg.errors import MlmgError, OutputError
+from mlmg.fileio import check_writable
 
 app = typer.Typer(
     name="mlmg",
@@ -23,6 +26,13 @@ app = typer.Typer(
 )
 app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
 console = Console()
+
+
+MAX_RUN_SECONDS = 3600.0  # an hour of motion: longer runs are a typo more often than a wish
+SeedOption = Annotated[
+    int, typer.Option(min=0, max=2**63 - 1, help="Random seed, 0 or more (the start clip when --start is not given).")
+]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an output file even if it is read-only.")]
 
 
 def _version(value: bool) -> None:
@@ -97,8 +107,10 @@ def init(
 def build(
     config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+    force: ForceOption = False,
 ) -> None:
     """Build the multi-layered motion graph of a project and save it as one .mlmg file."""
+    check_writable(output, force=force)
     graph = build_graph_file(config, output)
     from mlmg.apps.report import print_graph_info
 
@@ -141,10 +153,13 @@ def run(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
     script: Annotated[Path | None, typer.Argument(help="A Motion Script file (one command per line).")] = None,
     command: Annotated[list[str] | None, typer.Option("-c", "--do", help="A command; repeat for more.")] = None,
-    seconds: Annotated[float | None, typer.Option(help="Length of the output; default: until done.")] = None,
+    seconds: Annotated[
+        float | None, typer.Option(help=f"Length of the output, up to {MAX_RUN_SECONDS:g} s; default: until done.")
+    ] = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="BVH file to write.")] = Path("out.bvh"),
-    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+    force: ForceOption = False,
 ) -> None:
     """Synthesize motion from Motion Script and write BVH plus NAME.events.json."""
     from mlmg.apps.synthesis import run_script, write_run
@@ -153,12 +168,11 @@ def run(
 
     if script is None and not command:
         raise MlmgError("give a script file or at least one -c/--do command")
-    lines = []
-    if script is not None:
-        try:
-            lines.append(script.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    if seconds is not None and not (math.isfinite(seconds) and 0 < seconds <= MAX_RUN_SECONDS):
+        raise MlmgError(f"--seconds must be a number of seconds above 0 and at most {MAX_RUN_SECONDS:g}, not {seconds}")
+    check_writable(output, force=force)
+    check_writable(output.with_suffix(".events.json"), force=force)
+    lines = [] if script is None else [read_script(script)]
     lines += command or []
     parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
     graph = load_graph(graph_path)
@@ -189,7 +203,7 @@ def explain(
 @user_errors
 def repl(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
-    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
 ) -> None:
     """Type Motion Script at a live character (prompt Motion Script>>>, history, tab completion, :save)."""
@@ -242,14 +256,14 @@ def demo(
     from mlmg.project import load_project
     from mlmg.script import parse_script
 
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot make the output folder: {exc.strerror}", out) from None
     print_project_summary(load_project(config), console)
     graph_path = out / f"{config.stem}.mlmg"
     graph = build_graph_file(config, graph_path)
-    try:
-        text = script.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    text = read_script(script)
     with console.status(f"running {script}"):
         result = run_script(graph, parse_script(text, source=str(script)), seed=0)
     bvh = out / f"{script.stem}.bvh"
@@ -274,7 +288,20 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         highlight=False,
     )
     for problem in result.problems:
-        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
+        err_console.print(Text("refused: ", style="yellow") + Text(problem), highlight=False)
+
+
+def read_script(path: Path) -> str:
+    """A Motion Script file's text, or an error naming the file (and the line of a bad byte)."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MlmgError(f"{path}: cannot read the script: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise MlmgError(f"{path}:{line}: the script is not UTF-8 text (byte {exc.start})") from None
 
 
 def describe_channels(channels: tuple[str, ...]) -> str:

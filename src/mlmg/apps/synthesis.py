@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mlmg.fileio import atomic_write_bytes
+from mlmg.fileio import atomic_write_files
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.motion.bvh import save_bvh
+from mlmg.motion.bvh import format_bvh
 from mlmg.motion.clip import Clip
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
@@ -74,9 +74,8 @@ def run_script(
 
 
 def write_run(result: RunResult, bvh_path: str | Path) -> Path:
-    """Write the BVH and, beside it, ``NAME.events.json``; returns the events path."""
+    """Write the BVH and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
     bvh_path = Path(bvh_path)
-    save_bvh(result.clip, bvh_path)
     events_path = bvh_path.with_suffix(".events.json")
     payload = {
         "metrics": result.metrics.as_dict(),
@@ -84,5 +83,6 @@ def write_run(result: RunResult, bvh_path: str | Path) -> Path:
         "problems": result.problems,
         "events": result.events,
     }
-    atomic_write_bytes(events_path, json.dumps(payload, indent=1).encode("utf-8"))
+    events = json.dumps(payload, indent=1).encode("utf-8")
+    atomic_write_files({bvh_path: format_bvh(result.clip).encode("utf-8"), events_path: events})
     return events_path

@@ -1,0 +1,108 @@
+"""Outputs: checked before work starts, written whole, written as a pair, and a killed writer's
+leftovers cleaned up by the next write to the same target."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from mlmg.apps.cli import app
+from mlmg.errors import OutputError
+from mlmg.fileio import atomic_write_bytes, atomic_write_files, check_writable
+
+
+def test_check_writable_refuses_what_cannot_be_written(tmp_path: Path):
+    with pytest.raises(OutputError, match="is a directory"):
+        check_writable(tmp_path)
+    with pytest.raises(OutputError, match="does not exist"):
+        check_writable(tmp_path / "missing" / "x.bvh")
+    with pytest.raises(OutputError, match="empty"):
+        check_writable("")
+
+
+def test_a_read_only_target_is_refused_unless_forced(tmp_path: Path):
+    """The mode is what the user said (os.access says yes to root), so the check reads the mode bits."""
+    locked = tmp_path / "keep.bvh"
+    locked.write_text("mine")
+    locked.chmod(0o444)
+    with pytest.raises(OutputError, match="read-only; pass --force"):
+        check_writable(locked)
+    assert locked.read_text() == "mine"
+    assert check_writable(locked, force=True) == locked
+
+
+def test_a_pair_is_written_together_and_a_failed_one_leaves_the_old_pair(tmp_path: Path):
+    a, b = tmp_path / "out.bvh", tmp_path / "out.events.json"
+    atomic_write_files({a: b"one", b: b"1"})
+    assert (a.read_bytes(), b.read_bytes()) == (b"one", b"1")
+    with pytest.raises(OutputError, match="cannot write"):
+        atomic_write_files({a: b"two", tmp_path / "no-such-dir" / "x": b"2"})
+    assert (a.read_bytes(), b.read_bytes()) == (b"one", b"1")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bvh", "out.events.json"]
+
+
+_KILLED_MID_PAIR = """
+import os, sys
+from pathlib import Path
+import mlmg.fileio as f
+target = Path(sys.argv[1])
+real_replace = os.replace
+calls = []
+def replace_then_die(src, dst):
+    real_replace(src, dst)
+    calls.append(dst)
+    os._exit(9)  # killed between the two renames
+f.os.replace = replace_then_die
+f.atomic_write_files({target: b"new bvh", target.with_suffix(".events.json"): b"new events"})
+"""
+
+
+def test_a_kill_between_the_renames_is_rolled_forward_by_the_next_write(tmp_path: Path):
+    target = tmp_path / "run.bvh"
+    events = target.with_suffix(".events.json")
+    atomic_write_files({target: b"old bvh", events: b"old events"})
+    done = subprocess.run([sys.executable, "-c", _KILLED_MID_PAIR, str(target)], check=False)
+    assert done.returncode == 9
+    assert target.read_bytes() == b"new bvh" and events.read_bytes() == b"old events"  # half a pair
+    atomic_write_bytes(target, b"newest bvh")  # the next write to the target finishes the last one first
+    assert target.read_bytes() == b"newest bvh" and events.read_bytes() == b"new events"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.bvh", "run.events.json"]
+
+
+def test_temporaries_of_a_dead_writer_are_removed_and_a_live_ones_kept(tmp_path: Path):
+    target = tmp_path / "g.mlmg"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".g.mlmg.{dead.stdout.strip()}.abc.tmp"
+    live = tmp_path / f".g.mlmg.{os.getpid()}.xyz.tmp"
+    stale.write_bytes(b"half")
+    live.write_bytes(b"in progress")
+    atomic_write_bytes(target, b"graph")
+    assert not stale.exists() and live.exists() and target.read_bytes() == b"graph"
+
+
+@pytest.mark.parametrize("seconds", ["inf", "nan", "0", "-1", "1e308"])
+def test_run_refuses_seconds_out_of_range(seconds: str, tmp_path: Path):
+    result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), "-c", "walk", "--seconds", seconds])
+    assert result.exit_code == 2
+    assert "--seconds must be a number of seconds above 0 and at most 3600" in result.output
+
+
+def test_run_refuses_a_negative_seed_and_a_script_that_is_not_utf8(tmp_path: Path):
+    result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), "-c", "walk", "--seed", "-1"])
+    assert result.exit_code == 2 and "greater than or equal to 0" in result.output
+    script = tmp_path / "bad.ms"
+    script.write_bytes(b"WALK\nTALK \xff\n")
+    result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), str(script)])
+    assert result.exit_code == 2
+    assert f"{script}:2: the script is not UTF-8 text" in result.output
+
+
+def test_run_checks_its_output_before_loading_anything(tmp_path: Path):
+    result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), "-c", "walk", "-o", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "is a directory" in result.output and "none.mlmg" not in result.output  # the graph was never opened
