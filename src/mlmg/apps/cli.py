@@ -25,7 +25,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
-console = Console()
+console = Console(markup=False, emoji=False, highlight=False)  # names from files are printed as they are
 
 
 MAX_RUN_SECONDS = 3600.0  # an hour of motion: longer runs are a typo more often than a wish
@@ -74,10 +74,10 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
     clip = load_bvh(path)
     sk = clip.skeleton
     nodes = {}
-    tree = Tree(f"[bold]{path.name}[/]")
+    tree = Tree(Text(path.name, style="bold"))
     for j, name in enumerate(sk.names):
         parent = tree if sk.parents[j] < 0 else nodes[int(sk.parents[j])]
-        nodes[j] = parent.add(f"{name}  [dim]{describe_channels(sk.channels[j])}[/]")
+        nodes[j] = parent.add(Text.assemble(name, "  ", (describe_channels(sk.channels[j]), "dim")))
     console.print(tree)
     console.print(
         f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "

@@ -12,7 +12,7 @@ from rich.text import Text
 
 from mlmg.errors import MlmgError
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, markup=False, emoji=False, highlight=False)
 F = TypeVar("F", bound=Callable[..., object])
 
 

@@ -2,33 +2,36 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 from rich.tree import Tree
 
+from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.project import Project
 
 
+def _rich_tree(tree: LayerTree, label: Callable[[int], Text]) -> Tree:
+    """A rich Tree of the layers, parents before children."""
+    nodes: dict[int, Tree] = {}
+    for i in (int(i) for i in tree.order):
+        parent = int(tree.parents[i])
+        nodes[i] = Tree(label(i)) if parent < 0 else nodes[parent].add(label(i))
+    return nodes[tree.root]
+
+
 def layer_tree(project: Project) -> Tree:
     """The layers as a tree by containment, with each layer's root joint and joint count."""
-    root = project.root_layer
-    nodes: dict[int, Tree] = {}
 
-    def label(i: int) -> str:
+    def label(i: int) -> Text:
         layer = project.layers[i]
-        return f"[bold]{layer.name}[/] [dim]root {layer.root}, {len(layer.joints)} joints[/]"
+        return Text.assemble((layer.name, "bold"), " ", (f"root {layer.root}, {len(layer.joints)} joints", "dim"))
 
-    tree = Tree(label(root))
-    nodes[root] = tree
-    pending = [i for i in range(len(project.layers)) if i != root]
-    while pending:
-        for i in list(pending):
-            if project.parents[i] in nodes:
-                nodes[i] = nodes[project.parents[i]].add(label(i))
-                pending.remove(i)
-    return tree
+    return _rich_tree(LayerTree.from_parents(project.parents), label)
 
 
 def print_project_summary(project: Project, console: Console) -> None:
@@ -54,27 +57,25 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
     names = graph.clip_names
     frames = sum(c.n_frames for c in graph.clips)
     console.print(
-        f"[bold]{graph.name}[/]: {len(graph.clips)} clips, {frames} frames at {graph.fps:g} fps, "
-        f"window {graph.window}, OMS segment {graph.oms_segment}"
+        Text.assemble(
+            (graph.name, "bold"),
+            f": {len(graph.clips)} clips, {frames} frames at {graph.fps:g} fps, "
+            f"window {graph.window}, OMS segment {graph.oms_segment}",
+        )
     )
-    nodes: dict[int, Tree] = {}
 
-    def label(i: int) -> str:
+    def label(i: int) -> Text:
         lg = graph.layers[i]
         b, a = lg.graph.before, lg.graph.after
-        return (
-            f"[bold]{lg.name}[/] [dim](root {lg.layer.root}, {len(lg.layer.joints)} joints, "
-            f"threshold {lg.threshold:.2f})[/] nodes {b.nodes}->{a.nodes}, "
-            f"transitions {b.transition_edges}->{a.transition_edges}, clips {b.clips}->{a.clips}"
+        return Text.assemble(
+            (lg.name, "bold"),
+            " ",
+            (f"(root {lg.layer.root}, {len(lg.layer.joints)} joints, threshold {lg.threshold:.2f})", "dim"),
+            f" nodes {b.nodes}->{a.nodes}, transitions {b.transition_edges}->{a.transition_edges}, "
+            f"clips {b.clips}->{a.clips}",
         )
 
-    root = graph.root_layer
-    tree = Tree(label(root))
-    nodes[root] = tree
-    for i in [int(i) for i in graph.tree.order]:
-        if i != root:
-            nodes[i] = nodes[graph.layers[i].parent].add(label(i))
-    console.print(tree)
+    console.print(_rich_tree(graph.tree, label))
     table = Table(title="clips (coverage after pruning, per layer)")
     table.add_column("clip")
     table.add_column("frames", justify="right")
@@ -85,7 +86,7 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         for lg in graph.layers:
             cov = lg.graph.after.coverage[c]
             tags = " ".join(lg.tags[c])
-            cells.append(f"{cov:4.0%} {tags}" if cov > 0 else f"[red]--[/] {tags}")
+            cells.append(Text(f"{cov:4.0%} {tags}") if cov > 0 else Text.assemble(("--", "red"), f" {tags}"))
         table.add_row(names[c], str(clip.n_frames), *cells)
     console.print(table)
     for lg in graph.layers:
@@ -98,4 +99,4 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
                 best = min(others, key=lambda o: lg.oms[c, o])
                 rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
         more = " ..." if len(rows) > 8 else ""
-        console.print(f"[bold]{lg.name}[/] best OMS match: " + "; ".join(rows[:8]) + more)
+        console.print(Text.assemble((lg.name, "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))

@@ -19,7 +19,7 @@ plot_app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console()
+console = Console(markup=False, emoji=False, highlight=False)
 
 GraphArg = Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")]
 
