@@ -141,7 +141,7 @@ def test_save_errors_are_messages(sample_graph, tmp_path):
     assert "nothing has played yet" in out.getvalue()
     session.handle(":play 0.5")
     session.handle(f":save {tmp_path / 'no' / 'such' / 'dir.bvh'}")
-    assert "error: cannot write" in out.getvalue()
+    assert f"error: {tmp_path / 'no' / 'such' / 'dir.bvh'}: cannot write: No such file or directory" in out.getvalue()
     assert not list(tmp_path.iterdir())
 
 

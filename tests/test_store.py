@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from mlmg.errors import GraphFileError
+from mlmg.errors import GraphFileError, OutputError
 from mlmg.graph.store import load_graph, save_graph
 
 
@@ -110,7 +110,7 @@ def test_atomic_write_keeps_the_old_file_on_failure(sample_graph, sample_graph_p
         raise OSError("disk full")
 
     monkeypatch.setattr("mlmg.fileio.os.replace", broken)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match="cannot write: disk full"):
         save_graph(sample_graph, target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["keep.mlmg"]

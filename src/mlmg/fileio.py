@@ -72,13 +72,23 @@ def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes]) -> None:
         for tmp in temps:
             _unlink_quietly(tmp)
         _unlink_quietly(journal)
-        failed = Path(exc.filename) if exc.filename else targets[0]
+        failed = _target_of(exc.filename, targets)
         raise OutputError(f"cannot write: {exc.strerror or exc}", failed) from None
     except BaseException:
         for tmp in temps:
             _unlink_quietly(tmp)
         _unlink_quietly(journal)
         raise
+
+
+def _target_of(filename: str | None, targets: list[Path]) -> Path:
+    """The user's file an OSError is about (its temporary's name means nothing to them)."""
+    for target in targets:
+        if filename is not None and Path(filename).name.startswith(f".{target.name}.") and (
+            Path(filename).parent == target.parent
+        ):
+            return target
+    return Path(filename) if filename else targets[0]
 
 
 def _journal(target: Path) -> Path:

@@ -280,10 +280,7 @@ class Session:
         path = Path(rest).expanduser()
         rotations, translations = np.stack(self.runner.rotations), np.stack(self.runner.translations)
         clip = Clip(self.graph.skeleton, rotations, translations, fps=self.graph.fps, name="repl")
-        try:
-            save_bvh(clip, path)
-        except OSError as exc:
-            raise MlmgError(f"cannot write {path}: {exc.strerror or exc}") from None
+        save_bvh(clip, path)  # an OutputError names the file
         self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / self.graph.fps:.1f} s)")
 
 

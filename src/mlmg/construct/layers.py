@@ -14,6 +14,7 @@ from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph
 from mlmg.construct.transitions import make_transitions, pick_threshold
 from mlmg.errors import BuildError
+from mlmg.graph.feet import FootData
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import Project
@@ -118,4 +119,5 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         window=k,
         oms_segment=params.oms_segment,
         build_info={"fk_seconds": fk_seconds, "layers": timings, "frames": int(lengths.sum())},
+        feet=FootData.from_clips(project.skeleton, project.clips, [pos for _, pos in transforms]),
     )

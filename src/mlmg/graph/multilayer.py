@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mlmg.graph.feet import FootData
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
@@ -52,6 +53,11 @@ class MultiLayerGraph:
     window: int
     oms_segment: int
     build_info: dict = field(default_factory=dict)
+    feet: FootData | None = None  # contacts per clip frame; made from the clips if not given
+
+    def __post_init__(self) -> None:
+        if self.feet is None:
+            self.feet = FootData.from_clips(self.skeleton, self.clips)
 
     @property
     def fps(self) -> float:
@@ -94,6 +100,7 @@ class MultiLayerGraph:
             "clips/rotations": np.concatenate([c.rotations for c in self.clips]),
             "clips/translations": np.concatenate([c.translations for c in self.clips]),
         }
+        arrays.update(self.feet.arrays())
         layers_meta = []
         for i, lg in enumerate(self.layers):
             g = lg.graph
@@ -219,4 +226,5 @@ class MultiLayerGraph:
             window=meta["window"],
             oms_segment=meta["oms_segment"],
             build_info=meta.get("build_info", {}),
+            feet=FootData.from_arrays(arrays, starts) if "feet/contacts" in arrays else None,
         )

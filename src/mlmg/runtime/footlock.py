@@ -1,0 +1,212 @@
+"""Foot locking: a planted foot stays where it was planted through transitions, blends and layer
+composition, held by two-bone IK on the leg, and lets go smoothly when its contact ends.
+
+Per frame, for each leg: while the motion being played says the toe is in contact, the toe is
+pinned where it touched down; the ankle's IK target is the ankle moved by the toe's slip, so the
+foot keeps its own orientation. The IK turns the hip and the knee in the plane the leg already
+bends in (the knee keeps its direction), with the knee angle clamped to the range the clips
+themselves show, so it never hyperextends or folds further than captured; the ankle keeps its
+world rotation. When the contact ends, the remaining pull fades out over ``release_seconds``.
+
+The per-frame work is two numba calls over preallocated arrays (no allocation per frame).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mlmg.motion.feet import Leg, find_legs, knee_angles
+from mlmg.motion.skeleton import Skeleton
+
+
+@njit(cache=True, inline="always")
+def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # noqa: ANN001, ANN202 - scalar quaternions (x, y, z, w)
+    return (
+        a3 * b0 + a0 * b3 + a1 * b2 - a2 * b1,
+        a3 * b1 - a0 * b2 + a1 * b3 + a2 * b0,
+        a3 * b2 + a0 * b1 - a1 * b0 + a2 * b3,
+        a3 * b3 - a0 * b0 - a1 * b1 - a2 * b2,
+    )
+
+
+@njit(cache=True, inline="always")
+def _qrot(q0, q1, q2, q3, x, y, z):  # noqa: ANN001, ANN202 - rotate (x, y, z) by a unit quaternion
+    tx = 2.0 * (q1 * z - q2 * y)
+    ty = 2.0 * (q2 * x - q0 * z)
+    tz = 2.0 * (q0 * y - q1 * x)
+    return (
+        x + q3 * tx + q1 * tz - q2 * ty,
+        y + q3 * ty + q2 * tx - q0 * tz,
+        z + q3 * tz + q0 * ty - q1 * tx,
+    )
+
+
+@njit(cache=True)
+def _chain_world(rot, trans, chain, n, wq, wp):  # noqa: ANN001, ANN202
+    """World quaternions and positions of chain[0..n) (root first) into wq (n, 4), wp (n, 3)."""
+    q = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
+    p = (trans[chain[0], 0], trans[chain[0], 1], trans[chain[0], 2])
+    for i in range(n):
+        j = chain[i]
+        if i > 0:
+            o = _qrot(q[0], q[1], q[2], q[3], trans[j, 0], trans[j, 1], trans[j, 2])
+            p = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+            q = _qmul(q[0], q[1], q[2], q[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
+        wq[i, 0], wq[i, 1], wq[i, 2], wq[i, 3] = q
+        wp[i, 0], wp[i, 1], wp[i, 2] = p
+
+
+@njit(cache=True)
+def _axis_angle_quat(ax, ay, az, angle):  # noqa: ANN001, ANN202
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    if norm < 1e-12 or abs(angle) < 1e-12:
+        return 0.0, 0.0, 0.0, 1.0
+    s = math.sin(0.5 * angle) / norm
+    return ax * s, ay * s, az * s, math.cos(0.5 * angle)
+
+
+@njit(cache=True)
+def _angle(ux, uy, uz, vx, vy, vz):  # noqa: ANN001, ANN202
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if nu < 1e-12 or nv < 1e-12:
+        return 0.0
+    c = (ux * vx + uy * vy + uz * vz) / (nu * nv)
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+@njit(cache=True)
+def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, wp):  # noqa: ANN001, ANN202, C901
+    """Move each pulled leg's ankle by ``pull[leg]`` with two-bone IK (in place on ``rot``).
+
+    ``slots[leg]`` = positions of hip, knee, ankle within the leg's chain; ``knee_lo/hi`` the
+    interior knee angles (radians) that the clips show, which bound the hip-ankle reach."""
+    for leg in range(chains.shape[0]):
+        dx, dy, dz = pull[leg, 0], pull[leg, 1], pull[leg, 2]
+        if dx * dx + dy * dy + dz * dz < 1e-12:
+            continue
+        chain = chains[leg]
+        _chain_world(rot, trans, chain, lengths[leg], wq, wp)
+        h, k, a = slots[leg, 0], slots[leg, 1], slots[leg, 2]
+        ax, ay, az = wp[h, 0], wp[h, 1], wp[h, 2]
+        bx, by, bz = wp[k, 0], wp[k, 1], wp[k, 2]
+        cx, cy, cz = wp[a, 0], wp[a, 1], wp[a, 2]
+        tx, ty, tz = cx + dx, cy + dy, cz + dz
+        lab = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
+        lcb = math.sqrt((bx - cx) ** 2 + (by - cy) ** 2 + (bz - cz) ** 2)
+        lat = math.sqrt((tx - ax) ** 2 + (ty - ay) ** 2 + (tz - az) ** 2)
+        if lab < 1e-9 or lcb < 1e-9:
+            continue
+        reach_lo = math.sqrt(max(lab * lab + lcb * lcb - 2.0 * lab * lcb * math.cos(knee_lo[leg]), 0.0))
+        reach_hi = math.sqrt(max(lab * lab + lcb * lcb - 2.0 * lab * lcb * math.cos(knee_hi[leg]), 0.0))
+        lat = min(max(lat, reach_lo), reach_hi)
+        if lat < 1e-9:
+            continue
+        ac_ab_0 = _angle(cx - ax, cy - ay, cz - az, bx - ax, by - ay, bz - az)
+        ba_bc_0 = _angle(ax - bx, ay - by, az - bz, cx - bx, cy - by, cz - bz)
+        ac_at_0 = _angle(cx - ax, cy - ay, cz - az, tx - ax, ty - ay, tz - az)
+        ac_ab_1 = math.acos(min(1.0, max(-1.0, (lcb * lcb - lab * lab - lat * lat) / (-2.0 * lab * lat))))
+        ba_bc_1 = math.acos(min(1.0, max(-1.0, (lat * lat - lab * lab - lcb * lcb) / (-2.0 * lab * lcb))))
+        # the bend plane's normal (the knee keeps its direction), and the swing towards the target
+        n0x = (cy - ay) * (bz - az) - (cz - az) * (by - ay)
+        n0y = (cz - az) * (bx - ax) - (cx - ax) * (bz - az)
+        n0z = (cx - ax) * (by - ay) - (cy - ay) * (bx - ax)
+        n1x = (cy - ay) * (tz - az) - (cz - az) * (ty - ay)
+        n1y = (cz - az) * (tx - ax) - (cx - ax) * (tz - az)
+        n1z = (cx - ax) * (ty - ay) - (cy - ay) * (tx - ax)
+        r0 = _axis_angle_quat(n0x, n0y, n0z, ac_ab_1 - ac_ab_0)
+        r1 = _axis_angle_quat(n0x, n0y, n0z, ba_bc_1 - ba_bc_0)
+        r2 = _axis_angle_quat(n1x, n1y, n1z, ac_at_0)
+        turn = _qmul(r2[0], r2[1], r2[2], r2[3], r0[0], r0[1], r0[2], r0[3])
+        hip_w = _qmul(turn[0], turn[1], turn[2], turn[3], wq[h, 0], wq[h, 1], wq[h, 2], wq[h, 3])
+        knee_bent = _qmul(r1[0], r1[1], r1[2], r1[3], wq[k, 0], wq[k, 1], wq[k, 2], wq[k, 3])
+        knee_w = _qmul(turn[0], turn[1], turn[2], turn[3], knee_bent[0], knee_bent[1], knee_bent[2], knee_bent[3])
+        ankle_w = (wq[a, 0], wq[a, 1], wq[a, 2], wq[a, 3])
+        parent_w = (wq[h - 1, 0], wq[h - 1, 1], wq[h - 1, 2], wq[h - 1, 3]) if h > 0 else (0.0, 0.0, 0.0, 1.0)
+        # world -> local: local = conj(parent_world) * world; slots are consecutive in the chain
+        for joint, world, parent in (
+            (chain[h], hip_w, parent_w),
+            (chain[k], knee_w, hip_w),
+            (chain[a], ankle_w, knee_w),
+        ):
+            loc = _qmul(-parent[0], -parent[1], -parent[2], parent[3], world[0], world[1], world[2], world[3])
+            rot[joint, 0], rot[joint, 1], rot[joint, 2], rot[joint, 3] = loc
+
+
+@njit(cache=True)
+def _lock_step(rot, trans, chains, lengths, slots, contact, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202
+    """One frame of locking for every leg. ``state[leg]`` = anchor (3), pull at release (3),
+    pull now (3), locked flag, frames of fade left."""
+    for leg in range(chains.shape[0]):
+        n = lengths[leg]
+        _chain_world(rot, trans, chains[leg], n, wq, wp)
+        toe = (wp[n - 1, 0], wp[n - 1, 1], wp[n - 1, 2])
+        st = state[leg]
+        if contact[leg]:
+            if st[9] == 0.0:  # touch-down: pin the toe where it is
+                st[9], st[10] = 1.0, 0.0
+                st[0], st[1], st[2] = toe
+            for d in range(3):
+                st[6 + d] = st[d] - toe[d]
+        elif st[9] != 0.0:  # lift-off: fade out what the pin still pulls
+            st[9], st[10] = 0.0, release_frames
+            for d in range(3):
+                st[3 + d] = st[d] - toe[d]
+                st[6 + d] = st[3 + d]
+        elif st[10] > 0.0:
+            st[10] -= 1.0
+            w = st[10] / release_frames
+            w = w * w * (3.0 - 2.0 * w)
+            for d in range(3):
+                st[6 + d] = st[3 + d] * w
+        else:
+            st[6], st[7], st[8] = 0.0, 0.0, 0.0
+    _solve_legs(rot, trans, chains, lengths, slots, state[:, 6:9], knee_lo, knee_hi, wq, wp)
+
+
+class FootLock:
+    """Keeps planted feet in place on a stream of composed poses (one instance per character)."""
+
+    def __init__(self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.2):
+        self.legs: list[Leg] = find_legs(skeleton)
+        n = len(self.legs)
+        depth = max((len(skeleton.ancestors(leg.toe)) for leg in self.legs), default=1)
+        self.chains = np.zeros((n, depth), dtype=np.int64)
+        self.lengths = np.zeros(n, dtype=np.int64)
+        self.slots = np.zeros((n, 3), dtype=np.int64)
+        self.knee_lo = np.ascontiguousarray(knee_range[:, 0], dtype=np.float64)
+        self.knee_hi = np.ascontiguousarray(knee_range[:, 1], dtype=np.float64)
+        for i, leg in enumerate(self.legs):
+            chain = skeleton.ancestors(leg.toe)
+            self.chains[i, : len(chain)] = chain
+            self.lengths[i] = len(chain)
+            self.slots[i] = [chain.index(leg.hip), chain.index(leg.knee), chain.index(leg.ankle)]
+        self.release_frames = float(max(1, int(round(release_seconds * fps))))
+        self.state = np.zeros((n, 11))
+        self._wq = np.zeros((depth, 4))
+        self._wp = np.zeros((depth, 3))
+
+    def apply(self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray) -> None:
+        """Pin the toes of the legs in ``contact`` (a bool per leg) on this pose, in place."""
+        if self.legs:
+            _lock_step(
+                rotations, translations, self.chains, self.lengths, self.slots, contact, self.state,
+                self.knee_lo, self.knee_hi, self.release_frames, self._wq, self._wp,
+            )
+
+    @property
+    def locked(self) -> np.ndarray:
+        """Which legs are pinned now."""
+        return self.state[:, 9] != 0.0
+
+
+def knee_range(skeleton: Skeleton, positions: list[np.ndarray]) -> np.ndarray:
+    """(legs, 2) smallest and largest knee angle over the clips' frames: the IK's limits."""
+    legs = find_legs(skeleton)
+    if not legs or not positions:
+        return np.zeros((len(legs), 2))
+    angles = np.concatenate([knee_angles(p, legs) for p in positions])
+    return np.stack([angles.min(axis=0), angles.max(axis=0)], axis=1)

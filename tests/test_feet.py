@@ -1,0 +1,112 @@
+"""Foot contacts on real clips, and foot locking: a planted toe does not move while its contact
+holds, whatever the body above it does, and the knee stays in the clips' own range."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mlmg
+from mlmg.graph.feet import FootData
+from mlmg.motion.feet import detect_contacts, find_legs, knee_angles
+from mlmg.motion.skeleton import forward_kinematics
+from mlmg.runtime.footlock import FootLock
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "bandai-namco-1"
+
+
+def _clip(kind: str) -> mlmg.Clip:
+    return mlmg.load_bvh(SAMPLE / f"dataset-1_{kind}_001.bvh")
+
+
+def test_legs_are_found_by_topology():
+    clip = _clip("walk_normal")
+    names = clip.skeleton.names
+    legs = find_legs(clip.skeleton)
+    assert sorted((names[leg.hip], names[leg.knee], names[leg.ankle], names[leg.toe]) for leg in legs) == [
+        ("UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L"),
+        ("UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R"),
+    ]
+
+
+@pytest.mark.parametrize("kind", ["bow_normal", "bye_normal", "guide_normal"])
+def test_a_standing_clip_is_in_contact_almost_always(kind: str):
+    clip = _clip(kind)
+    contacts = detect_contacts(clip.positions(), clip.skeleton, find_legs(clip.skeleton), clip.fps)
+    assert contacts.mean() > 0.95
+
+
+@pytest.mark.parametrize("kind", ["run_happy", "run_proud", "run_tired"])
+def test_a_run_has_flight_phases_and_never_both_feet_down(kind: str):
+    clip = _clip(kind)
+    contacts = detect_contacts(clip.positions(), clip.skeleton, find_legs(clip.skeleton), clip.fps)
+    assert (~contacts.any(axis=1)).mean() > 0.1  # both feet off the ground (a walk: never)
+    assert contacts.all(axis=1).mean() < 0.05
+    assert (contacts.mean(axis=0) > 0.15).all()  # but each foot does touch down
+
+
+def test_a_walk_alternates_with_short_double_support():
+    clip = _clip("walk_normal")
+    contacts = detect_contacts(clip.positions(), clip.skeleton, find_legs(clip.skeleton), clip.fps)
+    assert 0.4 < contacts.mean() < 0.75
+    assert (~contacts.any(axis=1)).mean() < 0.05
+    assert contacts.all(axis=1).mean() < 0.3
+
+
+def test_contacts_do_not_depend_on_units_or_frame_rate():
+    clip = _clip("walk_normal")
+    legs = find_legs(clip.skeleton)
+    at_30 = detect_contacts(clip.positions(), clip.skeleton, legs, clip.fps)
+    metres = mlmg.Skeleton(clip.skeleton.names, clip.skeleton.parents, clip.skeleton.offsets / 100,
+                           clip.skeleton.channels, clip.skeleton.end_sites)
+    in_metres = detect_contacts(clip.positions() / 100, metres, legs, clip.fps)
+    np.testing.assert_array_equal(in_metres, at_30)
+    # 120 fps by linear interpolation of the positions: the same contacts within a frame at 30
+    p = clip.positions()
+    t = np.arange((p.shape[0] - 1) * 4 + 1) / 4
+    lo = np.floor(t).astype(int).clip(0, p.shape[0] - 2)
+    w = (t - lo)[:, None, None]
+    fine = p[lo] * (1 - w) + p[lo + 1] * w
+    at_120 = detect_contacts(fine, clip.skeleton, legs, clip.fps * 4)[::4]
+    assert (at_120 != at_30).mean() < 0.05
+
+
+def test_a_locked_toe_stays_put_while_the_body_slides():
+    clip = _clip("walk_normal")
+    sk = clip.skeleton
+    feet = FootData.from_clips(sk, [clip])
+    lock = FootLock(sk, feet.knee_range, clip.fps)
+    rot, trans = clip.rotations.copy(), clip.translations.copy()
+    trans[:, sk.pelvis(), 0] += 3.0 * np.sin(np.arange(clip.n_frames) * 0.3)  # a sideways wobble
+    for f in range(clip.n_frames):
+        lock.apply(rot[f], trans[f], feet.contact(0, f))
+    _, locked = forward_kinematics(sk, rot, trans)
+    _, loose = forward_kinematics(sk, clip.rotations, trans)
+    for i, leg in enumerate(feet.legs):
+        held = feet.contacts[1:, i] & feet.contacts[:-1, i]
+        moved = np.linalg.norm(np.diff(locked[:, leg.toe], axis=0), axis=1)[held]
+        loose_moved = np.linalg.norm(np.diff(loose[:, leg.toe], axis=0), axis=1)[held]
+        assert moved.max() < 1e-6 and loose_moved.mean() > 0.3
+    angles = knee_angles(locked, feet.legs)
+    assert (angles >= feet.knee_range[:, 0] - 1e-9).all() and (angles <= feet.knee_range[:, 1] + 1e-9).all()
+
+
+def test_a_released_foot_rejoins_the_motion_smoothly():
+    clip = _clip("walk_normal")
+    sk = clip.skeleton
+    feet = FootData.from_clips(sk, [clip])
+    lock = FootLock(sk, feet.knee_range, clip.fps, release_seconds=0.2)
+    rot, trans = clip.rotations.copy(), clip.translations.copy()
+    trans[:, sk.pelvis(), 0] += np.linspace(0, 20, clip.n_frames)  # drifts 20 cm over the clip
+    for f in range(clip.n_frames):
+        lock.apply(rot[f], trans[f], feet.contact(0, f))
+    _, locked = forward_kinematics(sk, rot, trans)
+    _, loose = forward_kinematics(sk, clip.rotations, trans)
+    i, leg = 0, feet.legs[0]
+    lift = np.flatnonzero(feet.contacts[:-1, i] & ~feet.contacts[1:, i])[0] + 1
+    fade = lock.release_frames
+    gap = np.linalg.norm(locked[:, leg.toe] - loose[:, leg.toe], axis=1)
+    assert gap[lift + int(fade) + 1] < 1e-6  # back on the motion once the fade is over
+    assert np.all(np.diff(gap[lift : lift + int(fade) + 1]) <= 1e-9)  # and the pull only shrinks
