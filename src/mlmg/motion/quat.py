@@ -112,3 +112,20 @@ def yaw(q: np.ndarray) -> np.ndarray:
     """The heading (radians about +Y) of the rotated +Z axis, for facing and alignment."""
     m = to_matrix(q)
     return np.arctan2(m[..., 0, 2], m[..., 2, 2])
+
+
+def to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3), axis times angle in radians (the short way round), of unit quaternions."""
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:4])
+    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)  # small angles: 2 / w ~ 2
+    return q[..., :3] * scale
+
+
+def from_rotvec(v: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3)."""
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    scale = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
+    return np.concatenate([v * scale, np.cos(half)], axis=-1)
