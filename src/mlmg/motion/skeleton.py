@@ -97,8 +97,14 @@ class Skeleton:
 
         Root motion lives here in files (like Bandai's) whose root joint stands still.
         """
+        return self.pelvis_chain[-1]
+
+    @functools.cached_property
+    def pelvis_chain(self) -> tuple[int, ...]:
+        """The joints from the root down to the pelvis, both included; made once, as the run
+        time moves the body by this chain every frame."""
         leaves = self.leaves()
-        return self.common_ancestor(leaves) if len(leaves) > 1 else 0
+        return tuple(self.ancestors(self.common_ancestor(leaves) if len(leaves) > 1 else 0))
 
     def rotation_order(self, joint: int) -> str:
         """Euler axes of the joint's rotation channels in file order, e.g. ``"ZXY"``."""

@@ -41,7 +41,7 @@ def align_root(
     """
     rotations = rotations.copy()
     translations = translations.copy()
-    chain = skeleton.ancestors(skeleton.pelvis())
+    chain = skeleton.pelvis_chain
     pelvis = chain[-1]
     shift = np.array([x0, 0.0, z0])
     if len(chain) == 1:
@@ -56,7 +56,7 @@ def align_root(
 
 
 def _chain_world(
-    skeleton: Skeleton, chain: list[int], rotations: np.ndarray, translations: np.ndarray
+    skeleton: Skeleton, chain: tuple[int, ...], rotations: np.ndarray, translations: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """World quaternion and position of the last joint of ``chain`` (root first)."""
     q = rotations[:, chain[0]]
@@ -69,7 +69,7 @@ def _chain_world(
 
 def _put_pelvis(
     skeleton: Skeleton,
-    chain: list[int],
+    chain: tuple[int, ...],
     rot: np.ndarray,
     trans: np.ndarray,
     q_world: np.ndarray,
@@ -106,7 +106,7 @@ def blend_poses(
     w_dst = 1.0 - source_weights(k)
     rot = quat.slerp(src_rot, dst_rot, w_dst[:, None])
     trans = src_trans + (dst_trans - src_trans) * w_dst[:, None, None]
-    chain = skeleton.ancestors(skeleton.pelvis())
+    chain = skeleton.pelvis_chain
     if world_pelvis and len(chain) > 1:
         q_src, p_src = _chain_world(skeleton, chain, src_rot, src_trans)
         q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
@@ -144,7 +144,7 @@ def inertialize_poses(
     )
     rot = quat.multiply(partial, dst_rot)
     trans = dst_trans + (src_trans[0] - dst_trans[0]) * fade[:, None, None]
-    chain = skeleton.ancestors(skeleton.pelvis())
+    chain = skeleton.pelvis_chain
     if world_pelvis and len(chain) > 1:
         q_src, p_src = _chain_world(skeleton, chain, src_rot[:1], src_trans[:1])
         q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
