@@ -113,12 +113,12 @@ def test_the_controller_plays_on_with_the_wall_clock_capped(sample_graph):
     session = Session(sample_graph, start="walk_normal", out=out, clock=clock)
     clock.now = 2.0
     session.handle("WALK")
-    assert len(session.runner.rotations) == 60  # 2 s at the prompt: 2 s of motion
+    assert session.recorder.count == 60  # 2 s at the prompt: 2 s of motion
     clock.now += 1000.0
     session.handle(":status")
-    assert len(session.runner.rotations) == 60 + int(MAX_CATCH_UP_S * 30)
+    assert session.recorder.count == 60 + int(MAX_CATCH_UP_S * 30)
     session.handle(":play 1.5")
-    assert len(session.runner.rotations) == 60 + int(MAX_CATCH_UP_S * 30) + 45
+    assert session.recorder.count == 60 + int(MAX_CATCH_UP_S * 30) + 45
     for bad in (":play", ":play -1", ":play nan", ":play 1e9", ":save", ":explain"):
         assert session.handle(bad)
     text = out.getvalue()

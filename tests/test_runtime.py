@@ -10,8 +10,8 @@ import mlmg
 import mlmg.errors
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
-from mlmg.runtime.controller import Controller, Settings
-from mlmg.runtime.controller.controller import FOLLOW, PLAY
+from mlmg.runtime.controller import Controller, Mode, Settings
+from mlmg.runtime.controller.compose import splice_posture
 
 
 def names(graph, layer):
@@ -62,7 +62,7 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     for _ in range(900):
         for li in (upper, left):
             t = c.tracks[li]
-            if t.mode == "sync":
+            if t.mode is Mode.SYNC:
                 parent_clip, parent_frame = c.effective(g.layers[li].parent)
                 synced_state[li] = (t.clip == parent_clip, abs(t.frame - parent_frame))
         c.step()
@@ -75,7 +75,7 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     releases = {layer: log.index((layer, "release")) for layer in ("Left-Arm", "Upper-Body")}
     assert first_return["Left-Arm"] < first_return["Upper-Body"]
     assert releases["Left-Arm"] < releases["Upper-Body"] < log.index(("Full-Body", "plan"))
-    assert c.tracks[upper].mode == FOLLOW and c.tracks[left].mode == FOLLOW
+    assert c.tracks[upper].mode is Mode.FOLLOW and c.tracks[left].mode is Mode.FOLLOW
     for layer in ("Left-Arm", "Upper-Body"):
         how = [e.detail for e in c.events[start:] if e.layer == layer and e.event == "release"][0]
         if how == "synchronized":  # it met the parent: same clip, within half a frame
@@ -208,7 +208,7 @@ def test_keep_compatible_keeps_a_child_that_fits_the_new_parent(sample_graph):
         returned = any(e.event == "return" and e.layer == "Upper-Body" for e in c.events[n:])
         assert returned == expect_return
         if keep:
-            assert c.tracks[upper].mode == PLAY
+            assert c.tracks[upper].mode is Mode.PLAY
 
 
 def names_idx(graph, layer):
@@ -224,8 +224,8 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
     run(c, 3)
     rot, _ = c.pose()
     track = c.tracks[upper]
-    track.clip, track.frame, track.mode = c.tracks[0].clip, c.tracks[0].frame, PLAY
-    corrected = c._splice_posture(upper, track, rot, rot)
+    track.clip, track.frame, track.mode = c.tracks[0].clip, c.tracks[0].frame, Mode.PLAY
+    corrected = splice_posture(c.state, track, rot, rot)
     spine = g.skeleton.index("Spine")
     assert min(np.abs(corrected[spine] - rot[spine]).max(), np.abs(corrected[spine] + rot[spine]).max()) < 1e-6
 
@@ -249,10 +249,10 @@ def test_child_choice_by_oms_or_by_path(sample_graph):
     best = min(talk, key=lambda c: g.layers[upper].oms[walk, c])
     by_oms = Controller(g, start="walk_normal", seed=0)
     by_oms.request("Upper-Body", [int(c) for c in talk])
-    assert by_oms.tracks[upper].pending.tolist() == [best]
+    assert by_oms.tracks[upper].pending.targets.tolist() == [best]
     by_path = Controller(g, start="walk_normal", seed=0, settings=Settings(child_choice="path"))
     by_path.request("Upper-Body", [int(c) for c in talk])
-    assert sorted(by_path.tracks[upper].pending.tolist()) == sorted(int(c) for c in talk)
+    assert sorted(by_path.tracks[upper].pending.targets.tolist()) == sorted(int(c) for c in talk)
 
 
 def test_starting_on_a_clips_last_node_loops_on(sample_graph):
@@ -281,20 +281,20 @@ def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
         c.release("Upper-Body")
         for _ in range(200):
             track = c.tracks[upper]
-            before = (track.clip, track.frame, *c.effective(0)) if track.mode in ("return", "sync") else None
+            before = (track.clip, track.frame, *c.effective(0)) if track.mode in (Mode.RETURN, Mode.SYNC) else None
             n = len(c.events)
             c.step()
             if any(e.event == "sync-blend" for e in c.events[n:]):
                 seen += 1
                 clip, frame, parent_clip, parent_frame = before
-                a, b = c._cloud(upper, clip), c._cloud(upper, parent_clip)
-                k, w = g.window, c._cloud_weights[upper]
+                a, b = c.state.features.cloud(upper, clip), c.state.features.cloud(upper, parent_clip)
+                k, w = g.window, c.state.features.layers[upper].cloud_weights
                 f, p = int(frame), int(parent_frame)
                 rms = np.sqrt(np.einsum("fj,j->", ((a[f : f + k] - b[p : p + k]) ** 2).sum(-1), w) / (k * w.sum()))
                 assert rms <= g.layers[upper].threshold
-            if c.tracks[upper].mode == FOLLOW:
+            if c.tracks[upper].mode is Mode.FOLLOW:
                 break
-        assert c.tracks[upper].mode == FOLLOW
+        assert c.tracks[upper].mode is Mode.FOLLOW
     assert seen >= 1
 
 

@@ -14,8 +14,7 @@ from typer.testing import CliRunner
 from mlmg.apps.cli import app
 from mlmg.apps.synthesis import run_script
 from mlmg.errors import ScriptError
-from mlmg.runtime.controller import Controller
-from mlmg.runtime.controller.controller import FOLLOW
+from mlmg.runtime.controller import Controller, LayerStatus, Mode
 from mlmg.script import parse_command, parse_script
 from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
@@ -82,8 +81,8 @@ def test_root_first_then_sent_down_and_the_root_keeps_its_motion(sample_graph, r
         if runner.controller.arrived(upper):
             break
     status = runner.controller.status()
-    assert "TALK" in layer_tags(sample_graph, "Upper-Body", status["Upper-Body"]["clip"])
-    assert status["Full-Body"]["clip"] == "walk_normal"  # the parent kept its motion
+    assert "TALK" in layer_tags(sample_graph, "Upper-Body", status["Upper-Body"].clip)
+    assert status["Full-Body"].clip == "walk_normal"  # the parent kept its motion
     assert not [e for e in runner.controller.events[before:] if e.layer == "Full-Body" and e.event == "request"]
 
 
@@ -296,15 +295,15 @@ FIG_6_15 = {
 }
 
 
-def check_layers(graph, status: dict, expected: dict[str, str], where: str) -> None:
+def check_layers(graph, status: dict[str, LayerStatus], expected: dict[str, str], where: str) -> None:
     """Every named layer shows a clip with the expected tag on that layer (its own, or its
     parent's when that already has it); every other child follows its parent."""
     for layer in LAYERS:
         if layer in expected:
-            clip = status[layer]["clip"]
+            clip = status[layer].clip
             assert expected[layer] in layer_tags(graph, layer, clip), (where, layer, clip)
         else:
-            assert status[layer]["mode"] == FOLLOW, (where, layer, status[layer])
+            assert status[layer].mode is Mode.FOLLOW, (where, layer, status[layer])
 
 
 @pytest.mark.parametrize(("text", "expected"), FIG_6_13, ids=[t for t, _ in FIG_6_13])
@@ -318,12 +317,15 @@ def test_fig_6_13(sample_graph, resolver, text, expected):
     check_layers(sample_graph, runner.controller.status(), expected, text)
 
 
-def play_continuously(graph, lines: list[str]) -> tuple[ScriptRunner, list[dict], list[float], list[float]]:
+Statuses = dict[str, LayerStatus]
+
+
+def play_continuously(graph, lines: list[str]) -> tuple[ScriptRunner, list[Statuses], list[float], list[float]]:
     """Run a script as `mlmg run` does; per line: the status once every part has arrived and
     every layer it does not name is back with its parent, when that was, and when it started."""
     runner = ScriptRunner(Controller(graph, start="walk_normal", seed=0))
     resolutions = runner.resolve_script(parse_script("\n".join(lines)))
-    at_arrival: list[dict] = []
+    at_arrival: list[Statuses] = []
     arrived: list[float] = []
     started = [0.0]
     runner.enqueue(resolutions)

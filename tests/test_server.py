@@ -182,10 +182,10 @@ def test_recorder_keeps_the_last_frames_in_order():
 def test_clip_player_loops_and_restarts(walk_clip):
     player = ClipPlayer(walk_clip.frames(0, 3))
     shown = [player.step()[1][0, 0].copy() for _ in range(4)]
-    assert np.allclose(shown[3], shown[0]) and player.status()["Clip"]["frame"] == 0
+    assert np.allclose(shown[3], shown[0]) and player.status()["Clip"].frame == 0
     assert [e.event for e in player.events] == ["start", "loop"]
     assert player.request("Clip", walk_clip.name).accepted
-    assert player.step()[1] is not None and player.status()["Clip"]["frame"] == 0
+    assert player.step()[1] is not None and player.status()["Clip"].frame == 0
     assert not player.request("Clip", "other").accepted
     assert not player.release("Clip").accepted
 
@@ -281,7 +281,7 @@ def test_graph_player_runs_commands_through_the_runner(sample_graph):
     root = sample_graph.layers[sample_graph.root_layer]
     clip = sample_graph.clip_names[int(root.graph.clips_present()[-1])]
     assert f"-> {root.name}: {clip}" in player.run_script(f"{root.name} {clip}")
-    assert player.status()[root.name]["pending"] == [clip]
+    assert player.status()[root.name].pending == (clip,)
     rotations, _ = player.step()
     assert rotations.shape == (sample_graph.skeleton.n_joints, 4) and player.runner.rotations == []
     with pytest.raises(ScriptError, match="Upper-Bdy"):

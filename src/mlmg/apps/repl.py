@@ -3,7 +3,9 @@
 A live controller plays on between commands: before each input is handled it is advanced by the
 wall-clock time spent at the prompt (capped, so a long pause does not record minutes of motion),
 or explicitly with ``:play SECONDS``. Everything the user can get wrong prints one message and
-the prompt comes back; what has played so far can be written out with ``:save out.bvh``.
+the prompt comes back; what has played (its last ``RECORD_SECONDS``, 10 minutes) can be written
+out with ``:save out.bvh``. The recording and the event log are bounded, so a session left open
+for a day uses no more memory than one left open for ten minutes.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import TextIO
 
 import numpy as np
 
+from mlmg.apps.recording import Recorder
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import save_bvh
@@ -34,13 +37,15 @@ HISTORY_LENGTH = 1000
 MAX_CATCH_UP_S = 10.0  # motion played for time spent at the prompt, at most
 MAX_PLAY_S = 600.0  # one :play, at most (about 18,000 frames: a few seconds of work)
 SHOWN_CLIPS = 4  # a resolved term lists this many candidate clips, then "+N more"
+RECORD_SECONDS = 600.0  # :save writes at most the last ten minutes (about 22 MB of poses at 30 fps)
+EVENT_LIMIT = 2_000  # the controller's run log keeps its newest events only
 
 META = {
     ":help": "this text",
     ":status": "each layer's mode, clip and frame, and the command playing",
     ":explain CMD": "which graph and clips each term of CMD would go to, and why (plays nothing)",
     ":play SECONDS": "play on for that long",
-    ":save FILE.bvh": "write everything that has played so far as BVH",
+    ":save FILE.bvh": f"write what has played (at most its last {RECORD_SECONDS / 60:g} minutes) as BVH",
     ":quit": "leave (so does Ctrl-D)",
 }
 _META_NAMES = tuple(key.split()[0] for key in META) + (":exit",)
@@ -118,15 +123,19 @@ class Session:
         start: str | None = None,
         out: TextIO = sys.stdout,
         clock: Callable[[], float] = time.monotonic,
+        record_seconds: float = RECORD_SECONDS,
+        event_limit: int = EVENT_LIMIT,
     ):
         self.graph = graph
-        self.controller = Controller(graph, start=start, seed=seed)
-        self.runner = ScriptRunner(self.controller)
+        self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit)
+        self.runner = ScriptRunner(self.controller, record=False)  # the session keeps a bounded recording
+        capacity = max(1, int(round(record_seconds * graph.fps)))
+        self.recorder = Recorder(graph.skeleton.n_joints, capacity, dtype=np.float64)
         self.out = out
         self.clock = clock
         self.last = clock()
         self.owed = 0.0  # frames owed to the wall clock, below one
-        self.seen_events = self.controller.events.end
+        self.seen_refusals = 0
         self.order = self._tree_order(graph.root_layer)
         self.width = max(len(lg.name) for lg in graph.layers)
 
@@ -140,7 +149,7 @@ class Session:
 
     def banner(self, source: str) -> None:
         names = ", ".join(self.graph.layers[li].name for li in self.order)
-        start = self.controller.status()[self.graph.layers[self.graph.root_layer].name]["clip"]
+        start = self.controller.status()[self.graph.layers[self.graph.root_layer].name].clip
         self.say(f"mlmg Motion Script on {source}: graphs {names}; {len(self.graph.clips)} clips; starting in {start}.")
         self.say("Type a command (e.g. WALK with Upper-Body TALK), :help, or :quit (Ctrl-D) to leave.")
 
@@ -173,16 +182,16 @@ class Session:
         self.play(frames)
 
     def play(self, frames: int) -> None:
-        """Step the runner, which records every frame for :save and stages pending requests."""
+        """Step the runner (which stages pending requests) and record each frame for :save."""
         for _ in range(frames):
-            self.runner.step()
+            self.recorder.add(*self.runner.step())
 
     def _report(self) -> None:
         """Refusals since the last report: immediate ones and those met while playing."""
-        for event in self.controller.events.since(self.seen_events):
-            if event.event == "refused":
-                self.say(f"refused: {event.layer}: {event.detail}")
-        self.seen_events = self.controller.events.end
+        refusals = self.runner.refusals
+        for refusal in refusals[self.seen_refusals :]:
+            self.say(f"refused: {refusal.layer}: {refusal.reason}")
+        self.seen_refusals = len(refusals)
 
     def _command(self, text: str) -> None:
         was_active = [self.controller.active(li) for li in range(len(self.graph.layers))]
@@ -244,8 +253,7 @@ class Session:
 
     def status(self) -> None:
         st = self.controller.status()
-        frames = len(self.runner.rotations)
-        self.say(f"t = {self.controller.time:.2f} s, {frames} frames played")
+        self.say(f"t = {self.controller.time:.2f} s, {self.recorder.count} frames played")
         active = self.runner.current
         if active is not None:
             layers = [a.layer for a in active.resolution.assignments]
@@ -255,11 +263,11 @@ class Session:
         for li in self.order:
             lg = self.graph.layers[li]
             s = st[lg.name]
-            extra = " (blending)" if s["blending"] else ""
-            if s["pending"]:
-                extra += f" (heading for {', '.join(s['pending'])})"
+            extra = " (blending)" if s.blending else ""
+            if s.pending:
+                extra += f" (heading for {', '.join(s.pending)})"
             name = "  " * int(self.graph.tree.depth[li]) + lg.name
-            self.say(f"  {name:<{self.width + 4}}  {s['mode']:<7} {s['clip']:<16} frame {s['frame']}{extra}")
+            self.say(f"  {name:<{self.width + 4}}  {s.mode.value:<7} {s.clip:<16} frame {s.frame}{extra}")
 
     def _play_seconds(self, rest: str) -> None:
         try:
@@ -272,19 +280,22 @@ class Session:
         self.say(f"played {seconds:g} s; t = {self.controller.time:.2f} s")
 
     def save(self, rest: str) -> None:
-        """Write what has played as BVH (atomically: the old file or the whole new one)."""
+        """Write what has played (its recorded end) as BVH (atomically: the old file or the whole new one)."""
         if not rest:
             raise MlmgError("usage: :save FILE.bvh")
-        if not self.runner.rotations:
+        if not self.recorder.count:
             raise MlmgError("nothing has played yet; :play SECONDS first")
         path = Path(rest).expanduser()
-        rotations, translations = np.stack(self.runner.rotations), np.stack(self.runner.translations)
+        rotations, translations = self.recorder.poses()
         clip = Clip(self.graph.skeleton, rotations, translations, fps=self.graph.fps, name="repl")
         try:
             save_bvh(clip, path)
         except OSError as exc:
             raise MlmgError(f"cannot write {path}: {exc.strerror or exc}") from None
-        self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / self.graph.fps:.1f} s)")
+        fps = self.graph.fps
+        dropped = self.recorder.count - clip.n_frames
+        note = f", the last of {self.recorder.count / fps:.1f} s played" if dropped else ""
+        self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / fps:.1f} s{note})")
 
 
 def _meta_hint(line: str) -> str:

@@ -1,6 +1,7 @@
 """Runs Motion Script on a live controller: stages each command's layer requests parent first
 (a child takes over only once its parent has arrived, rule 1), holds ``for`` durations once
-every part has arrived, and records every frame that played."""
+every part has arrived, keeps every refusal (at once, or of a queued request later) and records
+every frame that played."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mlmg.errors import ScriptError
-from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller import Controller, RequestOutcome
 from mlmg.script.ast import Command, Script
 from mlmg.script.parser import parse_command
 from mlmg.script.resolver import Resolution, Resolver, term_error
@@ -18,12 +19,22 @@ from mlmg.script.resolver import Resolution, Resolver, term_error
 _Showing = dict[int, tuple[tuple[int, ...], str] | None]
 
 
+@dataclass(frozen=True)
+class Refusal:
+    """A request of a command that the controller refused, and why."""
+
+    command: str
+    layer: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.command}: {self.layer}: {self.reason}"
+
+
 @dataclass
 class _Active:
     resolution: Resolution
-    first_event: int
-    issued: set[int] = field(default_factory=set)
-    refused: set[int] = field(default_factory=set)
+    outcomes: dict[int, RequestOutcome] = field(default_factory=dict)  # by layer, once issued
     arrived_at: float | None = None
 
 
@@ -41,7 +52,13 @@ class ScriptRunner:
         self.queue: list[Resolution] = []
         self.rotations: list[np.ndarray] = []
         self.translations: list[np.ndarray] = []
-        self.problems: list[str] = []
+        self.refusals: list[Refusal] = []
+        self._queued: list[tuple[str, int, RequestOutcome]] = []  # issued, not yet settled
+
+    @property
+    def problems(self) -> list[str]:
+        """Every refusal so far, as one line each."""
+        return [str(r) for r in self.refusals]
 
     def resolve_script(self, script: Script) -> list[Resolution]:
         """Resolve every line first, so a script with bad lines plays nothing and lists them all.
@@ -98,7 +115,7 @@ class ScriptRunner:
     def _shown(self, showing: _Showing, li: int) -> tuple[tuple[int, ...], str] | None:
         """The clips layer ``li`` may show and the line that chose them; None if not known."""
         while li not in showing:
-            li = self.graph.layers[li].parent
+            li = int(self.graph.tree.parents[li])
         return showing[li]
 
     def submit(self, command: Command | str) -> Resolution:
@@ -117,11 +134,12 @@ class ScriptRunner:
             self._start(self.queue.pop(0))
 
     def _start(self, resolution: Resolution) -> None:
-        self.current = _Active(resolution, first_event=self.controller.events.end)
+        self.current = _Active(resolution)
         for li in resolution.releases:
             if self.controller.active(li):
                 self.controller.release(li)
         self._issue()
+        self._note_refusals()
 
     def _issue(self) -> None:
         """Send each request whose nearest named ancestor has arrived."""
@@ -129,19 +147,30 @@ class ScriptRunner:
         if active is None:
             return
         named = {a.layer: a for a in active.resolution.assignments}
+        parents = self.graph.tree.parents
+        text = active.resolution.command.source_text
         for a in active.resolution.assignments:
-            if a.layer in active.issued:
+            if a.layer in active.outcomes:
                 continue
-            p = self.graph.layers[a.layer].parent
+            p = int(parents[a.layer])
             while p >= 0 and p not in named:
-                p = self.graph.layers[p].parent
-            if p >= 0 and (p not in active.issued or not self.controller.arrived(p)):
+                p = int(parents[p])
+            if p >= 0 and (p not in active.outcomes or not self.controller.arrived(p)):
                 continue
-            result = self.controller.request(a.layer, list(a.clips))
-            active.issued.add(a.layer)
-            if not result.accepted:
-                active.refused.add(a.layer)
-                self.problems.append(f"{active.resolution.command.source_text}: {result.reason}")
+            outcome = self.controller.request(a.layer, list(a.clips))
+            active.outcomes[a.layer] = outcome
+            self._queued.append((text, a.layer, outcome))
+
+    def _note_refusals(self) -> None:
+        """Keep the refusals of the requests settled since the last look (a queued request may
+        be refused later, e.g. when no path comes in time), and stop watching settled ones."""
+        waiting = []
+        for text, li, outcome in self._queued:
+            if outcome.refused:
+                self.refusals.append(Refusal(text, self.graph.layers[li].name, outcome.reason))
+            elif not outcome.settled:
+                waiting.append((text, li, outcome))
+        self._queued = waiting
 
     def done_with_current(self) -> bool:
         """Every part of the current command arrived, every layer it hands back is back with its
@@ -151,11 +180,9 @@ class ScriptRunner:
         if active is None:
             return True
         layers = [a.layer for a in active.resolution.assignments]
-        if len(active.issued) < len(layers):
+        if len(active.outcomes) < len(layers):
             return False
-        late = {e.layer for e in self.controller.events.since(active.first_event) if e.event == "refused"}
-        refused = active.refused | {li for li in layers if self.graph.layers[li].name in late}
-        if not all(self.controller.arrived(li) or li in refused for li in layers):
+        if not all(self.controller.arrived(li) or active.outcomes[li].refused for li in layers):
             return False
         if any(self.controller.active(li) for li in active.resolution.releases):
             return False
@@ -171,6 +198,7 @@ class ScriptRunner:
             self.rotations.append(rot)
             self.translations.append(trans)
         self._issue()
+        self._note_refusals()
         if self.current is not None and self.queue and self.done_with_current():
             self._start(self.queue.pop(0))
         return rot, trans

@@ -17,10 +17,11 @@ from typing import Protocol
 
 import numpy as np
 
+from mlmg.apps.recording import Recorder
 from mlmg.errors import MlmgError
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
-from mlmg.runtime.controller import Controller, Event, EventLog, RequestResult
+from mlmg.runtime.controller import Answer, Controller, Event, EventLog, LayerStatus, Mode, RequestOutcome
 from mlmg.script.runner import ScriptRunner
 
 MAX_MESSAGE_BYTES = 16_384  # a Motion Script line is at most 10,000 characters
@@ -45,11 +46,11 @@ class PoseSource(Protocol):
 
     def step(self) -> tuple[np.ndarray, np.ndarray]: ...
 
-    def status(self) -> dict[str, dict]: ...
+    def status(self) -> dict[str, LayerStatus]: ...
 
-    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult: ...
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestOutcome: ...
 
-    def release(self, layer: str) -> RequestResult: ...
+    def release(self, layer: str) -> RequestOutcome: ...
 
 
 ScriptHandler = Callable[[str], str]  # a command in, what it asked of whom out; raises MlmgError
@@ -77,59 +78,25 @@ class ClipPlayer:
         self.n_steps += 1
         return self.clip.rotations[self.frame], self.clip.translations[self.frame]
 
-    def status(self) -> dict[str, dict]:
-        return {
-            self.layer: {
-                "mode": "play",
-                "clip": self.clip.name,
-                "frame": max(self.frame, 0),
-                "blending": False,
-                "pending": None,
-                "planned_transitions": 0,
-            }
-        }
+    def status(self) -> dict[str, LayerStatus]:
+        return {self.layer: LayerStatus(Mode.PLAY, self.clip.name, max(self.frame, 0))}
 
-    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult:
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestOutcome:
         """Picking the one clip again restarts it; anything else is refused with the reason."""
         names = [clips] if isinstance(clips, str) else list(clips)
         if layer.lower() != self.layer.lower():
-            return RequestResult(False, f"no layer {layer!r}: a BVH file has one layer, {self.layer!r}")
+            return RequestOutcome.refuse(f"no layer {layer!r}: a BVH file has one layer, {self.layer!r}")
         if not any(n.lower() == self.clip.name.lower() for n in names):
-            return RequestResult(False, f"this file has one clip, {self.clip.name!r}")
+            return RequestOutcome.refuse(f"this file has one clip, {self.clip.name!r}")
         self.frame = -1
         self._log("restart")
-        return RequestResult(True)
+        return RequestOutcome(Answer.ACCEPTED)
 
-    def release(self, layer: str) -> RequestResult:
-        return RequestResult(False, "a BVH file has only the root layer, which cannot be released")
+    def release(self, layer: str) -> RequestOutcome:
+        return RequestOutcome.refuse("a BVH file has only the root layer, which cannot be released")
 
     def _log(self, event: str) -> None:
         self.events.append(Event(round(self.time, 4), self.layer, self.clip.name, max(self.frame, 0), event))
-
-
-class Recorder:
-    """The last ``capacity`` poses that were streamed, in a ring, for "download what played".
-
-    Kept in float32, as they were streamed: the file holds what the page showed, in half the
-    memory (pages of the ring are only touched once a frame lands there).
-    """
-
-    def __init__(self, n_joints: int, capacity: int):
-        self.rotations = np.zeros((capacity, n_joints, 4), dtype=np.float32)
-        self.translations = np.zeros((capacity, n_joints, 3), dtype=np.float32)
-        self.count = 0
-
-    def add(self, rotations: np.ndarray, translations: np.ndarray) -> None:
-        i = self.count % len(self.rotations)
-        self.rotations[i] = rotations
-        self.translations[i] = translations
-        self.count += 1
-
-    def poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """Recorded rotations and translations in playing order (oldest first)."""
-        cap = len(self.rotations)
-        order = np.arange(self.count) if self.count <= cap else np.roll(np.arange(cap), -(self.count % cap))
-        return self.rotations[order].astype(np.float64), self.translations[order].astype(np.float64)
 
 
 class Session:
@@ -183,7 +150,7 @@ class Session:
             "time": round(self.source.time, 4),
             "paused": self.paused,
             "speed": self.speed,
-            "layers": self.source.status(),
+            "layers": {name: status.as_dict() for name, status in self.source.status().items()},
         }
 
     def new_events(self) -> dict | None:
@@ -354,13 +321,13 @@ class GraphPlayer:
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         return self.runner.step()
 
-    def status(self) -> dict[str, dict]:
+    def status(self) -> dict[str, LayerStatus]:
         return self.controller.status()
 
-    def request(self, layer: str, clips: str | Sequence[str]) -> RequestResult:
+    def request(self, layer: str, clips: str | Sequence[str]) -> RequestOutcome:
         return self.controller.request(layer, clips)
 
-    def release(self, layer: str) -> RequestResult:
+    def release(self, layer: str) -> RequestOutcome:
         return self.controller.release(layer)
 
     def run_script(self, text: str) -> str:

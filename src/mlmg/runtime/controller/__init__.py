@@ -1,5 +1,15 @@
-"""The layered run-time controller."""
+"""The layered run-time controller (``Controller``), split by seam: ``events`` (the run log),
+``settings``, ``track`` and ``modes`` (a layer's track and every change of its mode),
+``features`` (what is read every frame about a graph, made once), ``requests`` (rules 1 and 2),
+``planning``, ``playback`` (one frame of a track), ``sync`` (the way back to the parent),
+``blend_cache`` (transition frames), ``compose`` (the pose), ``outcome`` and ``status`` (what
+callers are told), over the shared ``state``."""
 
-from mlmg.runtime.controller.controller import Controller, Event, EventLog, RequestResult, Settings
+from mlmg.runtime.controller.controller import Controller
+from mlmg.runtime.controller.events import Event, EventLog
+from mlmg.runtime.controller.outcome import Answer, RequestOutcome
+from mlmg.runtime.controller.settings import Settings
+from mlmg.runtime.controller.status import LayerStatus
+from mlmg.runtime.controller.track import Mode
 
-__all__ = ["Controller", "Event", "EventLog", "RequestResult", "Settings"]
+__all__ = ["Answer", "Controller", "Event", "EventLog", "LayerStatus", "Mode", "RequestOutcome", "Settings"]

@@ -1,0 +1,47 @@
+"""Transition frames, made on demand and kept (thesis 4.2.3.2: the graph stores no transition
+frames). A rigid move of a whole blend equals the blend of the moved clips, so one cached copy,
+in the source clip's own frame, serves every alignment the body has reached."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.blend import align_root, blend_poses, inertialize_poses
+
+BLEND_CACHE_SIZE = 512  # transitions whose blended frames are kept
+
+
+class TransitionFrames:
+    """The blended frames of transitions, least recently used dropped past ``size``."""
+
+    def __init__(self, graph: MultiLayerGraph, blending: str, size: int = BLEND_CACHE_SIZE):
+        self.graph = graph
+        self.make = inertialize_poses if blending == "inertialize" else blend_poses
+        self.size = size
+        self._kept: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+    def get(self, li: int, e: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations and translations (k, J, ...) of transition ``e`` of layer ``li``."""
+        key = (li, e)
+        cached = self._kept.get(key)
+        if cached is not None:
+            self._kept.move_to_end(key)
+            return cached
+        graph = self.graph
+        t = graph.layers[li].graph.transitions
+        k = graph.window
+        a, b = graph.clips[int(t.src_clip[e])], graph.clips[int(t.dst_clip[e])]
+        i, j = int(t.src_frame[e]), int(t.dst_frame[e])
+        src_r, src_t = a.rotations[i : i + k], a.translations[i : i + k]
+        dst_r, dst_t = b.rotations[j : j + k], b.translations[j : j + k]
+        whole_body = li == graph.root_layer
+        if whole_body:
+            dst_r, dst_t = align_root(graph.skeleton, dst_r, dst_t, t.theta[e], t.x0[e], t.z0[e])
+        frames = self.make(graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=whole_body)
+        self._kept[key] = frames
+        if len(self._kept) > self.size:
+            self._kept.popitem(last=False)
+        return frames

@@ -1,0 +1,82 @@
+"""The composed pose: each joint from the deepest active layer that owns it, a part's root
+re-oriented to keep its posture relative to the body's heading (the splice), fades blended in."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mlmg.motion import quat
+from mlmg.motion.alignment import IDENTITY
+from mlmg.runtime.blend import align_root, source_weights
+from mlmg.runtime.controller.state import State
+from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.splice import posture_rotation
+
+
+def pose(state: State) -> tuple[np.ndarray, np.ndarray]:
+    """The current local rotations (J, 4) and translations (J, 3) of the whole body."""
+    rot, trans = track_pose(state, state.tracks[state.root])
+    rot, trans = rot.copy(), trans.copy()
+    for li in state.order:
+        track = state.tracks[li]
+        if li == state.root or track.mode is Mode.FOLLOW:
+            continue
+        joints = state.features.layers[li].joints
+        r, t = track_pose(state, track)
+        if state.settings.splice_posture:
+            r = splice_posture(state, track, rot, r)
+        if track.mode is Mode.FADE:
+            w = source_weights(state.window)[min(track.fade_t, state.window - 1)]
+            r = quat.slerp(rot[joints], r[joints], w)
+            t = trans[joints] + (t[joints] - trans[joints]) * w
+            rot[joints], trans[joints] = r, t
+        else:
+            rot[joints], trans[joints] = r[joints], t[joints]
+    return rot, trans
+
+
+def track_pose(state: State, track: Track) -> tuple[np.ndarray, np.ndarray]:
+    """What one track plays now: its blend's frame, or its clip at a fractional frame."""
+    if track.blend is not None:
+        return track.blend.rotations[track.blend.t], track.blend.translations[track.blend.t]
+    clip = state.graph.clips[track.clip]
+    f = min(track.frame, clip.n_frames - 1)
+    lo = int(np.floor(f))
+    if f - lo < 1e-6 or lo + 1 >= clip.n_frames:
+        rot, trans = clip.rotations[lo], clip.translations[lo]
+    else:
+        w = f - lo
+        rot = quat.slerp(clip.rotations[lo], clip.rotations[lo + 1], np.float64(w))
+        trans = clip.translations[lo] * (1 - w) + clip.translations[lo + 1] * w
+    if track.layer == state.root and track.align != IDENTITY:
+        r, t = align_root(state.graph.skeleton, rot[None], trans[None], *track.align)
+        return r[0], t[0]
+    return rot, trans
+
+
+def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """``own`` with the layer root re-oriented to keep its posture relative to the body's heading."""
+    rig = state.features.layers[track.layer]
+    root_joint, chain = rig.root_joint, rig.attach_chain
+    attach_world = composed[chain[0]]
+    for j in chain[1:]:
+        attach_world = quat.multiply(attach_world, composed[j])
+    clips, rhythms = state.graph.clips, state.features.rhythms
+    body = state.tracks[state.root]
+    heading = rhythms[body.clip].heading[min(int(body.frame), clips[body.clip].n_frames - 1)]
+    heading += body.align[0]
+
+    def corrected(clip: int, frame: float) -> np.ndarray:
+        f = min(int(frame), clips[clip].n_frames - 1)
+        return posture_rotation(rhythms[clip], f, root_joint, attach_world, heading)
+
+    own = own.copy()
+    if track.blend is None:
+        own[root_joint] = corrected(track.clip, track.frame)
+    else:  # blend the corrected orientations, so the correction never jumps at a blend's ends
+        t, e = track.blend.t, track.blend.edge
+        table = state.graph.layers[track.layer].graph.transitions
+        src = corrected(int(table.src_clip[e]), table.src_frame[e] + t)
+        dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + t)
+        own[root_joint] = quat.slerp(src, dst, np.float64(1.0 - source_weights(state.window)[t]))
+    return own

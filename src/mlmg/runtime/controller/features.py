@@ -1,0 +1,81 @@
+"""What the controller reads every frame about a graph, made once per graph (per clip lazily)
+and shared by every controller playing it: each layer's joints, root joint, attachment chain,
+point-cloud weights and clip ends; each clip's rhythm (heading, world rotations, period) and
+point clouds; the local searches."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from weakref import WeakKeyDictionary
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.motion.clip import cloud_mask, layer_points
+from mlmg.motion.skeleton import Layer
+from mlmg.runtime.search import LayerSearch
+from mlmg.runtime.splice import ClipRhythm
+
+
+@dataclass(frozen=True, eq=False)
+class LayerRig:
+    """One layer's fixed facts, as the per-frame code needs them."""
+
+    layer: Layer
+    joints: np.ndarray  # the layer's joints, as an index array
+    root_joint: int
+    attach_chain: tuple[int, ...]  # the skeleton root down to the joint the layer hangs from
+    cloud_weights: np.ndarray  # the layer's distance weights of its point-cloud joints
+    last_node: np.ndarray  # per clip: the frame of its last node in this layer's graph
+
+
+class GraphFeatures:
+    """Made once per graph by :meth:`of`; holds no reference to the graph itself, so the cache
+    lets a graph go when nothing else uses it."""
+
+    _cache: WeakKeyDictionary[MultiLayerGraph, GraphFeatures] = WeakKeyDictionary()
+
+    def __init__(self, graph: MultiLayerGraph):
+        sk = graph.skeleton
+        self.skeleton = sk
+        self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
+        self.searches = [LayerSearch(lg.graph, graph.fps) for lg in graph.layers]
+        n_frames = np.array([clip.n_frames for clip in graph.clips])
+        self.layers: list[LayerRig] = []
+        for lg in graph.layers:
+            root_joint = sk.index(lg.layer.root)
+            attach = int(sk.parents[root_joint])
+            g = lg.graph
+            last = n_frames - 1
+            ends = np.flatnonzero(np.append(g.node_clip[1:] != g.node_clip[:-1], True)) if g.n_nodes else []
+            last[g.node_clip[ends]] = g.node_frame[ends]
+            rig = LayerRig(
+                layer=lg.layer,
+                joints=np.asarray(lg.layer.joints),
+                root_joint=root_joint,
+                attach_chain=tuple(sk.ancestors(attach)) if attach >= 0 else (),
+                cloud_weights=lg.weights[cloud_mask(sk, lg.layer)],
+                last_node=last,
+            )
+            self.layers.append(rig)
+        self._clouds: dict[tuple[int, int], np.ndarray] = {}
+
+    @classmethod
+    def of(cls, graph: MultiLayerGraph) -> GraphFeatures:
+        """The features of ``graph``, made on first use and kept while the graph lives."""
+        features = cls._cache.get(graph)
+        if features is None:
+            features = cls._cache[graph] = cls(graph)
+        return features
+
+    def last_node_frame(self, li: int, clip: int) -> int:
+        """The frame of ``clip``'s last node in layer ``li``'s graph (its last frame if none)."""
+        return int(self.layers[li].last_node[clip])
+
+    def cloud(self, li: int, clip: int) -> np.ndarray:
+        """Layer ``li``'s point cloud (F, L, 3) over ``clip``, made on first use."""
+        key = (li, clip)
+        if key not in self._clouds:
+            world_rot, world_pos = self.rhythms[clip].world_transforms
+            self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, self.layers[li].layer)
+        return self._clouds[key]

@@ -1,0 +1,87 @@
+"""Advancing one active track by a frame: its clip, its blends, its loop, its way back."""
+
+from __future__ import annotations
+
+from mlmg.motion.alignment import IDENTITY, compose
+from mlmg.runtime.blend import align_root
+from mlmg.runtime.controller import modes
+from mlmg.runtime.controller.planning import plan_loop
+from mlmg.runtime.controller.state import State
+from mlmg.runtime.controller.sync import steer_back
+from mlmg.runtime.controller.track import Blend, Mode, Track
+from mlmg.runtime.splice import timing_rate
+
+LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+
+
+def advance(state: State, track: Track) -> None:
+    """One frame of an active track."""
+    li = track.layer
+    settings = state.settings
+    if track.blend is not None:
+        _advance_blend(state, track)
+        return
+    if track.mode is Mode.FADE:
+        track.fade_t += 1
+        track.frame = min(track.frame + 1, state.graph.clips[track.clip].n_frames - 1)
+        if track.fade_t >= state.window:
+            modes.follow(state, track, "blended into the parent")
+        return
+    if track.mode in (Mode.RETURN, Mode.SYNC):
+        if state.time - track.homing.since > settings.return_seconds:
+            modes.start_fade(state, track, f"not back within {settings.return_seconds:g} s")
+            return
+        if not steer_back(state, track):
+            return
+    rhythms = state.features.rhythms
+    if track.mode is Mode.PLAY and li != state.root and settings.splice_timing:
+        parent_clip = state.effective(state.parents[li])[0]
+        track.rate = timing_rate(rhythms[track.clip], rhythms[parent_clip], settings.min_rate, settings.max_rate)
+    table = state.graph.layers[li].graph.transitions
+    last = state.features.last_node_frame(li, track.clip)
+    if track.plan and int(table.src_clip[track.plan[0]]) != track.clip:
+        track.plan = []  # stale (we were moved): plan again
+    if not track.plan and track.frame + track.rate >= last - LOOP_LOOKAHEAD * state.fps:
+        # nearing the end of the clip's part of the graph (plan before stepping past it)
+        if track.mode is not Mode.PLAY:  # returning or synchronizing and out of clip: blend back now
+            if track.frame + track.rate > last:
+                modes.start_fade(state, track, "ran out of frames while returning")
+                return
+        else:
+            plan_loop(state, track)
+            if track.mode is not Mode.PLAY:
+                return
+    track.frame += track.rate
+    if track.plan and track.frame >= table.src_frame[track.plan[0]]:
+        track.frame = float(table.src_frame[track.plan[0]])
+        _start_blend(state, track, track.plan.pop(0))
+
+
+def _start_blend(state: State, track: Track, e: int) -> None:
+    li = track.layer
+    t = state.graph.layers[li].graph.transitions
+    rot, trans = state.transition_frames.get(li, e)
+    if li == state.root and track.align != IDENTITY:
+        rot, trans = align_root(state.graph.skeleton, rot, trans, *track.align)
+    track.blend = Blend(rot, trans, e)
+    track.rate = 1.0
+    state.taken.append((state.n_steps, li, e))
+    dst = state.clip_names[int(t.dst_clip[e])]
+    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + state.window}, rms {t.rms[e]:.2f}")
+
+
+def _advance_blend(state: State, track: Track) -> None:
+    blend = track.blend
+    assert blend is not None
+    blend.t += 1
+    if blend.t < state.window:
+        return
+    li, e = track.layer, blend.edge
+    t = state.graph.layers[li].graph.transitions
+    if li == state.root:
+        track.align = compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
+    track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + state.window)
+    track.blend = None
+    if not track.plan and track.mode is Mode.PLAY and track.clip == track.home and not track.arrived:
+        track.arrived = True
+        state.log(li, "arrive")

@@ -1,0 +1,137 @@
+"""Requests and releases: rule 1 when a request comes, rule 2 (children unwind, deepest first,
+unless their motion fits the new parent clip) before a queued request is planned."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mlmg.runtime.controller import modes
+from mlmg.runtime.controller.outcome import Answer, RequestOutcome
+from mlmg.runtime.controller.planning import adopt
+from mlmg.runtime.controller.state import State
+from mlmg.runtime.controller.track import Mode, Pending, Track
+
+
+def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
+    """Queue ``clips`` (indices) for layer ``li``, or refuse them with the reason."""
+    graph = state.graph
+    targets = np.array(sorted(set(clips)), dtype=np.int64)
+    lg = graph.layers[li]
+    present = lg.graph.clips_present()
+    usable = targets[np.isin(targets, present)]
+    if usable.size == 0:
+        names = ", ".join(state.clip_names[c] for c in targets)
+        return _refuse(state, li, f"{names}: not in the {lg.name} graph")
+    if li != state.root:
+        parent_clip = state.effective(lg.parent)[0]
+        if parent_clip not in present:
+            return _refuse(
+                state,
+                li,
+                f"rule 1: the {graph.layers[lg.parent].name} motion "
+                f"{state.clip_names[parent_clip]!r} is not in the {lg.name} graph",
+            )
+        if usable.size > 1 and state.settings.child_choice == "oms":
+            # thesis 5.2: the candidate that fits the parent's motion best,
+            fit = lg.oms[parent_clip, usable]  # ties broken by the global path from here
+            tied = usable[fit <= fit.min() + 1e-9]
+            here = state.effective(li)[0]
+            usable = tied[np.argsort(lg.level.dist[here, tied], kind="stable")[:1]]
+    track = state.tracks[li]
+    _settle(track, Answer.WITHDRAWN, "replaced by a later request")
+    outcome = RequestOutcome(Answer.QUEUED)
+    track.pending = Pending(usable, state.time, outcome)
+    state.log(li, "request", ", ".join(state.clip_names[c] for c in usable))
+    return outcome
+
+
+def release(state: State, li: int) -> RequestOutcome:
+    """Hand layer ``li`` (and its active children) back to its parent."""
+    if li == state.root:
+        return RequestOutcome.refuse("the root layer cannot be released")
+    track = state.tracks[li]
+    _settle(track, Answer.WITHDRAWN, "released")
+    if track.mode is Mode.PLAY:
+        for child in state.graph.tree.children[li]:
+            release(state, child)
+        modes.hand_back(state, track)
+    return RequestOutcome(Answer.ACCEPTED)
+
+
+def handle_pending(state: State, li: int) -> None:
+    """Move a queued request on: unwind the children it needs back (rule 2), take over from the
+    parent, plan; refuse it when no path has come within the timeout."""
+    track = state.tracks[li]
+    pending = track.pending
+    if pending is None or track.blend is not None:
+        return
+    clip, frame = state.effective(li)
+    if clip in pending.targets:  # already there: no change of motion, so nothing unwinds
+        if track.mode is Mode.PLAY:
+            track.home, track.arrived = clip, True
+        _settle(track, Answer.ACCEPTED)
+        state.log(li, "arrive", "already playing it")
+        return
+    below = state.graph.tree.descendants[li]
+    busy = [c for c in below if state.tracks[c].mode is not Mode.FOLLOW]
+    if busy and state.settings.keep_compatible and pending.targets.size > 1:
+        # settle on the target first: whether a child may stay depends on which clip it is
+        plan = state.searches[li].plan(track.clip, track.frame, pending.targets)
+        if plan is not None:
+            pending.targets = np.array([plan.target_clip])
+    if busy:
+        _unwind(state, busy, pending.targets)
+        if any(state.tracks[c].mode is not Mode.FOLLOW for c in below if c not in state.kept):
+            return
+    if li != state.root and track.mode is Mode.FOLLOW:
+        modes.take_over(state, track, clip, frame)
+    plan = state.searches[li].plan(track.clip, track.frame, pending.targets)
+    if plan is None:
+        if state.time - pending.since > state.settings.request_timeout:
+            reason = "no path to the target in time"
+            state.log(li, "refused", reason)
+            _settle(track, Answer.REFUSED, reason)
+        return
+    adopt(state, track, plan)
+    _settle(track, Answer.ACCEPTED)
+
+
+def _unwind(state: State, busy: list[int], targets: np.ndarray) -> None:
+    """Rule 2: the active layers below return, deepest first (or stay if they fit)."""
+    graph, tracks = state.graph, state.tracks
+    kept = set()
+    if state.settings.keep_compatible:
+        for c in busy:
+            if tracks[c].mode is not Mode.PLAY:  # already handed back: it finishes returning first
+                continue
+            lg = graph.layers[c]
+            own = tracks[c].clip
+            parent_now = state.effective(lg.parent)[0]
+            fit_now = lg.oms[own, parent_now]
+            fits = lg.oms[own, targets] <= state.settings.keep_oms_bound * fit_now
+            if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(fits):
+                kept.add(c)
+    state.kept = frozenset(kept)
+    depth = graph.tree.depth
+    deepest = max(int(depth[c]) for c in busy if c not in kept) if set(busy) - kept else None
+    for c in busy:
+        if c in kept or int(depth[c]) != deepest:
+            continue
+        child = tracks[c]
+        if child.mode is Mode.PLAY:
+            _settle(child, Answer.WITHDRAWN, "rule 2: its parent changes motion, so it returns first")
+            modes.hand_back(state, child, "rule 2")
+
+
+def _refuse(state: State, li: int, reason: str) -> RequestOutcome:
+    state.log(li, "refused", reason)
+    return RequestOutcome.refuse(reason)
+
+
+def _settle(track: Track, answer: Answer, reason: str = "") -> None:
+    """Give a queued request its final answer and take it off the track."""
+    if track.pending is not None:
+        track.pending.outcome.answer, track.pending.outcome.reason = answer, reason
+        track.pending = None

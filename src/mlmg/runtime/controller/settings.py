@@ -1,0 +1,55 @@
+"""The controller's tunable behaviour, and the one time-warp formula its rate bounds imply."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mlmg.errors import RequestError
+
+
+@dataclass
+class Settings:
+    """Tunable behaviour: the thesis' rules with bounded synchronization, plus options beyond it.
+
+    Each option beyond the thesis is on by default because it measured better (benchmarks/):
+    ``keep_compatible`` shortens a parent change under an active child and lowers hand and head
+    jitter; ``sync_blend`` lets a returning part blend into its parent's motion the moment the two
+    are as close as a transition of the graph must be, rather than only after time-warping to the
+    parent's exact frame (the part is synchronized before the parent moves on either way, in half
+    the time); the splice corrections cut hand and head jitter by about a quarter and halve how far
+    the chest strays from the body's heading. ``Settings(keep_compatible=False, sync_blend=False,
+    splice_posture=False, splice_timing=False)`` is the thesis' plain behaviour. ``min_rate=1`` or
+    ``max_rate=1`` turns time-warp off in that direction.
+    """
+
+    min_rate: float = 0.8
+    max_rate: float = 1.25
+    return_seconds: float = 3.0  # longest return + time-warp before a forced blend
+    keep_compatible: bool = True  # keep a child's motion across a parent change when it fits (measured better)
+    keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x to the current one
+    request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+    splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
+    splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
+    blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
+    sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
+    child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
+
+    def __post_init__(self) -> None:
+        if self.child_choice not in ("oms", "path"):
+            raise RequestError(f"child_choice must be 'oms' or 'path', not {self.child_choice!r}")
+        if self.blending not in ("crossfade", "inertialize"):
+            raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
+        if not 0 < self.min_rate <= 1 <= self.max_rate:
+            raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
+
+    def warp_frames(self, gap: np.ndarray | float) -> np.ndarray:
+        """Frames of time-warp that close a ``gap`` of frames to the parent (positive: the parent
+        is ahead, so play fast at ``max_rate``; negative: play slow at ``min_rate``). Infinite
+        when the rate bound in that direction is 1 (warp off), zero for no gap."""
+        gap = np.asarray(gap, dtype=np.float64)
+        per_frame = np.where(gap > 0, self.max_rate - 1.0, 1.0 - self.min_rate)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frames = np.abs(gap) / per_frame
+        return np.where(gap == 0, 0.0, frames)

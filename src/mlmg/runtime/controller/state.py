@@ -1,0 +1,78 @@
+"""What the controller's parts share: the graph and its features, the settings, one track per
+layer, the motion clock and the run log."""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Callable
+
+from mlmg.errors import RequestError
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller.blend_cache import TransitionFrames
+from mlmg.runtime.controller.events import Event, EventLog
+from mlmg.runtime.controller.features import GraphFeatures
+from mlmg.runtime.controller.settings import Settings
+from mlmg.runtime.controller.track import Mode, Track
+
+
+class State:
+    """The shared state of one controller; the functions of ``requests``, ``playback``,
+    ``sync`` and ``compose`` act on it."""
+
+    def __init__(self, graph: MultiLayerGraph, settings: Settings, event_limit: int | None):
+        self.graph = graph
+        self.settings = settings
+        self.features = GraphFeatures.of(graph)
+        self.searches = self.features.searches
+        self.fps = graph.fps
+        self.window = graph.window
+        self.root = graph.root_layer
+        self.order = [int(i) for i in graph.tree.order]
+        self.parents = [int(p) for p in graph.tree.parents]
+        self.clip_names = graph.clip_names
+        self.tracks = [Track(layer=i) for i in range(len(graph.layers))]
+        self.events = EventLog(event_limit)
+        self.transition_frames = TransitionFrames(graph, settings.blending)
+        self.kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
+        self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
+        self.n_steps = 0
+
+    @property
+    def time(self) -> float:
+        return self.n_steps / self.fps
+
+    def owner(self, li: int) -> Track:
+        """The track that actually plays for layer ``li`` (itself, or the ancestor it follows)."""
+        track = self.tracks[li]
+        while track.mode is Mode.FOLLOW:
+            track = self.tracks[self.parents[track.layer]]
+        return track
+
+    def effective(self, li: int) -> tuple[int, float]:
+        """The clip and frame a layer shows: its own if active, else its parent's."""
+        track = self.owner(li)
+        return track.clip, track.frame
+
+    def log(self, li: int, event: str, detail: str = "") -> None:
+        clip, frame = self.effective(li)
+        self.events.append(
+            Event(round(self.time, 4), self.graph.layers[li].name, self.clip_names[clip], int(frame), event, detail)
+        )
+
+    def layer_index(self, layer: str | int) -> int:
+        """A layer by name (any case) or index; a RequestError for an index out of range."""
+        return _index(layer, len(self.graph.layers), "layer", self.graph.layer_index)
+
+    def clip_index(self, clip: str | int) -> int:
+        """A clip by name (any case) or index (a numpy integer too); a RequestError if out of range."""
+        return _index(clip, len(self.clip_names), "clip", self.graph.clip_index)
+
+
+def _index(value: object, n: int, what: str, by_name: Callable[[str], int]) -> int:
+    if isinstance(value, str):
+        return by_name(value)
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        if 0 <= int(value) < n:
+            return int(value)
+        raise RequestError(f"{what} index {int(value)} is out of range: the graph has {n} {what}s (0..{n - 1})")
+    raise RequestError(f"a {what} is a name or an index, not {value!r}")

@@ -1,0 +1,108 @@
+"""Rule 2's synchronization: a returning layer steers back to its parent's clip, then meets its
+frame by time-warp within the rate bounds (or a hop within the clip, or, as soon as the two
+motions are as close as a transition must be, a blend)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from mlmg.runtime.controller import modes
+from mlmg.runtime.controller.planning import plan_loop
+from mlmg.runtime.controller.state import State
+from mlmg.runtime.controller.track import Mode, Track
+
+MISSED_SYNC_SECONDS = 5.0  # what a return landing costs when the parent will have left by then
+MAX_SYNC_HOPS = 2  # hops within the parent's clip before the time-warp has to do
+
+
+def steer_back(state: State, track: Track) -> bool:
+    """Rule 2 for a returning layer: head for the parent's clip, then match its frame.
+
+    Returns False when the track must not play on this step (it was released or faded)."""
+    li = track.layer
+    settings = state.settings
+    parent_clip, parent_frame = state.effective(state.parents[li])
+    if settings.sync_blend and track.blend is None and matches_parent(state, track, parent_clip, parent_frame):
+        modes.start_fade(state, track, "matched the parent's motion", event="sync-blend")
+        return False
+    if track.clip != parent_clip:
+        if track.mode is Mode.SYNC:
+            modes.resume_return(track)
+        table = state.graph.layers[li].graph.transitions
+        planned_to = table.dst_clip[track.plan[-1]] if track.plan else -1
+        if planned_to != parent_clip:
+            plan = state.searches[li].plan(
+                track.clip, track.frame, np.array([parent_clip]), landing_penalty=sync_penalty(state, track)
+            )
+            if plan is None:
+                modes.start_fade(state, track, "no path back")
+                return False
+            track.plan = list(plan.transitions)
+        return True
+    if track.mode is Mode.RETURN and track.plan:
+        return True  # a hop within the parent's clip is under way
+    if track.mode is Mode.RETURN:
+        modes.start_sync(state, track, parent_frame - track.frame)
+    gap = parent_frame - track.frame
+    if abs(gap) < 0.5:
+        modes.follow(state, track, "synchronized")
+        return False
+    homing = track.homing
+    left = settings.return_seconds - (state.time - homing.since)
+    warp = float(settings.warp_frames(gap))
+    jumped = homing.expected_parent_frame >= 0 and abs(parent_frame - homing.expected_parent_frame) > 1.5
+    homing.expected_parent_frame = parent_frame + 1.0
+    if (warp / state.fps > left and homing.hops < MAX_SYNC_HOPS) or jumped:
+        # too far to warp in time (or the parent just jumped): hop within the clip instead
+        plan = state.searches[li].plan(
+            track.clip, track.frame, np.array([parent_clip]), leave=True, landing_penalty=sync_penalty(state, track)
+        )
+        if plan is not None and plan.transitions:
+            modes.resume_return(track, hop=plan.transitions)
+            return True
+    # close the gap as fast as the rate bounds allow, without overshooting
+    track.rate = float(np.clip(1.0 + gap, settings.min_rate, settings.max_rate))
+    return True
+
+
+def sync_penalty(state: State, child: Track) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """Seconds of time-warp a landing in the parent's clip would need to meet the parent, which
+    plays on meanwhile; landings that meet it after it leaves its clip, or never (time-warp off
+    in that direction), count as misses."""
+    parent = state.owner(state.parents[child.layer])
+    if parent.mode is Mode.PLAY and not parent.plan and parent.blend is None:
+        plan_loop(state, parent)  # commit the parent's way on now, so its future is known
+    parent_frame = parent.frame
+    leaves = state.features.last_node_frame(parent.layer, parent.clip)
+    if parent.plan:
+        leaves = int(state.graph.layers[parent.layer].graph.transitions.src_frame[parent.plan[0]])
+    fps, warp_frames = state.fps, state.settings.warp_frames
+
+    def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        there = parent_frame + arrival * fps
+        warp = warp_frames(there - frames)
+        reachable = np.isfinite(warp)
+        missed = ~reachable | (there + warp > leaves)
+        return np.where(reachable, warp, 0.0) / fps + np.where(missed, MISSED_SYNC_SECONDS, 0.0)
+
+    return penalty
+
+
+def matches_parent(state: State, track: Track, parent_clip: int, parent_frame: float) -> bool:
+    """Could a transition join the returning layer to its parent right now? The windowed
+    distance between the two (the layer's point cloud, in its own frame, over the next k
+    frames) is under the layer's threshold: then blending in is as good as any transition of
+    the graph, and far quicker than reaching the parent's exact frame by time-warping."""
+    li, k = track.layer, state.window
+    mine, theirs = int(track.frame), int(parent_frame)
+    if track.clip == parent_clip and abs(mine - theirs) < 1:
+        return False  # already together: the time-warp finishes it
+    features = state.features
+    a, b = features.cloud(li, track.clip), features.cloud(li, parent_clip)
+    if mine + k > a.shape[0] or theirs + k > b.shape[0]:
+        return False
+    w = features.layers[li].cloud_weights
+    sq = np.einsum("fj,j->", np.square(a[mine : mine + k] - b[theirs : theirs + k]).sum(axis=-1), w)
+    return float(np.sqrt(sq / (k * w.sum()))) <= state.graph.layers[li].threshold
