@@ -6,11 +6,13 @@ import io
 import os
 import sys
 
+import numpy as np
 import pexpect
 import pytest
 
 import mlmg
-from mlmg.apps.repl import MAX_CATCH_UP_S, PROMPT, Completer, Session
+from mlmg.apps.repl import EVENT_LIMIT, MAX_CATCH_UP_S, PROMPT, Completer, Session
+from mlmg.motion.skeleton import forward_kinematics
 
 TIMEOUT = 20  # seconds for any one expectation; a session takes about 2 s
 
@@ -119,12 +121,33 @@ def test_the_controller_plays_on_with_the_wall_clock_capped(sample_graph):
     assert session.recorder.count == 60 + int(MAX_CATCH_UP_S * 30)
     session.handle(":play 1.5")
     assert session.recorder.count == 60 + int(MAX_CATCH_UP_S * 30) + 45
-    for bad in (":play", ":play -1", ":play nan", ":play 1e9", ":save", ":explain"):
-        assert session.handle(bad)
-    text = out.getvalue()
-    assert "usage: :play SECONDS" in text and "above 0 and at most 600" in text
-    assert "usage: :save FILE.bvh" in text and "usage: :explain CMD" in text
     assert not session.handle(":QUIT")
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        (":play", "error: usage: :play SECONDS"),
+        (":play -1", "error: :play takes a number of seconds above 0 and at most 600"),
+        (":play nan", "error: :play takes a number of seconds above 0 and at most 600"),
+        (":play 1e9", "error: :play takes a number of seconds above 0 and at most 600"),
+        (":save", "error: usage: :save FILE.bvh"),
+        (":explain", "error: usage: :explain CMD"),
+        (":sav x.bvh", "error: unknown meta-command ':sav'; did you mean :save"),
+        ("WALKK", "error: column 1: unknown motion 'WALKK'"),
+    ],
+)
+def test_a_bad_line_says_why_and_changes_nothing(sample_graph, bad, message):
+    """The message is shown, the session goes on (handle is True), nothing plays and nothing
+    is asked of any layer."""
+    out = io.StringIO()
+    session = Session(sample_graph, start="walk_normal", out=out, clock=Clock())
+    session.handle("WALK")
+    shown, steps, logged = len(out.getvalue()), session.controller.n_steps, session.controller.events.end
+    assert session.handle(bad) is True
+    assert message in out.getvalue()[shown:]
+    assert session.controller.n_steps == steps and session.recorder.count == steps
+    assert session.controller.events.end == logged  # no request, no release
 
 
 def test_refusals_are_printed(sample_graph):
@@ -132,6 +155,41 @@ def test_refusals_are_printed(sample_graph):
     session = Session(sample_graph, start="respond_normal", out=out, clock=Clock())
     session.handle("Left-Arm WAVE")  # respond_normal is not in the Left-Arm graph
     assert "refused: Left-Arm: rule 1" in out.getvalue()
+
+
+def test_a_late_refusal_is_printed(sample_graph):
+    """guide_happy's frames past 34 are not in the Upper-Body graph, so a take-over there
+    never finds a path: the request is refused after its timeout, while playing on."""
+    out = io.StringIO()
+    session = Session(sample_graph, start="guide_happy", out=out, clock=Clock())
+    session.controller.settings.request_timeout = 0.3  # before guide_happy ends and the body moves on
+    session.handle(":play 1.5")
+    session.handle("Upper-Body bye_happy")
+    assert "refused" not in out.getvalue()
+    session.handle(":play 1")
+    assert "refused: Upper-Body: no path to the target in time" in out.getvalue()
+
+
+def test_the_recording_and_the_log_are_bounded(sample_graph, tmp_path):
+    """:save writes the newest ``record_seconds`` of what played; the run log keeps its newest
+    events; a default session is bounded too."""
+    g = sample_graph
+    out = io.StringIO()
+    session = Session(g, start="walk_normal", out=out, clock=Clock(), record_seconds=1.0, event_limit=5)
+    for line in ("WALK with Upper-Body TALK", ":play 2", "IDLE", ":play 1"):
+        session.handle(line)
+    assert session.recorder.count == 90 == session.controller.n_steps
+    assert len(session.controller.events) == 5 < session.controller.events.end
+    path = tmp_path / "tail.bvh"
+    session.handle(f":save {path}")
+    assert f"wrote {path}: 30 frames (1.0 s, the last of 3.0 s played)" in out.getvalue()
+    saved = mlmg.load_bvh(path)
+    rot, trans = session.controller.pose()  # the last frame played
+    _, pos = forward_kinematics(g.skeleton, rot[None], trans[None])
+    _, pos_saved = forward_kinematics(g.skeleton, saved.rotations[-1:], saved.translations[-1:])
+    assert saved.n_frames == 30
+    np.testing.assert_allclose(pos_saved, pos, atol=1e-3)
+    assert Session(g, out=io.StringIO(), clock=Clock()).controller.events.limit == EVENT_LIMIT
 
 
 def test_save_errors_are_messages(sample_graph, tmp_path):

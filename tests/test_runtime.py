@@ -3,14 +3,17 @@ continuity, BVH output and reproducibility."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
 import mlmg
 import mlmg.errors
+from mlmg.errors import RequestError
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
-from mlmg.runtime.controller import Controller, Mode, Settings
+from mlmg.runtime.controller import Answer, Controller, Event, EventLog, Mode, Settings
 from mlmg.runtime.controller.compose import splice_posture
 
 
@@ -51,12 +54,15 @@ def take_over(c, layer, clip, limit=600):
 
 
 def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
+    """The thesis' rule 2 (no sync-blend, no keeping): both children return, the deepest first,
+    and each synchronizes to its parent (same clip, within a frame and a half of the parent's
+    frame just before) before the parent plans its change."""
     g = sample_graph
-    c = Controller(g, start="walk_normal", seed=3, settings=Settings(keep_compatible=False, sync_blend=False))
-    take_over(c, "Upper-Body", "bye_happy")
-    take_over(c, "Left-Arm", "bye_normal")
+    c = Controller(g, start="guide_normal", seed=0, settings=Settings(keep_compatible=False, sync_blend=False))
+    take_over(c, "Upper-Body", "call_normal")
+    take_over(c, "Left-Arm", "guide_normal")
     start = len(c.events)
-    assert c.request("Full-Body", "call_normal").accepted
+    assert c.request("Full-Body", "walk_happy").accepted
     upper, left = g.layer_index("Upper-Body"), g.layer_index("Left-Arm")
     synced_state = {}
     for _ in range(900):
@@ -66,21 +72,19 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
                 parent_clip, parent_frame = c.effective(g.layers[li].parent)
                 synced_state[li] = (t.clip == parent_clip, abs(t.frame - parent_frame))
         c.step()
-        if c.arrived(0) and g.clip_names[c.tracks[0].clip] == "call_normal":
+        if c.arrived(0) and g.clip_names[c.tracks[0].clip] == "walk_happy":
             break
     else:
-        pytest.fail("the root never reached call_normal")
+        pytest.fail("the root never reached walk_happy")
     log = [(e.layer, e.event) for e in c.events[start:]]
     first_return = {layer: log.index((layer, "return")) for layer in ("Left-Arm", "Upper-Body")}
     releases = {layer: log.index((layer, "release")) for layer in ("Left-Arm", "Upper-Body")}
     assert first_return["Left-Arm"] < first_return["Upper-Body"]
     assert releases["Left-Arm"] < releases["Upper-Body"] < log.index(("Full-Body", "plan"))
     assert c.tracks[upper].mode is Mode.FOLLOW and c.tracks[left].mode is Mode.FOLLOW
-    for layer in ("Left-Arm", "Upper-Body"):
-        how = [e.detail for e in c.events[start:] if e.layer == layer and e.event == "release"][0]
-        if how == "synchronized":  # it met the parent: same clip, within half a frame
-            same_clip, gap = synced_state[g.layer_index(layer)]
-            assert same_clip and gap < 1.5
+    how = {e.layer: e.detail for e in c.events[start:] if e.event == "release"}
+    assert how == {"Left-Arm": "synchronized", "Upper-Body": "synchronized"}
+    assert synced_state == {upper: (True, pytest.approx(0.0, abs=1.5)), left: (True, pytest.approx(0.0, abs=1.5))}
 
 
 def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
@@ -94,6 +98,8 @@ def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
         up, root = c.tracks[upper], c.tracks[0]
         if up.blend is None and root.blend is None and up.rate == 1.0:
             break
+    else:
+        pytest.fail("no frame without a blend in 40")
     joints = np.array(g.layers[upper].layer.joints)
     legs = np.array([j for j in range(g.skeleton.n_joints) if j not in joints and j != 0])
     clip_up, clip_root = g.clips[up.clip], g.clips[root.clip]
@@ -140,9 +146,12 @@ def test_logged_clips_are_what_played(sample_graph):
     clip = g.clips[g.clip_index(arrive.clip)]
     assert not blending[f]
     spine = g.skeleton.index("Spine")
-    assert np.allclose(rot[f, spine], clip.rotations[arrive.frame, spine], atol=1e-9) or np.allclose(
-        -rot[f, spine], clip.rotations[arrive.frame, spine], atol=1e-9
-    )
+    assert_same_rotation(rot[f, spine], clip.rotations[arrive.frame, spine], atol=1e-9)
+
+
+def assert_same_rotation(a: np.ndarray, b: np.ndarray, atol: float) -> None:
+    """q and -q are one rotation: compare ``a`` with ``b`` turned to ``a``'s side."""
+    np.testing.assert_allclose(a, np.copysign(1.0, np.dot(a, b)) * b, atol=atol)
 
 
 def test_same_seed_same_motion(sample_graph):
@@ -205,6 +214,8 @@ def test_keep_compatible_keeps_a_child_that_fits_the_new_parent(sample_graph):
             c.step()
             if c.arrived(0) and c.tracks[0].clip == b:
                 break
+        else:
+            pytest.fail(f"the root never reached {g.clip_names[b]}")
         returned = any(e.event == "return" and e.layer == "Upper-Body" for e in c.events[n:])
         assert returned == expect_return
         if keep:
@@ -227,7 +238,7 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
     track.clip, track.frame, track.mode = c.tracks[0].clip, c.tracks[0].frame, Mode.PLAY
     corrected = splice_posture(c.state, track, rot, rot)
     spine = g.skeleton.index("Spine")
-    assert min(np.abs(corrected[spine] - rot[spine]).max(), np.abs(corrected[spine] + rot[spine]).max()) < 1e-6
+    assert_same_rotation(corrected[spine], rot[spine], atol=1e-6)
 
 
 def test_bad_settings_are_refused():
@@ -266,7 +277,10 @@ def test_starting_on_a_clips_last_node_loops_on(sample_graph):
         c = Controller(g, start=name, frame=last, seed=0)
         c.request("Full-Body", name)
         run(c, 120)
-        assert c.taken, name
+        step, layer, e = c.taken[0]  # the first transition leaves the clip at that last node
+        table = root.transitions
+        assert (layer, int(table.src_clip[e]), int(table.src_frame[e])) == (0, clip, last), name
+        assert step <= 1, name
 
 
 def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
@@ -298,15 +312,22 @@ def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
     assert seen >= 1
 
 
-def test_event_log_drops_old_entries_without_moving_cursors():
-    from mlmg.runtime.controller import Event, EventLog
-
-    log = EventLog(limit=10)
+@pytest.mark.parametrize("limit", [1, 2, 10])
+def test_event_log_keeps_exactly_its_newest_events_without_moving_cursors(limit):
+    log = EventLog(limit=limit)
     for i in range(25):
         log.append(Event(i / 30, "Full-Body", "walk", i, "step"))
-    assert log.end == 25 and len(log) <= 10
-    assert [e.frame for e in log.since(22)] == [22, 23, 24]
-    assert log.since(0)[0].frame == 25 - len(log)  # what was dropped is gone, the rest in order
+        assert [e.frame for e in log] == list(range(max(0, i + 1 - limit), i + 1))  # after every append
+    newest = list(range(25 - limit, 25))
+    assert log.end == 25 and len(log) == limit
+    assert [e.frame for e in log] == newest == [e.frame for e in log.since(0)]  # the rest in order
+    assert [e.frame for e in log.since(22)] == newest[-3:]
+    assert log.since(25) == [] and log[-1].frame == 24
+
+
+def test_an_event_log_keeps_at_least_one_event():
+    with pytest.raises(ValueError, match="at least one"):
+        EventLog(limit=0)
 
 
 def test_a_long_session_keeps_a_bounded_log(sample_graph):
@@ -314,4 +335,55 @@ def test_a_long_session_keeps_a_bounded_log(sample_graph):
     for clip in ["bye_happy", "walk_proud", "guide_normal", "walk_happy"] * 6:
         c.request("Full-Body", clip)
         run(c, 60)
-    assert len(c.events) <= 50 < c.events.end
+    assert len(c.events) == 50 < c.events.end
+
+
+@pytest.mark.parametrize("bound", ["min_rate", "max_rate"])
+def test_time_warp_off_in_one_direction_still_returns(sample_graph, bound):
+    """``min_rate=1`` (or ``max_rate=1``) turns time-warp off in that direction: a returning
+    part never plays slower (faster) than its clip, and still gets back within the return
+    time plus a blend (by a hop or a forced blend), with no division by zero anywhere."""
+    g = sample_graph
+    settings = Settings(sync_blend=False, **{bound: 1.0})
+    upper = g.layer_index("Upper-Body")
+    c = Controller(g, start="walk_normal", seed=0, settings=settings)
+    take_over(c, "Upper-Body", "bye_happy")
+    start = len(c.events)
+    rates = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's divide-by-zero warnings too
+        assert c.release("Upper-Body").accepted
+        for _ in range(int(settings.return_seconds * g.fps) + 2 * g.window):
+            c.step()
+            if c.tracks[upper].mode in (Mode.RETURN, Mode.SYNC):
+                rates.append(c.tracks[upper].rate)
+            if c.tracks[upper].mode is Mode.FOLLOW:
+                break
+    assert c.tracks[upper].mode is Mode.FOLLOW
+    assert ("Upper-Body", "sync-start") in [(e.layer, e.event) for e in c.events[start:]]
+    assert settings.min_rate <= min(rates) and max(rates) <= settings.max_rate
+
+
+def test_clip_and_layer_indices_may_be_numpy_integers(sample_graph):
+    """What ``clips_present()`` returns (numpy integers) works wherever an index does; an
+    index out of range, or something that is neither a name nor an index, is a RequestError."""
+    g = sample_graph
+    present = g.layers[0].graph.clips_present()
+    walk = present[present == g.clip_index("walk_normal")][0]
+    assert isinstance(walk, np.integer)
+    c = Controller(g, start=walk, frame=np.int64(40), seed=0)
+    assert c.effective(0) == (g.clip_index("walk_normal"), 40.0)
+    upper = np.int64(g.layer_index("Upper-Body"))
+    candidates = g.layers[int(upper)].graph.clips_present()[:3]
+    assert c.request(upper, candidates).answer is Answer.QUEUED
+    assert c.request("Full-Body", present[1]).answer is Answer.QUEUED
+    assert c.status()["Full-Body"].pending == (g.clip_names[present[1]],)
+    for bad in (len(g.clips), -1, np.int64(10_000)):
+        with pytest.raises(RequestError, match="clip index .* out of range"):
+            c.request("Full-Body", bad)
+        with pytest.raises(RequestError, match="clip index .* out of range"):
+            Controller(g, start=bad)
+    with pytest.raises(RequestError, match="layer index .* out of range"):
+        c.request(len(g.layers), "walk_normal")
+    with pytest.raises(RequestError, match="a clip is a name or an index"):
+        c.request("Full-Body", 1.5)

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from mlmg.apps.cli import app
 from mlmg.apps.synthesis import run_script
 from mlmg.errors import ScriptError
-from mlmg.runtime.controller import Controller, LayerStatus, Mode
+from mlmg.runtime.controller import Controller, LayerStatus, Mode, Settings
 from mlmg.script import parse_command, parse_script
 from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
@@ -80,6 +80,8 @@ def test_root_first_then_sent_down_and_the_root_keeps_its_motion(sample_graph, r
         runner.step()
         if runner.controller.arrived(upper):
             break
+    else:
+        pytest.fail("Upper-Body never arrived")
     status = runner.controller.status()
     assert "TALK" in layer_tags(sample_graph, "Upper-Body", status["Upper-Body"].clip)
     assert status["Full-Body"].clip == "walk_normal"  # the parent kept its motion
@@ -243,6 +245,21 @@ def test_for_holds_once_the_target_is_reached(sample_graph):
     third = arrival(starts[2], 1e9, ("Full-Body",))
     assert third + 1.0 <= controller.time + 1e-9
     assert not runner.problems
+
+
+def test_a_request_refused_later_is_reported_and_the_script_moves_on(sample_graph):
+    """Upper-Body cannot take over from guide_happy past frame 34 (its graph's last node in that
+    clip), so the queued request is refused once no path has come in time. The runner learns it
+    from the request's outcome, not from the run log, which here keeps only its newest two events."""
+    settings = Settings(request_timeout=0.3)
+    controller = Controller(sample_graph, start="guide_happy", frame=35, seed=0, event_limit=2, settings=settings)
+    runner = ScriptRunner(controller)
+    resolutions = runner.resolve_script(parse_script("Upper-Body bye_happy\nWALK\n"))
+    runner.run(resolutions, tail_seconds=0.0, limit_seconds=20.0)
+    assert runner.problems == ["Upper-Body bye_happy: Upper-Body: no path to the target in time"]
+    assert runner.current is not None and runner.current.resolution is resolutions[1]
+    assert runner.done_with_current() and controller.time < 20.0
+    assert "WALK" in layer_tags(sample_graph, "Full-Body", controller.status()["Full-Body"].clip)
 
 
 def test_explain_cli(sample_graph_path):
