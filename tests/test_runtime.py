@@ -13,7 +13,7 @@ import mlmg.errors
 from mlmg.errors import RequestError
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
-from mlmg.runtime.controller import Answer, Controller, Event, EventLog, Mode, Settings
+from mlmg.runtime.controller import Answer, Controller, Event, EventLog, Mode, Settings, modes
 from mlmg.runtime.controller.compose import splice_posture
 
 
@@ -235,7 +235,7 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
     run(c, 3)
     rot, _ = c.pose()
     track = c.tracks[upper]
-    track.clip, track.frame, track.mode = c.tracks[0].clip, c.tracks[0].frame, Mode.PLAY
+    modes.take_over(c.state, track, c.tracks[0].clip, c.tracks[0].frame)
     corrected = splice_posture(c.state, track, rot, rot)
     spine = g.skeleton.index("Spine")
     assert_same_rotation(corrected[spine], rot[spine], atol=1e-6)
