@@ -110,3 +110,32 @@ def test_a_released_foot_rejoins_the_motion_smoothly():
     gap = np.linalg.norm(locked[:, leg.toe] - loose[:, leg.toe], axis=1)
     assert gap[lift + int(fade) + 1] < 1e-6  # back on the motion once the fade is over
     assert np.all(np.diff(gap[lift : lift + int(fade) + 1]) <= 1e-9)  # and the pull only shrinks
+
+
+def test_planted_toes_hold_through_the_controllers_transitions(sample_graph):
+    from mlmg.runtime.controller import Controller, compose
+
+    g = sample_graph
+    c = Controller(g, start="walk_normal", seed=3)
+    c.request("Full-Body", "walk_proud")
+    poses, contacts = [], []
+    for _ in range(240):
+        poses.append(c.step())
+        contacts.append(compose.foot_contact(c.state).copy())
+    assert c.taken, "the request should make the body take a transition"
+    _, world = forward_kinematics(g.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
+    held = np.array(contacts)
+    blend_frames = {s + t for s, li, _ in c.taken if li == g.root_layer for t in range(g.window)}
+    checked_in_blends = 0
+    knees = knee_angles(world, g.feet.legs)
+    for i, leg in enumerate(g.feet.legs):
+        still = held[1:, i] & held[:-1, i]
+        moved = np.linalg.norm(np.diff(world[:, leg.toe], axis=0), axis=1) > 1e-6
+        # a pinned toe only moves when the leg is at the end of its reach (the clips' knee limits)
+        at_limit = np.isclose(knees[1:, i], g.feet.knee_range[i, 0], atol=1e-3) | np.isclose(
+            knees[1:, i], g.feet.knee_range[i, 1], atol=1e-3
+        )
+        assert not (still & moved & ~at_limit).any()
+        assert (still & moved).sum() <= 0.05 * still.sum()
+        checked_in_blends += sum(1 for f in np.flatnonzero(still & ~moved) if f + 1 in blend_frames)
+    assert checked_in_blends > 0  # the contacts held through at least one blended frame

@@ -89,7 +89,7 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
 
 def test_composition_takes_each_joint_from_its_deepest_layer(sample_graph):
     g = sample_graph
-    plain = Settings(splice_posture=False, splice_timing=False)
+    plain = Settings(splice_posture=False, splice_timing=False, foot_lock=False)  # composition alone
     c = Controller(g, start="walk_normal", seed=1, settings=plain)
     take_over(c, "Upper-Body", "bye_happy")
     upper = g.layer_index("Upper-Body")

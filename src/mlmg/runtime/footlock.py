@@ -170,7 +170,7 @@ def _lock_step(rot, trans, chains, lengths, slots, contact, state, knee_lo, knee
 class FootLock:
     """Keeps planted feet in place on a stream of composed poses (one instance per character)."""
 
-    def __init__(self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.2):
+    def __init__(self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.1):
         self.legs: list[Leg] = find_legs(skeleton)
         n = len(self.legs)
         depth = max((len(skeleton.ancestors(leg.toe)) for leg in self.legs), default=1)

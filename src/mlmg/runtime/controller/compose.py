@@ -35,6 +35,47 @@ def pose(state: State) -> tuple[np.ndarray, np.ndarray]:
     return rot, trans
 
 
+def foot_contact(state: State) -> np.ndarray:
+    """Which legs the whole-body motion has planted now: the clip being played, or during a blend
+    the side that dominates the frame shown (so a contact that both clips hold holds throughout)."""
+    body = state.tracks[state.root]
+    feet = state.graph.feet
+    if body.blend is None:
+        return feet.contact(body.clip, int(body.frame))
+    t, e = body.blend.t, body.blend.edge
+    table = state.graph.layers[state.root].graph.transitions
+    if _source_share(state, t) >= 0.5:
+        return feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
+    return feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
+
+
+def _source_share(state: State, t: int) -> float:
+    """How much of blend frame ``t`` is the source's (inertialization shows the destination)."""
+    if state.settings.blending == "inertialize":
+        return 1.0 if t == 0 else 0.0
+    return float(source_weights(state.window)[t])
+
+
+def body_heading(state: State) -> float:
+    """The whole body's smoothed heading (radians) in the output's frame, also inside a blend:
+    the source's and the aligned destination's headings mixed like the blend mixes the poses."""
+    clips, rhythms = state.graph.clips, state.features.rhythms
+    body = state.tracks[state.root]
+
+    def heading(clip: int, frame: float) -> float:
+        return float(rhythms[clip].heading[min(int(frame), clips[clip].n_frames - 1)])
+
+    if body.blend is None:
+        return heading(body.clip, body.frame) + body.align[0]
+    t, e = body.blend.t, body.blend.edge
+    table = state.graph.layers[state.root].graph.transitions
+    src = heading(int(table.src_clip[e]), table.src_frame[e] + t)
+    dst = heading(int(table.dst_clip[e]), table.dst_frame[e] + t) + float(table.theta[e])
+    dst += np.round((src - dst) / (2 * np.pi)) * 2 * np.pi  # the short way round
+    w = _source_share(state, t)
+    return w * src + (1.0 - w) * dst + body.align[0]
+
+
 def track_pose(state: State, track: Track) -> tuple[np.ndarray, np.ndarray]:
     """What one track plays now: its blend's frame, or its clip at a fractional frame."""
     if track.blend is not None:
@@ -62,9 +103,7 @@ def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.nda
     for j in chain[1:]:
         attach_world = quat.multiply(attach_world, composed[j])
     clips, rhythms = state.graph.clips, state.features.rhythms
-    body = state.tracks[state.root]
-    heading = rhythms[body.clip].heading[min(int(body.frame), clips[body.clip].n_frames - 1)]
-    heading += body.align[0]
+    heading = body_heading(state)
 
     def corrected(clip: int, frame: float) -> np.ndarray:
         f = min(int(frame), clips[clip].n_frames - 1)

@@ -26,6 +26,7 @@ from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.status import LayerStatus
 from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.footlock import FootLock
 
 
 class Controller:
@@ -60,6 +61,9 @@ class Controller:
         if not nodes[0] <= first <= nodes[-1]:
             raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
         modes.start(self.state, self.tracks[self.root], clip, float(first))
+        feet = graph.feet
+        self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
+        self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
 
     @property
     def time(self) -> float:
@@ -130,8 +134,15 @@ class Controller:
             if track.mode is not Mode.FOLLOW:
                 playback.advance(state, track)
         state.n_steps += 1
-        return self.pose()
+        rot, trans = compose.pose(state)
+        if self.foot_lock is not None:
+            self.foot_lock.apply(rot, trans, compose.foot_contact(state))
+        self._shown = (rot, trans)
+        return rot, trans
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """The current composed pose: each joint from the deepest active layer that owns it."""
-        return compose.pose(self.state)
+        """The pose shown now (the last ``step()``'s, feet locked; before any step, the start pose):
+        each joint from the deepest active layer that owns it."""
+        if self._shown is None:
+            return compose.pose(self.state)
+        return self._shown[0].copy(), self._shown[1].copy()
