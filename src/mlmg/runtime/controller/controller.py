@@ -45,7 +45,7 @@ class Controller:
         self.graph = graph
         self.settings = settings or Settings()
         self.rng = np.random.default_rng(seed)
-        self.state = State(graph, self.settings, event_limit)
+        self.state = State(graph, self.settings, event_limit, self.rng)
         self.fps, self.window, self.root = self.state.fps, self.state.window, self.state.root
         self.tracks: list[Track] = self.state.tracks
         self.events: EventLog = self.state.events

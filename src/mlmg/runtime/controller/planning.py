@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from mlmg.errors import RequestError
@@ -9,6 +11,23 @@ from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Track
 from mlmg.runtime.search import Plan
+
+LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+SHORT_LOOP_PENALTY = 60.0  # weighted seconds: a short loop is taken only when no longer one exists
+
+
+def _loop_preference(state: State, li: int, home: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """Extra weight per candidate landing in ``home``: a short replay before the next loop is
+    penalized, and a seeded jitter of up to ``loop_margin`` breaks near-ties."""
+    settings = state.settings
+    replay = state.features.last_node_frame(li, home) - LOOP_LOOKAHEAD * state.fps
+    shortest = settings.min_loop_seconds * state.fps
+
+    def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        short = (replay - frames) < shortest
+        return SHORT_LOOP_PENALTY * short + settings.loop_margin * state.rng.random(frames.size)
+
+    return penalty
 
 
 def adopt(state: State, track: Track, plan: Plan) -> None:
@@ -30,11 +49,18 @@ def adopt(state: State, track: Track, plan: Plan) -> None:
 
 
 def plan_loop(state: State, track: Track) -> None:
-    """Commit to the cleanest way on from this clip, back home (the clip is ending, or a child
-    needs to know where its parent will be); a child with no way on fades into its parent."""
+    """Commit to a clean way on from this clip, back home (the clip is ending, or a child needs to
+    know where its parent will be); a child with no way on fades into its parent.
+
+    For variety, landings that would replay less than ``min_loop_seconds`` of home before the
+    next loop lose to longer ones, and ways on within ``loop_margin`` of the cheapest are drawn
+    by the controller's seed, so long motion does not repeat the graph's shortest cycle."""
     li = track.layer
     search = state.searches[li]
-    plan = search.plan(track.clip, track.frame, np.array([track.home]), leave=True, smooth=True)
+    plan = search.plan(
+        track.clip, track.frame, np.array([track.home]), leave=True, smooth=True,
+        landing_penalty=_loop_preference(state, li, track.home),
+    )
     if plan is None:
         plan = search.plan(
             track.clip, track.frame, state.graph.layers[li].graph.clips_present(), leave=True, smooth=True

@@ -5,13 +5,11 @@ from __future__ import annotations
 from mlmg.motion.alignment import IDENTITY, compose
 from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import modes
-from mlmg.runtime.controller.planning import plan_loop
+from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD, plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.sync import steer_back
 from mlmg.runtime.controller.track import Blend, Mode, Track
 from mlmg.runtime.splice import timing_rate
-
-LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
 
 
 def advance(state: State, track: Track) -> None:

@@ -34,6 +34,8 @@ class Settings:
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
     blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
     inertia_halflife: float = 0.15  # seconds: how fast inertialization's offset and velocity decay
+    min_loop_seconds: float = 2.0  # a loop that replays less than this is taken only if no longer one exists
+    loop_margin: float = 1.0  # loops within this (weighted seconds) of the cleanest are drawn by the seed
     foot_lock: bool = True  # planted feet stay put through transitions, blends and layers (two-bone IK)
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
     child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)

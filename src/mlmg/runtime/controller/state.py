@@ -6,6 +6,8 @@ from __future__ import annotations
 import numbers
 from collections.abc import Callable
 
+import numpy as np
+
 from mlmg.errors import RequestError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller.blend_cache import TransitionFrames
@@ -19,9 +21,10 @@ class State:
     """The shared state of one controller; the functions of ``requests``, ``playback``,
     ``sync`` and ``compose`` act on it."""
 
-    def __init__(self, graph: MultiLayerGraph, settings: Settings, event_limit: int | None):
+    def __init__(self, graph: MultiLayerGraph, settings: Settings, event_limit: int | None, rng: np.random.Generator):
         self.graph = graph
         self.settings = settings
+        self.rng = rng  # the controller's seeded draws (start clip, loop variety)
         self.features = GraphFeatures.of(graph)
         self.searches = self.features.searches
         self.fps = graph.fps
