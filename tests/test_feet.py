@@ -139,3 +139,22 @@ def test_planted_toes_hold_through_the_controllers_transitions(sample_graph):
         assert (still & moved).sum() <= 0.05 * still.sum()
         checked_in_blends += sum(1 for f in np.flatnonzero(still & ~moved) if f + 1 in blend_frames)
     assert checked_in_blends > 0  # the contacts held through at least one blended frame
+
+
+def test_plot_feet_draws_each_leg_and_refuses_a_legless_clip(tmp_path: Path):
+    from typer.testing import CliRunner
+
+    from mlmg.apps.cli import app
+
+    out = tmp_path / "feet.png"
+    result = CliRunner().invoke(app, ["plot", "feet", str(SAMPLE / "dataset-1_walk_normal_001.bvh"), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    legless = tmp_path / "stick.bvh"
+    legless.write_text(
+        "HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\nJOINT B\n{\nOFFSET 0 1 0\n"
+        "CHANNELS 1 Zrotation\nEnd Site\n{\nOFFSET 0 1 0\n}\n}\n}\n"
+        "MOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0 0\n0 0 0 0\n"
+    )
+    result = CliRunner().invoke(app, ["plot", "feet", str(legless), "-o", str(out)])
+    assert result.exit_code == 2 and "no legs found" in result.output

@@ -282,7 +282,9 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
         f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
         f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%} "
-        f"(the source clips: {result.source_foot_skating:.1%}); "
+        f"({', '.join(f'{k} {v:.1%}' for k, v in m.foot_skating_per_foot.items())}; "
+        f"{m.skating_in_blends:.0%} of it inside blends; the clips it played: {result.source_foot_skating:.1%}); "
+        f"loops repeated {m.loop_repeat_share:.0%}; "
         f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
         "elsewhere (units/s)",
         highlight=False,

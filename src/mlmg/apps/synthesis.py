@@ -62,6 +62,8 @@ def run_script(
         graph.fps,
         controller.transition_rms(),
         controller.blend_boundaries(),
+        controller.blend_mask(rotations.shape[0]),
+        [(li, e) for _, li, e in controller.taken],
     )
     return RunResult(
         clip=clip,
@@ -69,7 +71,7 @@ def run_script(
         metrics=metrics,
         problems=list(runner.problems),
         explanations=[r.explain(graph) for r in resolutions],
-        source_foot_skating=source_foot_skating(graph.skeleton, graph.clips),
+        source_foot_skating=source_foot_skating(graph.skeleton, graph.clips, controller.frames_played),
     )
 
 

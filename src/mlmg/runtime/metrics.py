@@ -24,9 +24,17 @@ class Metrics:
     foot_skating_ratio: float
     velocity_jump_boundary: float  # mean over blend boundaries, units per second
     velocity_jump_elsewhere: float  # the same statistic over all other frames, for scale
+    foot_skating_per_foot: dict[str, float]  # the ratio for each foot joint, by name
+    skating_in_blends: float  # share of the skating frames that fall inside a blend
+    loop_repeat_share: float  # share of transitions that repeat one of the three before them
 
     def as_dict(self) -> dict:
-        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+        def rounded(v: object) -> object:
+            if isinstance(v, dict):
+                return {k: rounded(x) for k, x in v.items()}
+            return round(v, 4) if isinstance(v, float) else v
+
+        return {k: rounded(v) for k, v in self.__dict__.items()}
 
 
 def foot_joints(skeleton: Skeleton, pose: np.ndarray) -> list[int]:
@@ -41,17 +49,22 @@ def figure_height(positions: np.ndarray) -> float:
     return float(np.median(span)) or 1.0
 
 
-def foot_skating_ratio(
+def skating_frames(
     positions: np.ndarray, feet: list[int], fps: float, height_cm: float = 5.0, slide_cm: float = 2.5
-) -> float:
-    """Share of frames with a foot low (under ``height_cm`` above the ground) that slides more
-    than ``slide_cm`` per frame (both for a 170 cm figure; ``fps`` 30 is the reference rate)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """(frames - 1, feet) masks: the foot is low (under ``height_cm`` above the ground), and it is
+    low and slides more than ``slide_cm`` per frame (both for a 170 cm figure at 30 fps)."""
     scale = figure_height(positions) / REFERENCE_HEIGHT_CM * 1.15  # head joint sits below the top
     feet_pos = positions[:, feet]
     ground = np.percentile(feet_pos[..., 1], 2)
     low = (feet_pos[1:, :, 1] - ground) < height_cm * scale
     slide = np.linalg.norm(np.diff(feet_pos[..., [0, 2]], axis=0), axis=-1) * (fps / 30.0)
-    skating = low & (slide > slide_cm * scale)
+    return low, low & (slide > slide_cm * scale)
+
+
+def foot_skating_ratio(positions: np.ndarray, feet: list[int], fps: float) -> float:
+    """Share of the frames with a foot low in which it slides (see :func:`skating_frames`)."""
+    low, skating = skating_frames(positions, feet, fps)
     return float(skating.sum() / max(low.sum(), 1))
 
 
@@ -68,10 +81,18 @@ def evaluate(
     fps: float,
     transition_rms: list[float],
     boundary_frames: list[int],
+    blend_frames: np.ndarray | None = None,
+    edges: list[tuple[int, int]] | None = None,
 ) -> Metrics:
-    """Metrics of a synthesized pose stream; ``boundary_frames`` are where blends start or end."""
+    """Metrics of a synthesized pose stream; ``boundary_frames`` are where blends start or end,
+    ``blend_frames`` a mask of the frames inside one, ``edges`` the (layer, transition) pairs in the order taken."""
     _, positions = forward_kinematics(skeleton, rotations, translations)
     feet = foot_joints(skeleton, positions[0])
+    low, skating = skating_frames(positions, feet, fps)
+    in_blend = np.zeros(rotations.shape[0], dtype=bool) if blend_frames is None else blend_frames
+    skating_frame = skating.any(axis=1)
+    taken = edges or []
+    repeats = sum(1 for i, e in enumerate(taken) if e in taken[max(0, i - 3) : i])
     jumps = velocity_jumps(positions, fps)
     idx = np.array([f - 1 for f in boundary_frames if 1 <= f - 1 < jumps.size], dtype=np.int64)
     mask = np.zeros(jumps.size, dtype=bool)
@@ -82,19 +103,28 @@ def evaluate(
         transitions=len(transition_rms),
         transition_rms_mean=float(rms.mean()) if rms.size else 0.0,
         transition_rms_max=float(rms.max()) if rms.size else 0.0,
-        foot_skating_ratio=foot_skating_ratio(positions, feet, fps),
+        foot_skating_ratio=float(skating.sum() / max(low.sum(), 1)),
         velocity_jump_boundary=float(jumps[mask].mean()) if mask.any() else 0.0,
         velocity_jump_elsewhere=float(jumps[~mask].mean()) if (~mask).any() else 0.0,
+        foot_skating_per_foot={
+            skeleton.names[f]: float(skating[:, i].sum() / max(low[:, i].sum(), 1)) for i, f in enumerate(feet)
+        },
+        skating_in_blends=float((skating_frame & in_blend[1:]).sum() / max(skating_frame.sum(), 1)),
+        loop_repeat_share=repeats / max(len(taken), 1),
     )
 
 
-def source_foot_skating(skeleton: Skeleton, clips: list) -> float:
-    """The same foot-skating ratio over the captured clips themselves, weighted by length: the
-    level a synthesized run should be compared with (toes roll and slide a little in any take)."""
-    low_slides = []
-    for clip in clips:
+def source_foot_skating(skeleton: Skeleton, clips: list, frames_played: np.ndarray | None = None) -> float:
+    """The same foot-skating ratio over the captured clips themselves: the level a synthesized
+    run should be compared with (toes roll and slide a little in any take). Clips weigh by their
+    length, or by ``frames_played`` (how many frames of a run each clip gave): a run of mostly
+    running should be held to the runs' level, not to the whole library's."""
+    weights = np.array([c.n_frames for c in clips], dtype=float) if frames_played is None else frames_played
+    total, ratio = 0.0, 0.0
+    for clip, weight in zip(clips, weights, strict=True):
+        if weight <= 0:
+            continue
         positions = clip.positions()
-        feet = foot_joints(skeleton, positions[0])
-        low_slides.append((foot_skating_ratio(positions, feet, clip.fps), clip.n_frames))
-    total = sum(n for _, n in low_slides)
-    return float(sum(r * n for r, n in low_slides) / max(total, 1))
+        ratio += weight * foot_skating_ratio(positions, foot_joints(skeleton, positions[0]), clip.fps)
+        total += weight
+    return float(ratio / max(total, 1.0))

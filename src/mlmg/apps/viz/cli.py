@@ -70,3 +70,16 @@ def motion_graph(
     from mlmg.graph.store import load_graph
 
     console.print(f"wrote {plot_motion_graph(load_graph(graph_path), layer, output)}")
+
+
+@plot_app.command()
+@user_errors
+def feet(
+    bvh_path: Annotated[Path, typer.Argument(metavar="BVH", help="A BVH clip (e.g. what mlmg run wrote).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("feet.png"),
+) -> None:
+    """Foot height and speed over time with the planted frames shaded."""
+    from mlmg.apps.viz.feet import plot_feet
+    from mlmg.motion.bvh import load_bvh
+
+    console.print(f"wrote {plot_feet(load_bvh(bvh_path), output)}")

@@ -64,6 +64,7 @@ class Controller:
         feet = graph.feet
         self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
         self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
+        self.frames_played = np.zeros(len(graph.clips), dtype=np.int64)  # whole-body frames shown per clip
 
     @property
     def time(self) -> float:
@@ -118,6 +119,13 @@ class Controller:
         """The RMS point error of every transition taken so far, in skeleton units."""
         return [float(self.graph.layers[li].graph.transitions.rms[e]) for _, li, e in self.taken]
 
+    def blend_mask(self, frames: int) -> np.ndarray:
+        """(frames,) True on the output frames shown inside a blend of any layer."""
+        mask = np.zeros(frames, dtype=bool)
+        for start, _, _ in self.taken:
+            mask[start : start + self.window] = True
+        return mask
+
     def blend_boundaries(self) -> list[int]:
         """Output frames where a blend started or ended."""
         return sorted({f for start, _, _ in self.taken for f in (start, start + self.window)})
@@ -134,6 +142,7 @@ class Controller:
             if track.mode is not Mode.FOLLOW:
                 playback.advance(state, track)
         state.n_steps += 1
+        self.frames_played[self.tracks[self.root].clip] += 1
         rot, trans = compose.pose(state)
         if self.foot_lock is not None:
             self.foot_lock.apply(rot, trans, compose.foot_contact(state))
