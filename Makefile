@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/mlmg demo examples/bandai.toml --out out --script examples/demo.ms
+	$(BIN)/mlmg demo --out out
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments

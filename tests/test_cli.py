@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 from typer.testing import CliRunner
@@ -90,3 +91,20 @@ def test_demo_without_serving(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "bandai.mlmg").is_file() and (tmp_path / "demo.bvh").is_file()
     assert mlmg.load_bvh(tmp_path / "demo.bvh").n_frames > 30 * 20
+
+
+def test_init_example_copies_a_sample_project_that_loads_from_its_new_folder(tmp_path):
+    from mlmg.project import load_project
+
+    dest = tmp_path / "my project"
+    result = runner.invoke(app, ["init", "--example", str(dest)])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in dest.iterdir()) == ["bandai-namco-1", "bandai.toml", "demo.ms"]
+    assert (dest / "bandai-namco-1" / "LICENSE").read_text().startswith("Attribution-NonCommercial 4.0")
+    project = load_project(dest / "bandai.toml")
+    assert len(project.clips) == 21
+    assert all(Path(c.source).is_relative_to(dest) for c in project.clips)
+    again = runner.invoke(app, ["init", "--example", str(dest)])
+    assert again.exit_code == 2 and "not an empty folder" in again.output
+    neither = runner.invoke(app, ["init"])
+    assert neither.exit_code == 2 and "--example DIR" in neither.output

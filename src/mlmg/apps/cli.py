@@ -72,12 +72,24 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
 @app.command()
 @user_errors
 def init(
-    folder: Annotated[Path, typer.Argument(help="Folder of .bvh files.")],
+    folder: Annotated[Path | None, typer.Argument(help="Folder of .bvh files.")] = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
+    example: Annotated[
+        Path | None, typer.Option("--example", metavar="DIR", help="Copy the sample project here to edit instead.")
+    ] = None,
 ) -> None:
-    """Write a starting project config from a folder of BVH files."""
+    """Write a starting project config from a folder of BVH files, or copy out the sample project."""
     from mlmg.project.init import write_default_config
+
+    if (folder is None) == (example is None):
+        raise MlmgError("give a folder of .bvh files, or --example DIR to copy the sample project")
+    if example is not None:
+        from mlmg.project.sample import copy_sample
+
+        config_path = copy_sample(example)
+        console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
+        return
 
     config = write_default_config(folder, output, overwrite=force)
     layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
@@ -221,9 +233,9 @@ def view(
 @app.command()
 @user_errors
 def demo(
-    config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
+    config: Annotated[Path | None, typer.Argument(help="Project config; default: the bundled sample.")] = None,
     out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),
-    script: Annotated[Path, typer.Option(help="Motion Script to run.")] = Path("examples/demo.ms"),
+    script: Annotated[Path | None, typer.Option(help="Motion Script to run; default: the sample's.")] = None,
     serve_viewer: Annotated[bool, typer.Option("--serve/--no-serve", help="Serve the viewer at the end.")] = True,
     host: Annotated[str, typer.Option(help="Viewer address.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Viewer port.")] = 8000,
@@ -232,8 +244,11 @@ def demo(
     from mlmg.apps.report import print_project_summary
     from mlmg.apps.synthesis import run_script, write_run
     from mlmg.project import load_project
+    from mlmg.project.sample import sample_config, sample_script
     from mlmg.script import parse_script
 
+    config = config or sample_config()
+    script = script or sample_script()
     out.mkdir(parents=True, exist_ok=True)
     print_project_summary(load_project(config), console)
     graph_path = out / f"{config.stem}.mlmg"
