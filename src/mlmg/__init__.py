@@ -14,6 +14,7 @@ from mlmg._version import __version__
 from mlmg.errors import MlmgError
 from mlmg.motion.bvh import load_bvh, load_bvhs, save_bvh
 from mlmg.motion.clip import Clip
+from mlmg.motion.gltf import save_gltf
 from mlmg.motion.skeleton import Layer, Skeleton
 
 if TYPE_CHECKING:
@@ -55,6 +56,7 @@ __all__ = [
     "parse_command",
     "parse_script",
     "save_bvh",
+    "save_gltf",
     "save_graph",
 ]
 

@@ -146,11 +146,16 @@ def run(
     script: Annotated[Path | None, typer.Argument(help="A Motion Script file (one command per line).")] = None,
     command: Annotated[list[str] | None, typer.Option("-c", "--do", help="A command; repeat for more.")] = None,
     seconds: Annotated[float | None, typer.Option(help="Length of the output; default: until done.")] = None,
-    output: Annotated[Path, typer.Option("-o", "--output", help="BVH file to write.")] = Path("out.bvh"),
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="File to write: .bvh, or .glb/.gltf (glTF 2.0 with a stick figure).")
+    ] = Path("out.bvh"),
     seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+    scale: Annotated[
+        float, typer.Option(help="glTF only: metres per skeleton unit (0.01 for centimetres); glTF means metres.")
+    ] = 1.0,
 ) -> None:
-    """Synthesize motion from Motion Script and write BVH plus NAME.events.json."""
+    """Synthesize motion from Motion Script and write BVH or glTF plus NAME.events.json."""
     from mlmg.apps.synthesis import run_script, write_run
     from mlmg.graph.store import load_graph
     from mlmg.script import parse_script
@@ -170,7 +175,7 @@ def run(
         result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start)
     for text in result.explanations:
         console.print(text, highlight=False)
-    events_path = write_run(result, output)
+    events_path = write_run(result, output, gltf_scale=scale)
     print_run_summary(result, output, events_path, graph.fps)
 
 

@@ -12,6 +12,7 @@ from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import save_bvh
 from mlmg.motion.clip import Clip
+from mlmg.motion.gltf import save_gltf
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
 from mlmg.script.ast import Script
@@ -73,11 +74,15 @@ def run_script(
     )
 
 
-def write_run(result: RunResult, bvh_path: str | Path) -> Path:
-    """Write the BVH and, beside it, ``NAME.events.json``; returns the events path."""
-    bvh_path = Path(bvh_path)
-    save_bvh(result.clip, bvh_path)
-    events_path = bvh_path.with_suffix(".events.json")
+def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -> Path:
+    """Write the motion (BVH, or glTF for a ``.glb``/``.gltf`` path, lengths times ``gltf_scale``)
+    and, beside it, ``NAME.events.json``; returns the events path."""
+    path = Path(path)
+    if path.suffix.lower() in (".glb", ".gltf"):
+        save_gltf(result.clip, path, scale=gltf_scale)
+    else:
+        save_bvh(result.clip, path)
+    events_path = path.with_suffix(".events.json")
     payload = {
         "metrics": result.metrics.as_dict(),
         "source_foot_skating_ratio": round(result.source_foot_skating, 4),

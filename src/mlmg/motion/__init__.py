@@ -1,7 +1,9 @@
-"""Motion data: the skeleton, clips, BVH in and out, quaternions and the planar alignment."""
+"""Motion data: the skeleton, clips, BVH in and out, glTF out, quaternions and the planar alignment."""
 
 from mlmg.motion.bvh import format_bvh, load_bvh, load_bvhs, save_bvh
 from mlmg.motion.clip import Clip
+from mlmg.motion.gltf import save_gltf
 from mlmg.motion.skeleton import Layer, Skeleton, forward_kinematics
 
-__all__ = ["Clip", "Layer", "Skeleton", "format_bvh", "forward_kinematics", "load_bvh", "load_bvhs", "save_bvh"]
+__all__ = ["Clip", "Layer", "Skeleton", "format_bvh", "forward_kinematics", "load_bvh", "load_bvhs", "save_bvh",
+           "save_gltf"]

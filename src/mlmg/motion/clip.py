@@ -69,7 +69,7 @@ def cloud_mask(skeleton: Skeleton, layer: Layer) -> np.ndarray:
     motion, as in Bandai's files) are not part of the body: their offset to the body grows as
     the character walks away, and would swamp every distance.
     """
-    carriers = set(skeleton.ancestors(skeleton.pelvis())[:-1])
+    carriers = skeleton.carriers()
     return np.array([j not in carriers for j in layer.joints])
 
 

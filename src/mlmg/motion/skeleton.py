@@ -100,6 +100,11 @@ class Skeleton:
         leaves = self.leaves()
         return self.common_ancestor(leaves) if len(leaves) > 1 else 0
 
+    def carriers(self) -> set[int]:
+        """Joints above the pelvis: a root that stays at the origin while the pelvis carries the
+        motion (as in Bandai's files) is not part of the body."""
+        return set(self.ancestors(self.pelvis())[:-1])
+
     def rotation_order(self, joint: int) -> str:
         """Euler axes of the joint's rotation channels in file order, e.g. ``"ZXY"``."""
         return "".join(c[0] for c in self.channels[joint] if c in ROTATION_CHANNELS)
