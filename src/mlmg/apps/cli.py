@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.text import Text
 from rich.tree import Tree
 
 from mlmg._version import __version__
 from mlmg.apps.errors import err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
-from mlmg.errors import MlmgError
+from mlmg.errors import MlmgError, OutputError
+from mlmg.fileio import check_writable
 
 app = typer.Typer(
     name="mlmg",
@@ -22,7 +25,14 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
-console = Console()
+console = Console(markup=False, emoji=False, highlight=False)  # names from files are printed as they are
+
+
+MAX_RUN_SECONDS = 3600.0  # an hour of motion: longer runs are a typo more often than a wish
+SeedOption = Annotated[
+    int, typer.Option(min=0, max=2**63 - 1, help="Random seed, 0 or more (the start clip when --start is not given).")
+]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an output file even if it is read-only.")]
 
 
 def _version(value: bool) -> None:
@@ -36,8 +46,16 @@ def main(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
+    max_input_mb: Annotated[
+        float | None,
+        typer.Option("--max-input-mb", min=1.0, max=1e7, help="Largest BVH file read, in MiB (default 1024)."),
+    ] = None,
 ) -> None:
     """mlmg command line."""
+    if max_input_mb is not None:
+        from mlmg.motion import bvh
+
+        bvh.MAX_BYTES = int(max_input_mb * 2**20)
 
 
 @app.command()
@@ -56,10 +74,10 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
     clip = load_bvh(path)
     sk = clip.skeleton
     nodes = {}
-    tree = Tree(f"[bold]{path.name}[/]")
+    tree = Tree(Text(path.name, style="bold"))
     for j, name in enumerate(sk.names):
         parent = tree if sk.parents[j] < 0 else nodes[int(sk.parents[j])]
-        nodes[j] = parent.add(f"{name}  [dim]{describe_channels(sk.channels[j])}[/]")
+        nodes[j] = parent.add(Text.assemble(name, "  ", (describe_channels(sk.channels[j]), "dim")))
     console.print(tree)
     console.print(
         f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "
@@ -101,8 +119,10 @@ def init(
 def build(
     config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+    force: ForceOption = False,
 ) -> None:
     """Build the multi-layered motion graph of a project and save it as one .mlmg file."""
+    check_writable(output, force=force)
     graph = build_graph_file(config, output)
     from mlmg.apps.report import print_graph_info
 
@@ -145,12 +165,15 @@ def run(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
     script: Annotated[Path | None, typer.Argument(help="A Motion Script file (one command per line).")] = None,
     command: Annotated[list[str] | None, typer.Option("-c", "--do", help="A command; repeat for more.")] = None,
-    seconds: Annotated[float | None, typer.Option(help="Length of the output; default: until done.")] = None,
+    seconds: Annotated[
+        float | None, typer.Option(help=f"Length of the output, up to {MAX_RUN_SECONDS:g} s; default: until done.")
+    ] = None,
     output: Annotated[
         Path, typer.Option("-o", "--output", help="File to write: .bvh, or .glb/.gltf (glTF 2.0 with a stick figure).")
     ] = Path("out.bvh"),
-    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+    force: ForceOption = False,
     scale: Annotated[
         float, typer.Option(help="glTF only: metres per skeleton unit (0.01 for centimetres); glTF means metres.")
     ] = 1.0,
@@ -162,12 +185,11 @@ def run(
 
     if script is None and not command:
         raise MlmgError("give a script file or at least one -c/--do command")
-    lines = []
-    if script is not None:
-        try:
-            lines.append(script.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    if seconds is not None and not (math.isfinite(seconds) and 0 < seconds <= MAX_RUN_SECONDS):
+        raise MlmgError(f"--seconds must be a number of seconds above 0 and at most {MAX_RUN_SECONDS:g}, not {seconds}")
+    check_writable(output, force=force)
+    check_writable(output.with_suffix(".events.json"), force=force)
+    lines = [] if script is None else [read_script(script)]
     lines += command or []
     parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
     graph = load_graph(graph_path)
@@ -198,7 +220,7 @@ def explain(
 @user_errors
 def repl(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
-    seed: Annotated[int, typer.Option(help="Random seed (the start clip when --start is not given).")] = 0,
+    seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
 ) -> None:
     """Type Motion Script at a live character (prompt Motion Script>>>, history, tab completion, :save)."""
@@ -254,14 +276,14 @@ def demo(
 
     config = config or sample_config()
     script = script or sample_script()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot make the output folder: {exc.strerror}", out) from None
     print_project_summary(load_project(config), console)
     graph_path = out / f"{config.stem}.mlmg"
     graph = build_graph_file(config, graph_path)
-    try:
-        text = script.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MlmgError(f"{script}: cannot read the script: {exc.strerror}") from None
+    text = read_script(script)
     with console.status(f"running {script}"):
         result = run_script(graph, parse_script(text, source=str(script)), seed=0)
     bvh = out / f"{script.stem}.bvh"
@@ -286,7 +308,20 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         highlight=False,
     )
     for problem in result.problems:
-        err_console.print(f"[yellow]refused:[/] {problem}", highlight=False)
+        err_console.print(Text("refused: ", style="yellow") + Text(problem), highlight=False)
+
+
+def read_script(path: Path) -> str:
+    """A Motion Script file's text, or an error naming the file (and the line of a bad byte)."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MlmgError(f"{path}: cannot read the script: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise MlmgError(f"{path}:{line}: the script is not UTF-8 text (byte {exc.start})") from None
 
 
 def describe_channels(channels: tuple[str, ...]) -> str:

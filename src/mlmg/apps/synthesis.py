@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mlmg.fileio import atomic_write_bytes
+from mlmg.fileio import atomic_write_files
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.motion.bvh import save_bvh
+from mlmg.motion.bvh import format_bvh
 from mlmg.motion.clip import Clip
-from mlmg.motion.gltf import save_gltf
+from mlmg.motion.gltf import GLTF_SUFFIXES, format_gltf
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
 from mlmg.script.ast import Script
@@ -76,12 +76,8 @@ def run_script(
 
 def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -> Path:
     """Write the motion (BVH, or glTF for a ``.glb``/``.gltf`` path, lengths times ``gltf_scale``)
-    and, beside it, ``NAME.events.json``; returns the events path."""
+    and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
     path = Path(path)
-    if path.suffix.lower() in (".glb", ".gltf"):
-        save_gltf(result.clip, path, scale=gltf_scale)
-    else:
-        save_bvh(result.clip, path)
     events_path = path.with_suffix(".events.json")
     payload = {
         "metrics": result.metrics.as_dict(),
@@ -89,5 +85,11 @@ def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -
         "problems": result.problems,
         "events": result.events,
     }
-    atomic_write_bytes(events_path, json.dumps(payload, indent=1).encode("utf-8"))
+    events = json.dumps(payload, indent=1).encode("utf-8")
+    suffix = path.suffix.lower()
+    if suffix in GLTF_SUFFIXES:
+        motion = format_gltf(result.clip, binary=suffix == ".glb", scale=gltf_scale)
+    else:
+        motion = format_bvh(result.clip).encode("utf-8")
+    atomic_write_files({path: motion, events_path: events})
     return events_path

@@ -30,6 +30,7 @@ DTYPES = {FLOAT: "<f4", UBYTE: "u1", USHORT: "<u2", UINT: "<u4"}
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 TYPES = {1: "SCALAR", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 GLB_MAGIC, GLB_JSON, GLB_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
+GLTF_SUFFIXES = (".glb", ".gltf")
 BONE_HALF_WIDTH = 0.012  # of the figure's height
 # A box from end a (vertices 0-3) to end b (4-7): four sides and two caps, outward faces
 BOX_FACES = np.array(
@@ -197,6 +198,15 @@ def format_glb(doc: dict, data: bytes) -> bytes:
     )
 
 
+def format_gltf(clip: Clip, *, binary: bool = True, scale: float = 1.0, figure: bool = True) -> bytes:
+    """The file's bytes: ``.glb`` if ``binary``, else ``.gltf`` JSON with the buffer embedded."""
+    doc, data = gltf_document(clip, scale=scale, figure=figure)
+    if binary:
+        return format_glb(doc, data)
+    doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
+    return json.dumps(doc, indent=1).encode("utf-8")
+
+
 def save_gltf(clip: Clip, path: str | os.PathLike[str], *, scale: float = 1.0, figure: bool = True) -> None:
     """Write ``clip`` as ``.glb`` or ``.gltf`` (buffer embedded), atomically.
 
@@ -204,12 +214,7 @@ def save_gltf(clip: Clip, path: str | os.PathLike[str], *, scale: float = 1.0, f
     ``figure`` adds the skinned stick figure.
     """
     path = Path(path)
-    doc, data = gltf_document(clip, scale=scale, figure=figure)
-    suffix = path.suffix.lower()
-    if suffix == ".glb":
-        atomic_write_bytes(path, format_glb(doc, data))
-    elif suffix == ".gltf":
-        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
-        atomic_write_bytes(path, json.dumps(doc, indent=1).encode("utf-8"))
-    else:
+    if path.suffix.lower() not in GLTF_SUFFIXES:
         raise MlmgError(f"{path}: a glTF file ends in .glb or .gltf")
+    binary = path.suffix.lower() == ".glb"
+    atomic_write_bytes(path, format_gltf(clip, binary=binary, scale=scale, figure=figure))
