@@ -24,8 +24,17 @@ test: $(STAMP)
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
 
+# Every experiment on one build of the sample, its figure and JSON into docs/experiments/, then
+# docs/experiments.md from them (experiments/report.py).
+EXPERIMENT_GRAPH := out/experiments.mlmg
 experiments: $(STAMP)
-	for e in experiments/*.py; do $(BIN)/python $$e || exit 1; done
+	mkdir -p out docs/experiments
+	$(BIN)/mlmg build examples/bandai.toml -o $(EXPERIMENT_GRAPH) --force
+	for e in experiments/*.py; do \
+	  case $$e in */common.py|*/report.py) continue;; esac; \
+	  $(BIN)/python $$e --graph $(EXPERIMENT_GRAPH) --out docs/experiments || exit 1; \
+	done
+	$(BIN)/python experiments/report.py
 
 # The user docs (docs/, mkdocs.yml) into site/; --strict turns a broken link or API reference into a failure.
 $(DOCS_STAMP): $(STAMP)
@@ -33,7 +42,7 @@ $(DOCS_STAMP): $(STAMP)
 	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
-	$(BIN)/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 clean:
 	rm -rf $(VENV) out site .pytest_cache

@@ -5,7 +5,8 @@ The tasks are the run-time benchmark's layered requests (2 and 3 layers, 8 start
 random start frames), e.g. `WALK with Upper-Body TALK`. The layered graph plays them as written.
 A plain graph has one graph for the whole body, so the closest it can come is to play, whole,
 the clip that the layered run put on the most specific part (for `WALK with Upper-Body TALK`,
-the TALK clip: the body stops walking). Both then hold for 3 s. Measured on each pose stream:
+the TALK clip: the body stops walking); a clip pruned from the full-body graph it cannot play at
+all. Both then hold for 3 s. Measured on each pose stream:
 seconds to the target, transitions taken and their RMS point error, foot skating, the velocity
 jump at blend boundaries, and how many of the command's terms the result shows.
 
@@ -90,24 +91,31 @@ def trial(layered: MultiLayerGraph, plain: MultiLayerGraph, start: str, frame: i
     deepest = max(resolution.assignments, key=lambda a: int(layered.tree.depth[a.layer]))
     target = layered.clip_names[runner.controller.effective(deepest.layer)[0]]
     shown_layered = sum(runner.controller.effective(li)[0] in clips for li, clips in wanted)
-    plain_runner, _, plain_arrived = play(plain, start, frame, f"Full-Body {target}")
-    plain_clip = plain_runner.controller.effective(plain.root_layer)[0]
-    shown_plain = sum(plain_clip in clips for _, clips in wanted)
-    return {
+    result = {
         "start": start, "frame": frame, "command": command, "plain_command": f"Full-Body {target}",
         "terms": len(wanted),
         "layered": {**quality(layered, runner, arrived), "terms_shown": shown_layered},
-        "plain": {**quality(plain, plain_runner, plain_arrived), "terms_shown": shown_plain},
     }
+    if layered.clip_index(target) not in plain.layers[plain.root_layer].graph.clips_present():
+        # pruned from the full-body graph: a plain graph cannot show that motion at all
+        result["plain"] = {"playable": False, "arrived_s": None, "terms_shown": 0}
+        return result
+    plain_runner, _, plain_arrived = play(plain, start, frame, f"Full-Body {target}")
+    plain_clip = plain_runner.controller.effective(plain.root_layer)[0]
+    shown_plain = sum(plain_clip in clips for _, clips in wanted)
+    result["plain"] = {**quality(plain, plain_runner, plain_arrived), "terms_shown": shown_plain}
+    return result
 
 
 def summary(trials: list[dict], which: str) -> dict:
-    runs = [t[which] for t in trials]
-    arrived = [r["arrived_s"] for r in runs if r["arrived_s"] is not None]
+    everything = [t[which] for t in trials]
+    runs = [r for r in everything if r.get("playable", True)]
+    arrived = [r["arrived_s"] for r in everything if r["arrived_s"] is not None]
     root = [x for r in runs for x in r["root_rms"]]
     part = [x for r in runs for x in r["part_rms"]]
     return {
-        "trials": len(runs),
+        "trials": len(everything),
+        "playable": len(runs),
         "arrived": len(arrived),
         "arrive_median_s": float(np.median(arrived)) if arrived else None,
         "transitions_mean": float(np.mean([r["transitions"] for r in runs])),
@@ -118,7 +126,7 @@ def summary(trials: list[dict], which: str) -> dict:
         "foot_skating_mean": float(np.mean([r["foot_skating"] for r in runs])),
         "velocity_jump_boundary_mean": float(np.nanmean([r["velocity_jump_boundary"] for r in runs])),
         "velocity_jump_elsewhere_mean": float(np.mean([r["velocity_jump_elsewhere"] for r in runs])),
-        "terms_shown": sum(r["terms_shown"] for r in runs),
+        "terms_shown": sum(r["terms_shown"] for r in everything),
         "terms": sum(t["terms"] for t in trials),
     }
 

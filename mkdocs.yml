@@ -1,0 +1,47 @@
+site_name: mlmg
+site_description: Multi-layered motion graphs from BVH clips, driven by Motion Script
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+nav:
+  - Home: index.md
+  - Guide (your clips in ten minutes): guide.md
+  - Motion Script: motion-script.md
+  - Export to engines (glTF): export.md
+  - The .mlmg file: format.md
+  - Python API: api.md
+  - Experiments: experiments.md
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: false
+            heading_level: 3
+            members_order: source
+            separate_signature: true
+            show_signature_annotations: true
+            docstring_style: null
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: [src/mlmg/script]
+      check_paths: true
+validation:
+  links:
+    not_found: warn
+    anchors: warn
