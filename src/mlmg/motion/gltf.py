@@ -89,7 +89,7 @@ def _bone_segments(skeleton: Skeleton) -> list[tuple[np.ndarray, np.ndarray, int
     get no bone: it would stretch from the origin to wherever the character has walked.
     """
     rest = skeleton.rest_positions()
-    carriers = skeleton.carriers()
+    carriers = set(skeleton.pelvis_chain[:-1])
     segments = []
     for j in range(skeleton.n_joints):
         p = int(skeleton.parents[j])
