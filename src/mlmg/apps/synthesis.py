@@ -12,6 +12,7 @@ from mlmg.fileio import atomic_write_files
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import format_bvh
 from mlmg.motion.clip import Clip
+from mlmg.motion.gltf import GLTF_SUFFIXES, format_gltf
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
 from mlmg.script.ast import Script
@@ -75,10 +76,11 @@ def run_script(
     )
 
 
-def write_run(result: RunResult, bvh_path: str | Path) -> Path:
-    """Write the BVH and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
-    bvh_path = Path(bvh_path)
-    events_path = bvh_path.with_suffix(".events.json")
+def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -> Path:
+    """Write the motion (BVH, or glTF for a ``.glb``/``.gltf`` path, lengths times ``gltf_scale``)
+    and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
+    path = Path(path)
+    events_path = path.with_suffix(".events.json")
     payload = {
         "metrics": result.metrics.as_dict(),
         "source_foot_skating_ratio": round(result.source_foot_skating, 4),
@@ -86,5 +88,10 @@ def write_run(result: RunResult, bvh_path: str | Path) -> Path:
         "events": result.events,
     }
     events = json.dumps(payload, indent=1).encode("utf-8")
-    atomic_write_files({bvh_path: format_bvh(result.clip).encode("utf-8"), events_path: events})
+    suffix = path.suffix.lower()
+    if suffix in GLTF_SUFFIXES:
+        motion = format_gltf(result.clip, binary=suffix == ".glb", scale=gltf_scale)
+    else:
+        motion = format_bvh(result.clip).encode("utf-8")
+    atomic_write_files({path: motion, events_path: events})
     return events_path
