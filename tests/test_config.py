@@ -70,7 +70,8 @@ def test_init_writes_a_loadable_config(tmp_path):
     for f in sorted(SAMPLES.glob("dataset-1_walk_*.bvh"))[:2] + [SAMPLES / "dataset-1_bye_normal_001.bvh"]:
         shutil.copy(f, folder)
     out = tmp_path / "project.toml"
-    config = write_default_config(folder, out)
+    [(path, config, _)] = write_default_config(folder, out)
+    assert path == out and config["build"]["fps"] == 30
     assert [x["root"] for x in config["layers"]] == ["joint_Root", "Spine", "Shoulder_L", "Shoulder_R"]
     project = load_project(out)
     by_name = {c.name: c for c in project.clips}
@@ -133,4 +134,4 @@ def test_missing_clip_file_and_duplicate_names(tmp_path):
 
 def test_example_config_parses_on_its_own():
     config = load_config(EXAMPLE_CONFIG)
-    assert config.build.window == 10 and config.build.threshold == 8.0
+    assert config.build.in_frames(30.0).window == 10

@@ -6,6 +6,7 @@ reads the same."""
 from __future__ import annotations
 
 import difflib
+import re
 from collections.abc import Sequence
 
 from mlmg.errors import MlmgError
@@ -51,3 +52,14 @@ class NameIndex:
         if not hint and len(self.names) <= 12:
             hint = f"; {self.what}s: {', '.join(self.names)}"
         raise self.error(f"no {self.what} named {name!r}{hint}")
+
+
+# Motion Script's words (script/grammar.lark: WORD and the keywords), for code below the script
+# layer that makes names a user will type, such as `mlmg init`; a test keeps the two in step.
+_SCRIPT_WORD = re.compile(r"[^\W\d][\w.\-]*")
+_SCRIPT_KEYWORDS = re.compile(r"(?:and|with|for|seconds?|secs?|s|minutes?|mins?)", re.IGNORECASE)
+
+
+def is_script_word(word: str) -> bool:
+    """Whether Motion Script reads ``word`` as one motion name or tag."""
+    return bool(_SCRIPT_WORD.fullmatch(word)) and not _SCRIPT_KEYWORDS.fullmatch(word)

@@ -76,12 +76,20 @@ def init(
     output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
 ) -> None:
-    """Write a starting project config from a folder of BVH files."""
+    """Write a starting project config from a folder of BVH files (one per skeleton found)."""
     from mlmg.project.init import write_default_config
 
-    config = write_default_config(folder, output, overwrite=force)
-    layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
-    console.print(f"wrote {output}: {len(config['clips'])} clips; layers {layers}")
+    written = write_default_config(folder, output, overwrite=force)
+    if len(written) > 1:
+        console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")
+    for path, config, group in written:
+        layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
+        console.print(
+            f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps; layers {layers}",
+            highlight=False,
+        )
+        if len(written) > 1:
+            console.print(f"  {group.describe()}", highlight=False)
 
 
 @app.command()

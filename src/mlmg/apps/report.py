@@ -99,3 +99,70 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
                 rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
         more = " ..." if len(rows) > 8 else ""
         console.print(f"[bold]{lg.name}[/] best OMS match: " + "; ".join(rows[:8]) + more)
+    print_connectivity(graph, console)
+
+
+def _at(graph: MultiLayerGraph, clip: int, frame: int) -> str:
+    return f"{graph.clip_names[clip]} {frame / graph.fps:.2f} s"
+
+
+def coverage_line(graph: MultiLayerGraph, li: int) -> str:
+    """One layer's coverage: clips and frames kept, the threshold and how it was chosen."""
+    lg = graph.layers[li]
+    lengths = lg.graph.clip_lengths
+    held = np.flatnonzero(lg.graph.after.coverage > 0)
+    members = lg.members
+    share = held.size / members.size
+    frames = lengths[held].sum() / lengths[members].sum()
+    text = (
+        f"[bold]{lg.name}[/]: keeps {held.size} of {members.size} clips ({share:.0%}, {frames:.0%} of the frames) "
+        f"at threshold {lg.threshold:.2f}"
+    )
+    c = lg.connectivity
+    if c is None:
+        return text
+    how = {
+        "auto": f"the smallest keeping {c.target:.0%}",
+        "fixed": "set in the config",
+        "quantile": "a quantile of the minima",
+    }[c.mode]
+    text += f" ({how}; ceiling {c.ceiling:.1f}, figure height {c.height:.1f})"
+    if c.bridges:
+        text += f"; {len(c.bridges)} bridge{'s' * (len(c.bridges) > 1)} up to {max(b.rms for b in c.bridges):.2f}"
+    return text
+
+
+def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[str]:
+    """The layer's bridges with their error, and why each lost clip is lost."""
+    lg = graph.layers[li]
+    c = lg.connectivity
+    if c is None:
+        return []
+    names = graph.clip_names
+    lines = [
+        f"  bridge {_at(graph, b.clip_a, b.frame_a)} <-> {_at(graph, b.clip_b, b.frame_b)}, RMS {b.rms:.2f}"
+        for b in c.bridges
+    ]
+    for lost in c.lost:
+        others = [names[x] for x in lost.component if x != lost.clip]
+        where = (
+            f"in a strong part with {', '.join(others)}" if others
+            else "in a strong part of its own" if lost.component
+            else "in no strong part (every way through it is one-way)"
+        )  # fmt: skip
+        if lost.keep_at is None:
+            why = f"no candidate up to {c.ceiling:.1f} joins it to the main part: raise build.ceiling or drop the clip"
+        elif lost.keep_at > c.ceiling:
+            why = f"a threshold of {lost.keep_at:.2f} would keep it, above the ceiling {c.ceiling:.1f}"
+        else:
+            why = f"a threshold of {lost.keep_at:.2f} would keep it"
+        lines.append(f"  [red]lost[/] {names[lost.clip]}: {where}; {why}")
+    return lines
+
+
+def print_connectivity(graph: MultiLayerGraph, console: Console) -> None:
+    """Per layer, a coverage line, then its bridges and lost clips."""
+    for li in [int(i) for i in graph.tree.order]:
+        console.print(coverage_line(graph, li), highlight=False)
+        for line in connectivity_notes(graph, li):
+            console.print(line, highlight=False)

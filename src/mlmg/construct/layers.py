@@ -1,6 +1,7 @@
 """Build every layer's graph from one loaded project: forward kinematics once, then per layer the
-tiled distance pass (candidates and OMS block minima together), transitions, SCC pruning and
-the motion-level shortest paths."""
+tiled distance pass (candidates and OMS block minima together), the threshold (given, a quantile,
+or chosen for connectivity), bridges, transitions, SCC pruning and the motion-level shortest
+paths."""
 
 from __future__ import annotations
 
@@ -9,12 +10,30 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mlmg.construct.connectivity import (
+    Connector,
+    Layout,
+    bridges_of,
+    choose_threshold,
+    coverage_curve,
+    explain_lost,
+    figure_height,
+    find_bridges,
+)
 from mlmg.construct.distance import scan
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph
-from mlmg.construct.transitions import make_transitions, pick_threshold
+from mlmg.construct.transitions import (
+    BRIDGE_PENALTY,
+    Candidates,
+    check_some_transition,
+    pick_threshold,
+    sorted_table,
+)
 from mlmg.errors import BuildError
+from mlmg.graph.connectivity import Connectivity
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
+from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import Project
 
@@ -24,12 +43,12 @@ Progress = Callable[[str, int, int], None]
 def build_multilayer(project: Project, progress: Progress | None = None) -> MultiLayerGraph:
     """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles."""
     params = project.config.build
-    k = params.window
+    k = project.frames.window
     for clip in project.clips:
         if clip.n_frames < k + 1:
             raise BuildError(
                 f"clip {clip.name!r} has {clip.n_frames} frames, fewer than the window ({k}) + 1; "
-                "drop it from the config or lower build.window"
+                "drop it from the config or shorten build.window_seconds"
             )
     timings: dict[str, dict[str, float]] = {}
     t0 = time.perf_counter()
@@ -37,6 +56,10 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
     fk_seconds = time.perf_counter() - t0
     n_clips = len(project.clips)
     lengths = np.array([c.n_frames for c in project.clips])
+    root = project.layers[project.root_layer]
+    body = np.asarray(root.joints)[cloud_mask(project.skeleton, root)]
+    height = figure_height([pos for _, pos in transforms], body)
+    ceiling = params.ceiling if params.ceiling is not None else params.ceiling_fraction * height
     layers: list[LayerGraph] = []
     for li, layer in enumerate(project.layers):
         t_layer: dict[str, float] = {}
@@ -53,9 +76,13 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
 
         own = project.config.layers[li].threshold
         base = own if own is not None else params.threshold
-        # with a threshold in units, minima above every bound in force are of no use: drop them
-        # in the scan (a quantile needs the scan's histogram first, so it keeps them all)
-        keep_below = None if base is None else float(project.pair_thresholds(li, base).max())
+        quantile = None if own is not None else params.threshold_quantile
+        mode = "fixed" if base is not None else "quantile" if quantile is not None else "auto"
+        rule_limit = project.pair_thresholds(li, np.nan)
+        # keep the minima up to every bound in force and the ceiling (the diagnostics look that
+        # far); a quantile needs the scan's histogram first, so it keeps them all
+        bounds = [ceiling, base or 0.0, float(np.nanmax(rule_limit, initial=0.0))]
+        keep_below = None if mode == "quantile" else max(bounds)
         t = time.perf_counter()
         result = scan(
             points,
@@ -63,37 +90,53 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
             k,
             align=project.parents[li] < 0,
             keep_below=keep_below,
-            oms_segment=params.oms_segment,
-            same_clip_gap=params.same_clip_gap,
+            oms_segment=project.frames.oms_segment,
+            same_clip_gap=project.frames.same_clip_gap,
             tile=params.tile,
             progress=report,
         )
         t_layer["distance"] = time.perf_counter() - t
         t = time.perf_counter()
-        threshold = pick_threshold(result.minima_quantile, base, None if own is not None else params.threshold_quantile)
-        table = make_transitions(
-            members[result.clip_a],
-            result.frame_a,
-            members[result.clip_b],
-            result.frame_b,
-            result.rms,
-            result.theta,
-            result.x0,
-            result.z0,
-            threshold=threshold,
-            allowed=project.allowed_pairs(li),
-            pair_threshold=project.pair_thresholds(li, threshold),
-            members=members,
-            layer=layer.name,
-            quantile_of_minima=result.minima_quantile,
+        cands = Candidates.from_pairs(
+            members[result.clip_a], result.frame_a, members[result.clip_b], result.frame_b,
+            result.rms, result.theta, result.x0, result.z0,
+            allowed=project.allowed_pairs(li), rule_limit=rule_limit,
+        )  # fmt: skip
+        conn = Connector(cands, Layout(members, lengths, k))
+        if mode == "auto":
+            threshold, accepted = choose_threshold(conn, params.coverage, ceiling)
+        else:
+            threshold = pick_threshold(result.minima_quantile, base, quantile)
+            accepted = conn.count_below(threshold)
+        keep = cands.accepted(threshold)
+        check_some_transition(keep & (cands.forward | cands.backward), threshold, layer.name, result.minima_quantile)
+        t_layer["threshold"] = time.perf_counter() - t
+        t = time.perf_counter()
+        picks = find_bridges(conn, keep, threshold, ceiling) if mode == "auto" else np.zeros(0, dtype=np.int64)
+        bridged = np.zeros(cands.size, dtype=bool)
+        bridged[picks] = True
+        table = sorted_table(
+            TransitionTable.concat([cands.table(keep, threshold), cands.table(bridged, threshold, BRIDGE_PENALTY)])
         )
-        t_layer["candidates"] = time.perf_counter() - t
+        t_layer["bridges"] = time.perf_counter() - t
         t = time.perf_counter()
         graph = build_graph(layer.name, table, lengths, k)
         if graph.n_nodes == 0 or graph.transitions.size == 0:
             raise BuildError(f"layer {layer.name!r}: no strongly connected part remains; raise the threshold")
         level = motion_level(graph, n_clips)
         t_layer["scc_and_paths"] = time.perf_counter() - t
+        t = time.perf_counter()
+        connectivity = Connectivity(
+            mode=mode,
+            threshold=threshold,
+            ceiling=ceiling,
+            height=height,
+            target=params.coverage,
+            curve=coverage_curve(conn, max(ceiling, threshold), (threshold,)),
+            bridges=bridges_of(cands, picks),
+            lost=explain_lost(conn, accepted, conn.components(keep | bridged), conn.at(accepted)),
+        )
+        t_layer["diagnostics"] = time.perf_counter() - t
         oms = np.full((n_clips, n_clips), np.inf)
         oms[np.ix_(members, members)] = result.oms
         layers.append(
@@ -107,6 +150,7 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
                 graph=graph,
                 level=level,
                 oms=oms,
+                connectivity=connectivity,
             )
         )
         timings[layer.name] = t_layer
@@ -116,6 +160,12 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         clips=project.clips,
         layers=layers,
         window=k,
-        oms_segment=params.oms_segment,
-        build_info={"fk_seconds": fk_seconds, "layers": timings, "frames": int(lengths.sum())},
+        oms_segment=project.frames.oms_segment,
+        build_info={
+            "fk_seconds": fk_seconds,
+            "layers": timings,
+            "frames": int(lengths.sum()),
+            "fps": project.frames.fps,
+            "resampled": project.resampled,
+        },
     )

@@ -3,12 +3,93 @@ so that no walk runs into a dead end."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.transitions import TransitionTable
+
+
+@dataclass
+class Components:
+    """The node graph of a set of transitions and its strongly connected components.
+
+    Nodes are the frames where a transition leaves (``src_frame``) or lands (``dst_frame +
+    window``), sorted by clip then frame; consecutive nodes of a clip are joined by playback.
+    ``largest`` is the component holding the most clips (then the most of their frames, then
+    the most nodes): the part of the graph that keeps the most of the library.
+    """
+
+    node_clip: np.ndarray
+    node_frame: np.ndarray
+    labels: np.ndarray
+    src: np.ndarray  # node each transition leaves
+    dst: np.ndarray  # node each transition lands on
+    clips: np.ndarray  # per component: how many clips it holds
+    frames: np.ndarray  # per component: the frames of those clips
+    largest: int
+
+    def clips_of(self, label: int) -> np.ndarray:
+        return np.unique(self.node_clip[self.labels == label])
+
+    def held(self) -> np.ndarray:
+        """The clips the largest component holds."""
+        return self.clips_of(self.largest)
+
+
+def node_graph(
+    src_clip: np.ndarray, src_frame: np.ndarray, dst_clip: np.ndarray, dst_frame: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Nodes (clip, frame, sorted) where transitions leave or land, and each transition's two nodes."""
+    keys = np.concatenate(
+        [
+            src_clip.astype(np.int64) * (1 << 32) + src_frame,
+            dst_clip.astype(np.int64) * (1 << 32) + dst_frame + window,
+        ]
+    )
+    nodes, inverse = np.unique(keys, return_inverse=True)
+    n_t = src_clip.size
+    return (nodes >> 32).astype(np.int32), (nodes & 0xFFFFFFFF).astype(np.int32), inverse[:n_t], inverse[n_t:]
+
+
+def components_of(
+    node_clip: np.ndarray, node_frame: np.ndarray, src: np.ndarray, dst: np.ndarray, clip_lengths: np.ndarray
+) -> Components:
+    """Strongly connected components (scipy's, Tarjan-style) of nodes joined by the transitions
+    ``src -> dst`` and by playback. Nodes no transition touches only relay playback, so a fixed
+    node set can serve every subset of its transitions."""
+    n = node_clip.size
+    if n == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return Components(node_clip, node_frame, empty, src, dst, empty, empty.astype(np.float64), -1)
+    same_clip_next = np.flatnonzero(node_clip[1:] == node_clip[:-1])
+    rows = np.concatenate([src, same_clip_next])
+    cols = np.concatenate([dst, same_clip_next + 1])
+    adjacency = csr_matrix((np.ones(rows.size, dtype=np.float32), (rows, cols)), shape=(n, n))
+    n_labels, labels = connected_components(adjacency, directed=True, connection="strong")
+    # per component: clips held and their frames, from the distinct (label, clip) pairs
+    pairs = np.unique(labels.astype(np.int64) * (1 << 32) + node_clip)
+    pair_label, pair_clip = pairs >> 32, pairs & 0xFFFFFFFF
+    clips = np.bincount(pair_label, minlength=n_labels)
+    frames = np.bincount(pair_label, weights=np.asarray(clip_lengths, dtype=np.float64)[pair_clip], minlength=n_labels)
+    size = np.bincount(labels, minlength=n_labels)
+    largest = int(np.lexsort((size, frames, clips))[-1])
+    return Components(node_clip, node_frame, labels, src, dst, clips, frames, largest)
+
+
+def strong_components(
+    src_clip: np.ndarray,
+    src_frame: np.ndarray,
+    dst_clip: np.ndarray,
+    dst_frame: np.ndarray,
+    window: int,
+    clip_lengths: np.ndarray,
+) -> Components:
+    """The node graph of a set of transitions and its strongly connected components."""
+    return components_of(*node_graph(src_clip, src_frame, dst_clip, dst_frame, window), clip_lengths)
 
 
 def _stats(node_clip: np.ndarray, node_frame: np.ndarray, n_trans: int, lengths: np.ndarray) -> GraphStats:
@@ -30,41 +111,21 @@ def _stats(node_clip: np.ndarray, node_frame: np.ndarray, n_trans: int, lengths:
 def build_graph(layer: str, transitions: TransitionTable, clip_lengths: np.ndarray, window: int) -> MotionGraph:
     """Nodes and edges from a transition table, then the largest strongly connected component."""
     lengths = np.asarray(clip_lengths, dtype=np.int64)
-    land_frame = transitions.dst_frame + window
-    keys = np.concatenate(
-        [
-            transitions.src_clip.astype(np.int64) * (1 << 32) + transitions.src_frame,
-            transitions.dst_clip.astype(np.int64) * (1 << 32) + land_frame,
-        ]
-    )
-    nodes, inverse = np.unique(keys, return_inverse=True)
-    node_clip = (nodes >> 32).astype(np.int32)
-    node_frame = (nodes & 0xFFFFFFFF).astype(np.int32)
-    n_t = transitions.size
-    src, dst = inverse[:n_t], inverse[n_t:]
-    before = _stats(node_clip, node_frame, n_t, lengths)
-
-    same_clip_next = np.flatnonzero(node_clip[1:] == node_clip[:-1])
-    rows = np.concatenate([src, same_clip_next])
-    cols = np.concatenate([dst, same_clip_next + 1])
-    n = node_clip.size
-    adjacency = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n)).tocsr()
-    _, labels = connected_components(adjacency, directed=True, connection="strong")
-    largest = np.bincount(labels).argmax()
-    keep = labels == largest
+    t = transitions
+    comp = strong_components(t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, window, lengths)
+    before = _stats(comp.node_clip, comp.node_frame, t.size, lengths)
+    keep = comp.labels == comp.largest
     renumber = np.cumsum(keep) - 1
-    edge_keep = keep[src] & keep[dst]
-    kept = transitions.subset(edge_keep)
-    graph = MotionGraph(
+    edge_keep = keep[comp.src] & keep[comp.dst]
+    return MotionGraph(
         layer=layer,
         window=window,
         clip_lengths=lengths,
-        node_clip=node_clip[keep],
-        node_frame=node_frame[keep],
-        transitions=kept,
-        trans_src=renumber[src[edge_keep]].astype(np.int32),
-        trans_dst=renumber[dst[edge_keep]].astype(np.int32),
+        node_clip=comp.node_clip[keep],
+        node_frame=comp.node_frame[keep],
+        transitions=t.subset(edge_keep),
+        trans_src=renumber[comp.src[edge_keep]].astype(np.int32),
+        trans_dst=renumber[comp.dst[edge_keep]].astype(np.int32),
         before=before,
-        after=_stats(node_clip[keep], node_frame[keep], int(edge_keep.sum()), lengths),
+        after=_stats(comp.node_clip[keep], comp.node_frame[keep], int(edge_keep.sum()), lengths),
     )
-    return graph

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mlmg.graph.connectivity import Connectivity
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
@@ -32,6 +33,7 @@ class LayerGraph:
     graph: MotionGraph
     level: MotionLevel
     oms: np.ndarray
+    connectivity: Connectivity | None = None  # None in files from before it was recorded
 
     @property
     def name(self) -> str:
@@ -115,18 +117,20 @@ class MultiLayerGraph:
             arrays[prefix + "coverage_after"] = g.after.coverage
             before = {k: v for k, v in g.before.as_dict().items() if k != "coverage"}
             after = {k: v for k, v in g.after.as_dict().items() if k != "coverage"}
-            layers_meta.append(
-                {
-                    "name": lg.name,
-                    "root": lg.layer.root,
-                    "exclude": list(lg.layer.exclude),
-                    "parent": lg.parent,
-                    "threshold": lg.threshold,
-                    "tags": [list(t) for t in lg.tags],
-                    "before": before,
-                    "after": after,
-                }
-            )
+            layer_meta = {
+                "name": lg.name,
+                "root": lg.layer.root,
+                "exclude": list(lg.layer.exclude),
+                "parent": lg.parent,
+                "threshold": lg.threshold,
+                "tags": [list(t) for t in lg.tags],
+                "before": before,
+                "after": after,
+            }
+            if lg.connectivity is not None:
+                layer_meta["connectivity"] = lg.connectivity.to_meta()
+                arrays[prefix + "connectivity_curve"] = lg.connectivity.curve
+            layers_meta.append(layer_meta)
         meta = {
             "name": self.name,
             "window": self.window,
@@ -209,6 +213,11 @@ class MultiLayerGraph:
                         pred=arrays[prefix + "level_pred"],
                     ),
                     oms=arrays[prefix + "oms"],
+                    connectivity=(
+                        Connectivity.from_meta(lm["connectivity"], arrays[prefix + "connectivity_curve"])
+                        if "connectivity" in lm
+                        else None
+                    ),
                 )
             )
         return cls(

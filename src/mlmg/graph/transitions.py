@@ -35,3 +35,7 @@ class TransitionTable:
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionTable:
         return cls(**{f.name: np.asarray(arrays[f.name]) for f in fields(cls)})
+
+    @classmethod
+    def concat(cls, tables: list[TransitionTable]) -> TransitionTable:
+        return cls(**{f.name: np.concatenate([getattr(t, f.name) for t in tables]) for f in fields(cls)})

@@ -352,12 +352,13 @@ def load_bvh(path: str | os.PathLike[str], name: str | None = None, tags: Iterab
     return clip
 
 
-def load_bvhs(paths: Sequence[str | os.PathLike[str]]) -> list[Clip]:
-    """Read several BVH files that must share one skeleton (the first difference is named)."""
+def load_bvhs(paths: Sequence[str | os.PathLike[str]], same_skeleton: bool = True) -> list[Clip]:
+    """Read several BVH files; with ``same_skeleton`` they must share one (the first difference is named)."""
     # The number scanner releases the GIL, so threads really do read files side by side.
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         clips = list(pool.map(load_bvh, paths))
-    check_same_skeleton(clips)
+    if same_skeleton:
+        check_same_skeleton(clips)
     return clips
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import fnmatch
 import re
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -16,26 +17,71 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from mlmg.errors import ConfigError
 
+DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class BuildParams(_Strict):
-    """How transitions are found; thresholds are RMS point errors in the skeleton's units."""
+    """How transitions are found; thresholds are RMS point errors in the skeleton's units.
 
-    window: int = Field(10, ge=2, description="frames compared (and blended) at a transition")
+    Times are in seconds so that one config means the same motion at any capture rate; each has
+    a frames key too (``window``, ``oms_segment``, ``same_clip_gap``), and a frames key, when
+    given, wins over its seconds key. Both are converted once, at the project's ``fps``.
+    With neither ``threshold`` nor ``threshold_quantile``, each layer picks its own threshold:
+    the smallest whose largest strongly connected component keeps ``coverage`` of the clips and
+    of their frames, never above the ceiling (``ceiling``, or ``ceiling_fraction`` of the
+    figure's height); clips that still fall out are joined by bridges (see the README).
+    """
+
+    fps: float | None = Field(None, gt=0, description="project frame rate; default: the rate of most clip time")
+    window_seconds: float = Field(1 / 3, gt=0, description="time compared and blended at a transition")
+    window: int | None = Field(None, ge=2, description="the same in frames; wins over window_seconds")
     threshold: float | None = Field(None, gt=0, description="largest RMS point error of a transition")
     threshold_quantile: float | None = Field(None, gt=0, lt=1, description="or: this quantile of all local minima")
-    oms_segment: int = Field(10, ge=1, description="segment length s of the OMS table, in frames")
+    coverage: float = Field(0.95, gt=0, le=1, description="automatic threshold: share of clips and frames to keep")
+    ceiling: float | None = Field(None, gt=0, description="automatic threshold and bridges stay below this RMS")
+    ceiling_fraction: float = Field(
+        DEFAULT_CEILING_FRACTION, gt=0, le=1, description="default ceiling: this share of the figure's height"
+    )
+    oms_segment_seconds: float = Field(1 / 3, gt=0, description="segment length of the OMS table")
+    oms_segment: int | None = Field(None, ge=1, description="the same in frames; wins over oms_segment_seconds")
+    same_clip_gap_seconds: float | None = Field(None, gt=0, description="within one clip; default: the window")
+    same_clip_gap: int | None = Field(None, ge=1, description="the same in frames; wins when given")
     tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
-    same_clip_gap: int | None = Field(None, ge=1, description="frames; default: the window")
 
     @model_validator(mode="after")
     def _one_threshold(self) -> BuildParams:
         if self.threshold is not None and self.threshold_quantile is not None:
             raise ValueError("give either threshold or threshold_quantile, not both")
         return self
+
+    def in_frames(self, fps: float) -> FrameParams:
+        """The time parameters in frames at ``fps``: a frames key as given, else its seconds."""
+
+        def frames(given: int | None, seconds: float, least: int) -> int:
+            return given if given is not None else max(least, round(seconds * fps))
+
+        window = frames(self.window, self.window_seconds, 2)
+        gap_seconds = self.same_clip_gap_seconds
+        return FrameParams(
+            fps=fps,
+            window=window,
+            oms_segment=frames(self.oms_segment, self.oms_segment_seconds, 1),
+            same_clip_gap=frames(self.same_clip_gap, gap_seconds, 1) if gap_seconds is not None else self.same_clip_gap,
+        )
+
+
+@dataclass(frozen=True)
+class FrameParams:
+    """The build's time parameters in frames at the project rate (converted once, at load)."""
+
+    fps: float
+    window: int
+    oms_segment: int
+    same_clip_gap: int | None  # None: the window
 
 
 class LayerConfig(_Strict):

@@ -1,22 +1,71 @@
 """`mlmg init`: a starting project config from a folder of BVH files.
 
 Clip names come from the file names less their common prefix; tags from the words of the name
-(``dataset-1_walk_happy_001`` gives clip ``walk_happy_001`` with tags WALK and HAPPY); layers are
-guessed from the skeleton's topology (full body, upper body, each arm).
+(``dataset-1_walk_happy_001`` gives clip ``walk_happy_001`` with tags WALK and HAPPY), kept to
+words Motion Script can say; layers are guessed from the skeleton's topology (full body, upper
+body, each arm). Clips are grouped by skeleton, since one graph needs one: a folder of several
+skeletons gets one config per skeleton. The project rate is the rate of most of the clips' time;
+thresholds are left to the build, which picks each layer's for connectivity.
 """
 
 from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
 
 from mlmg.errors import ConfigError
 from mlmg.fileio import atomic_write_bytes
-from mlmg.motion.bvh import load_bvh
-from mlmg.motion.skeleton import guess_layers
+from mlmg.motion.bvh import load_bvhs
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import Skeleton, guess_layers
+from mlmg.names import is_script_word
+from mlmg.project.config import DEFAULT_CEILING_FRACTION
+from mlmg.project.load import project_rate
+
+HEADER = """\
+# mlmg project config, written by `mlmg init`; edit names, tags and layers freely.
+# Times are in seconds. With no threshold, each layer takes the smallest one whose largest
+# strongly connected part keeps `coverage` of the clips and frames, under a ceiling of
+# `ceiling_fraction` of the figure's height, and bridges what still falls out; set
+# `threshold = N` (skeleton units) in [build] or in a layer to fix it by hand.
+"""
+
+
+@dataclass
+class SkeletonGroup:
+    """Clips of one skeleton; ``differs`` says how it differs from the first group's."""
+
+    skeleton: Skeleton
+    files: list[Path]
+    clips: list[Clip]
+    differs: str | None = None
+
+    def describe(self) -> str:
+        sk = self.skeleton
+        how = f"; differs from the first: {self.differs}" if self.differs else ""
+        names = ", ".join(f.name for f in self.files[:3]) + (" ..." if len(self.files) > 3 else "")
+        return f"{len(self.files)} clips of a {sk.n_joints}-joint skeleton rooted at {sk.names[0]!r} ({names}){how}"
+
+
+def group_by_skeleton(files: list[Path]) -> list[SkeletonGroup]:
+    """The files' clips by skeleton, the group with the most clips first."""
+    groups: list[SkeletonGroup] = []
+    for file, clip in zip(files, load_bvhs(files, same_skeleton=False), strict=True):
+        for group in groups:
+            if group.skeleton.difference(clip.skeleton) is None:
+                group.files.append(file)
+                group.clips.append(clip)
+                break
+        else:
+            groups.append(SkeletonGroup(clip.skeleton, [file], [clip]))
+    groups.sort(key=lambda g: -len(g.files))
+    for group in groups[1:]:
+        group.differs = groups[0].skeleton.difference(group.skeleton)
+    return groups
 
 
 def _name_and_tags(stem: str, prefix: str) -> tuple[str, list[str]]:
@@ -24,41 +73,61 @@ def _name_and_tags(stem: str, prefix: str) -> tuple[str, list[str]]:
     name = re.sub(r"[^A-Za-z0-9_\-.]+", "_", rest).strip("_") or "clip"
     if not re.match(r"[A-Za-z_]", name):
         name = "clip_" + name
-    words = [w for w in re.split(r"[_\s.]+", rest) if w and not w.isdigit()]
-    return name, [w.upper() for w in words]
+    words = [w.upper() for w in re.split(r"[_\s.]+", rest) if w]
+    return name, [w for w in dict.fromkeys(words) if is_script_word(w)]
 
 
-def default_config(folder: str | Path, relative_to: str | Path) -> dict:
-    """The config dict for every ``*.bvh`` in ``folder`` (paths relative to the config file)."""
-    folder = Path(folder)
-    files = sorted(folder.glob("*.bvh"))
-    if not files:
-        raise ConfigError(f"no .bvh files in {folder}")
-    stems = [f.stem for f in files]
+def _common_prefix(stems: list[str]) -> str:
+    """The common start of the names up to its last ``_`` (``dataset-1_``), if there are several."""
     prefix = os.path.commonprefix(stems) if len(stems) > 1 else ""
-    prefix = prefix[: prefix.rfind("_") + 1] if "_" in prefix else ""
-    first = load_bvh(files[0])
+    return prefix[: prefix.rfind("_") + 1] if "_" in prefix else ""
+
+
+def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str | Path) -> dict:
+    """The config dict of one skeleton's clips (paths relative to the config file)."""
+    prefix = _common_prefix([f.stem for f in group.files])
+    first = group.clips[0]
     layers = guess_layers(first.skeleton, first.positions()[0])
     clips = []
-    for f in files:
-        name, tags = _name_and_tags(f.stem, prefix)
-        clips.append({"file": f.name, "name": name, "tags": tags})
+    for f in group.files:
+        clip_name, tags = _name_and_tags(f.stem, prefix)
+        clips.append({"file": f.name, "name": clip_name, "tags": tags})
     clip_dir = os.path.relpath(folder.resolve(), Path(relative_to).resolve().parent)
+    fps = project_rate([c.fps for c in group.clips], [c.n_frames for c in group.clips])
     return {
-        "name": folder.resolve().name,
+        "name": name,
         "clip_dir": clip_dir,
-        "build": {"window": 10, "threshold_quantile": 0.02, "oms_segment": 10},
+        "build": {
+            "fps": fps,
+            "window_seconds": round(1 / 3, 4),
+            "oms_segment_seconds": round(1 / 3, 4),
+            "coverage": 0.95,
+            "ceiling_fraction": DEFAULT_CEILING_FRACTION,
+        },
         "layers": [{"name": n, "root": r} for n, r in layers],
         "clips": clips,
     }
 
 
-def write_default_config(folder: str | Path, out: str | Path, overwrite: bool = False) -> dict:
-    """Write the default config to ``out`` (never over an existing file unless asked)."""
-    out = Path(out)
-    if out.exists() and not overwrite:
-        raise ConfigError(f"{out} already exists; pass --force to replace it")
-    config = default_config(folder, out)
-    header = "# mlmg project config, written by `mlmg init`; edit names, tags and layers freely.\n"
-    atomic_write_bytes(out, (header + tomli_w.dumps(config)).encode("utf-8"))
-    return config
+def write_default_config(
+    folder: str | Path, out: str | Path, overwrite: bool = False
+) -> list[tuple[Path, dict, SkeletonGroup]]:
+    """Write one config per skeleton found in ``folder``: ``out`` itself when there is one,
+    else ``out`` numbered (``project-1.toml``, ...), the most clips first. Returns what was written."""
+    folder, out = Path(folder), Path(out)
+    files = sorted(folder.glob("*.bvh"))
+    if not files:
+        raise ConfigError(f"no .bvh files in {folder}")
+    groups = group_by_skeleton(files)
+    single = len(groups) == 1
+    outs = [out] if single else [out.with_name(f"{out.stem}-{i + 1}{out.suffix}") for i in range(len(groups))]
+    for path in outs:
+        if path.exists() and not overwrite:
+            raise ConfigError(f"{path} already exists; pass --force to replace it")
+    written = []
+    base = folder.resolve().name
+    for i, (group, path) in enumerate(zip(groups, outs, strict=True)):
+        config = config_for(group, base if single else f"{base}-{i + 1}", folder, path)
+        atomic_write_bytes(path, (HEADER + tomli_w.dumps(config)).encode("utf-8"))
+        written.append((path, config, group))
+    return written

@@ -7,7 +7,7 @@ This is where names meet data: layer roots and weights must name real joints, la
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +15,10 @@ import numpy as np
 from mlmg.errors import ConfigError, MlmgError
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
+from mlmg.motion.resample import resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
-from mlmg.project.config import ProjectConfig, TransitionRule, clip_paths, load_config, matches
+from mlmg.project.config import FrameParams, ProjectConfig, TransitionRule, clip_paths, load_config, matches
 
 
 def layer_parents(layers: list[Layer]) -> list[int]:
@@ -48,6 +49,17 @@ def layer_parents(layers: list[Layer]) -> list[int]:
     return parents
 
 
+def project_rate(rates: list[float], frames: list[int]) -> float:
+    """The rate most of the clips' time is captured at (ties: the higher rate), for a config
+    that names none: resampling the fewest seconds, and never throwing detail away on a tie."""
+    time: dict[float, float] = {}
+    for rate, n in zip(rates, frames, strict=True):
+        key = next((r for r in time if same_rate(r, rate)), rate)
+        time[key] = time.get(key, 0.0) + n / rate
+    best = max(time, key=lambda r: (time[r], r))
+    return float(round(best)) if same_rate(best, round(best)) else best
+
+
 @dataclass(eq=False)
 class Project:
     """Config + clips + layers, ready to build."""
@@ -58,6 +70,8 @@ class Project:
     layers: list[Layer]
     parents: list[int]
     weights: list[np.ndarray]
+    frames: FrameParams
+    resampled: dict[str, float] = field(default_factory=dict)  # clip name -> the rate it was captured at
 
     @property
     def skeleton(self) -> Skeleton:
@@ -140,6 +154,9 @@ def load_project(path: str | Path) -> Project:
     for clip, cfg, name in zip(clips, config.clips, config.clip_names(), strict=True):
         clip.name = name
         clip.tags = cfg.tags
+    fps = config.build.fps or project_rate([c.fps for c in clips], [c.n_frames for c in clips])
+    resampled = {c.name: c.fps for c in clips if not same_rate(c.fps, fps)}
+    clips = [resample(c, fps) if c.name in resampled else c for c in clips]
     skeleton = clips[0].skeleton
     layers, weights = [], []
     for lc in config.layers:
@@ -165,4 +182,13 @@ def load_project(path: str | Path) -> Project:
         parents = layer_parents(layers)
     except ConfigError as exc:
         raise ConfigError(exc.message, path) from None
-    return Project(config=config, path=path, clips=clips, layers=layers, parents=parents, weights=weights)
+    return Project(
+        config=config,
+        path=path,
+        clips=clips,
+        layers=layers,
+        parents=parents,
+        weights=weights,
+        frames=config.build.in_frames(fps),
+        resampled=resampled,
+    )

@@ -10,9 +10,16 @@ import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from mlmg.apps.viz.plots import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms
+    from mlmg.apps.viz.plots import (
+        PlotError,
+        distance_matrix,
+        plot_connectivity,
+        plot_distance,
+        plot_motion_graph,
+        plot_oms,
+    )
 
-__all__ = ["PlotError", "distance_matrix", "plot_distance", "plot_motion_graph", "plot_oms"]
+__all__ = ["PlotError", "distance_matrix", "plot_connectivity", "plot_distance", "plot_motion_graph", "plot_oms"]
 
 
 def __getattr__(name: str) -> object:

@@ -14,7 +14,7 @@ from rich.console import Console
 from mlmg.apps.errors import user_errors
 
 plot_app = typer.Typer(
-    help="Pictures of a built graph: distance heatmaps, OMS tables, motion-level graphs (PNG).",
+    help="Pictures of a built graph: distance heatmaps, OMS tables, motion-level graphs, connectivity (PNG).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -70,3 +70,17 @@ def motion_graph(
     from mlmg.graph.store import load_graph
 
     console.print(f"wrote {plot_motion_graph(load_graph(graph_path), layer, output)}")
+
+
+@plot_app.command()
+@user_errors
+def connectivity(
+    graph_path: GraphArg,
+    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("connectivity.png"),
+) -> None:
+    """A layer's coverage against threshold: the chosen threshold, the target, the ceiling, the bridges."""
+    from mlmg.apps.viz.plots import plot_connectivity
+    from mlmg.graph.store import load_graph
+
+    console.print(f"wrote {plot_connectivity(load_graph(graph_path), layer, output)}")

@@ -1,5 +1,5 @@
 """Pictures of a built graph, for people: the distance between two clips (thesis fig. 3.3), a
-layer's OMS table and its motion-level graph.
+layer's OMS table, its motion-level graph and its coverage against threshold.
 
 Everything is drawn on a bare :class:`matplotlib.figure.Figure` with the Agg canvas, never
 through pyplot, so no display or global backend state is involved and plots can be made from
@@ -29,7 +29,7 @@ from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.names import NameIndex
 
-__all__ = ["PlotError", "distance_matrix", "plot_distance", "plot_motion_graph", "plot_oms"]
+__all__ = ["PlotError", "distance_matrix", "plot_connectivity", "plot_distance", "plot_motion_graph", "plot_oms"]
 
 DPI = 120
 CMAP = "magma"  # dark = similar, in every plot
@@ -375,4 +375,55 @@ def plot_motion_graph(
         f"edges (threshold {lg.threshold:g} {units})",
         fontsize=11,
     )
+    return _save(fig, out)
+
+
+# --------------------------------------------------------------------------------------------
+# Connectivity: coverage against threshold
+# --------------------------------------------------------------------------------------------
+
+
+def plot_connectivity(
+    graph: MultiLayerGraph, layer: str | None = None, out: str | os.PathLike[str] = "connectivity.png"
+) -> Path:
+    """Share of the clips and of their frames in the largest strong component against the
+    threshold (from the build's record), with the chosen threshold, the target, the ceiling and
+    what the bridges added marked."""
+    lg = _layer(graph, layer)
+    c = lg.connectivity
+    if c is None or c.curve.size == 0:
+        raise PlotError(f"layer {lg.name!r} has no connectivity record: rebuild the graph with this mlmg")
+    held = np.flatnonzero(lg.graph.after.coverage > 0)
+    final = held.size / lg.members.size
+    fig = Figure(figsize=(8.5, 5.0), layout="constrained")
+    ax = fig.add_subplot()
+    x, clips, frames = c.curve.T
+    ax.step(x, clips, where="post", color="C0", lw=2.0, label="clips in the largest strong component")
+    ax.step(x, frames, where="post", color="C1", lw=1.4, ls="--", label="their frames")
+    ax.axvspan(c.ceiling, max(float(x.max()), c.ceiling) * 1.05, color="#cccccc", alpha=0.6, lw=0)
+    ax.axvline(c.ceiling, color="#777777", lw=1.0, label=f"ceiling {c.ceiling:.1f} (figure height {c.height:.0f})")
+    if c.mode == "auto":
+        ax.axhline(c.target, color="C2", lw=1.0, ls=":", label=f"target {c.target:.0%}")
+    at = float(clips[np.searchsorted(x, c.threshold, side="right") - 1])
+    how = {"auto": "chosen", "fixed": "set in the config", "quantile": "quantile"}[c.mode]
+    ax.plot([c.threshold], [at], "o", ms=9, mfc="C3", mec="black", zorder=5, label=f"{how}: {c.threshold:.2f}")
+    ax.axvline(c.threshold, color="C3", lw=0.8, alpha=0.6)
+    if c.bridges:
+        worst = max(b.rms for b in c.bridges)
+        ax.plot(
+            [c.threshold], [final], "*", ms=14, mfc="C4", mec="black", zorder=6,
+            label=f"with {len(c.bridges)} bridge{'s' * (len(c.bridges) > 1)} (up to {worst:.1f}): {final:.0%}",
+        )  # fmt: skip
+    ax.set_xlim(0, max(float(x.max()), c.ceiling) * 1.05)
+    ax.set_ylim(0, 1.04)
+    ax.set_xlabel("threshold (RMS point error, skeleton units)")
+    ax.set_ylabel("share of the layer's clips / frames")
+    ax.yaxis.set_major_formatter(lambda v, _: f"{v:.0%}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    title = f"{lg.name}: {held.size} of {lg.members.size} clips kept"
+    if c.lost:
+        names = ", ".join(graph.clip_names[x.clip] for x in c.lost[:6]) + (" ..." if len(c.lost) > 6 else "")
+        title += f"; lost: {names}"
+    ax.set_title(title, fontsize=11)
     return _save(fig, out)

@@ -1,0 +1,49 @@
+"""Resampling a clip to another frame rate: rotations by quaternion slerp, translations linearly.
+
+A project plays at one rate, so clips captured at another are resampled once when the project
+loads; parameters given in seconds then mean the same motion at any capture rate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mlmg.errors import BVHError
+from mlmg.motion import quat
+from mlmg.motion.clip import Clip
+
+RATE_TOLERANCE = 1e-4  # relative: "Frame Time: 0.00833333" is 120 fps, not a rate to resample to
+
+
+def same_rate(a: float, b: float) -> bool:
+    """Whether two frame rates are the same rate written with different rounding."""
+    return abs(a - b) <= RATE_TOLERANCE * max(a, b)
+
+
+def resample(clip: Clip, fps: float) -> Clip:
+    """The clip at ``fps``, over the same span of time (first frame to last), vectorized.
+
+    Output frame f sits at time f / fps; it interpolates the two source frames around it. The
+    result has no stored channel values (its numbers were not read from a file).
+    """
+    if not fps > 0:
+        raise BVHError(f"cannot resample to {fps!r} fps: a frame rate must be positive", clip.source or clip.name)
+    if same_rate(clip.fps, fps):
+        return clip
+    span = (clip.n_frames - 1) / clip.fps
+    n_out = int(np.floor(span * fps + 1e-6)) + 1
+    src = np.arange(n_out) * (clip.fps / fps)  # source frame index (fractional) of each output frame
+    lo = np.minimum(np.floor(src).astype(np.int64), clip.n_frames - 1)
+    hi = np.minimum(lo + 1, clip.n_frames - 1)
+    t = (src - lo)[:, None]  # (n_out, 1): one weight per frame, for every joint
+    rotations = quat.slerp(clip.rotations[lo], clip.rotations[hi], t)
+    translations = clip.translations[lo] + t[..., None] * (clip.translations[hi] - clip.translations[lo])
+    return Clip(
+        skeleton=clip.skeleton,
+        rotations=rotations,
+        translations=translations,
+        fps=float(fps),
+        name=clip.name,
+        tags=clip.tags,
+        source=clip.source,
+    )
