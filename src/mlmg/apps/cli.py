@@ -21,7 +21,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
+app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs, connectivity.")
+tags_app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+app.add_typer(tags_app, name="tags", help="Tags found from the motion: groups of clips by OMS.")
 console = Console()
 
 
@@ -133,6 +135,21 @@ def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGr
     graph.build_info["seconds"] = t1 - t0
     console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
     return graph
+
+
+@tags_app.command("suggest")
+@user_errors
+def tags_suggest(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    layer: Annotated[str, typer.Option("--layer", "-l", help="Layer whose clips to group.")],
+    groups: Annotated[int | None, typer.Option(help="Number of groups; default: the best by silhouette.")] = None,
+) -> None:
+    """Group a layer's clips by OMS and print a tag per group, as TOML to paste into the config."""
+    from mlmg.apps.tags import as_toml, suggest_groups
+    from mlmg.graph.store import load_graph
+
+    graph = load_graph(graph_path)
+    print(as_toml(graph, layer, suggest_groups(graph, layer, groups)), end="")
 
 
 @app.command()

@@ -20,6 +20,11 @@ def same_rate(a: float, b: float) -> bool:
     return abs(a - b) <= RATE_TOLERANCE * max(a, b)
 
 
+def nominal_rate(fps: float) -> float:
+    """The whole number a rate read from a rounded frame time stands for (30.00003 -> 30)."""
+    return float(round(fps)) if same_rate(fps, round(fps)) else float(fps)
+
+
 def resample(clip: Clip, fps: float) -> Clip:
     """The clip at ``fps``, over the same span of time (first frame to last), vectorized.
 
@@ -30,9 +35,9 @@ def resample(clip: Clip, fps: float) -> Clip:
         raise BVHError(f"cannot resample to {fps!r} fps: a frame rate must be positive", clip.source or clip.name)
     if same_rate(clip.fps, fps):
         return clip
-    span = (clip.n_frames - 1) / clip.fps
-    n_out = int(np.floor(span * fps + 1e-6)) + 1
-    src = np.arange(n_out) * (clip.fps / fps)  # source frame index (fractional) of each output frame
+    rate = nominal_rate(clip.fps)
+    n_out = int(np.floor((clip.n_frames - 1) * fps / rate + 1e-9)) + 1
+    src = np.arange(n_out) * (rate / fps)  # source frame index (fractional) of each output frame
     lo = np.minimum(np.floor(src).astype(np.int64), clip.n_frames - 1)
     hi = np.minimum(lo + 1, clip.n_frames - 1)
     t = (src - lo)[:, None]  # (n_out, 1): one weight per frame, for every joint

@@ -136,6 +136,18 @@ class TransitionRule(_Strict):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
 
+class TagGroup(_Strict):
+    """A tag given to a group of clips on some layers (what `mlmg tags suggest` prints).
+
+    ``clips`` are clip names (shell-style wildcards allowed, any case); the tag is added to the
+    clips' tags on each layer named (default: every layer).
+    """
+
+    tag: str = Field(min_length=1)
+    clips: tuple[str, ...] = Field(min_length=1)
+    layers: tuple[str, ...] = ()
+
+
 class ProjectConfig(_Strict):
     """The whole project file."""
 
@@ -145,6 +157,7 @@ class ProjectConfig(_Strict):
     layers: tuple[LayerConfig, ...] = Field(min_length=1)
     clips: tuple[ClipConfig, ...] = Field(min_length=1)
     transitions: tuple[TransitionRule, ...] = ()
+    tag_groups: tuple[TagGroup, ...] = ()
 
     @model_validator(mode="after")
     def _names_known(self) -> ProjectConfig:
@@ -162,6 +175,10 @@ class ProjectConfig(_Strict):
             for layer in rule.layers:
                 if layer.lower() not in known:
                     raise ValueError(f"transitions[{i}] names unknown layer {layer!r}")
+        for i, group in enumerate(self.tag_groups):
+            for layer in group.layers:
+                if layer.lower() not in known:
+                    raise ValueError(f"tag_groups[{i}] names unknown layer {layer!r}")
         return self
 
     def clip_names(self) -> list[str]:

@@ -15,7 +15,7 @@ import numpy as np
 from mlmg.errors import ConfigError, MlmgError
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
-from mlmg.motion.resample import resample, same_rate
+from mlmg.motion.resample import nominal_rate, resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 from mlmg.project.config import FrameParams, ProjectConfig, TransitionRule, clip_paths, load_config, matches
@@ -56,8 +56,7 @@ def project_rate(rates: list[float], frames: list[int]) -> float:
     for rate, n in zip(rates, frames, strict=True):
         key = next((r for r in time if same_rate(r, rate)), rate)
         time[key] = time.get(key, 0.0) + n / rate
-    best = max(time, key=lambda r: (time[r], r))
-    return float(round(best)) if same_rate(best, round(best)) else best
+    return nominal_rate(max(time, key=lambda r: (time[r], r)))
 
 
 @dataclass(eq=False)
@@ -85,13 +84,18 @@ class Project:
         return NameIndex([layer.name for layer in self.layers], "layer").find(name)
 
     def tags(self, clip: int, layer: int) -> tuple[str, ...]:
-        """A clip's tags on a layer: its per-layer tags if given, else the clip's own."""
+        """A clip's tags on a layer: its per-layer tags if given, else the clip's own, then the
+        tags of the tag groups that hold it on that layer."""
         cfg = self.config.clips[clip]
         name = self.layers[layer].name.lower()
-        for key, tags in cfg.layer_tags.items():
-            if key.lower() == name:
-                return tags
-        return cfg.tags
+        own = next((tags for key, tags in cfg.layer_tags.items() if key.lower() == name), cfg.tags)
+        grouped = tuple(
+            g.tag
+            for g in self.config.tag_groups
+            if (not g.layers or name in {x.lower() for x in g.layers})
+            and any(matches(p, self.clips[clip].name, ()) for p in g.clips)
+        )
+        return own + tuple(t for t in dict.fromkeys(grouped) if t.lower() not in {x.lower() for x in own})
 
     def members(self, layer: int) -> np.ndarray:
         """Indices of the clips that take part in a layer's graph."""

@@ -1,0 +1,78 @@
+"""Resampling clips to the project rate: slerp for rotations, linear for translations."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+from conftest import SAMPLES
+from scipy.spatial.transform import Rotation, Slerp
+
+from mlmg.motion.bvh import load_bvh, save_bvh
+from mlmg.motion.resample import resample
+from mlmg.project import load_project
+from mlmg.project.init import write_default_config
+
+
+def test_upsampling_keeps_the_original_frames_and_spans_the_same_time(walk_clip):
+    up = resample(walk_clip, 120.0)
+    assert up.fps == 120.0
+    assert up.n_frames == (walk_clip.n_frames - 1) * 4 + 1
+    assert np.isclose((up.n_frames - 1) / up.fps, (walk_clip.n_frames - 1) / walk_clip.fps, atol=1e-6)
+    # every 4th frame is an original one, exactly (up to the quaternion's sign)
+    same = up.rotations[::4]
+    dots = np.abs(np.sum(same * walk_clip.rotations, axis=-1))
+    assert np.allclose(dots, 1.0, atol=1e-12)
+    assert np.allclose(up.translations[::4], walk_clip.translations)
+    back = resample(up, walk_clip.fps)
+    assert back.n_frames == walk_clip.n_frames
+    assert np.allclose(np.abs(np.sum(back.rotations * walk_clip.rotations, axis=-1)), 1.0, atol=1e-9)
+
+
+def test_in_between_frames_match_scipy_slerp(walk_clip):
+    """The vectorized path against scipy's Slerp, joint by joint, at 2.5x the rate (the file's
+    "Frame Time: 0.0333333" stands for 30 fps)."""
+    out = resample(walk_clip, 75.0)
+    times = np.arange(walk_clip.n_frames) / 30.0
+    at = np.arange(out.n_frames) / out.fps
+    for j in (0, 3, 11):
+        ref = Slerp(times, Rotation.from_quat(walk_clip.rotations[:, j]))(at).as_quat()
+        assert np.allclose(np.abs(np.sum(ref * out.rotations[:, j], axis=-1)), 1.0, atol=1e-9)
+    lerp = np.interp(at, times, walk_clip.translations[:, 1, 0])
+    assert np.allclose(out.translations[:, 1, 0], lerp)
+
+
+def test_a_project_resamples_clips_to_its_rate(tmp_path, walk_clip):
+    """A folder of 30 fps clips and one 60 fps clip: init picks 30 (most of the time is at 30),
+    the 60 fps clip is resampled once when the project loads, and seconds become frames at 30."""
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    for f in ("dataset-1_walk_happy_001.bvh", "dataset-1_bye_normal_001.bvh"):
+        shutil.copy(SAMPLES / f, folder)
+    save_bvh(resample(walk_clip, 60.0), folder / "walk_normal_60fps.bvh")
+    [(path, config, _)] = write_default_config(folder, tmp_path / "p.toml")
+    assert config["build"]["fps"] == 30
+    project = load_project(path)
+    assert all(abs(c.fps - 30.0) < 1e-3 for c in project.clips)
+    assert list(project.resampled) == ["walk_normal_60fps"]
+    assert abs(project.resampled["walk_normal_60fps"] - 60.0) < 1e-3
+    assert project.frames.window == 10 and project.frames.oms_segment == 10
+    text = path.read_text().replace("fps = 30.0", "fps = 60.0")
+    path.write_text(text)
+    at_60 = load_project(path)
+    assert at_60.frames.window == 20 and sorted(at_60.resampled) == [
+        "dataset-1_bye_normal_001",  # the 60 fps file's name leaves the others no common prefix
+        "dataset-1_walk_happy_001",
+    ]
+    loaded = load_bvh(folder / "walk_normal_60fps.bvh")
+    assert abs(loaded.fps - 60.0) < 1e-3
+
+
+def test_frames_keys_win_over_seconds(tmp_path):
+    from mlmg.project.config import BuildParams
+
+    params = BuildParams(window_seconds=0.5, window=7, oms_segment_seconds=1.0, same_clip_gap_seconds=0.2)
+    frames = params.in_frames(120.0)
+    assert frames.window == 7 and frames.oms_segment == 120 and frames.same_clip_gap == 24
+    assert BuildParams().in_frames(120.0).window == 40 and BuildParams().in_frames(24.0).window == 8
+    assert BuildParams().in_frames(30.0).same_clip_gap is None  # the window, as before
