@@ -1,0 +1,82 @@
+"""The same library at 30 and at 120 fps gives the same graph up to resampling: parameters are in
+seconds, so `mlmg init` + `mlmg build` of the sample clips and of their 120 fps resample (written as
+BVH files, read back as a user's capture) keep the same clips and transitions at the same times."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SAMPLES
+
+from mlmg.construct.layers import build_multilayer
+from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
+from mlmg.motion.bvh import load_bvhs, save_bvh
+from mlmg.motion.resample import resample
+from mlmg.project import load_project
+from mlmg.project.init import write_default_config
+
+
+def init_and_build(folder, out) -> MultiLayerGraph:
+    [(path, _, _)] = write_default_config(folder, out)
+    return build_multilayer(load_project(path))
+
+
+@pytest.fixture(scope="module")
+def both_rates(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rates")
+    fast = tmp / "clips-120fps"
+    fast.mkdir()
+    files = sorted(SAMPLES.glob("*.bvh"))
+    for f, clip in zip(files, load_bvhs(files), strict=True):
+        save_bvh(resample(clip, 120.0), fast / f.name)
+    return init_and_build(SAMPLES, tmp / "at30.toml"), init_and_build(fast, tmp / "at120.toml")
+
+
+def blend_times(graph: MultiLayerGraph, lg: LayerGraph) -> np.ndarray:
+    """(src clip, src time, dst clip, dst time) of each transition, times at the middle of its
+    window: a window of k frames spans (k - 1) / fps seconds, 0.300 s at 30 fps and 0.325 s at
+    120, so window starts differ by 0.0125 s for the same moment while middles agree."""
+    t = lg.graph.transitions
+    mid = (graph.window - 1) / 2
+    return np.stack([t.src_clip, (t.src_frame + mid) / graph.fps, t.dst_clip, (t.dst_frame + mid) / graph.fps], 1)
+
+
+def share_matched(a: np.ndarray, b: np.ndarray, tol: float) -> float:
+    """Share of the transitions in ``a`` that ``b`` has too: same clips, both times within ``tol``."""
+    n_clips = int(max(a[:, [0, 2]].max(), b[:, [0, 2]].max())) + 1
+    key_b = (b[:, 0] * n_clips + b[:, 2]) * 1e6 + b[:, 1]
+    order = np.argsort(key_b)
+    key_b, dst_b = key_b[order], b[order, 3]
+    key_a = (a[:, 0] * n_clips + a[:, 2]) * 1e6 + a[:, 1]
+    lo = np.searchsorted(key_b, key_a - tol, side="left")
+    hi = np.searchsorted(key_b, key_a + tol, side="right")
+    found = [np.any(np.abs(dst_b[i:j] - d) <= tol) for i, j, d in zip(lo, hi, a[:, 3], strict=True)]
+    return float(np.mean(found))
+
+
+def test_same_rate_in_frames_and_seconds(both_rates):
+    low, high = both_rates
+    assert round(low.fps) == 30 and round(high.fps) == 120
+    assert (low.window, high.window) == (10, 40) and (low.oms_segment, high.oms_segment) == (10, 40)
+
+
+def test_same_clips_kept_and_thresholds_at_120_fps(both_rates):
+    low, high = both_rates
+    for a, b in zip(low.layers, high.layers, strict=True):
+        kept_a = set(np.flatnonzero(a.graph.after.coverage > 0).tolist())
+        kept_b = set(np.flatnonzero(b.graph.after.coverage > 0).tolist())
+        assert kept_a == kept_b, a.name
+        assert abs(a.threshold - b.threshold) <= 0.1 * a.threshold, (a.name, a.threshold, b.threshold)
+
+
+def test_transitions_at_the_same_times_within_a_frame(both_rates):
+    """Most transitions of either build have one in the other between the same clips, within one
+    30 fps frame at both ends (measured 83-91 %; the rest are minima along flat valleys of the
+    distance, where the finer grid settles a little elsewhere)."""
+    low, high = both_rates
+    frame = 1 / 30 + 1e-6
+    for a, b in zip(low.layers, high.layers, strict=True):
+        ta, tb = blend_times(low, a), blend_times(high, b)
+        assert 0.9 < tb.shape[0] / ta.shape[0] < 1.12, a.name
+        assert share_matched(ta, tb, frame) >= 0.8, a.name
+        assert share_matched(tb, ta, frame) >= 0.8, a.name
