@@ -14,11 +14,10 @@ from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 
 
-def test_upsampling_keeps_the_original_frames_and_spans_the_same_time(walk_clip):
+def test_upsampling_keeps_the_original_frames_and_lasts_as_long(walk_clip):
     up = resample(walk_clip, 120.0)
-    assert up.fps == 120.0
-    assert up.n_frames == (walk_clip.n_frames - 1) * 4 + 1
-    assert np.isclose((up.n_frames - 1) / up.fps, (walk_clip.n_frames - 1) / walk_clip.fps, atol=1e-6)
+    assert up.fps == 120.0 and up.n_frames == walk_clip.n_frames * 4  # 195 frames at 30 fps: 6.5 s
+    assert np.allclose(up.rotations[-4:], up.rotations[-4])  # past the last source frame it holds
     # every 4th frame is an original one, exactly (up to the quaternion's sign)
     same = up.rotations[::4]
     dots = np.abs(np.sum(same * walk_clip.rotations, axis=-1))
@@ -34,7 +33,7 @@ def test_in_between_frames_match_scipy_slerp(walk_clip):
     "Frame Time: 0.0333333" stands for 30 fps)."""
     out = resample(walk_clip, 75.0)
     times = np.arange(walk_clip.n_frames) / 30.0
-    at = np.arange(out.n_frames) / out.fps
+    at = np.minimum(np.arange(out.n_frames) / out.fps, times[-1])  # past the last frame its pose holds
     for j in (0, 3, 11):
         ref = Slerp(times, Rotation.from_quat(walk_clip.rotations[:, j]))(at).as_quat()
         assert np.allclose(np.abs(np.sum(ref * out.rotations[:, j], axis=-1)), 1.0, atol=1e-9)

@@ -26,19 +26,21 @@ def nominal_rate(fps: float) -> float:
 
 
 def resample(clip: Clip, fps: float) -> Clip:
-    """The clip at ``fps``, over the same span of time (first frame to last), vectorized.
+    """The clip at ``fps`` for the same length of time (n frames at r fps last n / r s), vectorized.
 
-    Output frame f sits at time f / fps; it interpolates the two source frames around it. The
-    result has no stored channel values (its numbers were not read from a file).
+    Output frame f is the pose at time f / fps, between the two source frames around it; past the
+    last source frame (the last 3 frames of a 30 -> 120 fps resample) the last pose holds. Counting
+    time this way, a window of k frames, its blend and a clip's last window start are the same
+    seconds at any rate. The result has no stored channel values (they were not read from a file).
     """
     if not fps > 0:
         raise BVHError(f"cannot resample to {fps!r} fps: a frame rate must be positive", clip.source or clip.name)
     if same_rate(clip.fps, fps):
         return clip
     rate = nominal_rate(clip.fps)
-    n_out = int(np.floor((clip.n_frames - 1) * fps / rate + 1e-9)) + 1
-    src = np.arange(n_out) * (rate / fps)  # source frame index (fractional) of each output frame
-    lo = np.minimum(np.floor(src).astype(np.int64), clip.n_frames - 1)
+    n_out = max(1, round(clip.n_frames * fps / rate))
+    src = np.minimum(np.arange(n_out) * (rate / fps), clip.n_frames - 1)  # source frame of each output frame
+    lo = np.floor(src).astype(np.int64)
     hi = np.minimum(lo + 1, clip.n_frames - 1)
     t = (src - lo)[:, None]  # (n_out, 1): one weight per frame, for every joint
     rotations = quat.slerp(clip.rotations[lo], clip.rotations[hi], t)
