@@ -114,7 +114,7 @@ def reference_pairs_per_s(project: Project, layer_index: int, sample: int = 2000
     from mlmg.motion.clip import cloud_mask, layer_points
 
     layer = project.layers[layer_index]
-    k = project.config.build.window
+    k = project.frames.window
     rng = np.random.default_rng(0)
     clips = rng.choice(len(project.clips), size=12, replace=False)
     points = {int(c): layer_points(*project.clips[c].global_transforms(), project.skeleton, layer) for c in clips}
@@ -163,7 +163,7 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
         profile.disable()
     rss["after_save"] = peak_rss_mb()
 
-    k = project.config.build.window
+    k = project.frames.window
     info = graph.build_info
     layers = {}
     for li, lg in enumerate(graph.layers):
@@ -227,7 +227,7 @@ def print_table(report: dict) -> None:
     for key, value in flat.items():
         print(f"{key:<{width}}  {json.dumps(value) if isinstance(value, dict) else value}")
     print()
-    stages = ["points", "distance", "candidates", "scc_and_paths"]
+    stages = ["points", "distance", "threshold", "bridges", "scc_and_paths", "diagnostics"]
     head = ["layer", "joints", "thr", *stages, "layer_s", "Mpairs/s", "GFLOP/s", "nodes", "transitions", "clips"]
     rows = [head]
     for name, v in report["per_layer"].items():

@@ -11,7 +11,9 @@ clips kept, share of frames of the kept clips, transitions, their RMS (mean, p95
 The 120 fps rows resample every clip (slerp) into BVH files first, so the build reads them as a
 user's capture. The reference is the exact search done the plain way: probing every candidate
 from the smallest up until the target holds (one SCC per candidate), against the bisection;
-both must give the same threshold. Prints a table, then the same numbers as JSON.
+both must give the same threshold. Last, the automatic builds at 30 and 120 fps side by side:
+thresholds, clips kept, and how many transitions match within one 30 fps frame. Prints a table,
+then the same numbers as JSON.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from mlmg.construct.connectivity import Connector, Layout, choose_threshold, cov
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.transitions import Candidates
+from mlmg.graph.compare import blend_times, share_matched
 from mlmg.motion.bvh import load_bvhs, save_bvh
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.resample import resample
@@ -53,12 +56,15 @@ def project_file(folder: Path, work: Path, build: dict) -> Path:
     [(_, config, _)] = write_default_config(folder, path, overwrite=True)
     config["build"].update(build)
     out = work / "project.toml"
+    config["clip_dir"] = str(folder.resolve())
     out.write_bytes(tomli_w.dumps(config).encode("utf-8"))
     return out
 
 
-def layer_rows(config: Path) -> list[dict]:
+def layer_rows(config: Path, graphs: dict | None = None) -> list[dict]:
     graph = build_multilayer(load_project(config))
+    if graphs is not None:
+        graphs[config.parent.name] = graph
     rows = []
     for lg in graph.layers:
         t = lg.graph.transitions
@@ -134,6 +140,25 @@ def search_against_reference(config: Path) -> list[dict]:
     return rows
 
 
+def compare_rates(low, high) -> list[dict]:  # noqa: ANN001 - the two MultiLayerGraphs
+    """Per layer: the automatic threshold at both rates and the share of either build's
+    transitions the other has within one 30 fps frame (times at the windows' middles)."""
+    rows = []
+    for a, b in zip(low.layers, high.layers, strict=True):
+        ta, tb = blend_times(low, a), blend_times(high, b)
+        rows.append(
+            {
+                "layer": a.name,
+                "threshold_30": round(a.threshold, 3),
+                "threshold_120": round(b.threshold, 3),
+                "same_clips": bool(np.array_equal(a.graph.after.coverage > 0, b.graph.after.coverage > 0)),
+                "matched_30_in_120": round(share_matched(ta, tb, 1 / 30 + 1e-6), 3),
+                "matched_120_in_30": round(share_matched(tb, ta, 1 / 30 + 1e-6), 3),
+            }
+        )
+    return rows
+
+
 def print_table(results: dict) -> None:
     head = f"{'data':<12} {'method':<12} {'layer':<11} {'thr':>6} {'clips':>7} {'frames':>6} {'trans':>6}"
     print(head + f" {'mean':>6} {'p95':>6} {'max':>6} {'bridges':>7}")
@@ -145,6 +170,12 @@ def print_table(results: dict) -> None:
                     f"{r['clips']:>3}/{r['members']:<3} {r['frames_share']:6.0%} {r['transitions']:6d} "
                     f"{r['rms_mean']:6.2f} {r['rms_p95']:6.2f} {r['rms_max']:6.2f} {r['bridges']:7d}"
                 )
+    for r in results.get("rates", []):
+        print(
+            f"30 vs 120 fps, {r['layer']}: threshold {r['threshold_30']:.2f} / {r['threshold_120']:.2f}, "
+            f"same clips: {r['same_clips']}, transitions within a frame: {r['matched_30_in_120']:.0%} of the 30 fps "
+            f"ones, {r['matched_120_in_30']:.0%} of the 120 fps ones"
+        )
     for r in results.get("search", []):
         print(
             f"threshold search, {r['layer']}: bisection {r['bisection_threshold']:.3f} in "
@@ -165,10 +196,16 @@ def main() -> int:
         folders = {"30 fps": args.data}
         if not args.no_120:
             folders["120 fps"] = resampled_folder(args.data, work, 120.0)
+        autos: dict = {}
         for data, folder in folders.items():
-            results["quality"][data] = {
-                method: layer_rows(project_file(folder, work, build)) for method, build in METHODS.items()
-            }
+            results["quality"][data] = {}
+            for method, build in METHODS.items():
+                place = work / f"{data} {method}".replace(" ", "_").replace("%", "")
+                place.mkdir()
+                keep = autos if method == "auto" else None
+                results["quality"][data][method] = layer_rows(project_file(folder, place, build), keep)
+        if len(autos) == 2:
+            results["rates"] = compare_rates(*autos.values())
         if not args.no_reference:
             results["search"] = search_against_reference(project_file(args.data, work, {}))
     print_table(results)

@@ -142,12 +142,14 @@ def test_hand_written_rules_win_over_the_automatic_threshold(tmp_path):
 def test_the_sample_config_builds_as_written(sample_graph):
     """examples/bandai.toml sets its thresholds by hand: no automatic choice, no bridges, and
     each lost clip comes with the threshold that would keep it."""
-    for lg, want in zip(sample_graph.layers, (8.0, 8.0, 6.0, 6.0), strict=True):
+    for lg, want, reach in zip(sample_graph.layers, (8.0, 8.0, 6.0, 6.0), (16.0, 12.0, 9.0, 9.0), strict=True):
         c = lg.connectivity
         assert c.mode == "fixed" and c.threshold == want and not c.bridges
-        for lost in c.lost:
-            assert lg.graph.after.coverage[lost.clip] == 0
-            assert lost.keep_at is not None and lost.keep_at > want
+        assert c.reach == reach  # 1.5 x the threshold, or the Full-Body's 16 cm rule
+        assert [x.clip for x in c.lost] == np.flatnonzero(lg.graph.after.coverage == 0).tolist()
+        found = [x.keep_at for x in c.lost if x.keep_at is not None]
+        assert all(want < k <= reach for k in found)
+    assert sum(x.keep_at is not None for lg in sample_graph.layers for x in lg.connectivity.lost) >= 8
 
 
 def test_the_threshold_that_would_keep_a_lost_clip_keeps_it(sample_graph, tmp_path):
@@ -185,6 +187,9 @@ def test_plot_connectivity_marks_the_chosen_threshold(bridged, tmp_path):
     result = runner.invoke(app, ["plot", "connectivity", str(path), "--layer", "upper-body", "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    graph_png = tmp_path / "g.png"
+    result = runner.invoke(app, ["plot", "graph", str(path), "--layer", "Left-Arm", "-o", str(graph_png)])
+    assert result.exit_code == 0 and graph_png.stat().st_size > 20_000  # bridges drawn dashed
     curve = bridged.layers[1].connectivity.curve
     assert np.all(np.diff(curve[:, 0]) > 0) and np.all(np.diff(curve[:, 1]) >= 0)
     assert bridged.layers[1].connectivity.threshold in curve[:, 0]

@@ -9,11 +9,12 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import SHARED, blend_times, share_matched
+from conftest import SHARED
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
 from mlmg.apps.synthesis import run_script
+from mlmg.graph.compare import blend_times, share_matched
 from mlmg.graph.store import load_graph
 from mlmg.motion.bvh import load_bvhs, save_bvh
 from mlmg.motion.resample import resample

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SAMPLES, blend_times, share_matched
+from conftest import SAMPLES
 
 from mlmg.construct.layers import build_multilayer
+from mlmg.graph.compare import blend_times, share_matched
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import load_bvhs, save_bvh
 from mlmg.motion.resample import resample

@@ -7,7 +7,10 @@ import shutil
 import numpy as np
 from conftest import SAMPLES
 from scipy.spatial.transform import Rotation, Slerp
+from typer.testing import CliRunner
 
+from mlmg.apps.cli import app
+from mlmg.construct.layers import build_multilayer
 from mlmg.motion.bvh import load_bvh, save_bvh
 from mlmg.motion.resample import resample
 from mlmg.project import load_project
@@ -56,6 +59,10 @@ def test_a_project_resamples_clips_to_its_rate(tmp_path, walk_clip):
     assert list(project.resampled) == ["walk_normal_60fps"]
     assert abs(project.resampled["walk_normal_60fps"] - 60.0) < 1e-3
     assert project.frames.window == 10 and project.frames.oms_segment == 10
+    graph = build_multilayer(project)
+    assert graph.build_info["resampled"] == project.resampled
+    result = CliRunner().invoke(app, ["build", str(path), "-o", str(tmp_path / "g.mlmg")], env={"COLUMNS": "200"})
+    assert "resampled 1 clips from 60 fps to the project's 30 fps" in result.output
     text = path.read_text().replace("fps = 30.0", "fps = 60.0")
     path.write_text(text)
     at_60 = load_project(path)

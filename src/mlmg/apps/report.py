@@ -57,6 +57,10 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         f"[bold]{graph.name}[/]: {len(graph.clips)} clips, {frames} frames at {graph.fps:g} fps, "
         f"window {graph.window}, OMS segment {graph.oms_segment}"
     )
+    resampled = graph.build_info.get("resampled", {})
+    if resampled:
+        rates = ", ".join(sorted({f"{r:g}" for r in resampled.values()}))
+        console.print(f"resampled {len(resampled)} clips from {rates} fps to the project's {graph.fps:g} fps (slerp)")
     nodes: dict[int, Tree] = {}
 
     def label(i: int) -> str:
@@ -151,7 +155,8 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[str]:
             else "in no strong part (every way through it is one-way)"
         )  # fmt: skip
         if lost.keep_at is None:
-            why = f"no candidate up to {c.ceiling:.1f} joins it to the main part: raise build.ceiling or drop the clip"
+            fix = ": raise build.ceiling, or drop the clip" if c.mode == "auto" else " (the build looks no further)"
+            why = f"no threshold up to {c.reach:.1f} would keep it{fix}"
         elif lost.keep_at > c.ceiling:
             why = f"a threshold of {lost.keep_at:.2f} would keep it, above the ceiling {c.ceiling:.1f}"
         else:

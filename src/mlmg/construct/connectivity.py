@@ -19,7 +19,8 @@ from mlmg.construct.prune import Components, components_of
 from mlmg.construct.transitions import Candidates
 from mlmg.graph.connectivity import Bridge, LostClip
 
-CURVE_POINTS = 12  # thresholds probed for `mlmg plot connectivity`, evenly in value and again in rank
+CURVE_POINTS = 8  # thresholds probed for `mlmg plot connectivity`, evenly in value and again in rank
+REFINE_PROBES = 48  # more probes, at most, to find the exact threshold that would keep each lost clip
 
 
 def figure_height(positions: list[np.ndarray], body: np.ndarray) -> float:
@@ -80,6 +81,7 @@ class Connector:
         per_pair = allowed.sum(axis=1)
         self.upto = np.concatenate([[0], np.cumsum(per_pair)])[int(self.ruled.sum()) :]
         self._shares: dict[int, tuple[float, float]] = {}
+        self._labels: dict[int, np.ndarray] = {}  # component of each node, per probe (small: nodes <= frames)
 
     def count_below(self, threshold: float) -> int:
         """How many free pairs a threshold accepts."""
@@ -96,7 +98,11 @@ class Connector:
         e = self.upto[m]
         comp = components_of(self.node_clip, self.node_frame, self.src[:e], self.dst[:e], self.layout.lengths)
         self._shares[m] = self.shares(comp)
+        self._labels[m] = comp.labels.astype(np.int32)
         return comp
+
+    def labels_at(self, m: int) -> np.ndarray:
+        return self._labels[m] if m in self._labels else self.at(m).labels
 
     def components(self, mask: np.ndarray) -> Components:
         """The components with the pairs in ``mask`` in force."""
@@ -111,7 +117,7 @@ class Connector:
 
     @property
     def probed(self) -> list[int]:
-        return list(self._shares)
+        return sorted(self._shares)
 
     def shares_at(self, m: int) -> tuple[float, float]:
         return self._shares[m] if m in self._shares else self.shares(self.at(m))
@@ -291,33 +297,52 @@ def bridges_of(c: Candidates, picks: np.ndarray) -> list[Bridge]:
     ]
 
 
-def explain_lost(conn: Connector, start: int, final: Components, at_threshold: Components) -> list[LostClip]:
+def explain_lost(
+    conn: Connector, start: int, final: Components, at_threshold: Components, refine: int = REFINE_PROBES
+) -> list[LostClip]:
     """Each member clip the final graph lacks: the strong part it fell into at the chosen threshold
-    and the smallest threshold (bisected over the free candidates) that would join it to the
-    main component."""
+    and the smallest threshold that would join it to the main component.
+
+    The probes made so far (the threshold search, the curve) bracket every lost clip at once;
+    then up to ``refine`` more probes bisect the brackets, so the answer is exact when the
+    lost clips are few and a threshold that keeps the clip (the bracket's top) otherwise.
+    """
     held = set(final.held().tolist())
     lost = [int(x) for x in conn.layout.members if int(x) not in held]
     if not lost or at_threshold.largest < 0:
         return [LostClip(x, (), None) for x in lost]
-    ref = np.flatnonzero(at_threshold.labels == at_threshold.largest)[0]
-    ref_key = (int(at_threshold.node_clip[ref]), int(at_threshold.node_frame[ref]))
+    ref = int(np.flatnonzero(at_threshold.labels == at_threshold.largest)[0])  # a node of the main part
+    nodes = {clip: np.flatnonzero(conn.node_clip == clip) for clip in lost}
 
-    def joined(clip: int):  # noqa: ANN202 - a predicate on Components
-        def holds(comp: Components) -> bool:
-            at = np.flatnonzero((comp.node_clip == ref_key[0]) & (comp.node_frame == ref_key[1]))
-            return bool(at.size) and bool(np.any(comp.labels[comp.node_clip == clip] == comp.labels[at[0]]))
-
-        return holds
+    def joined(m: int, clip: int) -> bool:
+        labels = conn.labels_at(m)
+        return bool(np.any(labels[nodes[clip]] == labels[ref]))
 
     top = conn.sorted_rms.size
-    everything = conn.at(top)
+    conn.labels_at(top)
+    below: dict[int, int] = {}  # the last probe that does not join the clip, and the first that does
+    above: dict[int, int] = {}
+    for m in [m for m in conn.probed if m >= start]:
+        for clip in lost:
+            if clip in above:
+                continue
+            if joined(m, clip):
+                above[clip] = m
+            else:
+                below[clip] = m
+    for clip in sorted(above, key=lambda c: above[c] - below.get(c, start)):
+        lo = below.get(clip, start) + 1
+        while lo < above[clip] and refine > 0:
+            mid = (lo + above[clip]) // 2
+            refine -= 1
+            if joined(mid, clip):
+                above[clip] = mid
+            else:
+                lo = mid + 1
     out = []
     for clip in lost:
         label = _group_of(at_threshold, clip)
         part = tuple(int(x) for x in at_threshold.clips_of(label)) if label >= 0 else ()
-        keep_at = None
-        if joined(clip)(everything):
-            m = conn.smallest(start, top, joined(clip))
-            keep_at = float(conn.sorted_rms[m - 1]) if m > 0 else None
+        keep_at = float(conn.sorted_rms[above[clip] - 1]) if clip in above and above[clip] > 0 else None
         out.append(LostClip(clip, part, keep_at))
     return out

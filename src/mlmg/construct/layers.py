@@ -38,6 +38,7 @@ from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import Project
 
 Progress = Callable[[str, int, int], None]
+DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kept to explain lost clips
 
 
 def build_multilayer(project: Project, progress: Progress | None = None) -> MultiLayerGraph:
@@ -79,10 +80,16 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         quantile = None if own is not None else params.threshold_quantile
         mode = "fixed" if base is not None else "quantile" if quantile is not None else "auto"
         rule_limit = project.pair_thresholds(li, np.nan)
-        # keep the minima up to every bound in force and the ceiling (the diagnostics look that
-        # far); a quantile needs the scan's histogram first, so it keeps them all
-        bounds = [ceiling, base or 0.0, float(np.nanmax(rule_limit, initial=0.0))]
-        keep_below = None if mode == "quantile" else max(bounds)
+        rules = float(np.nanmax(rule_limit, initial=0.0))
+        # keep the minima up to every bound in force: the ceiling when choosing, else the given
+        # threshold with room for the diagnostics to say what would keep a lost clip; a
+        # quantile needs the scan's histogram first, so it keeps them all
+        if mode == "auto":
+            keep_below: float | None = max(ceiling, rules)
+        elif mode == "fixed":
+            keep_below = max(base, rules, min(ceiling, DIAGNOSTIC_REACH * base))
+        else:
+            keep_below = None
         t = time.perf_counter()
         result = scan(
             points,
@@ -126,13 +133,15 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         level = motion_level(graph, n_clips)
         t_layer["scc_and_paths"] = time.perf_counter() - t
         t = time.perf_counter()
+        curve = coverage_curve(conn, max(ceiling, threshold), (threshold,))
         connectivity = Connectivity(
             mode=mode,
             threshold=threshold,
             ceiling=ceiling,
             height=height,
             target=params.coverage,
-            curve=coverage_curve(conn, max(ceiling, threshold), (threshold,)),
+            reach=float(keep_below if keep_below is not None else cands.rms.max(initial=threshold)),
+            curve=curve,
             bridges=bridges_of(cands, picks),
             lost=explain_lost(conn, accepted, conn.components(keep | bridged), conn.at(accepted)),
         )

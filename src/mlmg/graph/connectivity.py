@@ -39,13 +39,15 @@ class Connectivity:
     """``mode``: "auto" (chosen for ``target`` coverage under ``ceiling``), "fixed" (the config's
     threshold) or "quantile". ``curve`` rows: threshold, clip share and frame share of the largest
     component at that threshold (before bridges). ``height``: the figure's height the default
-    ceiling is a share of."""
+    ceiling is a share of. ``reach``: the largest threshold the build looked at (the scan kept no
+    minimum above it), so a lost clip's ``keep_at`` of None means "above this"."""
 
     mode: str
     threshold: float
     ceiling: float
     height: float
     target: float
+    reach: float
     curve: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     bridges: list[Bridge] = field(default_factory=list)
     lost: list[LostClip] = field(default_factory=list)
@@ -58,6 +60,7 @@ class Connectivity:
             "ceiling": self.ceiling,
             "height": self.height,
             "target": self.target,
+            "reach": self.reach,
             "bridges": [asdict(b) for b in self.bridges],
             "lost": [{**asdict(x), "component": list(x.component)} for x in self.lost],
         }
@@ -70,6 +73,7 @@ class Connectivity:
             ceiling=float(meta["ceiling"]),
             height=float(meta["height"]),
             target=float(meta["target"]),
+            reach=float(meta["reach"]),
             curve=np.asarray(curve, dtype=np.float64).reshape(-1, 3),
             bridges=[Bridge(**b) for b in meta["bridges"]],
             lost=[LostClip(x["clip"], tuple(x["component"]), x["keep_at"]) for x in meta["lost"]],

@@ -23,6 +23,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 
 from mlmg.construct.distance import distance_block, find_local_minima
+from mlmg.construct.transitions import BRIDGE_PENALTY as BRIDGE_COST
 from mlmg.errors import MlmgError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
@@ -297,6 +298,8 @@ def plot_motion_graph(
 
     cost = lg.level.cost
     edges = [(a, b, float(cost[a, b])) for a in order for b in order if a != b and np.isfinite(cost[a, b])]
+    bridges = [e for e in edges if e[2] >= BRIDGE_COST]  # the cheapest way between the two is a bridge
+    edges = [e for e in edges if e[2] < BRIDGE_COST]
     side = min(max(8.0, 0.09 * n), 16.0)  # drawing area, inches: room for many labels
     fig = Figure(figsize=(side + 3.0, side + 1.0), layout="constrained")
     ax = fig.add_subplot()
@@ -327,6 +330,15 @@ def plot_motion_graph(
                 zorder=1,
             )
         )
+    for a, b, _ in bridges:
+        start, end = np.array(pos[a]), np.array(pos[b])
+        rim = radius * (end - start) / np.linalg.norm(end - start)
+        ax.add_patch(
+            FancyArrowPatch(
+                start + rim, end - rim, connectionstyle="arc3,rad=0.12", arrowstyle="-|>", mutation_scale=10,
+                lw=1.2, ls="--", color="C3", shrinkA=0, shrinkB=1, zorder=2,
+            )
+        )  # fmt: skip
     font = 9 if n <= 24 else 7 if n <= 48 else 6
     for c in order:
         x, y = pos[c]
@@ -367,12 +379,14 @@ def plot_motion_graph(
     handles.append(
         Line2D([], [], ls="--", marker="o", ms=9, mfc="#dddddd", mec="#999999", color="#999999", label="pruned by SCC")
     )
+    if bridges:
+        handles.append(Line2D([], [], ls="--", color="C3", label="bridge (joins a group the threshold left out)"))
     ax.legend(
         handles=handles, title="first tag", loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False
     )
     ax.set_title(
-        f"{lg.name}: motion-level graph, {len(present & set(order))} of {n} clips kept, {len(edges)} clip-to-clip "
-        f"edges (threshold {lg.threshold:g} {units})",
+        f"{lg.name}: motion-level graph, {len(present & set(order))} of {n} clips kept, "
+        f"{len(edges) + len(bridges)} clip-to-clip edges (threshold {lg.threshold:.3g} {units})",
         fontsize=11,
     )
     return _save(fig, out)
