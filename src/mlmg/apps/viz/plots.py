@@ -401,8 +401,8 @@ def plot_connectivity(
     graph: MultiLayerGraph, layer: str | None = None, out: str | os.PathLike[str] = "connectivity.png"
 ) -> Path:
     """Share of the clips and of their frames in the largest strong component against the
-    threshold (from the build's record), with the chosen threshold, the target, the ceiling and
-    what the bridges added marked."""
+    threshold (from the build's record, measured at the dots), with the chosen threshold, the
+    target, the ceiling and what the bridges added marked."""
     lg = _layer(graph, layer)
     c = lg.connectivity
     if c is None or c.curve.size == 0:
@@ -412,7 +412,8 @@ def plot_connectivity(
     fig = Figure(figsize=(8.5, 5.0), layout="constrained")
     ax = fig.add_subplot()
     x, clips, frames = c.curve.T
-    ax.step(x, clips, where="post", color="C0", lw=2.0, label="clips in the largest strong component")
+    # measured at the dots (the build's probes); between two dots the share is somewhere in between
+    ax.step(x, clips, where="post", color="C0", lw=2.0, marker=".", ms=4, label="clips in the largest strong component")
     ax.step(x, frames, where="post", color="C1", lw=1.4, ls="--", label="their frames")
     ax.axvspan(c.ceiling, max(float(x.max()), c.ceiling) * 1.05, color="#cccccc", alpha=0.6, lw=0)
     ax.axvline(c.ceiling, color="#777777", lw=1.0, label=f"ceiling {c.ceiling:.1f} (figure height {c.height:.0f})")
