@@ -50,3 +50,4 @@ def sample_graph(sample_graph_path):
     from mlmg.graph.store import load_graph
 
     return load_graph(sample_graph_path)
+

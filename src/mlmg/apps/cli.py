@@ -24,7 +24,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
+app.add_typer(plot_app, name="plot", help="Pictures: distances, OMS tables, motion-level graphs, connectivity, feet.")
+tags_app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+app.add_typer(tags_app, name="tags", help="Tags found from the motion: groups of clips by OMS.")
 console = Console(markup=False, emoji=False, highlight=False)  # names from files are printed as they are
 
 
@@ -97,7 +99,8 @@ def init(
         Path | None, typer.Option("--example", metavar="DIR", help="Copy the sample project here to edit instead.")
     ] = None,
 ) -> None:
-    """Write a starting project config from a folder of BVH files, or copy out the sample project."""
+    """Write a starting project config from a folder of BVH files (one per skeleton found), or copy out
+    the sample project."""
     from mlmg.project.init import write_default_config
 
     if (folder is None) == (example is None):
@@ -109,9 +112,17 @@ def init(
         console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
         return
 
-    config = write_default_config(folder, output, overwrite=force)
-    layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
-    console.print(f"wrote {output}: {len(config['clips'])} clips; layers {layers}")
+    written = write_default_config(folder, output, overwrite=force)
+    if len(written) > 1:
+        console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")
+    for path, config, group in written:
+        layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
+        console.print(
+            f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps; layers {layers}",
+            highlight=False,
+        )
+        if len(written) > 1:
+            console.print(f"  {group.describe()}", highlight=False)
 
 
 @app.command()
@@ -157,6 +168,21 @@ def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGr
     graph.build_info["seconds"] = t1 - t0
     console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
     return graph
+
+
+@tags_app.command("suggest")
+@user_errors
+def tags_suggest(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    layer: Annotated[str, typer.Option("--layer", "-l", help="Layer whose clips to group.")],
+    groups: Annotated[int | None, typer.Option(help="Number of groups; default: the best by silhouette.")] = None,
+) -> None:
+    """Group a layer's clips by OMS and print a tag per group, as TOML to paste into the config."""
+    from mlmg.apps.tags import as_toml, suggest_groups
+    from mlmg.graph.store import load_graph
+
+    graph = load_graph(graph_path)
+    print(as_toml(graph, layer, suggest_groups(graph, layer, groups)), end="")
 
 
 @app.command()
