@@ -35,18 +35,27 @@ def walk_clip():
 
 
 @pytest.fixture(scope="session")
-def sample_graph_path(tmp_path_factory, sample_project):
-    """The bundled sample config built once per test session and saved as a .mlmg file."""
+def built_graph(sample_project):
+    """The bundled sample config built once per test session, as the build returns it (the
+    reference the store's round trip is checked against; do not change it)."""
     from mlmg.construct.layers import build_multilayer
+
+    return build_multilayer(sample_project)
+
+
+@pytest.fixture(scope="session")
+def sample_graph_path(tmp_path_factory, built_graph):
+    """The session's sample graph saved as a .mlmg file."""
     from mlmg.graph.store import save_graph
 
     path = tmp_path_factory.mktemp("graph") / "bandai.mlmg"
-    save_graph(build_multilayer(sample_project), path)
+    save_graph(built_graph, path)
     return path
 
 
 @pytest.fixture(scope="session")
 def sample_graph(sample_graph_path):
+    """The sample graph as the run time meets it: loaded from its file."""
     from mlmg.graph.store import load_graph
 
     return load_graph(sample_graph_path)

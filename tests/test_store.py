@@ -2,30 +2,109 @@
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import io
 import json
 import shutil
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mlmg.errors import GraphFileError
 from mlmg.graph.store import load_graph, save_graph
+from mlmg.motion.bvh import format_bvh
 
 
-def test_round_trip_is_equal(sample_graph, sample_graph_path, tmp_path):
-    again = load_graph(sample_graph_path)
-    meta_a, arrays_a = sample_graph.to_parts()
-    meta_b, arrays_b = again.to_parts()
-    assert meta_a == meta_b
-    assert arrays_a.keys() == arrays_b.keys()
-    for key in arrays_a:
-        assert arrays_a[key].dtype == arrays_b[key].dtype, key
-        np.testing.assert_array_equal(arrays_a[key], arrays_b[key], err_msg=key)
-    # saving the loaded graph gives the same content again
-    second = tmp_path / "again.mlmg"
-    save_graph(again, second)
-    assert load_graph(second).to_parts()[0] == meta_a
+def assert_same(a: object, b: object, where: str) -> None:
+    """Field by field, down to every array's dtype and values: ``b`` (loaded) is ``a`` (built)."""
+    assert type(a) is type(b), f"{where}: {type(a).__name__} != {type(b).__name__}"
+    if isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    elif dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            if not f.name.startswith("_"):  # caches made on first use
+                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), f"{where}: {len(a)} items != {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_same(a[key], b[key], f"{where}[{key!r}]")
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+def test_round_trip_gives_back_the_built_graph(built_graph, sample_graph):
+    """Loaded from its file, the graph is the one the build made: every clip (name, tags, fps,
+    source, rotations, translations, BVH channel table, its own skeleton), the graph's skeleton,
+    every layer's arrays and statistics."""
+    assert all(c.source and c.channel_values is not None for c in built_graph.clips)  # the check has teeth
+    assert_same(built_graph, sample_graph, "graph")
+
+
+def test_a_loaded_clip_is_written_back_token_for_token(sample_graph):
+    """The channel table survives the file, so an unchanged clip writes back as it was read."""
+    for clip in sample_graph.clips:
+        assert format_bvh(clip).encode().split() == Path(clip.source).read_bytes().split(), clip.name
+
+
+def test_saving_a_loaded_graph_gives_the_same_file_content(sample_graph, tmp_path):
+    again = tmp_path / "again.mlmg"
+    save_graph(sample_graph, again)
+    assert_same(sample_graph, load_graph(again), "graph")
+
+
+def _entries(path) -> dict[str, bytes]:
+    """Every entry of a .mlmg file but its manifest."""
+    with zipfile.ZipFile(path) as zf:
+        return {n: zf.read(n) for n in zf.namelist() if n != "manifest.json"}
+
+
+def _write_archive(path, entries: dict[str, bytes], schema: int) -> None:
+    """A .mlmg file of these entries with a manifest whose checksums fit them."""
+    sums = {n: hashlib.sha256(d).hexdigest() for n, d in entries.items()}
+    manifest = {"format": "mlmg-graph", "schema": schema, "mlmg_version": "0.1.0", "sha256": sums}
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("manifest.json", json.dumps(manifest))
+        for name, data in entries.items():
+            zf.writestr(name, data)
+
+
+def test_schema_1_files_still_load(built_graph, sample_graph_path, tmp_path):
+    """A file from before clips kept their source, channel table and own skeleton: the rest is all there."""
+    entries = _entries(sample_graph_path)
+    del entries["arrays/clips/channel_values.npy"], entries["arrays/clips/offsets.npy"]
+    meta = json.loads(entries["meta.json"])
+    for clip in meta["clips"]:
+        del clip["source"], clip["channel_values"], clip["end_sites"]
+    entries["meta.json"] = json.dumps(meta).encode()
+    _write_archive(tmp_path / "schema1.mlmg", entries, schema=1)
+    graph = load_graph(tmp_path / "schema1.mlmg")
+    assert all(c.source is None and c.channel_values is None for c in graph.clips)
+    sk = built_graph.skeleton
+    stripped = dataclasses.replace(
+        built_graph,
+        clips=[dataclasses.replace(c, skeleton=sk, source=None, channel_values=None) for c in built_graph.clips],
+    )
+    assert_same(stripped, graph, "graph")
+
+
+def test_a_channel_table_that_does_not_fit_its_clips(sample_graph_path, tmp_path):
+    """Checksums that fit but a table one frame short: a clear GraphFileError, not a bad clip."""
+    entries = _entries(sample_graph_path)
+    table = np.load(io.BytesIO(entries["arrays/clips/channel_values.npy"]))
+    buf = io.BytesIO()
+    np.save(buf, table[:-1])
+    entries["arrays/clips/channel_values.npy"] = buf.getvalue()
+    _write_archive(tmp_path / "short.mlmg", entries, schema=2)
+    with pytest.raises(GraphFileError, match="short.mlmg: .*the channel table does not hold its"):
+        load_graph(tmp_path / "short.mlmg")
 
 
 def test_no_pickle_inside(sample_graph_path):

@@ -6,7 +6,7 @@ time reads; it needs no BVH file.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -93,6 +93,10 @@ class MultiLayerGraph:
             "clips/lengths": np.array([c.n_frames for c in self.clips], dtype=np.int64),
             "clips/rotations": np.concatenate([c.rotations for c in self.clips]),
             "clips/translations": np.concatenate([c.translations for c in self.clips]),
+            "clips/channel_values": _channel_table(self.clips, sk.n_channels),
+            # files of one set differ in OFFSETs their position channels replace and in End Sites:
+            # each clip keeps its own, so it writes back as it was read
+            "clips/offsets": np.stack([c.skeleton.offsets for c in self.clips]),
         }
         layers_meta = []
         for i, lg in enumerate(self.layers):
@@ -134,9 +138,19 @@ class MultiLayerGraph:
             "skeleton": {
                 "names": list(sk.names),
                 "channels": [list(c) for c in sk.channels],
-                "end_sites": [[list(s) for s in e] for e in sk.end_sites],
+                "end_sites": _end_sites_json(sk),
             },
-            "clips": [{"name": c.name, "fps": c.fps, "tags": list(c.tags)} for c in self.clips],
+            "clips": [
+                {
+                    "name": c.name,
+                    "fps": c.fps,
+                    "tags": list(c.tags),
+                    "source": c.source,
+                    "channel_values": c.channel_values is not None,
+                    "end_sites": None if c.skeleton.end_sites == sk.end_sites else _end_sites_json(c.skeleton),
+                }
+                for c in self.clips
+            ],
             "layers": layers_meta,
             "build_info": self.build_info,
         }
@@ -150,19 +164,27 @@ class MultiLayerGraph:
             parents=arrays["skeleton/parents"],
             offsets=arrays["skeleton/offsets"],
             channels=tuple(tuple(c) for c in sm["channels"]),
-            end_sites=tuple(tuple(tuple(s) for s in e) for e in sm["end_sites"]),
+            end_sites=_end_sites(sm["end_sites"]),
         )
         lengths = arrays["clips/lengths"]
         starts = np.concatenate([[0], np.cumsum(lengths)])
         rotations, translations = arrays["clips/rotations"], arrays["clips/translations"]
+        tables = _split_channel_table(meta["clips"], lengths, arrays.get("clips/channel_values"), skeleton.n_channels)
+        clip_offsets = arrays.get("clips/offsets")  # absent in schema 1 files: every clip has the graph's
+        if clip_offsets is not None and clip_offsets.shape != (len(meta["clips"]), *skeleton.offsets.shape):
+            raise ValueError(f"clips/offsets has shape {clip_offsets.shape}, not one skeleton's offsets per clip")
         clips = [
             Clip(
-                skeleton=skeleton,
+                skeleton=_clip_skeleton(
+                    skeleton, None if clip_offsets is None else clip_offsets[i], cm.get("end_sites")
+                ),
                 rotations=rotations[starts[i] : starts[i + 1]],
                 translations=translations[starts[i] : starts[i + 1]],
                 fps=cm["fps"],
                 name=cm["name"],
                 tags=tuple(cm["tags"]),
+                source=cm.get("source"),  # schema 1 files kept no source and no channel table
+                channel_values=tables[i],
             )
             for i, cm in enumerate(meta["clips"])
         ]
@@ -220,3 +242,49 @@ class MultiLayerGraph:
             oms_segment=meta["oms_segment"],
             build_info=meta.get("build_info", {}),
         )
+
+
+def _channel_table(clips: list[Clip], n_channels: int) -> np.ndarray:
+    """The BVH channel values of the clips that keep them, stacked (F_total, C): an unchanged clip
+    is then written back token for token after a save and a load."""
+    tables = [c.channel_values for c in clips if c.channel_values is not None]
+    return np.concatenate(tables) if tables else np.zeros((0, n_channels))
+
+
+def _split_channel_table(
+    clips_meta: list[dict], lengths: np.ndarray, table: np.ndarray | None, n_channels: int
+) -> list[np.ndarray | None]:
+    """Each clip's rows of the stacked channel table (None for a clip saved without one)."""
+    out: list[np.ndarray | None] = []
+    row = 0
+    for cm, n in zip(clips_meta, lengths.tolist(), strict=True):
+        if not cm.get("channel_values", False):
+            out.append(None)
+            continue
+        if table is None or table.ndim != 2 or table.shape[1] != n_channels or row + n > len(table):
+            raise ValueError(f"clip {cm['name']!r}: the channel table does not hold its {n} frames")
+        out.append(table[row : row + n])
+        row += n
+    if table is not None and row != len(table):
+        raise ValueError(f"the channel table has {len(table)} rows, the clips {row}")
+    return out
+
+
+def _end_sites_json(skeleton: Skeleton) -> list:
+    return [[list(s) for s in e] for e in skeleton.end_sites]
+
+
+def _end_sites(data: list) -> tuple[tuple[tuple[float, float, float], ...], ...]:
+    return tuple(tuple(tuple(s) for s in e) for e in data)
+
+
+def _clip_skeleton(skeleton: Skeleton, offsets: np.ndarray | None, end_sites: list | None) -> Skeleton:
+    """A clip's own skeleton: the graph's, with the clip's OFFSETs and End Sites where they differ."""
+    same_offsets = offsets is None or np.array_equal(offsets, skeleton.offsets)
+    if same_offsets and end_sites is None:
+        return skeleton
+    return replace(
+        skeleton,
+        offsets=skeleton.offsets if same_offsets else offsets,
+        end_sites=skeleton.end_sites if end_sites is None else _end_sites(end_sites),
+    )

@@ -2,6 +2,9 @@
 
 No pickle anywhere (arrays load with ``allow_pickle=False``), a schema version so a newer file
 is refused with a clear message, SHA-256 checksums of every entry, and an atomic write.
+
+Schema 2 adds each clip's source path and BVH channel table; schema 1 files still load (their
+clips have neither, so they are written as BVH from their rotations).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import MultiLayerGraph
 
 FORMAT = "mlmg-graph"
-SCHEMA = 1
+SCHEMA = 2
 MANIFEST = "manifest.json"
 META = "meta.json"
 
