@@ -13,7 +13,7 @@ Against what yardstick: the reference per-pair distance is far too slow for a wh
 run reports its window pairs per second on a random sample (speed-up is a ratio from one run),
 next to the machine's numpy float32 matmul GFLOP/s (a large square product, and one with the
 skinny inner dimension of the build's GEMMs) and the build's window pairs per second and nominal
-GFLOP/s (6 N^2 J / 2 flops per layer, ARCHITECTURE section 3, upper triangle). The numba kernels
+GFLOP/s (6 N^2 J / 2 flops per layer, docs/architecture.md "Distance", upper triangle). The numba kernels
 are compiled before the timed build (on-disk cache; --cold-cache times a fresh compile on its own).
 Prints a table, then the same numbers as JSON. Goals (issue 4): load + build + save at most 60 s,
 peak RSS at most 3 GB; exit status 1 when one is missed, 2 when the data set is absent.

@@ -1,6 +1,6 @@
 """Motion Script meaning: which graph and which clips each term of a command goes to, and why.
 
-Semantics (thesis ch. 5, ARCHITECTURE section 7):
+Semantics (thesis ch. 5; docs/architecture.md, "Motion Script meaning"):
 - a bare term is looked up in the root graph first and sent down the hierarchy only if no
   motion there has it (the parent keeps its motion); a named graph never sends down;
 - ``A with B``: B goes on a graph below A's (``Sub`` names the next layer down);
