@@ -1,4 +1,4 @@
-"""Motion Script meaning on the sample graph (ARCHITECTURE section 7): where each term goes, the
+"""Motion Script meaning on the sample graph (docs/architecture.md): where each term goes, the
 errors, scripts played on the controller, the thesis' test tables (figs. 6.13 and 6.15) and a fuzz
 test of parser + resolver."""
 
