@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import socket
 
+import anyio
 import numpy as np
 import pytest
 from conftest import SAMPLES
@@ -12,6 +13,7 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from mlmg.apps.server import create_app
+from mlmg.apps.server.app import LAG_RESET_SECONDS
 from mlmg.apps.server.commands import _listen
 from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
 from mlmg.errors import MlmgError, ScriptError
@@ -21,9 +23,40 @@ from mlmg.runtime.controller import Controller
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
 
+class VirtualClock:
+    """A session clock whose time is what the play loop slept: a frame's 1/30 s passes in a real
+    millisecond, and every sleep asked for is kept, so the pacing can be checked exactly."""
+
+    REAL_SECONDS_PER_SLEEP = 0.001  # frames at up to ~1000/s: a test that stops reading is not flooded
+
+    def __init__(self) -> None:
+        self.time = 0.0
+        self.sleeps: list[float] = []
+
+    def now(self) -> float:
+        return self.time
+
+    async def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.time += seconds
+        await anyio.sleep(self.REAL_SECONDS_PER_SLEEP)
+
+    def jump(self, seconds: float) -> None:
+        """Time passes without the loop: as if the machine had stalled."""
+        self.time += seconds
+
+
+class Clocks(list):
+    """The clock factory given to create_app, keeping each session's clock."""
+
+    def __call__(self) -> VirtualClock:
+        self.append(VirtualClock())
+        return self[-1]
+
+
 @pytest.fixture(scope="module")
 def graph_app(sample_graph_path):
-    return create_app(graph_path=sample_graph_path, max_sessions=3)
+    return create_app(graph_path=sample_graph_path, max_sessions=3, clock=Clocks())
 
 
 @pytest.fixture()
@@ -108,9 +141,13 @@ def test_stream_sends_float32_poses_and_status(client, sample_graph):
 
 
 def test_request_changes_the_layer_status(client):
+    """Paused, the request shows as pending at once; playing on, the layer arrives at the clip."""
     info = client.get("/api/info").json()
     root, clips = root_and_other_clip(info)
     with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_json({"type": "pause", "paused": True})
+        next_text(ws, "reply")
         current = next_text(ws, "status")["layers"][root]["clip"]
         target = next(c for c in clips if c != current)
         ws.send_json({"type": "request", "layer": root, "clips": [target], "id": 7})
@@ -118,7 +155,39 @@ def test_request_changes_the_layer_status(client):
         assert reply == {"type": "reply", "re": "request", "id": 7, "ok": True,
                          "message": f"{root}: {target} requested", "layer": root}
         status = next_text(ws, "status")["layers"][root]
-        assert status["pending"] == [target] or status["clip"] == target
+        assert status["pending"] == [target] and status["clip"] == current
+        ws.send_json({"type": "pause", "paused": False})
+        for _ in range(200):  # 20 s of motion at most
+            status = next_text(ws, "status")["layers"][root]
+            if status["clip"] == target:
+                break
+        else:
+            raise AssertionError(f"{root} never reached {target}: {status}")
+        assert status["mode"] == "play"
+
+
+def test_frames_are_paced_at_fps_times_speed(sample_graph_path):
+    """The play loop sleeps 1 / (fps x speed) per frame, and a session that falls behind drops the
+    backlog (one catch-up frame) instead of bursting."""
+    clocks = Clocks()
+    app = create_app(graph_path=sample_graph_path, clock=clocks)
+    with TestClient(app) as client, client.websocket_connect("/ws") as ws:
+        hello(ws)
+        fps = client.get("/api/info").json()["fps"]
+        for _ in range(5):
+            next_frame(ws)
+        clock = clocks[0]
+        before = len(clock.sleeps)
+        ws.send_json({"type": "speed", "value": 2.5})
+        next_text(ws, "reply")
+        after = len(clock.sleeps)
+        clock.jump(4 * LAG_RESET_SECONDS)  # a stall: a whole second with a 0.25 s limit
+        while len(clock.sleeps) < after + 20:
+            next_frame(ws)
+    assert before >= 4 and clock.sleeps[:before] == pytest.approx([1 / fps] * before)
+    later = clock.sleeps[after:]
+    assert later.count(0.0) == 1  # far behind: one frame now, then on the new schedule
+    assert [s for s in later if s] == pytest.approx([1 / (fps * 2.5)] * (len(later) - 1))
 
 
 def test_refused_request_says_why(client, sample_graph):
@@ -409,7 +478,7 @@ def test_busy_port_is_a_clear_error():
 
 
 def test_view_mode_plays_the_file_and_loops(tmp_path):
-    app = create_app(bvh_path=WALK_BVH)
+    app = create_app(bvh_path=WALK_BVH, clock=Clocks())
     with TestClient(app) as client:
         info = client.get("/api/info").json()
         assert info["mode"] == "bvh" and info["script"] is False

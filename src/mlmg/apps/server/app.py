@@ -14,6 +14,7 @@ import logging
 import re
 from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
+from typing import Protocol
 from urllib.parse import urlsplit
 
 import anyio
@@ -44,7 +45,6 @@ from mlmg.runtime.controller import Controller
 
 STATIC = Path(__file__).parent / "static"
 LAG_RESET_SECONDS = 0.25  # a session that falls this far behind drops the backlog instead of bursting
-PAUSE_POLL_SECONDS = 0.05
 CLOSE_TRY_AGAIN_LATER = 1013
 CLOSE_INTERNAL_ERROR = 1011
 CLOSE_POLICY = 1008
@@ -53,17 +53,52 @@ log = logging.getLogger("mlmg.apps.server")
 Send = Callable[[list[bytes | dict]], Awaitable[None]]
 
 
+class Clock(Protocol):
+    """The time a session's play loop keeps: wall time by default; tests give a virtual one, so
+    they advance frames without waiting for them."""
+
+    def now(self) -> float: ...
+
+    async def sleep(self, seconds: float) -> None: ...
+
+
+class LoopClock:
+    """Wall time, as the event loop keeps it."""
+
+    def now(self) -> float:
+        return anyio.current_time()
+
+    async def sleep(self, seconds: float) -> None:
+        await anyio.sleep(seconds)
+
+
+class _Resume:
+    """Wakes a paused play loop when a message has been handled (it may have been "play")."""
+
+    def __init__(self) -> None:
+        self._event = anyio.Event()
+
+    async def wait(self) -> None:
+        await self._event.wait()
+
+    def notify(self) -> None:
+        self._event.set()
+        self._event = anyio.Event()
+
+
 def create_app(
     graph_path: str | Path | None = None,
     bvh_path: str | Path | None = None,
     max_sessions: int = 32,
     *,
     allowed_hosts: Sequence[str] | None = None,
+    clock: Callable[[], Clock] = LoopClock,
 ) -> FastAPI:
     """The app for one graph (``mlmg serve``) or one BVH file (``mlmg view``); exactly one is given.
 
     The file is read here, so a bad path fails before any port is opened. ``allowed_hosts``
     (Host header names) guards a loopback server against DNS rebinding; None allows any.
+    ``clock`` makes each session's clock (wall time unless a test gives a virtual one).
     """
     if (graph_path is None) == (bvh_path is None):
         raise ValueError("give exactly one of graph_path and bvh_path")
@@ -145,7 +180,7 @@ def create_app(
         try:
             session = new_session()
             sessions[session.id] = session
-            await _run(ws, session)
+            await _run(ws, session, clock())
         except* (WebSocketDisconnect, WebSocketDisconnected):
             pass  # the tab went away
         except* Exception as failure:  # one session's failure must not reach the others
@@ -168,9 +203,10 @@ def create_app(
     return app
 
 
-async def _run(ws: WebSocket, session: Session) -> None:
+async def _run(ws: WebSocket, session: Session, clock: Clock) -> None:
     """Stream poses and answer messages until the tab goes away; the first failure ends both."""
     lock = anyio.Lock()
+    resume = _Resume()
 
     async def send(items: list[bytes | dict]) -> None:
         async with lock:
@@ -189,30 +225,31 @@ async def _run(ws: WebSocket, session: Session) -> None:
     async with anyio.create_task_group() as tasks:
 
         async def receive_until_closed() -> None:
-            await _receive(ws, session, send)
+            await _receive(ws, session, send, resume)
             tasks.cancel_scope.cancel()
 
-        tasks.start_soon(_play, session, send)
+        tasks.start_soon(_play, session, send, clock, resume)
         tasks.start_soon(receive_until_closed)
 
 
-async def _play(session: Session, send: Send) -> None:
-    """One frame per 1 / (fps x speed) seconds of wall time, on a clock that does not drift."""
-    next_tick = anyio.current_time()
+async def _play(session: Session, send: Send, clock: Clock, resume: _Resume) -> None:
+    """One frame per 1 / (fps x speed) seconds of the clock, on a schedule that does not drift;
+    while paused, the loop sleeps until a message may have resumed it."""
+    next_tick = clock.now()
     while True:
         if session.paused:
-            await anyio.sleep(PAUSE_POLL_SECONDS)
-            next_tick = anyio.current_time()
+            await resume.wait()
+            next_tick = clock.now()
             continue
         await send(session.advance())
         next_tick += 1.0 / (session.fps * session.speed)
-        delay = next_tick - anyio.current_time()
+        delay = next_tick - clock.now()
         if delay < -LAG_RESET_SECONDS:
-            next_tick, delay = anyio.current_time(), 0.0
-        await anyio.sleep(max(delay, 0.0))
+            next_tick, delay = clock.now(), 0.0
+        await clock.sleep(max(delay, 0.0))
 
 
-async def _receive(ws: WebSocket, session: Session, send: Send) -> None:
+async def _receive(ws: WebSocket, session: Session, send: Send, resume: _Resume) -> None:
     while True:
         message = await ws.receive()
         if message["type"] == "websocket.disconnect":
@@ -231,6 +268,7 @@ async def _receive(ws: WebSocket, session: Session, send: Send) -> None:
             )
             continue
         await send(session.handle_text(text))
+        resume.notify()
 
 
 def _same_origin(ws: WebSocket) -> bool:
