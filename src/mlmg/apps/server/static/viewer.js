@@ -420,6 +420,7 @@ async function main() {
   const clock = document.getElementById("clock");
   download.title = `A BVH file of the poses this tab has played (the last ${Math.round(info.limits.record_seconds / 60)} minutes)`;
   let latest = null; // the newest pose not drawn yet
+  let shown = 0; // the frame count (header) of the pose on screen
   let motionTime = 0;
   let paused = false;
   let conn = null;
@@ -502,6 +503,7 @@ async function main() {
     if (changed) {
       figure.setPose(latest);
       stage.follow(figure);
+      shown = latest[0];
       motionTime = latest[1];
       showClock();
       latest = null;
@@ -510,6 +512,12 @@ async function main() {
     requestAnimationFrame(tick);
   };
   requestAnimationFrame(tick);
+
+  // Read-only views of what is on screen, for tests and the browser console: the frame count of
+  // the pose drawn and its joints' world positions (the page's own forward kinematics).
+  window.mlmgViewer = Object.freeze({
+    shown: () => ({ frame: shown, joints: figure.pos.map((p) => p.toArray()) }),
+  });
 }
 
 main().catch((err) => {
