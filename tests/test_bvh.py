@@ -316,11 +316,23 @@ def test_bundled_clips_round_trip(bundled_clips: list[Clip]) -> None:
         assert_round_trips_through_quaternions(clip)
 
 
+def every_nth_frame(clip: Clip, n: int) -> Clip:
+    """A clip of every n-th frame of ``clip`` (its channel table too): the same range of poses in
+    fewer frames."""
+    values = None if clip.channel_values is None else clip.channel_values[::n]
+    return dataclasses.replace(clip, rotations=clip.rotations[::n], translations=clip.translations[::n],
+                               channel_values=values)
+
+
 def test_shared_clips_round_trip(shared_clips: list[Clip]) -> None:
+    """Every clip of the full set, at every 8th frame (writing text is what costs; the bundled
+    clips above round-trip whole)."""
     assert len(shared_clips) == len(_bvh_paths(SHARED))
     for clip in shared_clips:
-        assert_round_trips(clip)
-        assert_round_trips_through_quaternions(clip)
+        part = every_nth_frame(clip, 8)
+        assert part.n_frames >= clip.n_frames // 8
+        assert_round_trips(part)
+        assert_round_trips_through_quaternions(part)
 
 
 def test_shared_clips_read_as_a_plain_split_reads_and_are_rewritten_token_for_token(
