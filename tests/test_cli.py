@@ -4,6 +4,7 @@ main job (build, run, write) end to end."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -19,10 +20,10 @@ runner = CliRunner()
 def test_version_and_help():
     result = runner.invoke(app, ["--version"])
     assert result.exit_code == 0 and mlmg.__version__ in result.output
-    result = runner.invoke(app, ["--help"])
+    result = runner.invoke(app, ["--help"], env={"COLUMNS": "120"})
     assert result.exit_code == 0
-    for command in ("info", "init", "build", "run", "explain", "demo"):
-        assert command in result.output
+    listed = re.findall(r"^│ (\w+)  ", result.output, re.M)  # the rows of the Commands box
+    assert {"info", "init", "build", "run", "explain", "repl", "serve", "view", "demo", "plot"} <= set(listed)
 
 
 def test_info_on_a_clip_and_a_graph(sample_graph_path):

@@ -22,6 +22,7 @@ def test_hierarchy_and_tables(sample_graph):
         # the motion-level table agrees with the kept transitions
         t = lg.graph.transitions
         between = t.src_clip != t.dst_clip
+        assert between.any(), lg.name
         for a, b in zip(t.src_clip[between][:50], t.dst_clip[between][:50], strict=True):
             assert np.isfinite(lg.level.cost[a, b]) and lg.level.path(int(a), int(b))[-1] == b
 

@@ -424,6 +424,7 @@ def check_positions(command: Command, line: str) -> None:
 
 
 def check_error(error: ScriptSyntaxError, lines: list[str]) -> None:
+    assert error.problems
     for problem in error.problems:
         assert 1 <= problem.column <= len(problem.text) + 1
         assert problem.text == lines[problem.line - 1]

@@ -108,11 +108,15 @@ def test_a_channel_table_that_does_not_fit_its_clips(sample_graph_path, tmp_path
 
 
 def test_no_pickle_inside(sample_graph_path):
+    """JSON and .npy only, and every array loads without pickle (an object array would not)."""
     with zipfile.ZipFile(sample_graph_path) as zf:
-        for name in zf.namelist():
-            if name.endswith(".npy"):
-                header = zf.read(name)[:200]
-                assert b"'descr': '|O'" not in header and b"'descr': 'O'" not in header
+        names = zf.namelist()
+        arrays = [n for n in names if n.endswith(".npy")]
+        assert set(names) - set(arrays) == {"manifest.json", "meta.json"} and len(arrays) > 20
+        for name in arrays:
+            data = zf.read(name)
+            assert b"'descr': '|O'" not in data[:200] and b"'descr': 'O'" not in data[:200], name
+            np.load(io.BytesIO(data), allow_pickle=False)
 
 
 def _rewrite(src, dst, change):
