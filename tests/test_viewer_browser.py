@@ -47,31 +47,50 @@ else:
 expect = sync_api.expect
 
 
-def start_server(command: str, path: Path) -> Iterator[str]:
-    """Run ``mlmg.apps.server.commands.<command>(path, port=0)`` and yield the address it prints."""
-    code = f"import sys; from mlmg.apps.server.commands import {command}; {command}(sys.argv[1], port=0)"
-    proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
-    try:
-        line = proc.stdout.readline()
-        assert "http://127.0.0.1:" in line, f"the server did not start: {line!r}"
-        yield line.split(": ", 1)[1].split()[0]
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+class Server:
+    """``mlmg.apps.server.commands.<command>(path, port=0)`` in a subprocess; it starts at once and
+    ``url`` waits for the address it prints."""
+
+    def __init__(self, command: str, path: Path):
+        code = f"import sys; from mlmg.apps.server.commands import {command}; {command}(sys.argv[1], port=0)"
+        self.proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
+        self._url: str | None = None
+
+    @property
+    def url(self) -> str:
+        if self._url is None:
+            line = self.proc.stdout.readline()
+            assert "http://127.0.0.1:" in line, f"the server did not start: {line!r}"
+            self._url = line.split(": ", 1)[1].split()[0]
+        return self._url
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
 
 
 @pytest.fixture(scope="module")
-def graph_url(sample_graph_path) -> Iterator[str]:
-    yield from start_server("serve", sample_graph_path)
+def servers(sample_graph_path) -> Iterator[dict[str, Server]]:
+    """Both servers of the module, started together (each spends a second or two importing and
+    loading before it listens), before the browser launches."""
+    started = {"serve": Server("serve", sample_graph_path), "view": Server("view", WALK_BVH)}
+    yield started
+    for server in started.values():
+        server.stop()
 
 
 @pytest.fixture(scope="module")
-def bvh_url() -> Iterator[str]:
-    yield from start_server("view", WALK_BVH)
+def graph_url(servers) -> str:
+    return servers["serve"].url
 
 
 @pytest.fixture(scope="module")
-def browser():
+def bvh_url(servers) -> str:
+    return servers["view"].url
+
+
+@pytest.fixture(scope="module")
+def browser(servers):
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield b
@@ -81,12 +100,17 @@ def browser():
 class Tab:
     """A page with every console error and uncaught exception collected."""
 
-    def __init__(self, context, url: str):
+    def __init__(self, context, url: str, *, wait: bool = True):
         self.errors: list[str] = []
         self.page = context.new_page()
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.goto(url)
+        if wait:
+            self.wait_live()
+
+    def wait_live(self) -> None:
+        """Until the page is connected and has its first pose."""
         expect(self.page.locator("#conn")).to_have_text("live", timeout=10_000)
         expect(self.page.locator("#download")).not_to_have_class(re.compile(r"\bdisabled\b"), timeout=10_000)
 
@@ -280,7 +304,9 @@ def test_pause_step_and_download(context, graph_url, info):
 
 
 def test_a_second_tab_has_its_own_state(context, graph_url, info):
-    first, second = Tab(context, graph_url), Tab(context, graph_url)
+    first, second = Tab(context, graph_url, wait=False), Tab(context, graph_url, wait=False)
+    first.wait_live()  # both pages start their WebGL at once
+    second.wait_live()
     assert first.page.locator("#download").get_attribute("href") != second.page.locator(
         "#download"
     ).get_attribute("href")
