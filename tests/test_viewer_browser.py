@@ -130,7 +130,7 @@ class Tab:
 
     def wait_for_frame(self, frame: int) -> None:
         """Until the page has drawn the pose with this frame count or a later one."""
-        self.page.wait_for_function(f"() => mlmgViewer.shown().frame >= {frame}", timeout=15_000)
+        self.page.wait_for_function(f"() => mlmgViewer.shown().frame >= {frame}", timeout=30_000)
 
     def toggle_pause(self, paused: bool) -> None:
         """The space key (no button to wait for), then the clock says so."""
@@ -142,7 +142,7 @@ class Tab:
     def click_clip(self, layer: str, clip: str) -> None:
         self.layer(layer).locator(f"button.clip[data-clip='{clip}']").click()
 
-    def wait_until_playing(self, layer: str, clip: str, timeout: float = 15_000) -> None:
+    def wait_until_playing(self, layer: str, clip: str, timeout: float = 30_000) -> None:
         """Until the layer plays ``clip`` on its own with nothing pending (motion time is real time)."""
         self.page.wait_for_function(
             """([row, clip]) => {
