@@ -213,6 +213,7 @@ def test_character_moves_and_a_screenshot_is_kept(context, graph_url, info):
     root = root_layer(info)["name"]
     tab.toggle_pause(True)
     tab.click_clip(root, "walk_normal")
+    tab.page.locator("#speed").fill("4")  # the speed slider: the walk comes on four times sooner
     tab.toggle_pause(False)
     tab.wait_until_playing(root, "walk_normal")
     frame, before = tab.shown()
