@@ -220,7 +220,7 @@ def test_character_moves_and_a_screenshot_is_kept(context, graph_url, info):
     tab.wait_for_frame(frame + 10)
     _, after = tab.shown()
     tab.toggle_pause(True)
-    pelvis = mlmg.load_bvh(SAMPLES / "dataset-1_walk_normal_001.bvh").skeleton.pelvis()
+    pelvis = info["skeleton"]["pelvis"]
     travel = np.linalg.norm((after - before)[pelvis, [0, 2]])
     assert travel > 20.0, f"the pelvis moved {travel:.1f} cm in 10 frames of walking"
     swing = np.linalg.norm((after - after[pelvis]) - (before - before[pelvis]), axis=1).max()
