@@ -15,6 +15,7 @@ nav:
   - The .mlmg file: format.md
   - Python API: api.md
   - Experiments: experiments.md
+  - Architecture: architecture.md
 plugins:
   - search
   - mkdocstrings:

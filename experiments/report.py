@@ -16,7 +16,7 @@ from mlmg._version import __version__
 from mlmg.fileio import atomic_write_bytes
 
 REPO = Path(__file__).resolve().parents[1]
-# ARCHITECTURE.md section 0: the thesis' reported results
+# the thesis' reported results (docs/experiments.md puts them beside ours)
 THESIS_OMS = {"oms": 20, "path": 16, "trials": 20}  # local search fell into local minima 4 of 20 times
 THESIS_LATENCY = {1: 1.5, 2: 3.0, 3: 4.4}
 THESIS_COMBINATIONS = {"clips": 8, "combinations": 49, "usable": 24}

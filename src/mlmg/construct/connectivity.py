@@ -1,4 +1,4 @@
-"""Connectivity on any library (ARCHITECTURE section 10): a layer's threshold chosen from its
+"""Connectivity on any library (docs/architecture.md, Connectivity): a layer's threshold chosen from its
 candidate minima, bridges for the groups it still leaves out, and why a clip is lost.
 
 Adding transitions only merges strongly connected components (a new node splits a playback edge

@@ -1,4 +1,4 @@
-"""What the build did about a layer's connectivity (ARCHITECTURE section 10), kept with the graph
+"""What the build did about a layer's connectivity (docs/architecture.md, Connectivity), kept with the graph
 so that `mlmg info`, the build report and `mlmg plot connectivity` can say it plainly."""
 
 from __future__ import annotations
