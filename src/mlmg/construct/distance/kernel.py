@@ -1,9 +1,12 @@
-"""The fused numba tile kernel: fixed-point diagonal window sums, D, strict 8-neighbour minima and
-OMS segment minima in one pass over a strip of GEMM output.
+"""The fused numba tile kernel: window sums along diagonals, D, strict 8-neighbour minima and OMS
+segment minima in one pass over strips of GEMM output.
 
-Each frame-pair sum G becomes a fixed-point int64 number and the window sums along diagonals
-follow H(i+1, j+1) = H(i, j) + G(i+k, j+k) - G(i, j). Integer sums are exact, so the recurrence
-never drifts.
+Each frame-pair sum G is turned once into float64 (its exact centroid part added) and kept in a
+ring of the last k + 1 frame rows; window sums H(r, c) = sum_t G(r+t, c+t) follow the diagonal
+recurrence, restarted by a direct sum at rows and columns fixed by clip frames, so H depends on
+its own window pair only, never on where a tile or strip starts, and drifts over a few dozen
+steps at most. Loops run over range(size) of views, so numba knows indices are non-negative
+and vectorizes them.
 """
 
 from __future__ import annotations
@@ -16,7 +19,6 @@ from numba import njit
 from mlmg.errors import BuildError
 
 # Histogram of minima, log-spaced in RMS: bin 0 is [0, HIST_LO), then HIST_PER_DECADE bins a
-# Histogram of minima, log-spaced in RMS: bin 0 is [0, HIST_LO), then HIST_PER_DECADE bins a
 # decade up to HIST_LO * 10**HIST_DECADES; the last bin also takes anything larger.
 HIST_LO = 1e-6
 HIST_PER_DECADE = 500
@@ -24,67 +26,79 @@ HIST_DECADES = 14
 HIST_BINS = 1 + HIST_PER_DECADE * HIST_DECADES
 
 
-@njit(cache=True)
-def _q(g, term, scale):
-    """A frame-pair sum in fixed point: GEMM part plus its exact float64 centroid part."""
-    return np.int64((np.float64(g) + term) * scale)
-
-
-@njit(cache=True)
-def _exact(g12, g3, align, wc, gr, gc, fr, fc, k, cx, cz, wj, s12, s3):
-    """Window sums H1, H2, H3 at one pair from its k frame pairs (start of a recurrence).
-
-    Must round exactly like :func:`_advance_aligned` so both give the same integers."""
-    h1 = np.int64(0)
-    h2 = np.int64(0)
-    h3 = np.int64(0)
-    for t in range(k):
-        if align:
-            xr, zr, xc, zc = cx[fr + t], cz[fr + t], cx[fc + t], cz[fc + t]
-            h1 += _q(g12[gr + t, gc + t], wj * (xr * xc + zr * zc), s12)
-            h2 += _q(g12[gr + t, wc + gc + t], wj * (xr * zc - zr * xc), s12)
-            h3 += _q(g3[gr + t, gc + t], 0.0, s3)
-        else:
-            h1 += _q(g12[gr + t, gc + t], 0.0, s12)
-    return h1, h2, h3
+@njit(nogil=True, cache=True)
+def _take_cross(ring, g, xr, zr, cx, cz, wj):
+    """ring = G1 + wj (xr cx + zr cz): a GEMM row of G1 with its exact centroid part (the GEMM
+    saw coordinates relative to frame centroids). One short loop per component vectorizes."""
+    for u in range(ring.size):
+        ring[u] = np.float64(g[u]) + wj * (xr * cx[u] + zr * cz[u])
 
 
 @njit(nogil=True, cache=True)
-def _advance_aligned(h1, h2, h3, g1h, g2h, g3h, g1t, g2t, g3t, xr_h, zr_h, xr_t, zr_t,
-                     xh, zh, xt, zt, wj, s12, s3):
-    """H(r, c) = H(r-1, c-1) + G(r-1+k, c-1+k) - G(r-1, c-1) along one row (1-D views:
-    h* at the row's diagonals, g*h / g*t the head / tail G rows, xh.. the column centroids)."""
-    for c in range(h1.size):
-        h1[c] += _q(g1h[c], wj * (xr_h * xh[c] + zr_h * zh[c]), s12) - _q(
-            g1t[c], wj * (xr_t * xt[c] + zr_t * zt[c]), s12
-        )
-        h2[c] += _q(g2h[c], wj * (xr_h * zh[c] - zr_h * xh[c]), s12) - _q(
-            g2t[c], wj * (xr_t * zt[c] - zr_t * xt[c]), s12
-        )
-        h3[c] += _q(g3h[c], 0.0, s3) - _q(g3t[c], 0.0, s3)
+def _take_aligned(r1, r2, r3, g1, g2, g3, xr, zr, cxc, czc, wj):
+    """One frame row of the strip's G into the rings (1-D views of equal length): G2's centroid
+    part is wj (xr cz - zr cx), G3 (heights) has none."""
+    _take_cross(r1, g1, xr, zr, cxc, czc, wj)
+    _take_cross(r2, g2, -zr, xr, cxc, czc, wj)
+    _take_plain(r3, g3)
 
 
 @njit(nogil=True, cache=True)
-def _advance_plain(h1, g1h, g1t, s12):
-    for c in range(h1.size):
-        h1[c] += _q(g1h[c], 0.0, s12) - _q(g1t[c], 0.0, s12)
+def _take_plain(r1, g1):
+    for u in range(r1.size):
+        r1[u] = np.float64(g1[u])
 
 
 @njit(nogil=True, cache=True)
-def _d_aligned(drow, arow, brow, h1, h2, h3, er, xr, zr, e, cbx, cbz, tw, i12, i3):
+def _add_row(h, src):
+    for c in range(h.size):
+        h[c] += src[c]
+
+
+@njit(nogil=True, cache=True)
+def _window_row(ring, r, k, lo, hi, h):
+    """h = sum_{t<k} ring[(r+t) % slots][c+t] for c in [lo, hi) (h a view of that range), in the
+    order t = 0..k-1: a restart of the recurrence."""
+    n = ring.shape[0]
+    h[:] = ring[r % n, lo:hi]
+    for t in range(1, k):
+        _add_row(h, ring[(r + t) % n, lo + t : hi + t])
+
+
+@njit(nogil=True, cache=True)
+def _restart_columns(rings, slots, cols, h):
+    """h[q, c] = sum_t rings[q, slots[t], c + t] at the columns ``cols`` (a restart)."""
+    for u in range(cols.size):
+        c = cols[u]
+        for q in range(rings.shape[0]):
+            s = rings[q, slots[0], c]
+            for t in range(1, slots.size):
+                s += rings[q, slots[t], c + t]
+            h[q, c] = s
+
+
+@njit(nogil=True, cache=True)
+def _recur(h, h_prev, head, tail):
+    """H(r, c) = H(r-1, c-1) + G(r-1+k, c-1+k) - G(r-1, c-1) (1-D views, aligned by c)."""
+    for c in range(h.size):
+        h[c] = h_prev[c] + head[c] - tail[c]
+
+
+@njit(nogil=True, cache=True)
+def _d_aligned(drow, arow, brow, h1, h2, h3, er, xr, zr, e, cbx, cbz, tw):
     """D, a, b of one row (1-D views); a and b are the centred cross sums, theta = atan2(b, a)."""
     for c in range(drow.size):
-        a = np.float64(h1[c]) * i12 - tw * (xr * cbx[c] + zr * cbz[c])
-        b = np.float64(h2[c]) * i12 - tw * (xr * cbz[c] - zr * cbx[c])
-        drow[c] = er + e[c] - 2.0 * (np.float64(h3[c]) * i3) - 2.0 * np.sqrt(a * a + b * b)
+        a = h1[c] - tw * (xr * cbx[c] + zr * cbz[c])
+        b = h2[c] - tw * (xr * cbz[c] - zr * cbx[c])
+        drow[c] = er + e[c] - 2.0 * h3[c] - 2.0 * np.sqrt(a * a + b * b)
         arow[c] = a
         brow[c] = b
 
 
 @njit(nogil=True, cache=True)
-def _d_plain(drow, h1, er, e, i12):
+def _d_plain(drow, h1, er, e):
     for c in range(drow.size):
-        drow[c] = er + e[c] - 2.0 * (np.float64(h1[c]) * i12)
+        drow[c] = er + e[c] - 2.0 * h1[c]
 
 
 @njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
@@ -105,21 +119,24 @@ def _minimum_flags(up, mid, dn, flags):
 
 
 @njit(nogil=True, cache=True)
-def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, clip_of, gap, thr, tw, hist, out_i, out_c,
-            n_out):
+def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, n_out):
     """Strict 8-neighbour minima of row rm (ring slot rm % 3 of D) in columns [c_lo, c_hi):
-    counted in the histogram, recorded if D <= thr. Returns the new record count.
+    counted in the histogram, recorded if D <= thr[piece r, piece c]. Returns the new record
+    count. ``ids_*`` = (clip, frame within the clip, piece) per window: pairs of one clip closer
+    than ``gap`` frames are no candidates.
 
     Minima are rare (about one pair in a thousand), so the flags are scanned 8 at a time."""
     mid, arow, brow = dr[rm % 3], ar[rm % 3], br[rm % 3]
     _minimum_flags(dr[(rm + 2) % 3], mid, dr[(rm + 1) % 3], flags)
     words = flags.view(np.uint64)
+    cr, fr, pr = ids_r[0, rm], ids_r[1, rm], ids_r[2, rm]
+    clip_c, frame_c, piece_c = ids_c[0], ids_c[1], ids_c[2]
     for u in range((c_lo + p_off) // 8, (c_hi + p_off + 7) // 8):
         if words[u] == 0:
             continue
         for p in range(max(8 * u, c_lo + p_off), min(8 * u + 8, c_hi + p_off)):
             c = p - p_off
-            if flags[p] == 0 or (clip_of[rm] == clip_of[c] and c - rm < gap):
+            if flags[p] == 0 or (cr == clip_c[c] and abs(frame_c[c] - fr) < gap):
                 continue
             v = mid[p]
             rms = math.sqrt(max(v, 0.0) / tw)
@@ -127,7 +144,7 @@ def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, clip_of, gap, thr, tw, his
             if rms >= HIST_LO:
                 b = min(HIST_BINS - 1, 1 + int(HIST_PER_DECADE * math.log10(rms / HIST_LO)))
             hist[b] += 1
-            if v <= thr:
+            if v <= thr[pr, piece_c[c]]:
                 out_i[n_out, 0] = rm
                 out_i[n_out, 1] = c
                 out_c[n_out, 0] = v
@@ -138,89 +155,91 @@ def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, clip_of, gap, thr, tw, his
 
 
 @njit(nogil=True, cache=True)
-def strip_kernel(align, g12, g3, g_r0, g_c0, sr0, sr1, geo, k, fpar, cx, cz, e, cbx, cbz, clip_of,
-           seg, gap, h, dr, ar, br, flags, hist, out_i, out_c, runs, mloc):
-    """Rows [sr0, sr1) of one tile; returns how many minima it recorded in out_i / out_c.
+def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cxr, czr, er, cbxr, cbzr,
+                 ids_r, seg_r, restart_r, cxc, czc, ec, cbxc, cbzc, ids_c, restart_c, thr, gap,
+                 rings, h, dr, ar, br, flags, hist, out_i, out_c, runs, mloc):
+    """Window rows [sr0, sr1) of one tile; returns how many minima it recorded in out_i / out_c.
 
-    ``g12`` / ``g3`` hold G for frame rows from g_r0 and frame columns from g_c0 (G1 then G2
-    side by side in g12 when aligning). ``geo`` = (rc0, rc1, ri0, ri1, cc0, cc1, ci0, ci1,
-    diag, oms, seg_r0): computed and interior rows and columns (interior plus a one-window
-    halo), whether the tile is on the diagonal (there only columns >= row - 1 are needed),
-    whether to fold OMS minima into ``mloc``. ``fpar`` = (sum w, W, s12, 1/s12, s3, 1/s3, D
-    threshold). The state carried from strip to strip: ``h`` (window sums by diagonal) and the
-    last three rows of D, a, b (``dr``, ``ar``, ``br``, indexed by column + 1 - ci0).
+    ``g1``/``g2``/``g3`` hold G for frame rows [g_f0, g_f1) and frame columns from g_c0 (only g1
+    without alignment); each row goes into ``rings`` (components x (k + 1) slots x frame
+    columns, slot = frame % (k + 1)) when first needed. ``geo`` = (nr, ri0, ri1, nc, ci0, ci1,
+    diag, oms): window rows and columns of the tile, the interior ones (the rest is a one-window
+    halo), whether the tile is on the diagonal (rows and columns are the same layout; only
+    columns >= row - 1 are needed) and whether to fold OMS minima into ``mloc``. ``fpar`` = (sum
+    w, k sum w). ``ids_*`` = (clip, frame, piece) per window and ``thr[piece r, piece c]`` the D
+    bound of a candidate (see :func:`_detect`).
+
+    Window sums follow the recurrence H(r, c) = H(r-1, c-1) + G(r-1+k, c-1+k) - G(r-1, c-1) in
+    float64, restarted by a direct sum of the k terms on every row ``restart_r`` marks and at
+    every column of the sorted list ``restart_c``. The marks are clip frames (see
+    :mod:`mlmg.construct.distance.tile`), so each H is the same sum from the same start in any
+    tiling. State carried from strip to strip: the rings, the last two rows of H (``h``, by row
+    parity) and the last three rows of D, a, b (``dr``, ``ar``, ``br``, indexed by column + 1).
     """
-    rc0, rc1, ri0, ri1, cc0, cc1, ci0, ci1, diag, oms, seg_r0 = (
-        geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7], geo[8], geo[9], geo[10]
-    )
-    wj, tw, s12, i12, s3, i3, thr = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5], fpar[6]
-    wc = g12.shape[1] // 2 if align else g12.shape[1]
-    p_off = 1 - ci0
+    nr, ri0, ri1, nc, ci0, ci1, diag, oms = geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7]
+    wj, tw = fpar[0], fpar[1]
+    wcf = nc + k - 1  # frame columns
+    n_slots = rings.shape[1]
+    n_comp = rings.shape[0]
+    slots = np.empty(k, dtype=np.int64)
     count = 0
-    h1, h2, h3 = h[0], h[min(1, h.shape[0] - 1)], h[h.shape[0] - 1]
     for r in range(sr0, sr1):
-        lo = max(cc0, r - 1) if diag else cc0
-        if lo >= cc1:
-            break
-        i_off = rc1 - 1 - cc0 - r  # H(r, c) is h[:, c + i_off]: one slot per diagonal
-        gr = r - g_r0
-        # window sums H(r, c), c in [lo, cc1): exactly on the first row and column, else by
-        # the recurrence from row r - 1
-        first = lo
-        if r == rc0 or lo == cc0:
-            last = cc1 if r == rc0 else lo + 1
-            for c in range(lo, last):
-                v1, v2, v3 = _exact(g12, g3, align, wc, gr, c - g_c0, r, c, k, cx, cz, wj, s12, s3)
-                h1[c + i_off] = v1
-                if align:
-                    h2[c + i_off] = v2
-                    h3[c + i_off] = v3
-            first = last
-        if first < cc1:
-            hs, he = first + i_off, cc1 + i_off
-            gh, gt = gr - 1 + k, gr - 1
-            ch, ct = first - 1 + k - g_c0, first - 1 - g_c0
-            n = cc1 - first
+        # the rings hold frame rows r - 1 .. r + k - 1: take in the one this row adds (all of
+        # the strip's earlier ones on its first row)
+        for f in range(g_f0 if r == sr0 else r + k - 1, r + k):
+            lo = max(g_c0, f - k - 1) if diag else 0
+            if lo >= wcf:
+                continue
+            gr, slot, u0, u1 = f - g_f0, f % n_slots, lo - g_c0, wcf - g_c0
             if align:
-                fh, ft = r - 1 + k, r - 1
-                _advance_aligned(
-                    h1[hs:he], h2[hs:he], h3[hs:he],
-                    g12[gh, ch : ch + n], g12[gh, wc + ch : wc + ch + n], g3[gh, ch : ch + n],
-                    g12[gt, ct : ct + n], g12[gt, wc + ct : wc + ct + n], g3[gt, ct : ct + n],
-                    cx[fh], cz[fh], cx[ft], cz[ft],
-                    cx[first - 1 + k : cc1 - 1 + k], cz[first - 1 + k : cc1 - 1 + k],
-                    cx[first - 1 : cc1 - 1], cz[first - 1 : cc1 - 1], wj, s12, s3,
-                )
+                _take_aligned(rings[0, slot, lo:wcf], rings[1, slot, lo:wcf], rings[2, slot, lo:wcf],
+                              g1[gr, u0:u1], g2[gr, u0:u1], g3[gr, u0:u1], cxr[f], czr[f], cxc[lo:wcf],
+                              czc[lo:wcf], wj)
             else:
-                _advance_plain(h1[hs:he], g12[gh, ch : ch + n], g12[gt, ct : ct + n], s12)
-        # D of row r (inf where the row's window is not inside one clip)
+                _take_plain(rings[0, slot, lo:wcf], g1[gr, u0:u1])
+        lo = max(0, r - 1) if diag else 0
         slot = r % 3
-        drow = dr[slot, lo + p_off : cc1 + p_off]
-        hs, he = lo + i_off, cc1 + i_off
-        if e[r] == np.inf:
-            drow[:] = np.inf
-        elif align:
-            _d_aligned(drow, ar[slot, lo + p_off : cc1 + p_off], br[slot, lo + p_off : cc1 + p_off],
-                       h1[hs:he], h2[hs:he], h3[hs:he], e[r], cbx[r], cbz[r],
-                       e[lo:cc1], cbx[lo:cc1], cbz[lo:cc1], tw, i12, i3)
+        if lo >= nc:
+            dr[slot, :] = np.inf
+        elif er[r] == np.inf:
+            dr[slot, lo + 1 : nc + 1] = np.inf
         else:
-            _d_plain(drow, h1[hs:he], e[r], e[lo:cc1], i12)
-        # OMS: segment minima of row r
-        if oms and ri0 <= r < ri1 and seg[r] >= 0:
-            srow = mloc[seg[r] - seg_r0]
-            for u in range(runs.shape[0]):
-                c_a, c_b = max(runs[u, 0], lo), runs[u, 1]
-                if c_a < c_b:
-                    srow[runs[u, 2]] = min(srow[runs[u, 2]], _run_min(dr[slot, c_a + p_off : c_b + p_off]))
+            hc, hp = h[r % 2], h[(r + 1) % 2]
+            if restart_r[r]:
+                for q in range(n_comp):
+                    _window_row(rings[q], r, k, lo, nc, hc[q, lo:nc])
+            else:
+                l1 = max(lo, 1)
+                head, tail = (r + k - 1) % n_slots, (r - 1) % n_slots
+                for q in range(n_comp):
+                    _recur(hc[q, l1:nc], hp[q, l1 - 1 : nc - 1], rings[q, head, l1 + k - 1 : nc + k - 1],
+                           rings[q, tail, l1 - 1 : nc - 1])
+                for t in range(k):
+                    slots[t] = (r + t) % n_slots
+                _restart_columns(rings, slots, restart_c[np.searchsorted(restart_c, lo) :], hc)
+            drow = dr[slot, lo + 1 : nc + 1]
+            if align:
+                _d_aligned(drow, ar[slot, lo + 1 : nc + 1], br[slot, lo + 1 : nc + 1], hc[0, lo:nc], hc[1, lo:nc],
+                           hc[2, lo:nc], er[r], cbxr[r], cbzr[r], ec[lo:nc], cbxc[lo:nc], cbzc[lo:nc], tw)
+            else:
+                _d_plain(drow, hc[0, lo:nc], er[r], ec[lo:nc])
+            # OMS: segment minima of row r (on the diagonal, of columns >= r: the values below
+            # are the same pairs the other way round, with other rounding)
+            if oms and ri0 <= r < ri1 and seg_r[r] >= 0:
+                srow = mloc[seg_r[r]]
+                for u in range(runs.shape[0]):
+                    c_a, c_b = max(runs[u, 0], r if diag else 0), runs[u, 1]  # never the subdiagonal
+                    if c_a < c_b:
+                        srow[runs[u, 2]] = min(srow[runs[u, 2]], _run_min(dr[slot, c_a + 1 : c_b + 1]))
         # minima of row r - 1 now that its lower neighbours are known; the last interior
-        # row, when no halo row follows it (bottom of the matrix), against a row of inf
+        # row, when no halo row follows it (bottom of the tile), against a row of inf
         if ri0 <= r - 1 < ri1:
-            count = _detect(dr, ar, br, flags, r - 1, max(ci0, r), ci1, p_off,
-                            clip_of, gap, thr, tw, hist, out_i, out_c, count)
-        if r == ri1 - 1 and rc1 == ri1:
+            count = _detect(dr, ar, br, flags, r - 1, max(ci0, r) if diag else ci0, ci1, 1,
+                            ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
+        if r == ri1 - 1 and nr == ri1:
             dr[(r + 1) % 3, :] = np.inf
-            count = _detect(dr, ar, br, flags, r, max(ci0, r + 1), ci1, p_off,
-                            clip_of, gap, thr, tw, hist, out_i, out_c, count)
+            count = _detect(dr, ar, br, flags, r, max(ci0, r + 1) if diag else ci0, ci1, 1,
+                            ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
     return count
 
 
@@ -231,7 +250,9 @@ def _matrix_minima(d, out_i, out_c):
     ab = np.zeros((3, cols + 2))
     flags = np.zeros(-(-(cols + 2) // 8) * 8, dtype=np.uint8)
     hist = np.zeros(HIST_BINS, dtype=np.int64)
-    own_clip = np.arange(max(rows, cols))  # every window its own clip, gap 0: no gap rule
+    own = np.arange(max(rows, cols))  # every window its own clip, gap 0: no gap rule
+    ids = np.stack([own, own, np.zeros_like(own)])
+    thr = np.full((1, 1), np.inf)
     if rows:
         dr[0, 1 : cols + 1] = d[0]
     count = 0
@@ -239,8 +260,7 @@ def _matrix_minima(d, out_i, out_c):
         dr[(r + 1) % 3, :] = np.inf
         if r + 1 < rows:
             dr[(r + 1) % 3, 1 : cols + 1] = d[r + 1]
-        count = _detect(dr, ab, ab, flags, r, 0, cols, 1, own_clip, 0, np.inf, 1.0, hist, out_i,
-                        out_c, count)
+        count = _detect(dr, ab, ab, flags, r, 0, cols, 1, ids, ids, 0, thr, 1.0, hist, out_i, out_c, count)
     return count
 
 

@@ -77,8 +77,7 @@ def distance_block(
     g = (feat.fa[ra] @ feat.fbt[:, rb]).astype(np.float64)
     wj = feat.w_joint
     if align:
-        half = w.size
-        g2 = (feat.fa[ra] @ np.concatenate([feat.fbt[half:, rb], -feat.fbt[:half, rb]])).astype(np.float64)
+        g2 = (feat.fa[ra] @ feat.fbt2[:, rb]).astype(np.float64)
         g3 = (feat.fa3[ra] @ feat.fbt3[:, rb]).astype(np.float64)
         g += wj * (np.outer(feat.cx[ra], feat.cx[rb]) + np.outer(feat.cz[ra], feat.cz[rb]))
         g2 += wj * (np.outer(feat.cx[ra], feat.cz[rb]) - np.outer(feat.cz[ra], feat.cx[rb]))
@@ -88,7 +87,7 @@ def distance_block(
         a = h[0] - tw * (feat.cbx[r] * feat.cbx[c] + feat.cbz[r] * feat.cbz[c])
         b = h[1] - tw * (feat.cbx[r] * feat.cbz[c] - feat.cbz[r] * feat.cbx[c])
         d = feat.e[r] + feat.e[c] - 2.0 * h[2] - 2.0 * np.hypot(a, b)
-        theta, x0, z0 = pair_alignment(feat, r, c, a, b)
+        theta, x0, z0 = pair_alignment(feat, feat, r, c, a, b)
     else:
         h = sum(g[t : t + na, t : t + nb] for t in range(k))
         d = feat.e[ra[:na], None] + feat.e[None, rb[:nb]] - 2.0 * h

@@ -1,0 +1,76 @@
+"""The transition budget: of the candidates leaving one frame, keep at most ``per_clip`` best
+into each target clip and ``per_frame`` best over all targets (best = lowest rms, ties by target
+clip, then frame).
+
+The selection S is exact when applied piecewise: S(A | B) = S(S(A) | B) (a candidate the whole
+set keeps has fewer better rivals in any part, so each part keeps it too). So every tile applies
+it to its own candidates and a running store applies it again whenever it grows, and the full
+candidate list never exists.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def select(
+    src: np.ndarray, dst_clip: np.ndarray, dst_frame: np.ndarray, rms: np.ndarray,
+    per_clip: int | None, per_frame: int | None,
+) -> np.ndarray:
+    """Indices of the kept entries (sorted by source, then rank)."""
+    if src.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    keep = np.arange(src.size)
+    if per_clip is not None:
+        order = np.lexsort((dst_frame, rms, dst_clip, src))
+        new = np.ones(order.size, dtype=bool)
+        new[1:] = (src[order][1:] != src[order][:-1]) | (dst_clip[order][1:] != dst_clip[order][:-1])
+        keep = order[_rank(new) < per_clip]
+    order = keep[np.lexsort((dst_frame[keep], dst_clip[keep], rms[keep], src[keep]))]
+    if per_frame is None:
+        return order
+    s = src[order]
+    new = np.ones(order.size, dtype=bool)
+    new[1:] = s[1:] != s[:-1]
+    return order[_rank(new) < per_frame]
+
+
+def _rank(starts: np.ndarray) -> np.ndarray:
+    """Position of each entry within its run (runs begin where ``starts`` is True)."""
+    idx = np.arange(starts.size)
+    return idx - np.maximum.accumulate(np.where(starts, idx, 0))
+
+
+class BudgetStore:
+    """Directed candidates from many tiles, kept within the budget as they arrive.
+
+    Each entry is a row of columns: ``src``/``dst`` (clip << 32 | frame), ``rms``, then any
+    columns of the caller's (the alignment, ...). Whenever the held entries exceed ``limit``
+    the budget is applied to all of them, so memory stays within about twice the budget's total.
+    """
+
+    def __init__(self, per_clip: int | None, per_frame: int | None, limit: int):
+        self.per_clip, self.per_frame, self.limit = per_clip, per_frame, max(int(limit), 1)
+        self.parts: list[tuple[np.ndarray, ...]] = []
+        self.held = 0
+
+    def add(self, *columns: np.ndarray) -> None:
+        if columns[0].size:
+            self.parts.append(columns)
+            self.held += columns[0].size
+        if self.held > self.limit:
+            self.compact()
+
+    def compact(self) -> tuple[np.ndarray, ...] | None:
+        """Apply the budget to everything held; returns the kept columns, sorted by source
+        (None if nothing was ever added)."""
+        if not self.parts:
+            return None
+        columns = [np.concatenate(c) for c in zip(*self.parts, strict=True)]
+        src, dst, rms = columns[:3]
+        keep = select(src, dst >> 32, dst & 0xFFFFFFFF, rms, self.per_clip, self.per_frame)
+        out = tuple(c[keep] for c in columns)
+        self.parts, self.held = [out], int(keep.size)
+        if self.held > self.limit // 2:  # the budget itself is large: let the store grow
+            self.limit = 2 * self.held
+        return out

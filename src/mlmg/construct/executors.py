@@ -1,0 +1,173 @@
+"""Where a scan's tile tasks run: threads on this machine (the default) or a Dask cluster.
+
+Both take the same task list (a function, objects the tasks share, argument tuples that refer
+to those by :class:`Shared` keys) and yield ``(task index, result)`` as tasks finish, so the
+scan, its cache and its progress do not care which one ran them. A task only reads its
+arguments, so the results are the same bits either way.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+
+from mlmg.errors import BuildError
+
+
+@dataclass(frozen=True)
+class Shared:
+    """Stands for the shared object ``key`` in a task's arguments (sent to a cluster once)."""
+
+    key: str
+
+
+def _openblas_thread_control() -> tuple[Callable, Callable] | None:
+    """OpenBLAS' (set, get) number-of-threads functions, if an OpenBLAS is loaded (Linux)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            libs = sorted({line.split()[-1] for line in maps if "openblas" in line.lower()})
+    except OSError:
+        return None
+    names = [(f"{p}_set_num_threads{s}", f"{p}_get_num_threads{s}")
+             for p in ("scipy_openblas", "openblas") for s in ("64_", "")]
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for set_name, get_name in names:
+            if hasattr(lib, set_name) and hasattr(lib, get_name):
+                return getattr(lib, set_name), getattr(lib, get_name)
+    return None
+
+
+@contextmanager
+def blas_single_threaded() -> Iterator[None]:
+    """Run OpenBLAS single-threaded meanwhile (no-op for another BLAS).
+
+    The scan runs one tile per worker thread. OpenBLAS' own threads, spinning between the
+    many small GEMMs, fight those workers: measured here, GEMM ran 30x slower."""
+    control = _openblas_thread_control()
+    if control is None:
+        yield
+        return
+    set_threads, get_threads = control
+    before = int(get_threads())
+    set_threads(1)
+    try:
+        yield
+    finally:
+        set_threads(before)
+
+
+def _resolve(args: tuple, shared: dict[str, Any]) -> tuple:
+    return tuple(shared[a.key] if isinstance(a, Shared) else a for a in args)
+
+
+class LocalExecutor:
+    """Tasks on a pool of threads (numba's thread count: every core), BLAS single-threaded.
+
+    The kernels release the GIL, so threads run tiles truly in parallel. Interrupted (Ctrl-C),
+    queued tasks are dropped and running ones finish."""
+
+    name = "local"
+
+    def __init__(self, threads: int | None = None):
+        self.threads = int(threads or numba.get_num_threads())
+
+    def run(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        if not tasks:
+            return
+        pool = ThreadPoolExecutor(self.threads)
+        try:
+            with blas_single_threaded():
+                futures = {pool.submit(fn, *_resolve(t, shared)): i for i, t in enumerate(tasks)}
+                for future in as_completed(futures):
+                    yield futures[future], future.result()
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+_worker_ready = False
+
+
+def _on_worker(fn: Callable, *args: Any) -> Any:
+    """A task on a Dask worker: one BLAS thread per worker thread, set once per process."""
+    global _worker_ready
+    if not _worker_ready:
+        control = _openblas_thread_control()
+        if control is not None:
+            control[0](1)
+        _worker_ready = True
+    return fn(*args)
+
+
+class DaskExecutor:
+    """Tasks on a ``dask.distributed`` cluster: the scheduler at ``address``, or, with
+    ``workers``, a LocalCluster of that many single-threaded worker processes on loopback.
+
+    Shared objects are scattered once; results come back to this process. Dask re-runs the
+    tasks of a lost worker elsewhere; a build stopped altogether resumes from the tile cache."""
+
+    def __init__(self, address: str | None = None, workers: int | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - a dependency of mlmg
+            raise BuildError("the Dask executor needs the 'distributed' package") from None
+        self.cluster = None
+        try:
+            if address is None:
+                self.cluster = LocalCluster(
+                    n_workers=int(workers or 2), threads_per_worker=1, processes=True, host="127.0.0.1",
+                    dashboard_address=None, env={"OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"},
+                )
+                self.client = Client(self.cluster)
+            else:
+                self.client = Client(address, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            self.close()
+            raise BuildError(f"cannot reach the Dask scheduler at {address or 'a new LocalCluster'}: {exc}") from None
+        self.name = f"dask {address or f'LocalCluster({workers or 2} workers)'}"
+
+    def run(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        if not tasks:
+            return
+        from distributed import as_completed as dask_completed
+
+        used = {a.key for t in tasks for a in t if isinstance(a, Shared)}
+        remote = {key: self.client.scatter(shared[key], broadcast=False) for key in sorted(used)}
+        futures = {}
+        try:
+            for i, t in enumerate(tasks):
+                args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in t)
+                futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i
+            for future in dask_completed(futures):
+                yield futures[future], future.result()
+        finally:
+            self.client.cancel(list(futures) + list(remote.values()))
+
+    def close(self) -> None:
+        client, cluster = getattr(self, "client", None), self.cluster
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def make_executor(scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
+    """The executor a build asked for: a scheduler address, a LocalCluster of ``workers``
+    (``workers`` alone), or threads here. Close it when done (``contextlib.closing``)."""
+    if workers is not None and workers < 1:
+        raise BuildError(f"workers must be at least 1, got {workers}")
+    if scheduler is None and workers is None:
+        return LocalExecutor()
+    return DaskExecutor(scheduler, None if scheduler else workers)
