@@ -89,41 +89,93 @@ def init(
 def build(
     config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+    scheduler: Annotated[
+        str | None, typer.Option(help="Run the distance tiles on this dask.distributed scheduler (tcp://HOST:PORT).")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Run the tiles on a local Dask cluster of this many worker processes.")
+    ] = None,
+    cache: Annotated[
+        Path | None, typer.Option(help="Folder of finished tiles (default: build.cache, else .mlmg-cache by -o).")
+    ] = None,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help="Keep no tiles (a stopped build starts over).")] = False,
 ) -> None:
-    """Build the multi-layered motion graph of a project and save it as one .mlmg file."""
-    graph = build_graph_file(config, output)
+    """Build the multi-layered motion graph of a project and save it as one .mlmg file.
+
+    Finished distance tiles are kept in a cache folder, so a stopped build (Ctrl-C, a kill, a
+    lost worker) resumes where it stopped and an edited clip recomputes only its tiles."""
+    graph = build_graph_file(config, output, scheduler=scheduler, workers=workers, cache=cache, use_cache=not no_cache)
     from mlmg.apps.report import print_graph_info
 
     print_graph_info(graph, console)
 
 
-def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGraph, imported lazily
-    """Load, build with a progress bar per layer, save; shared by `build` and `demo`."""
+def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
+    config: Path,
+    output: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    cache: Path | None = None,
+    use_cache: bool = True,
+):
+    """Load, build with progress for the whole build and per layer, save; shared by `build` and `demo`."""
+    import contextlib
     import time
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TaskProgressColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
+    from mlmg.construct.distance.cache import TileCache
+    from mlmg.construct.executors import make_executor
     from mlmg.construct.layers import build_multilayer
+    from mlmg.construct.plan import tile_counts
     from mlmg.graph.store import save_graph
     from mlmg.project import load_project
 
     t0 = time.perf_counter()
     with console.status(f"loading {config}"):
         project = load_project(config)
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=False) as bar:
+    params = project.config.build
+    tiles = None
+    if use_cache:
+        folder = cache or (config.parent / params.cache if params.cache else output.parent / ".mlmg-cache")
+        tiles = TileCache(folder)
+    totals = tile_counts(project)
+    executor = make_executor(scheduler or params.scheduler, workers)
+    columns = (
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TaskProgressColumn(),
+        TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+    )
+    with contextlib.closing(executor), Progress(*columns, console=console, transient=False) as bar:
+        console.print(f"distance tiles run on {executor.name}" + (f"; cache {tiles.folder}" if tiles else ""))
+        whole = bar.add_task("all layers", total=sum(totals.values()), rate="")
         tasks: dict[str, int] = {}
+        done_by_layer: dict[str, int] = {}
+        start = time.perf_counter()
 
         def progress(layer: str, done: int, total: int) -> None:
             if layer not in tasks:  # a bar per layer, started when the layer starts: honest times
-                tasks[layer] = bar.add_task(f"{layer} tiles", total=total)
+                tasks[layer] = bar.add_task(f"  {layer}", total=total, rate="")
+            done_by_layer[layer] = done
             bar.update(tasks[layer], completed=done, total=total)
+            finished = sum(done_by_layer.values())
+            rate = finished / max(time.perf_counter() - start, 1e-9)
+            bar.update(whole, completed=finished, rate=f"{rate:.1f} tiles/s")
 
-        graph = build_multilayer(project, progress)
+        graph = build_multilayer(project, progress, executor=executor, cache=tiles)
     t1 = time.perf_counter()
     size = save_graph(graph, output)
     graph.build_info["seconds"] = t1 - t0
-    console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    reused = f", {tiles.hits} of {sum(totals.values())} tiles from the cache" if tiles and tiles.hits else ""
+    console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s{reused}")
     return graph
 
 

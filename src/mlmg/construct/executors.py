@@ -128,7 +128,8 @@ class DaskExecutor:
             if address is None:
                 self.cluster = LocalCluster(
                     n_workers=int(workers or 2), threads_per_worker=1, processes=True, host="127.0.0.1",
-                    dashboard_address=None, env={"OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"},
+                    dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
+                    env={"OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"},
                 )
                 self.client = Client(self.cluster)
             else:
@@ -137,6 +138,7 @@ class DaskExecutor:
             self.close()
             raise BuildError(f"cannot reach the Dask scheduler at {address or 'a new LocalCluster'}: {exc}") from None
         self.name = f"dask {address or f'LocalCluster({workers or 2} workers)'}"
+        self.threads = sum(self.client.nthreads().values())
 
     def run(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         if not tasks:

@@ -10,7 +10,9 @@ from collections.abc import Callable
 import numpy as np
 
 from mlmg.construct.distance import scan
+from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.motion_level import motion_level
+from mlmg.construct.plan import scan_options
 from mlmg.construct.prune import build_graph
 from mlmg.construct.transitions import make_transitions, pick_threshold
 from mlmg.errors import BuildError
@@ -21,8 +23,13 @@ from mlmg.project import Project
 Progress = Callable[[str, int, int], None]
 
 
-def build_multilayer(project: Project, progress: Progress | None = None) -> MultiLayerGraph:
-    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles."""
+def build_multilayer(
+    project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
+) -> MultiLayerGraph:
+    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles.
+
+    ``executor`` runs the distance tiles (default: threads here; see
+    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build."""
     params = project.config.build
     k = params.window
     for clip in project.clips:
@@ -55,7 +62,7 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
         base = own if own is not None else params.threshold
         # with a threshold in units, minima above every bound in force are of no use: drop them
         # in the scan (a quantile needs the scan's histogram first, so it keeps them all)
-        keep_below = None if base is None else float(project.pair_thresholds(li, base).max())
+        keep_below = None if base is None else project.pair_thresholds(li, base)[np.ix_(members, members)]
         t = time.perf_counter()
         result = scan(
             points,
@@ -67,6 +74,7 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
             same_clip_gap=params.same_clip_gap,
             tile=params.tile,
             progress=report,
+            **scan_options(project, li, members, executor, cache),
         )
         t_layer["distance"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -86,6 +94,7 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
             members=members,
             layer=layer.name,
             quantile_of_minima=result.minima_quantile,
+            direction=result.direction,
         )
         t_layer["candidates"] = time.perf_counter() - t
         t = time.perf_counter()

@@ -40,6 +40,7 @@ def make_transitions(
     members: np.ndarray,
     layer: str,
     quantile_of_minima: Callable[[float], float],
+    direction: np.ndarray | None = None,
 ) -> TransitionTable:
     """Accepted window pairs as transitions in both directions.
 
@@ -47,6 +48,8 @@ def make_transitions(
     B->A with its inverse. ``allowed`` is the clips x clips matrix of the config's rules and
     ``members`` the clips that take part in this layer. ``pair_threshold`` (clips x clips)
     overrides the threshold for some pairs; the cost's sigma stays ``threshold``.
+    ``direction`` (the scan's, FORWARD = 1 | BACKWARD = 2 per pair) keeps only the directions
+    within the transition budget.
     """
     in_layer = np.zeros(allowed.shape[0], dtype=bool)
     in_layer[members] = True
@@ -54,6 +57,9 @@ def make_transitions(
     keep = (rms <= limit) & in_layer[clip_a] & in_layer[clip_b]
     forward = keep & allowed[clip_a, clip_b]
     backward = keep & allowed[clip_b, clip_a]
+    if direction is not None:
+        forward &= (direction & 1) > 0
+        backward &= (direction & 2) > 0
     if not (forward.any() or backward.any()):
         q = [quantile_of_minima(x) for x in (0.0, 0.02, 0.05, 0.1)]
         hint = (

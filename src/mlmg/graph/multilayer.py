@@ -18,6 +18,10 @@ from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 
+# build_info entries that are wall-clock times: kept in memory for the build's report, never in
+# the file, so the same build gives the same bytes
+TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
+
 
 @dataclass(eq=False)
 class LayerGraph:
@@ -138,7 +142,7 @@ class MultiLayerGraph:
             },
             "clips": [{"name": c.name, "fps": c.fps, "tags": list(c.tags)} for c in self.clips],
             "layers": layers_meta,
-            "build_info": self.build_info,
+            "build_info": {k: v for k, v in self.build_info.items() if k not in TIMINGS},
         }
         return meta, arrays
 

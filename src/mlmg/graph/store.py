@@ -1,7 +1,14 @@
 """The .mlmg file: one zip holding JSON metadata and .npy arrays, safe to open from a stranger.
 
-No pickle anywhere (arrays load with ``allow_pickle=False``), a schema version so a newer file
-is refused with a clear message, SHA-256 checksums of every entry, and an atomic write.
+No pickle anywhere (arrays load with ``allow_pickle=False`` or straight from their header), a
+schema version so a newer file is refused with a clear message, SHA-256 checksums of every
+entry, and an atomic write.
+
+Schema 2 stores the arrays uncompressed, each entry padded (an extra field in its local header)
+so the array's data starts on a 64-byte boundary: a loaded graph's arrays are read-only views of
+one memory map of the file, so opening a large graph reads no more than the checksums need and
+holds only the pages the run time touches. The bytes are a function of the graph only (fixed
+entry dates and order, no timings), so the same build gives the same file.
 """
 
 from __future__ import annotations
@@ -9,7 +16,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import mmap
 import os
+import struct
 import zipfile
 from pathlib import Path
 
@@ -17,47 +26,109 @@ import numpy as np
 
 from mlmg._version import __version__
 from mlmg.errors import GraphFileError
-from mlmg.fileio import atomic_write_bytes
+from mlmg.fileio import atomic_writer
 from mlmg.graph.multilayer import MultiLayerGraph
 
 FORMAT = "mlmg-graph"
-SCHEMA = 1
+SCHEMA = 2
 MANIFEST = "manifest.json"
 META = "meta.json"
+ALIGN = 64
+_PAD_ID = 0xD935  # the extra-field id zipalign uses for padding
+_DATE = (1980, 1, 1, 0, 0, 0)
+_LOCAL_HEADER = struct.Struct("<4s5H3L2H")  # zip local file header, 30 bytes
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+    np.lib.format.write_array(buf, np.ascontiguousarray(array), allow_pickle=False)
     return buf.getvalue()
+
+
+def _entry(name: str, compress: int) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=_DATE)
+    info.compress_type = compress
+    info.create_system = 3
+    info.external_attr = 0o644 << 16
+    return info
+
+
+def _write_aligned(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
+    """An uncompressed entry whose data starts on an ALIGN boundary (npy headers are multiples
+    of 64 bytes, so the array data is aligned too)."""
+    info = _entry(name, zipfile.ZIP_STORED)
+    start = zf.fp.tell() + _LOCAL_HEADER.size + len(name.encode("utf-8")) + 4
+    pad = -start % ALIGN
+    info.extra = struct.pack("<HH", _PAD_ID, pad) + bytes(pad)
+    zf.writestr(info, data)
 
 
 def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
     """Write the graph to ``path`` atomically; returns the file size in bytes."""
     meta, arrays = graph.to_parts()
-    entries: dict[str, bytes] = {META: json.dumps(meta, indent=1).encode("utf-8")}
-    for name, array in arrays.items():
-        if array.dtype == object:
-            raise TypeError(f"array {name} has dtype object, which the file format does not allow")
-        entries[f"arrays/{name}.npy"] = _npy_bytes(array)
-    manifest = {
-        "format": FORMAT,
-        "schema": SCHEMA,
-        "mlmg_version": __version__,
-        "sha256": {name: hashlib.sha256(data).hexdigest() for name, data in entries.items()},
-    }
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-        zf.writestr(MANIFEST, json.dumps(manifest, indent=1))
-        for name, data in entries.items():
-            zf.writestr(name, data)
-    data = buf.getvalue()
-    atomic_write_bytes(path, data)
-    return len(data)
+    sums: dict[str, str] = {}
+    with atomic_writer(path) as fh:
+        with zipfile.ZipFile(fh, "w") as zf:
+            meta_bytes = json.dumps(meta, indent=1).encode("utf-8")
+            sums[META] = hashlib.sha256(meta_bytes).hexdigest()
+            zf.writestr(_entry(META, zipfile.ZIP_DEFLATED), meta_bytes)
+            for key, array in arrays.items():
+                if array.dtype == object:
+                    raise TypeError(f"array {key} has dtype object, which the file format does not allow")
+                name = f"arrays/{key}.npy"
+                data = _npy_bytes(array)
+                sums[name] = hashlib.sha256(data).hexdigest()
+                _write_aligned(zf, name, data)
+                del data
+            manifest = {"format": FORMAT, "schema": SCHEMA, "mlmg_version": __version__, "sha256": sums}
+            zf.writestr(_entry(MANIFEST, zipfile.ZIP_DEFLATED), json.dumps(manifest, indent=1))
+        size = fh.tell()
+    return size
 
 
-def load_graph(path: str | os.PathLike[str]) -> MultiLayerGraph:
-    """Open a .mlmg file, checking format, schema version and every checksum."""
+def _data_offset(fh, info: zipfile.ZipInfo) -> int:
+    """Where an entry's data starts in the file (past its local header, whose extra field may
+    differ from the central directory's)."""
+    fh.seek(info.header_offset)
+    header = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
+    return info.header_offset + _LOCAL_HEADER.size + header[9] + header[10]
+
+
+def _mapped_array(view: mmap.mmap, fh, offset: int) -> np.ndarray:
+    """The .npy array stored at ``offset``: a read-only view of the map, parsed from its header
+    (no pickle can be involved: only plain dtypes are accepted)."""
+    fh.seek(offset)
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+    else:
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+    if dtype.hasobject:
+        raise ValueError("an array of Python objects")
+    count = int(np.prod(shape, dtype=np.int64))
+    if count == 0:
+        return np.zeros(shape, dtype=dtype)
+    flat = np.frombuffer(view, dtype=dtype, count=count, offset=fh.tell())
+    return flat.reshape(shape, order="F" if fortran else "C")
+
+
+def _verify(zf: zipfile.ZipFile, name: str, digest: str, path: Path) -> None:
+    """Stream an entry through SHA-256 (without holding it, nor mapping it)."""
+    h = hashlib.sha256()
+    try:
+        with zf.open(name) as entry:
+            while chunk := entry.read(1 << 24):
+                h.update(chunk)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise GraphFileError(f"entry {name} is damaged ({exc})", path) from None
+    if h.hexdigest() != digest:
+        raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
+
+
+def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLayerGraph:
+    """Open a .mlmg file, checking format, schema version and (``verify``) every checksum.
+
+    Uncompressed arrays are memory-mapped; compressed ones (schema 1 files) are read."""
     path = Path(path)
     try:
         zf = zipfile.ZipFile(path)
@@ -88,21 +159,26 @@ def load_graph(path: str | os.PathLike[str]) -> MultiLayerGraph:
         missing = sorted(set(sums) - names)
         if missing or META not in sums:
             raise GraphFileError(f"the file is incomplete: {', '.join(missing[:3]) or META} missing", path)
-        contents: dict[str, bytes] = {}
-        for name, digest in sums.items():
-            try:
-                data = zf.read(name)
-            except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
-                raise GraphFileError(f"entry {name} is damaged ({exc})", path) from None
-            if hashlib.sha256(data).hexdigest() != digest:
-                raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
-            contents[name] = data
-    try:
-        meta = json.loads(contents.pop(META))
-        arrays = {
-            name.removeprefix("arrays/").removesuffix(".npy"): np.load(io.BytesIO(data), allow_pickle=False)
-            for name, data in contents.items()
-        }
-        return MultiLayerGraph.from_parts(meta, arrays)
-    except (KeyError, ValueError, TypeError, IndexError) as exc:
-        raise GraphFileError(f"the file's contents do not fit schema {SCHEMA} ({exc!r})", path) from None
+        if verify:
+            for name, digest in sums.items():
+                _verify(zf, name, digest, path)
+        try:
+            meta = json.loads(zf.read(META))
+            arrays = _read_arrays(zf, [n for n in sums if n != META], path)
+            return MultiLayerGraph.from_parts(meta, arrays)
+        except (KeyError, ValueError, TypeError, IndexError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise GraphFileError(f"the file's contents do not fit schema {schema} ({exc!r})", path) from None
+
+
+def _read_arrays(zf: zipfile.ZipFile, names: list[str], path: Path) -> dict[str, np.ndarray]:
+    arrays: dict[str, np.ndarray] = {}
+    stored = [n for n in names if zf.getinfo(n).compress_type == zipfile.ZIP_STORED]
+    if stored:
+        with open(path, "rb") as fh:
+            view = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+            for name in stored:
+                arrays[name] = _mapped_array(view, fh, _data_offset(fh, zf.getinfo(name)))
+    for name in names:
+        if name not in arrays:
+            arrays[name] = np.load(io.BytesIO(zf.read(name)), allow_pickle=False)
+    return {n.removeprefix("arrays/").removesuffix(".npy"): a for n, a in arrays.items()}

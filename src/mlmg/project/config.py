@@ -30,6 +30,11 @@ class BuildParams(_Strict):
     oms_segment: int = Field(10, ge=1, description="segment length s of the OMS table, in frames")
     tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
     same_clip_gap: int | None = Field(None, ge=1, description="frames; default: the window")
+    # scale: the transition budget, where tiles run, where finished ones are kept
+    transitions_per_clip: int = Field(2, ge=0, description="best transitions kept per frame and target clip (0: all)")
+    transitions_per_frame: int = Field(16, ge=0, description="best transitions kept per frame in all (0: all)")
+    scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
+    cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
 
     @model_validator(mode="after")
     def _one_threshold(self) -> BuildParams:
