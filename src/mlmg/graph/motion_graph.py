@@ -52,7 +52,7 @@ class MotionGraph:
     trans_dst: np.ndarray
     before: GraphStats
     after: GraphStats
-    _out: list[np.ndarray] | None = field(default=None, repr=False)
+    _out: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def n_nodes(self) -> int:
@@ -68,13 +68,19 @@ class MotionGraph:
             return nxt
         return -1
 
-    def out_transitions(self, node: int) -> np.ndarray:
-        """Indices of the transitions leaving ``node``."""
+    def out_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ptr, order): the transitions leaving node n are ``order[ptr[n]:ptr[n + 1]]``. Two
+        arrays made once (transitions are stored sorted by source, so this is one pass)."""
         if self._out is None:
             order = np.argsort(self.trans_src, kind="stable")
-            bounds = np.searchsorted(self.trans_src[order], np.arange(self.n_nodes + 1))
-            self._out = [order[bounds[n] : bounds[n + 1]] for n in range(self.n_nodes)]
-        return self._out[node]
+            ptr = np.searchsorted(self.trans_src[order], np.arange(self.n_nodes + 1))
+            self._out = (ptr, order)
+        return self._out
+
+    def out_transitions(self, node: int) -> np.ndarray:
+        """Indices of the transitions leaving ``node``."""
+        ptr, order = self.out_csr()
+        return order[ptr[node] : ptr[node + 1]]
 
     def node_at_or_after(self, clip: int, frame: int) -> int:
         """The first node of ``clip`` at or after ``frame`` (-1 if none)."""

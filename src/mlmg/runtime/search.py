@@ -1,10 +1,13 @@
 """Local search: from the current frame, the cheapest way to reach any frame of a target clip.
 
-The node graph of a layer is a static sparse matrix (playback edges weigh their seconds, a
-transition its blend's seconds plus a penalty for its cost), so one call of scipy's Dijkstra
-answers a request in well under a millisecond for the sample graph. The global search (which
-clips to pass through) is the Floyd-Warshall table stored with the graph; it picks among
-candidate targets on the root layer and bounds how far the local search looks.
+The node graph of a layer is a static CSR array (playback edges weigh their seconds, a transition
+its blend's seconds plus a penalty for its cost), built in one pass over the transitions, which
+are stored sorted by source. A numba Dijkstra answers a request; it touches only the nodes it
+reaches and resets only those, so a request costs what it explores, not the graph's size.
+
+On a large graph the thesis' two-level search bounds what it explores: the global search (the
+Floyd-Warshall table stored with the graph, clip level) names the clips on the cheapest clip
+paths to the nearest targets, and the local search runs over those clips' frames only.
 """
 
 from __future__ import annotations
@@ -13,10 +16,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from numba import njit
 
 from mlmg.graph.motion_graph import MotionGraph
+from mlmg.graph.motion_level import MotionLevel
 
 # A transition's cost t in [0, 1) weighs like this many seconds of travel. Answering a request,
 # enough to prefer a clean transition a little later over a poor one now, not so much that
@@ -26,6 +29,9 @@ SMOOTH_COST_SECONDS = 10.0
 # No plan looks further than this (seconds of travel, or weighted cost): it bounds the local
 # search on large graphs, where the stored global paths say a target is near or not at all.
 SEARCH_LIMIT = 120.0
+# Graphs with more nodes search a corridor of clips (clip level first); smaller ones search all.
+CORRIDOR_NODES = 50_000
+CORRIDOR_TARGETS = 8  # the corridor follows the clip paths to this many nearest target clips
 
 
 @dataclass(frozen=True)
@@ -38,31 +44,123 @@ class Plan:
     landing_frame: int
 
 
-class LayerSearch:
-    """Dijkstra over one layer's node graph."""
+@njit(cache=True, nogil=True)
+def _dijkstra(indptr, indices, weights, node_clip, allowed, start, limit, dist, via, touched):
+    """Shortest distances from ``start`` over nodes whose clip is ``allowed``, up to ``limit``.
 
-    def __init__(self, graph: MotionGraph, fps: float):
+    ``dist`` (inf) and ``via`` (-1) hold one entry per node and are left as found for every node
+    not listed in ``touched``; ``via[n]`` is the CSR position of the edge that reached n. Returns
+    how many nodes were touched (``touched[:count]``)."""
+    heap_d = np.empty(64)
+    heap_n = np.empty(64, dtype=np.int64)
+    size = 1
+    heap_d[0], heap_n[0] = 0.0, start
+    dist[start] = 0.0
+    touched[0] = start
+    count = 1
+    while size:
+        d, node = heap_d[0], heap_n[0]
+        size -= 1
+        if size:  # move the last entry to the top and sift it down
+            ld, ln = heap_d[size], heap_n[size]
+            i = 0
+            while True:
+                child = 2 * i + 1
+                if child >= size:
+                    break
+                if child + 1 < size and heap_d[child + 1] < heap_d[child]:
+                    child += 1
+                if heap_d[child] >= ld:
+                    break
+                heap_d[i], heap_n[i] = heap_d[child], heap_n[child]
+                i = child
+            heap_d[i], heap_n[i] = ld, ln
+        if d > dist[node]:
+            continue  # a stale entry
+        for e in range(indptr[node], indptr[node + 1]):
+            nxt = indices[e]
+            nd = d + weights[e]
+            if nd >= dist[nxt] or nd > limit or not allowed[node_clip[nxt]]:
+                continue
+            if dist[nxt] == np.inf:
+                touched[count] = nxt
+                count += 1
+            dist[nxt] = nd
+            via[nxt] = e
+            if size == heap_d.size:
+                heap_d = np.concatenate((heap_d, np.empty(size)))
+                heap_n = np.concatenate((heap_n, np.empty(size, dtype=np.int64)))
+            i = size
+            size += 1
+            while i > 0:  # sift up
+                parent = (i - 1) // 2
+                if heap_d[parent] <= nd:
+                    break
+                heap_d[i], heap_n[i] = heap_d[parent], heap_n[parent]
+                i = parent
+            heap_d[i], heap_n[i] = nd, nxt
+    return count
+
+
+class LayerSearch:
+    """Dijkstra over one layer's node graph; ``level`` (the layer's motion-level paths) lets a
+    large graph be searched clip level first."""
+
+    def __init__(self, graph: MotionGraph, fps: float, level: MotionLevel | None = None):
         self.graph = graph
         self.fps = fps
+        self.level = level
         n = graph.n_nodes
-        same = np.flatnonzero(graph.node_clip[1:] == graph.node_clip[:-1])
-        play_w = (graph.node_frame[same + 1] - graph.node_frame[same]) / fps
-        rows = np.concatenate([same, graph.trans_src])
-        cols = np.concatenate([same + 1, graph.trans_dst])
-        edge_id = np.concatenate([np.full(same.size, -1), np.arange(graph.trans_src.size)])
-        self.matrices: dict[bool, csr_matrix] = {}
-        self.edges: dict[bool, dict[tuple[int, int], int]] = {}
+        has_next = np.zeros(n, dtype=bool)
+        has_next[:-1] = graph.node_clip[1:] == graph.node_clip[:-1]
+        ptr, order = graph.out_csr()
+        out_count = np.diff(ptr) + has_next
+        self.indptr = np.concatenate([[0], np.cumsum(out_count)]).astype(np.int64)
+        # each node's edges: its playback edge first (if any), then its transitions
+        first = self.indptr[:-1]
+        self.indices = np.empty(int(self.indptr[-1]), dtype=np.int64)
+        self.edge = np.full(self.indices.size, -1, dtype=np.int64)  # transition index, -1: playback
+        play_at = first[has_next]
+        self.indices[play_at] = np.flatnonzero(has_next) + 1  # the next node of the same clip
+        src = graph.trans_src[order]
+        slot = first[src] + has_next[src] + (np.arange(order.size) - ptr[src])
+        self.indices[slot] = graph.trans_dst[order]
+        self.edge[slot] = order
+        play_w = np.zeros(self.indices.size)
+        nodes = np.flatnonzero(has_next)
+        play_w[play_at] = (graph.node_frame[nodes + 1] - graph.node_frame[nodes]) / fps
+        self.weights: dict[bool, np.ndarray] = {}
         for smooth, cost_seconds in ((False, COST_SECONDS), (True, SMOOTH_COST_SECONDS)):
-            trans_w = graph.window / fps + cost_seconds * graph.transitions.cost
-            weights = np.concatenate([play_w, trans_w])
-            # keep the cheapest of parallel edges, and remember which transition it was
-            order = np.lexsort((weights, cols, rows))
-            r, c, w, e = rows[order], cols[order], weights[order], edge_id[order]
-            first = np.ones(r.size, dtype=bool)
-            first[1:] = (r[1:] != r[:-1]) | (c[1:] != c[:-1])
-            r, c, w, e = r[first], c[first], w[first], e[first]
-            self.matrices[smooth] = csr_matrix((np.maximum(w, 1e-9), (r, c)), shape=(n, n))
-            self.edges[smooth] = {(int(a), int(b)): int(x) for a, b, x in zip(r, c, e, strict=True)}
+            w = play_w.copy()
+            w[slot] = graph.window / fps + cost_seconds * graph.transitions.cost[order]
+            self.weights[smooth] = np.maximum(w, 1e-9)
+        self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
+        self._dist = np.full(n, np.inf)
+        self._via = np.full(n, -1, dtype=np.int64)
+        self._touched = np.empty(n, dtype=np.int64)
+        self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
+
+    def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
+        """Clips the local search may use: those on the cheapest clip-level paths from ``clip`` to
+        its nearest targets (and, to leave and come back, through its cheapest round trip)."""
+        level = self.level
+        allowed = np.zeros(self.graph.clip_lengths.size, dtype=bool)
+        allowed[clip] = True
+        ends = []
+        targets = np.asarray(targets, dtype=np.int64)
+        reach = level.dist[clip, targets]
+        for t in targets[np.argsort(reach, kind="stable")[:CORRIDOR_TARGETS]]:
+            if np.isfinite(level.dist[clip, t]) and t != clip:
+                ends.append((clip, int(t)))
+        if leave or clip in targets:
+            loop = level.dist[clip] + level.dist[:, clip]
+            loop[clip] = np.inf
+            via = int(np.argmin(loop))
+            if np.isfinite(loop[via]):
+                ends += [(clip, via), (via, clip)]
+        for a, b in ends:
+            allowed[level.path(a, b)] = True
+        return allowed
 
     def plan(
         self,
@@ -88,22 +186,33 @@ class LayerSearch:
         if start < 0:
             return None
         lead = (g.node_frame[start] - frame) / self.fps
-        dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True, limit=SEARCH_LIMIT)
-        is_target = np.isin(g.node_clip, targets) & np.isfinite(dist)
-        if leave:  # nodes reached by playing on from here do not count: a transition must come
-            run_end = np.searchsorted(g.node_clip, clip, side="right")
-            is_target[start:run_end] = False
-        candidates = np.flatnonzero(is_target)
-        if candidates.size == 0:
-            return None
-        total = dist[candidates]
-        if landing_penalty is not None:
-            total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
-        best = int(candidates[np.argmin(total)])
-        path = [best]
-        while path[-1] != start:
-            path.append(int(pred[path[-1]]))
-        path.reverse()
-        table = self.edges[smooth]
-        edges = tuple(e for e in (table[(a, b)] for a, b in zip(path[:-1], path[1:], strict=True)) if e >= 0)
-        return Plan(edges, float(lead + dist[best]), int(g.node_clip[best]), int(g.node_frame[best]))
+        large = self.level is not None and g.n_nodes > CORRIDOR_NODES
+        allowed = self.corridor(clip, targets, leave) if large else self._all_clips
+        dist, via = self._dist, self._via
+        count = _dijkstra(self.indptr, self.indices, self.weights[smooth], g.node_clip, allowed, start, SEARCH_LIMIT,
+                          dist, via, self._touched)
+        reached = self._touched[:count].copy()
+        try:
+            is_target = np.isin(g.node_clip[reached], targets)
+            if leave:  # nodes reached by playing on from here do not count: a transition must come
+                run_end = self.clip_first[clip + 1]
+                is_target &= ~((reached >= start) & (reached < run_end))
+            candidates = reached[is_target]
+            if candidates.size == 0:
+                return None
+            total = dist[candidates]
+            if landing_penalty is not None:
+                total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
+            pick = np.lexsort((candidates, total))[0]
+            best = int(candidates[pick])
+            edges = []
+            node = best
+            while node != start:
+                e = int(via[node])
+                if self.edge[e] >= 0:
+                    edges.append(int(self.edge[e]))
+                node = int(np.searchsorted(self.indptr, e, side="right") - 1)
+            return Plan(tuple(reversed(edges)), float(lead + dist[best]), int(g.node_clip[best]), int(g.node_frame[best]))
+        finally:
+            dist[reached] = np.inf
+            via[reached] = -1

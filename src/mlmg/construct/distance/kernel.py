@@ -102,11 +102,17 @@ def _d_plain(drow, h1, er, e):
 
 
 @njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
-def _run_min(d):
-    m = np.inf
-    for v in d:
-        m = min(m, v)
-    return m
+def _segment_minima(drow, runs, first, srow):
+    """srow[seg] = min(srow[seg], min of drow over the run) for every run (lo, hi, seg) of
+    columns from ``first`` on; ``drow`` is indexed by column + 1."""
+    for u in range(runs.shape[0]):
+        lo, hi = max(runs[u, 0], first), runs[u, 1]
+        if lo >= hi:
+            continue
+        m = srow[runs[u, 2]]
+        for c in range(lo + 1, hi + 1):
+            m = min(m, drow[c])
+        srow[runs[u, 2]] = m
 
 
 @njit(nogil=True, cache=True)
@@ -226,11 +232,7 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
             # OMS: segment minima of row r (on the diagonal, of columns >= r: the values below
             # are the same pairs the other way round, with other rounding)
             if oms and ri0 <= r < ri1 and seg_r[r] >= 0:
-                srow = mloc[seg_r[r]]
-                for u in range(runs.shape[0]):
-                    c_a, c_b = max(runs[u, 0], r if diag else 0), runs[u, 1]  # never the subdiagonal
-                    if c_a < c_b:
-                        srow[runs[u, 2]] = min(srow[runs[u, 2]], _run_min(dr[slot, c_a + 1 : c_b + 1]))
+                _segment_minima(dr[slot], runs, r if diag else 0, mloc[seg_r[r]])  # never the subdiagonal
         # minima of row r - 1 now that its lower neighbours are known; the last interior
         # row, when no halo row follows it (bottom of the tile), against a row of inf
         if ri0 <= r - 1 < ri1:

@@ -44,6 +44,7 @@ from mlmg.construct.distance.tile import (
     BlockInput,
     ScanParams,
     TileOut,
+    forget_features,
     run_tile,
 )
 from mlmg.construct.executors import LocalExecutor, Shared
@@ -133,7 +134,7 @@ def _array_key(a: np.ndarray) -> bytes:
     return f"{a.dtype.str}{a.shape}".encode() + a.tobytes()
 
 
-def _block_input(block: Block, clips: list[np.ndarray], shifts: np.ndarray, k: int) -> BlockInput:
+def _block_input(block: Block, key: str, clips: list[np.ndarray], shifts: np.ndarray, k: int) -> BlockInput:
     points, first, interior = [], [], []
     for p in block.pieces:
         f0, f1 = p.w0 - p.halo_lo, p.w1 + p.halo_hi + k - 1
@@ -141,6 +142,7 @@ def _block_input(block: Block, clips: list[np.ndarray], shifts: np.ndarray, k: i
         first.append(f0)
         interior.append((p.halo_lo, p.halo_lo + p.w1 - p.w0))
     return BlockInput(
+        key=key,
         points=points,
         shifts=shifts[[p.clip for p in block.pieces]],
         first_frames=np.array(first, dtype=np.int64),
@@ -263,17 +265,20 @@ def scan(
             continue
         for b in (i, j):
             if f"b{b}" not in shared:
-                shared[f"b{b}"] = _block_input(blocks[b], clips, shifts, k)
+                shared[f"b{b}"] = _block_input(blocks[b], block_keys[b], clips, shifts, k)
         tasks.append((Shared("params"), Shared(f"b{i}"), None if i == j else Shared(f"b{j}"), ci, cj, thr, ok))
         task_tiles.append((ci, cj))
         keys.append(key)
-    for n, out in executor.run(run_tile, shared, tasks):
-        if cache is not None:
-            cache.put(keys[n], out)
-        acc.add(out, *task_tiles[n])
-        done += 1
-        if progress is not None:
-            progress(done, len(tiles))
+    try:
+        for n, out in executor.run(run_tile, shared, tasks):
+            if cache is not None:
+                cache.put(keys[n], out)
+            acc.add(out, *task_tiles[n])
+            done += 1
+            if progress is not None:
+                progress(done, len(tiles))
+    finally:
+        forget_features()
     t_tiles = time.perf_counter()
     result = acc.result(clips, k, seg, params, n_w)
     t_end = time.perf_counter()

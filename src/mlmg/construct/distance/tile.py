@@ -9,7 +9,9 @@ clip numbers, so a cached tile stays valid when other clips come and go.
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -43,8 +45,10 @@ class ScanParams:
 @dataclass(eq=False)
 class BlockInput:
     """A block's pieces: frames (halo included) and each piece's clip shift, first clip frame and
-    interior windows (layout windows [lo, hi) of the piece that the tile owns)."""
+    interior windows (layout windows [lo, hi) of the piece that the tile owns). ``key`` names
+    the block's content (its features are computed once per process and kept by it)."""
 
+    key: str
     points: list[np.ndarray]
     shifts: np.ndarray
     first_frames: np.ndarray
@@ -81,11 +85,47 @@ class TileOut:
                    stats=np.zeros(4))
 
 
+_FEATURE_BYTES = 768 << 20  # features kept per process, most recently used first
+_features_kept: OrderedDict[tuple[str, int], Features] = OrderedDict()
+_features_lock = threading.Lock()
+
+
 def _features(block: BlockInput, params: ScanParams) -> Features:
-    return window_features(
+    """The block's features, GEMM operands zero-padded to whole strips (see :func:`run_tile`)."""
+    key = (block.key, id(params))
+    with _features_lock:
+        if key in _features_kept:
+            _features_kept.move_to_end(key)
+            return _features_kept[key]
+    feat = window_features(
         block.points, params.w, params.k, params.align, np.dtype(params.dtype),
         ref=params.ref, shifts=block.shifts, first_frames=block.first_frames,
     )
+    frames = -(-feat.fa.shape[0] // _step(params.k)) * _step(params.k)
+    feat.fa, feat.fa3 = _pad(feat.fa, frames, 0), _pad(feat.fa3, frames, 0) if params.align else feat.fa3
+    feat.fbt = _pad(feat.fbt, frames, 1)
+    if params.align:
+        feat.fbt2, feat.fbt3 = _pad(feat.fbt2, frames, 1), _pad(feat.fbt3, frames, 1)
+    with _features_lock:
+        _features_kept[key] = feat
+        while sum(_nbytes(f) for f in _features_kept.values()) > _FEATURE_BYTES and len(_features_kept) > 2:
+            _features_kept.popitem(last=False)
+    return feat
+
+
+def forget_features() -> None:
+    """Drop the features this process keeps (a scan calls it when done)."""
+    with _features_lock:
+        _features_kept.clear()
+
+
+def _nbytes(feat: Features) -> int:
+    return sum(a.nbytes for a in (feat.fa, feat.fbt, feat.fbt2, feat.fa3, feat.fbt3, feat.e, feat.cx))
+
+
+def _step(k: int) -> int:
+    """Frame rows per GEMM strip: STRIP_ROWS, at least k, a multiple of 64."""
+    return -(-max(STRIP_ROWS, k) // 64) * 64
 
 
 def _interior(feat: Features, block: BlockInput) -> tuple[int, int]:
@@ -132,7 +172,10 @@ def _oms_sums(mloc, rows, cols, diag, same_clip, tw, unit, n_r, n_c) -> np.ndarr
     m = np.where(weight > 0, rms_from_d(np.where(weight > 0, mloc, 0.0), tw), 0.0)
     q = np.rint(m * (2.0**OMS_BITS / unit)).astype(np.int64) * weight
     out = np.zeros((n_r, n_c), dtype=np.int64)
-    np.add.at(out, (np.repeat(piece_r, piece_c.size), np.tile(piece_c, piece_r.size)), q.ravel())
+    if q.size:  # table rows and columns run piece by piece (sorted), so sum by runs
+        rows, r0 = np.unique(piece_r, return_index=True)
+        cols, c0 = np.unique(piece_c, return_index=True)
+        out[np.ix_(rows, cols)] = np.add.reduceat(np.add.reduceat(q, r0, axis=0), c0, axis=1)
     return out
 
 
@@ -210,11 +253,11 @@ def run_tile(
     # every GEMM has STRIP_ROWS frame rows and a multiple of 64 columns (zero padding): calls of
     # one shape, so BLAS rounds each element alike wherever it falls (measured: OpenBLAS gives
     # other bits in a few small or ragged shapes)
-    step = -(-max(STRIP_ROWS, k) // 64) * 64
+    step = _step(k)
     n_strips = -(-(nr + k - 1) // step)
-    a_rows = [_pad(x, n_strips * step, 0) for x in ((fr.fa, fr.fa3) if params.align else (fr.fa,))]
+    a_rows = (fr.fa, fr.fa3) if params.align else (fr.fa,)
+    b_cols = (fc.fbt, fc.fbt2, fc.fbt3) if params.align else (fc.fbt,)
     width = -(-wcf // 64) * 64
-    b_cols = [_pad(x, width, 1) for x in ((fc.fbt, fc.fbt2, fc.fbt3) if params.align else (fc.fbt,))]
     g_bufs = [np.empty(step * width, dtype=fr.fa.dtype) for _ in range(n_comp)]
     cap = (step // 2 + 2) * (nc // 2 + 2)
     out_i = np.empty((cap, 2), dtype=np.int64)

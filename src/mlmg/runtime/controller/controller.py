@@ -168,7 +168,7 @@ class Controller:
         self.rng = np.random.default_rng(seed)
         self.fps = graph.fps
         self.window = graph.window
-        self.searches = [LayerSearch(lg.graph, self.fps) for lg in graph.layers]
+        self.searches = [LayerSearch(lg.graph, self.fps, level=lg.level) for lg in graph.layers]
         self.order = [int(i) for i in graph.tree.order]
         self.root = graph.root_layer
         self.tracks = [_Track(layer=i) for i in range(len(graph.layers))]
