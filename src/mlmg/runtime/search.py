@@ -212,7 +212,8 @@ class LayerSearch:
                 if self.edge[e] >= 0:
                     edges.append(int(self.edge[e]))
                 node = int(np.searchsorted(self.indptr, e, side="right") - 1)
-            return Plan(tuple(reversed(edges)), float(lead + dist[best]), int(g.node_clip[best]), int(g.node_frame[best]))
+            arrival = float(lead + dist[best])
+            return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
             dist[reached] = np.inf
             via[reached] = -1
