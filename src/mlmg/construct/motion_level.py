@@ -4,10 +4,15 @@ the cheapest) and its all-pairs shortest paths, precomputed for the run-time glo
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse.csgraph import floyd_warshall
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import floyd_warshall, shortest_path
 
 from mlmg.graph.motion_graph import MotionGraph
 from mlmg.graph.motion_level import MotionLevel
+
+# Floyd-Warshall is O(clips^3): beyond this many clips, Dijkstra from every clip over the sparse
+# clip graph (what a large library has: each clip joins a few dozen others) is much faster.
+FLOYD_WARSHALL_CLIPS = 512
 
 
 def motion_level(graph: MotionGraph, n_clips: int) -> MotionLevel:
@@ -16,8 +21,13 @@ def motion_level(graph: MotionGraph, n_clips: int) -> MotionLevel:
     t = graph.transitions
     between = t.src_clip != t.dst_clip
     np.minimum.at(cost, (t.src_clip[between], t.dst_clip[between]), t.cost[between])
-    # dense csgraph input reads 0 and inf as "no edge": keep real zero-cost edges apart
+    # csgraph reads 0 and inf as "no edge": keep real zero-cost edges apart
     weights = np.where(np.isfinite(cost), np.maximum(cost, 1e-12), np.inf)
-    dist, pred = floyd_warshall(weights, directed=True, return_predecessors=True)
+    if n_clips <= FLOYD_WARSHALL_CLIPS:
+        dist, pred = floyd_warshall(weights, directed=True, return_predecessors=True)
+    else:
+        rows, cols = np.nonzero(np.isfinite(weights))
+        sparse = csr_matrix((weights[rows, cols], (rows, cols)), shape=(n_clips, n_clips))
+        dist, pred = shortest_path(sparse, method="D", directed=True, return_predecessors=True)
     np.fill_diagonal(dist, 0.0)
     return MotionLevel(cost=cost, dist=dist, pred=pred.astype(np.int32))

@@ -30,7 +30,7 @@ SMOOTH_COST_SECONDS = 10.0
 # search on large graphs, where the stored global paths say a target is near or not at all.
 SEARCH_LIMIT = 120.0
 # Graphs with more nodes search a corridor of clips (clip level first); smaller ones search all.
-CORRIDOR_NODES = 50_000
+CORRIDOR_NODES = 10_000
 CORRIDOR_TARGETS = 8  # the corridor follows the clip paths to this many nearest target clips
 
 
