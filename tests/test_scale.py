@@ -1,0 +1,194 @@
+"""Building at scale: one task graph on any executor gives the same bytes, a killed build resumes,
+an edited clip recomputes only its tiles, the transition budget is exact, and the run time's
+structures (CSR out-edges, memory-mapped arrays, the clip-level corridor) hold on real data."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
+
+import mlmg
+from mlmg.construct.distance import scan
+from mlmg.construct.distance.budget import select
+from mlmg.construct.distance.cache import TileCache
+from mlmg.construct.executors import DaskExecutor, LocalExecutor
+from mlmg.construct.layers import build_multilayer
+from mlmg.construct.plan import tile_counts
+from mlmg.graph.store import load_graph, save_graph
+from mlmg.project import load_project
+from mlmg.runtime import search
+
+SUBSET = ["walk_normal", "walk_tired", "run_happy", "bye_normal", "byebye_happy", "guide_normal", "bow_tired"]
+FIELDS = ("clip_a", "frame_a", "clip_b", "frame_b", "rms", "theta", "x0", "z0", "oms", "hist_counts", "direction")
+
+
+def subset_config(folder: Path, names: list[str] | None = SUBSET, **build) -> Path:
+    """The sample config's four layers over some of its clips (all: None), written to folder."""
+    config = tomllib.loads(EXAMPLE_CONFIG.read_text())
+    config["clip_dir"] = str(SAMPLES)
+    config["clips"] = [c for c in config["clips"] if names is None or c["name"] in names]
+    config["build"] |= build
+    config.pop("transitions", None)
+    path = folder / "subset.toml"
+    path.write_bytes(tomli_w.dumps(config).encode("utf-8"))
+    return path
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def same_scan(a, b) -> bool:
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FIELDS)
+
+
+@pytest.fixture(scope="module")
+def clips() -> list[np.ndarray]:
+    return [mlmg.load_bvh(SAMPLES / f"dataset-1_{n}_001.bvh").positions() for n in SUBSET]
+
+
+def test_local_cluster_builds_the_same_file(tmp_path):
+    project = load_project(subset_config(tmp_path, tile=128))
+    save_graph(build_multilayer(project), tmp_path / "local.mlmg")
+    cluster = DaskExecutor(workers=2)
+    try:
+        assert cluster.threads == 2
+        save_graph(build_multilayer(project, executor=cluster), tmp_path / "dask.mlmg")
+    finally:
+        cluster.close()
+    assert digest(tmp_path / "local.mlmg") == digest(tmp_path / "dask.mlmg")
+
+
+def test_a_killed_build_resumes_to_the_same_file(tmp_path):
+    config = subset_config(tmp_path, None, tile=64)  # 924 small tiles: time to kill it half way
+    clean = tmp_path / "clean.mlmg"
+    save_graph(build_multilayer(load_project(config)), clean)
+    cache = tmp_path / "tiles"
+    cmd = [sys.executable, "-m", "mlmg", "build", str(config), "-o", str(tmp_path / "g.mlmg"), "--cache", str(cache)]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    total = sum(tile_counts(load_project(config)).values())
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(cache.glob("*/*.npz"))) < 50:
+            assert proc.poll() is None, "the build ended before it could be killed"
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    done = len(list(cache.glob("*/*.npz")))
+    assert 50 <= done < total and not (tmp_path / "g.mlmg").exists()
+    resumed = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=os.environ | {"COLUMNS": "200"})
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"{done} of {total} tiles from the cache" in resumed.stdout
+    assert digest(tmp_path / "g.mlmg") == digest(clean)
+
+
+def test_tile_size_executor_and_threads_do_not_change_a_bit(clips):
+    """Blocks of one to all clips, a long clip cut in pieces or whole: the same bits."""
+    w = np.linspace(0.5, 1.5, clips[0].shape[1])
+    long = np.concatenate(clips)  # 1,164 frames: two pieces (cut at 640 windows) when tiles are small
+    for align in (True, False):
+        pts = [p if align else p - p[:, 1:2] for p in [*clips, long]]
+        runs = [scan(pts, w, 10, align=align, keep_below=9.0, oms_segment=10, tile=t, per_clip=2, per_frame=6,
+                     executor=LocalExecutor(n)) for t, n in ((64, 1), (300, 2), (4096, 2))]
+        assert runs[0].stats["tiles"] == 45 and runs[2].stats["tiles"] == 1
+        assert all(same_scan(r, runs[0]) for r in runs[1:])
+
+
+def test_an_edited_clip_recomputes_only_its_tiles(clips, tmp_path):
+    w = np.ones(clips[0].shape[1])
+    ids = [f"clip{i}" for i in range(len(clips))]
+    cache = TileCache(tmp_path / "tiles")
+    first = scan(clips, w, 10, keep_below=9.0, oms_segment=10, tile=128, clip_ids=ids, cache=cache)
+    edited = [p.copy() for p in clips]
+    edited[3][40] += 0.5  # one frame of one clip moves
+    again = scan(edited, w, 10, keep_below=9.0, oms_segment=10, tile=128, clip_ids=ids, cache=cache)
+    fresh = scan(edited, w, 10, keep_below=9.0, oms_segment=10, tile=128, clip_ids=ids)
+    tiles = int(first.stats["tiles"])
+    blocks = int((np.sqrt(8 * tiles + 1) - 1) / 2)  # tiles = blocks (blocks + 1) / 2
+    assert again.stats["tiles"] == tiles and blocks > 3
+    assert again.stats["cached"] == tiles - blocks  # every tile but the edited block's row and column
+    assert same_scan(again, fresh) and not same_scan(again, first)
+
+
+def test_the_budget_keeps_exactly_the_best_per_frame_and_target_clip(clips):
+    w = np.ones(clips[0].shape[1])
+    full = scan(clips, w, 10, keep_below=10.0)
+    a, b = (c.astype(np.int64) << 32 for c in (full.clip_a, full.clip_b))
+    src = np.concatenate([a | full.frame_a, b | full.frame_b])
+    dst_clip = np.concatenate([full.clip_b, full.clip_a]).astype(np.int64)
+    dst_frame = np.concatenate([full.frame_b, full.frame_a]).astype(np.int64)
+    kept = select(src, dst_clip, dst_frame, np.concatenate([full.rms, full.rms]), 2, 5)
+    expected = np.zeros(full.size, dtype=np.uint8)
+    np.bitwise_or.at(expected, kept % full.size, np.where(kept < full.size, 1, 2).astype(np.uint8))
+    budgeted = scan(clips, w, 10, keep_below=10.0, per_clip=2, per_frame=5, tile=100)
+    pick = expected > 0
+    assert 0 < budgeted.size < full.size
+    for f in ("clip_a", "frame_a", "clip_b", "frame_b", "rms"):
+        assert np.array_equal(getattr(budgeted, f), getattr(full, f)[pick])
+    assert np.array_equal(budgeted.direction, expected[pick])
+    # the rule itself, on the directed transitions: per source frame at most 5, at most 2 per clip
+    per_frame = np.unique(src[kept], return_counts=True)[1]
+    per_clip = np.unique(src[kept] * 64 + dst_clip[kept], return_counts=True)[1]
+    assert per_frame.max() == 5 and per_clip.max() == 2
+
+
+def test_whole_build_progress_counts_every_tile(tmp_path):
+    project = load_project(subset_config(tmp_path, tile=96))
+    seen: dict[str, tuple[int, int]] = {}
+    build_multilayer(project, lambda layer, done, total: seen.__setitem__(layer, (done, total)))
+    assert seen == {name: (n, n) for name, n in tile_counts(project).items()}
+
+
+def test_the_file_is_deterministic_and_memory_mapped(sample_graph, tmp_path):
+    save_graph(sample_graph, tmp_path / "a.mlmg")
+    time.sleep(1.1)  # a zip entry's date would differ by now
+    save_graph(sample_graph, tmp_path / "b.mlmg")
+    assert digest(tmp_path / "a.mlmg") == digest(tmp_path / "b.mlmg")
+    graph = load_graph(tmp_path / "a.mlmg")
+    for array in (graph.clips[0].rotations, graph.layers[0].graph.transitions.rms, graph.layers[1].oms):
+        assert not array.flags.writeable and not array.flags.owndata and array.ctypes.data % 64 == 0
+
+
+def test_out_transitions_are_csr_rows(sample_graph):
+    g = sample_graph.layers[0].graph
+    for node in range(0, g.n_nodes, 7):
+        assert np.array_equal(g.out_transitions(node), np.flatnonzero(g.trans_src == node))
+
+
+def test_the_clip_level_corridor_plans_like_the_full_search(sample_graph, monkeypatch):
+    """Forced on the sample graph, the corridor search stays within its clips, never beats the
+    full search (it is a restriction of it) and mostly finds the same plan."""
+    lg = sample_graph.layers[sample_graph.root_layer]
+    finder = search.LayerSearch(lg.graph, sample_graph.fps, level=lg.level)
+    rng = np.random.default_rng(0)
+    present = lg.graph.clips_present()
+    found = same = 0
+    for _ in range(60):
+        start, target = (int(c) for c in rng.choice(present, 2, replace=False))
+        frames = lg.graph.node_frame[lg.graph.node_clip == start]
+        frame = int(rng.integers(frames[0], frames[-1] + 1))
+        monkeypatch.setattr(search, "CORRIDOR_NODES", 10**9)
+        full = finder.plan(start, frame, np.array([target]))
+        monkeypatch.setattr(search, "CORRIDOR_NODES", 0)
+        narrow = finder.plan(start, frame, np.array([target]))
+        if narrow is None:
+            continue
+        found += 1
+        assert narrow.target_clip == target and narrow.arrival >= full.arrival - 1e-9
+        allowed = finder.corridor(start, np.array([target]), False)
+        assert all(allowed[lg.graph.transitions.dst_clip[e]] for e in narrow.transitions)
+        same += full.transitions == narrow.transitions
+    assert found >= 50 and same >= found // 2
