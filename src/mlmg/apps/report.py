@@ -10,6 +10,8 @@ from rich.tree import Tree
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.project import Project
 
+MAX_CLIP_ROWS = 60  # a larger library's clip table shows its least covered clips only
+
 
 def layer_tree(project: Project) -> Tree:
     """The layers as a tree by containment, with each layer's root joint and joint count."""
@@ -75,27 +77,34 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         if i != root:
             nodes[i] = nodes[graph.layers[i].parent].add(label(i))
     console.print(tree)
-    table = Table(title="clips (coverage after pruning, per layer)")
+    coverage = np.stack([lg.graph.after.coverage for lg in graph.layers], axis=1)
+    shown = np.arange(len(graph.clips))
+    title = "clips (coverage after pruning, per layer)"
+    if shown.size > MAX_CLIP_ROWS:  # a large library: the least covered clips, where problems are
+        shown = np.sort(np.argsort(coverage.min(axis=1), kind="stable")[:MAX_CLIP_ROWS])
+        title += f": the {MAX_CLIP_ROWS} least covered of {len(graph.clips)}"
+    table = Table(title=title)
     table.add_column("clip")
     table.add_column("frames", justify="right")
     for lg in graph.layers:
         table.add_column(lg.name)
-    for c, clip in enumerate(graph.clips):
+    for c in shown:
         cells = []
-        for lg in graph.layers:
-            cov = lg.graph.after.coverage[c]
+        for li, lg in enumerate(graph.layers):
+            cov = coverage[c, li]
             tags = " ".join(lg.tags[c])
             cells.append(f"{cov:4.0%} {tags}" if cov > 0 else f"[red]--[/] {tags}")
-        table.add_row(names[c], str(clip.n_frames), *cells)
+        table.add_row(names[c], str(graph.clips[c].n_frames), *cells)
     console.print(table)
     for lg in graph.layers:
         if lg.parent < 0:
             continue
         rows = []
-        for c in lg.members:
-            others = [o for o in lg.members if o != c and np.isfinite(lg.oms[c, o])]
-            if others:
-                best = min(others, key=lambda o: lg.oms[c, o])
+        for c in lg.members[:9]:
+            fit = np.asarray(lg.oms[c, lg.members], dtype=np.float64).copy()
+            fit[lg.members == c] = np.inf
+            if np.isfinite(fit).any():
+                best = lg.members[int(np.argmin(fit))]
                 rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
-        more = " ..." if len(rows) > 8 else ""
+        more = " ..." if len(lg.members) > 8 else ""
         console.print(f"[bold]{lg.name}[/] best OMS match: " + "; ".join(rows[:8]) + more)

@@ -23,6 +23,17 @@ from mlmg.names import NameIndex
 TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
 
 
+def _dense_cost(arrays: dict[str, np.ndarray], prefix: str, n_clips: int) -> np.ndarray:
+    """The clips x clips cheapest-transition table from its finite entries (schema 1 files kept
+    it dense)."""
+    if prefix + "level_cost" in arrays:
+        return arrays[prefix + "level_cost"]
+    cost = np.full((n_clips, n_clips), np.inf)
+    rows, cols = arrays[prefix + "level_cost_pairs"]
+    cost[rows, cols] = arrays[prefix + "level_cost_values"]
+    return cost
+
+
 @dataclass(eq=False)
 class LayerGraph:
     """One layer: its joints, place in the tree, graph, OMS table and motion-level paths."""
@@ -111,7 +122,9 @@ class MultiLayerGraph:
             arrays[prefix + "trans_dst"] = g.trans_dst
             for key, value in g.transitions.arrays().items():
                 arrays[prefix + "transitions/" + key] = value
-            arrays[prefix + "level_cost"] = lg.level.cost
+            rows, cols = np.nonzero(np.isfinite(lg.level.cost))  # clip pairs a transition joins: few
+            arrays[prefix + "level_cost_pairs"] = np.stack([rows, cols]).astype(np.int32)
+            arrays[prefix + "level_cost_values"] = lg.level.cost[rows, cols]
             arrays[prefix + "level_dist"] = lg.level.dist
             arrays[prefix + "level_pred"] = lg.level.pred
             arrays[prefix + "oms"] = lg.oms
@@ -208,7 +221,7 @@ class MultiLayerGraph:
                     tags=[tuple(t) for t in lm["tags"]],
                     graph=graph,
                     level=MotionLevel(
-                        cost=arrays[prefix + "level_cost"],
+                        cost=_dense_cost(arrays, prefix, len(clips)),
                         dist=arrays[prefix + "level_dist"],
                         pred=arrays[prefix + "level_pred"],
                     ),
