@@ -170,7 +170,15 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
             rate = finished / max(time.perf_counter() - start, 1e-9)
             bar.update(whole, completed=finished, rate=f"{rate:.1f} tiles/s")
 
-        graph = build_multilayer(project, progress, executor=executor, cache=tiles)
+        try:
+            graph = build_multilayer(project, progress, executor=executor, cache=tiles)
+        except KeyboardInterrupt:
+            done = (
+                f"{tiles.writes + tiles.hits} finished tiles are in {tiles.folder}: the same command resumes"
+                if tiles else "no tile cache, so a new build starts over"
+            )
+            err_console.print(f"build stopped; {done}", highlight=False)
+            raise typer.Exit(130) from None
     t1 = time.perf_counter()
     size = save_graph(graph, output)
     graph.build_info["seconds"] = t1 - t0
