@@ -58,16 +58,26 @@ def clips() -> list[np.ndarray]:
     return [mlmg.load_bvh(SAMPLES / f"dataset-1_{n}_001.bvh").positions() for n in SUBSET]
 
 
-def test_local_cluster_builds_the_same_file(tmp_path):
-    project = load_project(subset_config(tmp_path, tile=128))
+def test_local_cluster_builds_the_same_file_even_when_a_worker_dies(tmp_path):
+    project = load_project(subset_config(tmp_path, tile=64))
     save_graph(build_multilayer(project), tmp_path / "local.mlmg")
     cluster = DaskExecutor(workers=2)
     try:
         assert cluster.threads == 2
         save_graph(build_multilayer(project, executor=cluster), tmp_path / "dask.mlmg")
+        pids = list(cluster.client.run(os.getpid).values())
+        killed = []
+
+        def kill_one(layer: str, done: int, total: int) -> None:
+            if done == 10 and not killed:  # mid-layer: the nanny restarts it, Dask reruns its tasks
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(layer)
+
+        save_graph(build_multilayer(project, kill_one, executor=cluster), tmp_path / "lost.mlmg")
+        assert killed and pids[0] not in cluster.client.run(os.getpid).values()
     finally:
         cluster.close()
-    assert digest(tmp_path / "local.mlmg") == digest(tmp_path / "dask.mlmg")
+    assert digest(tmp_path / "local.mlmg") == digest(tmp_path / "dask.mlmg") == digest(tmp_path / "lost.mlmg")
 
 
 def test_a_killed_build_resumes_to_the_same_file(tmp_path):

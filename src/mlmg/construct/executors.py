@@ -143,17 +143,25 @@ class DaskExecutor:
     def run(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         if not tasks:
             return
+        from distributed import KilledWorker
         from distributed import as_completed as dask_completed
+        from distributed.comm import CommClosedError
 
         used = {a.key for t in tasks for a in t if isinstance(a, Shared)}
-        remote = {key: self.client.scatter(shared[key], broadcast=False) for key in sorted(used)}
-        futures = {}
+        futures: dict = {}
+        remote: dict = {}
         try:
+            remote = {key: self.client.scatter(shared[key], broadcast=False) for key in sorted(used)}
             for i, t in enumerate(tasks):
                 args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in t)
                 futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i
             for future in dask_completed(futures):
                 yield futures[future], future.result()
+        except (KilledWorker, CommClosedError, TimeoutError, OSError) as exc:
+            raise BuildError(
+                f"the Dask cluster failed ({type(exc).__name__}: {exc}); the tiles finished so far are cached: "
+                "the same command resumes"
+            ) from None
         finally:
             self.client.cancel(list(futures) + list(remote.values()))
 
