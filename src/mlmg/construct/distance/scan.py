@@ -22,6 +22,7 @@ bounded by the tiles in flight plus the kept candidates.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -226,6 +227,9 @@ def scan(
         per_clip=None if per_clip is None else int(per_clip), per_frame=None if per_frame is None else int(per_frame),
         oms_unit=2.0 ** np.floor(np.log2(max(float(np.abs(ref).max()), 1e-30))),
     )
+    params = dataclasses.replace(params, key=_digest(
+        KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, params.dtype, params.per_clip, params.per_frame,
+                                    params.oms_unit]), _array_key(w), _array_key(ref)))
     limit = np.full((n_clips, n_clips), np.inf) if keep_below is None else np.broadcast_to(
         np.asarray(keep_below, dtype=np.float64), (n_clips, n_clips))
     allow = np.ones((n_clips, n_clips), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
@@ -234,8 +238,6 @@ def scan(
     clip_keys = [_digest(_array_key(p)) for p in clips]
     n_w = np.array([p.shape[0] - k + 1 for p in clips], dtype=np.int64)
     blocks = plan_blocks(list(clip_ids) if clip_ids is not None else clip_keys, n_w, int(tile), seg, RESTART)
-    param_key = _digest(KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, params.dtype, params.per_clip,
-                                                    params.per_frame, params.oms_unit]), _array_key(w), _array_key(ref))
     block_clips = [np.array([p.clip for p in b.pieces], dtype=np.int64) for b in blocks]
     block_keys = [
         _digest(*(f"{clip_keys[p.clip]}:{p.w0}:{p.w1}:{p.halo_lo}:{p.halo_hi}:{shifts[p.clip].tobytes().hex()}"
@@ -255,7 +257,7 @@ def scan(
         ci, cj = block_clips[i], block_clips[j]
         pair = np.ix_(ci, cj)
         thr, ok = limit[pair], np.stack([allow[pair], allow.T[pair]], axis=2)
-        key = _digest(param_key, block_keys[i], block_keys[j], _array_key(thr), _array_key(ok))
+        key = _digest(params.key, block_keys[i], block_keys[j], _array_key(thr), _array_key(ok))
         cached = cache.get(key) if cache is not None else None
         if cached is not None:
             acc.add(cached, ci, cj)

@@ -40,6 +40,7 @@ class ScanParams:
     per_clip: int | None
     per_frame: int | None
     oms_unit: float
+    key: str = ""  # a digest of all the above: names the features a block has under them
 
 
 @dataclass(eq=False)
@@ -86,13 +87,13 @@ class TileOut:
 
 
 _FEATURE_BYTES = 768 << 20  # features kept per process, most recently used first
-_features_kept: OrderedDict[tuple[str, int], Features] = OrderedDict()
+_features_kept: OrderedDict[tuple[str, str], Features] = OrderedDict()
 _features_lock = threading.Lock()
 
 
 def _features(block: BlockInput, params: ScanParams) -> Features:
     """The block's features, GEMM operands zero-padded to whole strips (see :func:`run_tile`)."""
-    key = (block.key, id(params))
+    key = (block.key, params.key)
     with _features_lock:
         if key in _features_kept:
             _features_kept.move_to_end(key)
