@@ -59,6 +59,8 @@ def main() -> int:
 
     import mlmg
     from mlmg.construct import distance
+    from mlmg.construct.distance.tile import STRIP_ROWS
+    from mlmg.construct.executors import blas_single_threaded
 
     files = sorted(args.data.glob("*.bvh"))
     if not files:
@@ -82,9 +84,9 @@ def main() -> int:
 
     threads = int(res.stats["threads"])
     gemm_wall = res.timings["gemm"] / threads  # thread-seconds spread over the workers
-    strip = (128 + args.k, 2 * n_joints), (2 * n_joints, 2 * (args.tile + args.k + 1))
+    strip = (STRIP_ROWS, 2 * n_joints), (2 * n_joints, -(-(args.tile + args.k) // 64) * 64)  # one tile GEMM
     numpy_gflops = matmul_gflops(*strip)
-    with distance._blas_single_threaded():
+    with blas_single_threaded():
         numpy_gflops_1 = matmul_gflops(*strip)
 
     rng = np.random.default_rng(0)
