@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from mlmg.errors import GraphFileError, OutputError
+from mlmg.graph.multilayer import TIMINGS, MultiLayerGraph
 from mlmg.graph.store import load_graph, save_graph
 from mlmg.motion.bvh import format_bvh
 
@@ -40,12 +41,18 @@ def assert_same(a: object, b: object, where: str) -> None:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
 
+def _without_timings(graph: MultiLayerGraph) -> MultiLayerGraph:
+    """The graph as its file keeps it: wall-clock timings stay out, so a build's bytes repeat."""
+    assert TIMINGS & graph.build_info.keys()  # the build did record some
+    return dataclasses.replace(graph, build_info={k: v for k, v in graph.build_info.items() if k not in TIMINGS})
+
+
 def test_round_trip_gives_back_the_built_graph(built_graph, sample_graph):
     """Loaded from its file, the graph is the one the build made: every clip (name, tags, fps,
     source, rotations, translations, BVH channel table, its own skeleton), the graph's skeleton,
     every layer's arrays and statistics."""
     assert all(c.source and c.channel_values is not None for c in built_graph.clips)  # the check has teeth
-    assert_same(built_graph, sample_graph, "graph")
+    assert_same(_without_timings(built_graph), sample_graph, "graph")
 
 
 def test_a_loaded_clip_is_written_back_token_for_token(sample_graph):
@@ -89,7 +96,7 @@ def test_schema_1_files_still_load(built_graph, sample_graph_path, tmp_path):
     assert all(c.source is None and c.channel_values is None for c in graph.clips)
     sk = built_graph.skeleton
     stripped = dataclasses.replace(
-        built_graph,
+        _without_timings(built_graph),
         clips=[dataclasses.replace(c, skeleton=sk, source=None, channel_values=None) for c in built_graph.clips],
     )
     assert_same(stripped, graph, "graph")

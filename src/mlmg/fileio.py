@@ -13,8 +13,10 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
+from typing import BinaryIO
 
 from mlmg.errors import OutputError
 
@@ -40,12 +42,13 @@ def check_writable(path: str | os.PathLike[str], *, force: bool = False) -> Path
     return target
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write one file so that it is either the old one or the whole new one, never half."""
-    atomic_write_files({path: data})
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, sync: bool = True) -> None:
+    """Write one file so that it is either the old one or the whole new one, never half
+    (``sync=False``: not synced to disk, for caches that a lost file only costs a recomputation)."""
+    atomic_write_files({path: data}, sync=sync)
 
 
-def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes]) -> None:
+def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes], *, sync: bool = True) -> None:
     """Write several files as a unit: all the new ones, or (if a write fails) all the old ones.
 
     Every file is written to a temporary beside it and synced first; the renames happen only when
@@ -60,7 +63,7 @@ def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes]) -> None:
     temps: list[str] = []
     try:
         for target, data in zip(targets, files.values(), strict=True):
-            temps.append(_write_temp(target, data))
+            temps.append(_write_temp(target, data, sync))
         if len(targets) > 1:
             record = [[tmp, str(target)] for tmp, target in zip(temps, targets, strict=True)]
             _write_synced(journal, json.dumps(record).encode())
@@ -95,18 +98,50 @@ def _journal(target: Path) -> Path:
     return target.with_name(f".{target.name}.pair")
 
 
-def _write_temp(target: Path, data: bytes) -> str:
+def _write_temp(target: Path, data: bytes, sync: bool) -> str:
+    with _temporary(target) as (fh, tmp):
+        fh.write(data)
+        if sync:
+            fh.flush()
+            os.fsync(fh.fileno())
+    return tmp
+
+
+@contextmanager
+def _temporary(target: Path) -> Iterator[tuple[BinaryIO, str]]:
+    """An open temporary beside ``target``, named after this process, removed if the block fails."""
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent or ".")
     try:
         os.fchmod(fd, _default_mode())  # mkstemp makes 0600; a written file should look like any other
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        with os.fdopen(fd, "w+b") as fh:
+            yield fh, tmp
     except BaseException:
         _unlink_quietly(tmp)
         raise
-    return tmp
+
+
+@contextmanager
+def atomic_writer(path: str | os.PathLike[str], *, sync: bool = True) -> Iterator[BinaryIO]:
+    """A binary file (readable and seekable too) that replaces ``path`` only when the block ends
+    without an error, for files written in steps.
+
+    ``sync=False`` skips the fsync: still whole or absent if the process dies, not if the
+    machine does (for caches, where a lost file is only recomputed)."""
+    target = Path(path)
+    _remove_orphans(target)
+    try:
+        with _temporary(target) as (fh, tmp):
+            yield fh
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        try:
+            os.replace(tmp, target)
+        except OSError:
+            _unlink_quietly(tmp)
+            raise
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", _target_of(exc.filename, [target])) from None
 
 
 def _write_synced(path: Path, data: bytes) -> None:

@@ -21,7 +21,9 @@ from mlmg.construct.connectivity import (
     find_bridges,
 )
 from mlmg.construct.distance import scan
+from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.motion_level import motion_level
+from mlmg.construct.plan import scan_options
 from mlmg.construct.prune import build_graph
 from mlmg.construct.transitions import (
     BRIDGE_PENALTY,
@@ -42,8 +44,13 @@ Progress = Callable[[str, int, int], None]
 DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kept to explain lost clips
 
 
-def build_multilayer(project: Project, progress: Progress | None = None) -> MultiLayerGraph:
-    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles."""
+def build_multilayer(
+    project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
+) -> MultiLayerGraph:
+    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles.
+
+    ``executor`` runs the distance tiles (default: threads here; see
+    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build."""
     params = project.config.build
     k = project.frames.window
     for clip in project.clips:
@@ -102,13 +109,14 @@ def build_multilayer(project: Project, progress: Progress | None = None) -> Mult
             same_clip_gap=project.frames.same_clip_gap,
             tile=params.tile,
             progress=report,
+            **scan_options(project, li, members, executor, cache),
         )
         t_layer["distance"] = time.perf_counter() - t
         t = time.perf_counter()
         cands = Candidates.from_pairs(
             members[result.clip_a], result.frame_a, members[result.clip_b], result.frame_b,
             result.rms, result.theta, result.x0, result.z0,
-            allowed=project.allowed_pairs(li), rule_limit=rule_limit,
+            allowed=project.allowed_pairs(li), rule_limit=rule_limit, direction=result.direction,
         )  # fmt: skip
         conn = Connector(cands, Layout(members, lengths, k))
         if mode == "auto":
