@@ -115,8 +115,9 @@ class DaskExecutor:
     """Tasks on a ``dask.distributed`` cluster: the scheduler at ``address``, or, with
     ``workers``, a LocalCluster of that many single-threaded worker processes on loopback.
 
-    Shared objects are scattered once; results come back to this process. Dask re-runs the
-    tasks of a lost worker elsewhere; a build stopped altogether resumes from the tile cache."""
+    Shared objects are scattered once to every worker (a tile reads two blocks, so each worker
+    ends up holding most of them anyway): a worker that dies takes no object with it, and Dask
+    re-runs its tasks elsewhere. A build stopped altogether resumes from the tile cache."""
 
     def __init__(self, address: str | None = None, workers: int | None = None):
         try:
@@ -145,19 +146,20 @@ class DaskExecutor:
             return
         from distributed import KilledWorker
         from distributed import as_completed as dask_completed
+        from distributed.client import FutureCancelledError
         from distributed.comm import CommClosedError
 
         used = {a.key for t in tasks for a in t if isinstance(a, Shared)}
         futures: dict = {}
         remote: dict = {}
         try:
-            remote = {key: self.client.scatter(shared[key], broadcast=False) for key in sorted(used)}
+            remote = {key: self.client.scatter(shared[key], broadcast=True) for key in sorted(used)}
             for i, t in enumerate(tasks):
                 args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in t)
                 futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i
             for future in dask_completed(futures):
                 yield futures[future], future.result()
-        except (KilledWorker, CommClosedError, TimeoutError, OSError) as exc:
+        except (KilledWorker, FutureCancelledError, CommClosedError, TimeoutError, OSError) as exc:
             raise BuildError(
                 f"the Dask cluster failed ({type(exc).__name__}: {exc}); the tiles finished so far are cached: "
                 "the same command resumes"
