@@ -19,29 +19,9 @@ import numpy as np
 from numba import njit
 
 from mlmg.motion.feet import Leg, find_legs, knee_angles
+from mlmg.motion.quat_jit import qmul as _qmul
+from mlmg.motion.quat_jit import qrot as _qrot
 from mlmg.motion.skeleton import Skeleton
-
-
-@njit(cache=True, inline="always")
-def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # noqa: ANN001, ANN202 - scalar quaternions (x, y, z, w)
-    return (
-        a3 * b0 + a0 * b3 + a1 * b2 - a2 * b1,
-        a3 * b1 - a0 * b2 + a1 * b3 + a2 * b0,
-        a3 * b2 + a0 * b1 - a1 * b0 + a2 * b3,
-        a3 * b3 - a0 * b0 - a1 * b1 - a2 * b2,
-    )
-
-
-@njit(cache=True, inline="always")
-def _qrot(q0, q1, q2, q3, x, y, z):  # noqa: ANN001, ANN202 - rotate (x, y, z) by a unit quaternion
-    tx = 2.0 * (q1 * z - q2 * y)
-    ty = 2.0 * (q2 * x - q0 * z)
-    tz = 2.0 * (q0 * y - q1 * x)
-    return (
-        x + q3 * tx + q1 * tz - q2 * ty,
-        y + q3 * ty + q2 * tx - q0 * tz,
-        z + q3 * tz + q0 * ty - q1 * tx,
-    )
 
 
 @njit(cache=True)
