@@ -8,7 +8,8 @@ children first return to its clip and synchronize to its frame (time-warp within
 rate, then a forced blend), deepest first. Everything is deterministic for a seed.
 
 This class only wires the parts: ``requests`` (rules 1 and 2), ``playback`` (one frame of a
-track), ``sync`` (the way back), ``compose`` (the pose), over the shared ``State``.
+track), ``sync`` (the way back), ``compose`` (the pose), over the shared ``State``, and steps
+through a ``Batch`` (the flat kernel).
 """
 
 from __future__ import annotations
@@ -19,18 +20,22 @@ import numpy as np
 
 from mlmg.errors import RequestError
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.runtime.controller import compose, modes, playback, requests
+from mlmg.runtime.controller import modes, requests
+from mlmg.runtime.controller.batch import Batch
 from mlmg.runtime.controller.events import EventLog
 from mlmg.runtime.controller.outcome import RequestOutcome
 from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.status import LayerStatus
 from mlmg.runtime.controller.track import Mode, Track
-from mlmg.runtime.footlock import FootLock
 
 
 class Controller:
-    """Plays a multi-layered graph frame by frame; ``step()`` returns the composed pose."""
+    """Plays a multi-layered graph frame by frame; ``step()`` returns the composed pose.
+
+    Its steps run in the flat kernel of ``kernels`` whenever they only play on, and in the Python
+    code of ``playback`` when something is decided; ``ReferenceController`` runs the Python code
+    (and the numpy composition) every frame. Given a ``batch``, it is one row of many (a Crowd)."""
 
     def __init__(
         self,
@@ -41,18 +46,21 @@ class Controller:
         seed: int = 0,
         settings: Settings | None = None,
         event_limit: int | None = None,
+        batch: Batch | None = None,
     ):
         self.graph = graph
-        self.settings = settings or Settings()
+        self.settings = settings or (batch.settings if batch is not None else Settings())
+        if batch is not None and (batch.settings != self.settings or batch.graph is not graph):
+            raise ValueError("a controller in a batch plays the batch's graph with the batch's settings")
+        self._batch = batch if batch is not None else Batch(graph, self.settings)
         self.rng = np.random.default_rng(seed)
-        self.state = State(graph, self.settings, event_limit)
-        self.fps, self.window, self.root = self.state.fps, self.state.window, self.state.root
-        self.tracks: list[Track] = self.state.tracks
-        self.events: EventLog = self.state.events
-        self.taken = self.state.taken  # (output frame of the blend's start, layer, edge)
+        self._state = State(graph, self.settings, event_limit, self._batch.frames)
+        self.fps, self.window, self.root = self._state.fps, self._state.window, self._state.root
+        self.events: EventLog = self._state.events
+        self.taken = self._state.taken  # (output frame of the blend's start, layer, edge)
         root_graph = graph.layers[self.root].graph
         present = root_graph.clips_present()
-        clip = int(present[self.rng.integers(present.size)]) if start is None else self.state.clip_index(start)
+        clip = int(present[self.rng.integers(present.size)]) if start is None else self._state.clip_index(start)
         if clip not in present:
             names = ", ".join(graph.clip_names[c] for c in present)
             raise RequestError(f"clip {graph.clip_names[clip]!r} is not in the root graph; it has: {names}")
@@ -60,53 +68,65 @@ class Controller:
         first = int(nodes[0]) if frame is None else int(frame)
         if not nodes[0] <= first <= nodes[-1]:
             raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
-        modes.start(self.state, self.tracks[self.root], clip, float(first))
-        feet = graph.feet
-        self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
-        self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
+        modes.start(self._state, self._state.tracks[self.root], clip, float(first))
+        self._slot = self._batch.add(self._state)
+
+    @property
+    def state(self) -> State:
+        """The shared state, current; the caller may change it (it is written back before the next step)."""
+        self._batch.touch(self._slot.row)
+        return self._state
+
+    @property
+    def tracks(self) -> list[Track]:
+        return self.state.tracks
 
     @property
     def time(self) -> float:
-        return self.state.time
+        return self.n_steps / self.fps
 
     @property
     def n_steps(self) -> int:
-        return self.state.n_steps
+        self._batch.sync(self._slot.row)
+        return self._state.n_steps
 
     # --- requests ---------------------------------------------------------------------------
 
     def request(self, layer: str | int, clips: str | int | Sequence[str | int]) -> RequestOutcome:
         """Ask ``layer`` to play one of ``clips`` (names or indices). The outcome is QUEUED or
         REFUSED with the reason; a queued one is updated in place when it is settled."""
-        li = self.state.layer_index(layer)
+        state = self.state
+        li = state.layer_index(layer)
         items = [clips] if isinstance(clips, str) or not isinstance(clips, Iterable) else list(clips)
-        return requests.request(self.state, li, [self.state.clip_index(c) for c in items])
+        return requests.request(state, li, [state.clip_index(c) for c in items])
 
     def release(self, layer: str | int) -> RequestOutcome:
         """Hand ``layer`` back to its parent: return to the parent's clip and synchronize."""
-        return requests.release(self.state, self.state.layer_index(layer))
+        state = self.state
+        return requests.release(state, state.layer_index(layer))
 
     # --- state ------------------------------------------------------------------------------
 
     def effective(self, li: int) -> tuple[int, float]:
         """The clip and frame a layer shows: its own if active, else its parent's."""
-        return self.state.effective(li)
+        return self._current().effective(li)
 
     def active(self, li: int) -> bool:
-        return self.tracks[li].mode is not Mode.FOLLOW
+        return self._current().tracks[li].mode is not Mode.FOLLOW
 
     def arrived(self, li: int) -> bool:
         """True once a layer's last request is answered: it plays the clip it was asked for."""
-        track = self.tracks[li]
+        track = self._current().tracks[li]
         if track.pending is not None or track.blend is not None:
             return False
         return track.mode is Mode.FOLLOW or (track.mode is Mode.PLAY and track.arrived)
 
     def status(self) -> dict[str, LayerStatus]:
         """Each layer's status, by layer name."""
-        names = self.state.clip_names
+        state = self._current()
+        names = state.clip_names
         out = {}
-        for li, track in enumerate(self.tracks):
+        for li, track in enumerate(state.tracks):
             clip, frame = self.effective(li)
             pending = None if track.pending is None else tuple(names[c] for c in track.pending.targets)
             out[self.graph.layers[li].name] = LayerStatus(
@@ -126,23 +146,16 @@ class Controller:
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         """Advance one frame; the composed local rotations (J, 4) and translations (J, 3)."""
-        state = self.state
-        for li in reversed(state.order):  # children settle before their parents decide
-            requests.handle_pending(state, li)
-        for li in state.order:
-            track = self.tracks[li]
-            if track.mode is not Mode.FOLLOW:
-                playback.advance(state, track)
-        state.n_steps += 1
-        rot, trans = compose.pose(state)
-        if self.foot_lock is not None:
-            self.foot_lock.apply(rot, trans, compose.foot_contact(state))
-        self._shown = (rot, trans)
-        return rot, trans
+        self._batch.step_one(self._slot.row)
+        return self.pose()
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The pose shown now (the last ``step()``'s, feet locked; before any step, the start pose):
         each joint from the deepest active layer that owns it."""
-        if self._shown is None:
-            return compose.pose(self.state)
-        return self._shown[0].copy(), self._shown[1].copy()
+        row = self._slot.row
+        return self._batch.out_rot[row].copy(), self._batch.out_trans[row].copy()
+
+    def _current(self) -> State:
+        """The state, current, for reading."""
+        self._batch.sync(self._slot.row)
+        return self._state

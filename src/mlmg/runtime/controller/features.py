@@ -13,6 +13,7 @@ import numpy as np
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer
+from mlmg.runtime.controller.tables import GraphTables
 from mlmg.runtime.search import LayerSearch
 from mlmg.runtime.splice import ClipRhythm
 
@@ -59,6 +60,7 @@ class GraphFeatures:
             )
             self.layers.append(rig)
         self._clouds: dict[tuple[int, int], np.ndarray] = {}
+        self._tables: GraphTables | None = None
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> GraphFeatures:
@@ -67,6 +69,13 @@ class GraphFeatures:
         if features is None:
             features = cls._cache[graph] = cls(graph)
         return features
+
+    def tables(self, graph: MultiLayerGraph) -> GraphTables:
+        """The graph as the stepping kernels read it (``graph`` must be the one these features
+        are of), made on first use."""
+        if self._tables is None:
+            self._tables = GraphTables(graph, self)
+        return self._tables
 
     def last_node_frame(self, li: int, clip: int) -> int:
         """The frame of ``clip``'s last node in layer ``li``'s graph (its last frame if none)."""

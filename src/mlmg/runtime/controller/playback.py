@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from mlmg.motion.alignment import IDENTITY, compose
 from mlmg.runtime.blend import align_root
-from mlmg.runtime.controller import modes
+from mlmg.runtime.controller import modes, requests
 from mlmg.runtime.controller.planning import plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.sync import steer_back
@@ -12,6 +12,18 @@ from mlmg.runtime.controller.track import Blend, Mode, Track
 from mlmg.runtime.splice import timing_rate
 
 LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
+
+
+def step(state: State) -> None:
+    """One frame of decisions for every track: queued requests (children settle before their
+    parents decide), then each active track plays on."""
+    for li in reversed(state.order):
+        requests.handle_pending(state, li)
+    for li in state.order:
+        track = state.tracks[li]
+        if track.mode is not Mode.FOLLOW:
+            advance(state, track)
+    state.n_steps += 1
 
 
 def advance(state: State, track: Track) -> None:

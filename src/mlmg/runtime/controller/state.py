@@ -19,7 +19,13 @@ class State:
     """The shared state of one controller; the functions of ``requests``, ``playback``,
     ``sync`` and ``compose`` act on it."""
 
-    def __init__(self, graph: MultiLayerGraph, settings: Settings, event_limit: int | None):
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        settings: Settings,
+        event_limit: int | None,
+        transition_frames: TransitionFrames | None = None,
+    ):
         self.graph = graph
         self.settings = settings
         self.features = GraphFeatures.of(graph)
@@ -32,7 +38,9 @@ class State:
         self.clip_names = graph.clip_names
         self.tracks = [Track(layer=i) for i in range(len(graph.layers))]
         self.events = EventLog(event_limit)
-        self.transition_frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife)
+        if transition_frames is None:  # a batch's characters share theirs
+            transition_frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife)
+        self.transition_frames = transition_frames
         self.kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
         self.n_steps = 0

@@ -1,0 +1,228 @@
+"""Rows of characters stepped by one kernel call: the numeric side of their tracks, their blend
+frames, foot-lock state and pose buffers, all preallocated, for one graph and one ``Settings``.
+
+A character's Python ``State`` stays the authority for everything the Python code decides. The
+kernel advances a row only through quiet steps and marks it *stale*; the Python side reads the
+row back (:meth:`Batch.pull`) before anyone looks at or changes it, and writes it out
+(:meth:`Batch.push`) after a step it made or a change from outside (*dirty* rows). A stand-alone
+controller is a batch of one row; a ``Crowd`` shares one batch among many.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller import kernels, playback
+from mlmg.runtime.controller.blend_cache import BLEND_CACHE_SIZE, TransitionFrames
+from mlmg.runtime.controller.compose import pose as reference_pose
+from mlmg.runtime.controller.features import GraphFeatures
+from mlmg.runtime.controller.settings import Settings
+from mlmg.runtime.controller.state import State
+from mlmg.runtime.controller.track import Blend, Mode
+
+MODE_CODE = {mode: code for code, mode in enumerate(Mode)}  # kernels.FOLLOW ... kernels.FADE
+FOOT_FIELDS = 11  # per leg: anchor, pull at release, pull now, locked, frames of fade left
+
+
+class Slot:
+    """Where a character's row is; a batch moves rows when one leaves, and updates this."""
+
+    __slots__ = ("row",)
+
+    def __init__(self, row: int):
+        self.row = row
+
+
+class Batch:
+    """Preallocated rows for characters on ``graph`` with ``settings``; grows as they are added."""
+
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        settings: Settings,
+        capacity: int = 1,
+        cache_size: int = BLEND_CACHE_SIZE,
+    ):
+        self.graph = graph
+        self.settings = settings
+        self.tables = t = GraphFeatures.of(graph).tables(graph)
+        self.frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife, cache_size)
+        self.g = (
+            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node, t.edge_start,
+            t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
+            t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
+            t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64),
+        )  # fmt: skip
+        lock = t.feet
+        release = np.array([lock.release_frames])
+        self.feet = (t.contacts, lock.chains, lock.lengths, lock.slots, lock.knee_lo, lock.knee_hi, release)
+        self.flags = np.zeros(6, dtype=np.int64)
+        self.flags[kernels.F_ROOT], self.flags[kernels.F_WINDOW] = t.root, t.window
+        self.flags[kernels.F_SPLICE_TIMING] = settings.splice_timing
+        self.flags[kernels.F_SPLICE_POSTURE] = settings.splice_posture
+        self.flags[kernels.F_INERTIALIZE] = settings.blending == "inertialize"
+        self.flags[kernels.F_FOOT_LOCK] = settings.foot_lock
+        self.params = np.zeros(4)
+        self.params[kernels.P_FPS], self.params[kernels.P_LOOKAHEAD] = t.fps, playback.LOOP_LOOKAHEAD
+        self.params[kernels.P_MIN_RATE], self.params[kernels.P_MAX_RATE] = settings.min_rate, settings.max_rate
+        depth = max(1, lock.chains.shape[1])
+        self.work = np.zeros((t.n_layers, kernels.N_FIELDS))
+        self.tmp_r, self.tmp_t = np.zeros((t.n_joints, 4)), np.zeros((t.n_joints, 3))
+        self.contact = np.zeros(t.n_legs, dtype=np.bool_)
+        self.wq, self.wp = np.zeros((depth, 4)), np.zeros((depth, 3))
+        self.one = np.zeros(1, dtype=np.int64)
+        self.states: list[State] = []
+        self.slots: list[Slot] = []
+        self.shown_blends: list[list[Blend | None]] = []  # the blend whose frames each row's slot holds
+        self.dirty: set[int] = set()
+        self._allocate(max(1, capacity))
+
+    def _allocate(self, capacity: int) -> None:
+        """(Re)make the per-row arrays with room for ``capacity`` rows, keeping the rows in use."""
+        t, n = self.tables, len(self.states)
+        shapes = {
+            "tf": ((capacity, t.n_layers, kernels.N_FIELDS), np.float64),
+            "steps": ((capacity,), np.int64),
+            "stale": ((capacity,), np.uint8),
+            "slow": ((capacity,), np.int64),
+            "slot_rot": ((capacity, t.n_layers, t.window, t.n_joints, 4), np.float64),
+            "slot_trans": ((capacity, t.n_layers, t.window, t.n_joints, 3), np.float64),
+            "out_rot": ((capacity, t.n_joints, 4), np.float64),
+            "out_trans": ((capacity, t.n_joints, 3), np.float64),
+            "foot_state": ((capacity, t.n_legs, FOOT_FIELDS), np.float64),
+        }
+        for name, (shape, dtype) in shapes.items():
+            fresh = np.zeros(shape, dtype=dtype)
+            if n:
+                fresh[:n] = getattr(self, name)[:n]
+            setattr(self, name, fresh)
+        self.all_rows = np.arange(capacity, dtype=np.int64)
+        self.capacity = capacity
+        self.buffers = (
+            self.slot_rot, self.slot_trans, self.out_rot, self.out_trans, self.foot_state,
+            self.tmp_r, self.tmp_t, self.contact, self.wq, self.wp,
+        )  # fmt: skip
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    # --- rows ---------------------------------------------------------------------------------
+
+    def add(self, state: State) -> Slot:
+        """A row for ``state`` (its pose buffer holds the start pose, feet not yet locked)."""
+        if state.graph is not self.graph or state.transition_frames is not self.frames:
+            raise ValueError("a batch's characters share its graph and its transition frames")
+        row = len(self.states)
+        if row == self.capacity:
+            self._allocate(2 * self.capacity)
+        self.states.append(state)
+        self.slots.append(Slot(row))
+        self.shown_blends.append([None] * self.tables.n_layers)
+        self.foot_state[row] = 0.0
+        self.out_rot[row], self.out_trans[row] = reference_pose(state)
+        self.push(row)
+        return self.slots[row]
+
+    def remove(self, slot: Slot) -> None:
+        """Drop a row; the last row moves into its place, so rows stay 0..n-1."""
+        row, last = slot.row, len(self.states) - 1
+        self.sync(row)
+        self.dirty.discard(row)
+        if row != last:
+            self.sync(last)
+            for name in ("tf", "steps", "stale", "slot_rot", "slot_trans", "out_rot", "out_trans", "foot_state"):
+                array = getattr(self, name)
+                array[row] = array[last]
+            self.states[row], self.slots[row], self.shown_blends[row] = (
+                self.states[last],
+                self.slots[last],
+                self.shown_blends[last],
+            )
+            self.slots[row].row = row
+            if last in self.dirty:
+                self.dirty.discard(last)
+                self.dirty.add(row)
+        self.states.pop()
+        self.slots.pop()
+        self.shown_blends.pop()
+        slot.row = -1
+
+    # --- the two sides of a row ---------------------------------------------------------------
+
+    def push(self, row: int) -> None:
+        """Write a row's Python tracks into its arrays (and a new blend's frames into its slot)."""
+        state = self.states[row]
+        shown = self.shown_blends[row]
+        values = []
+        for li, track in enumerate(state.tracks):
+            blend = track.blend
+            if blend is not None and blend is not shown[li]:
+                self.slot_rot[row, li] = blend.rotations
+                self.slot_trans[row, li] = blend.translations
+            shown[li] = blend
+            theta, x0, z0 = track.align
+            values.append(
+                (
+                    MODE_CODE[track.mode], track.clip, track.frame, track.rate, theta, x0, z0,
+                    -1 if blend is None else blend.edge, 0 if blend is None else blend.t, track.fade_t,
+                    track.home, track.arrived, len(track.plan), track.plan[0] if track.plan else -1,
+                    track.pending is not None,
+                )
+            )  # fmt: skip
+        self.tf[row] = values
+        self.steps[row] = state.n_steps
+        self.stale[row] = 0
+
+    def pull(self, row: int) -> None:
+        """Bring a stale row's Python tracks up to what the kernel stepped them to."""
+        state = self.states[row]
+        for track, v in zip(state.tracks, self.tf[row].tolist(), strict=True):
+            if track.mode is Mode.FOLLOW:
+                continue  # the kernel never moves a following track
+            track.clip, track.frame, track.rate = int(v[kernels.CLIP]), v[kernels.FRAME], v[kernels.RATE]
+            track.align = (v[kernels.THETA], v[kernels.X0], v[kernels.Z0])
+            track.fade_t = int(v[kernels.FADE_T])
+            if track.blend is not None:
+                if v[kernels.EDGE] < 0:
+                    track.blend = None
+                else:
+                    track.blend.t = int(v[kernels.BT])
+        state.n_steps = int(self.steps[row])
+        self.stale[row] = 0
+
+    def sync(self, row: int) -> None:
+        """Make a row's Python tracks current (before reading them)."""
+        if self.stale[row]:
+            self.pull(row)
+
+    def touch(self, row: int) -> None:
+        """Make a row current and note that Python code may change it (pushed before the next step)."""
+        self.sync(row)
+        self.dirty.add(row)
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def step(self, rows: np.ndarray | None = None) -> None:
+        """One frame of ``rows`` (default: all): quiet steps in the kernel, the others by the
+        Python code of ``playback``; every row's pose lands in ``out_rot`` / ``out_trans``."""
+        if rows is None:
+            rows = self.all_rows[: len(self.states)]
+        for row in self.dirty:
+            self.push(row)
+        self.dirty.clear()
+        n_slow = kernels.step_rows(
+            rows, self.tf, self.steps, self.stale, self.slow, self.work, self.g, self.feet, self.flags, self.params,
+            self.buffers,
+        )  # fmt: skip
+        if not n_slow:
+            return
+        for row in self.slow[:n_slow].tolist():
+            self.sync(row)
+            playback.step(self.states[row])
+            self.push(row)
+        kernels.compose_rows(self.slow, n_slow, self.tf, self.g, self.feet, self.flags, self.buffers)
+
+    def step_one(self, row: int) -> None:
+        self.one[0] = row
+        self.step(self.one)

@@ -1,0 +1,318 @@
+"""The flat inner loop: one numba pass steps many characters (rows) a frame and composes their
+poses, on the flat tables of ``tables`` and the numeric track state of ``batch``.
+
+A row's step runs here when every track of it only plays on (a clip, a blend, a fade): no
+request waiting, no way back to find, no transition to start, no clip end to plan for, nothing
+to log. Such a step is decided on a copy of the row and kept only if it stays quiet to the end;
+otherwise the row is left as it was and reported, and the Python code of ``playback`` makes the
+step (the same code every step ran before). The composition mirrors ``compose.pose`` (the
+numpy reference): each joint from the deepest active layer, the splice of a part's root, fades,
+then :func:`finish_pose`, the one place where a post-process of the final pose runs (foot
+locking).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mlmg.motion.quat_jit import about_y, matrix_rotate, qmul, slerp
+from mlmg.runtime.footlock import _lock_step as lock_step
+
+# fields of a track's row (float64; integers are held exactly)
+MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
+N_FIELDS = 15
+# Mode codes (track.Mode in this order)
+FOLLOW, PLAY, RETURN, SYNC, FADE = range(5)
+# flags[] and params[] of a batch: its settings and the graph's constants
+F_ROOT, F_WINDOW, F_SPLICE_TIMING, F_SPLICE_POSTURE, F_INERTIALIZE, F_FOOT_LOCK = range(6)
+P_FPS, P_LOOKAHEAD, P_MIN_RATE, P_MAX_RATE = range(4)
+
+
+@njit(cache=True)
+def _effective_clip(work, parents, li):  # noqa: ANN001, ANN202
+    while work[li, MODE] == FOLLOW:
+        li = parents[li]
+    return int(work[li, CLIP])
+
+
+@njit(cache=True)
+def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.advance for the quiet cases
+    """One frame of every active track of a row (in ``work``, in place); False as soon as a
+    step needs the Python code (a decision, a search or a log line)."""
+    clip_start, period, last_node, edge_start = g[0], g[5], g[6], g[7]
+    src_clip, src_frame, dst_clip, dst_frame, theta, x0, z0 = g[8], g[9], g[10], g[11], g[12], g[13], g[14]
+    order, parents = g[21], g[22]
+    root, window = flags[F_ROOT], flags[F_WINDOW]
+    n_layers = work.shape[0]
+    for li in range(n_layers):
+        if work[li, PENDING] != 0.0:
+            return False
+    for k in range(n_layers):
+        li = order[k]
+        tr = work[li]
+        mode = int(tr[MODE])
+        if mode == FOLLOW:
+            continue
+        clip = int(tr[CLIP])
+        if tr[EDGE] >= 0.0:  # a blend under way
+            tr[BT] += 1.0
+            if tr[BT] < window:
+                continue
+            e = edge_start[li] + int(tr[EDGE])
+            if li == root:  # alignment.compose(align, transition's alignment)
+                c, s = math.cos(tr[THETA]), math.sin(tr[THETA])
+                xi, zi = x0[e], z0[e]
+                tr[THETA], tr[X0], tr[Z0] = tr[THETA] + theta[e], c * xi + s * zi + tr[X0], -s * xi + c * zi + tr[Z0]
+            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[e], float(dst_frame[e] + window), -1.0
+            if tr[PLAN_LEN] == 0.0 and mode == PLAY and tr[CLIP] == tr[HOME] and tr[ARRIVED] == 0.0:
+                return False  # arrives: logged
+            continue
+        if mode == FADE:
+            tr[FADE_T] += 1.0
+            tr[FRAME] = min(tr[FRAME] + 1.0, float(clip_start[clip + 1] - clip_start[clip] - 1))
+            if tr[FADE_T] >= window:
+                return False  # follows again: logged
+            continue
+        if mode != PLAY:
+            return False  # returning or synchronizing: steered every frame
+        if li != root and flags[F_SPLICE_TIMING]:  # splice.timing_rate
+            child, parent = period[clip], period[_effective_clip(work, parents, parents[li])]
+            tr[RATE] = 1.0
+            if not (math.isnan(child) or math.isnan(parent)):
+                rate = child / parent
+                if params[P_MIN_RATE] <= rate <= params[P_MAX_RATE]:
+                    tr[RATE] = rate
+        has_plan = tr[PLAN_LEN] > 0.0
+        head = edge_start[li] + int(tr[PLAN_HEAD])
+        if has_plan and src_clip[head] != clip:
+            return False  # a stale plan: planned again
+        if not has_plan and tr[FRAME] + tr[RATE] >= last_node[li, clip] - params[P_LOOKAHEAD] * params[P_FPS]:
+            return False  # the clip's part of the graph ends: its loop is planned
+        tr[FRAME] += tr[RATE]
+        if has_plan and tr[FRAME] >= src_frame[head]:
+            return False  # a transition starts: its frames are made and it is logged
+    return True
+
+
+@njit(cache=True)
+def _sample(clip, frame, joints, n, g, rot, trans):  # noqa: ANN001, ANN202 - compose.track_pose of a clip
+    clip_start, clip_rot, clip_trans = g[0], g[1], g[2]
+    count = clip_start[clip + 1] - clip_start[clip]
+    f = min(frame, float(count - 1))
+    lo = int(math.floor(f))
+    a = clip_start[clip] + lo
+    if f - lo < 1e-6 or lo + 1 >= count:
+        for i in range(n):
+            j = joints[i]
+            rot[j, :] = clip_rot[a, j]
+            trans[j, :] = clip_trans[a, j]
+        return
+    w = f - lo
+    for i in range(n):
+        j = joints[i]
+        ra, rb = clip_rot[a, j], clip_rot[a + 1, j]
+        rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(ra[0], ra[1], ra[2], ra[3], rb[0], rb[1], rb[2], rb[3], w)
+        for d in range(3):
+            trans[j, d] = clip_trans[a, j, d] * (1 - w) + clip_trans[a + 1, j, d] * w
+
+
+@njit(cache=True)
+def _chain_world(rot, trans, chain, n):  # noqa: ANN001, ANN202 - blend._chain_world of one pose
+    q = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
+    p = (trans[chain[0], 0], trans[chain[0], 1], trans[chain[0], 2])
+    for i in range(1, n):
+        j = chain[i]
+        o = matrix_rotate(q[0], q[1], q[2], q[3], trans[j, 0], trans[j, 1], trans[j, 2], False)
+        p = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+        q = qmul(q[0], q[1], q[2], q[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
+    return q, p
+
+
+@njit(cache=True)
+def _align_root(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN202 - blend.align_root of one pose, in place
+    n = chain.size
+    pelvis = chain[n - 1]
+    turn = about_y(th)
+    c, s = math.cos(th), math.sin(th)
+    if n == 1:
+        q = rot[pelvis]
+        rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
+            turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3]
+        )
+        px, pz = trans[pelvis, 0], trans[pelvis, 2]
+        trans[pelvis, 0], trans[pelvis, 2] = c * px + s * pz + x, -s * px + c * pz + z
+        return
+    q, p = _chain_world(rot, trans, chain, n)
+    q = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
+    p = (c * p[0] + s * p[2] + x, p[1], -s * p[0] + c * p[2] + z)
+    qp, pp = _chain_world(rot, trans, chain, n - 1)
+    rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
+        -qp[0], -qp[1], -qp[2], qp[3], q[0], q[1], q[2], q[3]
+    )
+    trans[pelvis, 0], trans[pelvis, 1], trans[pelvis, 2] = matrix_rotate(
+        qp[0], qp[1], qp[2], qp[3], p[0] - pp[0], p[1] - pp[1], p[2] - pp[2], True
+    )
+
+
+@njit(cache=True)
+def _source_share(t, sw, inertialize):  # noqa: ANN001, ANN202 - compose._source_share
+    if inertialize:
+        return 1.0 if t == 0 else 0.0
+    return sw[t]
+
+
+@njit(cache=True)
+def _clip_row(clip, frame, clip_start):  # noqa: ANN001, ANN202 - the table row of int(frame), clamped into the clip
+    return clip_start[clip] + min(max(int(frame), 0), clip_start[clip + 1] - clip_start[clip] - 1)
+
+
+@njit(cache=True)
+def _body_heading(body, root, g, inertialize):  # noqa: ANN001, ANN202 - compose.body_heading
+    clip_start, heading = g[0], g[3]
+    src_clip, src_frame, dst_clip, dst_frame, theta = g[8], g[9], g[10], g[11], g[12]
+    edge_start, sw = g[7], g[23]
+    if body[EDGE] < 0.0:
+        return heading[_clip_row(int(body[CLIP]), body[FRAME], clip_start)] + body[THETA]
+    t = int(body[BT])
+    e = edge_start[root] + int(body[EDGE])
+    src = heading[_clip_row(src_clip[e], src_frame[e] + t, clip_start)]
+    dst = heading[_clip_row(dst_clip[e], dst_frame[e] + t, clip_start)] + theta[e]
+    dst += np.rint((src - dst) / (2 * np.pi)) * 2 * np.pi
+    w = _source_share(t, sw, inertialize)
+    return w * src + (1.0 - w) * dst + body[THETA]
+
+
+@njit(cache=True)
+def _corrected(li, clip, frame, heading_now, aw, g):  # noqa: ANN001, ANN202 - splice.posture_rotation
+    row = _clip_row(clip, frame, g[0])
+    turn = about_y(heading_now - g[3][row])
+    q = g[4][row, li]
+    world = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
+    return qmul(-aw[0], -aw[1], -aw[2], aw[3], world[0], world[1], world[2], world[3])
+
+
+@njit(cache=True)
+def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.splice_posture: the layer root's rotation
+    edge_start, src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10], g[11]
+    attach_chain, attach_size, sw = g[19], g[20], g[23]
+    chain = attach_chain[li]
+    aw = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
+    for i in range(1, attach_size[li]):
+        j = chain[i]
+        aw = qmul(aw[0], aw[1], aw[2], aw[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
+    if tr[EDGE] < 0.0:
+        return _corrected(li, int(tr[CLIP]), tr[FRAME], heading_now, aw, g)
+    t = int(tr[BT])
+    e = edge_start[li] + int(tr[EDGE])
+    a = _corrected(li, src_clip[e], src_frame[e] + t, heading_now, aw, g)
+    b = _corrected(li, dst_clip[e], dst_frame[e] + t, heading_now, aw, g)
+    return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - sw[t])
+
+
+@njit(cache=True)
+def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp):  # noqa: ANN001, ANN201
+    """The post-process of a row's final pose (J, 4), (J, 3), in place: foot locking on the
+    whole-body motion's contacts (compose.foot_contact)."""
+    if not flags[F_FOOT_LOCK] or contact.size == 0:
+        return
+    clip_start, edge_start, src_clip, src_frame, dst_clip, dst_frame, sw = g[0], g[7], g[8], g[9], g[10], g[11], g[23]
+    if body[EDGE] < 0.0:
+        at = _clip_row(int(body[CLIP]), body[FRAME], clip_start)
+    else:
+        t = int(body[BT])
+        e = edge_start[flags[F_ROOT]] + int(body[EDGE])
+        if _source_share(t, sw, flags[F_INERTIALIZE]) >= 0.5:
+            at = _clip_row(src_clip[e], src_frame[e] + t, clip_start)
+        else:
+            at = _clip_row(dst_clip[e], dst_frame[e] + t, clip_start)
+    contacts = feet[0]
+    for leg in range(contact.size):
+        contact[leg] = contacts[at, leg]
+    lock_step(rot, trans, feet[1], feet[2], feet[3], contact, foot_state[row], feet[4], feet[5], feet[6][0], wq, wp)
+
+
+@njit(cache=True)
+def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
+    """compose.pose of one row into its pose buffers, then finish_pose."""
+    slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
+    layer_joints, layer_size, root_joint, pelvis_chain, order, sw = g[15], g[16], g[17], g[18], g[21], g[23]
+    root, window = flags[F_ROOT], flags[F_WINDOW]
+    rot, trans = out_rot[row], out_trans[row]
+    body = tf[row, root]
+    n_joints = rot.shape[0]
+    if body[EDGE] >= 0.0:
+        t = int(body[BT])
+        rot[:, :] = slot_rot[row, root, t]
+        trans[:, :] = slot_trans[row, root, t]
+    else:
+        _sample(int(body[CLIP]), body[FRAME], g[24], n_joints, g, rot, trans)
+        if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
+            _align_root(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
+    heading_now = 0.0
+    heading_known = False
+    for k in range(order.size):
+        li = order[k]
+        tr = tf[row, li]
+        if li == root or tr[MODE] == FOLLOW:
+            continue
+        joints, n = layer_joints[li], layer_size[li]
+        if tr[EDGE] >= 0.0:
+            t = int(tr[BT])
+            for i in range(n):
+                j = joints[i]
+                tmp_r[j, :] = slot_rot[row, li, t, j]
+                tmp_t[j, :] = slot_trans[row, li, t, j]
+        else:
+            _sample(int(tr[CLIP]), tr[FRAME], joints, n, g, tmp_r, tmp_t)
+        if flags[F_SPLICE_POSTURE]:
+            if not heading_known:
+                heading_now, heading_known = _body_heading(body, root, g, flags[F_INERTIALIZE]), True
+            rj = root_joint[li]
+            tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(li, tr, rot, heading_now, g)
+        if tr[MODE] == FADE:
+            w = sw[min(int(tr[FADE_T]), window - 1)]
+            for i in range(n):
+                j = joints[i]
+                rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(
+                    rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3], tmp_r[j, 0], tmp_r[j, 1], tmp_r[j, 2], tmp_r[j, 3], w
+                )
+                for d in range(3):
+                    trans[j, d] = trans[j, d] + (tmp_t[j, d] - trans[j, d]) * w
+        else:
+            for i in range(n):
+                j = joints[i]
+                rot[j, :] = tmp_r[j]
+                trans[j, :] = tmp_t[j]
+    finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp)
+
+
+@njit(cache=True)
+def step_rows(rows, tf, steps, stale, slow, work, g, feet, flags, params, buffers):  # noqa: ANN001, ANN201
+    """Step every row of ``rows`` whose step is quiet (advance, count, compose; marked stale:
+    its Python tracks lag behind); the others go to ``slow``, untouched. Returns how many.
+
+    ``buffers`` = blend frames (rows, layers, k, J, 4) and (..., 3), poses (rows, J, 4) and
+    (rows, J, 3), foot-lock state (rows, legs, 11), then scratch space."""
+    n_slow = 0
+    for i in range(rows.size):
+        row = rows[i]
+        work[:, :] = tf[row]
+        if not _advance(work, g, flags, params):
+            slow[n_slow] = row
+            n_slow += 1
+            continue
+        tf[row] = work
+        steps[row] += 1
+        stale[row] = 1
+        _compose(row, tf, g, feet, flags, buffers)
+    return n_slow
+
+
+@njit(cache=True)
+def compose_rows(rows, n, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN201
+    """Compose the poses of ``rows[:n]`` (steps made by the Python code)."""
+    for i in range(n):
+        _compose(rows[i], tf, g, feet, flags, buffers)

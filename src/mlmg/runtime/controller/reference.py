@@ -1,0 +1,38 @@
+"""The reference path: every frame decided by the Python code of ``playback`` and composed by
+numpy (``compose.pose``), the feet locked by ``FootLock``, as the controller ran before the flat
+kernel. The fast path is tested frame for frame against it and benchmarked beside it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller import compose, playback
+from mlmg.runtime.controller.controller import Controller
+from mlmg.runtime.footlock import FootLock
+
+
+class ReferenceController(Controller):
+    """A Controller that never uses the kernel (same arguments, same behaviour, slower)."""
+
+    def __init__(self, graph: MultiLayerGraph, *args: Any, **kwargs: Any):
+        super().__init__(graph, *args, **kwargs)
+        feet = graph.feet
+        self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
+        self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        state = self._state
+        playback.step(state)
+        rot, trans = compose.pose(state)
+        if self.foot_lock is not None:
+            self.foot_lock.apply(rot, trans, compose.foot_contact(state))
+        self._shown = (rot, trans)
+        return rot, trans
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._shown is None:
+            return compose.pose(self._state)
+        return self._shown[0].copy(), self._shown[1].copy()

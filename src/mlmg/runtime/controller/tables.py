@@ -1,0 +1,70 @@
+"""A graph as the flat arrays the stepping kernels read: every clip's frames end to end, each
+clip's heading and the world rotation of every layer's root joint, the periods, the transitions
+of all layers in one table, each layer's joints and chains as index arrays. Made once per graph
+and shared by every controller and crowd playing it (like ``GraphFeatures``, it keeps no
+reference to the graph)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.blend import source_weights
+from mlmg.runtime.footlock import FootLock
+
+if TYPE_CHECKING:
+    from mlmg.runtime.controller.features import GraphFeatures
+
+
+class GraphTables:
+    """Flat, contiguous arrays of one graph (see the module docstring); made by
+    ``GraphFeatures.tables`` and kept there."""
+
+    def __init__(self, graph: MultiLayerGraph, features: GraphFeatures):
+        sk = graph.skeleton
+        n_layers = len(graph.layers)
+        self.n_joints = sk.n_joints
+        self.n_layers = n_layers
+        self.window = graph.window
+        self.fps = float(graph.fps)
+        self.root = graph.root_layer
+        self.clip_start = np.concatenate([[0], np.cumsum([c.n_frames for c in graph.clips])]).astype(np.int64)
+        self.clip_rot = np.ascontiguousarray(np.concatenate([c.rotations for c in graph.clips]), dtype=np.float64)
+        self.clip_trans = np.ascontiguousarray(np.concatenate([c.translations for c in graph.clips]), dtype=np.float64)
+        rigs = features.layers
+        self.root_joint = np.array([rig.root_joint for rig in rigs], dtype=np.int64)
+        rhythms = features.rhythms
+        self.heading = np.ascontiguousarray(np.concatenate([r.heading for r in rhythms]), dtype=np.float64)
+        self.root_world = np.ascontiguousarray(
+            np.concatenate([r.world_quats[:, self.root_joint] for r in rhythms]), dtype=np.float64
+        )
+        self.period = np.array([np.nan if r.period is None else r.period for r in rhythms], dtype=np.float64)
+        self.last_node = np.ascontiguousarray(np.stack([rig.last_node for rig in rigs]), dtype=np.int64)
+        tables = [lg.graph.transitions for lg in graph.layers]
+        self.edge_start = np.concatenate([[0], np.cumsum([t.size for t in tables])]).astype(np.int64)
+
+        def column(name: str, dtype: type) -> np.ndarray:
+            return np.ascontiguousarray(np.concatenate([getattr(t, name) for t in tables]), dtype=dtype)
+
+        self.src_clip, self.src_frame = column("src_clip", np.int64), column("src_frame", np.int64)
+        self.dst_clip, self.dst_frame = column("dst_clip", np.int64), column("dst_frame", np.int64)
+        self.theta, self.x0, self.z0 = column("theta", np.float64), column("x0", np.float64), column("z0", np.float64)
+        widest = max(rig.joints.size for rig in rigs)
+        self.layer_joints = np.zeros((n_layers, widest), dtype=np.int64)
+        self.layer_size = np.array([rig.joints.size for rig in rigs], dtype=np.int64)
+        deepest = max(1, max(len(rig.attach_chain) for rig in rigs))
+        self.attach_chain = np.zeros((n_layers, deepest), dtype=np.int64)
+        self.attach_size = np.array([len(rig.attach_chain) for rig in rigs], dtype=np.int64)
+        for li, rig in enumerate(rigs):
+            self.layer_joints[li, : rig.joints.size] = rig.joints
+            self.attach_chain[li, : len(rig.attach_chain)] = rig.attach_chain
+        self.pelvis_chain = np.array(sk.pelvis_chain, dtype=np.int64)
+        self.order = np.asarray(graph.tree.order, dtype=np.int64)
+        self.parents = np.asarray(graph.tree.parents, dtype=np.int64)
+        self.source_weights = np.ascontiguousarray(source_weights(graph.window), dtype=np.float64)
+        feet = graph.feet
+        self.contacts = np.ascontiguousarray(feet.contacts, dtype=np.bool_)
+        self.n_legs = int(self.contacts.shape[1])
+        self.feet = FootLock(sk, feet.knee_range, graph.fps)  # its chains and limits; its state is unused

@@ -1,0 +1,88 @@
+"""The flat kernel path of the controller against the reference (the Python code and the numpy
+composition every frame): the same poses frame for frame, the same events and transitions, on
+scripted scenarios with one to three active layers, blends, returns and fades."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlmg.runtime.controller import Controller, Settings, playback
+from mlmg.runtime.controller.reference import ReferenceController
+from mlmg.script.runner import ScriptRunner
+
+# (frame, command): each scenario plays 1-3 layers, changes the parent under active children
+# (rule 2: returns, synchronization, sync-blends) and ends with the children handed back
+SCENARIOS = {
+    "one layer": ("walk_normal", [(0, "WALK"), (90, "IDLE"), (200, "RUN"), (330, "WALK")]),
+    "two layers": (
+        "walk_happy",
+        [(0, "WALK with Upper-Body TALK"), (150, "IDLE with Upper-Body WAVE"), (330, "WALK")],
+    ),
+    "three layers": (
+        "walk_normal",
+        [
+            (0, "WALK with Upper-Body TALK with Left-Arm WAVE"),
+            (160, "IDLE with Upper-Body WAVE with Right-Arm CALL"),
+            (340, "WALK with Upper-Body TALK"),
+            (450, "IDLE"),
+        ],
+    ),
+}
+FRAMES = 600
+
+
+def play(controller, commands):
+    runner = ScriptRunner(controller, record=False)
+    script = dict(commands)
+    poses = []
+    for frame in range(FRAMES):
+        if frame in script:
+            runner.submit(script[frame])
+        poses.append(runner.step())
+    return np.stack([p[0] for p in poses]), np.stack([p[1] for p in poses])
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False)],
+    ids=["default", "inertialize-thesis-rules"],
+)
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch, name, settings):
+    start, commands = SCENARIOS[name]
+    reference = ReferenceController(sample_graph, start=start, seed=3, settings=settings)
+    ref_rot, ref_trans = play(reference, commands)
+    python_steps = []
+    original = playback.step
+    monkeypatch.setattr(playback, "step", lambda state: (python_steps.append(1), original(state)))
+    fast = Controller(sample_graph, start=start, seed=3, settings=settings)
+    rot, trans = play(fast, commands)
+    np.testing.assert_allclose(rot, ref_rot, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trans, ref_trans, rtol=0, atol=1e-7)
+    assert [e.as_dict() for e in fast.events] == [e.as_dict() for e in reference.events]
+    assert fast.taken == reference.taken
+    # the scenario blends and returns, and most of its frames were the kernel's
+    happened = {e.event for e in fast.events}
+    assert "transition" in happened
+    if name != "one layer":
+        assert {"return", "release"} <= happened
+    assert len(python_steps) < FRAMES / 2
+
+
+def test_reading_and_changing_the_state_between_steps_keeps_both_paths_equal(sample_graph):
+    """Tracks read or changed from outside (status, tracks, state) between kernel steps."""
+    reference = ReferenceController(sample_graph, start="walk_normal", seed=1)
+    fast = Controller(sample_graph, start="walk_normal", seed=1)
+    upper = sample_graph.layer_index("Upper-Body")
+    for frame in range(300):
+        if frame == 40:
+            for c in (reference, fast):
+                assert c.request("Upper-Body", "call_normal").accepted
+        if frame == 200:
+            for c in (reference, fast):
+                c.tracks[upper].rate = 1.1  # a change made directly on a track is played by both
+        a, b = fast.step(), reference.step()
+        np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+        assert fast.status() == reference.status()
+        assert fast.tracks[0].frame == pytest.approx(reference.tracks[0].frame)
