@@ -194,6 +194,12 @@ class ScriptRunner:
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         """Advance one frame, starting the next queued command when this one is done."""
         rot, trans = self.controller.step()
+        self.played(rot, trans)
+        return rot, trans
+
+    def played(self, rot: np.ndarray, trans: np.ndarray) -> None:
+        """Follow up a frame the controller has played, here or in its crowd's batched step
+        (recorded as given: pass copies of a crowd's buffers)."""
         if self.record:
             self.rotations.append(rot)
             self.translations.append(trans)
@@ -201,7 +207,6 @@ class ScriptRunner:
         self._note_refusals()
         if self.current is not None and self.queue and self.done_with_current():
             self._start(self.queue.pop(0))
-        return rot, trans
 
     def run(self, resolutions: list[Resolution], tail_seconds: float = 2.0, limit_seconds: float = 600.0) -> None:
         """Play a whole script: each line in turn, then ``tail_seconds`` more."""

@@ -1,0 +1,71 @@
+"""Many characters on one graph, stepped together: one kernel call advances and composes every
+character whose frame only plays on, and the Python code makes the few steps that decide
+something. Each character is a full ``Controller`` (its own layers, requests, seed and event
+log); they share the graph, its features and tables, and the cache of transition frames."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.controller.batch import Batch
+
+CROWD_CACHE_SIZE = 4096  # transitions whose blended frames the characters share (about 12 KB each)
+
+
+class Crowd:
+    """Characters playing ``graph`` with one ``Settings``. ``step()`` moves them all a frame and
+    returns their poses, (n, J, 4) and (n, J, 3), in the order of ``members``: the crowd's own
+    buffers, overwritten by the next step (copy what you keep)."""
+
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        settings: Settings | None = None,
+        *,
+        capacity: int = 16,
+        cache_size: int = CROWD_CACHE_SIZE,
+    ):
+        self.graph = graph
+        self.settings = settings or Settings()
+        self._batch = Batch(graph, self.settings, capacity, cache_size)
+        self.members: list[Controller] = []  # members[i] plays row i of the buffers
+
+    def add(
+        self,
+        start: str | int | None = None,
+        *,
+        frame: int | None = None,
+        seed: int = 0,
+        event_limit: int | None = None,
+    ) -> Controller:
+        """A new character, as ``Controller(graph, start, frame=..., seed=...)`` would start."""
+        controller = Controller(
+            self.graph, start, frame=frame, seed=seed, settings=self.settings, event_limit=event_limit, batch=self._batch
+        )
+        self.members.append(controller)
+        return controller
+
+    def remove(self, controller: Controller) -> None:
+        """Take a character out; the last member takes its place in ``members`` and the buffers."""
+        index = self.members.index(controller)
+        self._batch.remove(controller._slot)
+        last = self.members.pop()
+        if last is not controller:
+            self.members[index] = last
+
+    def step(self, members: Sequence[Controller] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One frame of every member (or of ``members`` only: the others keep their pose)."""
+        rows = None if members is None else np.array([m._slot.row for m in members], dtype=np.int64)
+        self._batch.step(rows)
+        n = len(self.members)
+        return self._batch.out_rot[:n], self._batch.out_trans[:n]
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def __iter__(self) -> Iterator[Controller]:
+        return iter(self.members)

@@ -1,0 +1,72 @@
+"""A crowd steps many characters in one call and each plays exactly what it would play alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
+from mlmg.script.runner import ScriptRunner
+
+# (start clip, start frame, seed, {frame: command}): different layers, timings and returns
+CHARACTERS = [
+    ("walk_normal", None, 0, {0: "WALK with Upper-Body TALK with Left-Arm WAVE", 200: "IDLE"}),
+    ("walk_happy", 40, 1, {10: "WALK with Upper-Body WAVE", 150: "IDLE with Upper-Body TALK"}),
+    ("bye_happy", None, 2, {0: "WALK", 120: "RUN"}),
+    ("guide_normal", None, 3, {30: "IDLE with Upper-Body WAVE with Left-Arm POINT", 260: "WALK"}),
+    ("run_proud", None, 4, {}),
+]
+FRAMES = 360
+LEAVES_AT, JOINS_AT = 100, 180  # character 1 leaves the crowd, a new one joins
+
+
+def test_crowd_equals_separate_controllers_frame_for_frame(sample_graph):
+    g = sample_graph
+    crowd = Crowd(g, capacity=2)  # grows as characters join
+    together, alone = {}, {}
+    for i, (clip, frame, seed, _) in enumerate(CHARACTERS):
+        together[i] = ScriptRunner(crowd.add(clip, frame=frame, seed=seed), record=False)
+        alone[i] = ScriptRunner(Controller(g, clip, frame=frame, seed=seed), record=False)
+    scripts = {i: c[3] for i, c in enumerate(CHARACTERS)}
+    compared, most_layers = 0, 0
+    for frame in range(FRAMES):
+        if frame == LEAVES_AT:
+            crowd.remove(together.pop(1).controller)
+            alone.pop(1)
+        if frame == JOINS_AT:
+            together[9] = ScriptRunner(crowd.add("walk_proud", seed=9), record=False)
+            alone[9] = ScriptRunner(Controller(g, "walk_proud", seed=9), record=False)
+            scripts[9] = {JOINS_AT: "WALK with Upper-Body TALK"}
+        for i in together:
+            if frame in scripts[i]:
+                together[i].submit(scripts[i][frame])
+                alone[i].submit(scripts[i][frame])
+        rot, trans = crowd.step()
+        assert rot.shape == (len(together), g.skeleton.n_joints, 4)
+        for i, runner in together.items():
+            row = crowd.members.index(runner.controller)
+            runner.played(rot[row], trans[row])
+            a_rot, a_trans = alone[i].step()
+            np.testing.assert_array_equal(rot[row], a_rot)
+            np.testing.assert_array_equal(trans[row], a_trans)
+            compared += 1
+            most_layers = max(most_layers, sum(runner.controller.active(li) for li in range(len(g.layers))))
+    for i, runner in together.items():
+        mine, theirs = runner.controller, alone[i].controller
+        assert [e.as_dict() for e in mine.events] == [e.as_dict() for e in theirs.events]
+        assert mine.taken == theirs.taken and mine.status() == theirs.status()
+    assert compared == sum(len(together) if f >= JOINS_AT else 4 if f >= LEAVES_AT else 5 for f in range(FRAMES))
+    assert most_layers == 3
+
+
+def test_a_crowd_steps_only_the_members_asked_for(sample_graph):
+    crowd = Crowd(sample_graph)
+    a, b = crowd.add("walk_normal", seed=0), crowd.add("walk_happy", seed=1)
+    rot, _ = crowd.step()
+    held = rot[1].copy()
+    rot, _ = crowd.step([a])
+    assert a.n_steps == 2 and b.n_steps == 1
+    np.testing.assert_array_equal(rot[1], held)
+    with pytest.raises(ValueError):
+        crowd.remove(Controller(sample_graph, "walk_normal"))
