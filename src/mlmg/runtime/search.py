@@ -9,6 +9,7 @@ candidate targets on the root layer and bounds how far the local search looks.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -26,6 +27,10 @@ SMOOTH_COST_SECONDS = 10.0
 # No plan looks further than this (seconds of travel, or weighted cost): it bounds the local
 # search on large graphs, where the stored global paths say a target is near or not at all.
 SEARCH_LIMIT = 120.0
+# Searches without a landing penalty depend only on the start node, the targets and the flags,
+# and a looping clip asks the same ones again and again (a crowd, thousands of times a second):
+# the answers of this many are kept per layer.
+MEMO_SIZE = 65536
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,7 @@ class LayerSearch:
             r, c, w, e = r[first], c[first], w[first], e[first]
             self.matrices[smooth] = csr_matrix((np.maximum(w, 1e-9), (r, c)), shape=(n, n))
             self.edges[smooth] = {(int(a), int(b)): int(x) for a, b, x in zip(r, c, e, strict=True)}
+        self._memo: OrderedDict[tuple, tuple | None] = OrderedDict()  # key -> (edges, cost, clip, frame)
 
     def plan(
         self,
@@ -88,6 +94,13 @@ class LayerSearch:
         if start < 0:
             return None
         lead = (g.node_frame[start] - frame) / self.fps
+        key = None
+        if landing_penalty is None:
+            key = (start, leave, smooth, tuple(np.unique(targets).tolist()))
+            if key in self._memo:
+                self._memo.move_to_end(key)
+                found = self._memo[key]
+                return None if found is None else Plan(found[0], float(lead + found[1]), found[2], found[3])
         dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True, limit=SEARCH_LIMIT)
         is_target = np.isin(g.node_clip, targets) & np.isfinite(dist)
         if leave:  # nodes reached by playing on from here do not count: a transition must come
@@ -95,6 +108,7 @@ class LayerSearch:
             is_target[start:run_end] = False
         candidates = np.flatnonzero(is_target)
         if candidates.size == 0:
+            self._remember(key, None)
             return None
         total = dist[candidates]
         if landing_penalty is not None:
@@ -106,4 +120,12 @@ class LayerSearch:
         path.reverse()
         table = self.edges[smooth]
         edges = tuple(e for e in (table[(a, b)] for a, b in zip(path[:-1], path[1:], strict=True)) if e >= 0)
+        self._remember(key, (edges, dist[best], int(g.node_clip[best]), int(g.node_frame[best])))
         return Plan(edges, float(lead + dist[best]), int(g.node_clip[best]), int(g.node_frame[best]))
+
+    def _remember(self, key: tuple | None, found: tuple | None) -> None:
+        if key is None:
+            return
+        self._memo[key] = found
+        if len(self._memo) > MEMO_SIZE:
+            self._memo.popitem(last=False)
