@@ -7,8 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mlmg.motion.skeleton import Skeleton
+from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
 from mlmg.runtime.controller.reference import ReferenceController
+from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.script.runner import ScriptRunner
 
 # (frame, command): each scenario plays 1-3 layers, changes the parent under active children
@@ -86,3 +89,20 @@ def test_reading_and_changing_the_state_between_steps_keeps_both_paths_equal(sam
         np.testing.assert_allclose(a[0], b[0], atol=1e-9)
         assert fast.status() == reference.status()
         assert fast.tracks[0].frame == pytest.approx(reference.tracks[0].frame)
+
+
+def test_the_fused_root_alignment_equals_the_numpy_one(sample_graph):
+    """pose_jit.align_root_frames against blend.align_root, with a root joint above the pelvis
+    (Bandai's) and with the pelvis as the root."""
+    sk = sample_graph.skeleton
+    clip = sample_graph.clips[0]
+    rot, trans = clip.rotations[:20], clip.translations[:20]
+    hips_root = Skeleton(sk.names[1:], sk.parents[1:] - 1, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:])
+    assert len(sk.pelvis_chain) == 2 and hips_root.pelvis_chain == (0,)
+    for skeleton, r, t in ((sk, rot, trans), (hips_root, rot[:, 1:], trans[:, 1:])):
+        for alignment in ((0.7, 12.0, -30.0), (-2.9, -150.0, 4.0), (0.0, 0.0, 0.0)):
+            want = align_root(skeleton, r, t, *alignment)
+            got = align_root_frames(skeleton, r, t, *alignment)
+            np.testing.assert_allclose(got[0], want[0], atol=1e-12)
+            np.testing.assert_allclose(got[1], want[1], atol=1e-9)
+            assert not np.array_equal(got[1], t) or alignment == (0.0, 0.0, 0.0)

@@ -44,7 +44,8 @@ class Crowd:
     ) -> Controller:
         """A new character, as ``Controller(graph, start, frame=..., seed=...)`` would start."""
         controller = Controller(
-            self.graph, start, frame=frame, seed=seed, settings=self.settings, event_limit=event_limit, batch=self._batch
+            self.graph, start, frame=frame, seed=seed, settings=self.settings, event_limit=event_limit,
+            batch=self._batch,
         )
         self.members.append(controller)
         return controller

@@ -18,8 +18,9 @@ import math
 import numpy as np
 from numba import njit
 
-from mlmg.motion.quat_jit import about_y, matrix_rotate, qmul, slerp
+from mlmg.motion.quat_jit import about_y, qmul, slerp
 from mlmg.runtime.footlock import _lock_step as lock_step
+from mlmg.runtime.pose_jit import align_root_pose
 
 # fields of a track's row (float64; integers are held exactly)
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
@@ -120,44 +121,6 @@ def _sample(clip, frame, joints, n, g, rot, trans):  # noqa: ANN001, ANN202 - co
 
 
 @njit(cache=True)
-def _chain_world(rot, trans, chain, n):  # noqa: ANN001, ANN202 - blend._chain_world of one pose
-    q = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
-    p = (trans[chain[0], 0], trans[chain[0], 1], trans[chain[0], 2])
-    for i in range(1, n):
-        j = chain[i]
-        o = matrix_rotate(q[0], q[1], q[2], q[3], trans[j, 0], trans[j, 1], trans[j, 2], False)
-        p = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
-        q = qmul(q[0], q[1], q[2], q[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
-    return q, p
-
-
-@njit(cache=True)
-def _align_root(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN202 - blend.align_root of one pose, in place
-    n = chain.size
-    pelvis = chain[n - 1]
-    turn = about_y(th)
-    c, s = math.cos(th), math.sin(th)
-    if n == 1:
-        q = rot[pelvis]
-        rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
-            turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3]
-        )
-        px, pz = trans[pelvis, 0], trans[pelvis, 2]
-        trans[pelvis, 0], trans[pelvis, 2] = c * px + s * pz + x, -s * px + c * pz + z
-        return
-    q, p = _chain_world(rot, trans, chain, n)
-    q = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
-    p = (c * p[0] + s * p[2] + x, p[1], -s * p[0] + c * p[2] + z)
-    qp, pp = _chain_world(rot, trans, chain, n - 1)
-    rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
-        -qp[0], -qp[1], -qp[2], qp[3], q[0], q[1], q[2], q[3]
-    )
-    trans[pelvis, 0], trans[pelvis, 1], trans[pelvis, 2] = matrix_rotate(
-        qp[0], qp[1], qp[2], qp[3], p[0] - pp[0], p[1] - pp[1], p[2] - pp[2], True
-    )
-
-
-@njit(cache=True)
 def _source_share(t, sw, inertialize):  # noqa: ANN001, ANN202 - compose._source_share
     if inertialize:
         return 1.0 if t == 0 else 0.0
@@ -250,7 +213,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     else:
         _sample(int(body[CLIP]), body[FRAME], g[24], n_joints, g, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
-            _align_root(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
+            align_root_pose(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
     heading_now = 0.0
     heading_known = False
     for k in range(order.size):

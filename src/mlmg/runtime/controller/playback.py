@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from mlmg.motion.alignment import IDENTITY, compose
-from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import modes, requests
 from mlmg.runtime.controller.planning import plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.sync import steer_back
 from mlmg.runtime.controller.track import Blend, Mode, Track
+from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.splice import timing_rate
 
 LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
@@ -74,7 +74,7 @@ def _start_blend(state: State, track: Track, e: int) -> None:
     t = state.graph.layers[li].graph.transitions
     rot, trans = state.transition_frames.get(li, e)
     if li == state.root and track.align != IDENTITY:
-        rot, trans = align_root(state.graph.skeleton, rot, trans, *track.align)
+        rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align)
     track.blend = Blend(rot, trans, e)
     track.rate = 1.0
     state.taken.append((state.n_steps, li, e))

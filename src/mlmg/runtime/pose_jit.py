@@ -1,0 +1,68 @@
+"""Pose kernels (numba) shared by the stepping kernels and the Python code: the world transform
+down a joint chain and the move of a pose by a planar alignment at the pelvis, the same maths as
+``blend.align_root`` (the numpy reference) one pose at a time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mlmg.motion.quat_jit import about_y, matrix_rotate, qmul
+from mlmg.motion.skeleton import Skeleton
+
+
+@njit(cache=True)
+def _chain_world(rot, trans, chain, n):  # noqa: ANN001, ANN202 - blend._chain_world of one pose
+    q = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
+    p = (trans[chain[0], 0], trans[chain[0], 1], trans[chain[0], 2])
+    for i in range(1, n):
+        j = chain[i]
+        o = matrix_rotate(q[0], q[1], q[2], q[3], trans[j, 0], trans[j, 1], trans[j, 2], False)
+        p = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+        q = qmul(q[0], q[1], q[2], q[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
+    return q, p
+
+
+@njit(cache=True)
+def align_root_pose(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN201 - blend.align_root of one pose, in place
+    n = chain.size
+    pelvis = chain[n - 1]
+    turn = about_y(th)
+    c, s = math.cos(th), math.sin(th)
+    if n == 1:
+        q = rot[pelvis]
+        rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
+            turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3]
+        )
+        px, pz = trans[pelvis, 0], trans[pelvis, 2]
+        trans[pelvis, 0], trans[pelvis, 2] = c * px + s * pz + x, -s * px + c * pz + z
+        return
+    q, p = _chain_world(rot, trans, chain, n)
+    q = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
+    p = (c * p[0] + s * p[2] + x, p[1], -s * p[0] + c * p[2] + z)
+    qp, pp = _chain_world(rot, trans, chain, n - 1)
+    rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
+        -qp[0], -qp[1], -qp[2], qp[3], q[0], q[1], q[2], q[3]
+    )
+    trans[pelvis, 0], trans[pelvis, 1], trans[pelvis, 2] = matrix_rotate(
+        qp[0], qp[1], qp[2], qp[3], p[0] - pp[0], p[1] - pp[1], p[2] - pp[2], True
+    )
+
+
+@njit(cache=True)
+def _align_frames(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN202
+    for f in range(rot.shape[0]):
+        align_root_pose(rot[f], trans[f], chain, th, x, z)
+
+
+def align_root_frames(
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, theta: float, x0: float, z0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``blend.align_root`` of a pose sequence (F, J, ...), in one fused loop (new arrays)."""
+    rotations = np.array(rotations, dtype=np.float64)
+    translations = np.array(translations, dtype=np.float64)
+    chain = np.array(skeleton.pelvis_chain, dtype=np.int64)
+    _align_frames(rotations, translations, chain, float(theta), float(x0), float(z0))
+    return rotations, translations
