@@ -12,6 +12,7 @@ from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
 from mlmg.runtime.controller.reference import ReferenceController
 from mlmg.runtime.pose_jit import align_root_frames
+from mlmg.runtime.search import LayerSearch
 from mlmg.script.runner import ScriptRunner
 
 # (frame, command): each scenario plays 1-3 layers, changes the parent under active children
@@ -106,3 +107,17 @@ def test_the_fused_root_alignment_equals_the_numpy_one(sample_graph):
             np.testing.assert_allclose(got[0], want[0], atol=1e-12)
             np.testing.assert_allclose(got[1], want[1], atol=1e-9)
             assert not np.array_equal(got[1], t) or alignment == (0.0, 0.0, 0.0)
+
+
+def test_a_remembered_plan_equals_a_fresh_search(sample_graph):
+    g = sample_graph
+    lg = g.layers[g.root_layer]
+    walk, idle = g.clip_index("walk_normal"), g.clip_index("bow_normal")
+    remembering = LayerSearch(lg.graph, g.fps)
+    asks = [(walk, 30.2, [idle], False, False), (walk, 30.6, [idle], False, False), (walk, 30.6, [walk], True, True)]
+    for clip, frame, targets, leave, smooth in asks * 2:
+        fresh = LayerSearch(lg.graph, g.fps)
+        want = fresh.plan(clip, frame, np.array(targets), leave=leave, smooth=smooth)
+        got = remembering.plan(clip, frame, np.array(targets), leave=leave, smooth=smooth)
+        assert got == want and want is not None and want.transitions
+    assert len(remembering._memo) == 2  # frames 30.2 and 30.6 start at the same node
