@@ -1,22 +1,35 @@
 """Run-time speed and responsiveness on the bundled graph.
 
-Prints JSON and a table: controller steps per second with 1, 2 and 3 active layers; planning time
-per request (p50/p99); latency in motion seconds from a command to every named layer playing its
-target ("to"; also to the start of the last blend, when the target begins to show), and from a
-plain root command back to a single active layer ("back", rule 2 with synchronization), for 1, 2
-and 3 layers over start/target pairs x random start frames. The thesis measured about 1.5 s, 3 s
-and 4.4 s. Last, a parent change under an active child, by the thesis' rule 2 and with the
-beyond-the-thesis option that keeps the child's motion when it fits the new parent clip.
+Prints JSON and a table:
 
-    python benchmarks/runtime.py [--graph bandai.mlmg] [--trials 20]
+- speed: controller steps per second with 1, 2 and 3 active layers, the flat kernel path against
+  the reference path (the Python code and numpy composition every frame: the controller before
+  the kernel) in the same run, interleaved over repeats (medians; wall time, and CPU time of this
+  process, which other processes on a shared machine disturb less); a crowd of 1, 10, 100 and
+  1,000 characters with 3 active layers (character-frames per second; separate reference
+  controllers beside it up to 100); memory allocated within a frame (tracemalloc peak above the
+  frame's start, median bytes);
+- planning time per request (p50/p99);
+- latency in motion seconds from a command to every named layer playing its target ("to"; also
+  to the start of the last blend, when the target begins to show), and from a plain root
+  command back to a single active layer ("back", rule 2 with synchronization), for 1, 2 and 3
+  layers over start/target pairs x random start frames (the thesis measured about 1.5 s, 3 s and
+  4.4 s), with the RMS of every transition taken on the way (mean, p95);
+- a parent change under an active child, by the thesis' rule 2 and with the beyond-the-thesis
+  option that keeps the child's motion when it fits the new parent clip.
+
+    python benchmarks/runtime.py [--graph bandai.mlmg] [--trials 20] [--repeats 5] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
+import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +37,8 @@ from sample import sample_graph
 
 from mlmg.runtime import search as search_module
 from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.controller.reference import ReferenceController
+from mlmg.runtime.crowd import Crowd
 from mlmg.script.runner import ScriptRunner
 
 # (start clip, command) pairs per number of layers: every command names that many layers
@@ -79,7 +94,7 @@ def until(runner: ScriptRunner, done, limit_s: float = 30.0) -> float | None:
 
 def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
     rng = np.random.default_rng(layers)
-    to, back, failed = [], [], 0
+    to, back, rms, failed = [], [], [], 0
     for start_clip, command in COMMANDS[layers]:
         for _ in range(trials):
             controller = random_start(graph, start_clip, rng, settings)
@@ -100,6 +115,7 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
                     failed += 1
                 else:
                     back.append(t)
+            rms.extend(controller.transition_rms())
     blend = graph.window / graph.fps  # every arrival ends with one blend into the target
     return {
         "to_median_s": statistics.median(to),
@@ -107,6 +123,9 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
         "to_p90_s": float(np.percentile(to, 90)),
         "back_median_s": statistics.median(back) if back else None,
         "back_p90_s": float(np.percentile(back, 90)) if back else None,
+        "rms_mean": float(np.mean(rms)),
+        "rms_p95": float(np.percentile(rms, 95)),
+        "transitions": len(rms),
         "trials": len(to),
         "failed": failed,
     }
@@ -150,19 +169,118 @@ def switch_latency(graph, trials: int, settings: Settings) -> dict:
     }
 
 
-def steps_per_second(graph, layers: int, steps: int = 3000) -> float:
-    command = {1: "WALK", 2: "WALK with Upper-Body TALK", 3: "WALK with Upper-Body TALK with Left-Arm WAVE"}[layers]
-    controller = Controller(graph, start="walk_normal", seed=0)
-    runner = ScriptRunner(controller)
-    resolution = runner.submit(command)
+LAYER_COMMANDS = {1: "WALK", 2: "WALK with Upper-Body TALK", 3: "WALK with Upper-Body TALK with Left-Arm WAVE"}
+
+
+def playing(graph, layers: int, kind: type[Controller] = Controller, frame: int | None = None, seed: int = 0):
+    """A controller (``kind``) that plays ``layers`` active layers, walking."""
+    controller = kind(graph, start="walk_normal", frame=frame, seed=seed)
+    runner = ScriptRunner(controller, record=False)
+    resolution = runner.submit(LAYER_COMMANDS[layers])
     until(runner, lambda: all(controller.arrived(a.layer) for a in resolution.assignments))
     active = sum(controller.active(li) for li in range(len(graph.layers)))
-    t = time.perf_counter()
-    for _ in range(steps):
-        controller.step()
-    rate = steps / (time.perf_counter() - t)
     assert active == layers, f"expected {layers} active layers, found {active}"
-    return rate
+    return controller
+
+
+def rates(step: Callable[[], object], n: int) -> tuple[float, float]:
+    """Calls of ``step`` per second of wall time and of this process' CPU time, over ``n`` calls."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        step()
+    return n / (time.perf_counter() - wall), n / max(time.process_time() - cpu, 1e-9)
+
+
+def speed(graph, repeats: int, steps: int) -> dict:
+    """Steps per second, kernel path and reference path alternating, medians over ``repeats``."""
+    out = {}
+    for layers in (1, 2, 3):
+        fast, old = playing(graph, layers), playing(graph, layers, ReferenceController)
+        runs: dict[str, list[tuple[float, float]]] = {"new": [], "old": []}
+        for _ in range(repeats):
+            runs["new"].append(rates(fast.step, steps))
+            runs["old"].append(rates(old.step, max(100, steps // 10)))
+        out[layers] = {
+            f"{path}_{clock}": round(statistics.median(r[i] for r in runs[path]))
+            for path in runs
+            for i, clock in enumerate(("wall", "cpu"))
+        }
+        out[layers]["ratio_cpu"] = round(out[layers]["new_cpu"] / out[layers]["old_cpu"], 1)
+    return out
+
+
+def start_frames(graph, n: int) -> list[int]:
+    """Random start frames in walk_normal (not too near its end)."""
+    g = graph.layers[graph.root_layer].graph
+    frames = g.node_frame[g.node_clip == graph.clip_index("walk_normal")]
+    rng = np.random.default_rng(n)
+    return [int(f) for f in rng.integers(frames[0], frames[-1] - 2 * graph.fps, size=n)]
+
+
+def crowd_of(graph, n: int) -> Crowd:
+    """``n`` walking characters from random frames, each with 3 active layers."""
+    crowd = Crowd(graph, capacity=n)
+    starts = start_frames(graph, n)
+    runners = [ScriptRunner(crowd.add("walk_normal", frame=f, seed=i), record=False) for i, f in enumerate(starts)]
+    wanted = [(r, r.submit(LAYER_COMMANDS[3])) for r in runners]
+    for _ in range(int(30 * graph.fps)):
+        rot, trans = crowd.step()
+        for i, runner in enumerate(runners):
+            runner.played(rot[i], trans[i])
+        if all(all(r.controller.arrived(a.layer) for a in res.assignments) for r, res in wanted):
+            break
+    active = [sum(c.active(li) for li in range(len(graph.layers))) for c in crowd]
+    assert min(active) == 3, f"not every character plays 3 layers: {sorted(set(active))}"
+    return crowd
+
+
+def crowd_speed(graph, sizes: list[int], repeats: int, reference_up_to: int = 10) -> dict:
+    """Character-frames per second of a crowd (and of as many separate reference controllers)."""
+    out = {}
+    for n in sizes:
+        crowd = crowd_of(graph, n)
+        frames = max(20, 3000 // n)
+        runs = [rates(crowd.step, frames) for _ in range(repeats)]
+        row = {
+            "new_wall": round(n * statistics.median(r[0] for r in runs)),
+            "new_cpu": round(n * statistics.median(r[1] for r in runs)),
+        }
+        if n <= reference_up_to:
+            starts = start_frames(graph, n)
+            olds = [playing(graph, 3, ReferenceController, frame=f, seed=i) for i, f in enumerate(starts)]
+
+            def step_each(olds: list[Controller] = olds) -> None:
+                for c in olds:
+                    c.step()
+
+            old_runs = [rates(step_each, max(3, 100 // n)) for _ in range(repeats)]
+            row["old_cpu"] = round(n * statistics.median(r[1] for r in old_runs))
+            row["ratio_cpu"] = round(row["new_cpu"] / row["old_cpu"], 1)
+        out[n] = row
+    return out
+
+
+def frame_allocations(step: Callable[[], object], frames: int = 300) -> int:
+    """Median bytes a frame allocates on top of what it started with (tracemalloc peak)."""
+    step()
+    tracemalloc.start()
+    sizes = []
+    for _ in range(frames):
+        tracemalloc.reset_peak()
+        before = tracemalloc.get_traced_memory()[0]
+        step()
+        sizes.append(tracemalloc.get_traced_memory()[1] - before)
+    tracemalloc.stop()
+    return int(statistics.median(sizes))
+
+
+def allocations(graph) -> dict:
+    crowd = crowd_of(graph, 100)
+    return {
+        "controller_new_bytes": frame_allocations(playing(graph, 3).step),
+        "controller_old_bytes": frame_allocations(playing(graph, 3, ReferenceController).step),
+        "crowd_100_bytes": frame_allocations(crowd.step),
+    }
 
 
 def planning_times(graph, trials: int) -> dict:
@@ -190,35 +308,63 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--graph", type=Path, default=None, help="a .mlmg file (default: build the sample)")
     parser.add_argument("--trials", type=int, default=20, help="random start frames per start/target pair")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats of each speed figure (medians)")
+    parser.add_argument("--quick", action="store_true", help="fewer steps and trials, for a smoke run")
     args = parser.parse_args()
+    trials, steps = (2, 300) if args.quick else (args.trials, 3000)
     graph = sample_graph(args.graph)
+    load = os.getloadavg()
     result = {
         "graph": graph.name,
-        "steps_per_second": {n: round(steps_per_second(graph, n)) for n in (1, 2, 3)},
-        "planning": planning_times(graph, args.trials),
-        "latency": {n: latency(graph, n, args.trials, Settings()) for n in (1, 2, 3)},
-        "back_thesis_sync": {
-            n: latency(graph, n, args.trials, Settings(sync_blend=False))["back_median_s"] for n in (2, 3)
-        },
-        "parent_switch": switch_latency(graph, args.trials, Settings(keep_compatible=False)),
-        "parent_switch_keep_compatible": switch_latency(graph, args.trials, Settings(keep_compatible=True)),
+        "load_average": [round(x, 2) for x in load],
+        "speed": speed(graph, args.repeats, steps),
+        "crowd": crowd_speed(graph, [1, 10, 100] if args.quick else [1, 10, 100, 1000], args.repeats),
+        "allocations": allocations(graph),
+        "planning": planning_times(graph, trials),
+        "latency": {n: latency(graph, n, trials, Settings()) for n in (1, 2, 3)},
+        "back_thesis_sync": {n: latency(graph, n, trials, Settings(sync_blend=False))["back_median_s"] for n in (2, 3)},
+        "parent_switch": switch_latency(graph, trials, Settings(keep_compatible=False)),
+        "parent_switch_keep_compatible": switch_latency(graph, trials, Settings(keep_compatible=True)),
         "thesis_latency_s": {1: 1.5, 2: 3.0, 3: 4.4},
-        "goal_median_s": {1: 1.0, 2: 1.5, 3: 2.0},
+        "goal_median_s": {1: 0.7, 2: 0.9, 3: 1.2},
     }
+    result["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     print(json.dumps(result, indent=1))
     print()
+    print_tables(result)
+
+
+def print_tables(result: dict) -> None:
+    print(f"load average {result['load_average']} before, {result['load_average_after']} after")
+    print(f"{'layers':>6} {'new/s wall':>11} {'new/s cpu':>10} {'old/s wall':>11} {'old/s cpu':>10} {'x (cpu)':>8}")
+    for n, row in result["speed"].items():
+        print(
+            f"{n:>6} {row['new_wall']:>11,} {row['new_cpu']:>10,} {row['old_wall']:>11,} {row['old_cpu']:>10,} "
+            f"{row['ratio_cpu']:>8}"
+        )
+    print(f"{'crowd':>6} {'char-frames/s wall':>19} {'cpu':>10} {'old cpu':>10} {'x (cpu)':>8}")
+    for n, row in result["crowd"].items():
+        print(
+            f"{n:>6} {row['new_wall']:>19,} {row['new_cpu']:>10,} {row.get('old_cpu', '-'):>10} "
+            f"{row.get('ratio_cpu', '-'):>8}"
+        )
+    a = result["allocations"]
     print(
-        f"{'layers':>6} {'steps/s':>9} {'to med':>7} {'to p90':>7} {'shows':>6} {'back med':>9} {'back p90':>9} "
-        f"{'thesis':>7} {'goal':>5}"
+        f"allocated within a frame (median bytes): controller {a['controller_new_bytes']:,} "
+        f"(reference {a['controller_old_bytes']:,}), crowd of 100 {a['crowd_100_bytes']:,}"
+    )
+    print(
+        f"{'layers':>6} {'to med':>7} {'to p90':>7} {'shows':>6} {'back med':>9} {'back p90':>9} {'rms mean':>9} "
+        f"{'rms p95':>8} {'thesis':>7} {'goal':>5}"
     )
     for n in (1, 2, 3):
         lat = result["latency"][n]
         back_med = "-" if lat["back_median_s"] is None else f"{lat['back_median_s']:.2f}"
         back_p90 = "-" if lat["back_p90_s"] is None else f"{lat['back_p90_s']:.2f}"
         print(
-            f"{n:>6} {result['steps_per_second'][n]:>9} {lat['to_median_s']:>7.2f} {lat['to_p90_s']:>7.2f} "
-            f"{lat['to_blend_start_median_s']:>6.2f} "
-            f"{back_med:>9} {back_p90:>9} {result['thesis_latency_s'][n]:>7} {result['goal_median_s'][n]:>5}"
+            f"{n:>6} {lat['to_median_s']:>7.2f} {lat['to_p90_s']:>7.2f} {lat['to_blend_start_median_s']:>6.2f} "
+            f"{back_med:>9} {back_p90:>9} {lat['rms_mean']:>9.3f} {lat['rms_p95']:>8.3f} "
+            f"{result['thesis_latency_s'][n]:>7} {result['goal_median_s'][n]:>5}"
         )
     p = result["planning"]
     print(f"planning: {p['count']} searches, p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mlmg.runtime.controller import Controller
-from mlmg.runtime.crowd import Crowd
+from mlmg.runtime.controller import Controller, playback
+from mlmg.runtime.crowd import Crowd, CrowdStepError
 from mlmg.script.runner import ScriptRunner
 
 # (start clip, start frame, seed, {frame: command}): different layers, timings and returns
@@ -70,3 +70,26 @@ def test_a_crowd_steps_only_the_members_asked_for(sample_graph):
     np.testing.assert_array_equal(rot[1], held)
     with pytest.raises(ValueError):
         crowd.remove(Controller(sample_graph, "walk_normal"))
+
+
+def test_one_members_failure_leaves_the_others_stepped(sample_graph, monkeypatch):
+    crowd = Crowd(sample_graph)
+    members = [crowd.add("walk_normal", seed=i) for i in range(3)]
+    alone = Controller(sample_graph, "walk_normal", seed=2)
+    broken = members[1]
+    original = playback.step
+
+    def step(state):
+        if state is broken._current():
+            raise RuntimeError("this one breaks")
+        original(state)
+
+    monkeypatch.setattr(playback, "step", step)
+    broken.request("Upper-Body", "call_normal")  # a request makes its next step a Python one
+    with pytest.raises(CrowdStepError) as failed:
+        crowd.step()
+    assert [m for m, _ in failed.value.failures] == [broken]
+    assert "this one breaks" in str(failed.value)
+    crowd.remove(broken)
+    np.testing.assert_array_equal(crowd.poses[0][1], alone.step()[0])  # the last member, moved up
+    assert members[0].n_steps == members[2].n_steps == 1

@@ -11,7 +11,7 @@ import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller, Settings
-from mlmg.runtime.controller.batch import Batch
+from mlmg.runtime.controller.batch import Batch, StepFailures
 
 CROWD_CACHE_SIZE = 4096  # transitions whose blended frames the characters share (about 12 KB each)
 
@@ -59,9 +59,20 @@ class Crowd:
             self.members[index] = last
 
     def step(self, members: Sequence[Controller] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One frame of every member (or of ``members`` only: the others keep their pose)."""
+        """One frame of every member (or of ``members`` only: the others keep their pose).
+
+        If some members' steps raise, the others are stepped all the same and then
+        :class:`CrowdStepError` names the failed members (remove them; ``poses`` has the frame)."""
         rows = None if members is None else np.array([m._slot.row for m in members], dtype=np.int64)
-        self._batch.step(rows)
+        try:
+            self._batch.step(rows)
+        except StepFailures as failed:
+            raise CrowdStepError([(self.members[row], exc) for row, exc in failed.failures]) from None
+        return self.poses
+
+    @property
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every member's last pose, (n, J, 4) and (n, J, 3): views of the crowd's buffers."""
         n = len(self.members)
         return self._batch.out_rot[:n], self._batch.out_trans[:n]
 
@@ -70,3 +81,11 @@ class Crowd:
 
     def __iter__(self) -> Iterator[Controller]:
         return iter(self.members)
+
+
+class CrowdStepError(Exception):
+    """Members whose step raised, with the errors; the rest of the crowd was stepped."""
+
+    def __init__(self, failures: list[tuple[Controller, Exception]]):
+        super().__init__("; ".join(f"{type(exc).__name__}: {exc}" for _, exc in failures))
+        self.failures = failures

@@ -205,7 +205,10 @@ class Batch:
 
     def step(self, rows: np.ndarray | None = None) -> None:
         """One frame of ``rows`` (default: all): quiet steps in the kernel, the others by the
-        Python code of ``playback``; every row's pose lands in ``out_rot`` / ``out_trans``."""
+        Python code of ``playback``; every row's pose lands in ``out_rot`` / ``out_trans``.
+
+        A row whose Python step raises is left out (not composed) while the others finish; then
+        :class:`StepFailures` names the rows and their errors."""
         if rows is None:
             rows = self.all_rows[: len(self.states)]
         for row in self.dirty:
@@ -217,12 +220,33 @@ class Batch:
         )  # fmt: skip
         if not n_slow:
             return
+        stepped, failures = 0, []
         for row in self.slow[:n_slow].tolist():
-            self.sync(row)
-            playback.step(self.states[row])
-            self.push(row)
-        kernels.compose_rows(self.slow, n_slow, self.tf, self.g, self.feet, self.flags, self.buffers)
+            try:
+                self.sync(row)
+                playback.step(self.states[row])
+                self.push(row)
+            except Exception as exc:  # one character's failure must not stop the others'
+                failures.append((row, exc))
+                continue
+            self.slow[stepped] = row
+            stepped += 1
+        kernels.compose_rows(self.slow, stepped, self.tf, self.g, self.feet, self.flags, self.buffers)
+        if failures:
+            raise StepFailures(failures)
 
     def step_one(self, row: int) -> None:
+        """One frame of one row; its error, if its step fails, is raised as it is."""
         self.one[0] = row
-        self.step(self.one)
+        try:
+            self.step(self.one)
+        except StepFailures as failed:
+            raise failed.failures[0][1] from None
+
+
+class StepFailures(Exception):
+    """Rows whose step raised, with the errors (row, exception); the other rows were stepped."""
+
+    def __init__(self, failures: list[tuple[int, Exception]]):
+        super().__init__("; ".join(f"row {row}: {type(exc).__name__}: {exc}" for row, exc in failures))
+        self.failures = failures
