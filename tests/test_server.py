@@ -310,7 +310,7 @@ def test_sessions_are_bounded_with_a_clear_refusal(graph_app):
 
 
 def test_a_crashed_session_does_not_affect_others(graph_app):
-    def explode():
+    def explode(*_):
         raise RuntimeError("boom")
 
     with (
@@ -320,7 +320,7 @@ def test_a_crashed_session_does_not_affect_others(graph_app):
     ):
         hello(good)
         session = graph_app.state.sessions[hello(bad)["session"]]
-        session.source.step = explode
+        session.source.played = explode  # what a graph session does with each frame of the batched step
         crash = next_text(bad, "crashed")
         assert "RuntimeError: boom" in crash["message"]
         with pytest.raises(WebSocketDisconnect) as closed:

@@ -76,6 +76,13 @@ class Crowd:
         n = len(self.members)
         return self._batch.out_rot[:n], self._batch.out_trans[:n]
 
+    def index(self, controller: Controller) -> int:
+        """Where a member is in ``members`` and the pose buffers."""
+        row = controller._slot.row
+        if not 0 <= row < len(self.members) or self.members[row] is not controller:
+            raise ValueError("not a member of this crowd")
+        return row
+
     def __len__(self) -> int:
         return len(self.members)
 

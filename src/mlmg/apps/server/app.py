@@ -1,5 +1,5 @@
 """The viewer's web app: the page, its static files, the model description and one websocket per
-browser tab, each with its own pose source.
+browser tab, each with its own pose source, all played by one stepping loop (``stepper``).
 
 The only files read are the package's static files and the one graph or BVH path given to
 ``create_app`` (read once, at creation); no request names a path. Each connection runs in its
@@ -12,7 +12,7 @@ import contextlib
 import json
 import logging
 import re
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -35,16 +35,16 @@ from mlmg.apps.server.session import (
     GraphPlayer,
     Session,
 )
+from mlmg.apps.server.stepper import Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
 from mlmg.motion.bvh import format_bvh, load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
 
 STATIC = Path(__file__).parent / "static"
-LAG_RESET_SECONDS = 0.25  # a session that falls this far behind drops the backlog instead of bursting
-PAUSE_POLL_SECONDS = 0.05
 CLOSE_TRY_AGAIN_LATER = 1013
 CLOSE_INTERNAL_ERROR = 1011
 CLOSE_POLICY = 1008
@@ -73,16 +73,26 @@ def create_app(
         graph = load_graph(graph_path)
         Controller(graph)  # fail now, not in the first tab, if the graph cannot be played
         info = graph_info(graph)
+        crowd = Crowd(graph, capacity=max_sessions)  # every tab's controller, stepped together
+        stepper = Stepper(graph.fps, crowd)
 
         def new_session() -> Session:
-            player = GraphPlayer(Controller(graph, event_limit=EVENT_LIMIT))
+            player = GraphPlayer(crowd.add(event_limit=EVENT_LIMIT))
             return Session(player, graph.skeleton, graph.fps, run_script=player.run_script, name=graph.name)
+
+        def end_session(session: Session) -> None:
+            assert isinstance(session.source, GraphPlayer)
+            crowd.remove(session.source.controller)
     else:
         clip = load_bvh(bvh_path)
         info = clip_info(clip)
+        stepper = Stepper(clip.fps)
 
         def new_session() -> Session:
             return Session(ClipPlayer(clip), clip.skeleton, clip.fps, name=clip.name)
+
+        def end_session(session: Session) -> None:
+            pass
 
     info["limits"] = {
         "header_floats": HEADER_FLOATS,
@@ -90,7 +100,14 @@ def create_app(
         "max_speed": MAX_SPEED,
         "record_seconds": RECORD_SECONDS,
     }
-    app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None)
+    @contextlib.asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        async with anyio.create_task_group() as tasks:
+            tasks.start_soon(stepper.run)
+            yield
+            tasks.cancel_scope.cancel()
+
+    app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None, lifespan=lifespan)
     if allowed_hosts is not None:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))
     app.state.sessions = {}
@@ -145,7 +162,7 @@ def create_app(
         try:
             session = new_session()
             sessions[session.id] = session
-            await _run(ws, session)
+            await _run(ws, session, stepper.join(session))
         except* (WebSocketDisconnect, WebSocketDisconnected):
             pass  # the tab went away
         except* Exception as failure:  # one session's failure must not reach the others
@@ -164,11 +181,13 @@ def create_app(
         finally:
             if session is not None:
                 sessions.pop(session.id, None)
+                stepper.leave(session)
+                end_session(session)
 
     return app
 
 
-async def _run(ws: WebSocket, session: Session) -> None:
+async def _run(ws: WebSocket, session: Session, outbox: Outbox) -> None:
     """Stream poses and answer messages until the tab goes away; the first failure ends both."""
     lock = anyio.Lock()
 
@@ -192,24 +211,17 @@ async def _run(ws: WebSocket, session: Session) -> None:
             await _receive(ws, session, send)
             tasks.cancel_scope.cancel()
 
-        tasks.start_soon(_play, session, send)
+        tasks.start_soon(_forward, outbox, send)
         tasks.start_soon(receive_until_closed)
 
 
-async def _play(session: Session, send: Send) -> None:
-    """One frame per 1 / (fps x speed) seconds of wall time, on a clock that does not drift."""
-    next_tick = anyio.current_time()
-    while True:
-        if session.paused:
-            await anyio.sleep(PAUSE_POLL_SECONDS)
-            next_tick = anyio.current_time()
-            continue
-        await send(session.advance())
-        next_tick += 1.0 / (session.fps * session.speed)
-        delay = next_tick - anyio.current_time()
-        if delay < -LAG_RESET_SECONDS:
-            next_tick, delay = anyio.current_time(), 0.0
-        await anyio.sleep(max(delay, 0.0))
+async def _forward(outbox: Outbox, send: Send) -> None:
+    """Send the frames the stepping loop played for this session; raise the error that ended it."""
+    async with outbox:
+        async for items in outbox:
+            if isinstance(items, BaseException):
+                raise items
+            await send(items)
 
 
 async def _receive(ws: WebSocket, session: Session, send: Send) -> None:

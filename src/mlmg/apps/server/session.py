@@ -127,7 +127,10 @@ class Session:
 
     def advance(self) -> list[bytes | dict]:
         """Play one frame: the binary pose, and the status and new events when they are due."""
-        rotations, translations = self.source.step()
+        return self.show(*self.source.step())
+
+    def show(self, rotations: np.ndarray, translations: np.ndarray) -> list[bytes | dict]:
+        """What to send for a frame the source has just played (here, or in a batched step)."""
         self.recorder.add(rotations, translations)
         self.frames_sent += 1
         out: list[bytes | dict] = [self.pose_bytes(rotations, translations)]
@@ -320,6 +323,10 @@ class GraphPlayer:
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         return self.runner.step()
+
+    def played(self, rotations: np.ndarray, translations: np.ndarray) -> None:
+        """Follow up a frame the controller played in its crowd's batched step."""
+        self.runner.played(rotations, translations)
 
     def status(self) -> dict[str, LayerStatus]:
         return self.controller.status()
