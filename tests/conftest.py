@@ -50,3 +50,20 @@ def sample_graph(sample_graph_path):
     from mlmg.graph.store import load_graph
 
     return load_graph(sample_graph_path)
+
+
+def break_on_next_step(monkeypatch, controller, message: str = "boom"):
+    """Make ``controller``'s next Python step raise RuntimeError(message): a queued request makes
+    that step a Python one, and ``playback.step`` raises for this controller only."""
+    from mlmg.runtime.controller import playback
+
+    original = playback.step
+    state = controller._current()
+
+    def step(s):
+        if s is state:
+            raise RuntimeError(message)
+        original(s)
+
+    monkeypatch.setattr(playback, "step", step)
+    controller.request("Upper-Body", "call_normal")

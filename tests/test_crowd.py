@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import break_on_next_step
 
-from mlmg.runtime.controller import Controller, playback
+from mlmg.runtime.controller import Controller
 from mlmg.runtime.crowd import Crowd, CrowdStepError
 from mlmg.script.runner import ScriptRunner
 
@@ -77,15 +78,7 @@ def test_one_members_failure_leaves_the_others_stepped(sample_graph, monkeypatch
     members = [crowd.add("walk_normal", seed=i) for i in range(3)]
     alone = Controller(sample_graph, "walk_normal", seed=2)
     broken = members[1]
-    original = playback.step
-
-    def step(state):
-        if state is broken._current():
-            raise RuntimeError("this one breaks")
-        original(state)
-
-    monkeypatch.setattr(playback, "step", step)
-    broken.request("Upper-Body", "call_normal")  # a request makes its next step a Python one
+    break_on_next_step(monkeypatch, broken, "this one breaks")
     with pytest.raises(CrowdStepError) as failed:
         crowd.step()
     assert [m for m, _ in failed.value.failures] == [broken]

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import anyio
 import pytest
+from conftest import break_on_next_step
 
 from mlmg.apps.server.session import GraphPlayer, Session
 from mlmg.apps.server.stepper import OUTBOX_FRAMES, Stepper
-from mlmg.runtime.controller import playback
 from mlmg.runtime.crowd import Crowd
 
 
@@ -46,16 +46,7 @@ def test_due_tabs_share_one_batched_step(sample_graph, monkeypatch):
 def test_a_tab_whose_controller_fails_ends_alone(sample_graph, monkeypatch):
     async def main():
         crowd, stepper, sessions, outboxes = tabs(sample_graph, 3)
-        broken = sessions[1].source.controller
-        original = playback.step
-
-        def step(state):
-            if state is broken._current():
-                raise RuntimeError("boom")
-            original(state)
-
-        monkeypatch.setattr(playback, "step", step)
-        broken.request("Upper-Body", "call_normal")  # its next step is a Python one
+        break_on_next_step(monkeypatch, sessions[1].source.controller)
         stepper.tick(sessions, anyio.current_time())
         failure = outboxes[1].receive_nowait()
         assert isinstance(failure, RuntimeError) and "boom" in str(failure)
