@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mlmg.errors import ScriptError
-from mlmg.runtime.controller import Controller, RequestOutcome
+from mlmg.runtime.controller import Answer, Controller, RequestOutcome
 from mlmg.script.ast import Command, Script
 from mlmg.script.parser import parse_command
 from mlmg.script.resolver import Resolution, Resolver, term_error
@@ -142,7 +142,9 @@ class ScriptRunner:
         self._note_refusals()
 
     def _issue(self) -> None:
-        """Send each request whose nearest named ancestor has arrived."""
+        """Send each request whose nearest named ancestor has arrived (or, with the setting
+        ``early_children``, has its path and shows a clip the child's graph has: rule 1 holds
+        now, and the child's candidate is chosen for the clip the parent is heading for)."""
         active = self.current
         if active is None:
             return
@@ -155,11 +157,20 @@ class ScriptRunner:
             p = int(parents[a.layer])
             while p >= 0 and p not in named:
                 p = int(parents[p])
-            if p >= 0 and (p not in active.outcomes or not self.controller.arrived(p)):
+            if p >= 0 and (p not in active.outcomes or not self._parent_ready(p, a.layer, active.outcomes[p])):
                 continue
             outcome = self.controller.request(a.layer, list(a.clips))
             active.outcomes[a.layer] = outcome
             self._queued.append((text, a.layer, outcome))
+
+    def _parent_ready(self, parent: int, child: int, outcome: RequestOutcome) -> bool:
+        if self.controller.arrived(parent):
+            return True
+        return (
+            self.controller.settings.early_children
+            and outcome.answer is Answer.ACCEPTED
+            and self.controller.effective(int(self.graph.tree.parents[child]))[0] in self.resolver.present[child]
+        )
 
     def _note_refusals(self) -> None:
         """Keep the refusals of the requests settled since the last look (a queued request may

@@ -34,8 +34,8 @@ def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
                 f"{state.clip_names[parent_clip]!r} is not in the {lg.name} graph",
             )
         if usable.size > 1 and state.settings.child_choice == "oms":
-            # thesis 5.2: the candidate that fits the parent's motion best,
-            fit = lg.oms[parent_clip, usable]  # ties broken by the global path from here
+            # thesis 5.2: the candidate that fits the parent's motion (where it is heading) best,
+            fit = lg.oms[state.destination(lg.parent), usable]  # ties broken by the global path from here
             tied = usable[fit <= fit.min() + 1e-9]
             here = state.effective(li)[0]
             usable = tied[np.argsort(lg.level.dist[here, tied], kind="stable")[:1]]

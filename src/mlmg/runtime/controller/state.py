@@ -61,6 +61,12 @@ class State:
         track = self.owner(li)
         return track.clip, track.frame
 
+    def destination(self, li: int) -> int:
+        """The clip layer ``li`` is heading for: the target of the plan its owner follows (its
+        home), or the clip it shows when it has none."""
+        track = self.owner(li)
+        return track.home if track.mode is Mode.PLAY and track.home >= 0 else track.clip
+
     def log(self, li: int, event: str, detail: str = "") -> None:
         clip, frame = self.effective(li)
         self.events.append(
