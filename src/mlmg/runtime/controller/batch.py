@@ -167,7 +167,7 @@ class Batch:
                     MODE_CODE[track.mode], track.clip, track.frame, track.rate, theta, x0, z0,
                     -1 if blend is None else blend.edge, 0 if blend is None else blend.t, track.fade_t,
                     track.home, track.arrived, len(track.plan), track.plan[0] if track.plan else -1,
-                    track.pending is not None,
+                    track.pending is not None, 0 if blend is None else blend.offset, state.head_shift(track),
                 )
             )  # fmt: skip
         self.tf[row] = values

@@ -25,11 +25,12 @@ class TransitionFrames:
         else:
             self.make = blend_poses
         self.size = size
-        self._kept: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._kept: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
-    def get(self, li: int, e: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations and translations (k, J, ...) of transition ``e`` of layer ``li``."""
-        key = (li, e)
+    def get(self, li: int, e: int, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations and translations (k, J, ...) of transition ``e`` of layer ``li`` (started
+        ``offset`` frames before its stored frames, with its alignment)."""
+        key = (li, e, offset)
         cached = self._kept.get(key)
         if cached is not None:
             self._kept.move_to_end(key)
@@ -38,7 +39,7 @@ class TransitionFrames:
         t = graph.layers[li].graph.transitions
         k = graph.window
         a, b = graph.clips[int(t.src_clip[e])], graph.clips[int(t.dst_clip[e])]
-        i, j = int(t.src_frame[e]), int(t.dst_frame[e])
+        i, j = int(t.src_frame[e]) + offset, int(t.dst_frame[e]) + offset
         src_r, src_t = a.rotations[i : i + k], a.translations[i : i + k]
         dst_r, dst_t = b.rotations[j : j + k], b.translations[j : j + k]
         whole_body = li == graph.root_layer

@@ -42,9 +42,9 @@ def foot_contact(state: State) -> np.ndarray:
     feet = state.graph.feet
     if body.blend is None:
         return feet.contact(body.clip, int(body.frame))
-    t, e = body.blend.t, body.blend.edge
+    t, e = body.blend.t + body.blend.offset, body.blend.edge
     table = state.graph.layers[state.root].graph.transitions
-    if _source_share(state, t) >= 0.5:
+    if _source_share(state, body.blend.t) >= 0.5:
         return feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
     return feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
 
@@ -67,10 +67,10 @@ def body_heading(state: State) -> float:
 
     if body.blend is None:
         return heading(body.clip, body.frame) + body.align[0]
-    t, e = body.blend.t, body.blend.edge
+    t, e, at = body.blend.t, body.blend.edge, body.blend.t + body.blend.offset
     table = state.graph.layers[state.root].graph.transitions
-    src = heading(int(table.src_clip[e]), table.src_frame[e] + t)
-    dst = heading(int(table.dst_clip[e]), table.dst_frame[e] + t) + float(table.theta[e])
+    src = heading(int(table.src_clip[e]), table.src_frame[e] + at)
+    dst = heading(int(table.dst_clip[e]), table.dst_frame[e] + at) + float(table.theta[e])
     dst += np.round((src - dst) / (2 * np.pi)) * 2 * np.pi  # the short way round
     w = _source_share(state, t)
     return w * src + (1.0 - w) * dst + body.align[0]
@@ -113,9 +113,9 @@ def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.nda
     if track.blend is None:
         own[root_joint] = corrected(track.clip, track.frame)
     else:  # blend the corrected orientations, so the correction never jumps at a blend's ends
-        t, e = track.blend.t, track.blend.edge
+        t, e, at = track.blend.t, track.blend.edge, track.blend.t + track.blend.offset
         table = state.graph.layers[track.layer].graph.transitions
-        src = corrected(int(table.src_clip[e]), table.src_frame[e] + t)
-        dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + t)
+        src = corrected(int(table.src_clip[e]), table.src_frame[e] + at)
+        dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + at)
         own[root_joint] = quat.slerp(src, dst, np.float64(1.0 - source_weights(state.window)[t]))
     return own

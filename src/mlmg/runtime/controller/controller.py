@@ -136,7 +136,7 @@ class Controller:
 
     def transition_rms(self) -> list[float]:
         """The RMS point error of every transition taken so far, in skeleton units."""
-        return [float(self.graph.layers[li].graph.transitions.rms[e]) for _, li, e in self.taken]
+        return list(self._state.taken_rms)
 
     def blend_boundaries(self) -> list[int]:
         """Output frames where a blend started or ended."""

@@ -13,6 +13,7 @@ import numpy as np
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer
+from mlmg.runtime.controller.basin import Basins
 from mlmg.runtime.controller.tables import GraphTables
 from mlmg.runtime.search import LayerSearch
 from mlmg.runtime.splice import ClipRhythm
@@ -61,6 +62,14 @@ class GraphFeatures:
             self.layers.append(rig)
         self._clouds: dict[tuple[int, int], np.ndarray] = {}
         self._tables: GraphTables | None = None
+        self.basins = Basins(
+            self.cloud,
+            [rig.cloud_weights for rig in self.layers],
+            [lg.graph.transitions for lg in graph.layers],
+            [lg.threshold for lg in graph.layers],
+            graph.window,
+            graph.root_layer,
+        )
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> GraphFeatures:

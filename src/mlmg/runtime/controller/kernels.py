@@ -24,7 +24,8 @@ from mlmg.runtime.pose_jit import align_root_pose
 
 # fields of a track's row (float64; integers are held exactly)
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
-N_FIELDS = 15
+BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
+N_FIELDS = 17
 # Mode codes (track.Mode in this order)
 FOLLOW, PLAY, RETURN, SYNC, FADE = range(5)
 # flags[] and params[] of a batch: its settings and the graph's constants
@@ -67,7 +68,7 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
                 c, s = math.cos(tr[THETA]), math.sin(tr[THETA])
                 xi, zi = x0[e], z0[e]
                 tr[THETA], tr[X0], tr[Z0] = tr[THETA] + theta[e], c * xi + s * zi + tr[X0], -s * xi + c * zi + tr[Z0]
-            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[e], float(dst_frame[e] + window), -1.0
+            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[e], float(dst_frame[e] + window) + tr[BOFF], -1.0
             if tr[PLAN_LEN] == 0.0 and mode == PLAY and tr[CLIP] == tr[HOME] and tr[ARRIVED] == 0.0:
                 return False  # arrives: logged
             continue
@@ -93,7 +94,7 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
         if not has_plan and tr[FRAME] + tr[RATE] >= last_node[li, clip] - params[P_LOOKAHEAD] * params[P_FPS]:
             return False  # the clip's part of the graph ends: its loop is planned
         tr[FRAME] += tr[RATE]
-        if has_plan and tr[FRAME] >= src_frame[head]:
+        if has_plan and tr[FRAME] >= src_frame[head] + tr[HOFF]:
             return False  # a transition starts: its frames are made and it is logged
     return True
 
@@ -140,9 +141,10 @@ def _body_heading(body, root, g, inertialize):  # noqa: ANN001, ANN202 - compose
     if body[EDGE] < 0.0:
         return heading[_clip_row(int(body[CLIP]), body[FRAME], clip_start)] + body[THETA]
     t = int(body[BT])
+    at = t + int(body[BOFF])
     e = edge_start[root] + int(body[EDGE])
-    src = heading[_clip_row(src_clip[e], src_frame[e] + t, clip_start)]
-    dst = heading[_clip_row(dst_clip[e], dst_frame[e] + t, clip_start)] + theta[e]
+    src = heading[_clip_row(src_clip[e], src_frame[e] + at, clip_start)]
+    dst = heading[_clip_row(dst_clip[e], dst_frame[e] + at, clip_start)] + theta[e]
     dst += np.rint((src - dst) / (2 * np.pi)) * 2 * np.pi
     w = _source_share(t, sw, inertialize)
     return w * src + (1.0 - w) * dst + body[THETA]
@@ -169,9 +171,10 @@ def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.spli
     if tr[EDGE] < 0.0:
         return _corrected(li, int(tr[CLIP]), tr[FRAME], heading_now, aw, g)
     t = int(tr[BT])
+    at = t + int(tr[BOFF])
     e = edge_start[li] + int(tr[EDGE])
-    a = _corrected(li, src_clip[e], src_frame[e] + t, heading_now, aw, g)
-    b = _corrected(li, dst_clip[e], dst_frame[e] + t, heading_now, aw, g)
+    a = _corrected(li, src_clip[e], src_frame[e] + at, heading_now, aw, g)
+    b = _corrected(li, dst_clip[e], dst_frame[e] + at, heading_now, aw, g)
     return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - sw[t])
 
 
@@ -186,11 +189,12 @@ def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, 
         at = _clip_row(int(body[CLIP]), body[FRAME], clip_start)
     else:
         t = int(body[BT])
+        shifted = t + int(body[BOFF])
         e = edge_start[flags[F_ROOT]] + int(body[EDGE])
         if _source_share(t, sw, flags[F_INERTIALIZE]) >= 0.5:
-            at = _clip_row(src_clip[e], src_frame[e] + t, clip_start)
+            at = _clip_row(src_clip[e], src_frame[e] + shifted, clip_start)
         else:
-            at = _clip_row(dst_clip[e], dst_frame[e] + t, clip_start)
+            at = _clip_row(dst_clip[e], dst_frame[e] + shifted, clip_start)
     contacts = feet[0]
     for leg in range(contact.size):
         contact[leg] = contacts[at, leg]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from mlmg.motion.alignment import IDENTITY, compose
 from mlmg.runtime.controller import modes, requests
 from mlmg.runtime.controller.planning import plan_loop
@@ -64,22 +66,28 @@ def advance(state: State, track: Track) -> None:
             if track.mode is not Mode.PLAY:
                 return
     track.frame += track.rate
-    if track.plan and track.frame >= table.src_frame[track.plan[0]]:
-        track.frame = float(table.src_frame[track.plan[0]])
-        _start_blend(state, track, track.plan.pop(0))
+    if track.plan:
+        src, shift = int(table.src_frame[track.plan[0]]), state.head_shift(track)
+        if track.frame >= src + shift:  # the transition starts (early, within its basin, if it may)
+            offset = min(0, max(shift, int(np.floor(track.frame)) - src))
+            track.frame = float(src + offset)
+            _start_blend(state, track, track.plan.pop(0), offset)
 
 
-def _start_blend(state: State, track: Track, e: int) -> None:
+def _start_blend(state: State, track: Track, e: int, offset: int = 0) -> None:
     li = track.layer
     t = state.graph.layers[li].graph.transitions
-    rot, trans = state.transition_frames.get(li, e)
+    rot, trans = state.transition_frames.get(li, e, offset)
     if li == state.root and track.align != IDENTITY:
         rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align)
-    track.blend = Blend(rot, trans, e)
+    track.blend = Blend(rot, trans, e, offset=offset)
     track.rate = 1.0
     state.taken.append((state.n_steps, li, e))
+    rms = state.features.basins.rms(li, e, offset)
+    state.taken_rms.append(rms)
     dst = state.clip_names[int(t.dst_clip[e])]
-    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + state.window}, rms {t.rms[e]:.2f}")
+    early = f", {-offset} frames early" if offset else ""
+    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + offset + state.window}, rms {rms:.2f}{early}")
 
 
 def _advance_blend(state: State, track: Track) -> None:
@@ -92,7 +100,7 @@ def _advance_blend(state: State, track: Track) -> None:
     t = state.graph.layers[li].graph.transitions
     if li == state.root:
         track.align = compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
-    track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + state.window)
+    track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + blend.offset + state.window)
     track.blend = None
     if not track.plan and track.mode is Mode.PLAY and track.clip == track.home and not track.arrived:
         track.arrived = True

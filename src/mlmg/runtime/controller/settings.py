@@ -38,6 +38,7 @@ class Settings:
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
     child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
     early_children: bool = False  # a script's child request goes out once its parent has a path, not on arrival
+    early_start: bool = False  # a request's last transition may start early, within its basin (basin.py)
 
     def __post_init__(self) -> None:
         if self.child_choice not in ("oms", "path"):

@@ -43,6 +43,7 @@ class State:
         self.transition_frames = transition_frames
         self.kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
+        self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
         self.n_steps = 0
 
     @property
@@ -60,6 +61,13 @@ class State:
         """The clip and frame a layer shows: its own if active, else its parent's."""
         track = self.owner(li)
         return track.clip, track.frame
+
+    def head_shift(self, track: Track) -> int:
+        """Frames (<= 0) before its stored frame at which the next transition of ``track`` may
+        start: early only for the last transition of a request's path (``early_start``)."""
+        if not self.settings.early_start or track.mode is not Mode.PLAY or track.arrived or len(track.plan) != 1:
+            return 0
+        return self.features.basins.earliest(track.layer, track.plan[0])
 
     def destination(self, li: int) -> int:
         """The clip layer ``li`` is heading for: the target of the plan its owner follows (its

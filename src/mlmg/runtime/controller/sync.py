@@ -77,7 +77,8 @@ def sync_penalty(state: State, child: Track) -> Callable[[np.ndarray, np.ndarray
     parent_frame = parent.frame
     leaves = state.features.last_node_frame(parent.layer, parent.clip)
     if parent.plan:
-        leaves = int(state.graph.layers[parent.layer].graph.transitions.src_frame[parent.plan[0]])
+        table = state.graph.layers[parent.layer].graph.transitions
+        leaves = int(table.src_frame[parent.plan[0]]) + state.head_shift(parent)
     fps, warp_frames = state.fps, state.settings.warp_frames
 
     def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
