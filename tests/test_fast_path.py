@@ -10,21 +10,26 @@ import pytest
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
+from mlmg.runtime.controller.basin import REACH, SLACK
+from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.controller.reference import ReferenceController
 from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.search import LayerSearch
 from mlmg.script.runner import ScriptRunner
 
-# (frame, command): each scenario plays 1-3 layers, changes the parent under active children
-# (rule 2: returns, synchronization, sync-blends) and ends with the children handed back
+# start clip, start frame, (frame, command)s: each scenario plays 1-3 layers, changes the parent
+# under active children (rule 2: returns, synchronization, sync-blends) and ends with the
+# children handed back; with quick answers, "early start" starts two parts' last transitions early
 SCENARIOS = {
-    "one layer": ("walk_normal", [(0, "WALK"), (90, "IDLE"), (200, "RUN"), (330, "WALK")]),
+    "one layer": ("walk_normal", None, [(0, "WALK"), (90, "IDLE"), (200, "RUN"), (330, "WALK")]),
     "two layers": (
         "walk_happy",
+        None,
         [(0, "WALK with Upper-Body TALK"), (150, "IDLE with Upper-Body WAVE"), (330, "WALK")],
     ),
     "three layers": (
         "walk_normal",
+        None,
         [
             (0, "WALK with Upper-Body TALK with Left-Arm WAVE"),
             (160, "IDLE with Upper-Body WAVE with Right-Arm CALL"),
@@ -32,6 +37,7 @@ SCENARIOS = {
             (450, "IDLE"),
         ],
     ),
+    "early start": ("walk_normal", 40, [(0, "IDLE with Upper-Body TALK with Left-Arm WAVE"), (150, "IDLE")]),
 }
 FRAMES = 600
 
@@ -47,20 +53,23 @@ def play(controller, commands):
     return np.stack([p[0] for p in poses]), np.stack([p[1] for p in poses])
 
 
+QUICK = Settings(early_children=True, early_start=True)
+
+
 @pytest.mark.parametrize(
     "settings",
-    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False)],
-    ids=["default", "inertialize-thesis-rules"],
+    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False), QUICK],
+    ids=["default", "inertialize-thesis-rules", "quick-answers"],
 )
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch, name, settings):
-    start, commands = SCENARIOS[name]
-    reference = ReferenceController(sample_graph, start=start, seed=3, settings=settings)
+    start, frame, commands = SCENARIOS[name]
+    reference = ReferenceController(sample_graph, start=start, frame=frame, seed=3, settings=settings)
     ref_rot, ref_trans = play(reference, commands)
     python_steps = []
     original = playback.step
     monkeypatch.setattr(playback, "step", lambda state: (python_steps.append(1), original(state)))
-    fast = Controller(sample_graph, start=start, seed=3, settings=settings)
+    fast = Controller(sample_graph, start=start, frame=frame, seed=3, settings=settings)
     rot, trans = play(fast, commands)
     np.testing.assert_allclose(rot, ref_rot, rtol=0, atol=1e-9)
     np.testing.assert_allclose(trans, ref_trans, rtol=0, atol=1e-7)
@@ -69,9 +78,11 @@ def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch
     # the scenario blends and returns, and most of its frames were the kernel's
     happened = {e.event for e in fast.events}
     assert "transition" in happened
-    if name != "one layer":
+    if name not in ("one layer", "early start"):
         assert {"return", "release"} <= happened
     assert len(python_steps) < FRAMES / 2
+    if settings is QUICK and name == "early start":
+        assert {e.layer for e in fast.events if "frames early" in e.detail} == {"Upper-Body", "Left-Arm"}
 
 
 def test_reading_and_changing_the_state_between_steps_keeps_both_paths_equal(sample_graph):
@@ -121,3 +132,20 @@ def test_a_remembered_plan_equals_a_fresh_search(sample_graph):
         got = remembering.plan(clip, frame, np.array(targets), leave=leave, smooth=smooth)
         assert got == want and want is not None and want.transitions
     assert len(remembering._memo) == 2  # frames 30.2 and 30.6 start at the same node
+
+
+def test_a_transition_starts_early_only_within_its_basin(sample_graph):
+    g = sample_graph
+    basins = GraphFeatures.of(g).basins
+    slid = 0
+    for li, lg in enumerate(g.layers):
+        t = lg.graph.transitions
+        for e in range(0, t.size, 97):
+            profile = basins.profile(li, e)
+            assert profile[0] == pytest.approx(t.rms[e], abs=1e-4)  # not slid: the stored transition
+            d = basins.earliest(li, e)
+            bound = min(lg.threshold, SLACK * t.rms[e])
+            assert np.all(profile[1 : 1 - d] <= bound)  # every earlier start it may take is within the bound
+            assert d == -REACH or profile[1 - d] > bound  # and one frame more would not be
+            slid += d < 0
+    assert slid > 0

@@ -436,3 +436,28 @@ def test_fuzz_long_well_formed_commands(resolver, vocabulary, data):
     if data.draw(st.booleans()):
         text += " for 2 sec"
     resolve_or_script_error(resolver, text[:10_000])
+
+
+@pytest.mark.parametrize("early", [False, True])
+def test_a_child_request_waits_for_the_parents_arrival_or_only_for_its_path(sample_graph, early):
+    """By default a child's request goes out once its parent has arrived; with
+    ``early_children`` as soon as the parent has its path and shows a clip in the child's graph
+    (rule 1 holds then), which answers the whole command sooner."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    c = Controller(g, start="walk_normal", frame=40, seed=0, settings=Settings(early_children=early))
+    runner = ScriptRunner(c)
+    resolution = runner.submit("IDLE with Upper-Body TALK")
+    asked_at = None
+    for _ in range(600):
+        runner.step()
+        if asked_at is None and upper in runner.current.outcomes:
+            asked_at = c.time
+            parent_arrived = c.arrived(g.root_layer)
+            parent_clip = c.effective(g.root_layer)[0]
+            assert parent_clip in g.layers[upper].graph.clips_present()  # rule 1 held when it went out
+        if all(c.arrived(a.layer) for a in resolution.assignments):
+            break
+    assert asked_at is not None
+    assert parent_arrived is not early  # early: it went out while the parent was still on its way
+    assert "TALK" in g.layers[upper].tags[c.effective(upper)[0]]
