@@ -14,7 +14,9 @@ Prints JSON and a table:
   to the start of the last blend, when the target begins to show), and from a plain root
   command back to a single active layer ("back", rule 2 with synchronization), for 1, 2 and 3
   layers over start/target pairs x random start frames (the thesis measured about 1.5 s, 3 s and
-  4.4 s), with the RMS of every transition taken on the way (mean, p95);
+  4.4 s), with the RMS of every transition taken (mean, p95; all of a trial's, and those until
+  arrival), by default and with quick answers (early child requests, early last transitions:
+  ``QUICK``) on the same trials;
 - a parent change under an active child, by the thesis' rule 2 and with the beyond-the-thesis
   option that keeps the child's motion when it fits the new parent clip.
 
@@ -92,9 +94,12 @@ def until(runner: ScriptRunner, done, limit_s: float = 30.0) -> float | None:
     return None
 
 
+QUICK = Settings(early_children=True, early_start=True)  # quick answers (issue 13), against Settings()
+
+
 def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
     rng = np.random.default_rng(layers)
-    to, back, rms, failed = [], [], [], 0
+    to, back, rms, to_rms, failed = [], [], [], [], 0
     for start_clip, command in COMMANDS[layers]:
         for _ in range(trials):
             controller = random_start(graph, start_clip, rng, settings)
@@ -106,6 +111,7 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
                 failed += 1
                 continue
             to.append(t)
+            to_rms.extend(controller.transition_rms())
             if layers > 1:
                 runner.submit("WALK" if "WALK" in command else "IDLE")
                 t = until(
@@ -126,6 +132,8 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
         "rms_mean": float(np.mean(rms)),
         "rms_p95": float(np.percentile(rms, 95)),
         "transitions": len(rms),
+        "to_rms_mean": float(np.mean(to_rms)),  # the transitions taken until arrival only
+        "to_rms_p95": float(np.percentile(to_rms, 95)),
         "trials": len(to),
         "failed": failed,
     }
@@ -322,6 +330,7 @@ def main() -> None:
         "allocations": allocations(graph),
         "planning": planning_times(graph, trials),
         "latency": {n: latency(graph, n, trials, Settings()) for n in (1, 2, 3)},
+        "latency_quick": {n: latency(graph, n, trials, QUICK) for n in (1, 2, 3)},
         "back_thesis_sync": {n: latency(graph, n, trials, Settings(sync_blend=False))["back_median_s"] for n in (2, 3)},
         "parent_switch": switch_latency(graph, trials, Settings(keep_compatible=False)),
         "parent_switch_keep_compatible": switch_latency(graph, trials, Settings(keep_compatible=True)),
@@ -353,19 +362,22 @@ def print_tables(result: dict) -> None:
         f"allocated within a frame (median bytes): controller {a['controller_new_bytes']:,} "
         f"(reference {a['controller_old_bytes']:,}), crowd of 100 {a['crowd_100_bytes']:,}"
     )
+    print("latency (s of motion) and transition RMS; 'quick' = Settings(early_children=True, early_start=True)")
     print(
-        f"{'layers':>6} {'to med':>7} {'to p90':>7} {'shows':>6} {'back med':>9} {'back p90':>9} {'rms mean':>9} "
-        f"{'rms p95':>8} {'thesis':>7} {'goal':>5}"
+        f"{'layers':>6} {'answers':>8} {'to med':>7} {'to p90':>7} {'shows':>6} {'back med':>9} {'back p90':>9} "
+        f"{'rms mean':>9} {'rms p95':>8} {'to-rms mean':>12} {'to-rms p95':>11} {'thesis':>7} {'goal':>5}"
     )
     for n in (1, 2, 3):
-        lat = result["latency"][n]
-        back_med = "-" if lat["back_median_s"] is None else f"{lat['back_median_s']:.2f}"
-        back_p90 = "-" if lat["back_p90_s"] is None else f"{lat['back_p90_s']:.2f}"
-        print(
-            f"{n:>6} {lat['to_median_s']:>7.2f} {lat['to_p90_s']:>7.2f} {lat['to_blend_start_median_s']:>6.2f} "
-            f"{back_med:>9} {back_p90:>9} {lat['rms_mean']:>9.3f} {lat['rms_p95']:>8.3f} "
-            f"{result['thesis_latency_s'][n]:>7} {result['goal_median_s'][n]:>5}"
-        )
+        for label, key in (("default", "latency"), ("quick", "latency_quick")):
+            lat = result[key][n]
+            back_med = "-" if lat["back_median_s"] is None else f"{lat['back_median_s']:.2f}"
+            back_p90 = "-" if lat["back_p90_s"] is None else f"{lat['back_p90_s']:.2f}"
+            print(
+                f"{n:>6} {label:>8} {lat['to_median_s']:>7.2f} {lat['to_p90_s']:>7.2f} "
+                f"{lat['to_blend_start_median_s']:>6.2f} {back_med:>9} {back_p90:>9} {lat['rms_mean']:>9.3f} "
+                f"{lat['rms_p95']:>8.3f} {lat['to_rms_mean']:>12.3f} {lat['to_rms_p95']:>11.3f} "
+                f"{result['thesis_latency_s'][n]:>7} {result['goal_median_s'][n]:>5}"
+            )
     p = result["planning"]
     print(f"planning: {p['count']} searches, p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms")
     thesis = result["back_thesis_sync"]
