@@ -3,8 +3,9 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+DOCS_STAMP := $(VENV)/.docs-stamp
 
-.PHONY: demo test bench experiments clean
+.PHONY: demo test bench experiments docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/mlmg demo examples/bandai.toml --out out --script examples/demo.ms
+	$(BIN)/mlmg demo --out out
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments
@@ -23,8 +24,25 @@ test: $(STAMP)
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
 
+# Every experiment on one build of the sample, its figure and JSON into docs/experiments/, then
+# docs/experiments.md from them (experiments/report.py).
+EXPERIMENT_GRAPH := out/experiments.mlmg
 experiments: $(STAMP)
-	for e in experiments/*.py; do $(BIN)/python $$e || exit 1; done
+	mkdir -p out docs/experiments
+	$(BIN)/mlmg build examples/bandai.toml -o $(EXPERIMENT_GRAPH) --force
+	for e in experiments/*.py; do \
+	  case $$e in */common.py|*/report.py) continue;; esac; \
+	  $(BIN)/python $$e --graph $(EXPERIMENT_GRAPH) --out docs/experiments || exit 1; \
+	done
+	$(BIN)/python experiments/report.py
+
+# The user docs (docs/, mkdocs.yml) into site/; --strict turns a broken link or API reference into a failure.
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out site .pytest_cache

@@ -13,7 +13,7 @@ Against what yardstick: the reference per-pair distance is far too slow for a wh
 run reports its window pairs per second on a random sample (speed-up is a ratio from one run),
 next to the machine's numpy float32 matmul GFLOP/s (a large square product, and one with the
 skinny inner dimension of the build's GEMMs) and the build's window pairs per second and nominal
-GFLOP/s (6 N^2 J / 2 flops per layer, ARCHITECTURE section 3, upper triangle). The numba kernels
+GFLOP/s (6 N^2 J / 2 flops per layer, docs/architecture.md "Distance", upper triangle). The numba kernels
 are compiled before the timed build (on-disk cache; --cold-cache times a fresh compile on its own).
 Prints a table, then the same numbers as JSON. Goals (issue 4): load + build + save at most 60 s,
 peak RSS at most 3 GB; exit status 1 when one is missed, 2 when the data set is absent.
@@ -114,7 +114,7 @@ def reference_pairs_per_s(project: Project, layer_index: int, sample: int = 2000
     from mlmg.motion.clip import cloud_mask, layer_points
 
     layer = project.layers[layer_index]
-    k = project.config.build.window
+    k = project.frames.window
     rng = np.random.default_rng(0)
     clips = rng.choice(len(project.clips), size=12, replace=False)
     points = {int(c): layer_points(*project.clips[c].global_transforms(), project.skeleton, layer) for c in clips}
@@ -163,7 +163,7 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
         profile.disable()
     rss["after_save"] = peak_rss_mb()
 
-    k = project.config.build.window
+    k = project.frames.window
     info = graph.build_info
     layers = {}
     for li, lg in enumerate(graph.layers):
@@ -227,7 +227,7 @@ def print_table(report: dict) -> None:
     for key, value in flat.items():
         print(f"{key:<{width}}  {json.dumps(value) if isinstance(value, dict) else value}")
     print()
-    stages = ["points", "distance", "candidates", "scc_and_paths"]
+    stages = ["points", "distance", "threshold", "bridges", "scc_and_paths", "diagnostics"]
     head = ["layer", "joints", "thr", *stages, "layer_s", "Mpairs/s", "GFLOP/s", "nodes", "transitions", "clips"]
     rows = [head]
     for name, v in report["per_layer"].items():

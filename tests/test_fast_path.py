@@ -120,18 +120,29 @@ def test_the_fused_root_alignment_equals_the_numpy_one(sample_graph):
             assert not np.array_equal(got[1], t) or alignment == (0.0, 0.0, 0.0)
 
 
-def test_a_remembered_plan_equals_a_fresh_search(sample_graph):
+def test_a_remembered_search_equals_a_fresh_one(sample_graph):
+    """Shortest paths kept per start node answer later plans (with or without a landing
+    penalty) exactly as a fresh search does."""
     g = sample_graph
     lg = g.layers[g.root_layer]
-    walk, idle = g.clip_index("walk_normal"), g.clip_index("bow_normal")
+    walk, bow = g.clip_index("walk_normal"), g.clip_index("bow_normal")
+
+    def late(frames, arrival):
+        return 0.01 * frames
+
+    asks = [
+        (walk, 30.2, [bow], False, False, None),
+        (walk, 30.6, [bow], False, False, late),
+        (walk, 30.6, [walk], True, True, None),
+    ]
     remembering = LayerSearch(lg.graph, g.fps)
-    asks = [(walk, 30.2, [idle], False, False), (walk, 30.6, [idle], False, False), (walk, 30.6, [walk], True, True)]
-    for clip, frame, targets, leave, smooth in asks * 2:
+    for clip, frame, targets, leave, smooth, penalty in asks * 2:
         fresh = LayerSearch(lg.graph, g.fps)
-        want = fresh.plan(clip, frame, np.array(targets), leave=leave, smooth=smooth)
-        got = remembering.plan(clip, frame, np.array(targets), leave=leave, smooth=smooth)
+        kwargs = {"leave": leave, "smooth": smooth, "landing_penalty": penalty}
+        want = fresh.plan(clip, frame, np.array(targets), **kwargs)
+        got = remembering.plan(clip, frame, np.array(targets), **kwargs)
         assert got == want and want is not None and want.transitions
-    assert len(remembering._memo) == 2  # frames 30.2 and 30.6 start at the same node
+    assert len(remembering._trees) == 2  # frames 30.2 and 30.6 start at the same node, plain and smooth
 
 
 def test_a_transition_starts_early_only_within_its_basin(sample_graph):

@@ -1,5 +1,5 @@
-"""The server's one stepping loop: every due tab in one batched crowd step, each tab's frames in
-its own outbox, a failing tab ended alone, paused and slow tabs not stepped."""
+"""The server's one play loop: every due tab in one batched crowd step, each tab's frames in its
+own outbox, a failing tab ended alone, paused and slow tabs not stepped."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import pytest
 from conftest import break_on_next_step
 
 from mlmg.apps.server.session import GraphPlayer, Session
-from mlmg.apps.server.stepper import OUTBOX_FRAMES, Stepper
+from mlmg.apps.server.stepper import OUTBOX_FRAMES, LoopClock, Stepper
 from mlmg.runtime.crowd import Crowd
 
 
 def tabs(graph, n):
     crowd = Crowd(graph)
-    stepper = Stepper(graph.fps, crowd)
+    stepper = Stepper(graph.fps, LoopClock(), crowd)
     sessions, outboxes = [], []
     for i in range(n):
         player = GraphPlayer(crowd.add("walk_normal", seed=i))
@@ -48,11 +48,14 @@ def test_a_tab_whose_controller_fails_ends_alone(sample_graph, monkeypatch):
         crowd, stepper, sessions, outboxes = tabs(sample_graph, 3)
         break_on_next_step(monkeypatch, sessions[1].source.controller)
         stepper.tick(sessions, anyio.current_time())
-        failure = outboxes[1].receive_nowait()
+        failure = stepper.failure(sessions[1])
         assert isinstance(failure, RuntimeError) and "boom" in str(failure)
+        with pytest.raises(anyio.EndOfStream):  # closed: the connection raises the failure
+            outboxes[1].receive_nowait()
+        assert stepper.failure(sessions[0]) is None
         assert isinstance(outboxes[0].receive_nowait()[0], bytes)
         assert isinstance(outboxes[2].receive_nowait()[0], bytes)
-        assert not stepper._due(sessions[1], stepper._seats[sessions[1]], anyio.current_time() + 1)
+        assert not stepper._ready(sessions[1], stepper._seats[sessions[1]], anyio.current_time() + 1)
 
     anyio.run(main)
 
@@ -62,10 +65,66 @@ def test_a_tab_that_does_not_read_is_not_stepped(sample_graph):
         _, stepper, sessions, outboxes = tabs(sample_graph, 1)
         seat = stepper._seats[sessions[0]]
         for _ in range(3 * OUTBOX_FRAMES):
-            if stepper._due(sessions[0], seat, seat.next_tick):
+            if stepper._ready(sessions[0], seat, seat.next_tick):
                 stepper.tick(sessions, seat.next_tick)
-        assert sessions[0].frames_sent == OUTBOX_FRAMES - 1  # one place kept for an error
+        assert sessions[0].frames_sent == OUTBOX_FRAMES
         outboxes[0].receive_nowait()
-        assert stepper._due(sessions[0], seat, seat.next_tick)
+        assert stepper._ready(sessions[0], seat, seat.next_tick)
+
+    anyio.run(main)
+
+
+class SetClock:
+    """A clock that shows the time the test sets."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    async def sleep(self, seconds: float) -> None:
+        raise AssertionError("the test drives the loop's cycles itself")
+
+
+def test_tabs_joining_at_different_times_share_one_step_per_frame(sample_graph, monkeypatch):
+    """Tabs at one speed join the schedule of those already playing, so once all have joined,
+    each of their frames is one batched step of all three, whenever each joined; a tab at twice
+    the speed keeps its own pace (riding along when it is due at the same time)."""
+
+    async def main():
+        crowd, stepper, sessions, _ = tabs(sample_graph, 4)
+        for session in sessions:
+            stepper.leave(session)
+        stepper.clock = clock = SetClock()
+        batches = []
+        original = crowd.step
+
+        def step(members=None):
+            batches.append({id(m) for m in members})
+            return original(members)
+
+        monkeypatch.setattr(crowd, "step", step)
+        sessions[3].speed = 2.0
+        period = 1.0 / sample_graph.fps
+        joins = {0: 0.0, 1: 0.37 * period, 2: 1.74 * period, 3: 2.2 * period}  # tab -> when it opens
+        outboxes, until = {}, 0.0
+        while clock.t < 40 * period:
+            clock.t = min([until, *(t for i, t in joins.items() if i not in outboxes and t > clock.t - 1e-12)])
+            for i, t in joins.items():
+                if i not in outboxes and t <= clock.t:
+                    outboxes[i] = stepper.join(sessions[i])
+            until = stepper.cycle(clock.t)
+            for outbox in outboxes.values():  # the tabs read everything at once
+                while True:
+                    try:
+                        outbox.receive_nowait()
+                    except anyio.WouldBlock:
+                        break
+        ones = {id(s.source.controller) for s in sessions[:3]}
+        after = [b for b in batches[-60:] if b & ones]
+        assert after and all(ones <= b for b in after)  # never split between steps
+        steps = [s.source.controller.n_steps for s in sessions]
+        assert steps[3] == pytest.approx(2 * (steps[0] - 2), abs=2)
 
     anyio.run(main)

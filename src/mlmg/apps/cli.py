@@ -24,7 +24,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-app.add_typer(plot_app, name="plot", help="Pictures: distance heatmaps, OMS tables, motion-level graphs.")
+app.add_typer(plot_app, name="plot", help="Pictures: distances, OMS tables, motion-level graphs, connectivity, feet.")
+tags_app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+app.add_typer(tags_app, name="tags", help="Tags found from the motion: groups of clips by OMS.")
 console = Console(markup=False, emoji=False, highlight=False)  # names from files are printed as they are
 
 
@@ -90,16 +92,37 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
 @app.command()
 @user_errors
 def init(
-    folder: Annotated[Path, typer.Argument(help="Folder of .bvh files.")],
+    folder: Annotated[Path | None, typer.Argument(help="Folder of .bvh files.")] = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
+    example: Annotated[
+        Path | None, typer.Option("--example", metavar="DIR", help="Copy the sample project here to edit instead.")
+    ] = None,
 ) -> None:
-    """Write a starting project config from a folder of BVH files."""
+    """Write a starting project config from a folder of BVH files (one per skeleton found), or copy out
+    the sample project."""
     from mlmg.project.init import write_default_config
 
-    config = write_default_config(folder, output, overwrite=force)
-    layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
-    console.print(f"wrote {output}: {len(config['clips'])} clips; layers {layers}")
+    if (folder is None) == (example is None):
+        raise MlmgError("give a folder of .bvh files, or --example DIR to copy the sample project")
+    if example is not None:
+        from mlmg.project.sample import copy_sample
+
+        config_path = copy_sample(example)
+        console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
+        return
+
+    written = write_default_config(folder, output, overwrite=force)
+    if len(written) > 1:
+        console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")
+    for path, config, group in written:
+        layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
+        console.print(
+            f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps; layers {layers}",
+            highlight=False,
+        )
+        if len(written) > 1:
+            console.print(f"  {group.describe()}", highlight=False)
 
 
 @app.command()
@@ -147,6 +170,21 @@ def build_graph_file(config: Path, output: Path):  # noqa: ANN201 - MultiLayerGr
     return graph
 
 
+@tags_app.command("suggest")
+@user_errors
+def tags_suggest(
+    graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
+    layer: Annotated[str, typer.Option("--layer", "-l", help="Layer whose clips to group.")],
+    groups: Annotated[int | None, typer.Option(help="Number of groups; default: the best by silhouette.")] = None,
+) -> None:
+    """Group a layer's clips by OMS and print a tag per group, as TOML to paste into the config."""
+    from mlmg.apps.tags import as_toml, suggest_groups
+    from mlmg.graph.store import load_graph
+
+    graph = load_graph(graph_path)
+    print(as_toml(graph, layer, suggest_groups(graph, layer, groups)), end="")
+
+
 @app.command()
 @user_errors
 def run(
@@ -156,12 +194,17 @@ def run(
     seconds: Annotated[
         float | None, typer.Option(help=f"Length of the output, up to {MAX_RUN_SECONDS:g} s; default: until done.")
     ] = None,
-    output: Annotated[Path, typer.Option("-o", "--output", help="BVH file to write.")] = Path("out.bvh"),
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="File to write: .bvh, or .glb/.gltf (glTF 2.0 with a stick figure).")
+    ] = Path("out.bvh"),
     seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
     force: ForceOption = False,
+    scale: Annotated[
+        float, typer.Option(help="glTF only: metres per skeleton unit (0.01 for centimetres); glTF means metres.")
+    ] = 1.0,
 ) -> None:
-    """Synthesize motion from Motion Script and write BVH plus NAME.events.json."""
+    """Synthesize motion from Motion Script and write BVH or glTF plus NAME.events.json."""
     from mlmg.apps.synthesis import run_script, write_run
     from mlmg.graph.store import load_graph
     from mlmg.script import parse_script
@@ -180,7 +223,7 @@ def run(
         result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start)
     for text in result.explanations:
         console.print(text, highlight=False)
-    events_path = write_run(result, output)
+    events_path = write_run(result, output, gltf_scale=scale)
     print_run_summary(result, output, events_path, graph.fps)
 
 
@@ -243,9 +286,9 @@ def view(
 @app.command()
 @user_errors
 def demo(
-    config: Annotated[Path, typer.Argument(help="Project config.")] = Path("examples/bandai.toml"),
+    config: Annotated[Path | None, typer.Argument(help="Project config; default: the bundled sample.")] = None,
     out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("out"),
-    script: Annotated[Path, typer.Option(help="Motion Script to run.")] = Path("examples/demo.ms"),
+    script: Annotated[Path | None, typer.Option(help="Motion Script to run; default: the sample's.")] = None,
     serve_viewer: Annotated[bool, typer.Option("--serve/--no-serve", help="Serve the viewer at the end.")] = True,
     host: Annotated[str, typer.Option(help="Viewer address.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Viewer port.")] = 8000,
@@ -254,8 +297,11 @@ def demo(
     from mlmg.apps.report import print_project_summary
     from mlmg.apps.synthesis import run_script, write_run
     from mlmg.project import load_project
+    from mlmg.project.sample import sample_config, sample_script
     from mlmg.script import parse_script
 
+    config = config or sample_config()
+    script = script or sample_script()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -282,7 +328,9 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
         f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
         f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%} "
-        f"(the source clips: {result.source_foot_skating:.1%}); "
+        f"({', '.join(f'{k} {v:.1%}' for k, v in m.foot_skating_per_foot.items())}; "
+        f"{m.skating_in_blends:.0%} of it inside blends; the clips it played: {result.source_foot_skating:.1%}); "
+        f"loops repeated {m.loop_repeat_share:.0%}; "
         f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
         "elsewhere (units/s)",
         highlight=False,

@@ -27,10 +27,9 @@ SMOOTH_COST_SECONDS = 10.0
 # No plan looks further than this (seconds of travel, or weighted cost): it bounds the local
 # search on large graphs, where the stored global paths say a target is near or not at all.
 SEARCH_LIMIT = 120.0
-# Searches without a landing penalty depend only on the start node, the targets and the flags,
-# and a looping clip asks the same ones again and again (a crowd, thousands of times a second):
-# the answers of this many are kept per layer.
-MEMO_SIZE = 65536
+# A looping clip asks for the shortest paths from the same few nodes again and again (a crowd,
+# thousands of times a second): about this many bytes of them are kept per layer.
+TREE_MEMORY_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -68,7 +67,8 @@ class LayerSearch:
             r, c, w, e = r[first], c[first], w[first], e[first]
             self.matrices[smooth] = csr_matrix((np.maximum(w, 1e-9), (r, c)), shape=(n, n))
             self.edges[smooth] = {(int(a), int(b)): int(x) for a, b, x in zip(r, c, e, strict=True)}
-        self._memo: OrderedDict[tuple, tuple | None] = OrderedDict()  # key -> (edges, cost, clip, frame)
+        self._trees: OrderedDict[tuple[int, bool], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._tree_limit = max(1, TREE_MEMORY_BYTES // (12 * max(n, 1)))  # float64 distance + int32 predecessor
 
     def plan(
         self,
@@ -94,21 +94,13 @@ class LayerSearch:
         if start < 0:
             return None
         lead = (g.node_frame[start] - frame) / self.fps
-        key = None
-        if landing_penalty is None:
-            key = (start, leave, smooth, tuple(np.unique(targets).tolist()))
-            if key in self._memo:
-                self._memo.move_to_end(key)
-                found = self._memo[key]
-                return None if found is None else Plan(found[0], float(lead + found[1]), found[2], found[3])
-        dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True, limit=SEARCH_LIMIT)
+        dist, pred = self._shortest(start, smooth)
         is_target = np.isin(g.node_clip, targets) & np.isfinite(dist)
         if leave:  # nodes reached by playing on from here do not count: a transition must come
             run_end = np.searchsorted(g.node_clip, clip, side="right")
             is_target[start:run_end] = False
         candidates = np.flatnonzero(is_target)
         if candidates.size == 0:
-            self._remember(key, None)
             return None
         total = dist[candidates]
         if landing_penalty is not None:
@@ -120,12 +112,19 @@ class LayerSearch:
         path.reverse()
         table = self.edges[smooth]
         edges = tuple(e for e in (table[(a, b)] for a, b in zip(path[:-1], path[1:], strict=True)) if e >= 0)
-        self._remember(key, (edges, dist[best], int(g.node_clip[best]), int(g.node_frame[best])))
         return Plan(edges, float(lead + dist[best]), int(g.node_clip[best]), int(g.node_frame[best]))
 
-    def _remember(self, key: tuple | None, found: tuple | None) -> None:
-        if key is None:
-            return
-        self._memo[key] = found
-        if len(self._memo) > MEMO_SIZE:
-            self._memo.popitem(last=False)
+    def _shortest(self, start: int, smooth: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Dijkstra's distances and predecessors from ``start`` (read-only), kept for the next ask."""
+        key = (start, smooth)
+        found = self._trees.get(key)
+        if found is not None:
+            self._trees.move_to_end(key)
+            return found
+        dist, pred = dijkstra(self.matrices[smooth], indices=start, return_predecessors=True, limit=SEARCH_LIMIT)
+        dist.setflags(write=False)
+        pred.setflags(write=False)
+        self._trees[key] = found = (dist, pred)
+        if len(self._trees) > self._tree_limit:
+            self._trees.popitem(last=False)
+        return found

@@ -35,7 +35,7 @@ from mlmg.apps.server.session import (
     GraphPlayer,
     Session,
 )
-from mlmg.apps.server.stepper import Outbox, Stepper
+from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
 from mlmg.motion.bvh import format_bvh, load_bvh
@@ -59,11 +59,14 @@ def create_app(
     max_sessions: int = 32,
     *,
     allowed_hosts: Sequence[str] | None = None,
+    clock: Callable[[], Clock] = LoopClock,
 ) -> FastAPI:
     """The app for one graph (``mlmg serve``) or one BVH file (``mlmg view``); exactly one is given.
 
     The file is read here, so a bad path fails before any port is opened. ``allowed_hosts``
     (Host header names) guards a loopback server against DNS rebinding; None allows any.
+    ``clock`` makes the clock of the one play loop that steps every session (wall time unless a
+    test gives a virtual one).
     """
     if (graph_path is None) == (bvh_path is None):
         raise ValueError("give exactly one of graph_path and bvh_path")
@@ -74,7 +77,7 @@ def create_app(
         Controller(graph)  # fail now, not in the first tab, if the graph cannot be played
         info = graph_info(graph)
         crowd = Crowd(graph, capacity=max_sessions)  # every tab's controller, stepped together
-        stepper = Stepper(graph.fps, crowd)
+        stepper = Stepper(graph.fps, clock(), crowd)
 
         def new_session() -> Session:
             player = GraphPlayer(crowd.add(event_limit=EVENT_LIMIT))
@@ -86,7 +89,7 @@ def create_app(
     else:
         clip = load_bvh(bvh_path)
         info = clip_info(clip)
-        stepper = Stepper(clip.fps)
+        stepper = Stepper(clip.fps, clock())
 
         def new_session() -> Session:
             return Session(ClipPlayer(clip), clip.skeleton, clip.fps, name=clip.name)
@@ -162,7 +165,7 @@ def create_app(
         try:
             session = new_session()
             sessions[session.id] = session
-            await _run(ws, session, stepper.join(session))
+            await _run(ws, session, stepper)
         except* (WebSocketDisconnect, WebSocketDisconnected):
             pass  # the tab went away
         except* Exception as failure:  # one session's failure must not reach the others
@@ -187,7 +190,7 @@ def create_app(
     return app
 
 
-async def _run(ws: WebSocket, session: Session, outbox: Outbox) -> None:
+async def _run(ws: WebSocket, session: Session, stepper: Stepper) -> None:
     """Stream poses and answer messages until the tab goes away; the first failure ends both."""
     lock = anyio.Lock()
 
@@ -208,41 +211,37 @@ async def _run(ws: WebSocket, session: Session, outbox: Outbox) -> None:
     async with anyio.create_task_group() as tasks:
 
         async def receive_until_closed() -> None:
-            await _receive(ws, session, send)
+            await _receive(ws, session, stepper)
             tasks.cancel_scope.cancel()
 
-        tasks.start_soon(_forward, outbox, send)
+        tasks.start_soon(_forward, session, stepper.join(session), send, stepper)
         tasks.start_soon(receive_until_closed)
 
 
-async def _forward(outbox: Outbox, send: Send) -> None:
-    """Send the frames the stepping loop played for this session; raise the error that ended it."""
+async def _forward(session: Session, outbox: Outbox, send: Send, stepper: Stepper) -> None:
+    """Send what the play loop made and the answers posted for this session, in order; raise
+    the error that ended its play."""
     async with outbox:
         async for items in outbox:
-            if isinstance(items, BaseException):
-                raise items
             await send(items)
+            stepper.wake()  # its outbox has room again
+    failure = stepper.failure(session)
+    if failure is not None:
+        raise failure
 
 
-async def _receive(ws: WebSocket, session: Session, send: Send) -> None:
+async def _receive(ws: WebSocket, session: Session, stepper: Stepper) -> None:
+    """Answer the tab's messages; the answers go out after the frames already made (in order)."""
     while True:
         message = await ws.receive()
         if message["type"] == "websocket.disconnect":
             return
         text = message.get("text")
         if text is None:
-            await send(
-                [
-                    {
-                        "type": "error",
-                        "re": None,
-                        "id": None,
-                        "message": "binary messages are not accepted; send JSON text",
-                    }
-                ]
-            )
+            refusal = "binary messages are not accepted; send JSON text"
+            await stepper.post(session, [{"type": "error", "re": None, "id": None, "message": refusal}])
             continue
-        await send(session.handle_text(text))
+        await stepper.post(session, session.handle_text(text))  # wakes the loop: it may have been "play"
 
 
 def _same_origin(ws: WebSocket) -> bool:

@@ -1,15 +1,21 @@
-"""One stepping loop for every session of a process: at each tick the sessions due for a frame
-(each by its own speed, unpaused, with room in its outbox) are stepped together, those playing
-the graph in one batched step of their shared ``Crowd``, and each session's messages go to its
-outbox, which its connection drains. Sessions at the same speed share a clock grid, so 32 tabs
-at x1 cost one batched step per frame; a tab that falls behind (a slow client) is not stepped
-until it catches up, and drops its backlog past ``LAG_RESET_SECONDS`` instead of bursting."""
+"""One play loop for every session of a process: each time it wakes, the sessions due for a frame
+(each at 1 / (fps x speed) on its own schedule, unpaused, with room in its outbox) are stepped
+together, those playing the graph in one batched step of their shared ``Crowd``, and each
+session's messages go to its outbox, which its connection drains; the answers to the session's
+own messages go through the same outbox (:meth:`Stepper.post`), so the tab sees them in order.
+
+A session starts on the schedule of the others at its speed and the loop takes every session due
+within half a frame, so 32 tabs at the same speed cost one batched step per frame. A session
+that falls more than ``LAG_RESET_SECONDS`` behind (a stalled machine) plays one frame at once
+and goes on from there instead of bursting; one whose client does not read is not stepped until
+its outbox has room. The loop keeps time by a ``Clock`` (wall time, or a test's virtual one)."""
 
 from __future__ import annotations
 
 import logging
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import anyio
 from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
@@ -18,33 +24,57 @@ from mlmg.apps.server.session import GraphPlayer, Session
 from mlmg.runtime.crowd import Crowd, CrowdStepError
 
 LAG_RESET_SECONDS = 0.25
-IDLE_POLL_SECONDS = 0.05  # the longest wait, so a new or unpaused session starts promptly
+COALESCE_FRAMES = 0.5  # sessions due within this much of their frame time are stepped in the same batch
 OUTBOX_FRAMES = 8  # frames a connection may have waiting to be sent
 
 log = logging.getLogger("mlmg.apps.server")
+Frame = list[bytes | dict]
+Outbox = MemoryObjectReceiveStream[Frame]
 
-Outbox = MemoryObjectReceiveStream[list[bytes | dict] | BaseException]
+
+class Clock(Protocol):
+    """The time the play loop keeps: wall time by default; tests give a virtual one, so they
+    advance frames without waiting for them."""
+
+    def now(self) -> float: ...
+
+    async def sleep(self, seconds: float) -> None: ...
+
+
+class LoopClock:
+    """Wall time, as the event loop keeps it."""
+
+    def now(self) -> float:
+        return anyio.current_time()
+
+    async def sleep(self, seconds: float) -> None:
+        await anyio.sleep(seconds)
 
 
 @dataclass
 class _Seat:
-    outbox: MemoryObjectSendStream[list[bytes | dict] | BaseException]
+    outbox: MemoryObjectSendStream[Frame]
     next_tick: float
-    failed: bool = False
+    speed: float
+    failed: BaseException | None = None
 
 
 class Stepper:
     """The loop (:meth:`run`) and the sessions it plays; ``crowd`` holds the graph sessions' controllers."""
 
-    def __init__(self, fps: float, crowd: Crowd | None = None):
+    def __init__(self, fps: float, clock: Clock, crowd: Crowd | None = None):
         self.fps = fps
+        self.clock = clock
         self.crowd = crowd
         self._seats: dict[Session, _Seat] = {}
+        self._wake: anyio.Event | None = None  # made by run(), on the event loop it runs on
 
     def join(self, session: Session) -> Outbox:
-        """Play ``session`` from the next tick of its clock; its frames come out of the outbox."""
-        send, receive = anyio.create_memory_object_stream[list[bytes | dict] | BaseException](OUTBOX_FRAMES)
-        self._seats[session] = _Seat(send, self._grid(session, anyio.current_time()))
+        """Play ``session`` from now (or the next frame of the others at its speed)."""
+        send, receive = anyio.create_memory_object_stream[Frame](OUTBOX_FRAMES)
+        now = self.clock.now()
+        self._seats[session] = _Seat(send, self._peer_tick(session, now, now), session.speed)
+        self.wake()
         return receive
 
     def leave(self, session: Session) -> None:
@@ -52,75 +82,118 @@ class Stepper:
         if seat is not None:
             seat.outbox.close()
 
+    async def post(self, session: Session, items: Frame) -> None:
+        """Send ``items`` (the answer to a message) after the frames already made for the session."""
+        seat = self._seats.get(session)
+        if seat is not None and seat.failed is None:
+            await seat.outbox.send(items)
+            self.wake()
+
+    def failure(self, session: Session) -> BaseException | None:
+        """The error that ended ``session``'s play, if one did (its outbox is closed then)."""
+        seat = self._seats.get(session)
+        return None if seat is None else seat.failed
+
+    def wake(self) -> None:
+        """Wake a waiting loop: a session joined, was resumed or changed speed, or its outbox drained."""
+        if self._wake is not None:
+            self._wake.set()
+            self._wake = anyio.Event()
+
     async def run(self) -> None:
+        self._wake = anyio.Event()
         while True:
-            now = anyio.current_time()
-            due = [s for s, seat in self._seats.items() if self._due(s, seat, now)]
-            try:
-                self.tick(due, now)
-            except Exception as exc:  # a failure of the batched step itself ends the sessions in it
-                log.error("the stepping loop failed", exc_info=exc)
-                for session in due:
-                    if not self._seats[session].failed:
-                        self._fail(session, exc)
-            waits = [seat.next_tick - anyio.current_time() for s, seat in self._seats.items() if not s.paused]
-            await anyio.sleep(max(0.0, min([IDLE_POLL_SECONDS, *waits])))
+            until = self.cycle(self.clock.now())
+            if until is None:  # nothing plays, or every player's client is behind: wait for a message
+                await self._wake.wait()
+            else:
+                await self.clock.sleep(max(0.0, until - self.clock.now()))
+
+    def cycle(self, now: float) -> float | None:
+        """Step the sessions due at ``now``; when to look again (None: when woken)."""
+        due = [s for s, seat in self._seats.items() if self._ready(s, seat, now) and self._due(s, seat, now)]
+        try:
+            self.tick(due, now)
+        except Exception as exc:  # a failure of the batched step itself ends the sessions in it
+            log.error("the play loop failed", exc_info=exc)
+            for session in due:
+                if self._seats[session].failed is None:
+                    self._fail(session, exc)
+        waiting = [seat.next_tick for s, seat in self._seats.items() if self._ready(s, seat, now)]
+        return min(waiting) if waiting else None
 
     def tick(self, due: list[Session], now: float) -> None:
         """One frame of each session in ``due``: graph sessions in one crowd step."""
-        batched = [s for s in due if isinstance(s.source, GraphPlayer) and self.crowd is not None]
+        batched = [s for s in due if isinstance(s.source, GraphPlayer)] if self.crowd is not None else []
         if batched:
             assert self.crowd is not None
             try:
-                rotations, translations = self.crowd.step([s.source.controller for s in batched])
+                rotations, translations = self.crowd.step([_controller(s) for s in batched])
             except CrowdStepError as failed:
                 broken = {id(controller): exc for controller, exc in failed.failures}
                 for session in batched:
-                    if id(session.source.controller) in broken:
-                        self._fail(session, broken[id(session.source.controller)])
+                    if id(_controller(session)) in broken:
+                        self._fail(session, broken[id(_controller(session))])
                 rotations, translations = self.crowd.poses
             for session in batched:
-                if self._seats[session].failed:
-                    continue
-                row = self.crowd.index(session.source.controller)
-                self._deliver(session, lambda s=session, r=row: _played(s, rotations[r], translations[r]), now)
+                if self._seats[session].failed is None:
+                    row = self.crowd.index(_controller(session))
+                    self._deliver(session, lambda s=session, r=row: _played(s, rotations[r], translations[r]), now)
         for session in due:
             if session not in batched:
                 self._deliver(session, session.advance, now)
 
-    def _deliver(self, session: Session, frame, now: float) -> None:  # noqa: ANN001 - () -> messages
+    def _deliver(self, session: Session, frame: Callable[[], Frame], now: float) -> None:
         seat = self._seats[session]
         try:
             seat.outbox.send_nowait(frame())
         except Exception as exc:  # one session's failure ends only that session
             self._fail(session, exc)
             return
-        period = 1.0 / (self.fps * session.speed)
-        seat.next_tick = round((seat.next_tick + period) / period) * period  # on its speed's grid
+        if session.speed != seat.speed:  # a new speed: join the schedule of the others at it
+            seat.speed = session.speed
+            seat.next_tick = self._peer_tick(session, now, seat.next_tick + self._period(session))
+        else:
+            seat.next_tick += self._period(session)
         if seat.next_tick < now - LAG_RESET_SECONDS:
-            seat.next_tick = self._grid(session, now)
+            seat.next_tick = now  # far behind: one frame now, then on schedule from here
 
     def _fail(self, session: Session, exc: BaseException) -> None:
         seat = self._seats[session]
-        seat.failed = True
-        seat.outbox.send_nowait(exc)  # room was checked: the connection raises it and closes
+        seat.failed = exc
+        seat.outbox.close()  # the connection sends what is left, then raises the error
 
-    def _due(self, session: Session, seat: _Seat, now: float) -> bool:
-        if seat.failed:
+    def _ready(self, session: Session, seat: _Seat, now: float) -> bool:
+        """Playing, and its client keeping up."""
+        if seat.failed is not None:
             return False
         if session.paused:
-            seat.next_tick = self._grid(session, now)  # a paused session starts afresh when played
+            seat.next_tick = self._peer_tick(session, now, now)  # played again from then
             return False
-        room = seat.outbox.statistics().current_buffer_used < OUTBOX_FRAMES - 1  # one kept for an error
-        return room and seat.next_tick <= now + 1e-4
+        return seat.outbox.statistics().current_buffer_used < OUTBOX_FRAMES
 
-    def _grid(self, session: Session, now: float) -> float:
-        """The first tick of ``session``'s clock at or after ``now``: multiples of its frame time."""
-        period = 1.0 / (self.fps * session.speed)
-        return math.ceil(now / period - 1e-6) * period
+    def _due(self, session: Session, seat: _Seat, now: float) -> bool:
+        return seat.next_tick <= now + COALESCE_FRAMES * self._period(session)
+
+    def _period(self, session: Session) -> float:
+        return 1.0 / (self.fps * session.speed)
+
+    def _peer_tick(self, session: Session, now: float, otherwise: float) -> float:
+        """The next frame time of another playing session at the same speed, if there is one."""
+        peers = [
+            seat.next_tick
+            for s, seat in self._seats.items()
+            if s is not session and not s.paused and seat.failed is None and s.speed == session.speed
+        ]
+        return min(peers) if peers and min(peers) >= now else otherwise
 
 
-def _played(session: Session, rotations, translations) -> list[bytes | dict]:  # noqa: ANN001
+def _controller(session: Session):  # noqa: ANN202 - the Controller of a graph session
+    assert isinstance(session.source, GraphPlayer)
+    return session.source.controller
+
+
+def _played(session: Session, rotations, translations) -> Frame:  # noqa: ANN001
     assert isinstance(session.source, GraphPlayer)
     session.source.played(rotations, translations)
     return session.show(rotations, translations)

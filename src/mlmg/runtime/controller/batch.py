@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.runtime.controller import kernels, playback
+from mlmg.runtime.controller import kernels, planning, playback
 from mlmg.runtime.controller.blend_cache import BLEND_CACHE_SIZE, TransitionFrames
 from mlmg.runtime.controller.compose import pose as reference_pose
 from mlmg.runtime.controller.features import GraphFeatures
@@ -23,6 +23,7 @@ from mlmg.runtime.controller.track import Blend, Mode
 
 MODE_CODE = {mode: code for code, mode in enumerate(Mode)}  # kernels.FOLLOW ... kernels.FADE
 FOOT_FIELDS = 11  # per leg: anchor, pull at release, pull now, locked, frames of fade left
+ROW_ARRAYS = ("tf", "steps", "played", "stale", "slot_rot", "slot_trans", "out_rot", "out_trans", "foot_state")
 
 
 class Slot:
@@ -64,7 +65,7 @@ class Batch:
         self.flags[kernels.F_INERTIALIZE] = settings.blending == "inertialize"
         self.flags[kernels.F_FOOT_LOCK] = settings.foot_lock
         self.params = np.zeros(4)
-        self.params[kernels.P_FPS], self.params[kernels.P_LOOKAHEAD] = t.fps, playback.LOOP_LOOKAHEAD
+        self.params[kernels.P_FPS], self.params[kernels.P_LOOKAHEAD] = t.fps, planning.LOOP_LOOKAHEAD
         self.params[kernels.P_MIN_RATE], self.params[kernels.P_MAX_RATE] = settings.min_rate, settings.max_rate
         depth = max(1, lock.chains.shape[1])
         self.work = np.zeros((t.n_layers, kernels.N_FIELDS))
@@ -84,6 +85,7 @@ class Batch:
         shapes = {
             "tf": ((capacity, t.n_layers, kernels.N_FIELDS), np.float64),
             "steps": ((capacity,), np.int64),
+            "played": ((capacity, t.n_clips), np.int64),
             "stale": ((capacity,), np.uint8),
             "slow": ((capacity,), np.int64),
             "slot_rot": ((capacity, t.n_layers, t.window, t.n_joints, 4), np.float64),
@@ -120,6 +122,7 @@ class Batch:
         self.slots.append(Slot(row))
         self.shown_blends.append([None] * self.tables.n_layers)
         self.foot_state[row] = 0.0
+        self.played[row] = 0
         self.out_rot[row], self.out_trans[row] = reference_pose(state)
         self.push(row)
         return self.slots[row]
@@ -131,7 +134,7 @@ class Batch:
         self.dirty.discard(row)
         if row != last:
             self.sync(last)
-            for name in ("tf", "steps", "stale", "slot_rot", "slot_trans", "out_rot", "out_trans", "foot_state"):
+            for name in ROW_ARRAYS:
                 array = getattr(self, name)
                 array[row] = array[last]
             self.states[row], self.slots[row], self.shown_blends[row] = (
@@ -215,8 +218,8 @@ class Batch:
             self.push(row)
         self.dirty.clear()
         n_slow = kernels.step_rows(
-            rows, self.tf, self.steps, self.stale, self.slow, self.work, self.g, self.feet, self.flags, self.params,
-            self.buffers,
+            rows, self.tf, self.steps, self.played, self.stale, self.slow, self.work, self.g, self.feet, self.flags,
+            self.params, self.buffers,
         )  # fmt: skip
         if not n_slow:
             return
@@ -224,7 +227,9 @@ class Batch:
         for row in self.slow[:n_slow].tolist():
             try:
                 self.sync(row)
-                playback.step(self.states[row])
+                state = self.states[row]
+                playback.step(state)
+                self.played[row, state.tracks[state.root].clip] += 1
                 self.push(row)
             except Exception as exc:  # one character's failure must not stop the others'
                 failures.append((row, exc))

@@ -54,7 +54,7 @@ class Controller:
             raise ValueError("a controller in a batch plays the batch's graph with the batch's settings")
         self._batch = batch if batch is not None else Batch(graph, self.settings)
         self.rng = np.random.default_rng(seed)
-        self._state = State(graph, self.settings, event_limit, self._batch.frames)
+        self._state = State(graph, self.settings, event_limit, self.rng, self._batch.frames)
         self.fps, self.window, self.root = self._state.fps, self._state.window, self._state.root
         self.events: EventLog = self._state.events
         self.taken = self._state.taken  # (output frame of the blend's start, layer, edge)
@@ -80,6 +80,11 @@ class Controller:
     @property
     def tracks(self) -> list[Track]:
         return self.state.tracks
+
+    @property
+    def frames_played(self) -> np.ndarray:
+        """Whole-body frames shown per clip so far (a view of the batch's row)."""
+        return self._batch.played[self._slot.row]
 
     @property
     def time(self) -> float:
@@ -137,6 +142,13 @@ class Controller:
     def transition_rms(self) -> list[float]:
         """The RMS point error of every transition taken so far, in skeleton units."""
         return list(self._state.taken_rms)
+
+    def blend_mask(self, frames: int) -> np.ndarray:
+        """(frames,) True on the output frames shown inside a blend of any layer."""
+        mask = np.zeros(frames, dtype=bool)
+        for start, _, _ in self.taken:
+            mask[start : start + self.window] = True
+        return mask
 
     def blend_boundaries(self) -> list[int]:
         """Output frames where a blend started or ended."""

@@ -257,8 +257,9 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True)
-def step_rows(rows, tf, steps, stale, slow, work, g, feet, flags, params, buffers):  # noqa: ANN001, ANN201
-    """Step every row of ``rows`` whose step is quiet (advance, count, compose; marked stale:
+def step_rows(rows, tf, steps, played, stale, slow, work, g, feet, flags, params, buffers):  # noqa: ANN001, ANN201
+    """Step every row of ``rows`` whose step is quiet (advance, count the step and the whole-body
+    clip's frame in ``played``, compose; marked stale:
     its Python tracks lag behind); the others go to ``slow``, untouched. Returns how many.
 
     ``buffers`` = blend frames (rows, layers, k, J, 4) and (..., 3), poses (rows, J, 4) and
@@ -273,6 +274,7 @@ def step_rows(rows, tf, steps, stale, slow, work, g, feet, flags, params, buffer
             continue
         tf[row] = work
         steps[row] += 1
+        played[row, int(work[flags[F_ROOT], CLIP])] += 1
         stale[row] = 1
         _compose(row, tf, g, feet, flags, buffers)
     return n_slow

@@ -6,14 +6,12 @@ import numpy as np
 
 from mlmg.motion.alignment import IDENTITY, compose
 from mlmg.runtime.controller import modes, requests
-from mlmg.runtime.controller.planning import plan_loop
+from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD, plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.sync import steer_back
 from mlmg.runtime.controller.track import Blend, Mode, Track
 from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.splice import timing_rate
-
-LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
 
 
 def step(state: State) -> None:

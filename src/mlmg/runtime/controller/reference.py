@@ -22,10 +22,16 @@ class ReferenceController(Controller):
         feet = graph.feet
         self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
         self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
+        self._played = np.zeros(len(graph.clips), dtype=np.int64)
+
+    @property
+    def frames_played(self) -> np.ndarray:
+        return self._played
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         state = self._state
         playback.step(state)
+        self._played[state.tracks[state.root].clip] += 1
         rot, trans = compose.pose(state)
         if self.foot_lock is not None:
             self.foot_lock.apply(rot, trans, compose.foot_contact(state))

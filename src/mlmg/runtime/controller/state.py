@@ -6,6 +6,8 @@ from __future__ import annotations
 import numbers
 from collections.abc import Callable
 
+import numpy as np
+
 from mlmg.errors import RequestError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller.blend_cache import TransitionFrames
@@ -24,10 +26,12 @@ class State:
         graph: MultiLayerGraph,
         settings: Settings,
         event_limit: int | None,
+        rng: np.random.Generator,
         transition_frames: TransitionFrames | None = None,
     ):
         self.graph = graph
         self.settings = settings
+        self.rng = rng  # the controller's seeded draws (start clip, loop variety)
         self.features = GraphFeatures.of(graph)
         self.searches = self.features.searches
         self.fps = graph.fps

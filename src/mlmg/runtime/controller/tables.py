@@ -27,6 +27,7 @@ class GraphTables:
         n_layers = len(graph.layers)
         self.n_joints = sk.n_joints
         self.n_layers = n_layers
+        self.n_clips = len(graph.clips)
         self.window = graph.window
         self.fps = float(graph.fps)
         self.root = graph.root_layer
