@@ -66,12 +66,19 @@ class Candidates:
         *,
         allowed: np.ndarray,
         rule_limit: np.ndarray | None = None,
+        direction: np.ndarray | None = None,
     ) -> Candidates:
-        """``allowed`` and ``rule_limit`` are clips x clips (the config's rules for this layer)."""
+        """``allowed`` and ``rule_limit`` are clips x clips (the config's rules for this layer);
+        ``direction`` (the scan's, FORWARD = 1 | BACKWARD = 2 per pair) keeps only the directions
+        within the transition budget."""
         limit = np.full(clip_a.size, np.nan) if rule_limit is None else rule_limit[clip_a, clip_b]
+        forward, backward = allowed[clip_a, clip_b], allowed[clip_b, clip_a]
+        if direction is not None:
+            forward = forward & ((direction & 1) > 0)
+            backward = backward & ((direction & 2) > 0)
         return cls(
             clip_a, frame_a, clip_b, frame_b, rms, theta, x0, z0,
-            forward=allowed[clip_a, clip_b], backward=allowed[clip_b, clip_a], rule_limit=limit,
+            forward=forward, backward=backward, rule_limit=limit,
         )  # fmt: skip
 
     @property
@@ -136,6 +143,7 @@ def make_transitions(
     members: np.ndarray,
     layer: str,
     quantile_of_minima: Callable[[float], float],
+    direction: np.ndarray | None = None,
 ) -> TransitionTable:
     """Accepted window pairs as transitions in both directions.
 
@@ -143,11 +151,14 @@ def make_transitions(
     B->A with its inverse. ``allowed`` is the clips x clips matrix of the config's rules and
     ``members`` the clips that take part in this layer. ``pair_threshold`` (clips x clips)
     overrides the threshold for some pairs; the cost's sigma stays ``threshold``.
+    ``direction`` (the scan's, FORWARD = 1 | BACKWARD = 2 per pair) keeps only the directions
+    within the transition budget.
     """
     in_layer = np.zeros(allowed.shape[0], dtype=bool)
     in_layer[members] = True
     cands = Candidates.from_pairs(
-        clip_a, frame_a, clip_b, frame_b, rms, theta, x0, z0, allowed=allowed, rule_limit=pair_threshold
+        clip_a, frame_a, clip_b, frame_b, rms, theta, x0, z0, allowed=allowed, rule_limit=pair_threshold,
+        direction=direction,
     )
     keep = cands.accepted(threshold) & in_layer[clip_a] & in_layer[clip_b]
     check_some_transition(keep & (cands.forward | cands.backward), threshold, layer, quantile_of_minima)

@@ -20,6 +20,21 @@ from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 
+# build_info entries that are wall-clock times: kept in memory for the build's report, never in
+# the file, so the same build gives the same bytes
+TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
+
+
+def _dense_cost(arrays: dict[str, np.ndarray], prefix: str, n_clips: int) -> np.ndarray:
+    """The clips x clips cheapest-transition table from its finite entries (schema 1 files kept
+    it dense)."""
+    if prefix + "level_cost" in arrays:
+        return arrays[prefix + "level_cost"]
+    cost = np.full((n_clips, n_clips), np.inf)
+    rows, cols = arrays[prefix + "level_cost_pairs"]
+    cost[rows, cols] = arrays[prefix + "level_cost_values"]
+    return cost
+
 
 @dataclass(eq=False)
 class LayerGraph:
@@ -120,7 +135,9 @@ class MultiLayerGraph:
             arrays[prefix + "trans_dst"] = g.trans_dst
             for key, value in g.transitions.arrays().items():
                 arrays[prefix + "transitions/" + key] = value
-            arrays[prefix + "level_cost"] = lg.level.cost
+            rows, cols = np.nonzero(np.isfinite(lg.level.cost))  # clip pairs a transition joins: few
+            arrays[prefix + "level_cost_pairs"] = np.stack([rows, cols]).astype(np.int32)
+            arrays[prefix + "level_cost_values"] = lg.level.cost[rows, cols]
             arrays[prefix + "level_dist"] = lg.level.dist
             arrays[prefix + "level_pred"] = lg.level.pred
             arrays[prefix + "oms"] = lg.oms
@@ -163,7 +180,7 @@ class MultiLayerGraph:
                 for c in self.clips
             ],
             "layers": layers_meta,
-            "build_info": self.build_info,
+            "build_info": {k: v for k, v in self.build_info.items() if k not in TIMINGS},
         }
         return meta, arrays
 
@@ -237,7 +254,7 @@ class MultiLayerGraph:
                     tags=[tuple(t) for t in lm["tags"]],
                     graph=graph,
                     level=MotionLevel(
-                        cost=arrays[prefix + "level_cost"],
+                        cost=_dense_cost(arrays, prefix, len(clips)),
                         dist=arrays[prefix + "level_dist"],
                         pred=arrays[prefix + "level_pred"],
                     ),

@@ -51,6 +51,12 @@ class BuildParams(_Strict):
     same_clip_gap_seconds: float | None = Field(None, gt=0, description="within one clip; default: the window")
     same_clip_gap: int | None = Field(None, ge=1, description="the same in frames; wins when given")
     tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
+    # scale: the transition budget, where tiles run, where finished ones are kept
+    # off by default: a per-frame budget is not yet the same at 30 and 120 fps (see issue 15's note)
+    transitions_per_clip: int = Field(0, ge=0, description="best transitions kept per frame and target clip (0: all)")
+    transitions_per_frame: int = Field(0, ge=0, description="best transitions kept per frame in all (0: all)")
+    scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
+    cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
 
     @model_validator(mode="after")
     def _one_threshold(self) -> BuildParams:

@@ -41,7 +41,7 @@ class GraphFeatures:
         sk = graph.skeleton
         self.skeleton = sk
         self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
-        self.searches = [LayerSearch(lg.graph, graph.fps) for lg in graph.layers]
+        self.searches = [LayerSearch(lg.graph, graph.fps, level=lg.level) for lg in graph.layers]
         n_frames = np.array([clip.n_frames for clip in graph.clips])
         self.layers: list[LayerRig] = []
         for lg in graph.layers:
