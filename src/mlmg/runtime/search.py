@@ -12,6 +12,7 @@ paths to the nearest targets, and the local search runs over those clips' frames
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -32,6 +33,9 @@ SEARCH_LIMIT = 120.0
 # Graphs with more nodes search a corridor of clips (clip level first); smaller ones search all.
 CORRIDOR_NODES = 10_000
 CORRIDOR_TARGETS = 8  # the corridor follows the clip paths to this many nearest target clips
+# A looping clip asks for the shortest paths from the same few nodes again and again (a crowd,
+# thousands of times a second): on graphs searched whole, about this many bytes of them are kept.
+TREE_MEMORY_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -139,6 +143,8 @@ class LayerSearch:
         self._via = np.full(n, -1, dtype=np.int64)
         self._touched = np.empty(n, dtype=np.int64)
         self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
+        self._trees: OrderedDict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        self._tree_limit = max(1, TREE_MEMORY_BYTES // (24 * max(n, 1)))  # distances, edges, nodes reached
 
     def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
         """Clips the local search may use: those on the cheapest clip-level paths from ``clip`` to
@@ -188,10 +194,13 @@ class LayerSearch:
         lead = (g.node_frame[start] - frame) / self.fps
         large = self.level is not None and g.n_nodes > CORRIDOR_NODES
         allowed = self.corridor(clip, targets, leave) if large else self._all_clips
-        dist, via = self._dist, self._via
-        count = _dijkstra(self.indptr, self.indices, self.weights[smooth], g.node_clip, allowed, start, SEARCH_LIMIT,
-                          dist, via, self._touched)
-        reached = self._touched[:count].copy()
+        if large:
+            dist, via = self._dist, self._via
+            count = _dijkstra(self.indptr, self.indices, self.weights[smooth], g.node_clip, allowed, start,
+                              SEARCH_LIMIT, dist, via, self._touched)
+            reached = self._touched[:count].copy()
+        else:
+            dist, via, reached = self._tree(start, smooth)
         try:
             is_target = np.isin(g.node_clip[reached], targets)
             if leave:  # nodes reached by playing on from here do not count: a transition must come
@@ -215,5 +224,27 @@ class LayerSearch:
             arrival = float(lead + dist[best])
             return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
-            dist[reached] = np.inf
-            via[reached] = -1
+            if large:
+                dist[reached] = np.inf
+                via[reached] = -1
+
+    def _tree(self, start: int, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distances, reaching edges and the nodes reached from ``start`` over the whole graph
+        (read-only), kept for the next ask."""
+        key = (start, smooth)
+        found = self._trees.get(key)
+        if found is not None:
+            self._trees.move_to_end(key)
+            return found
+        count = _dijkstra(self.indptr, self.indices, self.weights[smooth], self.graph.node_clip, self._all_clips,
+                          start, SEARCH_LIMIT, self._dist, self._via, self._touched)
+        reached = self._touched[:count].copy()
+        found = (self._dist.copy(), self._via.copy(), reached)
+        self._dist[reached] = np.inf
+        self._via[reached] = -1
+        for array in found:
+            array.setflags(write=False)
+        self._trees[key] = found
+        if len(self._trees) > self._tree_limit:
+            self._trees.popitem(last=False)
+        return found
