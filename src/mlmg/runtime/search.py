@@ -124,6 +124,7 @@ class LayerSearch:
         first = self.indptr[:-1]
         self.indices = np.empty(int(self.indptr[-1]), dtype=np.int64)
         self.edge = np.full(self.indices.size, -1, dtype=np.int64)  # transition index, -1: playback
+        self.edge_from = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr))  # each edge's source node
         play_at = first[has_next]
         self.indices[play_at] = np.flatnonzero(has_next) + 1  # the next node of the same clip
         src = graph.trans_src[order]
@@ -220,7 +221,7 @@ class LayerSearch:
                 e = int(via[node])
                 if self.edge[e] >= 0:
                     edges.append(int(self.edge[e]))
-                node = int(np.searchsorted(self.indptr, e, side="right") - 1)
+                node = int(self.edge_from[e])
             arrival = float(lead + dist[best])
             return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
