@@ -99,6 +99,12 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
     return True
 
 
+@njit(cache=True, inline="always")
+def _copy_joint(src_r, src_t, j, rot, trans):  # noqa: ANN001, ANN202 - joint j of one pose into another
+    rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = src_r[j, 0], src_r[j, 1], src_r[j, 2], src_r[j, 3]
+    trans[j, 0], trans[j, 1], trans[j, 2] = src_t[j, 0], src_t[j, 1], src_t[j, 2]
+
+
 @njit(cache=True)
 def _sample(clip, frame, joints, n, g, rot, trans):  # noqa: ANN001, ANN202 - compose.track_pose of a clip
     clip_start, clip_rot, clip_trans = g[0], g[1], g[2]
@@ -109,14 +115,15 @@ def _sample(clip, frame, joints, n, g, rot, trans):  # noqa: ANN001, ANN202 - co
     if f - lo < 1e-6 or lo + 1 >= count:
         for i in range(n):
             j = joints[i]
-            rot[j, :] = clip_rot[a, j]
-            trans[j, :] = clip_trans[a, j]
+            _copy_joint(clip_rot[a], clip_trans[a], j, rot, trans)
         return
     w = f - lo
     for i in range(n):
         j = joints[i]
-        ra, rb = clip_rot[a, j], clip_rot[a + 1, j]
-        rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(ra[0], ra[1], ra[2], ra[3], rb[0], rb[1], rb[2], rb[3], w)
+        rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(
+            clip_rot[a, j, 0], clip_rot[a, j, 1], clip_rot[a, j, 2], clip_rot[a, j, 3],
+            clip_rot[a + 1, j, 0], clip_rot[a + 1, j, 1], clip_rot[a + 1, j, 2], clip_rot[a + 1, j, 3], w,
+        )  # fmt: skip
         for d in range(3):
             trans[j, d] = clip_trans[a, j, d] * (1 - w) + clip_trans[a + 1, j, d] * w
 
@@ -154,8 +161,8 @@ def _body_heading(body, root, g, inertialize):  # noqa: ANN001, ANN202 - compose
 def _corrected(li, clip, frame, heading_now, aw, g):  # noqa: ANN001, ANN202 - splice.posture_rotation
     row = _clip_row(clip, frame, g[0])
     turn = about_y(heading_now - g[3][row])
-    q = g[4][row, li]
-    world = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
+    q = g[4]
+    world = qmul(turn[0], turn[1], turn[2], turn[3], q[row, li, 0], q[row, li, 1], q[row, li, 2], q[row, li, 3])
     return qmul(-aw[0], -aw[1], -aw[2], aw[3], world[0], world[1], world[2], world[3])
 
 
@@ -212,8 +219,8 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     n_joints = rot.shape[0]
     if body[EDGE] >= 0.0:
         t = int(body[BT])
-        rot[:, :] = slot_rot[row, root, t]
-        trans[:, :] = slot_trans[row, root, t]
+        for j in range(n_joints):
+            _copy_joint(slot_rot[row, root, t], slot_trans[row, root, t], j, rot, trans)
     else:
         _sample(int(body[CLIP]), body[FRAME], g[24], n_joints, g, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
@@ -230,8 +237,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
             t = int(tr[BT])
             for i in range(n):
                 j = joints[i]
-                tmp_r[j, :] = slot_rot[row, li, t, j]
-                tmp_t[j, :] = slot_trans[row, li, t, j]
+                _copy_joint(slot_rot[row, li, t], slot_trans[row, li, t], j, tmp_r, tmp_t)
         else:
             _sample(int(tr[CLIP]), tr[FRAME], joints, n, g, tmp_r, tmp_t)
         if flags[F_SPLICE_POSTURE]:
@@ -251,8 +257,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         else:
             for i in range(n):
                 j = joints[i]
-                rot[j, :] = tmp_r[j]
-                trans[j, :] = tmp_t[j]
+                _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp)
 
 
@@ -267,12 +272,16 @@ def step_rows(rows, tf, steps, played, stale, slow, work, g, feet, flags, params
     n_slow = 0
     for i in range(rows.size):
         row = rows[i]
-        work[:, :] = tf[row]
+        for li in range(work.shape[0]):
+            for f in range(work.shape[1]):
+                work[li, f] = tf[row, li, f]
         if not _advance(work, g, flags, params):
             slow[n_slow] = row
             n_slow += 1
             continue
-        tf[row] = work
+        for li in range(work.shape[0]):
+            for f in range(work.shape[1]):
+                tf[row, li, f] = work[li, f]
         steps[row] += 1
         played[row, int(work[flags[F_ROOT], CLIP])] += 1
         stale[row] = 1
