@@ -247,7 +247,7 @@ def crowd_speed(graph, sizes: list[int], repeats: int, reference_up_to: int = 10
     out = {}
     for n in sizes:
         crowd = crowd_of(graph, n)
-        frames = max(20, 3000 // n)
+        frames = max(90, 6000 // n)  # 3 s of motion at least: slow steps come in bursts
         runs = [rates(crowd.step, frames) for _ in range(repeats)]
         row = {
             "new_wall": round(n * statistics.median(r[0] for r in runs)),
