@@ -60,3 +60,19 @@ def sample_graph(sample_graph_path):
 
     return load_graph(sample_graph_path)
 
+
+def break_on_next_step(monkeypatch, controller, message: str = "boom"):
+    """Make ``controller``'s next Python step raise RuntimeError(message): a queued request makes
+    that step a Python one, and ``playback.step`` raises for this controller only."""
+    from mlmg.runtime.controller import playback
+
+    original = playback.step
+    state = controller._current()
+
+    def step(s):
+        if s is state:
+            raise RuntimeError(message)
+        original(s)
+
+    monkeypatch.setattr(playback, "step", step)
+    controller.request("Upper-Body", "call_normal")

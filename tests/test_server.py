@@ -13,9 +13,9 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from mlmg.apps.server import create_app
-from mlmg.apps.server.app import LAG_RESET_SECONDS
 from mlmg.apps.server.commands import _listen
 from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
+from mlmg.apps.server.stepper import LAG_RESET_SECONDS
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
 from mlmg.runtime.controller import Controller
@@ -379,7 +379,7 @@ def test_sessions_are_bounded_with_a_clear_refusal(graph_app):
 
 
 def test_a_crashed_session_does_not_affect_others(graph_app):
-    def explode():
+    def explode(*_):
         raise RuntimeError("boom")
 
     with (
@@ -389,7 +389,7 @@ def test_a_crashed_session_does_not_affect_others(graph_app):
     ):
         hello(good)
         session = graph_app.state.sessions[hello(bad)["session"]]
-        session.source.step = explode
+        session.source.played = explode  # what a graph session does with each frame of the batched step
         crash = next_text(bad, "crashed")
         assert "RuntimeError: boom" in crash["message"]
         with pytest.raises(WebSocketDisconnect) as closed:

@@ -1,5 +1,5 @@
 """The viewer's web app: the page, its static files, the model description and one websocket per
-browser tab, each with its own pose source.
+browser tab, each with its own pose source, all played by one stepping loop (``stepper``).
 
 The only files read are the package's static files and the one graph or BVH path given to
 ``create_app`` (read once, at creation); no request names a path. Each connection runs in its
@@ -12,9 +12,8 @@ import contextlib
 import json
 import logging
 import re
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from pathlib import Path
-from typing import Protocol
 from urllib.parse import urlsplit
 
 import anyio
@@ -36,54 +35,22 @@ from mlmg.apps.server.session import (
     GraphPlayer,
     Session,
 )
+from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
 from mlmg.motion.bvh import format_bvh, load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
 
 STATIC = Path(__file__).parent / "static"
-LAG_RESET_SECONDS = 0.25  # a session that falls this far behind drops the backlog instead of bursting
 CLOSE_TRY_AGAIN_LATER = 1013
 CLOSE_INTERNAL_ERROR = 1011
 CLOSE_POLICY = 1008
 
 log = logging.getLogger("mlmg.apps.server")
 Send = Callable[[list[bytes | dict]], Awaitable[None]]
-
-
-class Clock(Protocol):
-    """The time a session's play loop keeps: wall time by default; tests give a virtual one, so
-    they advance frames without waiting for them."""
-
-    def now(self) -> float: ...
-
-    async def sleep(self, seconds: float) -> None: ...
-
-
-class LoopClock:
-    """Wall time, as the event loop keeps it."""
-
-    def now(self) -> float:
-        return anyio.current_time()
-
-    async def sleep(self, seconds: float) -> None:
-        await anyio.sleep(seconds)
-
-
-class _Resume:
-    """Wakes a paused play loop when a message has been handled (it may have been "play")."""
-
-    def __init__(self) -> None:
-        self._event = anyio.Event()
-
-    async def wait(self) -> None:
-        await self._event.wait()
-
-    def notify(self) -> None:
-        self._event.set()
-        self._event = anyio.Event()
 
 
 def create_app(
@@ -98,7 +65,8 @@ def create_app(
 
     The file is read here, so a bad path fails before any port is opened. ``allowed_hosts``
     (Host header names) guards a loopback server against DNS rebinding; None allows any.
-    ``clock`` makes each session's clock (wall time unless a test gives a virtual one).
+    ``clock`` makes the clock of the one play loop that steps every session (wall time unless a
+    test gives a virtual one).
     """
     if (graph_path is None) == (bvh_path is None):
         raise ValueError("give exactly one of graph_path and bvh_path")
@@ -108,16 +76,26 @@ def create_app(
         graph = load_graph(graph_path)
         Controller(graph)  # fail now, not in the first tab, if the graph cannot be played
         info = graph_info(graph)
+        crowd = Crowd(graph, capacity=max_sessions)  # every tab's controller, stepped together
+        stepper = Stepper(graph.fps, clock(), crowd)
 
         def new_session() -> Session:
-            player = GraphPlayer(Controller(graph, event_limit=EVENT_LIMIT))
+            player = GraphPlayer(crowd.add(event_limit=EVENT_LIMIT))
             return Session(player, graph.skeleton, graph.fps, run_script=player.run_script, name=graph.name)
+
+        def end_session(session: Session) -> None:
+            assert isinstance(session.source, GraphPlayer)
+            crowd.remove(session.source.controller)
     else:
         clip = load_bvh(bvh_path)
         info = clip_info(clip)
+        stepper = Stepper(clip.fps, clock())
 
         def new_session() -> Session:
             return Session(ClipPlayer(clip), clip.skeleton, clip.fps, name=clip.name)
+
+        def end_session(session: Session) -> None:
+            pass
 
     info["limits"] = {
         "header_floats": HEADER_FLOATS,
@@ -125,7 +103,14 @@ def create_app(
         "max_speed": MAX_SPEED,
         "record_seconds": RECORD_SECONDS,
     }
-    app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None)
+    @contextlib.asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        async with anyio.create_task_group() as tasks:
+            tasks.start_soon(stepper.run)
+            yield
+            tasks.cancel_scope.cancel()
+
+    app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None, lifespan=lifespan)
     if allowed_hosts is not None:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))
     app.state.sessions = {}
@@ -180,7 +165,7 @@ def create_app(
         try:
             session = new_session()
             sessions[session.id] = session
-            await _run(ws, session, clock())
+            await _run(ws, session, stepper)
         except* (WebSocketDisconnect, WebSocketDisconnected):
             pass  # the tab went away
         except* Exception as failure:  # one session's failure must not reach the others
@@ -199,14 +184,15 @@ def create_app(
         finally:
             if session is not None:
                 sessions.pop(session.id, None)
+                stepper.leave(session)
+                end_session(session)
 
     return app
 
 
-async def _run(ws: WebSocket, session: Session, clock: Clock) -> None:
+async def _run(ws: WebSocket, session: Session, stepper: Stepper) -> None:
     """Stream poses and answer messages until the tab goes away; the first failure ends both."""
     lock = anyio.Lock()
-    resume = _Resume()
 
     async def send(items: list[bytes | dict]) -> None:
         async with lock:
@@ -225,50 +211,37 @@ async def _run(ws: WebSocket, session: Session, clock: Clock) -> None:
     async with anyio.create_task_group() as tasks:
 
         async def receive_until_closed() -> None:
-            await _receive(ws, session, send, resume)
+            await _receive(ws, session, stepper)
             tasks.cancel_scope.cancel()
 
-        tasks.start_soon(_play, session, send, clock, resume)
+        tasks.start_soon(_forward, session, stepper.join(session), send, stepper)
         tasks.start_soon(receive_until_closed)
 
 
-async def _play(session: Session, send: Send, clock: Clock, resume: _Resume) -> None:
-    """One frame per 1 / (fps x speed) seconds of the clock, on a schedule that does not drift;
-    while paused, the loop sleeps until a message may have resumed it."""
-    next_tick = clock.now()
-    while True:
-        if session.paused:
-            await resume.wait()
-            next_tick = clock.now()
-            continue
-        await send(session.advance())
-        next_tick += 1.0 / (session.fps * session.speed)
-        delay = next_tick - clock.now()
-        if delay < -LAG_RESET_SECONDS:
-            next_tick, delay = clock.now(), 0.0
-        await clock.sleep(max(delay, 0.0))
+async def _forward(session: Session, outbox: Outbox, send: Send, stepper: Stepper) -> None:
+    """Send what the play loop made and the answers posted for this session, in order; raise
+    the error that ended its play."""
+    async with outbox:
+        async for items in outbox:
+            await send(items)
+            stepper.wake()  # its outbox has room again
+    failure = stepper.failure(session)
+    if failure is not None:
+        raise failure
 
 
-async def _receive(ws: WebSocket, session: Session, send: Send, resume: _Resume) -> None:
+async def _receive(ws: WebSocket, session: Session, stepper: Stepper) -> None:
+    """Answer the tab's messages; the answers go out after the frames already made (in order)."""
     while True:
         message = await ws.receive()
         if message["type"] == "websocket.disconnect":
             return
         text = message.get("text")
         if text is None:
-            await send(
-                [
-                    {
-                        "type": "error",
-                        "re": None,
-                        "id": None,
-                        "message": "binary messages are not accepted; send JSON text",
-                    }
-                ]
-            )
+            refusal = "binary messages are not accepted; send JSON text"
+            await stepper.post(session, [{"type": "error", "re": None, "id": None, "message": refusal}])
             continue
-        await send(session.handle_text(text))
-        resume.notify()
+        await stepper.post(session, session.handle_text(text))  # wakes the loop: it may have been "play"
 
 
 def _same_origin(ws: WebSocket) -> bool:

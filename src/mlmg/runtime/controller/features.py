@@ -13,6 +13,8 @@ import numpy as np
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer
+from mlmg.runtime.controller.basin import Basins
+from mlmg.runtime.controller.tables import GraphTables
 from mlmg.runtime.search import LayerSearch
 from mlmg.runtime.splice import ClipRhythm
 
@@ -59,6 +61,15 @@ class GraphFeatures:
             )
             self.layers.append(rig)
         self._clouds: dict[tuple[int, int], np.ndarray] = {}
+        self._tables: GraphTables | None = None
+        self.basins = Basins(
+            self.cloud,
+            [rig.cloud_weights for rig in self.layers],
+            [lg.graph.transitions for lg in graph.layers],
+            [lg.threshold for lg in graph.layers],
+            graph.window,
+            graph.root_layer,
+        )
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> GraphFeatures:
@@ -67,6 +78,13 @@ class GraphFeatures:
         if features is None:
             features = cls._cache[graph] = cls(graph)
         return features
+
+    def tables(self, graph: MultiLayerGraph) -> GraphTables:
+        """The graph as the stepping kernels read it (``graph`` must be the one these features
+        are of), made on first use."""
+        if self._tables is None:
+            self._tables = GraphTables(graph, self)
+        return self._tables
 
     def last_node_frame(self, li: int, clip: int) -> int:
         """The frame of ``clip``'s last node in layer ``li``'s graph (its last frame if none)."""

@@ -22,6 +22,11 @@ class Settings:
     the chest strays from the body's heading. ``Settings(keep_compatible=False, sync_blend=False,
     splice_posture=False, splice_timing=False)`` is the thesis' plain behaviour. ``min_rate=1`` or
     ``max_rate=1`` turns time-warp off in that direction.
+
+    ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
+    sample: median 0.98 / 0.90 / 1.13 s instead of 1.02 / 1.13 / 1.88 s for 1 / 2 / 3 layers; the
+    mean transition RMS is lower with 2 layers and 2 % higher with 3 (p95 lower with both), and a
+    return to one layer takes about 0.55 s longer (benchmarks/runtime.py), so they stay opt-in.
     """
 
     min_rate: float = 0.8
@@ -39,6 +44,8 @@ class Settings:
     foot_lock: bool = True  # planted feet stay put through transitions, blends and layers (two-bone IK)
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
     child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
+    early_children: bool = False  # a script's child request goes out once its parent has a path, not on arrival
+    early_start: bool = False  # a request's last transition may start early, within its basin (basin.py)
 
     def __post_init__(self) -> None:
         if self.child_choice not in ("oms", "path"):

@@ -21,7 +21,14 @@ class State:
     """The shared state of one controller; the functions of ``requests``, ``playback``,
     ``sync`` and ``compose`` act on it."""
 
-    def __init__(self, graph: MultiLayerGraph, settings: Settings, event_limit: int | None, rng: np.random.Generator):
+    def __init__(
+        self,
+        graph: MultiLayerGraph,
+        settings: Settings,
+        event_limit: int | None,
+        rng: np.random.Generator,
+        transition_frames: TransitionFrames | None = None,
+    ):
         self.graph = graph
         self.settings = settings
         self.rng = rng  # the controller's seeded draws (start clip, loop variety)
@@ -35,9 +42,12 @@ class State:
         self.clip_names = graph.clip_names
         self.tracks = [Track(layer=i) for i in range(len(graph.layers))]
         self.events = EventLog(event_limit)
-        self.transition_frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife)
+        if transition_frames is None:  # a batch's characters share theirs
+            transition_frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife)
+        self.transition_frames = transition_frames
         self.kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
+        self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
         self.n_steps = 0
 
     @property
@@ -55,6 +65,19 @@ class State:
         """The clip and frame a layer shows: its own if active, else its parent's."""
         track = self.owner(li)
         return track.clip, track.frame
+
+    def head_shift(self, track: Track) -> int:
+        """Frames (<= 0) before its stored frame at which the next transition of ``track`` may
+        start: early only for the last transition of a request's path (``early_start``)."""
+        if not self.settings.early_start or track.mode is not Mode.PLAY or track.arrived or len(track.plan) != 1:
+            return 0
+        return self.features.basins.earliest(track.layer, track.plan[0])
+
+    def destination(self, li: int) -> int:
+        """The clip layer ``li`` is heading for: the target of the plan its owner follows (its
+        home), or the clip it shows when it has none."""
+        track = self.owner(li)
+        return track.home if track.mode is Mode.PLAY and track.home >= 0 else track.clip
 
     def log(self, li: int, event: str, detail: str = "") -> None:
         clip, frame = self.effective(li)

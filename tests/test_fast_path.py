@@ -1,0 +1,162 @@
+"""The flat kernel path of the controller against the reference (the Python code and the numpy
+composition every frame): the same poses frame for frame, the same events and transitions, on
+scripted scenarios with one to three active layers, blends, returns and fades."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlmg.motion.skeleton import Skeleton
+from mlmg.runtime.blend import align_root
+from mlmg.runtime.controller import Controller, Settings, playback
+from mlmg.runtime.controller.basin import REACH, SLACK
+from mlmg.runtime.controller.features import GraphFeatures
+from mlmg.runtime.controller.reference import ReferenceController
+from mlmg.runtime.pose_jit import align_root_frames
+from mlmg.runtime.search import LayerSearch
+from mlmg.script.runner import ScriptRunner
+
+# start clip, start frame, (frame, command)s: each scenario plays 1-3 layers, changes the parent
+# under active children (rule 2: returns, synchronization, sync-blends) and ends with the
+# children handed back; with quick answers, "early start" starts two parts' last transitions early
+SCENARIOS = {
+    "one layer": ("walk_normal", None, [(0, "WALK"), (90, "IDLE"), (200, "RUN"), (330, "WALK")]),
+    "two layers": (
+        "walk_happy",
+        None,
+        [(0, "WALK with Upper-Body TALK"), (150, "IDLE with Upper-Body WAVE"), (330, "WALK")],
+    ),
+    "three layers": (
+        "walk_normal",
+        None,
+        [
+            (0, "WALK with Upper-Body TALK with Left-Arm WAVE"),
+            (160, "IDLE with Upper-Body WAVE with Right-Arm CALL"),
+            (340, "WALK with Upper-Body TALK"),
+            (450, "IDLE"),
+        ],
+    ),
+    "early start": ("walk_normal", 40, [(0, "IDLE with Upper-Body TALK with Left-Arm WAVE"), (150, "IDLE")]),
+}
+FRAMES = 600
+
+
+def play(controller, commands):
+    runner = ScriptRunner(controller, record=False)
+    script = dict(commands)
+    poses = []
+    for frame in range(FRAMES):
+        if frame in script:
+            runner.submit(script[frame])
+        poses.append(runner.step())
+    return np.stack([p[0] for p in poses]), np.stack([p[1] for p in poses])
+
+
+QUICK = Settings(early_children=True, early_start=True)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False), QUICK],
+    ids=["default", "inertialize-thesis-rules", "quick-answers"],
+)
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch, name, settings):
+    start, frame, commands = SCENARIOS[name]
+    reference = ReferenceController(sample_graph, start=start, frame=frame, seed=3, settings=settings)
+    ref_rot, ref_trans = play(reference, commands)
+    python_steps = []
+    original = playback.step
+    monkeypatch.setattr(playback, "step", lambda state: (python_steps.append(1), original(state)))
+    fast = Controller(sample_graph, start=start, frame=frame, seed=3, settings=settings)
+    rot, trans = play(fast, commands)
+    np.testing.assert_allclose(rot, ref_rot, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trans, ref_trans, rtol=0, atol=1e-7)
+    assert [e.as_dict() for e in fast.events] == [e.as_dict() for e in reference.events]
+    assert fast.taken == reference.taken
+    # the scenario blends and returns, and a good share of its frames were the kernel's
+    happened = {e.event for e in fast.events}
+    assert "transition" in happened
+    if name not in ("one layer", "early start"):
+        assert {"return", "release"} <= happened
+    assert len(python_steps) < 2 * FRAMES / 3  # returns and synchronization are Python steps
+    if settings is QUICK and name == "early start":
+        assert {e.layer for e in fast.events if "frames early" in e.detail} == {"Upper-Body", "Left-Arm"}
+
+
+def test_reading_and_changing_the_state_between_steps_keeps_both_paths_equal(sample_graph):
+    """Tracks read or changed from outside (status, tracks, state) between kernel steps."""
+    reference = ReferenceController(sample_graph, start="walk_normal", seed=1)
+    fast = Controller(sample_graph, start="walk_normal", seed=1)
+    upper = sample_graph.layer_index("Upper-Body")
+    for frame in range(300):
+        if frame == 40:
+            for c in (reference, fast):
+                assert c.request("Upper-Body", "call_normal").accepted
+        if frame == 200:
+            for c in (reference, fast):
+                c.tracks[upper].rate = 1.1  # a change made directly on a track is played by both
+        a, b = fast.step(), reference.step()
+        np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+        assert fast.status() == reference.status()
+        assert fast.tracks[0].frame == pytest.approx(reference.tracks[0].frame)
+
+
+def test_the_fused_root_alignment_equals_the_numpy_one(sample_graph):
+    """pose_jit.align_root_frames against blend.align_root, with a root joint above the pelvis
+    (Bandai's) and with the pelvis as the root."""
+    sk = sample_graph.skeleton
+    clip = sample_graph.clips[0]
+    rot, trans = clip.rotations[:20], clip.translations[:20]
+    hips_root = Skeleton(sk.names[1:], sk.parents[1:] - 1, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:])
+    assert len(sk.pelvis_chain) == 2 and hips_root.pelvis_chain == (0,)
+    for skeleton, r, t in ((sk, rot, trans), (hips_root, rot[:, 1:], trans[:, 1:])):
+        for alignment in ((0.7, 12.0, -30.0), (-2.9, -150.0, 4.0), (0.0, 0.0, 0.0)):
+            want = align_root(skeleton, r, t, *alignment)
+            got = align_root_frames(skeleton, r, t, *alignment)
+            np.testing.assert_allclose(got[0], want[0], atol=1e-12)
+            np.testing.assert_allclose(got[1], want[1], atol=1e-9)
+            assert not np.array_equal(got[1], t) or alignment == (0.0, 0.0, 0.0)
+
+
+def test_a_remembered_search_equals_a_fresh_one(sample_graph):
+    """Shortest paths kept per start node answer later plans (with or without a landing
+    penalty) exactly as a fresh search does."""
+    g = sample_graph
+    lg = g.layers[g.root_layer]
+    walk, bow = g.clip_index("walk_normal"), g.clip_index("bow_normal")
+
+    def late(frames, arrival):
+        return 0.01 * frames
+
+    asks = [
+        (walk, 30.2, [bow], False, False, None),
+        (walk, 30.6, [bow], False, False, late),
+        (walk, 30.6, [walk], True, True, None),
+    ]
+    remembering = LayerSearch(lg.graph, g.fps)
+    for clip, frame, targets, leave, smooth, penalty in asks * 2:
+        fresh = LayerSearch(lg.graph, g.fps)
+        kwargs = {"leave": leave, "smooth": smooth, "landing_penalty": penalty}
+        want = fresh.plan(clip, frame, np.array(targets), **kwargs)
+        got = remembering.plan(clip, frame, np.array(targets), **kwargs)
+        assert got == want and want is not None and want.transitions
+    assert len(remembering._trees) == 2  # frames 30.2 and 30.6 start at the same node, plain and smooth
+
+
+def test_a_transition_starts_early_only_within_its_basin(sample_graph):
+    g = sample_graph
+    basins = GraphFeatures.of(g).basins
+    slid = 0
+    for li, lg in enumerate(g.layers):
+        t = lg.graph.transitions
+        for e in range(0, t.size, 97):
+            profile = basins.profile(li, e)
+            assert profile[0] == pytest.approx(t.rms[e], abs=1e-4)  # not slid: the stored transition
+            d = basins.earliest(li, e)
+            bound = min(lg.threshold, SLACK * t.rms[e])
+            assert np.all(profile[1 : 1 - d] <= bound)  # every earlier start it may take is within the bound
+            assert d == -REACH or profile[1 - d] > bound  # and one frame more would not be
+            slid += d < 0
+    assert slid > 0
