@@ -153,7 +153,7 @@ class DaskExecutor:
         futures: dict = {}
         remote: dict = {}
         try:
-            remote = {key: self.client.scatter(shared[key], broadcast=True) for key in sorted(used)}
+            remote = {key: self.client.scatter(shared[key], broadcast=True, hash=False) for key in sorted(used)}
             for i, t in enumerate(tasks):
                 args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in t)
                 futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i

@@ -117,7 +117,7 @@ def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, 
 
 
 @njit(cache=True)
-def _lock_step(rot, trans, chains, lengths, slots, contact, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202
+def lock_step(rot, trans, chains, lengths, slots, contact, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202
     """One frame of locking for every leg. ``state[leg]`` = anchor (3), pull at release (3),
     pull now (3), locked flag, frames of fade left."""
     for leg in range(chains.shape[0]):
@@ -172,7 +172,7 @@ class FootLock:
     def apply(self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray) -> None:
         """Pin the toes of the legs in ``contact`` (a bool per leg) on this pose, in place."""
         if self.legs:
-            _lock_step(
+            lock_step(
                 rotations, translations, self.chains, self.lengths, self.slots, contact, self.state,
                 self.knee_lo, self.knee_hi, self.release_frames, self._wq, self._wp,
             )

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from mlmg.motion.quat_jit import about_y, qmul, slerp
-from mlmg.runtime.footlock import _lock_step as lock_step
+from mlmg.runtime.footlock import lock_step
 from mlmg.runtime.pose_jit import align_root_pose
 
 # fields of a track's row (float64; integers are held exactly)
