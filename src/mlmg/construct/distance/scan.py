@@ -248,7 +248,7 @@ def scan(
     executor = executor or LocalExecutor()
     shared = {"params": params}
     tasks, task_tiles, keys = [], [], []
-    held = max(1 << 20, 4 * int(n_w.sum()) * (params.per_frame or 8))
+    held = max(1 << 20, int(n_w.sum()) * (params.per_frame or 8))  # compact past the budget's most
     store = BudgetStore(params.per_clip, params.per_frame, limit=held)
     acc = _Accumulator(n_clips, store)
     done = 0
