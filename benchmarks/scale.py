@@ -1,6 +1,6 @@
 """Scale: the four-layer build, its memory and file, loading and planning on large libraries.
 
-    python benchmarks/scale.py [--sizes 32k,128k,400k] [--dask-sizes 32k] [--workdir DIR]
+    python benchmarks/scale.py [--sizes 32k,128k,400k] [--dask-sizes 32k] [--workdir DIR] [--reuse]
 
 Libraries of about 32k, 128k and 400k frames are made from ../shared/data/bandai-namco-1
 (mirrored left/right and time-warped copies, so frames differ: benchmarks/scale_library.py) in a
@@ -148,12 +148,15 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def run_size(name: str, frames: int, workdir: Path, dask: bool) -> dict:
+def run_size(name: str, frames: int, workdir: Path, dask: bool, reuse: bool) -> dict:
     config = make_library(frames, workdir / f"lib-{name}")
     graph = workdir / f"{name}.mlmg"
     row: dict = {"size": name}
-    build = measured([*MLMG, "build", str(config), "-o", str(graph), "--no-cache"])
-    row.update(build_s=build["seconds"], build_rss_gb=build["peak_rss_gb"], file_gb=graph.stat().st_size / 1e9)
+    record = workdir / f"{name}.build.json"
+    if not (reuse and graph.is_file() and record.is_file()):
+        build = measured([*MLMG, "build", str(config), "-o", str(graph), "--no-cache"])
+        record.write_text(json.dumps({"build_s": build["seconds"], "build_rss_gb": build["peak_rss_gb"]}))
+    row.update(json.loads(record.read_text()), file_gb=graph.stat().st_size / 1e9)
     probe = subprocess.run([sys.executable, "-c", PROBE, str(graph)], capture_output=True, text=True, check=True)
     row.update(json.loads(probe.stdout))
     run = measured([*MLMG, "run", str(graph), "-c", "WALK for 5 sec", "-o", str(workdir / f"{name}-walk.bvh")])
@@ -230,6 +233,8 @@ def main() -> int:
     parser.add_argument("--sizes", default="32k,128k,400k", help="comma-separated: 32k, 128k, 400k")
     parser.add_argument("--dask-sizes", default="32k", help="sizes built again on a 2-worker LocalCluster")
     parser.add_argument("--workdir", type=Path, default=None, help="keep libraries and graphs here (reused)")
+    parser.add_argument("--reuse", action="store_true", help="keep a graph already built in --workdir (and its "
+                        "recorded build time and memory) instead of building it again")
     args = parser.parse_args()
     if not DEFAULT_DATA.is_dir():
         print(f"the Bandai-Namco data set is not at {DEFAULT_DATA}: this benchmark needs it", file=sys.stderr)
@@ -238,7 +243,7 @@ def main() -> int:
     dask = set(args.dask_sizes.split(",")) if args.dask_sizes else set()
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="mlmg-scale-"))
     workdir.mkdir(parents=True, exist_ok=True)
-    rows = [run_size(s, SIZES[s], workdir, s in dask) for s in sizes]
+    rows = [run_size(s, SIZES[s], workdir, s in dask, args.reuse) for s in sizes]
     reference = reference_pairs_per_s()
     fitted = fit(rows)
     print_table(rows, reference, fitted)
