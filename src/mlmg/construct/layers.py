@@ -23,6 +23,18 @@ from mlmg.project import Project
 Progress = Callable[[str, int, int], None]
 
 
+def _layer_clouds(project: Project) -> list[list[np.ndarray]]:
+    """Every layer's point cloud of every clip (per layer, per clip), forward kinematics once
+    per clip: a clip's world transforms are dropped as soon as its clouds are taken (on a large
+    library they are several times the size of the clouds)."""
+    clouds: list[list[np.ndarray]] = [[] for _ in project.layers]
+    for clip in project.clips:
+        world = clip.global_transforms()
+        for li, layer in enumerate(project.layers):
+            clouds[li].append(layer_points(*world, project.skeleton, layer))
+    return clouds
+
+
 def build_multilayer(
     project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
 ) -> MultiLayerGraph:
@@ -40,7 +52,7 @@ def build_multilayer(
             )
     timings: dict[str, dict[str, float]] = {}
     t0 = time.perf_counter()
-    transforms = [clip.global_transforms() for clip in project.clips]
+    clouds = _layer_clouds(project)
     fk_seconds = time.perf_counter() - t0
     n_clips = len(project.clips)
     lengths = np.array([c.n_frames for c in project.clips])
@@ -51,7 +63,8 @@ def build_multilayer(
         members = project.members(li)
         if members.size == 0:
             raise BuildError(f"layer {layer.name!r} has no clips (every clip excludes it)")
-        points = [layer_points(*transforms[c], project.skeleton, layer) for c in members]
+        points = [clouds[li][c] for c in members]
+        clouds[li] = []  # the scan's list is the last reference: freed with it
         t_layer["points"] = time.perf_counter() - t
 
         def report(done: int, total: int, name: str = layer.name) -> None:
@@ -119,6 +132,7 @@ def build_multilayer(
             )
         )
         timings[layer.name] = t_layer
+        del points, result, table  # a large layer's candidates must not outlive it into the next scan
     return MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,
