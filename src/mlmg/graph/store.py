@@ -39,12 +39,6 @@ _DATE = (1980, 1, 1, 0, 0, 0)
 _LOCAL_HEADER = struct.Struct("<4s5H3L2H")  # zip local file header, 30 bytes
 
 
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, np.ascontiguousarray(array), allow_pickle=False)
-    return buf.getvalue()
-
-
 def _entry(name: str, compress: int) -> zipfile.ZipInfo:
     info = zipfile.ZipInfo(name, date_time=_DATE)
     info.compress_type = compress
@@ -53,14 +47,41 @@ def _entry(name: str, compress: int) -> zipfile.ZipInfo:
     return info
 
 
-def _write_aligned(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
-    """An uncompressed entry whose data starts on an ALIGN boundary (npy headers are multiples
-    of 64 bytes, so the array data is aligned too)."""
+def _npy_header(array: np.ndarray) -> bytes:
+    """The .npy header numpy would write for ``array`` (version 1.0 when it fits)."""
+    fields = np.lib.format.header_data_from_array_1_0(array)
+    buf = io.BytesIO()
+    try:
+        np.lib.format.write_array_header_1_0(buf, fields)
+    except ValueError:
+        buf = io.BytesIO()
+        np.lib.format.write_array_header_2_0(buf, fields)
+    return buf.getvalue()
+
+
+def _write_aligned(zf: zipfile.ZipFile, name: str, array: np.ndarray) -> str:
+    """An uncompressed .npy entry whose data starts on an ALIGN boundary (npy headers are
+    multiples of 64 bytes, so the array data is aligned too), streamed from the array in
+    chunks, never held as bytes. Returns the entry's SHA-256."""
+    if array.dtype.hasobject:
+        raise TypeError(f"array {name} has dtype object, which the file format does not allow")
+    array = np.ascontiguousarray(array)
+    header = _npy_header(array)
     info = _entry(name, zipfile.ZIP_STORED)
-    start = zf.fp.tell() + _LOCAL_HEADER.size + len(name.encode("utf-8")) + 4
+    info.file_size = len(header) + array.nbytes
+    zip64 = info.file_size > zipfile.ZIP64_LIMIT
+    start = zf.fp.tell() + _LOCAL_HEADER.size + len(name.encode("utf-8")) + 4 + (20 if zip64 else 0)
     pad = -start % ALIGN
     info.extra = struct.pack("<HH", _PAD_ID, pad) + bytes(pad)
-    zf.writestr(info, data)
+    sha = hashlib.sha256(header)
+    data = memoryview(array.reshape(-1).view(np.uint8))
+    with zf.open(info, "w", force_zip64=zip64) as entry:
+        entry.write(header)
+        for lo in range(0, len(data), 1 << 24):
+            chunk = data[lo : lo + (1 << 24)]
+            sha.update(chunk)
+            entry.write(chunk)
+    return sha.hexdigest()
 
 
 def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
@@ -73,13 +94,8 @@ def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
             sums[META] = hashlib.sha256(meta_bytes).hexdigest()
             zf.writestr(_entry(META, zipfile.ZIP_DEFLATED), meta_bytes)
             for key, array in arrays.items():
-                if array.dtype == object:
-                    raise TypeError(f"array {key} has dtype object, which the file format does not allow")
                 name = f"arrays/{key}.npy"
-                data = _npy_bytes(array)
-                sums[name] = hashlib.sha256(data).hexdigest()
-                _write_aligned(zf, name, data)
-                del data
+                sums[name] = _write_aligned(zf, name, array)
             manifest = {"format": FORMAT, "schema": SCHEMA, "mlmg_version": __version__, "sha256": sums}
             zf.writestr(_entry(MANIFEST, zipfile.ZIP_DEFLATED), json.dumps(manifest, indent=1))
         size = fh.tell()
