@@ -21,6 +21,21 @@ from mlmg.names import NameIndex
 # build_info entries that are wall-clock times: kept in memory for the build's report, never in
 # the file, so the same build gives the same bytes
 TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
+# transition columns the file leaves out: a transition's nodes (trans_src, trans_dst) give them
+NODE_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")
+
+
+def _transition_table(arrays: dict[str, np.ndarray], prefix: str, window: int) -> TransitionTable:
+    """A layer's transitions; where and when they leave and land come from the nodes they join
+    (schema 1 files stored those columns too)."""
+    columns = {k.removeprefix(prefix + "transitions/"): v for k, v in arrays.items()
+               if k.startswith(prefix + "transitions/")}
+    if "src_clip" not in columns:
+        node_clip, node_frame = arrays[prefix + "node_clip"], arrays[prefix + "node_frame"]
+        src, dst = arrays[prefix + "trans_src"], arrays[prefix + "trans_dst"]
+        columns |= {"src_clip": node_clip[src], "src_frame": node_frame[src], "dst_clip": node_clip[dst],
+                    "dst_frame": node_frame[dst] - np.int32(window)}
+    return TransitionTable.from_arrays(columns)
 
 
 def _dense_cost(arrays: dict[str, np.ndarray], prefix: str, n_clips: int) -> np.ndarray:
@@ -121,7 +136,8 @@ class MultiLayerGraph:
             arrays[prefix + "trans_src"] = g.trans_src
             arrays[prefix + "trans_dst"] = g.trans_dst
             for key, value in g.transitions.arrays().items():
-                arrays[prefix + "transitions/" + key] = value
+                if key not in NODE_COLUMNS:  # the nodes say them: see _transition_table
+                    arrays[prefix + "transitions/" + key] = value
             rows, cols = np.nonzero(np.isfinite(lg.level.cost))  # clip pairs a transition joins: few
             arrays[prefix + "level_cost_pairs"] = np.stack([rows, cols]).astype(np.int32)
             arrays[prefix + "level_cost_values"] = lg.level.cost[rows, cols]
@@ -186,13 +202,7 @@ class MultiLayerGraph:
         layers = []
         for i, lm in enumerate(meta["layers"]):
             prefix = f"layers/{i}/"
-            table = TransitionTable.from_arrays(
-                {
-                    k.removeprefix(prefix + "transitions/"): v
-                    for k, v in arrays.items()
-                    if k.startswith(prefix + "transitions/")
-                }
-            )
+            table = _transition_table(arrays, prefix, meta["window"])
             graph = MotionGraph(
                 layer=lm["name"],
                 window=meta["window"],
