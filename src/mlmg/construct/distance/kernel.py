@@ -102,17 +102,22 @@ def _d_plain(drow, h1, er, e):
 
 
 @njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
-def _segment_minima(drow, runs, first, srow):
-    """srow[seg] = min(srow[seg], min of drow over the run) for every run (lo, hi, seg) of
-    columns from ``first`` on; ``drow`` is indexed by column + 1."""
+def _fold_min(acc, drow):
+    """acc = min(acc, drow) (1-D views): one row of a row segment into its column minima."""
+    for c in range(acc.size):
+        acc[c] = min(acc[c], drow[c])
+
+
+@njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
+def _flush_segment(acc, runs, srow):
+    """A finished row segment: srow[seg] = min(srow[seg], min of acc over each run (lo, hi,
+    seg) of columns); ``acc`` (indexed by column + 1) is then reset to inf."""
     for u in range(runs.shape[0]):
-        lo, hi = max(runs[u, 0], first), runs[u, 1]
-        if lo >= hi:
-            continue
         m = srow[runs[u, 2]]
-        for c in range(lo + 1, hi + 1):
-            m = min(m, drow[c])
+        for c in range(runs[u, 0] + 1, runs[u, 1] + 1):
+            m = min(m, acc[c])
         srow[runs[u, 2]] = m
+    acc[:] = np.inf
 
 
 @njit(nogil=True, cache=True)
@@ -163,7 +168,7 @@ def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, ids_r, ids_c, gap, thr, tw
 @njit(nogil=True, cache=True)
 def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cxr, czr, er, cbxr, cbzr,
                  ids_r, seg_r, restart_r, cxc, czc, ec, cbxc, cbzc, ids_c, restart_c, thr, gap,
-                 rings, h, dr, ar, br, flags, hist, out_i, out_c, runs, mloc):
+                 rings, h, dr, ar, br, flags, hist, out_i, out_c, runs, mloc, seg_acc, seg_state):
     """Window rows [sr0, sr1) of one tile; returns how many minima it recorded in out_i / out_c.
 
     ``g1``/``g2``/``g3`` hold G for frame rows [g_f0, g_f1) and frame columns from g_c0 (only g1
@@ -180,7 +185,8 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
     every column of the sorted list ``restart_c``. The marks are clip frames (see
     :mod:`mlmg.construct.distance.tile`), so each H is the same sum from the same start in any
     tiling. State carried from strip to strip: the rings, the last two rows of H (``h``, by row
-    parity) and the last three rows of D, a, b (``dr``, ``ar``, ``br``, indexed by column + 1).
+    parity), the last three rows of D, a, b (``dr``, ``ar``, ``br``, indexed by column + 1) and
+    the open row segment's column minima (``seg_acc``, its table row in ``seg_state[0]``).
     """
     nr, ri0, ri1, nc, ci0, ci1, diag, oms = geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7]
     wj, tw = fpar[0], fpar[1]
@@ -229,10 +235,21 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
                            hc[2, lo:nc], er[r], cbxr[r], cbzr[r], ec[lo:nc], cbxc[lo:nc], cbzc[lo:nc], tw)
             else:
                 _d_plain(drow, hc[0, lo:nc], er[r], ec[lo:nc])
-            # OMS: segment minima of row r (on the diagonal, of columns >= r: the values below
-            # are the same pairs the other way round, with other rounding)
-            if oms and ri0 <= r < ri1 and seg_r[r] >= 0:
-                _segment_minima(dr[slot], runs, r if diag else 0, mloc[seg_r[r]])  # never the subdiagonal
+        # OMS: the rows of one segment fold into column minima, reduced over the column segments
+        # when the row segment ends (on the diagonal, columns >= r only: the values below are the
+        # same pairs the other way round, with other rounding)
+        if oms:
+            here = seg_r[r] if ri0 <= r < ri1 and lo < nc and er[r] != np.inf else -1
+            if here != seg_state[0]:
+                if seg_state[0] >= 0:
+                    _flush_segment(seg_acc, runs, mloc[seg_state[0]])
+                seg_state[0] = here
+            if here >= 0:
+                first = r if diag else 0
+                _fold_min(seg_acc[first + 1 : nc + 1], dr[slot, first + 1 : nc + 1])
+            if r == nr - 1 and seg_state[0] >= 0:
+                _flush_segment(seg_acc, runs, mloc[seg_state[0]])
+                seg_state[0] = -1
         # minima of row r - 1 now that its lower neighbours are known; the last interior
         # row, when no halo row follows it (bottom of the tile), against a row of inf
         if ri0 <= r - 1 < ri1:

@@ -240,6 +240,8 @@ def run_tile(
     n_comp = 3 if params.align else 1
     rings = np.zeros((n_comp, k + 1, wcf))
     h = np.zeros((2, n_comp, nc))
+    seg_acc = np.full(nc + 2, np.inf)
+    seg_state = np.full(1, -1, dtype=np.int64)
     restart_r = _restarts(fr)
     restart_c = np.flatnonzero(_restarts(fc)).astype(np.int64)
     dr = np.full((3, nc + 2), np.inf)
@@ -284,6 +286,7 @@ def run_tile(
             params.align, g[0], g[min(1, n_comp - 1)], g[n_comp - 1], gf0, gf1, gc0, sr0, sr1, geo, k, fpar,
             fr.cx, fr.cz, fr.e, fr.cbx, fr.cbz, win_ids_r, seg_r, restart_r, fc.cx, fc.cz, fc.e, fc.cbx, fc.cbz,
             win_ids_c, restart_c, d_thr, params.gap, rings, h, dr, ar, br, flags_buf, hist, out_i, out_c, runs, mloc,
+            seg_acc, seg_state,
         )
         t_kernel += time.thread_time() - t1
         t_gemm += t1 - t0
