@@ -245,7 +245,7 @@ def run_tile(
     restart_r = _restarts(fr)
     restart_c = np.flatnonzero(_restarts(fc)).astype(np.int64)
     dr = np.full((3, nc + 2), np.inf)
-    ar = np.zeros((3, nc + 2) if params.align else (1, 1))
+    ar = np.zeros((3, nc + 2))  # a, b of the last rows (zero without alignment: the detector reads them)
     br = np.zeros_like(ar)
     flags_buf = np.zeros(-(-(nc + 2) // 8) * 8, dtype=np.uint8)
     hist = np.zeros(HIST_BINS, dtype=np.int64)
