@@ -44,6 +44,21 @@ Progress = Callable[[str, int, int], None]
 DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kept to explain lost clips
 
 
+def _layer_clouds(project: Project) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
+    """Every layer's point cloud of every clip (per layer, per clip) and every clip's world
+    positions, forward kinematics once per clip. The world rotations are dropped as soon as a
+    clip's clouds are taken (on a large library they are several times the size of the clouds);
+    the positions stay for the figure's height and the feet."""
+    clouds: list[list[np.ndarray]] = [[] for _ in project.layers]
+    positions: list[np.ndarray] = []
+    for clip in project.clips:
+        world = clip.global_transforms()
+        for li, layer in enumerate(project.layers):
+            clouds[li].append(layer_points(*world, project.skeleton, layer))
+        positions.append(world[1])
+    return clouds, positions
+
+
 def build_multilayer(
     project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
 ) -> MultiLayerGraph:
@@ -61,13 +76,13 @@ def build_multilayer(
             )
     timings: dict[str, dict[str, float]] = {}
     t0 = time.perf_counter()
-    transforms = [clip.global_transforms() for clip in project.clips]
+    clouds, positions = _layer_clouds(project)
     fk_seconds = time.perf_counter() - t0
     n_clips = len(project.clips)
     lengths = np.array([c.n_frames for c in project.clips])
     root = project.layers[project.root_layer]
     body = np.asarray(root.joints)[cloud_mask(project.skeleton, root)]
-    height = figure_height([pos for _, pos in transforms], body)
+    height = figure_height(positions, body)
     ceiling = params.ceiling if params.ceiling is not None else params.ceiling_fraction * height
     layers: list[LayerGraph] = []
     for li, layer in enumerate(project.layers):
@@ -76,7 +91,8 @@ def build_multilayer(
         members = project.members(li)
         if members.size == 0:
             raise BuildError(f"layer {layer.name!r} has no clips (every clip excludes it)")
-        points = [layer_points(*transforms[c], project.skeleton, layer) for c in members]
+        points = [clouds[li][c] for c in members]
+        clouds[li] = []  # the scan's list is the last reference: freed with it
         t_layer["points"] = time.perf_counter() - t
 
         def report(done: int, total: int, name: str = layer.name) -> None:
@@ -172,6 +188,7 @@ def build_multilayer(
             )
         )
         timings[layer.name] = t_layer
+        del points, result, table  # a large layer's candidates must not outlive it into the next scan
     return MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,
@@ -186,5 +203,5 @@ def build_multilayer(
             "fps": project.frames.fps,
             "resampled": project.resampled,
         },
-        feet=FootData.from_clips(project.skeleton, project.clips, [pos for _, pos in transforms]),
+        feet=FootData.from_clips(project.skeleton, project.clips, positions),
     )
