@@ -58,23 +58,26 @@ def clips() -> list[np.ndarray]:
     return [mlmg.load_bvh(SAMPLES / f"dataset-1_{n}_001.bvh").positions() for n in SUBSET]
 
 
-def test_local_cluster_builds_the_same_file_even_when_a_worker_dies(tmp_path):
+def test_local_cluster_builds_the_same_file_even_when_its_workers_die(tmp_path):
     project = load_project(subset_config(tmp_path, tile=64))
     save_graph(build_multilayer(project), tmp_path / "local.mlmg")
     cluster = DaskExecutor(workers=2)
     try:
         assert cluster.threads == 2
         save_graph(build_multilayer(project, executor=cluster), tmp_path / "dask.mlmg")
-        pids = list(cluster.client.run(os.getpid).values())
+        pids = cluster.client.run(os.getpid)
         killed = []
 
-        def kill_one(layer: str, done: int, total: int) -> None:
-            if done == 10 and not killed:  # mid-layer: the nanny restarts it, Dask reruns its tasks
-                os.kill(pids[0], signal.SIGKILL)
-                killed.append(layer)
+        def kill_all(layer: str, done: int, total: int) -> None:
+            # mid-layer, every worker: the nannies restart them; the tiles they held are run again,
+            # and the scattered blocks they held (no task can recompute those) are scattered again
+            if done == 10 and not killed:
+                for pid in pids.values():
+                    os.kill(pid, signal.SIGKILL)
+                killed.extend(pids.values())
 
-        save_graph(build_multilayer(project, kill_one, executor=cluster), tmp_path / "lost.mlmg")
-        assert killed and pids[0] not in cluster.client.run(os.getpid).values()
+        save_graph(build_multilayer(project, kill_all, executor=cluster), tmp_path / "lost.mlmg")
+        assert killed and not set(killed) & set(cluster.client.run(os.getpid).values())
     finally:
         cluster.close()
     assert digest(tmp_path / "local.mlmg") == digest(tmp_path / "dask.mlmg") == digest(tmp_path / "lost.mlmg")

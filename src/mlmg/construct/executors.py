@@ -98,6 +98,7 @@ class LocalExecutor:
 
 
 _worker_ready = False
+LOST_DATA_RETRIES = 3
 
 
 def _on_worker(fn: Callable, *args: Any) -> Any:
@@ -115,9 +116,9 @@ class DaskExecutor:
     """Tasks on a ``dask.distributed`` cluster: the scheduler at ``address``, or, with
     ``workers``, a LocalCluster of that many single-threaded worker processes on loopback.
 
-    Shared objects are scattered once to every worker (a tile reads two blocks, so each worker
-    ends up holding most of them anyway): a worker that dies takes no object with it, and Dask
-    re-runs its tasks elsewhere. A build stopped altogether resumes from the tile cache."""
+    Shared objects are scattered once; results come back to this process. Dask re-runs the
+    tasks of a lost worker elsewhere, and a shared object lost with it is scattered again (up to
+    ``LOST_DATA_RETRIES`` times); a build stopped altogether resumes from the tile cache."""
 
     def __init__(self, address: str | None = None, workers: int | None = None):
         try:
@@ -145,25 +146,46 @@ class DaskExecutor:
         if not tasks:
             return
         from distributed import KilledWorker
-        from distributed import as_completed as dask_completed
         from distributed.client import FutureCancelledError
         from distributed.comm import CommClosedError
 
-        used = {a.key for t in tasks for a in t if isinstance(a, Shared)}
+        left = set(range(len(tasks)))
+        for attempt in range(LOST_DATA_RETRIES + 1):
+            try:
+                yield from self._round(fn, shared, tasks, left)
+                return
+            except FutureCancelledError as exc:
+                failure: Exception = exc
+                if attempt == LOST_DATA_RETRIES:
+                    break
+            except (KilledWorker, CommClosedError, TimeoutError, OSError) as exc:
+                failure = exc
+                break
+        raise BuildError(
+            f"the Dask cluster failed ({type(failure).__name__}: {failure}); the tiles finished so far are cached: "
+            "the same command resumes"
+        )
+
+    def _round(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple], left: set[int]) -> Iterator:
+        """Scatter the shared objects and run the tasks in ``left``, removing each as it is yielded.
+
+        Scattered data has no task to recompute it, and Dask keeps one copy (its memory manager
+        drops extra replicas), so a killed worker can take an object with it; the tasks that
+        needed it are then cancelled, and the next round scatters again and runs what is left."""
+        from distributed import as_completed as dask_completed
+
+        used = {a.key for i in left for a in tasks[i] if isinstance(a, Shared)}
         futures: dict = {}
         remote: dict = {}
         try:
-            remote = {key: self.client.scatter(shared[key], broadcast=True, hash=False) for key in sorted(used)}
-            for i, t in enumerate(tasks):
-                args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in t)
+            remote = {key: self.client.scatter(shared[key], hash=False) for key in sorted(used)}
+            for i in sorted(left):
+                args = tuple(remote[a.key] if isinstance(a, Shared) else a for a in tasks[i])
                 futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i
             for future in dask_completed(futures):
-                yield futures[future], future.result()
-        except (KilledWorker, FutureCancelledError, CommClosedError, TimeoutError, OSError) as exc:
-            raise BuildError(
-                f"the Dask cluster failed ({type(exc).__name__}: {exc}); the tiles finished so far are cached: "
-                "the same command resumes"
-            ) from None
+                out = future.result()
+                left.discard(futures[future])
+                yield futures[future], out
         finally:
             self.client.cancel(list(futures) + list(remote.values()))
 
