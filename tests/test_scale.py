@@ -114,7 +114,7 @@ def test_tile_size_executor_and_threads_do_not_change_a_bit(clips):
     long = np.concatenate(clips)  # 1,164 frames: two pieces (cut at 640 windows) when tiles are small
     for align in (True, False):
         pts = [p if align else p - p[:, 1:2] for p in [*clips, long]]
-        runs = [scan(pts, w, 10, align=align, keep_below=9.0, oms_segment=10, tile=t, per_clip=2, per_frame=6,
+        runs = [scan(pts, w, 10, align=align, keep_below=9.0, oms_segment=10, tile=t, per_clip=2, per_span=12, span=3,
                      executor=LocalExecutor(n)) for t, n in ((64, 1), (300, 2), (4096, 2))]
         assert runs[0].stats["tiles"] == 45 and runs[2].stats["tiles"] == 1
         assert all(same_scan(r, runs[0]) for r in runs[1:])
@@ -136,26 +136,35 @@ def test_an_edited_clip_recomputes_only_its_tiles(clips, tmp_path):
     assert same_scan(again, fresh) and not same_scan(again, first)
 
 
-def test_the_budget_keeps_exactly_the_best_per_frame_and_target_clip(clips):
+def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
     w = np.ones(clips[0].shape[1])
     full = scan(clips, w, 10, keep_below=10.0)
     a, b = (c.astype(np.int64) << 32 for c in (full.clip_a, full.clip_b))
     src = np.concatenate([a | full.frame_a, b | full.frame_b])
     dst_clip = np.concatenate([full.clip_b, full.clip_a]).astype(np.int64)
     dst_frame = np.concatenate([full.frame_b, full.frame_a]).astype(np.int64)
-    kept = select(src, dst_clip, dst_frame, np.concatenate([full.rms, full.rms]), 2, 5)
+    kept = select(src, dst_clip, dst_frame, np.concatenate([full.rms, full.rms]), 2, 5, span=3)
     expected = np.zeros(full.size, dtype=np.uint8)
     np.bitwise_or.at(expected, kept % full.size, np.where(kept < full.size, 1, 2).astype(np.uint8))
-    budgeted = scan(clips, w, 10, keep_below=10.0, per_clip=2, per_frame=5, tile=100)
+    budgeted = scan(clips, w, 10, keep_below=10.0, per_clip=2, per_span=5, span=3, tile=100)
     pick = expected > 0
     assert 0 < budgeted.size < full.size
     for f in ("clip_a", "frame_a", "clip_b", "frame_b", "rms"):
         assert np.array_equal(getattr(budgeted, f), getattr(full, f)[pick])
     assert np.array_equal(budgeted.direction, expected[pick])
-    # the rule itself, on the directed transitions: per source frame at most 5, at most 2 per clip
-    per_frame = np.unique(src[kept], return_counts=True)[1]
-    per_clip = np.unique(src[kept] * 64 + dst_clip[kept], return_counts=True)[1]
-    assert per_frame.max() == 5 and per_clip.max() == 2
+    # the rule itself, on the directed transitions: per 3 frames of a source clip at most 5, at
+    # most 2 into one target clip; and every candidate left out had 5 (or 2) better ones there
+    span = (src >> 32) * 100_000 + (src & 0xFFFFFFFF) // 3
+    per_span = np.unique(span[kept], return_counts=True)[1]
+    per_clip = np.unique(span[kept] * 64 + dst_clip[kept], return_counts=True)[1]
+    assert per_span.max() == 5 and per_clip.max() == 2
+    dropped = np.setdiff1d(np.arange(src.size), kept)
+    spans, kept_in = np.unique(span[kept], return_counts=True)
+    full_of = dict(zip(spans.tolist(), kept_in.tolist(), strict=True))
+    pair_spans, kept_pair = np.unique(span[kept] * 64 + dst_clip[kept], return_counts=True)
+    full_pair = dict(zip(pair_spans.tolist(), kept_pair.tolist(), strict=True))
+    assert all(full_of.get(s) == 5 or full_pair.get(s * 64 + c) == 2
+               for s, c in zip(span[dropped].tolist(), dst_clip[dropped].tolist(), strict=True))
 
 
 def test_whole_build_progress_counts_every_tile(tmp_path):

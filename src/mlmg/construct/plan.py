@@ -12,21 +12,23 @@ from mlmg.construct.distance.tile import RESTART
 from mlmg.project import Project
 
 
-def budget(project: Project) -> tuple[int | None, int | None]:
-    """(per target clip, per frame) from the config; 0 means no limit."""
+def budget(project: Project) -> dict:
+    """The scan's budget arguments from the config (0 means no limit), its span in frames."""
     params = project.config.build
-    return params.transitions_per_clip or None, params.transitions_per_frame or None
+    return {
+        "per_clip": params.transitions_per_clip or None,
+        "per_span": params.transitions_per_span or None,
+        "span": project.frames.budget_span,
+    }
 
 
 def scan_options(
     project: Project, layer: int, members: np.ndarray, executor=None, cache: TileCache | None = None
 ) -> dict:
     """The keyword arguments of :func:`mlmg.construct.distance.scan` for one layer's members."""
-    per_clip, per_frame = budget(project)
     return {
         "allowed": project.allowed_pairs(layer)[np.ix_(members, members)],
-        "per_clip": per_clip,
-        "per_frame": per_frame,
+        **budget(project),
         "clip_ids": [project.clips[c].name for c in members],
         "executor": executor,
         "cache": cache,

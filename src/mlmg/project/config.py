@@ -51,10 +51,15 @@ class BuildParams(_Strict):
     same_clip_gap_seconds: float | None = Field(None, gt=0, description="within one clip; default: the window")
     same_clip_gap: int | None = Field(None, ge=1, description="the same in frames; wins when given")
     tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
-    # scale: the transition budget, where tiles run, where finished ones are kept
-    # off by default: a per-frame budget is not yet the same at 30 and 120 fps (see issue 15's note)
-    transitions_per_clip: int = Field(0, ge=0, description="best transitions kept per frame and target clip (0: all)")
-    transitions_per_frame: int = Field(0, ge=0, description="best transitions kept per frame in all (0: all)")
+    # scale: the transition budget (per span of time, so the same at every frame rate), where tiles
+    # run, where finished ones are kept
+    budget_seconds: float = Field(0.1, gt=0, le=10, description="span of a clip whose transitions share a budget")
+    # off by default: a target clip that repeats (a walk cycle) offers near-equal transitions, and
+    # which of them a per-clip limit keeps changes with the frame rate (benchmarks/budget.py)
+    transitions_per_clip: int = Field(
+        0, ge=0, le=1_000_000, description="best transitions kept per span and target clip (0: all)"
+    )
+    transitions_per_span: int = Field(24, ge=0, le=1_000_000, description="best transitions kept per span (0: all)")
     scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
     cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
 
@@ -77,6 +82,7 @@ class BuildParams(_Strict):
             window=window,
             oms_segment=frames(self.oms_segment, self.oms_segment_seconds, 1),
             same_clip_gap=frames(self.same_clip_gap, gap_seconds, 1) if gap_seconds is not None else self.same_clip_gap,
+            budget_span=max(1, round(self.budget_seconds * fps)),
         )
 
 
@@ -88,6 +94,7 @@ class FrameParams:
     window: int
     oms_segment: int
     same_clip_gap: int | None  # None: the window
+    budget_span: int  # frames whose outgoing transitions share one budget
 
 
 class LayerConfig(_Strict):

@@ -1,6 +1,7 @@
-"""The transition budget: of the candidates leaving one frame, keep at most ``per_clip`` best
-into each target clip and ``per_frame`` best over all targets (best = lowest rms, ties by target
-clip, then frame).
+"""The transition budget: of the candidates leaving one span of a clip (``span`` frames: the
+config gives it in seconds, so the budget is the same at every frame rate), keep at most
+``per_clip`` best into each target clip and ``per_span`` best over all targets (best = lowest rms,
+ties by target clip, target frame, then source frame: a total order, so the choice is unique).
 
 The selection S is exact when applied piecewise: S(A | B) = S(S(A) | B) (a candidate the whole
 set keeps has fewer better rivals in any part, so each part keeps it too). So every tile applies
@@ -15,24 +16,26 @@ import numpy as np
 
 def select(
     src: np.ndarray, dst_clip: np.ndarray, dst_frame: np.ndarray, rms: np.ndarray,
-    per_clip: int | None, per_frame: int | None,
+    per_clip: int | None, per_span: int | None, span: int = 1,
 ) -> np.ndarray:
-    """Indices of the kept entries (sorted by source, then rank)."""
+    """Indices of the kept entries (sorted by source span, then rank); ``src`` is
+    clip << 32 | frame."""
     if src.size == 0:
         return np.zeros(0, dtype=np.int64)
+    group = src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
     keep = np.arange(src.size)
     if per_clip is not None:
-        order = np.lexsort((dst_frame, rms, dst_clip, src))
+        order = np.lexsort((src, dst_frame, rms, dst_clip, group))
         new = np.ones(order.size, dtype=bool)
-        new[1:] = (src[order][1:] != src[order][:-1]) | (dst_clip[order][1:] != dst_clip[order][:-1])
+        new[1:] = (group[order][1:] != group[order][:-1]) | (dst_clip[order][1:] != dst_clip[order][:-1])
         keep = order[_rank(new) < per_clip]
-    order = keep[np.lexsort((dst_frame[keep], dst_clip[keep], rms[keep], src[keep]))]
-    if per_frame is None:
+    order = keep[np.lexsort((src[keep], dst_frame[keep], dst_clip[keep], rms[keep], group[keep]))]
+    if per_span is None:
         return order
-    s = src[order]
+    g = group[order]
     new = np.ones(order.size, dtype=bool)
-    new[1:] = s[1:] != s[:-1]
-    return order[_rank(new) < per_frame]
+    new[1:] = g[1:] != g[:-1]
+    return order[_rank(new) < per_span]
 
 
 def _rank(starts: np.ndarray) -> np.ndarray:
@@ -49,8 +52,8 @@ class BudgetStore:
     the budget is applied to all of them, so memory stays within about twice the budget's total.
     """
 
-    def __init__(self, per_clip: int | None, per_frame: int | None, limit: int):
-        self.per_clip, self.per_frame, self.limit = per_clip, per_frame, max(int(limit), 1)
+    def __init__(self, per_clip: int | None, per_span: int | None, span: int, limit: int):
+        self.per_clip, self.per_span, self.span, self.limit = per_clip, per_span, int(span), max(int(limit), 1)
         self.parts: list[tuple[np.ndarray, ...]] = []
         self.held = 0
 
@@ -68,7 +71,7 @@ class BudgetStore:
             return None
         columns = [np.concatenate(c) for c in zip(*self.parts, strict=True)]
         src, dst, rms = columns[:3]
-        keep = select(src, dst >> 32, dst & 0xFFFFFFFF, rms, self.per_clip, self.per_frame)
+        keep = select(src, dst >> 32, dst & 0xFFFFFFFF, rms, self.per_clip, self.per_span, self.span)
         out = tuple(c[keep] for c in columns)
         self.parts, self.held = [out], int(keep.size)
         if self.held > self.limit // 2:  # the budget itself is large: let the store grow

@@ -151,7 +151,7 @@ def _block_input(block: Block, key: str, clips: list[np.ndarray], shifts: np.nda
     )
 
 
-def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_frame, dtype, n_clips) -> None:
+def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, dtype, n_clips) -> None:
     if gap < 1:
         raise BuildError(f"same_clip_gap must be at least 1, got {gap}")
     if int(tile) != tile or tile < 2:
@@ -164,9 +164,11 @@ def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_frame, dtype, n_
             raise BuildError(f"keep_below must be one rms or a clips x clips matrix, got shape {kb.shape}")
         if not (kb >= 0).all():
             raise BuildError(f"keep_below must be a non-negative rms, got {keep_below!r}")
-    for name, v in (("transitions_per_clip", per_clip), ("transitions_per_frame", per_frame)):
+    for name, v in (("transitions_per_clip", per_clip), ("transitions_per_span", per_span)):
         if v is not None and (int(v) != v or v < 1):
             raise BuildError(f"{name} must be a positive integer or None, got {v!r}")
+    if int(span) != span or span < 1:
+        raise BuildError(f"the budget span must be a positive number of frames, got {span!r}")
     if np.dtype(dtype) not in (np.float32, np.float64):
         raise BuildError(f"dtype must be float32 or float64, got {np.dtype(dtype)}")
 
@@ -185,7 +187,8 @@ def scan(
     progress: Callable[[int, int], None] | None = None,
     allowed: np.ndarray | None = None,
     per_clip: int | None = None,
-    per_frame: int | None = None,
+    per_span: int | None = None,
+    span: int = 1,
     clip_ids: Sequence[str] | None = None,
     executor=None,
     cache: TileCache | None = None,
@@ -199,9 +202,9 @@ def scan(
     of each (clip A, clip B) block with rms <= ``keep_below`` (one bound, or a clips x clips
     matrix; None: all), minus same-clip pairs with |i - j| < ``same_clip_gap`` (default k).
 
-    The transition budget: of the transitions leaving a frame (each candidate is one in each
-    direction), keep at most ``per_clip`` best into each target clip and ``per_frame`` best in
-    all (None: no limit); ``allowed[a, b]`` (clips x clips, default all) says whether a -> b may
+    The transition budget: of the transitions leaving each ``span`` frames of a clip (each
+    candidate is one in each direction), keep at most ``per_clip`` best into each target clip and
+    ``per_span`` best in all (None: no limit); ``allowed[a, b]`` (clips x clips, default all) says whether a -> b may
     be a transition at all, so forbidden ones take no place in the budget.
 
     With ``oms_segment = s`` each clip's window starts are cut into runs of s and OMS(A, B) =
@@ -218,18 +221,19 @@ def scan(
     k = int(k)
     n_clips = len(clips)
     gap = k if same_clip_gap is None else int(same_clip_gap)
-    _check(k, gap, tile, oms_segment, keep_below, per_clip, per_frame, dtype, n_clips)
+    _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, dtype, n_clips)
     seg = None if oms_segment is None else int(oms_segment)
     ref = reference_point(clips)
     shifts = np.array([clip_shift(p, w) for p in clips]) if align else np.zeros((n_clips, 2))
     params = ScanParams(
         k=k, align=bool(align), w=w, ref=ref, gap=gap, segment=seg, dtype=np.dtype(dtype).str,
-        per_clip=None if per_clip is None else int(per_clip), per_frame=None if per_frame is None else int(per_frame),
+        per_clip=None if per_clip is None else int(per_clip), per_span=None if per_span is None else int(per_span),
+        span=int(span),
         oms_unit=2.0 ** np.floor(np.log2(max(float(np.abs(ref).max()), 1e-30))),
     )
     params = dataclasses.replace(params, key=_digest(
-        KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, params.dtype, params.per_clip, params.per_frame,
-                                    params.oms_unit]), _array_key(w), _array_key(ref)))
+        KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, params.dtype, params.per_clip, params.per_span,
+                                    params.span, params.oms_unit]), _array_key(w), _array_key(ref)))
     limit = np.full((n_clips, n_clips), np.inf) if keep_below is None else np.broadcast_to(
         np.asarray(keep_below, dtype=np.float64), (n_clips, n_clips))
     allow = np.ones((n_clips, n_clips), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
@@ -248,8 +252,9 @@ def scan(
     executor = executor or LocalExecutor()
     shared = {"params": params}
     tasks, task_tiles, keys = [], [], []
-    held = max(1 << 20, int(n_w.sum()) * (params.per_frame or 8))  # compact past the budget's most
-    store = BudgetStore(params.per_clip, params.per_frame, limit=held)
+    per_frame = -(-params.per_span // params.span) if params.per_span else 8
+    held = max(1 << 20, int(n_w.sum()) * per_frame)  # compact past the budget's most
+    store = BudgetStore(params.per_clip, params.per_span, params.span, limit=held)
     acc = _Accumulator(n_clips, store)
     done = 0
     t_prep = time.perf_counter()

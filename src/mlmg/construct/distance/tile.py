@@ -38,7 +38,8 @@ class ScanParams:
     segment: int | None
     dtype: str
     per_clip: int | None
-    per_frame: int | None
+    per_span: int | None
+    span: int
     oms_unit: float
     key: str = ""  # a digest of all the above: names the features a block has under them
 
@@ -328,7 +329,7 @@ def run_tile(
 
 
 def _budget_flags(params, clip_a, frame_a, clip_b, frame_b, rms, fwd_ok, bwd_ok) -> np.ndarray:
-    """Which directions of each candidate are within their source frame's budget, this tile's
+    """Which directions of each candidate are within their source span's budget, this tile's
     candidates only (exact piecewise: see :mod:`mlmg.construct.distance.budget`)."""
     n = rms.size
     src = np.concatenate([clip_a << 32 | frame_a, clip_b << 32 | frame_b])
@@ -337,7 +338,7 @@ def _budget_flags(params, clip_a, frame_a, clip_b, frame_b, rms, fwd_ok, bwd_ok)
     ok = np.concatenate([fwd_ok, bwd_ok])
     idx = np.flatnonzero(ok)
     kept = idx[select(src[idx], dst_clip[idx], dst_frame[idx], np.concatenate([rms, rms])[idx],
-                      params.per_clip, params.per_frame)]
+                      params.per_clip, params.per_span, params.span)]
     flags = np.zeros(n, dtype=np.uint8)
     flags[kept[kept < n]] |= FORWARD
     flags[kept[kept >= n] - n] |= BACKWARD
