@@ -9,7 +9,7 @@ their blend time only), median and p90 over 300 random start frames x every targ
 is the graph's own bound on how soon a request can be answered, the same for any library (no
 tags or script needed). Prints JSON and a table.
 
-    python benchmarks/budget.py [--folder ../shared/data/bandai-namco-1] [--no-120]
+    python benchmarks/budget.py [--folder ../shared/data/bandai-namco-1/data] [--no-120]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from mlmg.project import load_project
 from mlmg.runtime.search import LayerSearch
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "data" / "bandai-namco-1"
+SHARED = REPO.parent / "shared" / "data" / "bandai-namco-1" / "data"
 NO_BUDGET = {"transitions_per_clip": 0, "transitions_per_span": 0}
 STARTS = 300
 
@@ -87,7 +87,7 @@ def main() -> None:
     folders = args.folder or [REPO / "data" / "bandai-namco-1"] + ([SHARED] if SHARED.is_dir() else [])
     result = []
     with tempfile.TemporaryDirectory(prefix="mlmg-budget-") as tmp:
-        libraries = [(f.name, f) for f in folders]
+        libraries = [(f.parent.name if f.name == "data" else f.name, f) for f in folders]
         if not args.no_120:
             libraries.insert(1, (f"{folders[0].name} @120fps", resampled_folder(folders[0], Path(tmp), 120.0)))
         for name, folder in libraries:
