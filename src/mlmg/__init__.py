@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from mlmg.graph.store import load_graph, save_graph
     from mlmg.project.load import Project, load_project
     from mlmg.runtime.controller import Controller, Settings
+    from mlmg.runtime.crowd import Crowd
     from mlmg.script.parser import parse_command, parse_script
 
 _LAZY = {
@@ -34,6 +35,7 @@ _LAZY = {
     "load_project": "mlmg.project.load",
     "Controller": "mlmg.runtime.controller",
     "Settings": "mlmg.runtime.controller",
+    "Crowd": "mlmg.runtime.crowd",
     "parse_command": "mlmg.script.parser",
     "parse_script": "mlmg.script.parser",
 }
@@ -41,6 +43,7 @@ _LAZY = {
 __all__ = [
     "Clip",
     "Controller",
+    "Crowd",
     "Layer",
     "MlmgError",
     "MultiLayerGraph",
