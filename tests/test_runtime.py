@@ -58,20 +58,25 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     and each synchronizes to its parent (same clip, within a frame and a half of the parent's
     frame just before) before the parent plans its change."""
     g = sample_graph
-    c = Controller(g, start="guide_normal", seed=0, settings=Settings(keep_compatible=False, sync_blend=False))
-    take_over(c, "Upper-Body", "call_normal")
-    take_over(c, "Left-Arm", "guide_normal")
+    # a walk with the upper body guiding and the left arm walking: both have room to meet their
+    # parents' frames before the parent leaves its clip (started from guide_normal, whose graph
+    # part ends 8 frames after the upper body lands, a one-frame difference decides it)
+    c = Controller(g, start="walk_normal", seed=0, settings=Settings(keep_compatible=False, sync_blend=False))
+    take_over(c, "Upper-Body", "guide_normal")
+    take_over(c, "Left-Arm", "walk_normal")
     start = len(c.events)
     assert c.request("Full-Body", "walk_happy").accepted
     upper, left = g.layer_index("Upper-Body"), g.layer_index("Left-Arm")
-    synced_state = {}
+    synced_state, before = {}, {}  # each child's place against its parent's, the step before its release
     for _ in range(900):
         for li in (upper, left):
             t = c.tracks[li]
-            if t.mode is Mode.SYNC:
-                parent_clip, parent_frame = c.effective(g.layers[li].parent)
-                synced_state[li] = (t.clip == parent_clip, abs(t.frame - parent_frame))
+            parent_clip, parent_frame = c.effective(g.layers[li].parent)
+            before[li] = (t.mode, t.clip == parent_clip, abs(t.frame - parent_frame))
         c.step()
+        for li in (upper, left):
+            if li not in synced_state and c.tracks[li].mode is Mode.FOLLOW and before[li][0] is not Mode.FOLLOW:
+                synced_state[li] = before[li][1:]
         if c.arrived(0) and g.clip_names[c.tracks[0].clip] == "walk_happy":
             break
     else:
@@ -387,3 +392,20 @@ def test_clip_and_layer_indices_may_be_numpy_integers(sample_graph):
         c.request(len(g.layers), "walk_normal")
     with pytest.raises(RequestError, match="a clip is a name or an index"):
         c.request("Full-Body", 1.5)
+
+
+@pytest.mark.parametrize("start", ["walk_normal", "walk_proud"])
+def test_a_looping_walk_never_freezes_a_frame(sample_graph, start):
+    """Every loop is planned from the frame on screen: a transition that left from that frame
+    would show it twice (the body still for one frame, then a jump: what the velocity jump at
+    blend starts measured). 40 s of walking, many loops: no frame-to-frame step of the body is
+    under a third of the walk's median step."""
+    controller = Controller(sample_graph, start=start, seed=0, settings=Settings(foot_lock=False))
+    poses = [controller.step() for _ in range(int(40 * sample_graph.fps))]
+    _, positions = forward_kinematics(
+        sample_graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses])
+    )
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=-1).mean(axis=1)
+    loops = [e for e in controller.events if e.event == "transition"]
+    assert len(loops) >= 5
+    assert steps.min() > steps.mean() / 3, (int(steps.argmin()), float(steps.min()), float(np.median(steps)))

@@ -63,24 +63,27 @@ def advance(state: State, track: Track) -> None:
             plan_loop(state, track)
             if track.mode is not Mode.PLAY:
                 return
+    shown = track.frame
     track.frame += track.rate
     if track.plan:
         src, shift = int(table.src_frame[track.plan[0]]), state.head_shift(track)
         if track.frame >= src + shift:  # the transition starts (early, within its basin, if it may)
             offset = min(0, max(shift, int(np.floor(track.frame)) - src))
             track.frame = float(src + offset)
-            _start_blend(state, track, track.plan.pop(0), offset)
+            # a blend's first frame is the frame it leaves from; a plan made on that very frame
+            # finds it on screen already: skip it (showing it twice freezes the body a frame)
+            _start_blend(state, track, track.plan.pop(0), offset, skip=int(src + offset <= shown))
 
 
-def _start_blend(state: State, track: Track, e: int, offset: int = 0) -> None:
+def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int = 0) -> None:
     li = track.layer
     t = state.graph.layers[li].graph.transitions
     rot, trans = state.transition_frames.get(li, e, offset)
     if li == state.root and track.align != IDENTITY:
         rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align)
-    track.blend = Blend(rot, trans, e, offset=offset)
+    track.blend = Blend(rot, trans, e, t=skip, offset=offset)
     track.rate = 1.0
-    state.taken.append((state.n_steps, li, e))
+    state.taken.append((state.n_steps - skip, li, e))  # when its first frame showed
     rms = state.features.basins.rms(li, e, offset)
     state.taken_rms.append(rms)
     dst = state.clip_names[int(t.dst_clip[e])]
