@@ -84,7 +84,7 @@ def lock_cost(graph, steps: int = 1500, repeats: int = 5) -> dict:
         best_contact = min(best_contact, (time.perf_counter() - t0) / steps)
         t0 = time.perf_counter()
         for (r, t), contact in zip(work, contacts, strict=True):
-            lock.apply(r, t, contact)
+            lock.apply(r, t, contact, True)  # the whole cost: as inside a blend
         best_apply = min(best_apply, (time.perf_counter() - t0) / steps)
     return {"step_us": step_us, "contact_us": best_contact * 1e6, "lock_apply_us": best_apply * 1e6,
             "lock_us_per_frame": (best_contact + best_apply) * 1e6}

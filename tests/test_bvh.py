@@ -24,7 +24,7 @@ from mlmg.motion import quat
 from mlmg.motion._motion_parse import scan_numbers
 from mlmg.motion.bvh import format_bvh, parse_bvh
 from mlmg.motion.clip import Clip
-from mlmg.motion.skeleton import Layer, Skeleton, guess_layers
+from mlmg.motion.skeleton import Layer, Skeleton, forward_kinematics, guess_layers
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "bandai-namco-1"
@@ -613,3 +613,16 @@ def test_missing_file_is_a_bvh_error(tmp_path: Path) -> None:
     with pytest.raises(BVHError) as info:
         mlmg.load_bvh(tmp_path / "nope.bvh")
     assert_clear_error(info.value, tmp_path / "nope.bvh", None, r"cannot read the file")
+
+
+def test_forward_kinematics_of_a_few_joints_equals_the_whole(walk_clip):
+    """``only=`` computes the joints asked for (and their ancestors) exactly as the full pass."""
+    sk = walk_clip.skeleton
+    full_rot, full_pos = forward_kinematics(sk, walk_clip.rotations, walk_clip.translations)
+    few = [sk.pelvis(), sk.n_joints - 1]
+    rot, pos = forward_kinematics(sk, walk_clip.rotations, walk_clip.translations, only=few)
+    chain = sorted({a for j in few for a in sk.ancestors(j)})
+    np.testing.assert_array_equal(rot[:, chain], full_rot[:, chain])
+    np.testing.assert_array_equal(pos[:, chain], full_pos[:, chain])
+    others = np.setdiff1d(np.arange(sk.n_joints), chain)
+    assert others.size > 0 and np.isnan(pos[:, others]).all()

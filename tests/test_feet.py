@@ -81,7 +81,7 @@ def test_a_locked_toe_stays_put_while_the_body_slides():
     rot, trans = clip.rotations.copy(), clip.translations.copy()
     trans[:, sk.pelvis(), 0] += 3.0 * np.sin(np.arange(clip.n_frames) * 0.3)  # a sideways wobble
     for f in range(clip.n_frames):
-        lock.apply(rot[f], trans[f], feet.contact(0, f))
+        lock.apply(rot[f], trans[f], feet.contact(0, f), True)  # a disturbance, as a blend makes
     _, locked = forward_kinematics(sk, rot, trans)
     _, loose = forward_kinematics(sk, clip.rotations, trans)
     for i, leg in enumerate(feet.legs):
@@ -101,7 +101,7 @@ def test_a_released_foot_rejoins_the_motion_smoothly():
     rot, trans = clip.rotations.copy(), clip.translations.copy()
     trans[:, sk.pelvis(), 0] += np.linspace(0, 20, clip.n_frames)  # drifts 20 cm over the clip
     for f in range(clip.n_frames):
-        lock.apply(rot[f], trans[f], feet.contact(0, f))
+        lock.apply(rot[f], trans[f], feet.contact(0, f), True)  # a disturbance, as a blend makes
     _, locked = forward_kinematics(sk, rot, trans)
     _, loose = forward_kinematics(sk, clip.rotations, trans)
     i, leg = 0, feet.legs[0]
@@ -112,33 +112,44 @@ def test_a_released_foot_rejoins_the_motion_smoothly():
     assert np.all(np.diff(gap[lift : lift + int(fade) + 1]) <= 1e-9)  # and the pull only shrinks
 
 
-def test_planted_toes_hold_through_the_controllers_transitions(sample_graph):
-    from mlmg.runtime.controller import Controller, compose
+def play_walks(graph, foot_lock: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A walk to another walk and back, five times (many blends on planted feet): world
+    positions, the contacts and whether each frame is blended."""
+    from mlmg.runtime.controller import Controller, Settings, compose
 
-    g = sample_graph
-    c = Controller(g, start="walk_normal", seed=3)
-    c.request("Full-Body", "walk_proud")
-    poses, contacts = [], []
-    for _ in range(240):
+    c = Controller(graph, start="walk_normal", seed=3, settings=Settings(foot_lock=foot_lock))
+    poses, contacts, blending = [], [], []
+    for f in range(600):
+        if f % 120 == 0:
+            c.request("Full-Body", ["walk_proud", "walk_normal"][f // 120 % 2])
         poses.append(c.step())
         contacts.append(compose.foot_contact(c.state).copy())
-    assert c.taken, "the request should make the body take a transition"
-    _, world = forward_kinematics(g.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
-    held = np.array(contacts)
-    blend_frames = {s + t for s, li, _ in c.taken if li == g.root_layer for t in range(g.window)}
-    checked_in_blends = 0
+        blending.append(c.state.tracks[graph.root_layer].blend is not None)
+    _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
+    return world, np.array(contacts), np.array(blending)
+
+
+def test_planted_toes_hold_through_the_controllers_transitions(sample_graph):
+    g = sample_graph
+    world, held, blending = play_walks(g, foot_lock=True)
+    free, _, _ = play_walks(g, foot_lock=False)  # the same path: locking only post-processes poses
+    assert blending.sum() > 5 * g.window
+    # a toe is pinned from a blended frame in contact (or a touch-down in a blend) to its lift-off
+    pinned = np.zeros_like(held)
+    for f in range(held.shape[0]):
+        pinned[f] = held[f] & (blending[f] | (pinned[f - 1] if f else False))
     knees = knee_angles(world, g.feet.legs)
     for i, leg in enumerate(g.feet.legs):
-        still = held[1:, i] & held[:-1, i]
-        moved = np.linalg.norm(np.diff(world[:, leg.toe], axis=0), axis=1) > 1e-6
+        still = pinned[1:, i] & pinned[:-1, i]
+        slide = np.linalg.norm(np.diff(world[:, leg.toe], axis=0), axis=1)
+        free_slide = np.linalg.norm(np.diff(free[:, leg.toe], axis=0), axis=1)
         # a pinned toe only moves when the leg is at the end of its reach (the clips' knee limits)
         at_limit = np.isclose(knees[1:, i], g.feet.knee_range[i, 0], atol=1e-3) | np.isclose(
             knees[1:, i], g.feet.knee_range[i, 1], atol=1e-3
         )
-        assert not (still & moved & ~at_limit).any()
-        assert (still & moved).sum() <= 0.05 * still.sum()
-        checked_in_blends += sum(1 for f in np.flatnonzero(still & ~moved) if f + 1 in blend_frames)
-    assert checked_in_blends > 0  # the contacts held through at least one blended frame
+        assert still.sum() > 20 and not (still & (slide > 1e-6) & ~at_limit).any()
+        # and together they slide far less than the same toes unlocked (measured: 18 % and 0 %)
+        assert slide[still].sum() < 0.25 * free_slide[still].sum()
 
 
 def test_plot_feet_draws_each_leg_and_refuses_a_legless_clip(tmp_path: Path):
@@ -158,3 +169,28 @@ def test_plot_feet_draws_each_leg_and_refuses_a_legless_clip(tmp_path: Path):
     )
     result = CliRunner().invoke(app, ["plot", "feet", str(legless), "-o", str(out)])
     assert result.exit_code == 2 and "no legs found" in result.output
+
+
+def test_outside_blends_the_lock_leaves_the_capture_alone():
+    """A clip played with no blend keeps its own feet (the pin would gather the capture's small
+    slide and release it at lift-off: more skating, not less); a blend begun while a foot is
+    planted pins it from that frame on, until the foot lifts."""
+    clip = _clip("walk_normal")
+    sk = clip.skeleton
+    feet = FootData.from_clips(sk, [clip])
+    lock = FootLock(sk, feet.knee_range, clip.fps)
+    rot, trans = clip.rotations.copy(), clip.translations.copy()
+    for f in range(clip.n_frames):
+        lock.apply(rot[f], trans[f], feet.contact(0, f), False)
+    assert np.array_equal(rot, clip.rotations) and np.array_equal(trans, clip.translations)
+    i, leg = 0, feet.legs[0]
+    planted = np.flatnonzero(feet.contacts[:, i])
+    start = int(planted[np.flatnonzero(np.diff(planted) == 1)[0]])  # a frame planted, and the next too
+    end = start + int(np.argmin(feet.contacts[start:, i]))  # its lift-off
+    rot, trans = clip.rotations.copy(), clip.translations.copy()
+    trans[:, sk.pelvis(), 0] += np.linspace(0, 20, clip.n_frames)
+    for f in range(clip.n_frames):
+        lock.apply(rot[f], trans[f], feet.contact(0, f), f == start)  # a one-frame "blend" at start
+    _, locked = forward_kinematics(sk, rot, trans)
+    held = np.linalg.norm(locked[start + 1 : end, leg.toe] - locked[start, leg.toe], axis=1)
+    assert end - start > 2 and held.max() < 1e-6

@@ -174,19 +174,26 @@ class Skeleton:
 
 
 def forward_kinematics(
-    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, only: Iterable[int] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """World rotation matrices (F, J, 3, 3) and positions (F, J, 3) from local quaternions.
 
     ``rotations`` are local quaternions (F, J, 4) in scipy's (x, y, z, w) order and
     ``translations`` the local joint translations (F, J, 3): the offset, or the position channels
-    where a joint has them.
+    where a joint has them. ``only``: just these joints and their ancestors (the rows of the
+    others are NaN), for a caller that needs a few joints of a long clip.
     """
     n_frames, n_joints = rotations.shape[:2]
-    local = quat.to_matrix(rotations)
-    world_rot = np.empty_like(local)
-    world_pos = np.empty((n_frames, n_joints, 3))
-    for j in range(n_joints):
+    if only is None:
+        joints: Sequence[int] = range(n_joints)
+        local = quat.to_matrix(rotations)
+        world_rot, world_pos = np.empty_like(local), np.empty((n_frames, n_joints, 3))
+    else:
+        joints = sorted({a for j in only for a in skeleton.ancestors(int(j))})
+        local = np.full((n_frames, n_joints, 3, 3), np.nan)
+        local[:, joints] = quat.to_matrix(rotations[:, joints])
+        world_rot, world_pos = np.full_like(local, np.nan), np.full((n_frames, n_joints, 3), np.nan)
+    for j in joints:
         p = skeleton.parents[j]
         if p < 0:
             world_rot[:, j] = local[:, j]

@@ -117,16 +117,19 @@ def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, 
 
 
 @njit(cache=True)
-def lock_step(rot, trans, chains, lengths, slots, contact, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202
+def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202, E501
     """One frame of locking for every leg. ``state[leg]`` = anchor (3), pull at release (3),
-    pull now (3), locked flag, frames of fade left."""
+    pull now (3), locked flag, frames of fade left. A toe is pinned at a touch-down during a
+    blend of the whole body (``blending``), or when a blend starts while it is planted, and held
+    until it lifts: outside blends the clip's feet are the capture's own, and a pin would only
+    gather the capture's small slide and release it at once when the foot lifts."""
     for leg in range(chains.shape[0]):
         n = lengths[leg]
         _chain_world(rot, trans, chains[leg], n, wq, wp)
         toe = (wp[n - 1, 0], wp[n - 1, 1], wp[n - 1, 2])
         st = state[leg]
-        if contact[leg]:
-            if st[9] == 0.0:  # touch-down: pin the toe where it is
+        if contact[leg] and (st[9] != 0.0 or blending):
+            if st[9] == 0.0:  # touch-down (or a blend begins): pin the toe where it is
                 st[9], st[10] = 1.0, 0.0
                 st[0], st[1], st[2] = toe
             for d in range(3):
@@ -169,11 +172,12 @@ class FootLock:
         self._wq = np.zeros((depth, 4))
         self._wp = np.zeros((depth, 3))
 
-    def apply(self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray) -> None:
-        """Pin the toes of the legs in ``contact`` (a bool per leg) on this pose, in place."""
+    def apply(self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray, blending: bool) -> None:
+        """Pin the toes of the legs in ``contact`` (a bool per leg) on this pose, in place;
+        ``blending``: the whole body is inside a blend."""
         if self.legs:
             lock_step(
-                rotations, translations, self.chains, self.lengths, self.slots, contact, self.state,
+                rotations, translations, self.chains, self.lengths, self.slots, contact, blending, self.state,
                 self.knee_lo, self.knee_hi, self.release_frames, self._wq, self._wp,
             )
 

@@ -10,6 +10,7 @@ Gleicher 2006, "Splicing upper-body actions with locomotion"), computed per clip
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import cached_property
 
 import numpy as np
@@ -18,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from mlmg.motion import quat
 from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import forward_kinematics
 
 HEADING_SMOOTHING_SECONDS = 1.0
 MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0
@@ -25,36 +27,35 @@ PERIODIC_CORRELATION = 0.5
 
 
 class ClipRhythm:
-    """Per-frame smoothed heading and world rotations, and the gait period, of one clip."""
+    """Per-frame smoothed heading, the world rotations of a few joints (the pelvis and
+    ``joints``: the layers' roots), and the gait period, of one clip. Only those are kept: every
+    joint's world transforms of a large library would take gigabytes."""
 
-    def __init__(self, clip: Clip):
+    def __init__(self, clip: Clip, joints: Sequence[int] = ()):
         self.clip = clip
         self.pelvis = clip.skeleton.pelvis()
+        kept = sorted({self.pelvis, *(int(j) for j in joints)})
+        world_rot, world_pos = forward_kinematics(clip.skeleton, clip.rotations, clip.translations, only=kept)
+        n = clip.n_frames
+        self._quats = Rotation.from_matrix(world_rot[:, kept].reshape(-1, 3, 3)).as_quat().reshape(n, len(kept), 4)
+        self._column = {joint: i for i, joint in enumerate(kept)}
+        self._height = world_pos[:, self.pelvis, 1].copy()
 
-    @cached_property
-    def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        """World rotation matrices (F, J, 3, 3) and positions (F, J, 3), computed once."""
-        return self.clip.global_transforms()
-
-    @cached_property
-    def world_quats(self) -> np.ndarray:
-        """World rotations (F, J, 4) of every joint, as quaternions."""
-        world_rot = self.world_transforms[0]
-        f, j = world_rot.shape[:2]
-        return Rotation.from_matrix(world_rot.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
+    def world_quats(self, joint: int) -> np.ndarray:
+        """World rotations (F, 4) of ``joint`` (the pelvis or one given at construction)."""
+        return self._quats[:, self._column[joint]]
 
     @cached_property
     def heading(self) -> np.ndarray:
         """Smoothed yaw (radians) of the pelvis per frame."""
-        yaw = np.unwrap(quat.yaw(self.world_quats[:, self.pelvis]))
+        yaw = np.unwrap(quat.yaw(self.world_quats(self.pelvis)))
         size = max(1, int(round(HEADING_SMOOTHING_SECONDS * self.clip.fps)))
         return uniform_filter1d(yaw, size=size, mode="nearest")
 
     @cached_property
     def period(self) -> float | None:
         """Frames per cycle of the pelvis' bob, or None if the clip is not periodic."""
-        height = self.world_transforms[1][:, self.pelvis, 1]
-        height = height - height.mean()
+        height = self._height - self._height.mean()
         lo = int(MIN_PERIOD_SECONDS * self.clip.fps)
         hi = min(int(MAX_PERIOD_SECONDS * self.clip.fps), height.size // 2)
         if hi <= lo or not np.any(height):
@@ -83,7 +84,7 @@ def posture_rotation(
 ) -> np.ndarray:
     """The layer root's new local rotation: its world orientation relative to its own clip's
     heading, carried over to the parent's heading, expressed under the parent's attachment."""
-    world_in_clip = child.world_quats[child_frame, root_joint]
+    world_in_clip = child.world_quats(root_joint)[child_frame]
     turn = quat.about_y(parent_heading_now - child.heading[child_frame])
     world_now = quat.multiply(turn, world_in_clip)
     return quat.multiply(quat.conjugate(attach_world_now), world_now)

@@ -40,7 +40,8 @@ class GraphFeatures:
     def __init__(self, graph: MultiLayerGraph):
         sk = graph.skeleton
         self.skeleton = sk
-        self.rhythms = [ClipRhythm(clip) for clip in graph.clips]
+        roots = [sk.index(lg.layer.root) for lg in graph.layers]
+        self.rhythms = [ClipRhythm(clip, roots) for clip in graph.clips]
         self.searches = [LayerSearch(lg.graph, graph.fps, level=lg.level) for lg in graph.layers]
         n_frames = np.array([clip.n_frames for clip in graph.clips])
         self.layers: list[LayerRig] = []
@@ -94,6 +95,6 @@ class GraphFeatures:
         """Layer ``li``'s point cloud (F, L, 3) over ``clip``, made on first use."""
         key = (li, clip)
         if key not in self._clouds:
-            world_rot, world_pos = self.rhythms[clip].world_transforms
+            world_rot, world_pos = self.rhythms[clip].clip.global_transforms()
             self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, self.layers[li].layer)
         return self._clouds[key]

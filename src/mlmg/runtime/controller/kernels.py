@@ -205,7 +205,8 @@ def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, 
     contacts = feet[0]
     for leg in range(contact.size):
         contact[leg] = contacts[at, leg]
-    lock_step(rot, trans, feet[1], feet[2], feet[3], contact, foot_state[row], feet[4], feet[5], feet[6][0], wq, wp)
+    lock_step(rot, trans, feet[1], feet[2], feet[3], contact, body[EDGE] >= 0.0, foot_state[row], feet[4], feet[5],
+              feet[6][0], wq, wp)
 
 
 @njit(cache=True)

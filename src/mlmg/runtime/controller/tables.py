@@ -39,7 +39,8 @@ class GraphTables:
         rhythms = features.rhythms
         self.heading = np.ascontiguousarray(np.concatenate([r.heading for r in rhythms]), dtype=np.float64)
         self.root_world = np.ascontiguousarray(
-            np.concatenate([r.world_quats[:, self.root_joint] for r in rhythms]), dtype=np.float64
+            np.concatenate([np.stack([r.world_quats(j) for j in self.root_joint], axis=1) for r in rhythms]),
+            dtype=np.float64,
         )
         self.period = np.array([np.nan if r.period is None else r.period for r in rhythms], dtype=np.float64)
         self.last_node = np.ascontiguousarray(np.stack([rig.last_node for rig in rigs]), dtype=np.int64)
