@@ -204,3 +204,18 @@ def test_atomic_write_keeps_the_old_file_on_failure(sample_graph, sample_graph_p
         save_graph(sample_graph, target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["keep.mlmg"]
+
+
+def test_saving_streams_the_clips_without_stacking_them(sample_graph, tmp_path):
+    """The clips' frames go to the file clip by clip: a copy of all of them (gigabytes for a
+    large library) is never made while saving."""
+    import tracemalloc
+
+    frames = sum(c.rotations.nbytes + c.translations.nbytes for c in sample_graph.clips)
+    tracemalloc.start()
+    try:
+        save_graph(sample_graph, tmp_path / "g.mlmg")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < frames / 2, (peak, frames)

@@ -123,14 +123,15 @@ class MultiLayerGraph:
 
     # --- (de)serialization into JSON metadata + named arrays, used by mlmg.graph.store -----------
 
-    def to_parts(self) -> tuple[dict, dict[str, np.ndarray]]:
+    def to_parts(self) -> tuple[dict, dict[str, np.ndarray | list[np.ndarray]]]:
         sk = self.skeleton
-        arrays: dict[str, np.ndarray] = {
+        arrays: dict[str, np.ndarray | list[np.ndarray]] = {
             "skeleton/parents": sk.parents,
             "skeleton/offsets": sk.offsets,
             "clips/lengths": np.array([c.n_frames for c in self.clips], dtype=np.int64),
-            "clips/rotations": np.concatenate([c.rotations for c in self.clips]),
-            "clips/translations": np.concatenate([c.translations for c in self.clips]),
+            # lists: rows written one clip after another, never concatenated (see store)
+            "clips/rotations": [c.rotations for c in self.clips],
+            "clips/translations": [c.translations for c in self.clips],
             "clips/channel_values": _channel_table(self.clips, sk.n_channels),
             # files of one set differ in OFFSETs their position channels replace and in End Sites:
             # each clip keeps its own, so it writes back as it was read
@@ -288,11 +289,11 @@ class MultiLayerGraph:
         )
 
 
-def _channel_table(clips: list[Clip], n_channels: int) -> np.ndarray:
-    """The BVH channel values of the clips that keep them, stacked (F_total, C): an unchanged clip
-    is then written back token for token after a save and a load."""
+def _channel_table(clips: list[Clip], n_channels: int) -> list[np.ndarray]:
+    """The BVH channel values of the clips that keep them, as rows to stack (F_total, C): an
+    unchanged clip is then written back token for token after a save and a load."""
     tables = [c.channel_values for c in clips if c.channel_values is not None]
-    return np.concatenate(tables) if tables else np.zeros((0, n_channels))
+    return tables or [np.zeros((0, n_channels))]
 
 
 def _split_channel_table(

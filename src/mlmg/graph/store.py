@@ -49,9 +49,9 @@ def _entry(name: str, compress: int) -> zipfile.ZipInfo:
     return info
 
 
-def _npy_header(array: np.ndarray) -> bytes:
-    """The .npy header numpy would write for ``array`` (version 1.0 when it fits)."""
-    fields = np.lib.format.header_data_from_array_1_0(array)
+def _npy_header(shape: tuple[int, ...], dtype: np.dtype) -> bytes:
+    """The .npy header numpy would write for a C-ordered array (version 1.0 when it fits)."""
+    fields = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
     buf = io.BytesIO()
     try:
         np.lib.format.write_array_header_1_0(buf, fields)
@@ -61,28 +61,33 @@ def _npy_header(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _write_aligned(zf: zipfile.ZipFile, name: str, array: np.ndarray) -> str:
+def _write_aligned(zf: zipfile.ZipFile, name: str, array: np.ndarray | list[np.ndarray]) -> str:
     """An uncompressed .npy entry whose data starts on an ALIGN boundary (npy headers are
     multiples of 64 bytes, so the array data is aligned too), streamed from the array in
-    chunks, never held as bytes. Returns the entry's SHA-256."""
-    if array.dtype.hasobject:
+    chunks, never held as bytes; a list of arrays is written as their rows one after another,
+    never concatenated (the clips' frames of a large library are gigabytes). Returns the
+    entry's SHA-256."""
+    parts = [np.asarray(a) for a in array] if isinstance(array, list) else [array]
+    dtype = np.result_type(*parts)
+    if dtype.hasobject:
         raise TypeError(f"array {name} has dtype object, which the file format does not allow")
-    array = np.ascontiguousarray(array)
-    header = _npy_header(array)
+    shape = (sum(p.shape[0] for p in parts), *parts[0].shape[1:]) if isinstance(array, list) else array.shape
+    header = _npy_header(shape, dtype)
     info = _entry(name, zipfile.ZIP_STORED)
-    info.file_size = len(header) + array.nbytes
+    info.file_size = len(header) + int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     zip64 = info.file_size > zipfile.ZIP64_LIMIT
     start = zf.fp.tell() + _LOCAL_HEADER.size + len(name.encode("utf-8")) + 4 + (20 if zip64 else 0)
     pad = -start % ALIGN
     info.extra = struct.pack("<HH", _PAD_ID, pad) + bytes(pad)
     sha = hashlib.sha256(header)
-    data = memoryview(array.reshape(-1).view(np.uint8))
     with zf.open(info, "w", force_zip64=zip64) as entry:
         entry.write(header)
-        for lo in range(0, len(data), 1 << 24):
-            chunk = data[lo : lo + (1 << 24)]
-            sha.update(chunk)
-            entry.write(chunk)
+        for part in parts:
+            data = memoryview(np.ascontiguousarray(part, dtype=dtype).reshape(-1).view(np.uint8))
+            for lo in range(0, len(data), 1 << 24):
+                chunk = data[lo : lo + (1 << 24)]
+                sha.update(chunk)
+                entry.write(chunk)
     return sha.hexdigest()
 
 
