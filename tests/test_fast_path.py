@@ -160,3 +160,15 @@ def test_a_transition_starts_early_only_within_its_basin(sample_graph):
             assert d == -REACH or profile[1 - d] > bound  # and one frame more would not be
             slid += d < 0
     assert slid > 0
+
+
+def test_a_loaded_graphs_frames_are_read_in_place(sample_graph, built_graph):
+    """The kernels read a graph file's clips where the file maps them (no copy of a large
+    library's frames); clips that are separate arrays (a graph just built) are stacked."""
+    from mlmg.runtime.controller.tables import end_to_end
+
+    mapped = end_to_end([c.rotations for c in sample_graph.clips])
+    assert mapped.ctypes.data == sample_graph.clips[0].rotations.ctypes.data and not mapped.flags.writeable
+    stacked = end_to_end([c.rotations for c in built_graph.clips])
+    assert stacked.ctypes.data != built_graph.clips[0].rotations.ctypes.data
+    np.testing.assert_array_equal(mapped, stacked)

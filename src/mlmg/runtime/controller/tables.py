@@ -18,6 +18,28 @@ if TYPE_CHECKING:
     from mlmg.runtime.controller.features import GraphFeatures
 
 
+def end_to_end(parts: list[np.ndarray]) -> np.ndarray:
+    """``parts`` stacked as one float64 array: read in place when they already lie end to end in
+    memory (the clips of a graph file, memory-mapped), so a large library's frames are not copied."""
+    first, rows = parts[0], sum(p.shape[0] for p in parts)
+    pointer, owner = first.ctypes.data, _owner(first)
+    in_place = first.dtype == np.float64
+    for p in parts:  # one buffer (which the view keeps alive), each part right after the last
+        in_place = (in_place and p.flags.c_contiguous and p.ctypes.data == pointer and p.shape[1:] == first.shape[1:]
+                    and _owner(p) is owner)
+        pointer += p.nbytes
+    if not in_place:
+        return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+    return np.lib.stride_tricks.as_strided(first, shape=(rows, *first.shape[1:]), writeable=False)
+
+
+def _owner(array: np.ndarray) -> object:
+    """The object that owns an array's memory (the end of its chain of bases)."""
+    while isinstance(array, np.ndarray) and array.base is not None:
+        array = array.base
+    return array
+
+
 class GraphTables:
     """Flat, contiguous arrays of one graph (see the module docstring); made by
     ``GraphFeatures.tables`` and kept there."""
@@ -32,8 +54,8 @@ class GraphTables:
         self.fps = float(graph.fps)
         self.root = graph.root_layer
         self.clip_start = np.concatenate([[0], np.cumsum([c.n_frames for c in graph.clips])]).astype(np.int64)
-        self.clip_rot = np.ascontiguousarray(np.concatenate([c.rotations for c in graph.clips]), dtype=np.float64)
-        self.clip_trans = np.ascontiguousarray(np.concatenate([c.translations for c in graph.clips]), dtype=np.float64)
+        self.clip_rot = end_to_end([c.rotations for c in graph.clips])
+        self.clip_trans = end_to_end([c.translations for c in graph.clips])
         rigs = features.layers
         self.root_joint = np.array([rig.root_joint for rig in rigs], dtype=np.int64)
         rhythms = features.rhythms
