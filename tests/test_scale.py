@@ -180,7 +180,7 @@ def test_the_file_is_deterministic_and_memory_mapped(sample_graph, tmp_path):
     save_graph(sample_graph, tmp_path / "b.mlmg")
     assert digest(tmp_path / "a.mlmg") == digest(tmp_path / "b.mlmg")
     graph = load_graph(tmp_path / "a.mlmg")
-    for array in (graph.clips[0].rotations, graph.layers[0].graph.transitions.rms, graph.layers[1].oms):
+    for array in (graph.clips[0].rotations, graph.layers[0].graph.transitions.cost, graph.layers[1].oms):
         assert not array.flags.writeable and not array.flags.owndata and array.ctypes.data % 64 == 0
 
 

@@ -70,14 +70,16 @@ class Candidates:
     ) -> Candidates:
         """``allowed`` and ``rule_limit`` are clips x clips (the config's rules for this layer);
         ``direction`` (the scan's, FORWARD = 1 | BACKWARD = 2 per pair) keeps only the directions
-        within the transition budget."""
+        within the transition budget. Distances and alignments are kept to float32 precision
+        (what the scan's GEMM gives, and what the file stores), so thresholds chosen among the
+        distances hold for the stored transitions too."""
         limit = np.full(clip_a.size, np.nan) if rule_limit is None else rule_limit[clip_a, clip_b]
         forward, backward = allowed[clip_a, clip_b], allowed[clip_b, clip_a]
         if direction is not None:
             forward = forward & ((direction & 1) > 0)
             backward = backward & ((direction & 2) > 0)
         return cls(
-            clip_a, frame_a, clip_b, frame_b, rms, theta, x0, z0,
+            clip_a, frame_a, clip_b, frame_b, _single(rms), _single(theta), _single(x0), _single(z0),
             forward=forward, backward=backward, rule_limit=limit,
         )  # fmt: skip
 
@@ -113,18 +115,23 @@ class Candidates:
         f, b = mask & self.forward, mask & self.backward
         inv = inverse_alignment(self.theta[b], self.x0[b], self.z0[b])
         src_clip, src_frame, dst_clip, dst_frame = self.directed(mask)
-        rms = np.concatenate([self.rms[f], self.rms[b]]).astype(np.float64)
+        rms = np.concatenate([self.rms[f], self.rms[b]])
         return TransitionTable(
             src_clip=src_clip.astype(np.int32),
             src_frame=src_frame.astype(np.int32),
             dst_clip=dst_clip.astype(np.int32),
             dst_frame=dst_frame.astype(np.int32),
             rms=rms,
-            theta=np.concatenate([self.theta[f], inv[0]]).astype(np.float64),
-            x0=np.concatenate([self.x0[f], inv[1]]).astype(np.float64),
-            z0=np.concatenate([self.z0[f], inv[2]]).astype(np.float64),
+            theta=_single(np.concatenate([self.theta[f], inv[0]])),  # an inverse: rounded again
+            x0=_single(np.concatenate([self.x0[f], inv[1]])),
+            z0=_single(np.concatenate([self.z0[f], inv[2]])),
             cost=penalty + 1.0 - np.exp(-rms / sigma),
         )
+
+
+def _single(values: np.ndarray) -> np.ndarray:
+    """float64 values rounded to float32 precision."""
+    return values.astype(np.float32).astype(np.float64)
 
 
 def make_transitions(

@@ -6,6 +6,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+SINGLE = ("rms", "theta", "x0", "z0")  # stored in float32, held in float64
+
 
 @dataclass
 class TransitionTable:
@@ -30,11 +32,15 @@ class TransitionTable:
         return TransitionTable(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The columns as stored: distances and alignments in float32 (they are computed to that
+        precision), the cost in float64."""
+        return {f.name: getattr(self, f.name).astype(np.float32) if f.name in SINGLE else getattr(self, f.name)
+                for f in fields(self)}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionTable:
-        return cls(**{f.name: np.asarray(arrays[f.name]) for f in fields(cls)})
+        return cls(**{f.name: np.asarray(arrays[f.name], dtype=np.float64) if f.name in SINGLE
+                      else np.asarray(arrays[f.name]) for f in fields(cls)})
 
     @classmethod
     def concat(cls, tables: list[TransitionTable]) -> TransitionTable:
