@@ -14,6 +14,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from mlmg.apps.server import create_app
 from mlmg.apps.server.commands import _listen
+from mlmg.apps.server.hosts import is_loopback
 from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
 from mlmg.apps.server.stepper import LAG_RESET_SECONDS
 from mlmg.errors import MlmgError, ScriptError
@@ -448,12 +449,43 @@ def test_cross_site_pages_cannot_open_a_session(client):
         hello(ws)
 
 
-def test_loopback_server_refuses_foreign_host_names(sample_graph_path):
-    app = create_app(graph_path=sample_graph_path, allowed_hosts=["127.0.0.1", "localhost"])
-    with TestClient(app, base_url="http://127.0.0.1:8000") as ok:
-        assert ok.get("/api/info").status_code == 200
-    with TestClient(app, base_url="http://rebound.example:8000") as rebound:
-        assert rebound.get("/api/info").status_code == 400
+LOOPBACK_HOSTS = ["127.0.0.1:8000", "127.0.0.1", "127.4.5.6:8000", "localhost:8000", "localhost", "LocalHost.",
+                  "[::1]:8000", "[::1]"]
+FOREIGN_HOSTS = ["evil.example", "evil.example:8000", "127.0.0.1.evil.example", "localhost.evil.example:8000",
+                 "[::2]:8000", "[::1].evil.example", "10.0.0.1:8000", "0.0.0.0:8000", "127.0.0.1:x", ""]
+
+
+@pytest.fixture(scope="module")
+def loopback_app(sample_graph_path):
+    return create_app(graph_path=sample_graph_path, loopback_only=True, clock=Clocks())
+
+
+@pytest.mark.parametrize("host", LOOPBACK_HOSTS)
+def test_loopback_server_answers_every_loopback_host(loopback_app, host):
+    with TestClient(loopback_app) as client:
+        assert client.get("/api/info", headers={"host": host}).status_code == 200
+        with client.websocket_connect("/ws", headers={"host": host}) as ws:
+            hello(ws)
+
+
+@pytest.mark.parametrize("host", FOREIGN_HOSTS)
+def test_loopback_server_refuses_foreign_host_names(loopback_app, host):
+    """DNS rebinding: a foreign name pointed at 127.0.0.1 still arrives as its own Host."""
+    with TestClient(loopback_app) as client:
+        response = client.get("/api/info", headers={"host": host})
+        assert response.status_code == 400 and response.text == "Invalid host header"
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect("/ws", headers={"host": host}):
+            pass
+        assert refused.value.code == 1008
+        assert loopback_app.state.sessions == {}
+
+
+@pytest.mark.parametrize(("host", "loopback"), [
+    ("127.0.0.1", True), ("127.0.0.2", True), ("::1", True), ("[::1]", True), ("localhost", True),
+    ("0.0.0.0", False), ("::", False), ("192.168.1.5", False), ("example.org", False),
+])
+def test_binding_a_loopback_address_turns_the_host_guard_on(host, loopback):
+    assert is_loopback(host) is loopback
 
 
 def test_create_app_needs_exactly_one_readable_file(tmp_path, sample_graph_path):

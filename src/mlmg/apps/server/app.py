@@ -4,6 +4,13 @@ browser tab, each with its own pose source, all played by one stepping loop (``s
 The only files read are the package's static files and the one graph or BVH path given to
 ``create_app`` (read once, at creation); no request names a path. Each connection runs in its
 own tasks and a failure in one is reported to that tab and ends only that session.
+
+No tab can stall the others: its messages are read at most ``MESSAGES_PER_SECOND`` (beyond
+that the server stops reading them, which slows only that client), its step frames are played by
+the loop at a bounded rate (``stepper``), work that takes long (checking a script, formatting a
+download) runs on one worker thread, a download is streamed in pieces with one per session and
+``DOWNLOAD_SLOTS`` server-wide, and a client that takes more than ``SEND_TIMEOUT`` seconds to
+take a message is closed (``commands`` also has uvicorn drop a client that stops answering pings).
 """
 
 from __future__ import annotations
@@ -12,18 +19,20 @@ import contextlib
 import json
 import logging
 import re
-from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import anyio
+import anyio.to_thread
 from fastapi import FastAPI, HTTPException, WebSocket
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from starlette.concurrency import run_in_threadpool
-from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.types import Receive, Scope
+from starlette.types import Send as ASGISend
 from starlette.websockets import WebSocketDisconnect, WebSocketDisconnected
 
+from mlmg.apps.server.hosts import LoopbackHostGuard
 from mlmg.apps.server.session import (
     CLIP_LAYER,
     EVENT_LIMIT,
@@ -34,11 +43,12 @@ from mlmg.apps.server.session import (
     ClipPlayer,
     GraphPlayer,
     Session,
+    decode,
 )
 from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
-from mlmg.motion.bvh import format_bvh, load_bvh
+from mlmg.motion.bvh import format_bvh, load_bvh, pose_to_channels
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Controller
@@ -48,6 +58,10 @@ STATIC = Path(__file__).parent / "static"
 CLOSE_TRY_AGAIN_LATER = 1013
 CLOSE_INTERNAL_ERROR = 1011
 CLOSE_POLICY = 1008
+MESSAGES_PER_SECOND = 50  # a session's messages read a second (and at once, after a quiet second)
+SEND_TIMEOUT = 3.0  # seconds a client may take to take one message before it is closed
+DOWNLOAD_SLOTS = 2  # downloads streaming at once, server-wide (one per session)
+DOWNLOAD_PIECE_FRAMES = 256  # frames formatted per piece of a download (~0.6 MB of text)
 
 log = logging.getLogger("mlmg.apps.server")
 Send = Callable[[list[bytes | dict]], Awaitable[None]]
@@ -58,13 +72,14 @@ def create_app(
     bvh_path: str | Path | None = None,
     max_sessions: int = 32,
     *,
-    allowed_hosts: Sequence[str] | None = None,
+    loopback_only: bool = False,
     clock: Callable[[], Clock] = LoopClock,
 ) -> FastAPI:
     """The app for one graph (``mlmg serve``) or one BVH file (``mlmg view``); exactly one is given.
 
-    The file is read here, so a bad path fails before any port is opened. ``allowed_hosts``
-    (Host header names) guards a loopback server against DNS rebinding; None allows any.
+    The file is read here, so a bad path fails before any port is opened. ``loopback_only``
+    answers only requests whose Host is a loopback form, which guards a loopback server against
+    DNS rebinding (``hosts``).
     ``clock`` makes the clock of the one play loop that steps every session (wall time unless a
     test gives a virtual one).
     """
@@ -81,7 +96,10 @@ def create_app(
 
         def new_session() -> Session:
             player = GraphPlayer(crowd.add(event_limit=EVENT_LIMIT))
-            return Session(player, graph.skeleton, graph.fps, run_script=player.run_script, name=graph.name)
+            return Session(
+                player, graph.skeleton, graph.fps, run_script=player.run_script, check_script=player.check_script,
+                name=graph.name,
+            )
 
         def end_session(session: Session) -> None:
             assert isinstance(session.source, GraphPlayer)
@@ -104,17 +122,19 @@ def create_app(
         "record_seconds": RECORD_SECONDS,
     }
     @contextlib.asynccontextmanager
-    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.worker = anyio.CapacityLimiter(1)  # the one thread for slow work (made on the loop)
         async with anyio.create_task_group() as tasks:
             tasks.start_soon(stepper.run)
             yield
             tasks.cancel_scope.cancel()
 
     app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None, lifespan=lifespan)
-    if allowed_hosts is not None:
-        app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))
+    if loopback_only:
+        app.add_middleware(LoopbackHostGuard)
     app.state.sessions = {}
     sessions: dict[str, Session] = app.state.sessions
+    downloading: set[str] = set()  # sessions whose recording is being downloaded
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/", include_in_schema=False)
@@ -127,20 +147,29 @@ def create_app(
         return JSONResponse(info)
 
     @app.get("/api/sessions/{session_id}/played.bvh")
-    async def download(session_id: str) -> Response:
+    async def download(session_id: str) -> _Download:
         """The poses a live session has streamed (its last minutes), as a BVH file."""
         session = sessions.get(session_id)
         if session is None:
             raise HTTPException(404, "no such session: a recording lives as long as its page is open")
         if session.recorder.count == 0:
             raise HTTPException(409, "nothing has played yet")
+        if session_id in downloading:
+            raise HTTPException(429, "this session's recording is already being downloaded; wait for that to finish")
+        if len(downloading) >= DOWNLOAD_SLOTS:
+            raise HTTPException(
+                503,
+                f"the viewer is busy: {DOWNLOAD_SLOTS} downloads are running, its limit; try again in a moment",
+                headers={"Retry-After": "2"},
+            )
         recording = session.recording()  # a copy taken here, on the loop the session plays on
-        text = await run_in_threadpool(format_bvh, recording)
+        downloading.add(session_id)
         filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + "-played.bvh"
-        return Response(
-            text,
+        return _Download(
+            bvh_pieces(recording, app.state.worker),
             media_type="text/plain; charset=utf-8",
             headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+            done=lambda: downloading.discard(session_id),
         )
 
     @app.websocket("/ws")
@@ -165,9 +194,13 @@ def create_app(
         try:
             session = new_session()
             sessions[session.id] = session
-            await _run(ws, session, stepper)
+            await _run(ws, session, stepper, app.state.worker)
         except* (WebSocketDisconnect, WebSocketDisconnected):
             pass  # the tab went away
+        except* _Stalled:
+            log.warning("viewer session %s closed: its client took no message for %g s", session.id, SEND_TIMEOUT)
+            with anyio.move_on_after(1.0):  # the close frame may not get through either
+                await ws.close(CLOSE_POLICY, f"not reading: no message could be sent for {SEND_TIMEOUT:g} s")
         except* Exception as failure:  # one session's failure must not reach the others
             exc = failure.exceptions[0]
             log.error("viewer session %s crashed", session.id if session else "(starting)", exc_info=exc)
@@ -190,17 +223,64 @@ def create_app(
     return app
 
 
-async def _run(ws: WebSocket, session: Session, stepper: Stepper) -> None:
+class _Stalled(Exception):
+    """The client took no message for SEND_TIMEOUT seconds: it does not read."""
+
+
+class _Download(StreamingResponse):
+    """A streamed response that calls ``done`` when it ends, however it ends (finished, failed, or
+    the client gone), so its download slot is given back."""
+
+    def __init__(self, *args: object, done: Callable[[], None], **kwargs: object):
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.done = done
+
+    async def __call__(self, scope: Scope, receive: Receive, send: ASGISend) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self.done()
+
+
+async def bvh_pieces(clip: Clip, worker: anyio.CapacityLimiter) -> AsyncIterator[bytes]:
+    """The BVH file of ``clip`` in pieces of DOWNLOAD_PIECE_FRAMES frames, each formatted on the
+    worker thread: the text of a long recording (21 MB for five minutes) never exists whole."""
+    clip = await anyio.to_thread.run_sync(_with_channels, clip, limiter=worker)
+    for start in range(0, clip.n_frames, DOWNLOAD_PIECE_FRAMES):
+        yield await anyio.to_thread.run_sync(_bvh_piece, clip, start, limiter=worker)
+
+
+def _with_channels(clip: Clip) -> Clip:
+    """``clip`` with its channel table (Euler angles unwrapped over the whole clip, as one file has them)."""
+    table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
+    return Clip(clip.skeleton, clip.rotations, clip.translations, clip.fps, name=clip.name, channel_values=table)
+
+
+def _bvh_piece(clip: Clip, start: int) -> bytes:
+    """Frames [start, start + DOWNLOAD_PIECE_FRAMES) of the BVH text of ``clip``; the first piece
+    starts with the file's header."""
+    text = format_bvh(clip.frames(start, min(start + DOWNLOAD_PIECE_FRAMES, clip.n_frames)))
+    hierarchy, _, motion = text.partition("\nMOTION\n")
+    _, frame_time, rows = motion.split("\n", 2)  # the piece's "Frames:" line is replaced by the file's
+    if start > 0:
+        return rows.encode()
+    return f"{hierarchy}\nMOTION\nFrames: {clip.n_frames}\n{frame_time}\n{rows}".encode()
+
+
+async def _run(ws: WebSocket, session: Session, stepper: Stepper, worker: anyio.CapacityLimiter) -> None:
     """Stream poses and answer messages until the tab goes away; the first failure ends both."""
     lock = anyio.Lock()
 
     async def send(items: list[bytes | dict]) -> None:
         async with lock:
             for item in items:
-                if isinstance(item, bytes):
-                    await ws.send_bytes(item)
-                else:
-                    await ws.send_text(json.dumps(item))
+                with anyio.move_on_after(SEND_TIMEOUT) as scope:
+                    if isinstance(item, bytes):
+                        await ws.send_bytes(item)
+                    else:
+                        await ws.send_text(json.dumps(item))
+                if scope.cancelled_caught:
+                    raise _Stalled
 
     hello = {
         "type": "hello",
@@ -211,7 +291,7 @@ async def _run(ws: WebSocket, session: Session, stepper: Stepper) -> None:
     async with anyio.create_task_group() as tasks:
 
         async def receive_until_closed() -> None:
-            await _receive(ws, session, stepper)
+            await _receive(ws, session, stepper, worker)
             tasks.cancel_scope.cancel()
 
         tasks.start_soon(_forward, session, stepper.join(session), send, stepper)
@@ -230,9 +310,18 @@ async def _forward(session: Session, outbox: Outbox, send: Send, stepper: Steppe
         raise failure
 
 
-async def _receive(ws: WebSocket, session: Session, stepper: Stepper) -> None:
-    """Answer the tab's messages; the answers go out after the frames already made (in order)."""
+async def _receive(ws: WebSocket, session: Session, stepper: Stepper, worker: anyio.CapacityLimiter) -> None:
+    """Answer the tab's messages, at most MESSAGES_PER_SECOND (a token bucket: beyond it the next
+    is not read until its time); the answers go out after the frames already made (in order)."""
+    credit, credit_at = float(MESSAGES_PER_SECOND), anyio.current_time()
     while True:
+        now = anyio.current_time()
+        credit = min(float(MESSAGES_PER_SECOND), credit + (now - credit_at) * MESSAGES_PER_SECOND)
+        credit_at = now
+        if credit < 1.0:
+            await anyio.sleep((1.0 - credit) / MESSAGES_PER_SECOND)
+            continue
+        credit -= 1.0
         message = await ws.receive()
         if message["type"] == "websocket.disconnect":
             return
@@ -241,7 +330,13 @@ async def _receive(ws: WebSocket, session: Session, stepper: Stepper) -> None:
             refusal = "binary messages are not accepted; send JSON text"
             await stepper.post(session, [{"type": "error", "re": None, "id": None, "message": refusal}])
             continue
-        await stepper.post(session, session.handle_text(text))  # wakes the loop: it may have been "play"
+        decoded = decode(text)
+        if isinstance(decoded, list):  # refused: the error reply
+            await stepper.post(session, decoded)
+            continue
+        if session.checks(decoded):
+            await anyio.to_thread.run_sync(session.check, decoded, limiter=worker)
+        await stepper.post(session, session.handle(decoded))  # wakes the loop: it may have been "play"
 
 
 def _same_origin(ws: WebSocket) -> bool:

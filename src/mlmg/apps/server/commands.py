@@ -15,32 +15,30 @@ from pathlib import Path
 
 import uvicorn
 from fastapi import FastAPI
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from mlmg.apps.server.app import create_app
+from mlmg.apps.server.hosts import is_loopback
 from mlmg.apps.server.session import MAX_MESSAGE_BYTES
 from mlmg.errors import MlmgError
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
-WS_MAX_BYTES = 4 * MAX_MESSAGE_BYTES  # larger frames are dropped by uvicorn before they are read
-_LOOPBACK_NAMES = ("127.0.0.1", "localhost")
+WS_MAX_BYTES = 4 * MAX_MESSAGE_BYTES  # larger messages close the connection (1009) before they are read
+PING_INTERVAL = 2.0  # seconds between websocket pings to each client
+PING_TIMEOUT = 3.0  # a client that has not answered a ping by then is cut off: it does not read
 
 
 def serve(graph_path: Path, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, open_browser: bool = False) -> None:
     """Serve the interactive viewer for a built graph until Ctrl+C."""
-    app = create_app(graph_path=graph_path, allowed_hosts=_allowed_hosts(host))
+    app = create_app(graph_path=graph_path, loopback_only=is_loopback(host))
     _serve(app, host, port, open_browser, f"graph {graph_path}")
 
 
 def view(bvh_path: Path, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, open_browser: bool = False) -> None:
     """Serve the viewer playing one BVH file in a loop until Ctrl+C."""
-    app = create_app(bvh_path=bvh_path, allowed_hosts=_allowed_hosts(host))
+    app = create_app(bvh_path=bvh_path, loopback_only=is_loopback(host))
     _serve(app, host, port, open_browser, f"BVH file {bvh_path}")
-
-
-def _allowed_hosts(host: str) -> list[str] | None:
-    """On loopback only the loopback names may appear in Host, which defeats DNS rebinding."""
-    return list(_LOOPBACK_NAMES) if host in _LOOPBACK_NAMES else None
 
 
 def _listen(host: str, port: int) -> socket.socket:
@@ -59,17 +57,41 @@ def _serve(app: FastAPI, host: str, port: int, open_browser: bool, what: str) ->
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{sock.getsockname()[1]}/"
     print(f"mlmg viewer for {what}: {url}  (Ctrl+C to stop)", flush=True)
-    if host not in _LOOPBACK_NAMES and host != "::1":
+    if not is_loopback(host):
         print(
             f"warning: listening on {host}: anyone who can reach this machine can open the viewer",
             file=sys.stderr,
             flush=True,
         )
-    config = uvicorn.Config(app, ws_max_size=WS_MAX_BYTES, log_level="warning", access_log=False)
-    server = uvicorn.Server(config)
+    server = uvicorn.Server(server_config(app))
     if open_browser:
         threading.Thread(target=_open_when_up, args=(server, url), daemon=True).start()
     server.run(sockets=[sock])
+
+
+def server_config(app: FastAPI) -> uvicorn.Config:
+    """How the viewer is served: capped websocket messages, and a client that stops reading (so
+    stops answering pings) cut off within PING_INTERVAL + PING_TIMEOUT seconds."""
+    return uvicorn.Config(
+        app,
+        ws=_CutOffSilentClients,
+        ws_max_size=WS_MAX_BYTES,
+        ws_ping_interval=PING_INTERVAL,
+        ws_ping_timeout=PING_TIMEOUT,
+        log_level="warning",
+        access_log=False,
+    )
+
+
+class _CutOffSilentClients(WebSocketsSansIOProtocol):
+    """uvicorn's websocket protocol, except that a client whose ping goes unanswered is cut off.
+    uvicorn only starts the closing handshake then, which a client that does not read never
+    finishes: its connection, and the session on it, would live on (kept open by the unsent
+    data) until the client went away."""
+
+    def keepalive_timeout(self) -> None:
+        super().keepalive_timeout()
+        self.transport.abort()  # connection_lost follows: the app is told the client went away
 
 
 def _open_when_up(server: uvicorn.Server, url: str, timeout: float = 10.0) -> None:

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import secrets
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
@@ -22,15 +24,19 @@ from mlmg.errors import MlmgError
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Answer, Controller, Event, EventLog, LayerStatus, Mode, RequestOutcome
+from mlmg.script.ast import Command
+from mlmg.script.parser import parse_command
 from mlmg.script.runner import ScriptRunner
 
 MAX_MESSAGE_BYTES = 16_384  # a Motion Script line is at most 10,000 characters
+MAX_JSON_DEPTH = 8  # the protocol's messages nest 2 deep; deeper JSON is refused before it is parsed
 RECORD_SECONDS = 300.0  # "download what played" keeps the last five minutes
 EVENT_LIMIT = 2_000  # a session's event log keeps about this many of its newest events
 STATUS_EVERY = 3  # status lines go out every few frames (10 Hz at 30 fps), and after commands
 MIN_SPEED, MAX_SPEED = 0.1, 4.0
-MAX_STEP_FRAMES = 300
-HEADER_FLOATS = 4  # frame count, motion time, paused flag, reserved
+MAX_STEP_FRAMES = 300  # frames one step message may ask for, and frames a session may have waiting to step
+HEADER_FLOATS = 4  # frame count, motion time, paused flag, when the play loop made the frame (STAMP_WRAP)
+STAMP_WRAP = 1024.0  # the loop time (s) in the header is modulo this, so float32 keeps it to ~0.1 ms
 MAX_NAME_CHARS = 200
 MAX_CLIPS_PER_REQUEST = 1000
 CLIP_LAYER = "Clip"  # the one layer of a BVH file shown on its own
@@ -53,7 +59,9 @@ class PoseSource(Protocol):
     def release(self, layer: str) -> RequestOutcome: ...
 
 
-ScriptHandler = Callable[[str], str]  # a command in, what it asked of whom out; raises MlmgError
+ScriptHandler = Callable[["str | Command"], str]  # a command (text, or as checked) in, what it asked of whom out
+ScriptCheck = Callable[[str], "Command"]  # a command's text in, parsed and resolved; raises MlmgError
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 
 
 class ClipPlayer:
@@ -109,6 +117,7 @@ class Session:
         fps: float,
         *,
         run_script: ScriptHandler | None = None,
+        check_script: ScriptCheck | None = None,
         name: str = "played",
     ):
         self.id = secrets.token_urlsafe(16)
@@ -116,6 +125,9 @@ class Session:
         self.skeleton = skeleton
         self.fps = fps
         self.run_script = run_script
+        self.check_script = check_script
+        self._checked: tuple[str, Command | MlmgError] | None = None  # (text, its command or the error) from check()
+        self._steps: deque[list] = deque()  # [frames left, frames asked, message id] per step message
         self.name = name
         self.paused = False
         self.speed = 1.0
@@ -125,25 +137,40 @@ class Session:
 
     # --- playback --------------------------------------------------------------------------
 
-    def advance(self) -> list[bytes | dict]:
-        """Play one frame: the binary pose, and the status and new events when they are due."""
-        return self.show(*self.source.step())
-
-    def show(self, rotations: np.ndarray, translations: np.ndarray) -> list[bytes | dict]:
-        """What to send for a frame the source has just played (here, or in a batched step)."""
-        self.recorder.add(rotations, translations)
-        self.frames_sent += 1
-        out: list[bytes | dict] = [self.pose_bytes(rotations, translations)]
+    def show(self, rotations: np.ndarray, translations: np.ndarray, made: float = 0.0) -> list[bytes | dict]:
+        """What to send for a frame the source has just played (at loop time ``made``): the
+        binary pose, and the status and new events when they are due."""
+        out = self._frame(rotations, translations, made)
         if self.frames_sent % STATUS_EVERY == 0:
-            out.append(self.status_message())
-        events = self.new_events()
-        if events is not None:
-            out.append(events)
+            out.insert(1, self.status_message())
         return out
 
-    def pose_bytes(self, rotations: np.ndarray, translations: np.ndarray) -> bytes:
+    @property
+    def steps_queued(self) -> int:
+        """Frames asked for by step messages and not yet played."""
+        return sum(job[0] for job in self._steps)
+
+    def stepped(self, rotations: np.ndarray, translations: np.ndarray, made: float = 0.0) -> list[bytes | dict]:
+        """What to send for a frame played for a step message; the reply goes with its last frame."""
+        out = self._frame(rotations, translations, made)
+        job = self._steps[0]
+        job[0] -= 1
+        if job[0] == 0:
+            self._steps.popleft()
+            _, frames, msg_id = job
+            out += self._answer("step", msg_id, True, f"stepped {frames} frame{'s' * (frames > 1)}")
+        return out
+
+    def _frame(self, rotations: np.ndarray, translations: np.ndarray, made: float) -> list[bytes | dict]:
+        self.recorder.add(rotations, translations)
+        self.frames_sent += 1
+        out: list[bytes | dict] = [self.pose_bytes(rotations, translations, made)]
+        events = self.new_events()
+        return out + ([events] if events is not None else [])
+
+    def pose_bytes(self, rotations: np.ndarray, translations: np.ndarray, made: float = 0.0) -> bytes:
         """Little-endian float32: header, then J x 4 quaternions (x, y, z, w), then J x 3 translations."""
-        header = np.array([self.frames_sent, self.source.time, float(self.paused), 0.0])
+        header = np.array([self.frames_sent, self.source.time, float(self.paused), made % STAMP_WRAP])
         parts = (header, np.ravel(rotations), np.ravel(translations))
         return np.concatenate(parts).astype("<f4").tobytes()
 
@@ -173,16 +200,30 @@ class Session:
 
     def handle_text(self, text: str) -> list[bytes | dict]:
         """Decode one text message from the browser and answer it; bad input gets an error reply."""
-        size = len(text.encode("utf-8", "surrogatepass"))
-        if size > MAX_MESSAGE_BYTES:
-            return [_error(None, None, f"message too large: {size:,} bytes (at most {MAX_MESSAGE_BYTES:,})")]
-        try:
-            message = json.loads(text)
-        except ValueError as exc:
-            return [_error(None, None, f"not JSON: {exc}")]
-        if not isinstance(message, dict):
-            return [_error(None, None, "a message is a JSON object with a 'type'")]
+        message = decode(text)
+        if isinstance(message, list):
+            return message
+        self.check(message)
         return self.handle(message)
+
+    def check(self, message: dict) -> None:
+        """The part of answering ``message`` that reads only the graph, which never changes, so it
+        may run on a worker thread before :meth:`handle` (which must not): parsing and resolving a
+        script, which takes ~0.1 s for the longest. Its outcome, command or error, is kept for
+        :meth:`handle` to use."""
+        if not self.checks(message):
+            return
+        assert self.check_script is not None
+        text = message["text"]
+        try:
+            self._checked = (text, self.check_script(text))
+        except MlmgError as exc:
+            self._checked = (text, exc)
+
+    def checks(self, message: dict) -> bool:
+        """Whether :meth:`check` has work to do for ``message`` (a script, on a graph)."""
+        script = message.get("type") == "script" and isinstance(message.get("text"), str)
+        return script and self.check_script is not None
 
     def handle(self, message: dict) -> list[bytes | dict]:
         kind = message.get("type")
@@ -235,7 +276,11 @@ class Session:
             raise _BadMessage("'text' must be the Motion Script command as a string")
         if self.run_script is None:
             raise MlmgError("Motion Script needs a motion graph: this viewer plays one BVH file (mlmg view)")
-        return self._answer("script", msg_id, True, self.run_script(text))
+        checked, self._checked = self._checked, None
+        command = checked[1] if checked is not None and checked[0] == text else text
+        if isinstance(command, MlmgError):
+            raise command
+        return self._answer("script", msg_id, True, self.run_script(command))
 
     def _on_pause(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
         paused = message.get("paused")
@@ -245,15 +290,20 @@ class Session:
         return self._answer("pause", msg_id, True, "paused" if paused else "playing")
 
     def _on_step(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
-        """Pause, then play ``frames`` frames (default 1) and send them."""
+        """Pause, and have the play loop play ``frames`` frames (default 1) at its step rate (see
+        ``stepper``); the reply follows the last. At most MAX_STEP_FRAMES wait at a time."""
         frames = message.get("frames", 1)
         if not isinstance(frames, int) or isinstance(frames, bool) or not 1 <= frames <= MAX_STEP_FRAMES:
             raise _BadMessage(f"'frames' must be a whole number from 1 to {MAX_STEP_FRAMES}")
+        waiting = self.steps_queued
+        if waiting + frames > MAX_STEP_FRAMES:
+            raise _BadMessage(
+                f"busy: {waiting} frames of earlier steps are still to play (at most {MAX_STEP_FRAMES} wait); "
+                "step again after their reply"
+            )
         self.paused = True
-        out: list[bytes | dict] = []
-        for _ in range(frames):
-            out += [m for m in self.advance() if not isinstance(m, dict) or m["type"] != "status"]
-        return out + self._answer("step", msg_id, True, f"stepped {frames} frame{'s' * (frames > 1)}")
+        self._steps.append([frames, frames, msg_id])
+        return []
 
     def _on_speed(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
         value = message.get("value")
@@ -292,6 +342,32 @@ def _name(message: dict, key: str) -> str:
     if not isinstance(value, str) or not 0 < len(value) <= MAX_NAME_CHARS:
         raise _BadMessage(f"'{key}' must be a name (a string of 1 to {MAX_NAME_CHARS} characters)")
     return value
+
+
+def decode(text: str) -> dict | list[dict]:
+    """A text message as its JSON object, or the error reply saying why it is not one; too large
+    or too deeply nested input is refused before the parser sees it."""
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > MAX_MESSAGE_BYTES:
+        return [_error(None, None, f"message too large: {size:,} bytes (at most {MAX_MESSAGE_BYTES:,})")]
+    depth = json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        return [_error(None, None, f"JSON nested too deeply: {depth:,} levels (at most {MAX_JSON_DEPTH})")]
+    try:
+        message = json.loads(text)
+    except ValueError as exc:
+        return [_error(None, None, f"not JSON: {exc}")]
+    if not isinstance(message, dict):
+        return [_error(None, None, "a message is a JSON object with a 'type'")]
+    return message
+
+
+def json_depth(text: str) -> int:
+    """How deeply the arrays and objects of JSON ``text`` nest (brackets inside strings not
+    counted; an unterminated string's are, which only overstates the depth of invalid JSON)."""
+    codes = np.frombuffer(_JSON_STRING.sub("", text).encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    steps = np.isin(codes, (ord("["), ord("{"))).astype(np.int64) - np.isin(codes, (ord("]"), ord("}")))
+    return int(np.cumsum(steps).max(initial=0))
 
 
 def _reply(kind: str | None, msg_id: int | str | None, ok: bool, text: str, **extra: str) -> dict:
@@ -337,14 +413,22 @@ class GraphPlayer:
     def release(self, layer: str) -> RequestOutcome:
         return self.controller.release(layer)
 
-    def run_script(self, text: str) -> str:
-        return run_script_command(self.runner, text)
+    def check_script(self, text: str) -> Command:
+        """Parse and resolve a command (raising ScriptError as :meth:`run_script` would) without
+        touching the controller: safe on a worker thread while the play loop steps it."""
+        command = parse_command(text)
+        self.runner.resolver.resolve(command)
+        return command
+
+    def run_script(self, command: str | Command) -> str:
+        return run_script_command(self.runner, command)
 
 
-def run_script_command(runner: ScriptRunner, text: str) -> str:
+def run_script_command(runner: ScriptRunner, command: str | Command) -> str:
     """Start one Motion Script command now; the planner's account of what goes to which layer.
 
     Syntax and name errors raise ScriptError (with the caret); requests the controller refuses
-    later show up as "refused" events.
+    later show up as "refused" events. (A checked command is resolved again here: ~10 ms for a
+    10,000-character one, against ~30 ms to parse and resolve it on the worker thread.)
     """
-    return runner.submit(text).explain(runner.graph)
+    return runner.submit(command).explain(runner.graph)
