@@ -20,6 +20,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import multiprocessing
 import os
 import re
 import subprocess
@@ -29,6 +30,8 @@ import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from multiprocessing.queues import Queue
+from multiprocessing.synchronize import Event as EventType
 from pathlib import Path
 
 import httpx
@@ -40,6 +43,10 @@ NOMINAL_FPS = 30.0
 STAMP_WRAP = 1024.0  # the server stamps its loop time modulo this (float32 keeps ~0.1 ms of it)
 FLOOD_STEPS = 100  # step messages per burst, each of 300 frames
 FLOOD_DOWNLOADS = 10  # downloads in flight at once
+REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
+FIRST_FRAME_TIMEOUT = 120.0  # an older tree's server compiles its numba kernels on its first frame
+FLOODS = ("", "steps", "downloads", "steps+downloads")
+SERVER_NICE = -10  # the server's priority where it may be raised (shared machines run builds at -10)
 
 
 @dataclass
@@ -53,16 +60,21 @@ class Tab:
 
 @dataclass
 class Flood:
+    """What the flooding client did."""
+
     steps_sent: int = 0
     downloads: dict[int, int] = field(default_factory=dict)  # HTTP status -> count
     bytes_downloaded: int = 0
 
 
 @contextlib.contextmanager
-def running_server(graph: Path, sessions: int, source: Path | None = None) -> Iterator[str]:
+def running_server(
+    graph: Path, sessions: int, source: Path | None = None, nice: int = SERVER_NICE
+) -> Iterator[str]:
     """What ``mlmg serve GRAPH --port 0`` runs, in a child process (from ``source``, a src/ tree,
-    if given), with room for ``sessions`` tabs; yields its address once it is up and stops it
-    afterwards."""
+    if given), with room for ``sessions`` tabs, at priority ``nice`` if this process may set it
+    (root): on a shared machine other jobs then take less of its time, which is not what is
+    measured; yields its address once it is up and stops it afterwards."""
     env = dict(os.environ)
     if source is not None:
         env["PYTHONPATH"] = str(source)
@@ -73,6 +85,8 @@ def running_server(graph: Path, sessions: int, source: Path | None = None) -> It
     )
     command = [sys.executable, "-c", child, str(graph), str(sessions)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, process.pid, nice)
     try:
         assert process.stdout is not None
         line = process.stdout.readline()  # the address, printed once the port is bound
@@ -89,11 +103,12 @@ def running_server(graph: Path, sessions: int, source: Path | None = None) -> It
             process.wait()
 
 
-async def _watch(url: str, tab: Tab, stop: asyncio.Event) -> None:
+async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) -> None:
     async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws:
         hello = json.loads(await ws.recv())
         if hello["type"] != "hello":
             tab.refused = hello.get("message", hello["type"])
+            first.set()
             return
         while not stop.is_set():
             try:
@@ -102,11 +117,15 @@ async def _watch(url: str, tab: Tab, stop: asyncio.Event) -> None:
                 continue
             if isinstance(message, bytes):
                 tab.arrivals.append(time.perf_counter())
-                tab.stamps.append(float(np.frombuffer(message, "<f4", count=4, offset=0)[3]))
+                tab.stamps.append(float(np.frombuffer(message, "<f4", count=4)[3]))
+                first.set()
 
 
-async def _flood(url: str, flood: Flood, stop: asyncio.Event) -> None:
-    """Step messages of 300 frames in bursts of 100 and downloads 10 at a time, reading all it is sent."""
+async def _flood(url: str, parts: str, seconds: float) -> Flood:
+    """For ``seconds``: step messages of 300 frames in bursts of 100 ("steps" in ``parts``) and
+    downloads 10 at a time ("downloads"; each asked for again as soon as it ends, or
+    REFUSED_RETRY after a refusal), reading all it is sent."""
+    flood, stop = Flood(), asyncio.Event()
     async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws, httpx.AsyncClient(
         base_url=url, timeout=60
     ) as http:
@@ -124,22 +143,32 @@ async def _flood(url: str, flood: Flood, stop: asyncio.Event) -> None:
                         async for chunk in response.aiter_bytes():
                             flood.bytes_downloaded += len(chunk)
                         flood.downloads[response.status_code] = flood.downloads.get(response.status_code, 0) + 1
+                        refused = response.status_code != 200
                 except httpx.HTTPError:
                     flood.downloads[0] = flood.downloads.get(0, 0) + 1
-                await asyncio.sleep(0.05)
+                    refused = True
+                await asyncio.sleep(REFUSED_RETRY if refused else 0.0)
 
-        tasks = [asyncio.create_task(drain()), *(asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS))]
-        step = json.dumps({"type": "step", "frames": 300})
-        with contextlib.suppress(Exception):
-            while not stop.is_set():
-                for _ in range(FLOOD_STEPS):
-                    await ws.send(step)
-                    flood.steps_sent += 1
-                await asyncio.sleep(0.1)
-        stop_tasks = [t for t in tasks if not t.done()]
-        for task in stop_tasks:
+        async def steps() -> None:
+            step = json.dumps({"type": "step", "frames": 300})
+            with contextlib.suppress(Exception):
+                while not stop.is_set():
+                    for _ in range(FLOOD_STEPS):
+                        await ws.send(step)
+                        flood.steps_sent += 1
+                    await asyncio.sleep(0.1)
+
+        tasks = [asyncio.create_task(drain())]
+        if "steps" in parts:
+            tasks.append(asyncio.create_task(steps()))
+        if "downloads" in parts:
+            tasks += [asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS)]
+        await asyncio.sleep(seconds)
+        stop.set()
+        for task in tasks:
             task.cancel()
-        await asyncio.gather(*stop_tasks, return_exceptions=True)
+        await asyncio.gather(*tasks, return_exceptions=True)
+    return flood
 
 
 def _gaps(times: np.ndarray, wrap: float | None = None) -> np.ndarray:
@@ -173,31 +202,80 @@ def summarize(tabs: list[Tab], start: float, end: float) -> dict:
     }
 
 
-async def _measure(url: str, clients: int, seconds: float, flood: bool, warmup: float) -> dict:
+def _raise_priority(nice: int) -> None:
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+
+
+async def _watch_all(url: str, clients: int, seconds: float, warmup: float, ready: EventType) -> dict:
     stop = asyncio.Event()
     tabs = [Tab() for _ in range(clients)]
-    watchers = [asyncio.create_task(_watch(url, tab, stop)) for tab in tabs]
-    flooding = Flood()
-    flooder = asyncio.create_task(_flood(url, flooding, stop)) if flood else None
+    firsts = [asyncio.Event() for _ in tabs]
+    watchers = [asyncio.create_task(_watch(url, tab, first, stop)) for tab, first in zip(tabs, firsts, strict=True)]
+    await asyncio.wait_for(asyncio.gather(*(first.wait() for first in firsts)), FIRST_FRAME_TIMEOUT)
+    ready.set()
     start = time.perf_counter() + warmup
     await asyncio.sleep(warmup + seconds)
     end = time.perf_counter()
     stop.set()
-    await asyncio.gather(*watchers, *([flooder] if flooder else []))
-    result = summarize(tabs, start, end)
-    if flood:
-        result["flood"] = {
-            "steps_sent": flooding.steps_sent,
-            "downloads": flooding.downloads,
-            "mb_downloaded": round(flooding.bytes_downloaded / 1e6, 1),
+    await asyncio.gather(*watchers)
+    return summarize(tabs, start, end)
+
+
+def _watch_process(
+    url: str, clients: int, seconds: float, warmup: float, nice: int, ready: EventType, results: Queue
+) -> None:
+    _raise_priority(nice)
+    results.put(asyncio.run(_watch_all(url, clients, seconds, warmup, ready)))
+
+
+def _flood_process(url: str, parts: str, seconds: float, nice: int, results: Queue) -> None:
+    _raise_priority(nice)
+    flood = asyncio.run(_flood(url, parts, seconds))
+    results.put(
+        {
+            "steps_sent": flood.steps_sent,
+            "downloads": flood.downloads,
+            "mb_downloaded": round(flood.bytes_downloaded / 1e6, 1),
         }
-    return result
+    )
 
 
-def measure(url: str, clients: int = 32, seconds: float = 4.0, flood: bool = True, warmup: float = 1.0) -> dict:
-    """Drive ``clients`` tabs (and the flooding client) against the server at ``url`` for
-    ``warmup`` + ``seconds``; the figures of the last ``seconds``."""
-    return asyncio.run(_measure(url, clients, seconds, flood, warmup))
+def measure(
+    url: str,
+    clients: int = 32,
+    seconds: float = 4.0,
+    flood: str = "steps+downloads",
+    warmup: float = 1.0,
+    nice: int = SERVER_NICE,
+) -> dict:
+    """Drive ``clients`` tabs against the server at ``url`` (and the flooding client, doing what
+    ``flood`` names: "steps", "downloads", both, or "" for none); once every tab has its first
+    frame, ``warmup`` seconds and then ``seconds`` measured. The tabs and the flooding client
+    are processes of their own (so its downloads do not slow their reading), at ``nice`` where
+    that may be set, as the server is."""
+    context = multiprocessing.get_context("spawn")
+    ready, tab_results, flood_results = context.Event(), context.Queue(), context.Queue()
+    tabs = context.Process(target=_watch_process, args=(url, clients, seconds, warmup, nice, ready, tab_results))
+    tabs.start()
+    flooder = None
+    try:
+        if not ready.wait(FIRST_FRAME_TIMEOUT + 30):
+            raise RuntimeError(f"the tabs had no frames after {FIRST_FRAME_TIMEOUT + 30:g} s")
+        if flood:
+            args = (url, flood, warmup + seconds + 0.5, nice, flood_results)
+            flooder = context.Process(target=_flood_process, args=args)
+            flooder.start()
+        result = tab_results.get(timeout=warmup + seconds + 60)
+        if flooder is not None:
+            result["flood"] = flood_results.get(timeout=60)
+        return result
+    finally:
+        for process in (tabs, flooder):
+            if process is not None:
+                process.join(10)
+                if process.is_alive():
+                    process.kill()
 
 
 def _old_source(rev: str, into: Path) -> Path:
@@ -211,7 +289,7 @@ def _old_source(rev: str, into: Path) -> Path:
 
 
 def _table(rows: list[tuple[str, dict]]) -> str:
-    head = f"{'server':<10} {'flood':<6} {'fps min':>8} {'fps mean':>9} {'p99 gap':>8} {'max gap':>8}" \
+    head = f"{'server':<10} {'flood':<16} {'fps min':>8} {'fps mean':>9} {'p99 gap':>8} {'max gap':>8}" \
            f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8}"
     lines = [head, "-" * len(head)]
     for name, r in rows:
@@ -219,8 +297,9 @@ def _table(rows: list[tuple[str, dict]]) -> str:
             return "-" if v is None else f"{v:.0f} ms"
 
         lines.append(
-            f"{name.split(':')[0]:<10} {name.split(':')[1]:<6} {r['client_fps_min']:>8.1f} {r['client_fps_mean']:>9.1f}"
-            f" {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8} {r['server_fps_min']:>12.1f}"
+            f"{name.split(':')[0]:<10} {name.split(':')[1]:<16} {r['client_fps_min']:>8.1f}"
+            f" {r['client_fps_mean']:>9.1f} {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8}"
+            f" {r['server_fps_min']:>12.1f}"
             f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8}"
         )
     return "\n".join(lines)
@@ -248,9 +327,9 @@ def main() -> None:
             servers.append((args.baseline[:10], _old_source(args.baseline, Path(tmp))))
         rows = []
         for name, source in servers:
-            for flood in (False, True):
+            for flood in FLOODS if source is None else (FLOODS[0], FLOODS[-1]):
                 with running_server(graph, args.clients + 1, source) as url:
-                    rows.append((f"{name}:{'yes' if flood else 'no'}", measure(url, args.clients, args.seconds, flood)))
+                    rows.append((f"{name}:{flood or 'none'}", measure(url, args.clients, args.seconds, flood)))
     print(json.dumps({"clients": args.clients, "seconds": args.seconds, "runs": dict(rows)}, indent=2))
     print(_table(rows))
 

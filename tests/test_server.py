@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import socket
 
 import anyio
@@ -15,7 +16,15 @@ from starlette.websockets import WebSocketDisconnect
 from mlmg.apps.server import create_app
 from mlmg.apps.server.commands import _listen
 from mlmg.apps.server.hosts import is_loopback
-from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
+from mlmg.apps.server.session import (
+    HEADER_FLOATS,
+    MAX_JSON_DEPTH,
+    MAX_MESSAGE_BYTES,
+    ClipPlayer,
+    GraphPlayer,
+    Recorder,
+    json_depth,
+)
 from mlmg.apps.server.stepper import LAG_RESET_SECONDS
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
@@ -301,6 +310,31 @@ def test_oversized_message_is_refused(client):
         error = next_text(ws, "error")
         assert "message too large" in error["message"] and f"{MAX_MESSAGE_BYTES:,}" in error["message"]
         next_frame(ws)
+
+
+@pytest.mark.parametrize("text", [
+    "[" * 8000 + "]" * 8000,
+    '{"type": "pause", "paused": ' + "[" * 5000 + "]" * 5000 + "}",
+    "{" * 8000,
+])
+def test_deeply_nested_json_is_refused_without_a_traceback(client, caplog, text):
+    """JSON nested 8,000 deep would overflow the parser's recursion: it is refused before it is
+    parsed, with a clear message, and the session plays on."""
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_text(text)
+        error = next_text(ws, "error")
+        assert "JSON nested too deeply" in error["message"] and f"at most {MAX_JSON_DEPTH}" in error["message"]
+        ws.send_json({"type": "speed", "value": 1})
+        assert next_text(ws, "reply")["ok"] is True
+        next_frame(ws)
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+def test_json_depth_skips_brackets_inside_strings():
+    assert json_depth('{"type": "script", "text": "[[[[[[[[[[[[{{{{{{{{\\"]]]"}') == 1
+    assert json_depth('{"a": [1, {"b": [[]]}]}') == 5
+    assert json_depth("7") == 0
 
 
 # --- Motion Script --------------------------------------------------------------------------------

@@ -7,14 +7,14 @@ import anyio
 import pytest
 from conftest import break_on_next_step
 
-from mlmg.apps.server.session import GraphPlayer, Session
+from mlmg.apps.server.session import MAX_SPEED, MAX_STEP_FRAMES, GraphPlayer, Session
 from mlmg.apps.server.stepper import OUTBOX_FRAMES, LoopClock, Stepper
 from mlmg.runtime.crowd import Crowd
 
 
-def tabs(graph, n):
+def tabs(graph, n, clock=None):
     crowd = Crowd(graph)
-    stepper = Stepper(graph.fps, LoopClock(), crowd)
+    stepper = Stepper(graph.fps, clock or LoopClock(), crowd)
     sessions, outboxes = [], []
     for i in range(n):
         player = GraphPlayer(crowd.add("walk_normal", seed=i))
@@ -126,5 +126,51 @@ def test_tabs_joining_at_different_times_share_one_step_per_frame(sample_graph, 
         assert after and all(ones <= b for b in after)  # never split between steps
         steps = [s.source.controller.n_steps for s in sessions]
         assert steps[3] == pytest.approx(2 * (steps[0] - 2), abs=2)
+
+    anyio.run(main)
+
+
+def drain(outbox) -> list:
+    items = []
+    while True:
+        try:
+            items += outbox.receive_nowait()
+        except anyio.WouldBlock:
+            return items
+
+
+def test_step_frames_are_played_by_the_loop_at_a_bounded_rate(sample_graph):
+    """A tab sending 100 step messages of 300 frames: the handler plays none of them (all but the
+    first are refused, as more than MAX_STEP_FRAMES would wait); the loop plays them at MAX_SPEED
+    x fps a second, never more than MAX_SPEED in a cycle, while the other tab keeps its 30 fps."""
+
+    async def main():
+        clock = SetClock()
+        _, stepper, (flooder, other), outboxes = tabs(sample_graph, 2, clock)
+        answers = [flooder.handle({"type": "step", "frames": MAX_STEP_FRAMES, "id": i}) for i in range(100)]
+        assert answers[0] == [] and flooder.frames_sent == 0
+        assert all(a[0]["type"] == "error" and "busy: 300 frames" in a[0]["message"] for a in answers[1:])
+        fps, seconds = sample_graph.fps, 2.0
+        got = {flooder: [], other: []}
+        until = 0.0
+        while until < seconds:
+            clock.t = until
+            before = flooder.frames_sent
+            until = stepper.cycle(clock.t)
+            assert flooder.frames_sent - before <= MAX_SPEED
+            for session, outbox in zip((flooder, other), outboxes, strict=True):
+                got[session] += [(clock.t, m) for m in drain(outbox)]
+        step_frames = [t for t, m in got[flooder] if isinstance(m, bytes)]
+        assert len(step_frames) == pytest.approx(MAX_SPEED * fps * seconds, abs=MAX_SPEED)
+        assert len([m for _, m in got[other] if isinstance(m, bytes)]) == pytest.approx(fps * seconds, abs=1)
+        while flooder.steps_queued:  # the rest of the 300
+            clock.t = stepper.cycle(clock.t)
+            got[flooder] += [(clock.t, m) for m in drain(outboxes[0])]
+        messages = [m for _, m in got[flooder]]
+        assert sum(isinstance(m, bytes) for m in messages) == MAX_STEP_FRAMES
+        reply = next(i for i, m in enumerate(messages) if isinstance(m, dict) and m["type"] == "reply")
+        assert messages[reply] == {"type": "reply", "re": "step", "id": 0, "ok": True, "message": "stepped 300 frames"}
+        assert sum(isinstance(m, bytes) for m in messages[:reply]) == MAX_STEP_FRAMES  # after the last frame
+        assert flooder.paused and flooder.handle({"type": "step", "frames": 5})[:1] == []  # room again
 
     anyio.run(main)

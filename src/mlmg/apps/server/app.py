@@ -7,8 +7,8 @@ own tasks and a failure in one is reported to that tab and ends only that sessio
 
 No tab can stall the others: its messages are read at most ``MESSAGES_PER_SECOND`` (beyond
 that the server stops reading them, which slows only that client), its step frames are played by
-the loop at a bounded rate (``stepper``), work that takes long (checking a script, formatting a
-download) runs on one worker thread, a download is streamed in pieces with one per session and
+the loop at a bounded rate (``stepper``), a script is checked on a worker thread, a download is
+formatted by a worker process and streamed in pieces (``downloads``), one per session and
 ``DOWNLOAD_SLOTS`` server-wide, and a client that takes more than ``SEND_TIMEOUT`` seconds to
 take a message is closed (``commands`` also has uvicorn drop a client that stops answering pings).
 """
@@ -26,12 +26,11 @@ from urllib.parse import urlsplit
 import anyio
 import anyio.to_thread
 from fastapi import FastAPI, HTTPException, WebSocket
-from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
-from starlette.types import Receive, Scope
-from starlette.types import Send as ASGISend
 from starlette.websockets import WebSocketDisconnect, WebSocketDisconnected
 
+from mlmg.apps.server.downloads import Download, Formatter
 from mlmg.apps.server.hosts import LoopbackHostGuard
 from mlmg.apps.server.session import (
     CLIP_LAYER,
@@ -48,7 +47,7 @@ from mlmg.apps.server.session import (
 from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
-from mlmg.motion.bvh import format_bvh, load_bvh, pose_to_channels
+from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Controller
@@ -61,7 +60,6 @@ CLOSE_POLICY = 1008
 MESSAGES_PER_SECOND = 50  # a session's messages read a second (and at once, after a quiet second)
 SEND_TIMEOUT = 3.0  # seconds a client may take to take one message before it is closed
 DOWNLOAD_SLOTS = 2  # downloads streaming at once, server-wide (one per session)
-DOWNLOAD_PIECE_FRAMES = 256  # frames formatted per piece of a download (~0.6 MB of text)
 
 log = logging.getLogger("mlmg.apps.server")
 Send = Callable[[list[bytes | dict]], Awaitable[None]]
@@ -123,11 +121,14 @@ def create_app(
     }
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        app.state.worker = anyio.CapacityLimiter(1)  # the one thread for slow work (made on the loop)
-        async with anyio.create_task_group() as tasks:
-            tasks.start_soon(stepper.run)
-            yield
-            tasks.cancel_scope.cancel()
+        app.state.worker = anyio.CapacityLimiter(1)  # the one thread for checking scripts (made on the loop)
+        try:
+            async with anyio.create_task_group() as tasks:
+                tasks.start_soon(stepper.run)
+                yield
+                tasks.cancel_scope.cancel()
+        finally:
+            formatter.close()
 
     app = FastAPI(title="mlmg viewer", docs_url=None, redoc_url=None, openapi_url=None, lifespan=lifespan)
     if loopback_only:
@@ -135,6 +136,7 @@ def create_app(
     app.state.sessions = {}
     sessions: dict[str, Session] = app.state.sessions
     downloading: set[str] = set()  # sessions whose recording is being downloaded
+    formatter = Formatter()
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/", include_in_schema=False)
@@ -147,7 +149,7 @@ def create_app(
         return JSONResponse(info)
 
     @app.get("/api/sessions/{session_id}/played.bvh")
-    async def download(session_id: str) -> _Download:
+    async def download(session_id: str) -> Download:
         """The poses a live session has streamed (its last minutes), as a BVH file."""
         session = sessions.get(session_id)
         if session is None:
@@ -165,12 +167,7 @@ def create_app(
         recording = session.recording()  # a copy taken here, on the loop the session plays on
         downloading.add(session_id)
         filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + "-played.bvh"
-        return _Download(
-            bvh_pieces(recording, app.state.worker),
-            media_type="text/plain; charset=utf-8",
-            headers={"Content-Disposition": f'attachment; filename="{filename}"'},
-            done=lambda: downloading.discard(session_id),
-        )
+        return Download(formatter.pieces(recording), filename, done=lambda: downloading.discard(session_id))
 
     @app.websocket("/ws")
     async def stream(ws: WebSocket) -> None:
@@ -225,46 +222,6 @@ def create_app(
 
 class _Stalled(Exception):
     """The client took no message for SEND_TIMEOUT seconds: it does not read."""
-
-
-class _Download(StreamingResponse):
-    """A streamed response that calls ``done`` when it ends, however it ends (finished, failed, or
-    the client gone), so its download slot is given back."""
-
-    def __init__(self, *args: object, done: Callable[[], None], **kwargs: object):
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.done = done
-
-    async def __call__(self, scope: Scope, receive: Receive, send: ASGISend) -> None:
-        try:
-            await super().__call__(scope, receive, send)
-        finally:
-            self.done()
-
-
-async def bvh_pieces(clip: Clip, worker: anyio.CapacityLimiter) -> AsyncIterator[bytes]:
-    """The BVH file of ``clip`` in pieces of DOWNLOAD_PIECE_FRAMES frames, each formatted on the
-    worker thread: the text of a long recording (21 MB for five minutes) never exists whole."""
-    clip = await anyio.to_thread.run_sync(_with_channels, clip, limiter=worker)
-    for start in range(0, clip.n_frames, DOWNLOAD_PIECE_FRAMES):
-        yield await anyio.to_thread.run_sync(_bvh_piece, clip, start, limiter=worker)
-
-
-def _with_channels(clip: Clip) -> Clip:
-    """``clip`` with its channel table (Euler angles unwrapped over the whole clip, as one file has them)."""
-    table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
-    return Clip(clip.skeleton, clip.rotations, clip.translations, clip.fps, name=clip.name, channel_values=table)
-
-
-def _bvh_piece(clip: Clip, start: int) -> bytes:
-    """Frames [start, start + DOWNLOAD_PIECE_FRAMES) of the BVH text of ``clip``; the first piece
-    starts with the file's header."""
-    text = format_bvh(clip.frames(start, min(start + DOWNLOAD_PIECE_FRAMES, clip.n_frames)))
-    hierarchy, _, motion = text.partition("\nMOTION\n")
-    _, frame_time, rows = motion.split("\n", 2)  # the piece's "Frames:" line is replaced by the file's
-    if start > 0:
-        return rows.encode()
-    return f"{hierarchy}\nMOTION\nFrames: {clip.n_frames}\n{frame_time}\n{rows}".encode()
 
 
 async def _run(ws: WebSocket, session: Session, stepper: Stepper, worker: anyio.CapacityLimiter) -> None:
