@@ -30,7 +30,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.websockets import WebSocketDisconnect, WebSocketDisconnected
 
-from mlmg.apps.server.downloads import Download, Formatter
+from mlmg.apps.server.downloads import Download, Formatter, Snapshot
 from mlmg.apps.server.hosts import LoopbackHostGuard
 from mlmg.apps.server.session import (
     CLIP_LAYER,
@@ -135,7 +135,8 @@ def create_app(
         app.add_middleware(LoopbackHostGuard)
     app.state.sessions = {}
     sessions: dict[str, Session] = app.state.sessions
-    downloading: set[str] = set()  # sessions whose recording is being downloaded
+    app.state.downloading = set()  # sessions whose recording is being downloaded
+    downloading: set[str] = app.state.downloading
     formatter = Formatter()
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
@@ -164,10 +165,10 @@ def create_app(
                 f"the viewer is busy: {DOWNLOAD_SLOTS} downloads are running, its limit; try again in a moment",
                 headers={"Retry-After": "2"},
             )
-        recording = session.recording()  # a copy taken here, on the loop the session plays on
+        snapshot = Snapshot.of(session.recorder, session.skeleton, session.fps)  # here, on the loop it plays on
         downloading.add(session_id)
         filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + "-played.bvh"
-        return Download(formatter.pieces(recording), filename, done=lambda: downloading.discard(session_id))
+        return Download(formatter.pieces(snapshot), filename, done=lambda: downloading.discard(session_id))
 
     @app.websocket("/ws")
     async def stream(ws: WebSocket) -> None:

@@ -191,11 +191,6 @@ class Session:
         self.events_sent = events.end
         return {"type": "events", "events": [e.as_dict() for e in fresh]}
 
-    def recording(self) -> Clip:
-        """What this session streamed (its last RECORD_SECONDS), as a clip of its own."""
-        rotations, translations = self.recorder.poses()
-        return Clip(self.skeleton, rotations, translations, self.fps, name=self.name)
-
     # --- messages --------------------------------------------------------------------------
 
     def handle_text(self, text: str) -> list[bytes | dict]:

@@ -1,0 +1,210 @@
+"""The viewer on a real uvicorn server (in a thread, with the configuration ``mlmg serve`` uses):
+clients that never read are dropped within seconds, oversize and deeply nested messages are
+refused without a traceback, and downloads are streamed with their limits."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import socket
+import threading
+import time
+import tracemalloc
+
+import httpx
+import numpy as np
+import pytest
+import uvicorn
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from mlmg.apps.server import create_app
+from mlmg.apps.server.app import DOWNLOAD_SLOTS
+from mlmg.apps.server.commands import PING_INTERVAL, PING_TIMEOUT, WS_MAX_BYTES, _listen, server_config
+from mlmg.motion.bvh import format_bvh
+from mlmg.motion.clip import Clip
+
+
+@contextlib.contextmanager
+def serving(app):
+    """``app`` served on a free loopback port until the block ends; yields (host, port)."""
+    sock = _listen("127.0.0.1", 0)
+    server = uvicorn.Server(server_config(app))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
+        time.sleep(0.02)
+    try:
+        yield sock.getsockname()[:2]
+    finally:
+        server.should_exit = True
+        thread.join(30)
+
+
+class Records(logging.Handler):
+    """Every record of the server's loggers (uvicorn's do not reach the root logger)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+    @contextlib.contextmanager
+    def on(self, *names: str):
+        loggers = [logging.getLogger(name) for name in names]
+        for logger in loggers:
+            logger.addHandler(self)
+        try:
+            yield self
+        finally:
+            for logger in loggers:
+                logger.removeHandler(self)
+
+    def errors(self) -> list[str]:
+        return [f"{r.name}: {r.getMessage()}" for r in self.records if r.levelno >= logging.ERROR or r.exc_info]
+
+
+def stalled_client(host: str, port: int) -> socket.socket:
+    """A websocket client that opens its session and then never reads a byte."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, port))
+    sock.sendall(
+        f"GET /ws HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+    )
+    return sock
+
+
+def first_message(url: str) -> dict:
+    with connect(url, open_timeout=10) as ws:
+        return json.loads(ws.recv(timeout=10))
+
+
+def wait_for(condition, seconds: float, step: float = 0.05) -> float:
+    """Seconds until ``condition()`` held (fails after ``seconds``)."""
+    start = time.monotonic()
+    while not condition():
+        assert time.monotonic() - start < seconds, "timed out"
+        time.sleep(step)
+    return time.monotonic() - start
+
+
+@pytest.fixture(scope="module")
+def live(sample_graph_path):
+    app = create_app(graph_path=sample_graph_path, loopback_only=True)
+    with serving(app) as (host, port):
+        yield app, host, port
+
+
+def test_clients_that_never_read_are_dropped_within_seconds(live):
+    """32 clients that open a session and never read hold every slot for a moment only: within
+    PING_INTERVAL + PING_TIMEOUT (and two seconds of grace) a new tab gets in."""
+    app, host, port = live
+    url = f"ws://{host}:{port}/ws"
+    stalled = [stalled_client(host, port) for _ in range(32)]
+    try:
+        wait_for(lambda: len(app.state.sessions) == 32, 20)
+        started = time.monotonic()
+        assert first_message(url)["type"] == "refused"  # the 32 hold every slot
+        wait_for(lambda: not app.state.sessions, PING_INTERVAL + PING_TIMEOUT + 2.0)
+        dropped = time.monotonic() - started
+        assert first_message(url)["type"] == "hello"
+        print(f"32 clients that never read dropped after {dropped:.1f} s")
+    finally:
+        for sock in stalled:
+            sock.close()
+
+
+def test_oversize_and_deep_messages_are_refused_without_a_traceback(live):
+    app, host, port = live
+    url = f"ws://{host}:{port}/ws"
+    with Records().on("uvicorn", "mlmg") as log, connect(url) as good, connect(url, max_size=None) as bad:
+        json.loads(good.recv(timeout=10))
+        json.loads(bad.recv(timeout=10))
+        bad.send("[" * 8000 + "]" * 8000)
+        while not isinstance(message := bad.recv(timeout=10), str) or json.loads(message)["type"] != "error":
+            pass
+        assert "JSON nested too deeply" in json.loads(message)["message"]
+        bad.send(json.dumps({"type": "script", "text": "a" * WS_MAX_BYTES}))
+        with pytest.raises(ConnectionClosed):
+            while True:
+                bad.recv(timeout=10)
+        assert bad.close_code == 1009  # message too big, closed before it was read
+        frames = 0
+        while frames < 10:  # the other tab plays on
+            frames += isinstance(good.recv(timeout=10), bytes)
+    assert log.errors() == []
+
+
+def fill_recording(session, frames: int, seed: int = 0) -> None:
+    """As if ``session`` had played ``frames`` frames (random poses), without the wait."""
+    rng = np.random.default_rng(seed)
+    recorder = session.recorder
+    quats = rng.normal(size=(frames, *recorder.rotations.shape[1:]))
+    recorder.rotations[:frames] = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
+    recorder.translations[:frames] = rng.normal(size=(frames, *recorder.translations.shape[1:]))
+    recorder.count = frames
+
+
+def recording(session) -> Clip:
+    """The whole of what ``session`` recorded, as one clip (what its download must hold)."""
+    return Clip(session.skeleton, *session.recorder.poses(), session.fps)
+
+
+def test_downloads_are_streamed_one_per_session_within_a_global_limit(live):
+    """Five minutes of recording (9,000 frames, 21 MB of BVH) in flight for two sessions: the
+    same session's second download is refused (429), a third session's too (503, try again), and
+    once one ends the third goes through; the server's memory for a whole download stays below
+    the size of its text, which is never held whole."""
+    app, host, port = live
+    base = f"http://{host}:{port}"
+    with contextlib.ExitStack() as stack:
+        sockets = [stack.enter_context(connect(f"ws://{host}:{port}/ws")) for _ in range(3)]
+        hellos = [json.loads(ws.recv(timeout=10)) for ws in sockets]
+        for ws in sockets:
+            ws.send(json.dumps({"type": "pause", "paused": True}))
+        sessions = [app.state.sessions[h["session"]] for h in hellos]
+        wait_for(lambda: all(s.paused for s in sessions), 10)
+        time.sleep(0.2)  # a frame already being made
+        for i, session in enumerate(sessions):
+            fill_recording(session, 9000 if i < 2 else 500, seed=i)
+        with httpx.Client(base_url=base, timeout=60) as http:
+            held = [http.stream("GET", h["download"]) for h in hellos[:2]]
+            responses = [request.__enter__() for request in held]
+            assert [r.status_code for r in responses] == [200] * DOWNLOAD_SLOTS
+            readers = [response.iter_bytes(65536) for response in responses]  # kept: closing one ends it
+            for reader in readers:
+                next(reader)  # begun, then not read on
+            again = http.get(hellos[0]["download"])
+            assert again.status_code == 429 and "already being downloaded" in again.json()["detail"]
+            busy = http.get(hellos[2]["download"])
+            assert busy.status_code == 503 and busy.headers["retry-after"] == "2"
+            for reader, request in zip(readers, held, strict=True):
+                reader.close()
+                request.__exit__(None, None, None)
+            wait_for(lambda: http.get(hellos[2]["download"]).status_code == 200, 20, 0.25)
+            clip = recording(sessions[2])
+            assert http.get(hellos[2]["download"]).content == format_bvh(clip).encode()  # the file in pieces
+
+            text = format_bvh(recording(sessions[0])).encode()
+            expected, digest = len(text), hashlib.sha256(text).hexdigest()
+            del text
+            got = hashlib.sha256()
+            tracemalloc.start()
+            try:
+                with http.stream("GET", hellos[0]["download"]) as response:
+                    for piece in response.iter_bytes(65536):  # read on, kept by no one
+                        got.update(piece)
+                _, peak = tracemalloc.get_traced_memory()
+            finally:
+                tracemalloc.stop()
+        assert got.hexdigest() == digest  # the 9,000-frame file, whole
+        print(f"a 9,000-frame download ({expected / 1e6:.1f} MB): {peak / 1e6:.1f} MB traced at most")
+        assert peak < expected
