@@ -6,6 +6,7 @@ is one clear error (MlmgError) instead of a server that starts and then fails.
 
 from __future__ import annotations
 
+import gc
 import socket
 import sys
 import threading
@@ -64,6 +65,7 @@ def _serve(app: FastAPI, host: str, port: int, open_browser: bool, what: str) ->
             flush=True,
         )
     server = uvicorn.Server(server_config(app))
+    gc.freeze()  # the graph's objects live as long as the server: a full collection (~0.1 s) skips them
     if open_browser:
         threading.Thread(target=_open_when_up, args=(server, url), daemon=True).start()
     server.run(sockets=[sock])
