@@ -44,7 +44,7 @@ STAMP_WRAP = 1024.0  # the server stamps its loop time modulo this (float32 keep
 FLOOD_STEPS = 100  # step messages per burst, each of 300 frames
 FLOOD_DOWNLOADS = 10  # downloads in flight at once
 REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
-FIRST_FRAME_TIMEOUT = 120.0  # an older tree's server compiles its numba kernels on its first frame
+FIRST_FRAME_TIMEOUT = 180.0  # an older tree's server compiles its numba kernels for its first frame
 FLOODS = ("", "steps", "downloads", "steps+downloads")
 SERVER_NICE = -10  # the server's priority where it may be raised (shared machines run builds at -10)
 
@@ -93,6 +93,7 @@ def running_server(
         found = re.search(r"http://\S+/", line)
         if found is None:
             raise RuntimeError(f"the server did not start: {line}{process.stdout.read()}")
+        asyncio.run(_first_frame(found.group(0)))
         yield found.group(0)
     finally:
         process.terminate()
@@ -101,6 +102,14 @@ def running_server(
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+async def _first_frame(url: str) -> None:
+    """Wait for the server's first frame (an older tree's compiles its kernels for it)."""
+    async with connect(url.replace("http", "ws", 1) + "ws", open_timeout=FIRST_FRAME_TIMEOUT, max_size=None) as ws:
+        async with asyncio.timeout(FIRST_FRAME_TIMEOUT):
+            while not isinstance(await ws.recv(), bytes):
+                pass
 
 
 async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) -> None:
@@ -212,7 +221,7 @@ async def _watch_all(url: str, clients: int, seconds: float, warmup: float, read
     tabs = [Tab() for _ in range(clients)]
     firsts = [asyncio.Event() for _ in tabs]
     watchers = [asyncio.create_task(_watch(url, tab, first, stop)) for tab, first in zip(tabs, firsts, strict=True)]
-    await asyncio.wait_for(asyncio.gather(*(first.wait() for first in firsts)), FIRST_FRAME_TIMEOUT)
+    await asyncio.wait_for(asyncio.gather(*(first.wait() for first in firsts)), 60)
     ready.set()
     start = time.perf_counter() + warmup
     await asyncio.sleep(warmup + seconds)
@@ -260,8 +269,8 @@ def measure(
     tabs.start()
     flooder = None
     try:
-        if not ready.wait(FIRST_FRAME_TIMEOUT + 30):
-            raise RuntimeError(f"the tabs had no frames after {FIRST_FRAME_TIMEOUT + 30:g} s")
+        if not ready.wait(90):
+            raise RuntimeError("the tabs had no frames after 90 s")
         if flood:
             args = (url, flood, warmup + seconds + 0.5, nice, flood_results)
             flooder = context.Process(target=_flood_process, args=args)

@@ -13,6 +13,7 @@ from conftest import SAMPLES
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
 from mlmg.apps.server.commands import _listen
 from mlmg.apps.server.hosts import is_loopback
@@ -23,12 +24,14 @@ from mlmg.apps.server.session import (
     ClipPlayer,
     GraphPlayer,
     Recorder,
+    Session,
     json_depth,
 )
-from mlmg.apps.server.stepper import LAG_RESET_SECONDS
+from mlmg.apps.server.stepper import LAG_RESET_SECONDS, LoopClock, Stepper
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
 from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
 
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
@@ -435,6 +438,44 @@ def test_a_crashed_session_does_not_affect_others(graph_app):
         assert next_frame(good)[0] > before
         good.send_json({"type": "speed", "value": 1.5})
         assert next_text(good, "reply")["ok"] is True
+
+
+class StuckSocket:
+    """A websocket whose client takes the first messages and then nothing: a send never ends."""
+
+    def __init__(self, takes: int):
+        self.takes = takes
+
+    async def send_text(self, data: str) -> None:
+        await self.send_bytes(data.encode())
+
+    async def send_bytes(self, data: bytes) -> None:
+        if self.takes <= 0:
+            await anyio.sleep_forever()
+        self.takes -= 1
+
+    async def receive(self) -> dict:
+        await anyio.sleep_forever()
+
+
+def test_a_client_that_takes_no_message_is_given_up_after_the_send_timeout(sample_graph, monkeypatch):
+    monkeypatch.setattr(app_module, "SEND_TIMEOUT", 0.3)
+
+    async def main() -> float:
+        crowd = Crowd(sample_graph)
+        stepper = Stepper(sample_graph.fps, LoopClock(), crowd)
+        player = GraphPlayer(crowd.add())
+        session = Session(player, sample_graph.skeleton, sample_graph.fps)
+        async with anyio.create_task_group() as tasks:
+            tasks.start_soon(stepper.run)
+            start = anyio.current_time()
+            with anyio.fail_after(10), pytest.raises(ExceptionGroup) as ended:
+                await app_module._run(StuckSocket(takes=5), session, stepper, anyio.CapacityLimiter(1))
+            tasks.cancel_scope.cancel()
+        assert ended.value.subgroup(app_module._Stalled) is not None
+        return anyio.current_time() - start
+
+    assert anyio.run(main) < 0.3 + 1.0
 
 
 def test_two_connections_have_independent_state(client):

@@ -193,14 +193,6 @@ class Session:
 
     # --- messages --------------------------------------------------------------------------
 
-    def handle_text(self, text: str) -> list[bytes | dict]:
-        """Decode one text message from the browser and answer it; bad input gets an error reply."""
-        message = decode(text)
-        if isinstance(message, list):
-            return message
-        self.check(message)
-        return self.handle(message)
-
     def check(self, message: dict) -> None:
         """The part of answering ``message`` that reads only the graph, which never changes, so it
         may run on a worker thread before :meth:`handle` (which must not): parsing and resolving a
