@@ -198,6 +198,8 @@ def summarize(tabs: list[Tab], start: float, end: float) -> dict:
         span = stamp_gaps[-1].sum()
         stamp_fps.append(len(stamp_gaps[-1]) / span if span > 0 else 0.0)
     pooled, stamped = np.concatenate(gaps), np.concatenate(stamp_gaps)
+    if not any(np.any(tab.stamps) for tab in tabs):  # an older server stamps nothing
+        stamp_fps, stamped = [None], np.array([])
     return {
         "tabs": len(tabs),
         "refused": sum(t.refused is not None for t in tabs),
@@ -205,7 +207,7 @@ def summarize(tabs: list[Tab], start: float, end: float) -> dict:
         "client_fps_mean": round(float(np.mean(fps)), 2),
         "client_p99_gap_ms": round(float(np.percentile(pooled, 99)) * 1e3, 1) if pooled.size else None,
         "client_max_gap_ms": round(float(pooled.max()) * 1e3, 1) if pooled.size else None,
-        "server_fps_min": round(float(min(stamp_fps)), 2),
+        "server_fps_min": None if stamp_fps == [None] else round(float(min(stamp_fps)), 2),
         "server_p99_gap_ms": round(float(np.percentile(stamped, 99)) * 1e3, 1) if stamped.size else None,
         "server_max_gap_ms": round(float(stamped.max()) * 1e3, 1) if stamped.size else None,
     }
@@ -308,7 +310,7 @@ def _table(rows: list[tuple[str, dict]]) -> str:
         lines.append(
             f"{name.split(':')[0]:<10} {name.split(':')[1]:<16} {r['client_fps_min']:>8.1f}"
             f" {r['client_fps_mean']:>9.1f} {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8}"
-            f" {r['server_fps_min']:>12.1f}"
+            f" {'-' if r['server_fps_min'] is None else format(r['server_fps_min'], '.1f'):>12}"
             f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8}"
         )
     return "\n".join(lines)

@@ -28,7 +28,7 @@ MIN_CLIENT_FPS = 25.0
 
 def bar_missed(result: dict, side: str) -> str | None:
     fps, p99 = result[f"{side}_fps_min"], result[f"{side}_p99_gap_ms"]
-    if fps < MIN_FPS or p99 is None or p99 > MAX_P99_GAP_MS:
+    if fps is None or fps < MIN_FPS or p99 is None or p99 > MAX_P99_GAP_MS:
         return f"slowest tab {fps:.1f} fps, p99 frame gap {p99} ms ({side} side)"
     return None
 

@@ -1,4 +1,4 @@
-""""Download what played": a session's recording as a BVH file, streamed in pieces that a worker
+"""The "download what played" of a session: its recording as a BVH file, streamed in pieces that a worker
 process formats, so that neither the text of a long recording (21 MB for five minutes) nor the
 seconds of CPU it takes to write ever sit in the server's process. (A thread would not do: it
 would hold the GIL for most of those seconds, and every frame the play loop sends would wait for
@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import concurrent.futures.process
+import contextlib
 import itertools
 import multiprocessing
 import os
@@ -68,7 +69,8 @@ class Formatter:
                 yield await self._run(_piece, key, start)
         finally:
             if self._pool is not None:
-                self._pool.submit(_forget, key)
+                with contextlib.suppress(RuntimeError):  # shut down, or broken: nothing kept there
+                    self._pool.submit(_forget, key)
 
     async def _run(self, function: Callable[..., T], *args: object) -> T:
         if self._pool is None:
