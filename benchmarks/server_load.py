@@ -264,29 +264,46 @@ def measure(
     ``flood`` names: "steps", "downloads", both, or "" for none); once every tab has its first
     frame, ``warmup`` seconds and then ``seconds`` measured. The tabs and the flooding client
     are processes of their own (so its downloads do not slow their reading), at ``nice`` where
-    that may be set, as the server is."""
+    that may be set, as the server is. Beside them a probe at the same priority sleeps a frame
+    at a time: ``machine_lag_ms``, how late it woke (p99), is what other jobs on the machine
+    cost a server then, whatever its code."""
     context = multiprocessing.get_context("spawn")
-    ready, tab_results, flood_results = context.Event(), context.Queue(), context.Queue()
+    ready, tab_results, flood_results, lag_results = context.Event(), context.Queue(), context.Queue(), context.Queue()
     tabs = context.Process(target=_watch_process, args=(url, clients, seconds, warmup, nice, ready, tab_results))
     tabs.start()
-    flooder = None
+    flooder = probe = None
     try:
         if not ready.wait(90):
             raise RuntimeError("the tabs had no frames after 90 s")
+        probe = context.Process(target=_oversleeps, args=(warmup + seconds, nice, lag_results))
+        probe.start()
         if flood:
             args = (url, flood, warmup + seconds + 0.5, nice, flood_results)
             flooder = context.Process(target=_flood_process, args=args)
             flooder.start()
         result = tab_results.get(timeout=warmup + seconds + 60)
+        result["machine_lag_ms"] = round(float(np.percentile(lag_results.get(timeout=60), 99)) * 1e3, 1)
         if flooder is not None:
             result["flood"] = flood_results.get(timeout=60)
         return result
     finally:
-        for process in (tabs, flooder):
+        for process in (tabs, flooder, probe):
             if process is not None:
                 process.join(10)
                 if process.is_alive():
                     process.kill()
+
+
+def _oversleeps(seconds: float, nice: int, results: Queue) -> None:
+    """How late each of a run of frame-long sleeps ended (s)."""
+    _raise_priority(nice)
+    late = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        start = time.perf_counter()
+        time.sleep(1 / NOMINAL_FPS)
+        late.append(time.perf_counter() - start - 1 / NOMINAL_FPS)
+    results.put(late)
 
 
 def _old_source(rev: str, into: Path) -> Path:
@@ -301,7 +318,7 @@ def _old_source(rev: str, into: Path) -> Path:
 
 def _table(rows: list[tuple[str, dict]]) -> str:
     head = f"{'server':<10} {'flood':<16} {'fps min':>8} {'fps mean':>9} {'p99 gap':>8} {'max gap':>8}" \
-           f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8}"
+           f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8} {'lag p99':>8}"
     lines = [head, "-" * len(head)]
     for name, r in rows:
         def ms(v: float | None) -> str:
@@ -311,7 +328,7 @@ def _table(rows: list[tuple[str, dict]]) -> str:
             f"{name.split(':')[0]:<10} {name.split(':')[1]:<16} {r['client_fps_min']:>8.1f}"
             f" {r['client_fps_mean']:>9.1f} {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8}"
             f" {'-' if r['server_fps_min'] is None else format(r['server_fps_min'], '.1f'):>12}"
-            f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8}"
+            f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8} {ms(r['machine_lag_ms']):>8}"
         )
     return "\n".join(lines)
 
