@@ -106,7 +106,8 @@ def running_server(
 
 async def _first_frame(url: str) -> None:
     """Wait for the server's first frame (an older tree's compiles its kernels for it)."""
-    async with connect(url.replace("http", "ws", 1) + "ws", open_timeout=FIRST_FRAME_TIMEOUT, max_size=None) as ws:
+    ws_url = url.replace("http", "ws", 1) + "ws"
+    async with connect(ws_url, open_timeout=FIRST_FRAME_TIMEOUT, ping_interval=None, max_size=None) as ws:
         async with asyncio.timeout(FIRST_FRAME_TIMEOUT):
             while not isinstance(await ws.recv(), bytes):
                 pass
@@ -358,6 +359,7 @@ def main() -> None:
             for flood in FLOODS if source is None else (FLOODS[0], FLOODS[-1]):
                 with running_server(graph, args.clients + 1, source) as url:
                     rows.append((f"{name}:{flood or 'none'}", measure(url, args.clients, args.seconds, flood)))
+                print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)  # as each run ends
     print(json.dumps({"clients": args.clients, "seconds": args.seconds, "runs": dict(rows)}, indent=2))
     print(_table(rows))
 
