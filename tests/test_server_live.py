@@ -67,7 +67,12 @@ class Records(logging.Handler):
                 logger.removeHandler(self)
 
     def errors(self) -> list[str]:
-        return [f"{r.name}: {r.getMessage()}" for r in self.records if r.levelno >= logging.ERROR or r.exc_info]
+        formatter = logging.Formatter()
+        return [
+            f"{r.name}: {r.getMessage()}" + (f"\n{formatter.formatException(r.exc_info)}" if r.exc_info else "")
+            for r in self.records
+            if r.levelno >= logging.ERROR or r.exc_info
+        ]
 
 
 def stalled_client(host: str, port: int) -> socket.socket:

@@ -15,6 +15,8 @@ import contextlib
 import itertools
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import TypeVar
@@ -77,8 +79,8 @@ class Formatter:
             self._pool = concurrent.futures.ProcessPoolExecutor(
                 1,
                 mp_context=multiprocessing.get_context("spawn"),  # the server has threads: no fork
-                initializer=os.nice,
-                initargs=(WORKER_NICE,),
+                initializer=_start_worker,
+                initargs=(os.getpid(),),
             )
         try:
             return await asyncio.wrap_future(self._pool.submit(function, *args))
@@ -89,6 +91,19 @@ class Formatter:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _start_worker(server: int) -> None:
+    """In the worker: a lower priority, and an end when the server ends, however it ends (a
+    killed server cannot tell its worker to go)."""
+    os.nice(WORKER_NICE)
+
+    def end_with_the_server() -> None:
+        while os.getppid() == server:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=end_with_the_server, daemon=True).start()
 
 
 _PREPARED: dict[int, Clip] = {}  # in the worker: the recordings being downloaded, with their tables
