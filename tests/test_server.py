@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import socket
 
 import anyio
@@ -12,13 +13,25 @@ from conftest import SAMPLES
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
 from mlmg.apps.server.commands import _listen
-from mlmg.apps.server.session import HEADER_FLOATS, MAX_MESSAGE_BYTES, ClipPlayer, GraphPlayer, Recorder
-from mlmg.apps.server.stepper import LAG_RESET_SECONDS
+from mlmg.apps.server.hosts import is_loopback
+from mlmg.apps.server.session import (
+    HEADER_FLOATS,
+    MAX_JSON_DEPTH,
+    MAX_MESSAGE_BYTES,
+    ClipPlayer,
+    GraphPlayer,
+    Recorder,
+    Session,
+    json_depth,
+)
+from mlmg.apps.server.stepper import LAG_RESET_SECONDS, LoopClock, Stepper
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
 from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
 
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
@@ -302,6 +315,31 @@ def test_oversized_message_is_refused(client):
         next_frame(ws)
 
 
+@pytest.mark.parametrize("text", [
+    "[" * 8000 + "]" * 8000,
+    '{"type": "pause", "paused": ' + "[" * 5000 + "]" * 5000 + "}",
+    "{" * 8000,
+])
+def test_deeply_nested_json_is_refused_without_a_traceback(client, caplog, text):
+    """JSON nested 8,000 deep would overflow the parser's recursion: it is refused before it is
+    parsed, with a clear message, and the session plays on."""
+    with client.websocket_connect("/ws") as ws:
+        hello(ws)
+        ws.send_text(text)
+        error = next_text(ws, "error")
+        assert "JSON nested too deeply" in error["message"] and f"at most {MAX_JSON_DEPTH}" in error["message"]
+        ws.send_json({"type": "speed", "value": 1})
+        assert next_text(ws, "reply")["ok"] is True
+        next_frame(ws)
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+def test_json_depth_skips_brackets_inside_strings():
+    assert json_depth('{"type": "script", "text": "[[[[[[[[[[[[{{{{{{{{\\"]]]"}') == 1
+    assert json_depth('{"a": [1, {"b": [[]]}]}') == 5
+    assert json_depth("7") == 0
+
+
 # --- Motion Script --------------------------------------------------------------------------------
 
 
@@ -402,6 +440,44 @@ def test_a_crashed_session_does_not_affect_others(graph_app):
         assert next_text(good, "reply")["ok"] is True
 
 
+class StuckSocket:
+    """A websocket whose client takes the first messages and then nothing: a send never ends."""
+
+    def __init__(self, takes: int):
+        self.takes = takes
+
+    async def send_text(self, data: str) -> None:
+        await self.send_bytes(data.encode())
+
+    async def send_bytes(self, data: bytes) -> None:
+        if self.takes <= 0:
+            await anyio.sleep_forever()
+        self.takes -= 1
+
+    async def receive(self) -> dict:
+        await anyio.sleep_forever()
+
+
+def test_a_client_that_takes_no_message_is_given_up_after_the_send_timeout(sample_graph, monkeypatch):
+    monkeypatch.setattr(app_module, "SEND_TIMEOUT", 0.3)
+
+    async def main() -> float:
+        crowd = Crowd(sample_graph)
+        stepper = Stepper(sample_graph.fps, LoopClock(), crowd)
+        player = GraphPlayer(crowd.add())
+        session = Session(player, sample_graph.skeleton, sample_graph.fps)
+        async with anyio.create_task_group() as tasks:
+            tasks.start_soon(stepper.run)
+            start = anyio.current_time()
+            with anyio.fail_after(10), pytest.raises(ExceptionGroup) as ended:
+                await app_module._run(StuckSocket(takes=5), session, stepper, anyio.CapacityLimiter(1))
+            tasks.cancel_scope.cancel()
+        assert ended.value.subgroup(app_module._Stalled) is not None
+        return anyio.current_time() - start
+
+    assert anyio.run(main) < 0.3 + 1.0
+
+
 def test_two_connections_have_independent_state(client):
     info = client.get("/api/info").json()
     root, clips = root_and_other_clip(info)
@@ -448,12 +524,43 @@ def test_cross_site_pages_cannot_open_a_session(client):
         hello(ws)
 
 
-def test_loopback_server_refuses_foreign_host_names(sample_graph_path):
-    app = create_app(graph_path=sample_graph_path, allowed_hosts=["127.0.0.1", "localhost"])
-    with TestClient(app, base_url="http://127.0.0.1:8000") as ok:
-        assert ok.get("/api/info").status_code == 200
-    with TestClient(app, base_url="http://rebound.example:8000") as rebound:
-        assert rebound.get("/api/info").status_code == 400
+LOOPBACK_HOSTS = ["127.0.0.1:8000", "127.0.0.1", "127.4.5.6:8000", "localhost:8000", "localhost", "LocalHost.",
+                  "[::1]:8000", "[::1]"]
+FOREIGN_HOSTS = ["evil.example", "evil.example:8000", "127.0.0.1.evil.example", "localhost.evil.example:8000",
+                 "[::2]:8000", "[::1].evil.example", "10.0.0.1:8000", "0.0.0.0:8000", "127.0.0.1:x", ""]
+
+
+@pytest.fixture(scope="module")
+def loopback_app(sample_graph_path):
+    return create_app(graph_path=sample_graph_path, loopback_only=True, clock=Clocks())
+
+
+@pytest.mark.parametrize("host", LOOPBACK_HOSTS)
+def test_loopback_server_answers_every_loopback_host(loopback_app, host):
+    with TestClient(loopback_app) as client:
+        assert client.get("/api/info", headers={"host": host}).status_code == 200
+        with client.websocket_connect("/ws", headers={"host": host}) as ws:
+            hello(ws)
+
+
+@pytest.mark.parametrize("host", FOREIGN_HOSTS)
+def test_loopback_server_refuses_foreign_host_names(loopback_app, host):
+    """DNS rebinding: a foreign name pointed at 127.0.0.1 still arrives as its own Host."""
+    with TestClient(loopback_app) as client:
+        response = client.get("/api/info", headers={"host": host})
+        assert response.status_code == 400 and response.text == "Invalid host header"
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect("/ws", headers={"host": host}):
+            pass
+        assert refused.value.code == 1008
+        assert loopback_app.state.sessions == {}
+
+
+@pytest.mark.parametrize(("host", "loopback"), [
+    ("127.0.0.1", True), ("127.0.0.2", True), ("::1", True), ("[::1]", True), ("localhost", True),
+    ("0.0.0.0", False), ("::", False), ("192.168.1.5", False), ("example.org", False),
+])
+def test_binding_a_loopback_address_turns_the_host_guard_on(host, loopback):
+    assert is_loopback(host) is loopback
 
 
 def test_create_app_needs_exactly_one_readable_file(tmp_path, sample_graph_path):

@@ -1,0 +1,368 @@
+"""The viewer under load: 32 well-behaved tabs on a real server (``mlmg serve`` on loopback, in its
+own process) while one more client floods it with ``step`` messages of 300 frames and
+downloads of its recording, 10 at a time.
+
+Prints JSON and a table: for the 32 tabs, frames per second (the slowest tab and the mean) and
+the p99 and largest gap between frames, as the tabs' clock saw them arrive ("client") and as the
+server's play loop stamped them ("server": header float 3, the loop time each frame was made
+at, which a busy client process cannot blur), without and with the flooding client; with
+``--baseline REV`` the same runs on the server of an older commit (from ``git archive``) beside
+it, measured by the client only (an old server stamps nothing).
+
+    python benchmarks/server_load.py [--graph bandai.mlmg] [--clients 32] [--seconds 4] [--baseline REV]
+
+``measure`` is also what tests/test_server_load.py runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import multiprocessing
+import os
+import re
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from multiprocessing.queues import Queue
+from multiprocessing.synchronize import Event as EventType
+from pathlib import Path
+
+import httpx
+import numpy as np
+from websockets.asyncio.client import connect
+
+REPO = Path(__file__).resolve().parents[1]
+NOMINAL_FPS = 30.0
+STAMP_WRAP = 1024.0  # the server stamps its loop time modulo this (float32 keeps ~0.1 ms of it)
+FLOOD_STEPS = 100  # step messages per burst, each of 300 frames
+FLOOD_DOWNLOADS = 10  # downloads in flight at once
+REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
+FIRST_FRAME_TIMEOUT = 180.0  # an older tree's server compiles its numba kernels for its first frame
+FLOODS = ("", "steps", "downloads", "steps+downloads")
+SERVER_NICE = -10  # the server's priority where it may be raised (shared machines run builds at -10)
+
+
+@dataclass
+class Tab:
+    """What one well-behaved tab saw: each frame's arrival (its clock) and server stamp."""
+
+    arrivals: list[float] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)
+    refused: str | None = None
+
+
+@dataclass
+class Flood:
+    """What the flooding client did."""
+
+    steps_sent: int = 0
+    downloads: dict[int, int] = field(default_factory=dict)  # HTTP status -> count
+    bytes_downloaded: int = 0
+
+
+@contextlib.contextmanager
+def running_server(
+    graph: Path, sessions: int, source: Path | None = None, nice: int = SERVER_NICE
+) -> Iterator[str]:
+    """What ``mlmg serve GRAPH --port 0`` runs, in a child process (from ``source``, a src/ tree,
+    if given), with room for ``sessions`` tabs, at priority ``nice`` if this process may set it
+    (root): on a shared machine other jobs then take less of its time, which is not what is
+    measured; yields its address once it is up and stops it afterwards."""
+    env = dict(os.environ)
+    if source is not None:
+        env["PYTHONPATH"] = str(source)
+    child = (
+        "import functools, sys; from pathlib import Path; import mlmg.apps.server.commands as c; "
+        "c.create_app = functools.partial(c.create_app, max_sessions=int(sys.argv[2])); "
+        "c.serve(Path(sys.argv[1]), port=0)"
+    )
+    command = [sys.executable, "-c", child, str(graph), str(sessions)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, process.pid, nice)
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()  # the address, printed once the port is bound
+        found = re.search(r"http://\S+/", line)
+        if found is None:
+            raise RuntimeError(f"the server did not start: {line}{process.stdout.read()}")
+        asyncio.run(_first_frame(found.group(0)))
+        yield found.group(0)
+    finally:
+        process.terminate()
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+async def _first_frame(url: str) -> None:
+    """Wait for the server's first frame (an older tree's compiles its kernels for it)."""
+    ws_url = url.replace("http", "ws", 1) + "ws"
+    async with connect(ws_url, open_timeout=FIRST_FRAME_TIMEOUT, ping_interval=None, max_size=None) as ws:
+        async with asyncio.timeout(FIRST_FRAME_TIMEOUT):
+            while not isinstance(await ws.recv(), bytes):
+                pass
+
+
+async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) -> None:
+    async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws:
+        hello = json.loads(await ws.recv())
+        if hello["type"] != "hello":
+            tab.refused = hello.get("message", hello["type"])
+            first.set()
+            return
+        while not stop.is_set():
+            try:
+                message = await asyncio.wait_for(ws.recv(), 0.5)
+            except TimeoutError:
+                continue
+            if isinstance(message, bytes):
+                tab.arrivals.append(time.perf_counter())
+                tab.stamps.append(float(np.frombuffer(message, "<f4", count=4)[3]))
+                first.set()
+
+
+async def _flood(url: str, parts: str, seconds: float) -> Flood:
+    """For ``seconds``: step messages of 300 frames in bursts of 100 ("steps" in ``parts``) and
+    downloads 10 at a time ("downloads"; each asked for again as soon as it ends, or
+    REFUSED_RETRY after a refusal), reading all it is sent."""
+    flood, stop = Flood(), asyncio.Event()
+    async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws, httpx.AsyncClient(
+        base_url=url, timeout=60
+    ) as http:
+        hello = json.loads(await ws.recv())
+
+        async def drain() -> None:
+            with contextlib.suppress(Exception):
+                async for _ in ws:
+                    pass
+
+        async def download() -> None:
+            while not stop.is_set():
+                try:
+                    async with http.stream("GET", hello["download"]) as response:
+                        async for chunk in response.aiter_bytes():
+                            flood.bytes_downloaded += len(chunk)
+                        flood.downloads[response.status_code] = flood.downloads.get(response.status_code, 0) + 1
+                        refused = response.status_code != 200
+                except httpx.HTTPError:
+                    flood.downloads[0] = flood.downloads.get(0, 0) + 1
+                    refused = True
+                await asyncio.sleep(REFUSED_RETRY if refused else 0.0)
+
+        async def steps() -> None:
+            step = json.dumps({"type": "step", "frames": 300})
+            with contextlib.suppress(Exception):
+                while not stop.is_set():
+                    for _ in range(FLOOD_STEPS):
+                        await ws.send(step)
+                        flood.steps_sent += 1
+                    await asyncio.sleep(0.1)
+
+        tasks = [asyncio.create_task(drain())]
+        if "steps" in parts:
+            tasks.append(asyncio.create_task(steps()))
+        if "downloads" in parts:
+            tasks += [asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS)]
+        await asyncio.sleep(seconds)
+        stop.set()
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    return flood
+
+
+def _gaps(times: np.ndarray, wrap: float | None = None) -> np.ndarray:
+    gaps = np.diff(times)
+    return np.mod(gaps, wrap) if wrap is not None else gaps
+
+
+def summarize(tabs: list[Tab], start: float, end: float) -> dict:
+    """fps and frame gaps of the frames that arrived in [start, end), each tab and pooled."""
+    fps, gaps, stamp_fps, stamp_gaps = [], [], [], []
+    for tab in tabs:
+        arrivals = np.array(tab.arrivals)
+        inside = (arrivals >= start) & (arrivals < end)
+        fps.append(inside.sum() / (end - start))
+        gaps.append(_gaps(arrivals[inside]))
+        stamps = np.array(tab.stamps)[inside]
+        stamp_gaps.append(_gaps(stamps, STAMP_WRAP))
+        span = stamp_gaps[-1].sum()
+        stamp_fps.append(len(stamp_gaps[-1]) / span if span > 0 else 0.0)
+    pooled, stamped = np.concatenate(gaps), np.concatenate(stamp_gaps)
+    if not any(np.any(tab.stamps) for tab in tabs):  # an older server stamps nothing
+        stamp_fps, stamped = [None], np.array([])
+    return {
+        "tabs": len(tabs),
+        "refused": sum(t.refused is not None for t in tabs),
+        "client_fps_min": round(float(min(fps)), 2),
+        "client_fps_mean": round(float(np.mean(fps)), 2),
+        "client_p99_gap_ms": round(float(np.percentile(pooled, 99)) * 1e3, 1) if pooled.size else None,
+        "client_max_gap_ms": round(float(pooled.max()) * 1e3, 1) if pooled.size else None,
+        "server_fps_min": None if stamp_fps == [None] else round(float(min(stamp_fps)), 2),
+        "server_p99_gap_ms": round(float(np.percentile(stamped, 99)) * 1e3, 1) if stamped.size else None,
+        "server_max_gap_ms": round(float(stamped.max()) * 1e3, 1) if stamped.size else None,
+    }
+
+
+def _raise_priority(nice: int) -> None:
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+
+
+async def _watch_all(url: str, clients: int, seconds: float, warmup: float, ready: EventType) -> dict:
+    stop = asyncio.Event()
+    tabs = [Tab() for _ in range(clients)]
+    firsts = [asyncio.Event() for _ in tabs]
+    watchers = [asyncio.create_task(_watch(url, tab, first, stop)) for tab, first in zip(tabs, firsts, strict=True)]
+    await asyncio.wait_for(asyncio.gather(*(first.wait() for first in firsts)), 60)
+    ready.set()
+    start = time.perf_counter() + warmup
+    await asyncio.sleep(warmup + seconds)
+    end = time.perf_counter()
+    stop.set()
+    await asyncio.gather(*watchers)
+    return summarize(tabs, start, end)
+
+
+def _watch_process(
+    url: str, clients: int, seconds: float, warmup: float, nice: int, ready: EventType, results: Queue
+) -> None:
+    _raise_priority(nice)
+    results.put(asyncio.run(_watch_all(url, clients, seconds, warmup, ready)))
+
+
+def _flood_process(url: str, parts: str, seconds: float, nice: int, results: Queue) -> None:
+    _raise_priority(nice)
+    flood = asyncio.run(_flood(url, parts, seconds))
+    results.put(
+        {
+            "steps_sent": flood.steps_sent,
+            "downloads": flood.downloads,
+            "mb_downloaded": round(flood.bytes_downloaded / 1e6, 1),
+        }
+    )
+
+
+def measure(
+    url: str,
+    clients: int = 32,
+    seconds: float = 4.0,
+    flood: str = "steps+downloads",
+    warmup: float = 1.0,
+    nice: int = SERVER_NICE,
+) -> dict:
+    """Drive ``clients`` tabs against the server at ``url`` (and the flooding client, doing what
+    ``flood`` names: "steps", "downloads", both, or "" for none); once every tab has its first
+    frame, ``warmup`` seconds and then ``seconds`` measured. The tabs and the flooding client
+    are processes of their own (so its downloads do not slow their reading), at ``nice`` where
+    that may be set, as the server is. Beside them a probe at the same priority sleeps a frame
+    at a time: ``machine_lag_ms``, how late it woke (p99), is what other jobs on the machine
+    cost a server then, whatever its code."""
+    context = multiprocessing.get_context("spawn")
+    ready, tab_results, flood_results, lag_results = context.Event(), context.Queue(), context.Queue(), context.Queue()
+    tabs = context.Process(target=_watch_process, args=(url, clients, seconds, warmup, nice, ready, tab_results))
+    tabs.start()
+    flooder = probe = None
+    try:
+        if not ready.wait(90):
+            raise RuntimeError("the tabs had no frames after 90 s")
+        probe = context.Process(target=_oversleeps, args=(warmup + seconds, nice, lag_results))
+        probe.start()
+        if flood:
+            args = (url, flood, warmup + seconds + 0.5, nice, flood_results)
+            flooder = context.Process(target=_flood_process, args=args)
+            flooder.start()
+        result = tab_results.get(timeout=warmup + seconds + 60)
+        result["machine_lag_ms"] = round(float(np.percentile(lag_results.get(timeout=60), 99)) * 1e3, 1)
+        if flooder is not None:
+            result["flood"] = flood_results.get(timeout=60)
+        return result
+    finally:
+        for process in (tabs, flooder, probe):
+            if process is not None:
+                process.join(10)
+                if process.is_alive():
+                    process.kill()
+
+
+def _oversleeps(seconds: float, nice: int, results: Queue) -> None:
+    """How late each of a run of frame-long sleeps ended (s)."""
+    _raise_priority(nice)
+    late = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        start = time.perf_counter()
+        time.sleep(1 / NOMINAL_FPS)
+        late.append(time.perf_counter() - start - 1 / NOMINAL_FPS)
+    results.put(late)
+
+
+def _old_source(rev: str, into: Path) -> Path:
+    """The src/ tree of commit ``rev``."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "src"], check=True, capture_output=True).stdout
+    archive_path = into / "src.tar"
+    archive_path.write_bytes(archive)
+    with tarfile.open(archive_path) as tar:
+        tar.extractall(into, filter="data")
+    return into / "src"
+
+
+def _table(rows: list[tuple[str, dict]]) -> str:
+    head = f"{'server':<10} {'flood':<16} {'fps min':>8} {'fps mean':>9} {'p99 gap':>8} {'max gap':>8}" \
+           f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8} {'lag p99':>8}"
+    lines = [head, "-" * len(head)]
+    for name, r in rows:
+        def ms(v: float | None) -> str:
+            return "-" if v is None else f"{v:.0f} ms"
+
+        lines.append(
+            f"{name.split(':')[0]:<10} {name.split(':')[1]:<16} {r['client_fps_min']:>8.1f}"
+            f" {r['client_fps_mean']:>9.1f} {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8}"
+            f" {'-' if r['server_fps_min'] is None else format(r['server_fps_min'], '.1f'):>12}"
+            f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8} {ms(r['machine_lag_ms']):>8}"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--graph", type=Path, help="a .mlmg file (default: the bundled sample, built now)")
+    parser.add_argument("--clients", type=int, default=32)
+    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--baseline", help="also measure the server of this commit (e.g. the one before the fix)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="mlmg-load-") as tmp:
+        graph = args.graph
+        if graph is None:
+            sys.path.insert(0, str(Path(__file__).parent))
+            from sample import sample_graph
+
+            from mlmg.graph.store import save_graph
+
+            graph = Path(tmp) / "bandai.mlmg"
+            save_graph(sample_graph(None), graph)
+        servers = [("current", None)]
+        if args.baseline:
+            servers.append((args.baseline[:10], _old_source(args.baseline, Path(tmp))))
+        rows = []
+        for name, source in servers:
+            for flood in FLOODS if source is None else (FLOODS[0], FLOODS[-1]):
+                with running_server(graph, args.clients + 1, source) as url:
+                    rows.append((f"{name}:{flood or 'none'}", measure(url, args.clients, args.seconds, flood)))
+                print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)  # as each run ends
+    print(json.dumps({"clients": args.clients, "seconds": args.seconds, "runs": dict(rows)}, indent=2))
+    print(_table(rows))
+
+
+if __name__ == "__main__":
+    main()
