@@ -16,6 +16,7 @@ from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
 from mlmg.graph.transitions import TransitionTable
+from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
@@ -202,6 +203,8 @@ class MultiLayerGraph:
 
     @classmethod
     def from_parts(cls, meta: dict, arrays: dict[str, np.ndarray]) -> MultiLayerGraph:
+        """The graph of a file's parts, checked first (mlmg.graph.validate.PartsError if unfit)."""
+        check_parts(meta, arrays)
         sm = meta["skeleton"]
         skeleton = Skeleton(
             names=tuple(sm["names"]),

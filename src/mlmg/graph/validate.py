@@ -1,0 +1,362 @@
+"""Every shape, dtype, index and parent a graph file's parts hold, checked before the graph is made.
+
+A .mlmg file's checksums are unkeyed: they catch accidents, not a file written to hurt. The run
+time indexes clips, nodes and transitions by the numbers in the file and walks its parent
+arrays, so one out-of-range index is a traceback and one parent cycle a hang. The checks are
+numpy over whole arrays (no Python loop over frames, nodes or transitions), so they cost little
+next to reading the file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mlmg.errors import MlmgError
+from mlmg.graph.layer_tree import LayerTree
+from mlmg.motion.feet import find_legs
+from mlmg.motion.skeleton import CHANNEL_NAMES, Skeleton
+
+STATS = ("nodes", "playback_edges", "transition_edges", "clips")
+FLOAT_COLUMNS = ("rms", "theta", "x0", "z0", "cost")
+INDEX_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")  # in schema 1 files only
+MAX_SEGMENT = 1 << 20  # frames in an OMS segment: far above any clip, far below an absurd number
+
+
+class PartsError(ValueError):
+    """What is wrong with a graph's parts, in words that say where."""
+
+
+# --- JSON metadata ----------------------------------------------------------------------------------
+
+def _show(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: object) -> bool:
+    return (isinstance(v, int | float)) and not isinstance(v, bool)
+
+
+def _field(d: object, key: str, where: str) -> object:
+    if not isinstance(d, dict):
+        raise PartsError(f"{where} is {_show(d)}, not a JSON object")
+    if key not in d:
+        raise PartsError(f"{where} has no {key!r}")
+    return d[key]
+
+
+def _int(d: object, key: str, where: str, lo: int, hi: int) -> int:
+    v = _field(d, key, where)
+    if not _is_int(v) or not lo <= v <= hi:
+        raise PartsError(f"{where}.{key} is {_show(v)}, not a whole number in {lo}..{hi}")
+    return v
+
+
+def _number(d: object, key: str, where: str, *, positive: bool = False) -> float:
+    v = _field(d, key, where)
+    if not _is_number(v) or not math.isfinite(v) or (positive and v <= 0) or v < 0:
+        kind = "a finite number above 0" if positive else "a finite number >= 0"
+        raise PartsError(f"{where}.{key} is {_show(v)}, not {kind}")
+    return float(v)
+
+
+def _str(d: object, key: str, where: str) -> str:
+    v = _field(d, key, where)
+    if not isinstance(v, str):
+        raise PartsError(f"{where}.{key} is {_show(v)}, not a string")
+    return v
+
+
+def _list(d: object, key: str, where: str, *, size: int | None = None, nonempty: bool = False) -> list:
+    v = _field(d, key, where)
+    if not isinstance(v, list):
+        raise PartsError(f"{where}.{key} is {_show(v)}, not a list")
+    if nonempty and not v:
+        raise PartsError(f"{where}.{key} is empty")
+    if size is not None and len(v) != size:
+        raise PartsError(f"{where}.{key} has {len(v)} items, not {size}")
+    return v
+
+
+def _strings(items: object, where: str) -> None:
+    if not isinstance(items, list) or not all(isinstance(s, str) for s in items):
+        raise PartsError(f"{where} is {_show(items)}, not a list of strings")
+
+
+def _end_sites(sites: object, n_joints: int, where: str) -> None:
+    """One list of [x, y, z] points per joint, every number finite."""
+    if not isinstance(sites, list) or len(sites) != n_joints:
+        raise PartsError(f"{where} is not one list of end sites per joint ({n_joints})")
+    for j, points in enumerate(sites):
+        ok = isinstance(points, list) and all(
+            isinstance(p, list) and len(p) == 3 and all(_is_number(x) and math.isfinite(x) for x in p) for p in points
+        )
+        if not ok:
+            raise PartsError(f"{where}[{j}] is {_show(points)}, not a list of [x, y, z] points")
+
+
+# --- arrays -------------------------------------------------------------------------------------------
+
+_KINDS = {"i": "whole numbers", "f": "floating point", "b": "booleans"}
+
+
+def _array(arrays: dict[str, np.ndarray], key: str, kind: str, shape: Sequence[int | None]) -> np.ndarray:
+    """``arrays[key]``, refused unless of ``kind`` ('i' signed ints, 'f' floats, 'b' bools or
+    uint8) with ``shape`` (None: any length on that axis)."""
+    if key not in arrays:
+        raise PartsError(f"array {key} is missing")
+    a = arrays[key]
+    ok_kind = {"i": a.dtype.kind == "i", "f": a.dtype.kind == "f" and a.dtype.itemsize in (4, 8),
+               "b": a.dtype.kind == "b" or a.dtype == np.uint8}[kind]
+    if not ok_kind:
+        raise PartsError(f"array {key} has dtype {a.dtype}, not {_KINDS[kind]}")
+    if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape, strict=True)):
+        want_text = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+        raise PartsError(f"array {key} has shape {a.shape}, not {want_text}")
+    return a
+
+
+def _in_range(a: np.ndarray, lo: int | np.ndarray, hi: int | np.ndarray, key: str, what: str) -> None:
+    """Every ``a`` within lo..hi-1 (arrays broadcast: a per-element bound)."""
+    if a.size == 0 or (np.isscalar(lo) and np.isscalar(hi) and a.min() >= lo and a.max() < hi):
+        return
+    bad = (a < lo) | (a >= hi)
+    if bad.any():
+        i = np.unravel_index(int(np.argmax(bad)), a.shape)
+        hi_at = hi if np.isscalar(hi) else np.broadcast_to(hi, a.shape)[i]
+        lo_at = lo if np.isscalar(lo) else np.broadcast_to(lo, a.shape)[i]
+        at = i[0] if len(i) == 1 else tuple(int(x) for x in i)
+        raise PartsError(f"array {key}[{at}] is {a[i]}, outside the {what} {lo_at}..{hi_at - 1}")
+
+
+def _finite(a: np.ndarray, key: str, *, allow_inf: bool = False, least: float | None = None) -> None:
+    if a.size == 0:
+        return
+    if not allow_inf and np.isfinite(a.sum()) and (least is None or a.min() >= least):
+        return  # a finite sum has no inf or NaN in it (the exact check below runs when it overflows)
+    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
+    if least is not None:
+        bad |= a < least
+    if bad.any():
+        i = np.unravel_index(int(np.argmax(bad)), a.shape)
+        at = i[0] if len(i) == 1 else tuple(int(x) for x in i)
+        need = "finite" if not allow_inf else "a number"
+        raise PartsError(f"array {key}[{at}] is {a[i]}, not {need}" + (f" >= {least}" if least is not None else ""))
+
+
+# --- the checks ---------------------------------------------------------------------------------------
+
+def check_parts(meta: object, arrays: dict[str, np.ndarray]) -> None:
+    """Raise PartsError naming the first thing in ``meta`` and ``arrays`` that the graph
+    (MultiLayerGraph.from_parts) and the run time could not safely use."""
+    if not isinstance(meta, dict):
+        raise PartsError(f"meta.json holds {_show(meta)}, not a JSON object")
+    _str(meta, "name", "meta")
+    n_joints, n_channels = _check_skeleton(meta, arrays)
+    lengths = _check_clips(meta, arrays, n_joints, n_channels)
+    window = _int(meta, "window", "meta", 1, int(lengths.max()))
+    _int(meta, "oms_segment", "meta", 1, MAX_SEGMENT)
+    if "build_info" in meta and not isinstance(meta["build_info"], dict):
+        raise PartsError("meta.build_info is not a JSON object")
+    _check_feet(arrays, int(lengths.sum()), n_joints, meta)
+    layers = _list(meta, "layers", "meta", nonempty=True)
+    parents = [_int(lm, "parent", f"layer {i}", -1, len(layers) - 1) for i, lm in enumerate(layers)]
+    try:
+        tree = LayerTree.from_parents(parents)
+    except MlmgError as exc:
+        raise PartsError(str(exc)) from None
+    joints = [_check_layer(meta, arrays, i, lengths, window, n_joints) for i in range(len(layers))]
+    for child, parent in enumerate(tree.parents.tolist()):
+        if parent >= 0 and not np.isin(joints[child], joints[parent]).all():
+            raise PartsError(f"layer {child}'s joints are not all in its parent layer {parent}")
+
+
+def _check_skeleton(meta: dict, arrays: dict[str, np.ndarray]) -> tuple[int, int]:
+    sm = _field(meta, "skeleton", "meta")
+    names = _list(sm, "names", "meta.skeleton", nonempty=True)
+    _strings(names, "meta.skeleton.names")
+    n = len(names)
+    channels = _list(sm, "channels", "meta.skeleton", size=n)
+    for j, chans in enumerate(channels):
+        _strings(chans, f"meta.skeleton.channels[{j}]")
+        unknown = [c for c in chans if c not in CHANNEL_NAMES]
+        if unknown or len(set(chans)) != len(chans):
+            raise PartsError(f"joint {_show(names[j])} has channels {_show(chans)}: "
+                             f"each of {', '.join(CHANNEL_NAMES)} at most once")
+    _end_sites(_field(sm, "end_sites", "meta.skeleton"), n, "meta.skeleton.end_sites")
+    parents = _array(arrays, "skeleton/parents", "i", (n,))
+    # depth-first order (each parent before its child) is what rules out a cycle
+    _in_range(parents[1:], -1 if n == 1 else 0, np.arange(1, n), "skeleton/parents", "joints before it")
+    if parents[0] != -1:
+        raise PartsError(f"array skeleton/parents[0] is {parents[0]}, not -1 (the root)")
+    _finite(_array(arrays, "skeleton/offsets", "f", (n, 3)), "skeleton/offsets")
+    return n, sum(len(c) for c in channels)
+
+
+def _check_clips(meta: dict, arrays: dict[str, np.ndarray], n_joints: int, n_channels: int) -> np.ndarray:
+    clips = _list(meta, "clips", "meta", nonempty=True)
+    for i, cm in enumerate(clips):
+        where = f"clip {i}"
+        _str(cm, "name", where)
+        _number(cm, "fps", where, positive=True)
+        _strings(_field(cm, "tags", where), f"{where}.tags")
+        if cm.get("source") is not None:
+            _str(cm, "source", where)
+        if not isinstance(cm.get("channel_values", False), bool):
+            raise PartsError(f"{where}.channel_values is {_show(cm['channel_values'])}, not true or false")
+        if cm.get("end_sites") is not None:
+            _end_sites(cm["end_sites"], n_joints, f"{where}.end_sites")
+    n_clips = len(clips)
+    lengths = _array(arrays, "clips/lengths", "i", (n_clips,))
+    _in_range(lengths, 1, 1 << 40, "clips/lengths", "frame counts")
+    frames = int(lengths.sum())
+    _finite(_array(arrays, "clips/rotations", "f", (frames, n_joints, 4)), "clips/rotations")
+    _finite(_array(arrays, "clips/translations", "f", (frames, n_joints, 3)), "clips/translations")
+    if "clips/channel_values" in arrays:  # rows: the clips that keep a table (checked by from_parts)
+        _finite(_array(arrays, "clips/channel_values", "f", (None, n_channels)), "clips/channel_values")
+    if "clips/offsets" in arrays:
+        _finite(_array(arrays, "clips/offsets", "f", (n_clips, n_joints, 3)), "clips/offsets")
+    return lengths
+
+
+def _check_feet(arrays: dict[str, np.ndarray], frames: int, n_joints: int, meta: dict) -> None:
+    present = [k for k in ("feet/legs", "feet/contacts", "feet/knee_range") if k in arrays]
+    if not present:
+        return
+    if len(present) != 3:
+        raise PartsError(f"the foot arrays are incomplete: only {', '.join(present)}")
+    legs = _array(arrays, "feet/legs", "i", (None, 4))
+    _in_range(legs, 0, n_joints, "feet/legs", "joints")
+    _array(arrays, "feet/contacts", "b", (frames, legs.shape[0]))
+    _finite(_array(arrays, "feet/knee_range", "f", (legs.shape[0], 2)), "feet/knee_range")
+    sm = meta["skeleton"]
+    skeleton = Skeleton(tuple(sm["names"]), arrays["skeleton/parents"], arrays["skeleton/offsets"],
+                        tuple(tuple(c) for c in sm["channels"]))
+    if len(find_legs(skeleton)) != legs.shape[0]:
+        raise PartsError(f"the file has {legs.shape[0]} legs, its skeleton {len(find_legs(skeleton))}")
+
+
+def _check_layer(
+    meta: dict, arrays: dict[str, np.ndarray], i: int, lengths: np.ndarray, window: int, n_joints: int
+) -> np.ndarray:
+    """One layer's metadata and arrays; returns its joints."""
+    lm = meta["layers"][i]
+    where, p = f"layer {i}", f"layers/{i}/"
+    names = meta["skeleton"]["names"]
+    n_clips = lengths.size
+    _str(lm, "name", where)
+    if _str(lm, "root", where) not in names:
+        raise PartsError(f"{where}.root {_show(lm['root'])} is not a joint of the skeleton")
+    _strings(_field(lm, "exclude", where), f"{where}.exclude")
+    _number(lm, "threshold", where)
+    tags = _list(lm, "tags", where, size=n_clips)
+    for c, t in enumerate(tags):
+        _strings(t, f"{where}.tags[{c}]")
+    for stats in ("before", "after"):
+        block = _field(lm, stats, where)
+        if not isinstance(block, dict) or set(block) != set(STATS):
+            raise PartsError(f"{where}.{stats} is not an object of {', '.join(STATS)}")
+        for key in STATS:
+            _int(block, key, f"{where}.{stats}", 0, 1 << 62)
+        _finite(_array(arrays, p + f"coverage_{stats}", "f", (n_clips,)), p + f"coverage_{stats}")
+    joints = _array(arrays, p + "joints", "i", (None,))
+    _in_range(joints, 0, n_joints, p + "joints", "joints")
+    if joints.size == 0 or np.unique(joints).size != joints.size:
+        raise PartsError(f"array {p}joints is empty or repeats a joint")
+    _finite(_array(arrays, p + "weights", "f", joints.shape), p + "weights", least=0.0)
+    members = _array(arrays, p + "members", "i", (None,))
+    _in_range(members, 0, n_clips, p + "members", "clips")
+    _check_nodes(arrays, p, lengths, window)
+    _check_level(arrays, p, n_clips)
+    _finite(_array(arrays, p + "oms", "f", (n_clips, n_clips)), p + "oms", allow_inf=True)
+    if "connectivity" in lm:
+        _check_connectivity(lm["connectivity"], where, n_clips)
+        _array(arrays, p + "connectivity_curve", "f", (None, 3))
+    return joints
+
+
+def _check_nodes(arrays: dict[str, np.ndarray], p: str, lengths: np.ndarray, window: int) -> None:
+    """Nodes sorted by (clip, frame) inside their clips; transitions between nodes, whose blend
+    windows fit in their clips."""
+    node_clip = _array(arrays, p + "node_clip", "i", (None,))
+    node_frame = _array(arrays, p + "node_frame", "i", node_clip.shape)
+    n_nodes = node_clip.size
+    _in_range(node_clip, 0, lengths.size, p + "node_clip", "clips")
+    _in_range(node_frame, 0, lengths[node_clip] + 1, p + "node_frame", "frames of its clip")
+    key = node_clip.astype(np.int64) * (1 << 41) + node_frame
+    if n_nodes > 1 and not (key[1:] > key[:-1]).all():
+        raise PartsError(f"array {p}node_clip/node_frame is not sorted by clip then frame without repeats")
+    src = _array(arrays, p + "trans_src", "i", (None,))
+    dst = _array(arrays, p + "trans_dst", "i", src.shape)
+    _in_range(src, 0, n_nodes, p + "trans_src", "nodes")
+    _in_range(dst, 0, n_nodes, p + "trans_dst", "nodes")
+    t = p + "transitions/"
+    for name in FLOAT_COLUMNS:
+        least = 0.0 if name in ("rms", "cost") else None
+        _finite(_array(arrays, t + name, "f", src.shape), t + name, least=least)
+    for name in INDEX_COLUMNS:
+        if t + name in arrays:
+            _array(arrays, t + name, "i", src.shape)
+    src_clip = arrays.get(t + "src_clip", node_clip[src])
+    dst_clip = arrays.get(t + "dst_clip", node_clip[dst])
+    src_frame = arrays.get(t + "src_frame", node_frame[src])
+    dst_frame = arrays.get(t + "dst_frame", node_frame[dst] - window)
+    _in_range(src_clip, 0, lengths.size, t + "src_clip", "clips")
+    _in_range(dst_clip, 0, lengths.size, t + "dst_clip", "clips")
+    _in_range(src_frame, 0, lengths[src_clip] - window + 1, t + "src_frame", "blend starts in its clip")
+    _in_range(dst_frame, 0, lengths[dst_clip] - window + 1, t + "dst_frame", "blend starts in its clip")
+
+
+def _check_level(arrays: dict[str, np.ndarray], p: str, n_clips: int) -> None:
+    """Clip-level costs, distances and predecessors: every finite distance's path, followed back
+    through ``pred``, reaches its start (no predecessor cycle: ``MotionLevel.path`` would spin)."""
+    if p + "level_cost" in arrays:
+        _finite(_array(arrays, p + "level_cost", "f", (n_clips, n_clips)), p + "level_cost", allow_inf=True)
+    else:
+        pairs = _array(arrays, p + "level_cost_pairs", "i", (2, None))
+        _in_range(pairs, 0, n_clips, p + "level_cost_pairs", "clips")
+        _finite(_array(arrays, p + "level_cost_values", "f", (pairs.shape[1],)), p + "level_cost_values", least=0.0)
+    dist = _array(arrays, p + "level_dist", "f", (n_clips, n_clips))
+    _finite(dist, p + "level_dist", allow_inf=True, least=0.0)
+    pred = _array(arrays, p + "level_pred", "i", (n_clips, n_clips))
+    reach = np.isfinite(dist)
+    np.fill_diagonal(reach, False)
+    _in_range(np.where(reach, pred, 0), 0, n_clips, p + "level_pred", "clips")
+    rows = np.arange(n_clips)[:, None]
+    step = np.where(reach, pred, rows).astype(np.int64)  # the start is a fixed point
+    for _ in range(max(1, n_clips).bit_length()):  # 2**k steps after k squarings: past any path
+        step = np.take_along_axis(step, step, axis=1)
+    if (step != rows).any():
+        a, b = np.argwhere(step != rows)[0]
+        raise PartsError(f"array {p}level_pred: the path from clip {a} to clip {b} never gets back to clip {a}")
+
+
+def _check_connectivity(conn: object, where: str, n_clips: int) -> None:
+    where += ".connectivity"
+    _str(conn, "mode", where)
+    for key in ("threshold", "ceiling", "height", "target", "reach"):
+        _number(conn, key, where)
+    for b in _list(conn, "bridges", where):
+        if not isinstance(b, dict) or set(b) != {"clip_a", "frame_a", "clip_b", "frame_b", "rms"}:
+            raise PartsError(f"{where}.bridges holds {_show(b)}, not a bridge")
+        for key in ("clip_a", "clip_b"):
+            _int(b, key, f"{where}.bridges", 0, n_clips - 1)
+        for key in ("frame_a", "frame_b"):
+            _int(b, key, f"{where}.bridges", 0, 1 << 40)
+        _number(b, "rms", f"{where}.bridges")
+    for x in _list(conn, "lost", where):
+        if not isinstance(x, dict) or set(x) != {"clip", "component", "keep_at"}:
+            raise PartsError(f"{where}.lost holds {_show(x)}, not a lost clip")
+        _int(x, "clip", f"{where}.lost", 0, n_clips - 1)
+        comp = _list(x, "component", f"{where}.lost")
+        if not all(_is_int(c) and 0 <= c < n_clips for c in comp):
+            raise PartsError(f"{where}.lost.component is {_show(comp)}, not a list of clips")
+        if x["keep_at"] is not None:
+            _number(x, "keep_at", f"{where}.lost")
