@@ -85,7 +85,7 @@ def test_init_writes_a_loadable_config(tmp_path):
     [
         ("[build]\nwindwo = 3\n", "", r"build\.windwo: unknown key"),
         ("[build]\nwindow = 'ten'\n", "", r"build\.window: .*integer"),
-        ("[build]\nthreshold = -1\n", "", r"build\.threshold: .*greater than 0"),
+        ("[build]\nthreshold = -1\n", "", r"build\.threshold: -1 is outside the allowed range 0 < threshold"),
         ("[build]\nthreshold = 1\nthreshold_quantile = 0.1\n", "", "either threshold or threshold_quantile"),
         ('[[transitions]]\nrule = "ban"\nbetween = ["a"]\nand = ["b"]\n', "", r"transitions\[0\]\.rule"),
         ("", '[[layers]]\nname = "Arm"\nroot = "Shoulder_X"\n', "no joint named 'Shoulder_X'.*Shoulder_"),
@@ -135,3 +135,64 @@ def test_missing_clip_file_and_duplicate_names(tmp_path):
 def test_example_config_parses_on_its_own():
     config = load_config(EXAMPLE_CONFIG)
     assert config.build.in_frames(30.0).window == 10
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("[build]\noms_segment = 1180591620717411303424\n",  # 2**70
+         "build.oms_segment: 1180591620717411303424 is outside the allowed range 1 <= oms_segment <= 1000000"),
+        ("[build]\nsame_clip_gap = 1180591620717411303424\n",  # reached numba as a TypingError
+         "build.same_clip_gap: 1180591620717411303424 is outside the allowed range 1 <= same_clip_gap <= 1000000"),
+        ("[build]\nthreshold = inf\n", "build.threshold: inf is outside the allowed range 0 < threshold <= 1000000"),
+        ("[build]\nthreshold = nan\n", "build.threshold: nan is outside the allowed range 0 < threshold <= 1000000"),
+        ("[build]\nwindow = 1000000000\n",
+         "build.window: 1000000000 is outside the allowed range 2 <= window <= 1000000"),
+        ("[build]\ntile = 1000000\n", "build.tile: 1000000 is outside the allowed range 64 <= tile <= 8192"),
+        ("[build]\nfps = 1e9\n", "build.fps: 1000000000.0 is outside the allowed range 0 < fps <= 10000"),
+        ("[build]\nceiling = -inf\n", "build.ceiling: -inf is outside the allowed range 0 < ceiling <= 1000000"),
+        ("[build]\nwindow_seconds = 1e300\n",
+         "build.window_seconds: 1e+300 is outside the allowed range 0 < window_seconds <= 3600"),
+        ("[build]\ntransitions_per_clip = 9223372036854775807\n",
+         "build.transitions_per_clip: 9223372036854775807 is outside the allowed range "
+         "0 <= transitions_per_clip <= 1000000"),
+        ('[[transitions]]\nrule = "threshold"\nthreshold = 1e400\nbetween = ["walk"]\nand = ["bye"]\n',
+         "transitions[0].threshold: inf is outside the allowed range 0 < threshold <= 1000000"),
+    ],
+)
+def test_numbers_out_of_bounds_name_the_key_and_the_range(tmp_path, extra, message):
+    """Every number has an upper bound and must be finite: the message is the key and its range."""
+    path = write(tmp_path, extra)
+    with pytest.raises(ConfigError) as info:
+        load_project(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_layer_numbers_out_of_bounds(tmp_path):
+    for layer, message in [
+        ("threshold = inf", "layers[1].threshold: inf is outside the allowed range 0 < threshold <= 1000000"),
+        ("weights = { Hand_L = 1e9 }",
+         "layers[1].weights: weights['Hand_L'] is 1000000000.0, outside the allowed range 0 <= weight <= 1000000"),
+        ("weights = { Hand_L = nan }", "layers[1].weights.Hand_L: Input should be a finite number"),
+    ]:
+        path = write(tmp_path, extra_layers=f'[[layers]]\nname = "Arm"\nroot = "Shoulder_L"\n{layer}\n')
+        with pytest.raises(ConfigError) as info:
+            load_project(path)
+        assert str(info.value) == f"{path}: {message}"
+
+
+def test_a_time_key_that_gives_too_many_frames(tmp_path):
+    """Each key is within its bounds, but an hour at 10,000 fps is 36 million frames."""
+    path = write(tmp_path, "[build]\nfps = 10000\nwindow_seconds = 3600\n")
+    with pytest.raises(ConfigError) as info:
+        load_project(path)
+    assert str(info.value) == f"{path}: a time key gives 36,000,000 frames at 10000 fps, above the 1,000,000 allowed"
+
+
+def test_toml_nested_100k_deep(tmp_path):
+    """tomllib recurses per level: 100,000 nested arrays were a RecursionError."""
+    path = tmp_path / "deep.toml"
+    path.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value) == f"{path}: not a config: tables or arrays nested too deep"

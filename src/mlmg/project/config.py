@@ -9,19 +9,30 @@ from __future__ import annotations
 import fnmatch
 import re
 import tomllib
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import annotated_types
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic.fields import FieldInfo
 
 from mlmg.errors import ConfigError
 
 DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
+# upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
+MAX_FPS = 10_000
+MAX_SECONDS = 3600  # an hour: any time key
+MAX_FRAMES = 1_000_000  # any frames key
+MAX_DISTANCE = 1_000_000  # thresholds and ceilings, in the skeleton's units (cm: 10 km)
+MAX_TILE = 8192  # windows per side: a tile of float64 distances is then 512 MiB
+MAX_KEPT = 1_000_000
+MAX_WEIGHT = 1_000_000
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class BuildParams(_Strict):
@@ -36,25 +47,37 @@ class BuildParams(_Strict):
     figure's height); clips that still fall out are joined by bridges (see the README).
     """
 
-    fps: float | None = Field(None, gt=0, description="project frame rate; default: the rate of most clip time")
-    window_seconds: float = Field(1 / 3, gt=0, description="time compared and blended at a transition")
-    window: int | None = Field(None, ge=2, description="the same in frames; wins over window_seconds")
-    threshold: float | None = Field(None, gt=0, description="largest RMS point error of a transition")
+    fps: float | None = Field(
+        None, gt=0, le=MAX_FPS, description="project frame rate; default: the rate of most clip time"
+    )
+    window_seconds: float = Field(1 / 3, gt=0, le=MAX_SECONDS, description="time compared and blended at a transition")
+    window: int | None = Field(None, ge=2, le=MAX_FRAMES, description="the same in frames; wins over window_seconds")
+    threshold: float | None = Field(None, gt=0, le=MAX_DISTANCE, description="largest RMS point error of a transition")
     threshold_quantile: float | None = Field(None, gt=0, lt=1, description="or: this quantile of all local minima")
     coverage: float = Field(0.95, gt=0, le=1, description="automatic threshold: share of clips and frames to keep")
-    ceiling: float | None = Field(None, gt=0, description="automatic threshold and bridges stay below this RMS")
+    ceiling: float | None = Field(
+        None, gt=0, le=MAX_DISTANCE, description="automatic threshold and bridges stay below this RMS"
+    )
     ceiling_fraction: float = Field(
         DEFAULT_CEILING_FRACTION, gt=0, le=1, description="default ceiling: this share of the figure's height"
     )
-    oms_segment_seconds: float = Field(1 / 3, gt=0, description="segment length of the OMS table")
-    oms_segment: int | None = Field(None, ge=1, description="the same in frames; wins over oms_segment_seconds")
-    same_clip_gap_seconds: float | None = Field(None, gt=0, description="within one clip; default: the window")
-    same_clip_gap: int | None = Field(None, ge=1, description="the same in frames; wins when given")
-    tile: int = Field(2048, ge=64, description="windows per side of one distance tile")
+    oms_segment_seconds: float = Field(1 / 3, gt=0, le=MAX_SECONDS, description="segment length of the OMS table")
+    oms_segment: int | None = Field(
+        None, ge=1, le=MAX_FRAMES, description="the same in frames; wins over oms_segment_seconds"
+    )
+    same_clip_gap_seconds: float | None = Field(
+        None, gt=0, le=MAX_SECONDS, description="within one clip; default: the window"
+    )
+    same_clip_gap: int | None = Field(None, ge=1, le=MAX_FRAMES, description="the same in frames; wins when given")
+    tile: int = Field(2048, ge=64, le=MAX_TILE, description="windows per side of one distance tile")
     # scale: the transition budget, where tiles run, where finished ones are kept
     # off by default: a per-frame budget is not yet the same at 30 and 120 fps (see issue 15's note)
-    transitions_per_clip: int = Field(0, ge=0, description="best transitions kept per frame and target clip (0: all)")
-    transitions_per_frame: int = Field(0, ge=0, description="best transitions kept per frame in all (0: all)")
+    transitions_per_clip: int = Field(
+        0, ge=0, le=MAX_KEPT, description="best transitions kept per frame and target clip (0: all)"
+    )
+    transitions_per_frame: int = Field(
+        0, ge=0, le=MAX_KEPT, description="best transitions kept per frame in all (0: all)"
+    )
     scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
     cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
 
@@ -68,7 +91,12 @@ class BuildParams(_Strict):
         """The time parameters in frames at ``fps``: a frames key as given, else its seconds."""
 
         def frames(given: int | None, seconds: float, least: int) -> int:
-            return given if given is not None else max(least, round(seconds * fps))
+            if given is not None:
+                return given
+            n = max(least, round(seconds * fps))
+            if n > MAX_FRAMES:
+                raise ConfigError(f"a time key gives {n:,} frames at {fps:g} fps, above the {MAX_FRAMES:,} allowed")
+            return n
 
         window = frames(self.window, self.window_seconds, 2)
         gap_seconds = self.same_clip_gap_seconds
@@ -97,7 +125,7 @@ class LayerConfig(_Strict):
     root: str = Field(min_length=1)
     exclude: tuple[str, ...] = ()
     weights: dict[str, float] = Field(default_factory=dict)
-    threshold: float | None = Field(None, gt=0, description="overrides build.threshold here")
+    threshold: float | None = Field(None, gt=0, le=MAX_DISTANCE, description="overrides build.threshold here")
 
     @field_validator("name")
     @classmethod
@@ -109,9 +137,10 @@ class LayerConfig(_Strict):
     @field_validator("weights")
     @classmethod
     def _weights_positive(cls, v: dict[str, float]) -> dict[str, float]:
-        bad = [k for k, w in v.items() if w < 0]
+        bad = [k for k, w in v.items() if not 0 <= w <= MAX_WEIGHT]
         if bad:
-            raise ValueError(f"weights must be >= 0 (joint {bad[0]!r})")
+            joint = bad[0]
+            raise ValueError(f"weights[{joint!r}] is {v[joint]}, outside the allowed range 0 <= weight <= {MAX_WEIGHT}")
         return v
 
 
@@ -135,11 +164,11 @@ class TransitionRule(_Strict):
     """
 
     rule: Literal["forbid", "allow", "threshold"]
-    threshold: float | None = Field(None, gt=0)
+    threshold: float | None = Field(None, gt=0, le=MAX_DISTANCE)
     between: tuple[str, ...] = Field(min_length=1)
     and_: tuple[str, ...] = Field(alias="and", min_length=1)
     layers: tuple[str, ...] = ()
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class TagGroup(_Strict):
@@ -192,11 +221,55 @@ class ProjectConfig(_Strict):
         return [c.name or Path(c.file).stem for c in self.clips]
 
 
+_BOUND_ERRORS = frozenset({"greater_than", "greater_than_equal", "less_than", "less_than_equal", "finite_number"})
+
+
+def _field_info(loc: tuple) -> FieldInfo | None:
+    """The pydantic field a validation error's location names (through nested models and tuples)."""
+    model: type[BaseModel] | None = ProjectConfig
+    info = None
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = {f.alias or n: f for n, f in model.model_fields.items()} if model else {}
+        info = fields.get(part)
+        if info is None:
+            return None
+        model = next((t for t in _inner_types(info.annotation) if isinstance(t, type) and issubclass(t, BaseModel)),
+                     None)
+    return info
+
+
+def _inner_types(annotation: object) -> list[object]:
+    args = typing.get_args(annotation)
+    return [annotation] if not args else [t for a in args for t in _inner_types(a)]
+
+
+def _allowed_range(key: str, info: FieldInfo) -> str:
+    """``0 < threshold <= 1e+06``: the field's bounds as one expression."""
+    lo = hi = ""
+    for bound in info.metadata:
+        if isinstance(bound, annotated_types.Gt):
+            lo = f"{bound.gt} < "
+        elif isinstance(bound, annotated_types.Ge):
+            lo = f"{bound.ge} <= "
+        elif isinstance(bound, annotated_types.Lt):
+            hi = f" < {bound.lt}"
+        elif isinstance(bound, annotated_types.Le):
+            hi = f" <= {bound.le}"
+    return f"{lo}{key}{hi}"
+
+
 def _describe(error: dict) -> str:
     where = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in error["loc"])
     where = where.replace(".[", "[")
     message = error["msg"].removeprefix("Value error, ")
-    if error["type"] == "extra_forbidden":
+    info = _field_info(error["loc"]) if error["type"] in _BOUND_ERRORS else None
+    if info is not None:
+        value = str(error["input"])
+        value = value if len(value) <= 40 else value[:37] + "..."
+        message = f"{value} is outside the allowed range {_allowed_range(str(error['loc'][-1]), info)}"
+    elif error["type"] == "extra_forbidden":
         message = "unknown key (check its spelling)"
     elif error["type"] == "missing":
         message = "required key is missing"
@@ -210,6 +283,8 @@ def parse_config(text: str, path: str | Path = "<config>") -> ProjectConfig:
     except tomllib.TOMLDecodeError as exc:
         match = re.search(r"line (\d+)", str(exc))
         raise ConfigError(f"not valid TOML: {exc}", path, int(match.group(1)) if match else None) from None
+    except RecursionError:
+        raise ConfigError("not a config: tables or arrays nested too deep", path) from None
     try:
         config = ProjectConfig.model_validate(raw)
     except ValidationError as exc:

@@ -186,6 +186,10 @@ def load_project(path: str | Path) -> Project:
         parents = layer_parents(layers)
     except ConfigError as exc:
         raise ConfigError(exc.message, path) from None
+    try:
+        frames = config.build.in_frames(fps)
+    except ConfigError as exc:
+        raise ConfigError(exc.message, path) from None
     return Project(
         config=config,
         path=path,
@@ -193,6 +197,6 @@ def load_project(path: str | Path) -> Project:
         layers=layers,
         parents=parents,
         weights=weights,
-        frames=config.build.in_frames(fps),
+        frames=frames,
         resampled=resampled,
     )
