@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DOCS_STAMP := $(VENV)/.docs-stamp
 
-.PHONY: demo test bench experiments docs clean
+.PHONY: demo test fuzz bench experiments docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,12 @@ test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
+
+# Bounded fuzzing of the BVH, config, Motion Script and .mlmg readers (the tests marked fuzz):
+# MLMG_FUZZ inputs per test, with each test's time; `make test` runs them with small budgets.
+MLMG_FUZZ ?= 1000
+fuzz: $(STAMP)
+	MLMG_FUZZ=$(MLMG_FUZZ) $(BIN)/python -m pytest -q -p no:cacheprovider -m fuzz --durations=0 -W ignore::hypothesis.errors.HypothesisWarning
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done

@@ -3,8 +3,10 @@ random truncations, byte flips, deleted and repeated lines, and inserted junk to
 
 from __future__ import annotations
 
+import pytest
 from conftest import SAMPLES
-from hypothesis import HealthCheck, given, settings
+from fuzzing import budget
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mlmg.errors import BVHError
@@ -24,7 +26,8 @@ def parse_or_bvh_error(data: bytes) -> None:
         assert clip.n_frames > 0 and clip.rotations.shape[1] == clip.skeleton.n_joints
 
 
-fuzz = settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+fuzz = budget(25)
+pytestmark = pytest.mark.fuzz
 
 
 @fuzz

@@ -311,6 +311,7 @@ def mutate_meta(meta: dict, data) -> None:
         meta["skeleton"]["channels"][clip % len(meta["skeleton"]["channels"])] = value
 
 
+@pytest.mark.fuzz
 @budget(12)
 @given(data=st.data())
 def test_fuzzed_structure_loads_or_is_refused(parts, data):
@@ -337,6 +338,7 @@ def flip_target(sample_graph_path, tmp_path_factory):
     return path
 
 
+@pytest.mark.fuzz
 @budget(40)
 @given(flips=st.lists(st.tuples(st.integers(0, 2**40), st.integers(0, 7)), min_size=1, max_size=4))
 def test_bit_flips_in_the_real_file(flip_target, flips):

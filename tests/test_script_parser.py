@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 import pytest
+from fuzzing import budget
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -372,7 +373,8 @@ VOCABULARY = st.one_of(
     st.from_regex(r"[0-9]{1,4}(\.[0-9]{1,3})?", fullmatch=True),
 )
 BLANKS = st.sampled_from([" ", "  ", "\t", " # note ", "\n", "\r\n", "\r", ""])
-FUZZ = settings(max_examples=300, deadline=500, suppress_health_check=[HealthCheck.too_slow])
+PROPERTY = settings(max_examples=300, deadline=500, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = budget(25)
 
 
 @st.composite
@@ -400,7 +402,7 @@ def valid_commands(draw: st.DrawFn) -> tuple[str, tuple]:
     return text, (tuple(items), seconds)
 
 
-@FUZZ
+@PROPERTY
 @given(valid_commands())
 def test_generated_commands_parse_to_their_shape(case: tuple[str, tuple]) -> None:
     text, expected = case
@@ -452,6 +454,7 @@ def run_script(text: str) -> None:
             check_positions(command, lines[command.line - 1])
 
 
+@pytest.mark.fuzz
 @FUZZ
 @given(st.text(max_size=300))
 def test_fuzz_any_text(text: str) -> None:
@@ -460,6 +463,7 @@ def test_fuzz_any_text(text: str) -> None:
     completion_context(text)
 
 
+@pytest.mark.fuzz
 @FUZZ
 @given(st.lists(st.tuples(VOCABULARY, BLANKS), max_size=40))
 def test_fuzz_vocabulary_sequences(pairs: list[tuple[str, str]]) -> None:
@@ -469,6 +473,7 @@ def test_fuzz_vocabulary_sequences(pairs: list[tuple[str, str]]) -> None:
     completion_context(text)
 
 
+@pytest.mark.fuzz
 @FUZZ
 @given(st.lists(st.one_of(VOCABULARY, st.text(max_size=4)), max_size=60))
 def test_fuzz_words_glued_and_spaced(words: list[str]) -> None:

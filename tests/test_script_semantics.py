@@ -7,7 +7,8 @@ from __future__ import annotations
 import contextlib
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from fuzzing import budget
+from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -400,7 +401,7 @@ def vocabulary(sample_graph) -> list[str]:
     return fuzz_vocabulary(sample_graph)
 
 
-FUZZ = settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = budget(15)
 
 
 def resolve_or_script_error(resolver: Resolver, text: str) -> None:
@@ -409,12 +410,14 @@ def resolve_or_script_error(resolver: Resolver, text: str) -> None:
         resolver.resolve(parse_command(text))
 
 
+@pytest.mark.fuzz
 @FUZZ
 @given(text=st.text(max_size=300))
 def test_fuzz_random_text(resolver, text):
     resolve_or_script_error(resolver, text)
 
 
+@pytest.mark.fuzz
 @FUZZ
 @given(data=st.data())
 def test_fuzz_random_token_sequences(resolver, vocabulary, data):
@@ -423,7 +426,8 @@ def test_fuzz_random_token_sequences(resolver, vocabulary, data):
     resolve_or_script_error(resolver, "".join(t + s for t, s in zip(tokens, seps, strict=True)))
 
 
-@settings(max_examples=40, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@pytest.mark.fuzz
+@budget(3)
 @given(data=st.data())
 def test_fuzz_long_well_formed_commands(resolver, vocabulary, data):
     """Up to ~10,000 characters that mostly parse, so the resolver sees long and/with chains."""

@@ -12,12 +12,12 @@ from rich.text import Text
 from rich.tree import Tree
 
 from mlmg._version import __version__
-from mlmg.apps.errors import err_console, user_errors
+from mlmg.apps.errors import OneLineTyper, err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
 from mlmg.errors import MlmgError, OutputError
 from mlmg.fileio import check_writable
 
-app = typer.Typer(
+app = OneLineTyper(
     name="mlmg",
     help="Multi-layered motion graphs: build layered graphs from BVH clips, synthesize with Motion Script.",
     no_args_is_help=True,

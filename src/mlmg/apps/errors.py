@@ -3,17 +3,48 @@
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
 from rich.text import Text
+from typer import rich_utils
 
 from mlmg.errors import MlmgError
 
 err_console = Console(stderr=True, markup=False, emoji=False, highlight=False)
 F = TypeVar("F", bound=Callable[..., object])
+
+
+def print_error(message: str) -> None:
+    """``error: message`` on stderr, as plain text on one line."""
+    err_console.print(Text("error: ", style="bold red") + Text(message), highlight=False, soft_wrap=True, emoji=False)
+
+
+class OneLineTyper(typer.Typer):
+    """A Typer app whose usage mistakes (a bad option value, a missing argument, an unknown
+    option) print one ``error:`` line naming the command's --help, like every other error,
+    instead of a usage block and a framed panel. Only the real entry point (``mlmg``,
+    ``python -m mlmg``) comes through here; typer's test runner calls the command directly."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        kwargs["standalone_mode"] = False
+        try:
+            code = super().__call__(*args, **kwargs)
+        except typer.Abort:
+            print_error("aborted")
+            sys.exit(1)
+        except typer.TyperException as exc:  # click's ClickException, as typer vendors it
+            ctx = getattr(exc, "ctx", None)
+            if type(exc).__name__ == "NoArgsIsHelpError":  # the help is the answer: typer shows it
+                rich_utils.rich_format_error(exc)
+            else:
+                hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+                print_error(exc.format_message() + hint)
+            sys.exit(getattr(exc, "exit_code", 2))
+        sys.exit(code if isinstance(code, int) else 0)
 
 
 def user_errors(func: F) -> F:
@@ -26,8 +57,7 @@ def user_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except MlmgError as exc:
-            err_console.print(Text("error: ", style="bold red") + Text(str(exc)), highlight=False, soft_wrap=True,
-                              emoji=False)
+            print_error(str(exc))
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
