@@ -64,6 +64,15 @@ def test_a_huge_token_is_clipped_in_the_message():
     assert "'xxxxxxxx" in str(err.value) and "...'" in str(err.value)
 
 
+@pytest.mark.parametrize("count", ["9" * 5000, "\u00b2"])
+def test_a_channel_count_python_cannot_read_as_a_small_number(count):
+    """5,000 digits is past int()'s digit limit (a ValueError), a superscript two passes isdigit()."""
+    data = _chain_bvh(2).replace(b"CHANNELS 1", f"CHANNELS {count}".encode(), 1)
+    with pytest.raises(BVHError, match="expected a channel count from 0 to 6, found") as err:
+        parse_bvh(data, "count.bvh")
+    assert len(str(err.value)) < 200
+
+
 def test_a_device_is_not_read(tmp_path: Path):
     with pytest.raises(BVHError, match="not a regular file"):
         load_bvh("/dev/zero")

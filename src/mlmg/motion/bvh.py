@@ -122,7 +122,7 @@ def _joint_header(tokens: _Tokens, names: list[str], seen: set[str]) -> tuple[st
     tokens.expect("CHANNELS")
     count_line = tokens.line()
     count_tok = tokens.next("the number of channels")
-    if not count_tok.isdigit() or int(count_tok) > 6:
+    if count_tok not in ("0", "1", "2", "3", "4", "5", "6"):  # not int(): a 5,000-digit count would raise
         raise tokens.error(f"expected a channel count from 0 to 6, found {_clipped(count_tok)}", count_line)
     chans: list[str] = []
     for _ in range(int(count_tok)):
