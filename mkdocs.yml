@@ -13,6 +13,7 @@ nav:
   - Motion Script: motion-script.md
   - Export to engines (glTF): export.md
   - The .mlmg file: format.md
+  - Bad input: bad-inputs.md
   - Python API: api.md
   - Experiments: experiments.md
   - Architecture: architecture.md

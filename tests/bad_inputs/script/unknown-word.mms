@@ -1,0 +1,3 @@
+WALK
+Upper-Body WAVE
+FLY for 2 s
