@@ -2,8 +2,9 @@
 
 Loads one graph file (default: the bundled sample, built into a temporary folder if no
 ``--graph`` is given) with ``verify`` on and off, and the same loads with the part checks
-(mlmg.graph.validate.check_parts) replaced by nothing: the reference. Times are medians of
-``--runs`` loads after a warm-up. Prints JSON, then a plain table.
+(mlmg.graph.validate.check_parts) replaced by nothing: the reference. Times are the fastest of
+``--runs`` loads after a warm-up (on a shared machine the fastest is the least disturbed). Prints
+JSON, then a plain table.
 
     .venv/bin/python benchmarks/graph_load.py [--graph out/sample.mlmg] [--runs 21]
 """
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -24,14 +24,14 @@ from mlmg.graph.validate import check_parts
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def median_load(path: Path, verify: bool, runs: int) -> float:
+def fastest_load(path: Path, verify: bool, runs: int) -> float:
     store.load_graph(path, verify=verify)
     times = []
     for _ in range(runs):
         start = time.perf_counter()
         store.load_graph(path, verify=verify)
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return min(times)
 
 
 def sample_graph(folder: Path) -> Path:
@@ -52,18 +52,20 @@ def main() -> None:
         path = args.graph or sample_graph(Path(tmp))
         rows = {}
         for verify in (True, False):
-            checked = median_load(path, verify, args.runs)
+            checked = fastest_load(path, verify, args.runs)
             with mock.patch.object(multilayer, "check_parts", lambda meta, arrays: None):
-                unchecked = median_load(path, verify, args.runs)
+                unchecked = fastest_load(path, verify, args.runs)
             rows[f"verify={verify}"] = {"checked_ms": checked * 1e3, "unchecked_ms": unchecked * 1e3}
         with store.zipfile.ZipFile(path) as zf:
             meta = json.loads(zf.read(store.META))
             names = [n for n in zf.namelist() if n.endswith(".npy")]
             arrays = store._read_arrays(zf, names, path)
-        start = time.perf_counter()
+        checks = []
         for _ in range(args.runs):
+            start = time.perf_counter()
             check_parts(meta, arrays)
-        check_ms = (time.perf_counter() - start) / args.runs * 1e3
+            checks.append(time.perf_counter() - start)
+        check_ms = min(checks) * 1e3
         result = {"graph": str(path), "bytes": path.stat().st_size, "runs": args.runs, "loads": rows,
                   "check_parts_ms": check_ms}
     print(json.dumps(result, indent=1))
