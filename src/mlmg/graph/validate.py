@@ -220,7 +220,9 @@ def _check_clips(meta: dict, arrays: dict[str, np.ndarray], n_joints: int, n_cha
     _finite(_array(arrays, "clips/rotations", "f", (frames, n_joints, 4)), "clips/rotations")
     _finite(_array(arrays, "clips/translations", "f", (frames, n_joints, 3)), "clips/translations")
     if "clips/channel_values" in arrays:  # rows: the clips that keep a table (checked by from_parts)
-        _finite(_array(arrays, "clips/channel_values", "f", (None, n_channels)), "clips/channel_values")
+        # not read for finiteness: only writing an unchanged clip back reads it, and its pages stay
+        # unmapped until then (rotations and translations the run time reads whole at its start)
+        _array(arrays, "clips/channel_values", "f", (None, n_channels))
     if "clips/offsets" in arrays:
         _finite(_array(arrays, "clips/offsets", "f", (n_clips, n_joints, 3)), "clips/offsets")
     return lengths
@@ -330,9 +332,12 @@ def _check_level(arrays: dict[str, np.ndarray], p: str, n_clips: int) -> None:
     np.fill_diagonal(reach, False)
     _in_range(np.where(reach, pred, 0), 0, n_clips, p + "level_pred", "clips")
     rows = np.arange(n_clips)[:, None]
-    step = np.where(reach, pred, rows).astype(np.int64)  # the start is a fixed point
+    step = np.where(reach, pred, rows).astype(np.intp)  # the start is a fixed point
+    offsets = rows * n_clips
     for _ in range(max(1, n_clips).bit_length()):  # 2**k steps after k squarings: past any path
-        step = np.take_along_axis(step, step, axis=1)
+        if (step == rows).all():
+            break  # every path is back at its start (real paths take a few steps)
+        step = step.reshape(-1)[step + offsets]
     if (step != rows).any():
         a, b = np.argwhere(step != rows)[0]
         raise PartsError(f"array {p}level_pred: the path from clip {a} to clip {b} never gets back to clip {a}")
@@ -356,7 +361,11 @@ def _check_connectivity(conn: object, where: str, n_clips: int) -> None:
             raise PartsError(f"{where}.lost holds {_show(x)}, not a lost clip")
         _int(x, "clip", f"{where}.lost", 0, n_clips - 1)
         comp = _list(x, "component", f"{where}.lost")
-        if not all(_is_int(c) and 0 <= c < n_clips for c in comp):
+        try:  # one array, not a Python check per clip: a large library's components are long
+            clips = np.array(comp)
+        except (ValueError, OverflowError):
+            clips = np.array([None])
+        if comp and (clips.dtype.kind != "i" or clips.ndim != 1 or clips.min() < 0 or clips.max() >= n_clips):
             raise PartsError(f"{where}.lost.component is {_show(comp)}, not a list of clips")
         if x["keep_at"] is not None:
             _number(x, "keep_at", f"{where}.lost")
