@@ -99,8 +99,9 @@ def test_a_transition_to_a_node_that_does_not_exist(parts, tmp_path):
 
 
 def test_a_node_of_a_clip_that_does_not_exist(parts, tmp_path):
+    last = parts[1]["layers/0/node_clip"].size - 1
     refused(damaged(parts, tmp_path, lambda m, a: set_item(a, "layers/0/node_clip", -1, 21)),
-            "array layers/0/node_clip[1734] is 21, outside the clips 0..20")
+            f"array layers/0/node_clip[{last}] is 21, outside the clips 0..20")
 
 
 def test_a_node_past_the_end_of_its_clip(parts, tmp_path):
@@ -128,7 +129,7 @@ def test_a_predecessor_cycle_in_the_motion_level(parts, tmp_path):
 def test_a_transition_column_one_short(parts, tmp_path):
     cost = parts[1]["layers/2/transitions/cost"]
     refused(damaged(parts, tmp_path, lambda m, a: a.update({"layers/2/transitions/cost": cost[:-1]})),
-            "array layers/2/transitions/cost has shape (3269,), not (3270)")
+            f"array layers/2/transitions/cost has shape ({cost.size - 1},), not ({cost.size})")
 
 
 def test_rotations_of_the_wrong_shape(parts, tmp_path):

@@ -183,6 +183,29 @@ def _verify(zf: zipfile.ZipFile, name: str, digest: str, path: Path) -> None:
         raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
 
 
+def _verify_all(zf: zipfile.ZipFile, sums: dict[str, str], path: Path) -> None:
+    """Every entry's SHA-256: a stored one hashed where the file maps it (no read through the
+    zip module, whose copies and CRC took half the time of a large graph's load), a
+    compressed one streamed."""
+    stored = {n for n in sums if zf.getinfo(n).compress_type == zipfile.ZIP_STORED}
+    for name in sums.keys() - stored:
+        _verify(zf, name, sums[name], path)
+    if not stored:
+        return
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
+        data = memoryview(view)
+        try:
+            for name in sorted(stored):
+                info = zf.getinfo(name)
+                start = _data_offset(fh, info, path)
+                if start + info.file_size > len(view):
+                    raise GraphFileError(f"entry {name} runs past the end of the file", path)
+                if hashlib.sha256(data[start : start + info.file_size]).hexdigest() != sums[name]:
+                    raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
+        finally:
+            data.release()
+
+
 def _check_entries(zf: zipfile.ZipFile, path: Path) -> None:
     """Refuse, from the zip directory alone, an entry that would cost more than the file is
     worth: a method mlmg does not write, a stored entry larger than the file, a JSON entry over
@@ -272,8 +295,7 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
             manifest = _manifest(zf, set(zf.namelist()), path)
             sums = manifest["sha256"]
             if verify:
-                for name, digest in sums.items():
-                    _verify(zf, name, digest, path)
+                _verify_all(zf, sums, path)
             meta = json.loads(zf.read(META))
             arrays = _read_arrays(zf, [n for n in sums if n != META], path)
             return MultiLayerGraph.from_parts(meta, arrays)
