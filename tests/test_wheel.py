@@ -3,7 +3,10 @@
 
 To stay cheap the fresh venv borrows the test venv's dependencies (a .pth line to its
 site-packages, which holds mlmg only as an editable path that is not followed); mlmg itself comes
-from the wheel alone, which the test checks before running it.
+from the wheel alone, which the test checks before running it. The installed copy also gets the
+session's numba cache for its files that are byte for byte the repository's (`seed_numba_cache`),
+so the demo runs instead of compiling every kernel again (20-30 s of CPU); a kernel not in that
+cache compiles there as on a user's machine.
 """
 
 from __future__ import annotations
@@ -25,6 +28,24 @@ import mlmg
 def clean_env() -> dict[str, str]:
     """The environment without anything that could point Python back at the repository."""
     return {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
+
+
+def seed_numba_cache(installed: Path) -> None:
+    """Copy the repository's in-tree numba cache (src/mlmg/**/__pycache__/*.nbi, *.nbc) beside each
+    installed module whose bytes are the repository's, and give that module the repository file's
+    mtime: numba's index takes a file's (mtime, size) as its stamp and keys each kernel by its
+    bytecode, so the copies are used only for the very same code."""
+    source = REPO / "src" / "mlmg"
+    for index in source.glob("**/__pycache__/*.nbi"):
+        module = index.parent.parent / (index.name.split(".", 1)[0] + ".py")
+        twin = installed / module.relative_to(source)
+        if not twin.is_file() or twin.read_bytes() != module.read_bytes():
+            continue
+        (twin.parent / "__pycache__").mkdir(exist_ok=True)
+        for cached in index.parent.glob(module.stem + ".*.nb[ic]"):
+            shutil.copy2(cached, twin.parent / "__pycache__" / cached.name)
+        stat = module.stat()
+        os.utime(twin, ns=(stat.st_atime_ns, stat.st_mtime_ns))
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +94,7 @@ def test_demo_runs_from_an_empty_folder_after_pip_install(wheel, tmp_path):
         check=True, capture_output=True, text=True, env=clean_env(), cwd=tmp_path,
     ).stdout.split()
     assert all(Path(p).is_relative_to(site) for p in where), where
+    seed_numba_cache(Path(site) / "mlmg")
 
     work = tmp_path / "empty"
     work.mkdir()
