@@ -1,4 +1,6 @@
 # Two entry points: `make demo` (the main job on the bundled samples) and `make test`.
+# `make test` runs pytest on every core (pytest-xdist), one test module per worker at a time, so a
+# module's fixtures (its servers and browser, a 120 fps build) are made once.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
@@ -19,7 +21,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done

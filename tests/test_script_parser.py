@@ -372,7 +372,8 @@ VOCABULARY = st.one_of(
     st.from_regex(r"[0-9]{1,4}(\.[0-9]{1,3})?", fullmatch=True),
 )
 BLANKS = st.sampled_from([" ", "  ", "\t", " # note ", "\n", "\r\n", "\r", ""])
-FUZZ = settings(max_examples=300, deadline=500, suppress_health_check=[HealthCheck.too_slow])
+# 2 s as in the other fuzz tests: 500 ms failed on a 0.5 ms case when the machine was loaded
+FUZZ = settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
 
 
 @st.composite
