@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# rich's consoles (mlmg.apps.cli's, made at import) read COLUMNS once, when made: one inherited
+# here (pytest-xdist gives its workers COLUMNS=80) would fix them at that width and override the
+# COLUMNS each CLI test passes to its invocation.
+os.environ.pop("COLUMNS", None)
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "data" / "bandai-namco-1"
