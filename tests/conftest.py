@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import os
+import re
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -16,6 +20,29 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "data" / "bandai-namco-1"
 EXAMPLE_CONFIG = REPO / "examples" / "bandai.toml"
 SHARED = REPO.parent / "shared" / "data" / "bandai-namco-1" / "data"
+
+
+def numba_cache_is_cold() -> bool:
+    """Whether a module of mlmg with numba kernels has none of them in numba's in-tree cache
+    (its __pycache__), as in a fresh clone; kernels inlined into others are never cached alone."""
+    for module in (REPO / "src" / "mlmg").rglob("*.py"):
+        kernels = re.findall(r"njit\(([^)]*)\)", module.read_text())
+        if any('inline="always"' not in args for args in kernels) and not any(
+            (module.parent / "__pycache__").glob(module.stem + ".*.nbi")
+        ):
+            return True
+    return False
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_setupnodes(config, specs):
+    """With several pytest-xdist workers and a cold numba cache, compile the kernels once before the
+    workers start; each would otherwise compile all of them at once (about 26 s of CPU each).
+    `mlmg demo` calls nearly every kernel, and the workers load them from numba's on-disk cache. A
+    failing demo is left to the tests that run it to report."""
+    if len(specs) > 1 and numba_cache_is_cold():
+        with tempfile.TemporaryDirectory() as out:
+            subprocess.run([sys.executable, "-m", "mlmg", "demo", "--no-serve", "--out", out], capture_output=True)
 
 
 def sample_files() -> list[Path]:
