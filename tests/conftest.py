@@ -34,6 +34,21 @@ def numba_cache_is_cold() -> bool:
     return False
 
 
+# The modules that take long for their few tests. Under pytest-xdist they run first, one per worker
+# as it comes free, so that no worker is left running one of them alone at the end (the Makefile
+# passes --no-loadscope-reorder, which keeps this order instead of putting the most tests first).
+LONG_MODULES = (
+    "test_scale.py", "test_viewer_browser.py", "test_library_shared.py", "test_plots.py", "test_rate_invariance.py",
+    "test_wheel.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    if hasattr(config, "workerinput"):  # an xdist worker: the scheduler takes its order
+        rank = {name: i for i, name in enumerate(LONG_MODULES)}
+        items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_setupnodes(config, specs):
     """With several pytest-xdist workers and a cold numba cache, compile the kernels once before the
