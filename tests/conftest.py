@@ -43,14 +43,14 @@ LONG_MODULES = (
 )
 
 
-def pytest_collection_modifyitems(config, items):
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if hasattr(config, "workerinput"):  # an xdist worker: the scheduler takes its order
         rank = {name: i for i, name in enumerate(LONG_MODULES)}
         items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 @pytest.hookimpl(optionalhook=True)
-def pytest_xdist_setupnodes(config, specs):
+def pytest_xdist_setupnodes(config: pytest.Config, specs: list) -> None:
     """With several pytest-xdist workers and a cold numba cache, compile the kernels once before the
     workers start; each would otherwise compile all of them at once (about 26 s of CPU each).
     `mlmg demo` calls nearly every kernel, and the workers load them from numba's on-disk cache. A
