@@ -140,9 +140,17 @@ def run_cases(cases: list[dict]) -> list[dict]:
             code = f"Traceback: {type(exc).__name__}: {exc}"
         finally:
             signal.alarm(0)
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        results.append({"id": case["id"], "code": code, "stderr": err.getvalue(), "peak_mb": peak})
+        results.append({"id": case["id"], "code": code, "stderr": err.getvalue(), "peak_mb": peak_rss_mb()})
     return results
+
+
+def peak_rss_mb() -> float:
+    """This process's peak RSS since it started its program (VmHWM: getrusage's maxrss keeps the
+    peak of the process it was forked from, across exec, so a busy pytest worker's leaks in)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # not Linux: the closest there is
 
 
 def test_every_bad_input_gives_its_one_line_message(sample_graph_path, tmp_path):
