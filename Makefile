@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q -n auto --dist loadfile --no-loadscope-reorder
 
-# Bounded fuzzing of the BVH, config, Motion Script and .mlmg readers (the tests marked fuzz):
+# Bounded fuzzing of the BVH, config, Motion Script and .mlmg readers and the websocket protocol (the tests marked fuzz):
 # MLMG_FUZZ inputs per test, with each test's time; `make test` runs them with small budgets.
 MLMG_FUZZ ?= 1000
 fuzz: $(STAMP)
