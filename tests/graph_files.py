@@ -57,3 +57,14 @@ def write_parts(
         head = {"format": store.FORMAT, "schema": store.SCHEMA, "mlmg_version": "0.1.0", "sha256": sums}
         zf.writestr(store.MANIFEST, json.dumps(head | (manifest or {})), compress_type=zipfile.ZIP_DEFLATED)
     return path
+
+
+def scramble_deflated(path: Path, entry: str) -> Path:
+    """Overwrite the first 64 bytes of a compressed entry's data in place (its checksum stays)."""
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(entry)
+    data = bytearray(path.read_bytes())
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    data[start : start + 64] = b"\xff" * 64
+    path.write_bytes(bytes(data))
+    return path

@@ -83,7 +83,7 @@ CONTAINERS: dict[str, tuple[bytes | None, dict[str, bytes], tuple[str, ...], int
 def make_graphs(sample: Path, folder: Path) -> None:
     """Every generated .mlmg case of the catalogue into ``folder``."""
     sys.path.insert(0, str(REPO / "tests"))
-    from graph_files import read_parts, write_parts
+    from graph_files import read_parts, scramble_deflated, write_parts
 
     meta, arrays = read_parts(sample)
     for name, edit in EDITS.items():
@@ -96,12 +96,7 @@ def make_graphs(sample: Path, folder: Path) -> None:
     write_parts(folder / "newer-schema.mlmg", meta, arrays, manifest={"schema": 99, "mlmg_version": "9.0"})
     (folder / "truncated.mlmg").write_bytes(sample.read_bytes()[:5000])
     deflated = write_parts(folder / "damaged-deflate.mlmg", meta, arrays, compress=zipfile.ZIP_DEFLATED)
-    with zipfile.ZipFile(deflated) as zf:
-        info = zf.getinfo("arrays/clips/rotations.npy")
-    data = bytearray(deflated.read_bytes())
-    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-    data[start : start + 64] = b"\xff" * 64
-    deflated.write_bytes(bytes(data))
+    scramble_deflated(deflated, "arrays/clips/rotations.npy")
 
 
 def workspace(sample: Path, folder: Path) -> Path:

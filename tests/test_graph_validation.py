@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fuzzing import budget
-from graph_files import read_parts, write_parts
+from graph_files import read_parts, scramble_deflated, write_parts
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -228,13 +228,7 @@ def test_a_compression_method_mlmg_does_not_write(parts, tmp_path, method):
 
 def test_a_damaged_deflate_stream(parts, tmp_path):
     """Bytes changed inside a compressed entry: zlib's error, named, not raised."""
-    path = damaged(parts, tmp_path, compress=zipfile.ZIP_DEFLATED)
-    with zipfile.ZipFile(path) as zf:
-        info = zf.getinfo("arrays/clips/rotations.npy")
-    data = bytearray(path.read_bytes())
-    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-    data[start : start + 64] = b"\xff" * 64
-    path.write_bytes(bytes(data))
+    path = scramble_deflated(damaged(parts, tmp_path, compress=zipfile.ZIP_DEFLATED), "arrays/clips/rotations.npy")
     refused(path, "entry arrays/clips/rotations.npy is damaged")
 
 

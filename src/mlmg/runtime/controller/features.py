@@ -12,7 +12,7 @@ import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
-from mlmg.motion.skeleton import Layer
+from mlmg.motion.skeleton import Layer, forward_kinematics
 from mlmg.runtime.controller.basin import Basins
 from mlmg.runtime.controller.tables import GraphTables
 from mlmg.runtime.search import LayerSearch
@@ -95,6 +95,7 @@ class GraphFeatures:
         """Layer ``li``'s point cloud (F, L, 3) over ``clip``, made on first use."""
         key = (li, clip)
         if key not in self._clouds:
-            world_rot, world_pos = self.rhythms[clip].clip.global_transforms()
-            self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, self.layers[li].layer)
+            c, layer = self.rhythms[clip].clip, self.layers[li].layer
+            world_rot, world_pos = forward_kinematics(self.skeleton, c.rotations, c.translations, only=layer.joints)
+            self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, layer)
         return self._clouds[key]
