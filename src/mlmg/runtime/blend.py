@@ -18,9 +18,10 @@ from mlmg.motion.skeleton import Skeleton
 
 @lru_cache(maxsize=64)
 def source_weights(window: int) -> np.ndarray:
-    """Kovar's smooth weight of the source clip: 1 before the blend, 0 after, C1 at both ends."""
+    """The smooth weight of the source clip: 1 before the blend, 0 after; C2 at both ends (the
+    quintic smootherstep), so a blend starts and ends without a jump in acceleration."""
     p = (np.arange(window) + 1.0) / (window + 1.0)
-    return 2 * p**3 - 3 * p**2 + 1
+    return 1 - p**3 * (p * (6 * p - 15) + 10)
 
 
 def align_root(
