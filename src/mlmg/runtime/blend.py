@@ -99,8 +99,8 @@ def blend_poses(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Blend two aligned pose windows (k, J, ...) from all-source to all-destination.
 
-    Local rotations are slerped and local translations lerped with the smooth source weight (:func:`source_weights`); with
-    ``world_pelvis`` (whole-body transitions) the pelvis is blended in world space and written
+    Local rotations are slerped and local translations lerped with the smooth source weight
+    (:func:`source_weights`); with ``world_pelvis`` (whole-body transitions) the pelvis is blended in world space and written
     back relative to the source's joints above it.
     """
     k = src_rot.shape[0]
