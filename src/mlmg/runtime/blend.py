@@ -100,8 +100,8 @@ def blend_poses(
     """Blend two aligned pose windows (k, J, ...) from all-source to all-destination.
 
     Local rotations are slerped and local translations lerped with the smooth source weight
-    (:func:`source_weights`); with ``world_pelvis`` (whole-body transitions) the pelvis is blended in world space and written
-    back relative to the source's joints above it.
+    (:func:`source_weights`); with ``world_pelvis`` (whole-body transitions) the pelvis is
+    blended in world space and written back relative to the source's joints above it.
     """
     k = src_rot.shape[0]
     w_dst = 1.0 - source_weights(k)
