@@ -20,7 +20,7 @@ from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 
 import mlmg
 from mlmg.construct.distance import scan
-from mlmg.construct.distance.budget import select
+from mlmg.construct.distance.budget import kept_by_budget, select
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.executors import DaskExecutor, LocalExecutor
 from mlmg.construct.layers import build_multilayer
@@ -165,6 +165,25 @@ def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
     full_pair = dict(zip(pair_spans.tolist(), kept_pair.tolist(), strict=True))
     assert all(full_of.get(s) == 5 or full_pair.get(s * 64 + c) == 2
                for s, c in zip(span[dropped].tolist(), dst_clip[dropped].tolist(), strict=True))
+
+
+@pytest.mark.parametrize(("per_clip", "per_span", "span"), [(None, 5, 3), (2, 5, 3), (2, None, 1), (None, None, 3)])
+def test_the_tile_budget_mask_is_the_set_select_keeps(clips, per_clip, per_span, span):
+    """A tile asks only which candidates stay; uncrowded spans skip the sort, the set is the same."""
+    full = scan(clips, np.ones(clips[0].shape[1]), 10, keep_below=10.0)
+    a, b = (c.astype(np.int64) << 32 for c in (full.clip_a, full.clip_b))
+    src = np.concatenate([a | full.frame_a, b | full.frame_b])
+    dst_clip = np.concatenate([full.clip_b, full.clip_a]).astype(np.int64)
+    dst_frame = np.concatenate([full.frame_b, full.frame_a]).astype(np.int64)
+    rms = np.concatenate([full.rms, full.rms])
+    rms[::7] = rms[0]  # ties, broken by the same total order
+    expected = np.zeros(src.size, dtype=bool)
+    expected[select(src, dst_clip, dst_frame, rms, per_clip, per_span, span)] = True
+    mask = kept_by_budget(src, dst_clip, dst_frame, rms, per_clip, per_span, span)
+    spans = np.unique((src >> 32 << 32) | ((src & 0xFFFFFFFF) // span), return_counts=True)[1]
+    assert spans.min() <= 2 and spans.max() > 5  # both kinds of span are there
+    assert np.array_equal(mask, expected)
+    assert (per_clip is None and per_span is None) == bool(mask.all())
 
 
 def test_whole_build_progress_counts_every_tile(tmp_path):

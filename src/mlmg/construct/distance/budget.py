@@ -38,6 +38,27 @@ def select(
     return order[_rank(new) < per_span]
 
 
+def kept_by_budget(
+    src: np.ndarray, dst_clip: np.ndarray, dst_frame: np.ndarray, rms: np.ndarray,
+    per_clip: int | None, per_span: int | None, span: int = 1,
+) -> np.ndarray:
+    """Which entries :func:`select` keeps (a mask: the set, not its order). The budget ranks
+    within a source span only, and a span with no more entries than the smaller limit keeps them
+    all, so only the crowded spans are sorted: in a tile, nearly none."""
+    limits = [n for n in (per_clip, per_span) if n is not None]
+    keep = np.ones(src.size, dtype=bool)
+    if not limits or src.size <= min(limits):
+        return keep
+    group = src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
+    groups, inverse, counts = np.unique(group, return_inverse=True, return_counts=True)
+    crowded = np.flatnonzero(counts[inverse] > min(limits))
+    if crowded.size:
+        keep[crowded] = False
+        keep[crowded[select(src[crowded], dst_clip[crowded], dst_frame[crowded], rms[crowded],
+                            per_clip, per_span, span)]] = True
+    return keep
+
+
 def _rank(starts: np.ndarray) -> np.ndarray:
     """Position of each entry within its run (runs begin where ``starts`` is True)."""
     idx = np.arange(starts.size)

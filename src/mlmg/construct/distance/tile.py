@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from mlmg.construct.distance.budget import select
+from mlmg.construct.distance.budget import kept_by_budget
 from mlmg.construct.distance.features import Features, pair_alignment, rms_from_d, segment_ids, window_features
 from mlmg.construct.distance.kernel import HIST_BINS, strip_kernel
 
@@ -337,8 +337,8 @@ def _budget_flags(params, clip_a, frame_a, clip_b, frame_b, rms, fwd_ok, bwd_ok)
     dst_frame = np.concatenate([frame_b, frame_a])
     ok = np.concatenate([fwd_ok, bwd_ok])
     idx = np.flatnonzero(ok)
-    kept = idx[select(src[idx], dst_clip[idx], dst_frame[idx], np.concatenate([rms, rms])[idx],
-                      params.per_clip, params.per_span, params.span)]
+    kept = idx[kept_by_budget(src[idx], dst_clip[idx], dst_frame[idx], np.concatenate([rms, rms])[idx],
+                              params.per_clip, params.per_span, params.span)]
     flags = np.zeros(n, dtype=np.uint8)
     flags[kept[kept < n]] |= FORWARD
     flags[kept[kept >= n] - n] |= BACKWARD
