@@ -20,7 +20,7 @@ from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 
 import mlmg
 from mlmg.construct.distance import scan
-from mlmg.construct.distance.budget import kept_by_budget, select
+from mlmg.construct.distance.budget import _span_order, kept_by_budget, select
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.executors import DaskExecutor, LocalExecutor
 from mlmg.construct.layers import build_multilayer
@@ -184,6 +184,22 @@ def test_the_tile_budget_mask_is_the_set_select_keeps(clips, per_clip, per_span,
     assert spans.min() <= 2 and spans.max() > 5  # both kinds of span are there
     assert np.array_equal(mask, expected)
     assert (per_clip is None and per_span is None) == bool(mask.all())
+
+
+def test_the_span_order_is_the_lexsort_of_its_five_keys():
+    """The store's one-key sort gives lexsort's order, also where the keys' rms bits tie: exact
+    ties, values a bit apart, zeros of both signs; one group, many, and too many to pack."""
+    rng = np.random.default_rng(7)
+    n = 20_000
+    rms = rng.random(n) * 8
+    rms[::50] = 1.5  # exact ties, broken by target and source
+    rms[1::50] = np.nextafter(1.5, 2.0)  # equal in the key's high bits, not equal
+    rms[2::50], rms[3::50] = 0.0, -0.0
+    for clips, spans in ((1, 1), (40, 3), (5000, 3), (2**30, 2**20)):  # the last: ranked, not packed
+        group = rng.integers(0, clips, n).astype(np.int64) << 32 | rng.integers(0, spans, n)
+        dst_clip, dst_frame, src = (rng.integers(0, 30, n) for _ in range(3))
+        expected = np.lexsort((src, dst_frame, dst_clip, rms, group))
+        assert np.array_equal(_span_order(group, rms, dst_clip, dst_frame, src), expected)
 
 
 def test_whole_build_progress_counts_every_tile(tmp_path):

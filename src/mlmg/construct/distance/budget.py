@@ -23,19 +23,20 @@ def select(
     if src.size == 0:
         return np.zeros(0, dtype=np.int64)
     group = src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
-    keep = np.arange(src.size)
+    keep = None
     if per_clip is not None:
         order = np.lexsort((src, dst_frame, rms, dst_clip, group))
         new = np.ones(order.size, dtype=bool)
         new[1:] = (group[order][1:] != group[order][:-1]) | (dst_clip[order][1:] != dst_clip[order][:-1])
         keep = order[_rank(new) < per_clip]
-    order = keep[np.lexsort((src[keep], dst_frame[keep], dst_clip[keep], rms[keep], group[keep]))]
-    if per_span is None:
-        return order
-    g = group[order]
-    new = np.ones(order.size, dtype=bool)
-    new[1:] = g[1:] != g[:-1]
-    return order[_rank(new) < per_span]
+        src, dst_clip, dst_frame, rms, group = (x[keep] for x in (src, dst_clip, dst_frame, rms, group))
+    order = _span_order(group, rms, dst_clip, dst_frame, src)
+    if per_span is not None:
+        g = group[order]
+        new = np.ones(order.size, dtype=bool)
+        new[1:] = g[1:] != g[:-1]
+        order = order[_rank(new) < per_span]
+    return order if keep is None else keep[order]
 
 
 def kept_by_budget(
@@ -57,6 +58,43 @@ def kept_by_budget(
         keep[crowded[select(src[crowded], dst_clip[crowded], dst_frame[crowded], rms[crowded],
                             per_clip, per_span, span)]] = True
     return keep
+
+
+def _span_order(
+    group: np.ndarray, rms: np.ndarray, dst_clip: np.ndarray, dst_frame: np.ndarray, src: np.ndarray
+) -> np.ndarray:
+    """``np.lexsort((src, dst_frame, dst_clip, rms, group))`` in a fraction of its time: one sort
+    of 64-bit keys, each entry's group (clip << 32 | span, packed densely) in the high bits and the
+    high bits of its rms below (the bits of a float >= 0 sort as the float does), then the rare
+    runs of equal keys (same group, rms equal in those bits) put in the full order."""
+    packed, n_groups = _packed_groups(group)
+    group_bits = max((n_groups - 1).bit_length(), 1)
+    rms_bits = np.abs(np.asarray(rms, dtype=np.float64)).view(np.uint64)  # abs: -0.0 is 0.0
+    key = packed << np.uint64(64 - group_bits) | rms_bits >> np.uint64(group_bits)
+    order = np.argsort(key)
+    sorted_key = key[order]
+    same = sorted_key[1:] == sorted_key[:-1]
+    tied = np.flatnonzero(same)
+    if tied.size:
+        at = np.union1d(tied, tied + 1)  # sorted positions in a run of equal keys
+        run = np.cumsum(np.concatenate([[True], ~same[at[1:] - 1]]))  # each position's run
+        members = order[at]
+        keys = (members, src[members], dst_frame[members], dst_clip[members], rms[members], run)  # members: stable
+        order[at] = members[np.lexsort(keys)]
+    return order
+
+
+def _packed_groups(group: np.ndarray) -> tuple[np.ndarray, int]:
+    """Groups (clip << 32 | span) as order-keeping integers from 0, and a bound on their count:
+    clip x span width when that is small enough, else their dense rank."""
+    clip, spot = group >> 32, group & 0xFFFFFFFF
+    lo = int(clip.min())
+    width = int(spot.max()) + 1
+    bound = (int(clip.max()) - lo + 1) * width
+    if bound.bit_length() <= 40:
+        return ((clip - lo) * width + spot).astype(np.uint64), bound
+    groups, dense = np.unique(group, return_inverse=True)
+    return dense.astype(np.uint64), int(groups.size)
 
 
 def _rank(starts: np.ndarray) -> np.ndarray:
