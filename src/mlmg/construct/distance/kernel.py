@@ -262,6 +262,22 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
     return count
 
 
+@njit(nogil=True, cache=True)
+def oms_piece_sums(mloc, piece_r, seg_r, piece_c, seg_c, same_clip, diag, tw, scale, out):  # noqa: ANN001, ANN201
+    """out[piece r, piece c] += the tile's segment-pair minima as integer rms units (rint(rms x
+    scale)), in one pass: a clip against itself counts pair (u, v), u < v, twice (it stands for
+    (v, u) too: D is symmetric) and (u, u) once; a diagonal tile skips the lower triangle."""
+    for i in range(mloc.shape[0]):
+        pr, sr = piece_r[i], seg_r[i]
+        for j in range(mloc.shape[1]):
+            pc, sc = piece_c[j], seg_c[j]
+            same = same_clip[pr, pc]
+            if diag and (pr > pc or (same and sr > sc)):
+                continue
+            weight = 2 if same and sr != sc else 1
+            out[pr, pc] += np.int64(np.rint(math.sqrt(max(mloc[i, j], 0.0) / tw) * scale)) * weight
+
+
 def _matrix_minima(d, out_i, out_c):
     """Feed a whole matrix through :func:`_detect`, row by row, as :func:`strip_kernel` does."""
     rows, cols = d.shape

@@ -18,7 +18,7 @@ import numpy as np
 
 from mlmg.construct.distance.budget import kept_by_budget
 from mlmg.construct.distance.features import Features, pair_alignment, rms_from_d, segment_ids, window_features
-from mlmg.construct.distance.kernel import HIST_BINS, strip_kernel
+from mlmg.construct.distance.kernel import HIST_BINS, oms_piece_sums, strip_kernel
 
 STRIP_ROWS = 128  # frame rows per GEMM strip: the strip's G stays in L2
 RESTART = 128  # the window-sum recurrence restarts every RESTART frames of a clip (see the kernel)
@@ -161,23 +161,11 @@ def _column_runs(seg_c: np.ndarray) -> np.ndarray:
 
 
 def _oms_sums(mloc, rows, cols, diag, same_clip, tw, unit, n_r, n_c) -> np.ndarray:
-    """Exact integer sums of the segment-pair minima (as rms) per (row piece, column piece).
-
-    A clip against itself counts segment pair (u, v), u < v, twice (it stands for (v, u) too, D
-    is symmetric) and (u, u) once; on a diagonal tile only the upper triangle was computed."""
+    """Exact integer sums of the segment-pair minima (as rms) per (row piece, column piece)
+    (:func:`~mlmg.construct.distance.kernel.oms_piece_sums`)."""
     (piece_r, seg_r), (piece_c, seg_c) = rows, cols
-    same = same_clip[piece_r[:, None], piece_c[None, :]]
-    weight = np.where(same, np.where(seg_r[:, None] == seg_c[None, :], 1, 2), 1)
-    if diag:
-        later = (piece_r[:, None] > piece_c[None, :]) | (same & (seg_r[:, None] > seg_c[None, :]))
-        weight = np.where(later, 0, weight)
-    m = np.where(weight > 0, rms_from_d(np.where(weight > 0, mloc, 0.0), tw), 0.0)
-    q = np.rint(m * (2.0**OMS_BITS / unit)).astype(np.int64) * weight
     out = np.zeros((n_r, n_c), dtype=np.int64)
-    if q.size:  # table rows and columns run piece by piece (sorted), so sum by runs
-        rows, r0 = np.unique(piece_r, return_index=True)
-        cols, c0 = np.unique(piece_c, return_index=True)
-        out[np.ix_(rows, cols)] = np.add.reduceat(np.add.reduceat(q, r0, axis=0), c0, axis=1)
+    oms_piece_sums(mloc, piece_r, seg_r, piece_c, seg_c, same_clip, diag, tw, 2.0**OMS_BITS / unit, out)
     return out
 
 
