@@ -72,8 +72,10 @@ class MotionGraph:
         """(ptr, order): the transitions leaving node n are ``order[ptr[n]:ptr[n + 1]]``. Two
         arrays made once (transitions are stored sorted by source, so this is one pass)."""
         if self._out is None:
-            order = np.argsort(self.trans_src, kind="stable")
-            ptr = np.searchsorted(self.trans_src[order], np.arange(self.n_nodes + 1))
+            src = self.trans_src
+            in_order = src.size < 2 or bool(np.all(src[1:] >= src[:-1]))  # as stored: no sort needed
+            order = np.arange(src.size) if in_order else np.argsort(src, kind="stable")
+            ptr = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=self.n_nodes))])
             self._out = (ptr, order)
         return self._out
 

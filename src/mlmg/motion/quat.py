@@ -109,9 +109,10 @@ def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def yaw(q: np.ndarray) -> np.ndarray:
-    """The heading (radians about +Y) of the rotated +Z axis, for facing and alignment."""
-    m = to_matrix(q)
-    return np.arctan2(m[..., 0, 2], m[..., 2, 2])
+    """The heading (radians about +Y) of the rotated +Z axis, for facing and alignment: the
+    entries (0, 2) and (2, 2) of :func:`to_matrix`, computed alone."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.arctan2(2 * (x * z + w * y), 1 - 2 * (x * x + y * y))
 
 
 def to_rotvec(q: np.ndarray) -> np.ndarray:

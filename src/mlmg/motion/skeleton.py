@@ -185,22 +185,37 @@ def forward_kinematics(
     """
     n_frames, n_joints = rotations.shape[:2]
     if only is None:
-        joints: Sequence[int] = range(n_joints)
-        local = quat.to_matrix(rotations)
-        world_rot, world_pos = np.empty_like(local), np.empty((n_frames, n_joints, 3))
-    else:
-        joints = sorted({a for j in only for a in skeleton.ancestors(int(j))})
-        local = np.full((n_frames, n_joints, 3, 3), np.nan)
-        local[:, joints] = quat.to_matrix(rotations[:, joints])
-        world_rot, world_pos = np.full_like(local, np.nan), np.full((n_frames, n_joints, 3), np.nan)
-    for j in joints:
+        return world_transforms(skeleton, rotations, translations, range(n_joints))
+    joints = with_ancestors(skeleton, only)
+    world_rot, world_pos = np.full((n_frames, n_joints, 3, 3), np.nan), np.full((n_frames, n_joints, 3), np.nan)
+    world_rot[:, joints], world_pos[:, joints] = world_transforms(skeleton, rotations, translations, joints)
+    return world_rot, world_pos
+
+
+def with_ancestors(skeleton: Skeleton, joints: Iterable[int]) -> list[int]:
+    """``joints`` and all their ancestors, in skeleton order (every parent before its children)."""
+    return sorted({a for j in joints for a in skeleton.ancestors(int(j))})
+
+
+def world_transforms(
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, joints: Sequence[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """World rotation matrices (F, K, 3, 3) and positions (F, K, 3) of the K ``joints`` only, in
+    their order (from :func:`with_ancestors`: each joint's parent comes before it), so a few
+    joints of many frames take memory for those joints alone."""
+    column = {j: i for i, j in enumerate(joints)}
+    every = len(column) == rotations.shape[1] and all(column.get(j) == j for j in range(rotations.shape[1]))
+    local = quat.to_matrix(rotations if every else rotations[:, list(joints)])
+    world_rot, world_pos = np.empty_like(local), np.empty((rotations.shape[0], len(column), 3))
+    for i, j in enumerate(joints):
         p = skeleton.parents[j]
         if p < 0:
-            world_rot[:, j] = local[:, j]
-            world_pos[:, j] = translations[:, j]
+            world_rot[:, i] = local[:, i]
+            world_pos[:, i] = translations[:, j]
         else:
-            world_rot[:, j] = world_rot[:, p] @ local[:, j]
-            world_pos[:, j] = world_pos[:, p] + np.einsum("fab,fb->fa", world_rot[:, p], translations[:, j])
+            k = column[int(p)]
+            world_rot[:, i] = world_rot[:, k] @ local[:, i]
+            world_pos[:, i] = world_pos[:, k] + np.einsum("fab,fb->fa", world_rot[:, k], translations[:, j])
     return world_rot, world_pos
 
 

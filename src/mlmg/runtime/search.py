@@ -13,8 +13,9 @@ paths to the nearest targets, and the local search runs over those clips' frames
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -124,21 +125,13 @@ class LayerSearch:
         first = self.indptr[:-1]
         self.indices = np.empty(int(self.indptr[-1]), dtype=np.int64)
         self.edge = np.full(self.indices.size, -1, dtype=np.int64)  # transition index, -1: playback
-        self.edge_from = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr))  # each edge's source node
         play_at = first[has_next]
         self.indices[play_at] = np.flatnonzero(has_next) + 1  # the next node of the same clip
         src = graph.trans_src[order]
         slot = first[src] + has_next[src] + (np.arange(order.size) - ptr[src])
         self.indices[slot] = graph.trans_dst[order]
         self.edge[slot] = order
-        play_w = np.zeros(self.indices.size)
-        nodes = np.flatnonzero(has_next)
-        play_w[play_at] = (graph.node_frame[nodes + 1] - graph.node_frame[nodes]) / fps
-        self.weights: dict[bool, np.ndarray] = {}
-        for smooth, cost_seconds in ((False, COST_SECONDS), (True, SMOOTH_COST_SECONDS)):
-            w = play_w.copy()
-            w[slot] = graph.window / fps + cost_seconds * graph.transitions.cost[order]
-            self.weights[smooth] = np.maximum(w, 1e-9)
+        self._weights: dict[bool, np.ndarray] = {}
         self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
         self._dist = np.full(n, np.inf)
         self._via = np.full(n, -1, dtype=np.int64)
@@ -146,6 +139,27 @@ class LayerSearch:
         self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
         self._trees: OrderedDict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
         self._tree_limit = max(1, TREE_MEMORY_BYTES // (24 * max(n, 1)))  # distances, edges, nodes reached
+
+    @cached_property
+    def edge_from(self) -> np.ndarray:
+        """Each edge's source node (for analyses; a plan finds the few it needs in ``indptr``)."""
+        return np.repeat(np.arange(self.graph.n_nodes, dtype=np.int64), np.diff(self.indptr))
+
+    def weights(self, smooth: bool) -> np.ndarray:
+        """Each edge's weight: playback edges their seconds, a transition its blend's seconds plus
+        its cost at ``SMOOTH_COST_SECONDS`` (``smooth``) or ``COST_SECONDS``; made on first use."""
+        found = self._weights.get(smooth)
+        if found is None:
+            g = self.graph
+            play = np.flatnonzero(self.edge < 0)
+            jump = np.flatnonzero(self.edge >= 0)
+            nodes = self.indices[play] - 1  # a playback edge's source: the node before the one it reaches
+            w = np.zeros(self.indices.size)
+            w[play] = (g.node_frame[nodes + 1] - g.node_frame[nodes]) / self.fps
+            cost_seconds = SMOOTH_COST_SECONDS if smooth else COST_SECONDS
+            w[jump] = g.window / self.fps + cost_seconds * g.transitions.cost[self.edge[jump]]
+            found = self._weights[smooth] = np.maximum(w, 1e-9)
+        return found
 
     def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
         """Clips the local search may use: those on the cheapest clip-level paths from ``clip`` to
@@ -197,7 +211,7 @@ class LayerSearch:
         allowed = self.corridor(clip, targets, leave) if large else self._all_clips
         if large:
             dist, via = self._dist, self._via
-            count = _dijkstra(self.indptr, self.indices, self.weights[smooth], g.node_clip, allowed, start,
+            count = _dijkstra(self.indptr, self.indices, self.weights(smooth), g.node_clip, allowed, start,
                               SEARCH_LIMIT, dist, via, self._touched)
             reached = self._touched[:count].copy()
         else:
@@ -221,7 +235,7 @@ class LayerSearch:
                 e = int(via[node])
                 if self.edge[e] >= 0:
                     edges.append(int(self.edge[e]))
-                node = int(self.edge_from[e])
+                node = int(np.searchsorted(self.indptr, e, side="right")) - 1  # the edge's source
             arrival = float(lead + dist[best])
             return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
@@ -237,7 +251,7 @@ class LayerSearch:
         if found is not None:
             self._trees.move_to_end(key)
             return found
-        count = _dijkstra(self.indptr, self.indices, self.weights[smooth], self.graph.node_clip, self._all_clips,
+        count = _dijkstra(self.indptr, self.indices, self.weights(smooth), self.graph.node_clip, self._all_clips,
                           start, SEARCH_LIMIT, self._dist, self._via, self._touched)
         reached = self._touched[:count].copy()
         found = (self._dist.copy(), self._via.copy(), reached)
@@ -248,4 +262,24 @@ class LayerSearch:
         self._trees[key] = found
         if len(self._trees) > self._tree_limit:
             self._trees.popitem(last=False)
+        return found
+
+
+class LayerSearches:
+    """Each layer's :class:`LayerSearch`, made when the layer is first searched: a controller
+    starts without indexing the transitions of layers nobody has asked to move."""
+
+    def __init__(self, layers: Sequence[tuple[MotionGraph, MotionLevel | None]], fps: float):
+        self._layers = list(layers)
+        self._fps = fps
+        self._made: list[LayerSearch | None] = [None] * len(self._layers)
+
+    def __len__(self) -> int:
+        return len(self._layers)
+
+    def __getitem__(self, li: int) -> LayerSearch:
+        found = self._made[li]
+        if found is None:
+            graph, level = self._layers[li]
+            found = self._made[li] = LayerSearch(graph, self._fps, level=level)
         return found

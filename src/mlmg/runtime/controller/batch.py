@@ -50,7 +50,7 @@ class Batch:
         self.tables = t = GraphFeatures.of(graph).tables(graph)
         self.frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife, cache_size)
         self.g = (
-            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node, t.edge_start,
+            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node,
             t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
             t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
             t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64),

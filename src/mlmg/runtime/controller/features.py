@@ -1,7 +1,7 @@
 """What the controller reads every frame about a graph, made once per graph (per clip lazily)
 and shared by every controller playing it: each layer's joints, root joint, attachment chain,
 point-cloud weights and clip ends; each clip's rhythm (heading, world rotations, period) and
-point clouds; the local searches."""
+point clouds; the local searches (each layer's on its first use)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer, forward_kinematics
 from mlmg.runtime.controller.basin import Basins
 from mlmg.runtime.controller.tables import GraphTables
-from mlmg.runtime.search import LayerSearch
-from mlmg.runtime.splice import ClipRhythm
+from mlmg.runtime.search import LayerSearches
+from mlmg.runtime.splice import clip_rhythms
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,8 +41,8 @@ class GraphFeatures:
         sk = graph.skeleton
         self.skeleton = sk
         roots = [sk.index(lg.layer.root) for lg in graph.layers]
-        self.rhythms = [ClipRhythm(clip, roots) for clip in graph.clips]
-        self.searches = [LayerSearch(lg.graph, graph.fps, level=lg.level) for lg in graph.layers]
+        self.rhythms = clip_rhythms(graph.clips, roots)
+        self.searches = LayerSearches([(lg.graph, lg.level) for lg in graph.layers], graph.fps)
         n_frames = np.array([clip.n_frames for clip in graph.clips])
         self.layers: list[LayerRig] = []
         for lg in graph.layers:

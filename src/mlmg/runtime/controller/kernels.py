@@ -44,9 +44,9 @@ def _effective_clip(work, parents, li):  # noqa: ANN001, ANN202
 def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.advance for the quiet cases
     """One frame of every active track of a row (in ``work``, in place); False as soon as a
     step needs the Python code (a decision, a search or a log line)."""
-    clip_start, period, last_node, edge_start = g[0], g[5], g[6], g[7]
-    src_clip, src_frame, dst_clip, dst_frame, theta, x0, z0 = g[8], g[9], g[10], g[11], g[12], g[13], g[14]
-    order, parents = g[21], g[22]
+    clip_start, period, last_node = g[0], g[5], g[6]
+    src_clip, src_frame, dst_clip, dst_frame, theta, x0, z0 = g[7], g[8], g[9], g[10], g[11], g[12], g[13]
+    order, parents = g[20], g[21]
     root, window = flags[F_ROOT], flags[F_WINDOW]
     n_layers = work.shape[0]
     for li in range(n_layers):
@@ -63,12 +63,12 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
             tr[BT] += 1.0
             if tr[BT] < window:
                 continue
-            e = edge_start[li] + int(tr[EDGE])
+            e = int(tr[EDGE])
             if li == root:  # alignment.compose(align, transition's alignment)
                 c, s = math.cos(tr[THETA]), math.sin(tr[THETA])
-                xi, zi = x0[e], z0[e]
-                tr[THETA], tr[X0], tr[Z0] = tr[THETA] + theta[e], c * xi + s * zi + tr[X0], -s * xi + c * zi + tr[Z0]
-            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[e], float(dst_frame[e] + window) + tr[BOFF], -1.0
+                ti, xi, zi = theta[li][e], x0[li][e], z0[li][e]
+                tr[THETA], tr[X0], tr[Z0] = tr[THETA] + ti, c * xi + s * zi + tr[X0], -s * xi + c * zi + tr[Z0]
+            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[li][e], float(dst_frame[li][e] + window) + tr[BOFF], -1.0
             if tr[PLAN_LEN] == 0.0 and mode == PLAY and tr[CLIP] == tr[HOME] and tr[ARRIVED] == 0.0:
                 return False  # arrives: logged
             continue
@@ -88,13 +88,13 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
                 if params[P_MIN_RATE] <= rate <= params[P_MAX_RATE]:
                     tr[RATE] = rate
         has_plan = tr[PLAN_LEN] > 0.0
-        head = edge_start[li] + int(tr[PLAN_HEAD])
-        if has_plan and src_clip[head] != clip:
+        head = int(tr[PLAN_HEAD])
+        if has_plan and src_clip[li][head] != clip:
             return False  # a stale plan: planned again
         if not has_plan and tr[FRAME] + tr[RATE] >= last_node[li, clip] - params[P_LOOKAHEAD] * params[P_FPS]:
             return False  # the clip's part of the graph ends: its loop is planned
         tr[FRAME] += tr[RATE]
-        if has_plan and tr[FRAME] >= src_frame[head] + tr[HOFF]:
+        if has_plan and tr[FRAME] >= src_frame[li][head] + tr[HOFF]:
             return False  # a transition starts: its frames are made and it is logged
     return True
 
@@ -143,15 +143,15 @@ def _clip_row(clip, frame, clip_start):  # noqa: ANN001, ANN202 - the table row 
 @njit(cache=True)
 def _body_heading(body, root, g, inertialize):  # noqa: ANN001, ANN202 - compose.body_heading
     clip_start, heading = g[0], g[3]
-    src_clip, src_frame, dst_clip, dst_frame, theta = g[8], g[9], g[10], g[11], g[12]
-    edge_start, sw = g[7], g[23]
+    src_clip, src_frame, dst_clip, dst_frame, theta = g[7], g[8], g[9], g[10], g[11]
+    sw = g[22]
     if body[EDGE] < 0.0:
         return heading[_clip_row(int(body[CLIP]), body[FRAME], clip_start)] + body[THETA]
     t = int(body[BT])
     at = t + int(body[BOFF])
-    e = edge_start[root] + int(body[EDGE])
-    src = heading[_clip_row(src_clip[e], src_frame[e] + at, clip_start)]
-    dst = heading[_clip_row(dst_clip[e], dst_frame[e] + at, clip_start)] + theta[e]
+    e = int(body[EDGE])
+    src = heading[_clip_row(src_clip[root][e], src_frame[root][e] + at, clip_start)]
+    dst = heading[_clip_row(dst_clip[root][e], dst_frame[root][e] + at, clip_start)] + theta[root][e]
     dst += np.rint((src - dst) / (2 * np.pi)) * 2 * np.pi
     w = _source_share(t, sw, inertialize)
     return w * src + (1.0 - w) * dst + body[THETA]
@@ -168,8 +168,8 @@ def _corrected(li, clip, frame, heading_now, aw, g):  # noqa: ANN001, ANN202 - s
 
 @njit(cache=True)
 def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.splice_posture: the layer root's rotation
-    edge_start, src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10], g[11]
-    attach_chain, attach_size, sw = g[19], g[20], g[23]
+    src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
+    attach_chain, attach_size, sw = g[18], g[19], g[22]
     chain = attach_chain[li]
     aw = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
     for i in range(1, attach_size[li]):
@@ -179,9 +179,9 @@ def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.spli
         return _corrected(li, int(tr[CLIP]), tr[FRAME], heading_now, aw, g)
     t = int(tr[BT])
     at = t + int(tr[BOFF])
-    e = edge_start[li] + int(tr[EDGE])
-    a = _corrected(li, src_clip[e], src_frame[e] + at, heading_now, aw, g)
-    b = _corrected(li, dst_clip[e], dst_frame[e] + at, heading_now, aw, g)
+    e = int(tr[EDGE])
+    a = _corrected(li, src_clip[li][e], src_frame[li][e] + at, heading_now, aw, g)
+    b = _corrected(li, dst_clip[li][e], dst_frame[li][e] + at, heading_now, aw, g)
     return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - sw[t])
 
 
@@ -191,17 +191,17 @@ def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, 
     whole-body motion's contacts (compose.foot_contact)."""
     if not flags[F_FOOT_LOCK] or contact.size == 0:
         return
-    clip_start, edge_start, src_clip, src_frame, dst_clip, dst_frame, sw = g[0], g[7], g[8], g[9], g[10], g[11], g[23]
+    clip_start, src_clip, src_frame, dst_clip, dst_frame, sw = g[0], g[7], g[8], g[9], g[10], g[22]
     if body[EDGE] < 0.0:
         at = _clip_row(int(body[CLIP]), body[FRAME], clip_start)
     else:
         t = int(body[BT])
         shifted = t + int(body[BOFF])
-        e = edge_start[flags[F_ROOT]] + int(body[EDGE])
+        root, e = flags[F_ROOT], int(body[EDGE])
         if _source_share(t, sw, flags[F_INERTIALIZE]) >= 0.5:
-            at = _clip_row(src_clip[e], src_frame[e] + shifted, clip_start)
+            at = _clip_row(src_clip[root][e], src_frame[root][e] + shifted, clip_start)
         else:
-            at = _clip_row(dst_clip[e], dst_frame[e] + shifted, clip_start)
+            at = _clip_row(dst_clip[root][e], dst_frame[root][e] + shifted, clip_start)
     contacts = feet[0]
     for leg in range(contact.size):
         contact[leg] = contacts[at, leg]
@@ -213,7 +213,7 @@ def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, 
 def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
     slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
-    layer_joints, layer_size, root_joint, pelvis_chain, order, sw = g[15], g[16], g[17], g[18], g[21], g[23]
+    layer_joints, layer_size, root_joint, pelvis_chain, order, sw = g[14], g[15], g[16], g[17], g[20], g[22]
     root, window = flags[F_ROOT], flags[F_WINDOW]
     rot, trans = out_rot[row], out_trans[row]
     body = tf[row, root]
@@ -223,7 +223,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         for j in range(n_joints):
             _copy_joint(slot_rot[row, root, t], slot_trans[row, root, t], j, rot, trans)
     else:
-        _sample(int(body[CLIP]), body[FRAME], g[24], n_joints, g, rot, trans)
+        _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, g, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
             align_root_pose(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
     heading_now = 0.0

@@ -60,20 +60,21 @@ class GraphTables:
         self.root_joint = np.array([rig.root_joint for rig in rigs], dtype=np.int64)
         rhythms = features.rhythms
         self.heading = np.ascontiguousarray(np.concatenate([r.heading for r in rhythms]), dtype=np.float64)
-        self.root_world = np.ascontiguousarray(
-            np.concatenate([np.stack([r.world_quats(j) for j in self.root_joint], axis=1) for r in rhythms]),
-            dtype=np.float64,
-        )
+        self.root_world = np.empty((int(self.clip_start[-1]), n_layers, 4))  # filled in place: no stack per clip
+        for r, start, end in zip(rhythms, self.clip_start[:-1], self.clip_start[1:], strict=True):
+            for li, joint in enumerate(self.root_joint):
+                self.root_world[start:end, li] = r.world_quats(int(joint))
         self.period = np.array([np.nan if r.period is None else r.period for r in rhythms], dtype=np.float64)
         self.last_node = np.ascontiguousarray(np.stack([rig.last_node for rig in rigs]), dtype=np.int64)
+        # each layer's transition columns as they are held (no copy): a tuple of arrays per column,
+        # indexed by layer, then by the layer's transition
         tables = [lg.graph.transitions for lg in graph.layers]
-        self.edge_start = np.concatenate([[0], np.cumsum([t.size for t in tables])]).astype(np.int64)
 
-        def column(name: str, dtype: type) -> np.ndarray:
-            return np.ascontiguousarray(np.concatenate([getattr(t, name) for t in tables]), dtype=dtype)
+        def column(name: str, dtype: type) -> tuple[np.ndarray, ...]:
+            return tuple(np.ascontiguousarray(getattr(t, name), dtype=dtype) for t in tables)
 
-        self.src_clip, self.src_frame = column("src_clip", np.int64), column("src_frame", np.int64)
-        self.dst_clip, self.dst_frame = column("dst_clip", np.int64), column("dst_frame", np.int64)
+        self.src_clip, self.src_frame = column("src_clip", np.int32), column("src_frame", np.int32)
+        self.dst_clip, self.dst_frame = column("dst_clip", np.int32), column("dst_frame", np.int32)
         self.theta, self.x0, self.z0 = column("theta", np.float64), column("x0", np.float64), column("z0", np.float64)
         widest = max(rig.joints.size for rig in rigs)
         self.layer_joints = np.zeros((n_layers, widest), dtype=np.int64)
