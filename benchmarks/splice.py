@@ -21,7 +21,7 @@ from mlmg.motion import quat
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import evaluate
-from mlmg.runtime.splice import clip_rhythms
+from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
 
 COMPOSITIONS = [
@@ -107,8 +107,7 @@ def main() -> None:
     args = parser.parse_args()
     graph = sample_graph(args.graph)
     source = float(
-        np.mean([chest_heading_error(graph, r.clip.rotations, r.clip.translations) for r in clip_rhythms(graph.clips)
-                 if r.period])
+        np.mean([chest_heading_error(graph, c.rotations, c.translations) for c in graph.clips if ClipRhythm(c).period])
     )
     result = {name: measure(graph, settings, args.seconds) for name, settings in VARIANTS.items()}
     result["source_clips_chest_heading_error_deg"] = source

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mlmg.graph.store import load_graph
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
@@ -15,6 +16,7 @@ from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.controller.reference import ReferenceController
 from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.search import LayerSearch
+from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
 
 # start clip, start frame, (frame, command)s: each scenario plays 1-3 layers, changes the parent
@@ -172,3 +174,30 @@ def test_a_loaded_graphs_frames_are_read_in_place(sample_graph, built_graph):
     stacked = end_to_end([c.rotations for c in built_graph.clips])
     assert stacked.ctypes.data != built_graph.clips[0].rotations.ctypes.data
     np.testing.assert_array_equal(mapped, stacked)
+
+
+def test_start_up_computes_only_what_the_first_frames_show(sample_graph_path):
+    """A controller starts with its start clip's rhythm only (every clip's took seconds on a
+    large library) and no layer's search; each clip a track plays or blends is written into the
+    kernels' tables before they read it, with the values a full computation gives."""
+    graph = load_graph(sample_graph_path)  # a graph of its own: nothing computed for it yet
+    features = GraphFeatures.of(graph)
+    start_clip, _, commands = SCENARIOS["two layers"]
+    controller = Controller(graph, start=start_clip, seed=3)
+    tables = features.tables(graph)
+    start, _ = controller.effective(graph.root_layer)
+    assert tables.filled_clips().tolist() == [start]
+    assert features.rhythms.made() == [start] and features.searches.made() == []
+    play(controller, commands)
+    taken = {int(c) for _, li, e in controller.taken
+             for c in (graph.layers[li].graph.transitions.src_clip[e], graph.layers[li].graph.transitions.dst_clip[e])}
+    filled = set(tables.filled_clips().tolist())
+    assert len(taken) > 2 and taken <= filled
+    assert features.searches.made() == sorted(graph.layer_index(n) for n in ("Full-Body", "Upper-Body"))
+    roots = tables.root_joint.tolist()
+    for clip in filled:
+        rows = slice(tables.clip_start[clip], tables.clip_start[clip + 1])
+        fresh = ClipRhythm(graph.clips[clip], roots)
+        np.testing.assert_array_equal(tables.heading[rows], fresh.heading)
+        np.testing.assert_array_equal(tables.root_world[rows], np.stack([fresh.world_quats(j) for j in roots], axis=1))
+        np.testing.assert_array_equal(tables.period[clip], np.nan if fresh.period is None else fresh.period)

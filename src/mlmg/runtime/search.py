@@ -13,7 +13,7 @@ paths to the nearest targets, and the local search runs over those clips' frames
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -264,22 +264,3 @@ class LayerSearch:
             self._trees.popitem(last=False)
         return found
 
-
-class LayerSearches:
-    """Each layer's :class:`LayerSearch`, made when the layer is first searched: a controller
-    starts without indexing the transitions of layers nobody has asked to move."""
-
-    def __init__(self, layers: Sequence[tuple[MotionGraph, MotionLevel | None]], fps: float):
-        self._layers = list(layers)
-        self._fps = fps
-        self._made: list[LayerSearch | None] = [None] * len(self._layers)
-
-    def __len__(self) -> int:
-        return len(self._layers)
-
-    def __getitem__(self, li: int) -> LayerSearch:
-        found = self._made[li]
-        if found is None:
-            graph, level = self._layers[li]
-            found = self._made[li] = LayerSearch(graph, self._fps, level=level)
-        return found

@@ -26,22 +26,22 @@ MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0
 PERIODIC_CORRELATION = 0.5
 
 
-# forward kinematics runs over this many frames of clips end to end at a time: one pass per chunk
-# instead of one per clip (thousands on a large library), in bounded memory
-FK_CHUNK_FRAMES = 16_384
-
-
 class ClipRhythm:
-    """Per-frame smoothed heading, the world rotations of a few joints (the pelvis and the
-    layers' roots), and the gait period, of one clip. Only those are kept: every joint's world
-    transforms of a large library would take gigabytes. Made by :func:`clip_rhythms`."""
+    """Per-frame smoothed heading, the world rotations of a few joints (the pelvis and
+    ``joints``: the layers' roots), and the gait period, of one clip. Only those are kept: every
+    joint's world transforms of a large library would take gigabytes."""
 
-    def __init__(self, clip: Clip, quats: np.ndarray, column: dict[int, int], height: np.ndarray):
+    def __init__(self, clip: Clip, joints: Sequence[int] = ()):
         self.clip = clip
         self.pelvis = clip.skeleton.pelvis()
-        self._quats = quats  # (F, kept joints, 4)
-        self._column = column
-        self._height = height
+        kept = sorted({self.pelvis, *(int(j) for j in joints)})
+        chain = with_ancestors(clip.skeleton, kept)
+        rows = [chain.index(j) for j in kept]  # the kept joints among those forward kinematics makes
+        world_rot, world_pos = world_transforms(clip.skeleton, clip.rotations, clip.translations, chain)
+        n = clip.n_frames
+        self._quats = Rotation.from_matrix(world_rot[:, rows].reshape(-1, 3, 3)).as_quat().reshape(n, len(kept), 4)
+        self._column = {joint: i for i, joint in enumerate(kept)}
+        self._height = world_pos[:, rows[self._column[self.pelvis]], 1].copy()
 
     def world_quats(self, joint: int) -> np.ndarray:
         """World rotations (F, 4) of ``joint`` (the pelvis or one given at construction)."""
@@ -67,39 +67,6 @@ class ClipRhythm:
         peaks = [i for i in range(1, corr.size - 1) if corr[i] >= corr[i - 1] and corr[i] >= corr[i + 1]]
         good = [i for i in peaks if corr[i] > PERIODIC_CORRELATION]
         return float(lo + good[0]) if good else None
-
-
-def clip_rhythms(clips: Sequence[Clip], joints: Sequence[int] = ()) -> list[ClipRhythm]:
-    """The rhythms of ``clips`` (of one skeleton) with the world rotations of the pelvis and
-    ``joints``: forward kinematics over consecutive clips' frames together, a chunk at a time."""
-    if not clips:
-        return []
-    skeleton = clips[0].skeleton
-    pelvis = skeleton.pelvis()
-    kept = sorted({pelvis, *(int(j) for j in joints)})
-    column = {joint: i for i, joint in enumerate(kept)}
-    chain = with_ancestors(skeleton, kept)
-    rows = [chain.index(j) for j in kept]  # the kept joints among those forward kinematics makes
-    rhythms: list[ClipRhythm] = []
-    first = 0
-    while first < len(clips):
-        last, frames = first + 1, clips[first].n_frames
-        while last < len(clips) and frames + clips[last].n_frames <= FK_CHUNK_FRAMES:
-            frames += clips[last].n_frames
-            last += 1
-        chunk = clips[first:last]
-        rotations = np.concatenate([c.rotations for c in chunk])
-        translations = np.concatenate([c.translations for c in chunk])
-        world_rot, world_pos = world_transforms(skeleton, rotations, translations, chain)
-        quats = Rotation.from_matrix(world_rot[:, rows].reshape(-1, 3, 3)).as_quat().reshape(frames, len(kept), 4)
-        height = world_pos[:, rows[column[pelvis]], 1].copy()
-        start = 0
-        for c in chunk:
-            end = start + c.n_frames
-            rhythms.append(ClipRhythm(c, quats[start:end], column, height[start:end]))
-            start = end
-        first = last
-    return rhythms
 
 
 def timing_rate(child: ClipRhythm, parent: ClipRhythm, low: float, high: float) -> float:

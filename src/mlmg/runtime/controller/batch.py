@@ -158,8 +158,14 @@ class Batch:
         state = self.states[row]
         shown = self.shown_blends[row]
         values = []
+        clips = []  # every clip the kernels may read for this row: played, or blended from or into
         for li, track in enumerate(state.tracks):
             blend = track.blend
+            if track.clip >= 0:  # -1: a layer that has only ever followed
+                clips.append(track.clip)
+            if blend is not None:
+                edges = self.graph.layers[li].graph.transitions
+                clips += [int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])]
             if blend is not None and blend is not shown[li]:
                 self.slot_rot[row, li] = blend.rotations
                 self.slot_trans[row, li] = blend.translations
@@ -173,6 +179,7 @@ class Batch:
                     track.pending is not None, 0 if blend is None else blend.offset, state.head_shift(track),
                 )
             )  # fmt: skip
+        self.tables.fill(clips)
         self.tf[row] = values
         self.steps[row] = state.n_steps
         self.stale[row] = 0

@@ -1,7 +1,8 @@
 """What the controller reads every frame about a graph, made once per graph (per clip lazily)
 and shared by every controller playing it: each layer's joints, root joint, attachment chain,
 point-cloud weights and clip ends; each clip's rhythm (heading, world rotations, period) and
-point clouds; the local searches (each layer's on its first use)."""
+point clouds; the local searches. Clips' and layers' parts are made on their first use: a large
+library's start-up does not pay for the clips and layers its first frames never touch."""
 
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer, forward_kinematics
 from mlmg.runtime.controller.basin import Basins
 from mlmg.runtime.controller.tables import GraphTables
-from mlmg.runtime.search import LayerSearches
-from mlmg.runtime.splice import clip_rhythms
+from mlmg.runtime.lazy import LazyList
+from mlmg.runtime.search import LayerSearch
+from mlmg.runtime.splice import ClipRhythm
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,8 +43,10 @@ class GraphFeatures:
         sk = graph.skeleton
         self.skeleton = sk
         roots = [sk.index(lg.layer.root) for lg in graph.layers]
-        self.rhythms = clip_rhythms(graph.clips, roots)
-        self.searches = LayerSearches([(lg.graph, lg.level) for lg in graph.layers], graph.fps)
+        clips, layers, fps = list(graph.clips), list(graph.layers), graph.fps
+        self.clips = clips
+        self.rhythms = LazyList(len(clips), lambda c: ClipRhythm(clips[c], roots))
+        self.searches = LazyList(len(layers), lambda li: LayerSearch(layers[li].graph, fps, level=layers[li].level))
         n_frames = np.array([clip.n_frames for clip in graph.clips])
         self.layers: list[LayerRig] = []
         for lg in graph.layers:
@@ -95,7 +99,7 @@ class GraphFeatures:
         """Layer ``li``'s point cloud (F, L, 3) over ``clip``, made on first use."""
         key = (li, clip)
         if key not in self._clouds:
-            c, layer = self.rhythms[clip].clip, self.layers[li].layer
+            c, layer = self.clips[clip], self.layers[li].layer
             world_rot, world_pos = forward_kinematics(self.skeleton, c.rotations, c.translations, only=layer.joints)
             self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, layer)
         return self._clouds[key]

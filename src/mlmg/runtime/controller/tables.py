@@ -1,11 +1,13 @@
 """A graph as the flat arrays the stepping kernels read: every clip's frames end to end, each
-clip's heading and the world rotation of every layer's root joint, the periods, the transitions
-of all layers in one table, each layer's joints and chains as index arrays. Made once per graph
+clip's heading and the world rotation of every layer's root joint, the periods (written per clip
+when first needed), each layer's transition columns (as held, not copied), each layer's joints
+and chains as index arrays. Made once per graph
 and shared by every controller and crowd playing it (like ``GraphFeatures``, it keeps no
 reference to the graph)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -58,13 +60,12 @@ class GraphTables:
         self.clip_trans = end_to_end([c.translations for c in graph.clips])
         rigs = features.layers
         self.root_joint = np.array([rig.root_joint for rig in rigs], dtype=np.int64)
-        rhythms = features.rhythms
-        self.heading = np.ascontiguousarray(np.concatenate([r.heading for r in rhythms]), dtype=np.float64)
-        self.root_world = np.empty((int(self.clip_start[-1]), n_layers, 4))  # filled in place: no stack per clip
-        for r, start, end in zip(rhythms, self.clip_start[:-1], self.clip_start[1:], strict=True):
-            for li, joint in enumerate(self.root_joint):
-                self.root_world[start:end, li] = r.world_quats(int(joint))
-        self.period = np.array([np.nan if r.period is None else r.period for r in rhythms], dtype=np.float64)
+        # the clips' rhythms, written per clip by ``fill`` before a kernel may read them
+        self._rhythms = features.rhythms
+        self._filled = np.zeros(self.n_clips, dtype=bool)
+        self.heading = np.zeros(int(self.clip_start[-1]))
+        self.root_world = np.zeros((int(self.clip_start[-1]), n_layers, 4))
+        self.period = np.full(self.n_clips, np.nan)
         self.last_node = np.ascontiguousarray(np.stack([rig.last_node for rig in rigs]), dtype=np.int64)
         # each layer's transition columns as they are held (no copy): a tuple of arrays per column,
         # indexed by layer, then by the layer's transition
@@ -93,3 +94,21 @@ class GraphTables:
         self.contacts = np.ascontiguousarray(feet.contacts, dtype=np.bool_)
         self.n_legs = int(self.contacts.shape[1])
         self.feet = FootLock(sk, feet.knee_range, graph.fps)  # its chains and limits; its state is unused
+
+    def filled_clips(self) -> np.ndarray:
+        """The clips whose rhythm rows are written."""
+        return np.flatnonzero(self._filled)
+
+    def fill(self, clips: Iterable[int]) -> None:
+        """Write the heading, layer-root rotations and period of those of ``clips`` not written
+        yet: the kernels read only clips a track plays or blends, which the Python side names
+        (``Batch.push``) before any kernel step, so start-up computes no clip it does not show."""
+        for clip in clips:
+            if self._filled[clip]:
+                continue
+            r, start, end = self._rhythms[clip], self.clip_start[clip], self.clip_start[clip + 1]
+            self.heading[start:end] = r.heading
+            for li, joint in enumerate(self.root_joint):
+                self.root_world[start:end, li] = r.world_quats(int(joint))
+            self.period[clip] = np.nan if r.period is None else r.period
+            self._filled[clip] = True
