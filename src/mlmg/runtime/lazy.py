@@ -4,7 +4,7 @@ large library's clips or layers are mostly not touched by the first frames)."""
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TypeVar, overload
+from typing import TypeVar
 
 T = TypeVar("T")
 
@@ -19,15 +19,7 @@ class LazyList(Sequence[T]):
     def __len__(self) -> int:
         return len(self._items)
 
-    @overload
-    def __getitem__(self, i: int) -> T: ...
-
-    @overload
-    def __getitem__(self, i: slice) -> list[T]: ...
-
-    def __getitem__(self, i: int | slice) -> T | list[T]:
-        if isinstance(i, slice):
-            return [self[k] for k in range(len(self))[i]]
+    def __getitem__(self, i: int) -> T:  # type: ignore[override]  # items one at a time, no slices
         item = self._items[i]
         if item is None:
             item = self._items[i] = self._make(range(len(self))[i])
