@@ -107,6 +107,47 @@ def _dijkstra(indptr, indices, weights, node_clip, allowed, start, limit, dist, 
     return count
 
 
+@njit(cache=True, nogil=True)
+def _node_edges(node_clip, ptr, order, trans_dst):  # noqa: ANN001, ANN202
+    """The node graph in CSR form, in one pass: (indptr, indices, edge). Each node's edges are
+    its playback edge to the next node of its clip first (if any; edge -1), then the transitions
+    leaving it (``order[ptr[n]:ptr[n + 1]]``; edge = the transition's index)."""
+    n = node_clip.size
+    indptr = np.empty(n + 1, dtype=np.int64)
+    count = 0
+    for node in range(n):
+        indptr[node] = count
+        count += ptr[node + 1] - ptr[node]
+        if node + 1 < n and node_clip[node + 1] == node_clip[node]:
+            count += 1
+    indptr[n] = count
+    indices = np.empty(count, dtype=np.int64)
+    edge = np.empty(count, dtype=np.int64)
+    for node in range(n):
+        k = indptr[node]
+        if node + 1 < n and node_clip[node + 1] == node_clip[node]:
+            indices[k], edge[k] = node + 1, -1
+            k += 1
+        for m in range(ptr[node], ptr[node + 1]):
+            indices[k], edge[k] = trans_dst[order[m]], order[m]
+            k += 1
+    return indptr, indices, edge
+
+
+@njit(cache=True, nogil=True)
+def _edge_weights(indices, edge, node_frame, cost, fps, blend_seconds, cost_seconds):  # noqa: ANN001, ANN202
+    """Each CSR edge's weight (at least 1e-9): a playback edge its seconds, a transition its
+    blend's seconds plus ``cost_seconds`` times its cost."""
+    w = np.empty(indices.size)
+    for k in range(indices.size):
+        if edge[k] < 0:  # to the next node of the clip: the frames between them
+            node = indices[k] - 1
+            w[k] = max((node_frame[node + 1] - node_frame[node]) / fps, 1e-9)
+        else:
+            w[k] = max(blend_seconds + cost_seconds * cost[edge[k]], 1e-9)
+    return w
+
+
 class LayerSearch:
     """Dijkstra over one layer's node graph; ``level`` (the layer's motion-level paths) lets a
     large graph be searched clip level first."""
@@ -116,21 +157,8 @@ class LayerSearch:
         self.fps = fps
         self.level = level
         n = graph.n_nodes
-        has_next = np.zeros(n, dtype=bool)
-        has_next[:-1] = graph.node_clip[1:] == graph.node_clip[:-1]
         ptr, order = graph.out_csr()
-        out_count = np.diff(ptr) + has_next
-        self.indptr = np.concatenate([[0], np.cumsum(out_count)]).astype(np.int64)
-        # each node's edges: its playback edge first (if any), then its transitions
-        first = self.indptr[:-1]
-        self.indices = np.empty(int(self.indptr[-1]), dtype=np.int64)
-        self.edge = np.full(self.indices.size, -1, dtype=np.int64)  # transition index, -1: playback
-        play_at = first[has_next]
-        self.indices[play_at] = np.flatnonzero(has_next) + 1  # the next node of the same clip
-        src = graph.trans_src[order]
-        slot = first[src] + has_next[src] + (np.arange(order.size) - ptr[src])
-        self.indices[slot] = graph.trans_dst[order]
-        self.edge[slot] = order
+        self.indptr, self.indices, self.edge = _node_edges(graph.node_clip, ptr, order, graph.trans_dst)
         self._weights: dict[bool, np.ndarray] = {}
         self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
         self._dist = np.full(n, np.inf)
@@ -150,15 +178,9 @@ class LayerSearch:
         its cost at ``SMOOTH_COST_SECONDS`` (``smooth``) or ``COST_SECONDS``; made on first use."""
         found = self._weights.get(smooth)
         if found is None:
-            g = self.graph
-            play = np.flatnonzero(self.edge < 0)
-            jump = np.flatnonzero(self.edge >= 0)
-            nodes = self.indices[play] - 1  # a playback edge's source: the node before the one it reaches
-            w = np.zeros(self.indices.size)
-            w[play] = (g.node_frame[nodes + 1] - g.node_frame[nodes]) / self.fps
-            cost_seconds = SMOOTH_COST_SECONDS if smooth else COST_SECONDS
-            w[jump] = g.window / self.fps + cost_seconds * g.transitions.cost[self.edge[jump]]
-            found = self._weights[smooth] = np.maximum(w, 1e-9)
+            g, cost_seconds = self.graph, SMOOTH_COST_SECONDS if smooth else COST_SECONDS
+            found = self._weights[smooth] = _edge_weights(self.indices, self.edge, g.node_frame, g.transitions.cost,
+                                                          float(self.fps), g.window / self.fps, cost_seconds)
         return found
 
     def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
