@@ -108,6 +108,26 @@ def _dijkstra(indptr, indices, weights, node_clip, allowed, start, limit, dist, 
 
 
 @njit(cache=True, nogil=True)
+def _path_transitions(via, edge, indptr, start, end):  # noqa: ANN001, ANN202
+    """The transitions, in order, on the search's path from ``start`` to ``end`` (walked back
+    along ``via``; an edge's source node is the one whose CSR range holds it)."""
+    count, node = 0, end
+    while node != start:
+        e = via[node]
+        count += edge[e] >= 0
+        node = np.searchsorted(indptr, e, side="right") - 1
+    out = np.empty(count, dtype=np.int64)
+    node = end
+    while node != start:
+        e = via[node]
+        if edge[e] >= 0:
+            count -= 1
+            out[count] = edge[e]
+        node = np.searchsorted(indptr, e, side="right") - 1
+    return out
+
+
+@njit(cache=True, nogil=True)
 def _node_edges(node_clip, ptr, order, trans_dst):  # noqa: ANN001, ANN202
     """The node graph in CSR form, in one pass: (indptr, indices, edge). Each node's edges are
     its playback edge to the next node of its clip first (if any; edge -1), then the transitions
@@ -251,15 +271,9 @@ class LayerSearch:
                 total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
             pick = np.lexsort((candidates, total))[0]
             best = int(candidates[pick])
-            edges = []
-            node = best
-            while node != start:
-                e = int(via[node])
-                if self.edge[e] >= 0:
-                    edges.append(int(self.edge[e]))
-                node = int(np.searchsorted(self.indptr, e, side="right")) - 1  # the edge's source
+            edges = _path_transitions(via, self.edge, self.indptr, start, best)
             arrival = float(lead + dist[best])
-            return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
+            return Plan(tuple(edges.tolist()), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
             if large:
                 dist[reached] = np.inf
