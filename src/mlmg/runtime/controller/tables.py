@@ -1,9 +1,8 @@
 """A graph as the flat arrays the stepping kernels read: every clip's frames end to end, each
-clip's heading and the world rotation of every layer's root joint, the periods (written per clip
-when first needed), each layer's transition columns (as held, not copied), each layer's joints
-and chains as index arrays. Made once per graph
-and shared by every controller and crowd playing it (like ``GraphFeatures``, it keeps no
-reference to the graph)."""
+clip's heading and the world rotation of every layer's root joint and the periods (written per
+clip when first needed), each layer's transition columns (as held, not copied), each layer's
+joints and chains as index arrays. Made once per graph and shared by every controller and crowd
+playing it (like ``GraphFeatures``, it keeps no reference to the graph)."""
 
 from __future__ import annotations
 
