@@ -7,8 +7,9 @@ Libraries of about 32k, 128k and 400k frames are made from ../shared/data/bandai
 temporary folder (or --workdir, reused across runs). Each is built with the four layers of
 examples/bandai.toml by `mlmg build --no-cache` in a child process, measuring wall seconds and
 peak RSS (the process tree's resident memory, sampled every 0.1 s, and the child's own peak);
-then, each in a fresh process: the graph's load time, transitions kept per frame, the
-planning time of 200 requests (p50, p99), `mlmg run G -c "WALK for 5 sec"` (seconds, peak RSS)
+then, each in a fresh process: the graph's load time, the first controller's creation time
+(ctl s), transitions kept per frame, the planning time of 200 requests (p50, p99),
+`mlmg run G -c "WALK for 5 sec"` (seconds, peak RSS)
 and `mlmg serve G` (seconds from start to the first pose frame on a websocket). For the sizes in
 --dask-sizes the build runs again on a 2-worker LocalCluster (--workers 2); both files must have
 the same SHA-256. The build time is fitted as a + b x (window pairs over the four layers); b
@@ -208,13 +209,14 @@ def fit(rows: list[dict]) -> dict:
 
 
 def print_table(rows: list[dict], reference: float, fitted: dict) -> None:
-    head = ["size", "frames", "build s", "RSS GB", "file GB", "trans/frame", "load s", "plan p50", "p99 ms",
+    head = ["size", "frames", "build s", "RSS GB", "file GB", "trans/frame", "load s", "ctl s", "plan p50", "p99 ms",
             "run s", "run GB", "serve s", "dask s", "same"]
     lines = [head]
     for r in rows:
         per_frame = sum(v["per_frame"] for v in r["layers"].values())
         lines.append([r["size"], f"{r['frames']}", f"{r['build_s']:.0f}", f"{r['build_rss_gb']:.2f}",
-                      f"{r['file_gb']:.2f}", f"{per_frame:.1f}", f"{r['load_s']:.2f}", f"{r['plan_p50_ms']:.2f}",
+                      f"{r['file_gb']:.2f}", f"{per_frame:.1f}", f"{r['load_s']:.2f}", f"{r['controller_s']:.2f}",
+                      f"{r['plan_p50_ms']:.2f}",
                       f"{r['plan_p99_ms']:.2f}", f"{r['run_s']:.1f}", f"{r['run_rss_gb']:.2f}",
                       f"{r['serve_first_frame_s']:.1f}", f"{r.get('dask_build_s', float('nan')):.0f}",
                       str(r.get("dask_same_file", "-"))])
