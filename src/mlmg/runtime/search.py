@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -106,6 +107,67 @@ def _dijkstra(indptr, indices, weights, node_clip, allowed, start, limit, dist, 
     return count
 
 
+@njit(cache=True, nogil=True)
+def _path_transitions(via, edge, indptr, start, end):  # noqa: ANN001, ANN202
+    """The transitions, in order, on the search's path from ``start`` to ``end`` (walked back
+    along ``via``; an edge's source node is the one whose CSR range holds it)."""
+    count, node = 0, end
+    while node != start:
+        e = via[node]
+        count += edge[e] >= 0
+        node = np.searchsorted(indptr, e, side="right") - 1
+    out = np.empty(count, dtype=np.int64)
+    node = end
+    while node != start:
+        e = via[node]
+        if edge[e] >= 0:
+            count -= 1
+            out[count] = edge[e]
+        node = np.searchsorted(indptr, e, side="right") - 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _node_edges(node_clip, ptr, order, trans_dst):  # noqa: ANN001, ANN202
+    """The node graph in CSR form, in one pass: (indptr, indices, edge). Each node's edges are
+    its playback edge to the next node of its clip first (if any; edge -1), then the transitions
+    leaving it (``order[ptr[n]:ptr[n + 1]]``; edge = the transition's index)."""
+    n = node_clip.size
+    indptr = np.empty(n + 1, dtype=np.int64)
+    count = 0
+    for node in range(n):
+        indptr[node] = count
+        count += ptr[node + 1] - ptr[node]
+        if node + 1 < n and node_clip[node + 1] == node_clip[node]:
+            count += 1
+    indptr[n] = count
+    indices = np.empty(count, dtype=np.int64)
+    edge = np.empty(count, dtype=np.int64)
+    for node in range(n):
+        k = indptr[node]
+        if node + 1 < n and node_clip[node + 1] == node_clip[node]:
+            indices[k], edge[k] = node + 1, -1
+            k += 1
+        for m in range(ptr[node], ptr[node + 1]):
+            indices[k], edge[k] = trans_dst[order[m]], order[m]
+            k += 1
+    return indptr, indices, edge
+
+
+@njit(cache=True, nogil=True)
+def _edge_weights(indices, edge, node_frame, cost, fps, blend_seconds, cost_seconds):  # noqa: ANN001, ANN202
+    """Each CSR edge's weight (at least 1e-9): a playback edge its seconds, a transition its
+    blend's seconds plus ``cost_seconds`` times its cost."""
+    w = np.empty(indices.size)
+    for k in range(indices.size):
+        if edge[k] < 0:  # to the next node of the clip: the frames between them
+            node = indices[k] - 1
+            w[k] = max((node_frame[node + 1] - node_frame[node]) / fps, 1e-9)
+        else:
+            w[k] = max(blend_seconds + cost_seconds * cost[edge[k]], 1e-9)
+    return w
+
+
 class LayerSearch:
     """Dijkstra over one layer's node graph; ``level`` (the layer's motion-level paths) lets a
     large graph be searched clip level first."""
@@ -115,30 +177,9 @@ class LayerSearch:
         self.fps = fps
         self.level = level
         n = graph.n_nodes
-        has_next = np.zeros(n, dtype=bool)
-        has_next[:-1] = graph.node_clip[1:] == graph.node_clip[:-1]
         ptr, order = graph.out_csr()
-        out_count = np.diff(ptr) + has_next
-        self.indptr = np.concatenate([[0], np.cumsum(out_count)]).astype(np.int64)
-        # each node's edges: its playback edge first (if any), then its transitions
-        first = self.indptr[:-1]
-        self.indices = np.empty(int(self.indptr[-1]), dtype=np.int64)
-        self.edge = np.full(self.indices.size, -1, dtype=np.int64)  # transition index, -1: playback
-        self.edge_from = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr))  # each edge's source node
-        play_at = first[has_next]
-        self.indices[play_at] = np.flatnonzero(has_next) + 1  # the next node of the same clip
-        src = graph.trans_src[order]
-        slot = first[src] + has_next[src] + (np.arange(order.size) - ptr[src])
-        self.indices[slot] = graph.trans_dst[order]
-        self.edge[slot] = order
-        play_w = np.zeros(self.indices.size)
-        nodes = np.flatnonzero(has_next)
-        play_w[play_at] = (graph.node_frame[nodes + 1] - graph.node_frame[nodes]) / fps
-        self.weights: dict[bool, np.ndarray] = {}
-        for smooth, cost_seconds in ((False, COST_SECONDS), (True, SMOOTH_COST_SECONDS)):
-            w = play_w.copy()
-            w[slot] = graph.window / fps + cost_seconds * graph.transitions.cost[order]
-            self.weights[smooth] = np.maximum(w, 1e-9)
+        self.indptr, self.indices, self.edge = _node_edges(graph.node_clip, ptr, order, graph.trans_dst)
+        self._weights: dict[bool, np.ndarray] = {}
         self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
         self._dist = np.full(n, np.inf)
         self._via = np.full(n, -1, dtype=np.int64)
@@ -146,6 +187,21 @@ class LayerSearch:
         self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
         self._trees: OrderedDict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
         self._tree_limit = max(1, TREE_MEMORY_BYTES // (24 * max(n, 1)))  # distances, edges, nodes reached
+
+    @cached_property
+    def edge_from(self) -> np.ndarray:
+        """Each edge's source node (for analyses; a plan finds the few it needs in ``indptr``)."""
+        return np.repeat(np.arange(self.graph.n_nodes, dtype=np.int64), np.diff(self.indptr))
+
+    def weights(self, smooth: bool) -> np.ndarray:
+        """Each edge's weight: playback edges their seconds, a transition its blend's seconds plus
+        its cost at ``SMOOTH_COST_SECONDS`` (``smooth``) or ``COST_SECONDS``; made on first use."""
+        found = self._weights.get(smooth)
+        if found is None:
+            g, cost_seconds = self.graph, SMOOTH_COST_SECONDS if smooth else COST_SECONDS
+            found = self._weights[smooth] = _edge_weights(self.indices, self.edge, g.node_frame, g.transitions.cost,
+                                                          float(self.fps), g.window / self.fps, cost_seconds)
+        return found
 
     def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
         """Clips the local search may use: those on the cheapest clip-level paths from ``clip`` to
@@ -197,7 +253,7 @@ class LayerSearch:
         allowed = self.corridor(clip, targets, leave) if large else self._all_clips
         if large:
             dist, via = self._dist, self._via
-            count = _dijkstra(self.indptr, self.indices, self.weights[smooth], g.node_clip, allowed, start,
+            count = _dijkstra(self.indptr, self.indices, self.weights(smooth), g.node_clip, allowed, start,
                               SEARCH_LIMIT, dist, via, self._touched)
             reached = self._touched[:count].copy()
         else:
@@ -215,15 +271,9 @@ class LayerSearch:
                 total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
             pick = np.lexsort((candidates, total))[0]
             best = int(candidates[pick])
-            edges = []
-            node = best
-            while node != start:
-                e = int(via[node])
-                if self.edge[e] >= 0:
-                    edges.append(int(self.edge[e]))
-                node = int(self.edge_from[e])
+            edges = _path_transitions(via, self.edge, self.indptr, start, best)
             arrival = float(lead + dist[best])
-            return Plan(tuple(reversed(edges)), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
+            return Plan(tuple(edges.tolist()), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
             if large:
                 dist[reached] = np.inf
@@ -237,7 +287,7 @@ class LayerSearch:
         if found is not None:
             self._trees.move_to_end(key)
             return found
-        count = _dijkstra(self.indptr, self.indices, self.weights[smooth], self.graph.node_clip, self._all_clips,
+        count = _dijkstra(self.indptr, self.indices, self.weights(smooth), self.graph.node_clip, self._all_clips,
                           start, SEARCH_LIMIT, self._dist, self._via, self._touched)
         reached = self._touched[:count].copy()
         found = (self._dist.copy(), self._via.copy(), reached)
@@ -249,3 +299,4 @@ class LayerSearch:
         if len(self._trees) > self._tree_limit:
             self._trees.popitem(last=False)
         return found
+

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from mlmg.motion import quat
 from mlmg.motion.clip import Clip
-from mlmg.motion.skeleton import forward_kinematics
+from mlmg.motion.skeleton import with_ancestors, world_transforms
 
 HEADING_SMOOTHING_SECONDS = 1.0
 MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0
@@ -35,11 +35,13 @@ class ClipRhythm:
         self.clip = clip
         self.pelvis = clip.skeleton.pelvis()
         kept = sorted({self.pelvis, *(int(j) for j in joints)})
-        world_rot, world_pos = forward_kinematics(clip.skeleton, clip.rotations, clip.translations, only=kept)
+        chain = with_ancestors(clip.skeleton, kept)
+        rows = [chain.index(j) for j in kept]  # the kept joints among those forward kinematics makes
+        world_rot, world_pos = world_transforms(clip.skeleton, clip.rotations, clip.translations, chain)
         n = clip.n_frames
-        self._quats = Rotation.from_matrix(world_rot[:, kept].reshape(-1, 3, 3)).as_quat().reshape(n, len(kept), 4)
+        self._quats = Rotation.from_matrix(world_rot[:, rows].reshape(-1, 3, 3)).as_quat().reshape(n, len(kept), 4)
         self._column = {joint: i for i, joint in enumerate(kept)}
-        self._height = world_pos[:, self.pelvis, 1].copy()
+        self._height = world_pos[:, rows[self._column[self.pelvis]], 1].copy()
 
     def world_quats(self, joint: int) -> np.ndarray:
         """World rotations (F, 4) of ``joint`` (the pelvis or one given at construction)."""
@@ -60,7 +62,8 @@ class ClipRhythm:
         hi = min(int(MAX_PERIOD_SECONDS * self.clip.fps), height.size // 2)
         if hi <= lo or not np.any(height):
             return None
-        corr = np.array([np.dot(height[:-lag], height[lag:]) / np.dot(height, height) for lag in range(lo, hi)])
+        energy = np.dot(height, height)
+        corr = np.array([np.dot(height[:-lag], height[lag:]) / energy for lag in range(lo, hi)])
         peaks = [i for i in range(1, corr.size - 1) if corr[i] >= corr[i - 1] and corr[i] >= corr[i + 1]]
         good = [i for i in peaks if corr[i] > PERIODIC_CORRELATION]
         return float(lo + good[0]) if good else None

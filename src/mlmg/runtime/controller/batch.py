@@ -50,7 +50,7 @@ class Batch:
         self.tables = t = GraphFeatures.of(graph).tables(graph)
         self.frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife, cache_size)
         self.g = (
-            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node, t.edge_start,
+            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node,
             t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
             t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
             t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64),
@@ -158,8 +158,14 @@ class Batch:
         state = self.states[row]
         shown = self.shown_blends[row]
         values = []
+        clips = []  # every clip the kernels may read for this row: played, or blended from or into
         for li, track in enumerate(state.tracks):
             blend = track.blend
+            if track.clip >= 0:  # -1: a layer that has only ever followed
+                clips.append(track.clip)
+            if blend is not None:
+                edges = self.graph.layers[li].graph.transitions
+                clips += [int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])]
             if blend is not None and blend is not shown[li]:
                 self.slot_rot[row, li] = blend.rotations
                 self.slot_trans[row, li] = blend.translations
@@ -173,6 +179,7 @@ class Batch:
                     track.pending is not None, 0 if blend is None else blend.offset, state.head_shift(track),
                 )
             )  # fmt: skip
+        self.tables.fill(clips)
         self.tf[row] = values
         self.steps[row] = state.n_steps
         self.stale[row] = 0
