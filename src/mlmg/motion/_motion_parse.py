@@ -28,6 +28,17 @@ _INFINITY = _word_key("infinity")
 
 
 @numba.njit(cache=True, nogil=True)
+def _grown(counts: np.ndarray, size: int) -> np.ndarray:
+    """``counts`` copied into the start of a zeroed array of ``size`` (>= counts.size) by a loop: a
+    slice assignment would compile numba's shape-mismatch error message, string formatting that
+    tripled the scanner's compile time (about 3 s of a fresh clone's first load)."""
+    out = np.zeros(size, dtype=np.int64)
+    for k in range(counts.size):
+        out[k] = counts[k]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int):  # noqa: ANN202
     """Return (values, count, numbers-per-line, lines, bad_line, bad_col).
 
@@ -51,9 +62,7 @@ def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int):  # noqa: ANN202
         c = buf[i]
         if c == 10:  # newline
             if line >= per_line.size:
-                grown = np.zeros(per_line.size * 2, dtype=np.int64)
-                grown[: per_line.size] = per_line
-                per_line = grown
+                per_line = _grown(per_line, per_line.size * 2)
             per_line[line] = in_line_count
             line += 1
             in_line_count = 0
@@ -143,9 +152,7 @@ def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int):  # noqa: ANN202
         count += 1
         in_line_count += 1
     if line >= per_line.size:
-        grown = np.zeros(per_line.size + 1, dtype=np.int64)
-        grown[: per_line.size] = per_line
-        per_line = grown
+        per_line = _grown(per_line, per_line.size + 1)
     per_line[line] = in_line_count
     return values, count, per_line, line + 1, -1, -1
 

@@ -58,9 +58,12 @@ def _add_row(h, src):
 @njit(nogil=True, cache=True)
 def _window_row(ring, r, k, lo, hi, h):
     """h = sum_{t<k} ring[(r+t) % slots][c+t] for c in [lo, hi) (h a view of that range), in the
-    order t = 0..k-1: a restart of the recurrence."""
+    order t = 0..k-1: a restart of the recurrence. The first row is copied by a loop: a slice
+    assignment compiles numba's shape-mismatch message (string formatting, seconds of compile)."""
     n = ring.shape[0]
-    h[:] = ring[r % n, lo:hi]
+    first = ring[r % n]
+    for c in range(hi - lo):
+        h[c] = first[lo + c]
     for t in range(1, k):
         _add_row(h, ring[(r + t) % n, lo + t : hi + t])
 
@@ -194,7 +197,7 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
     n_slots = rings.shape[1]
     n_comp = rings.shape[0]
     slots = np.empty(k, dtype=np.int64)
-    count = 0
+    count = np.int64(0)  # not the literal 0: _detect would compile a second time for it
     for r in range(sr0, sr1):
         # the rings hold frame rows r - 1 .. r + k - 1: take in the one this row adds (all of
         # the strip's earlier ones on its first row)
