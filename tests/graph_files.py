@@ -33,10 +33,12 @@ def write_parts(
     raw: dict[str, bytes] | None = None,
     *,
     compress: int = zipfile.ZIP_STORED,
+    compressed: tuple[str, ...] | None = None,
     manifest: dict | None = None,
 ) -> Path:
     """A schema-3 file of these parts (``raw``: entries written as given bytes, e.g. a hand-made
-    .npy header), its manifest's checksums recomputed; ``manifest`` entries override the manifest's."""
+    .npy header), its manifest's checksums recomputed; ``manifest`` entries override the manifest's.
+    The arrays named in ``compressed`` (default: all) are written with ``compress``, the rest stored."""
     sums: dict[str, str] = {}
     with zipfile.ZipFile(path, "w") as zf:
         meta_bytes = meta if isinstance(meta, bytes) else json.dumps(meta).encode()
@@ -44,7 +46,7 @@ def write_parts(
         zf.writestr(store.META, meta_bytes, compress_type=zipfile.ZIP_DEFLATED)
         for key, array in arrays.items():
             name = f"arrays/{key}.npy"
-            if compress == zipfile.ZIP_STORED:
+            if compress == zipfile.ZIP_STORED or (compressed is not None and key not in compressed):
                 sums[name] = store._write_aligned(zf, name, array)
             else:
                 buf = io.BytesIO()

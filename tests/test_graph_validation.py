@@ -223,7 +223,9 @@ def test_compressed_entries_past_the_inflate_limit(parts, tmp_path, monkeypatch)
 
 @pytest.mark.parametrize("method", [zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA])
 def test_a_compression_method_mlmg_does_not_write(parts, tmp_path, method):
-    refused(damaged(parts, tmp_path, compress=method), f"uses compression method {method}, which mlmg does not write")
+    """One entry so compressed is enough (and the cheap case to write: LZMA of every array takes seconds)."""
+    path = damaged(parts, tmp_path, compress=method, compressed=("clips/lengths",))
+    refused(path, f"entry arrays/clips/lengths.npy uses compression method {method}, which mlmg does not write")
 
 
 def test_a_damaged_deflate_stream(parts, tmp_path):
