@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -41,23 +43,79 @@ LONG_MODULES = (
     "test_scale.py", "test_viewer_browser.py", "test_library_shared.py", "test_plots.py", "test_rate_invariance.py",
     "test_wheel.py",
 )
+# With a cold numba cache, which step of the warm-up (numba_warmup.py) a module waits for: none
+# (no kernel at all), "build" (only the BVH scanner's and the graph build's kernels, also in its
+# subprocesses) or, for every module not named here, "all". Measured per module with an empty
+# NUMBA_CACHE_DIR (the kernels whose cache files a run of the module leaves there); a module named
+# here that needs more only compiles it itself, as every worker did before the warm-up existed.
+KERNEL_FREE = ("test_script_parser.py", "test_config_fuzz.py", "test_graph.py", "test_outputs.py")
+BUILD_KERNELS_ONLY = (
+    "test_bad_inputs.py", "test_blend.py", "test_bvh.py", "test_bvh_fuzz.py", "test_bvh_limits.py", "test_config.py",
+    "test_distance.py", "test_graph_validation.py", "test_init.py", "test_layer_tree.py", "test_layered.py",
+    "test_plain_text.py", "test_rate_invariance.py", "test_resample.py", "test_tags.py",
+)
+
+
+def warmup_step(module: str) -> str | None:
+    return None if module in KERNEL_FREE else "build" if module in BUILD_KERNELS_ONLY else "all"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if hasattr(config, "workerinput"):  # an xdist worker: the scheduler takes its order
+    """An xdist worker's order is the scheduler's: the long modules first; with the warm-up running,
+    first the modules that need no kernel, then those that need only the build's."""
+    if hasattr(config, "workerinput"):
         rank = {name: i for i, name in enumerate(LONG_MODULES)}
-        items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+        step = {None: 0, "build": 1, "all": 2} if config.workerinput.get("mlmg_warmup") else {}
+
+        def key(item: pytest.Item) -> tuple[int, int]:
+            return step.get(warmup_step(item.path.name), 0), rank.get(item.path.name, len(rank))
+
+        items.sort(key=key)
+
+
+WARMUP = pytest.StashKey[tuple[str, subprocess.Popen]]()  # the warm-up's folder and process
 
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_setupnodes(config: pytest.Config, specs: list) -> None:
-    """With several pytest-xdist workers and a cold numba cache, compile the kernels once before the
-    workers start; each would otherwise compile all of them at once (about 26 s of CPU each).
-    `mlmg demo` calls nearly every kernel, and the workers load them from numba's on-disk cache. A
-    failing demo is left to the tests that run it to report."""
+    """With several pytest-xdist workers and a cold numba cache, compile the kernels once, in one
+    process beside the workers (numba_warmup.py); each worker would otherwise compile all of them
+    at once (about 20 s of CPU each). The workers start, import and collect meanwhile, and each
+    module waits only for the kernels it needs (warmup_step)."""
     if len(specs) > 1 and numba_cache_is_cold():
-        with tempfile.TemporaryDirectory() as out:
-            subprocess.run([sys.executable, "-m", "mlmg", "demo", "--no-serve", "--out", out], capture_output=True)
+        folder = tempfile.mkdtemp(prefix="mlmg-warmup-")
+        proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("numba_warmup.py")), folder],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        config.stash[WARMUP] = (folder, proc)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:  # noqa: ANN001 - xdist's WorkerController
+    if WARMUP in node.config.stash:
+        node.workerinput["mlmg_warmup"] = node.config.stash[WARMUP][0]
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if WARMUP in config.stash:
+        folder, proc = config.stash[WARMUP]
+        if proc.poll() is None:  # the session ended before the warm-up did (an error, ^C)
+            proc.kill()
+        proc.wait()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """On a worker during the warm-up: wait until the kernels the test's module needs are cached."""
+    folder = getattr(item.config, "workerinput", {}).get("mlmg_warmup")
+    step = warmup_step(item.path.name)
+    if folder and step:
+        done = Path(folder) / step
+        deadline = time.monotonic() + 600
+        while not done.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
 
 
 def sample_files() -> list[Path]:
