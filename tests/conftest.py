@@ -51,8 +51,8 @@ LONG_MODULES = (
 KERNEL_FREE = ("test_script_parser.py", "test_config_fuzz.py", "test_graph.py", "test_outputs.py")
 BUILD_KERNELS_ONLY = (
     "test_bad_inputs.py", "test_blend.py", "test_bvh.py", "test_bvh_fuzz.py", "test_bvh_limits.py", "test_config.py",
-    "test_distance.py", "test_graph_validation.py", "test_init.py", "test_layer_tree.py", "test_layered.py",
-    "test_plain_text.py", "test_rate_invariance.py", "test_resample.py", "test_tags.py",
+    "test_connectivity.py", "test_distance.py", "test_graph_validation.py", "test_init.py", "test_layer_tree.py",
+    "test_layered.py", "test_plain_text.py", "test_rate_invariance.py", "test_resample.py", "test_tags.py",
 )
 
 
