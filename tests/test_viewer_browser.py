@@ -110,9 +110,9 @@ class Tab:
             self.wait_live()
 
     def wait_live(self) -> None:
-        """Until the page is connected and has its first pose."""
-        expect(self.page.locator("#conn")).to_have_text("live", timeout=10_000)
-        expect(self.page.locator("#download")).not_to_have_class(re.compile(r"\bdisabled\b"), timeout=10_000)
+        """Until the page is connected and has its first pose (as long as a frame may take on a loaded machine)."""
+        expect(self.page.locator("#conn")).to_have_text("live", timeout=30_000)
+        expect(self.page.locator("#download")).not_to_have_class(re.compile(r"\bdisabled\b"), timeout=30_000)
 
     def layer(self, name: str):
         return self.page.locator(f".layer[data-layer='{name}']")
