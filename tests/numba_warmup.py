@@ -28,8 +28,9 @@ def main(folder: Path) -> None:
         result = run_script(graph, parse_script(read_script(script), source=str(script)), seed=0)
         write_run(result, folder / "demo.bvh")
     finally:
-        (folder / "build").touch()
-        (folder / "all").touch()
+        for step in ("build", "all"):
+            if not (folder / step).exists():
+                (folder / step).touch()
 
 
 if __name__ == "__main__":
