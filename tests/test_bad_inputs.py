@@ -92,7 +92,10 @@ def make_graphs(sample: Path, folder: Path) -> None:
         write_parts(folder / f"{name}.mlmg", m, a)
     for name, (meta_bytes, raw, drop, compress) in CONTAINERS.items():
         a = {k: v for k, v in arrays.items() if k not in drop}
-        write_parts(folder / f"{name}.mlmg", meta_bytes or meta, a, raw, compress=compress)
+        # one array entry compressed is what the case needs (the message names the first), not seconds of bzip2
+        write_parts(
+            folder / f"{name}.mlmg", meta_bytes or meta, a, raw, compress=compress, compressed=("skeleton/parents",)
+        )
     write_parts(folder / "newer-schema.mlmg", meta, arrays, manifest={"schema": 99, "mlmg_version": "9.0"})
     (folder / "truncated.mlmg").write_bytes(sample.read_bytes()[:5000])
     deflated = write_parts(folder / "damaged-deflate.mlmg", meta, arrays, compress=zipfile.ZIP_DEFLATED)
