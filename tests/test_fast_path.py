@@ -201,3 +201,16 @@ def test_start_up_computes_only_what_the_first_frames_show(sample_graph_path):
         np.testing.assert_array_equal(tables.heading[rows], fresh.heading)
         np.testing.assert_array_equal(tables.root_world[rows], np.stack([fresh.world_quats(j) for j in roots], axis=1))
         np.testing.assert_array_equal(tables.period[clip], np.nan if fresh.period is None else fresh.period)
+
+
+def test_a_built_graph_and_its_file_give_the_kernels_the_same_types(built_graph, sample_graph):
+    """The kernels get arrays of the same numba types from a graph built in memory (the demo) and
+    from the same graph loaded from its memory-mapped file (serve, run): otherwise each compiles its
+    own copy of every kernel, and a first `mlmg serve` after the demo compiled for seconds."""
+    from numba import typeof
+
+    from mlmg.runtime.controller.batch import Batch
+
+    built, loaded = (Batch(g, Settings()) for g in (built_graph, sample_graph))
+    assert [typeof(a) for a in built.g] == [typeof(a) for a in loaded.g]
+    assert [typeof(a) for a in built.feet] == [typeof(a) for a in loaded.feet]

@@ -30,7 +30,11 @@ def end_to_end(parts: list[np.ndarray]) -> np.ndarray:
                     and _owner(p) is owner)
         pointer += p.nbytes
     if not in_place:
-        return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+        # read-only like the in-place view: numba types the two apart, and a graph built in memory
+        # (the demo) must leave in its cache the kernels a graph loaded from a file (serve) runs
+        out = np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+        out.flags.writeable = False
+        return out
     return np.lib.stride_tricks.as_strided(first, shape=(rows, *first.shape[1:]), writeable=False)
 
 
