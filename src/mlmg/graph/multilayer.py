@@ -96,9 +96,10 @@ class MultiLayerGraph:
     def fps(self) -> float:
         return self.clips[0].fps
 
-    @property
-    def clip_names(self) -> list[str]:
-        return [c.name for c in self.clips]
+    @functools.cached_property
+    def clip_names(self) -> tuple[str, ...]:
+        """Every clip's name, made once (looked up per clip by the resolver, the server, reports)."""
+        return tuple(c.name for c in self.clips)
 
     @functools.cached_property
     def tree(self) -> LayerTree:

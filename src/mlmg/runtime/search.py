@@ -299,4 +299,3 @@ class LayerSearch:
         if len(self._trees) > self._tree_limit:
             self._trees.popitem(last=False)
         return found
-

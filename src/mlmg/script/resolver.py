@@ -43,9 +43,8 @@ class Resolution:
 
     def explain(self, graph: MultiLayerGraph) -> str:
         lines = [f"{self.command.source_text}"]
-        clip_names = graph.clip_names  # a list made per read: read once
         for a in self.assignments:
-            names = ", ".join(clip_names[c] for c in a.clips)
+            names = ", ".join(graph.clip_names[c] for c in a.clips)
             words = " and ".join(str(t) for t in a.terms)
             lines.append(f"  {words!s} -> {graph.layers[a.layer].name}: {names}")
             lines.append(f"      why: {a.why}")
@@ -75,9 +74,8 @@ class Resolver:
         self.order = [int(i) for i in graph.tree.order]
         self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
         # what a motion word may be on each layer: the names and layer tags of its graph's clips
-        names = graph.clip_names  # a list made per read: read once
         self.motion_words = [
-            {names[c] for c in present} | {t for c in present for t in lg.tags[c]}
+            {graph.clip_names[c] for c in present} | {t for c in present for t in lg.tags[c]}
             for lg, present in zip(graph.layers, self.present, strict=True)
         ]
 
@@ -86,11 +84,11 @@ class Resolver:
     def matching(self, layer: int, word: str) -> list[int]:
         """Clips of ``layer``'s graph whose name or tag on that layer is ``word``."""
         w = word.lower()
-        lg, names = self.graph.layers[layer], self.graph.clip_names
+        lg = self.graph.layers[layer]
         return [
             c
             for c in sorted(self.present[layer])
-            if names[c].lower() == w or any(t.lower() == w for t in lg.tags[c])
+            if self.graph.clip_names[c].lower() == w or any(t.lower() == w for t in lg.tags[c])
         ]
 
     def _named_layer(self, term: Term, allowed: list[int], above: int | None) -> list[int]:

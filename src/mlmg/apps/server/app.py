@@ -320,7 +320,7 @@ def _skeleton_info(skeleton: Skeleton) -> dict:
 
 def graph_info(graph: MultiLayerGraph) -> dict:
     """Skeleton and layers (tree, joints, the clips in each layer's graph with that layer's tags)."""
-    layers, names = [], graph.clip_names  # a list made per read: read once
+    layers, names = [], graph.clip_names
     for lg in graph.layers:
         clips = [{"name": names[c], "tags": list(lg.tags[c])} for c in lg.graph.clips_present()]
         layers.append({"name": lg.name, "parent": lg.parent, "joints": list(lg.layer.joints), "clips": clips})

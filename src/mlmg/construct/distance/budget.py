@@ -22,7 +22,7 @@ def select(
     clip << 32 | frame."""
     if src.size == 0:
         return np.zeros(0, dtype=np.int64)
-    group = src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
+    group = _span_groups(src, span)
     keep = None
     if per_clip is not None:
         order = np.lexsort((src, dst_frame, rms, dst_clip, group))
@@ -50,14 +50,18 @@ def kept_by_budget(
     keep = np.ones(src.size, dtype=bool)
     if not limits or src.size <= min(limits):
         return keep
-    group = src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
-    groups, inverse, counts = np.unique(group, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(_span_groups(src, span), return_inverse=True, return_counts=True)
     crowded = np.flatnonzero(counts[inverse] > min(limits))
     if crowded.size:
         keep[crowded] = False
         keep[crowded[select(src[crowded], dst_clip[crowded], dst_frame[crowded], rms[crowded],
                             per_clip, per_span, span)]] = True
     return keep
+
+
+def _span_groups(src: np.ndarray, span: int) -> np.ndarray:
+    """Each entry's source span, clip << 32 | (frame // span), from ``src`` = clip << 32 | frame."""
+    return src if span == 1 else (src >> 32 << 32) | ((src & 0xFFFFFFFF) // span)
 
 
 def _span_order(
