@@ -70,10 +70,11 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
 
         print_graph_info(load_graph(path), console)
         return
+    from mlmg.motion.axes import upright
     from mlmg.motion.bvh import load_bvh
     from mlmg.motion.skeleton import guess_layers
 
-    clip = load_bvh(path)
+    clip = upright(load_bvh(path))
     sk = clip.skeleton
     nodes = {}
     tree = Tree(Text(path.name, style="bold"))
@@ -83,7 +84,8 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
     console.print(tree)
     console.print(
         f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "
-        f"fps {clip.fps:.3f}, duration {clip.duration:.2f} s"
+        f"fps {clip.fps:.3f}, duration {clip.duration:.2f} s, "
+        f"{sk.up.upper()} up ({'detected' if clip.n_frames > 1 else 'assumed: one frame cannot tell'})"
     )
     layers = guess_layers(sk, clip.positions()[0])
     console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({r})" for n, r in layers))
@@ -118,7 +120,8 @@ def init(
     for path, config, group in written:
         layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
         console.print(
-            f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps; layers {layers}",
+            f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps, "
+            f"{config['up'].upper()} up; layers {layers}",
             highlight=False,
         )
         if len(written) > 1:

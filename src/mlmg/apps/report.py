@@ -65,6 +65,10 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
             f"window {graph.window}, OMS segment {graph.oms_segment}",
         )
     )
+    up = graph.skeleton.up
+    if up != "y":
+        how = "detected from the motion" if graph.build_info.get("up_detected") else "as the config says"
+        console.print(f"up is {up.upper()} in the clip files ({how}): Y-up inside, turned back in what is written")
     resampled = graph.build_info.get("resampled", {})
     if resampled:
         rates = ", ".join(sorted({f"{r:g}" for r in resampled.values()}))

@@ -202,6 +202,8 @@ def build_multilayer(
             "frames": int(lengths.sum()),
             "fps": project.frames.fps,
             "resampled": project.resampled,
+            "up": project.skeleton.up,
+            "up_detected": project.up_detected,
         },
         feet=FootData.from_clips(project.skeleton, project.clips, positions),
     )

@@ -186,6 +186,7 @@ class MultiLayerGraph:
                 "names": list(sk.names),
                 "channels": [list(c) for c in sk.channels],
                 "end_sites": _end_sites_json(sk),
+                "up": sk.up,
             },
             "clips": [
                 {
@@ -214,6 +215,7 @@ class MultiLayerGraph:
             offsets=arrays["skeleton/offsets"],
             channels=tuple(tuple(c) for c in sm["channels"]),
             end_sites=_end_sites(sm["end_sites"]),
+            up=sm.get("up", "y"),  # files before it was kept were Y-up
         )
         lengths = arrays["clips/lengths"]
         starts = np.concatenate([[0], np.cumsum(lengths)])

@@ -16,6 +16,7 @@ import numpy as np
 
 from mlmg.errors import MlmgError
 from mlmg.graph.layer_tree import LayerTree
+from mlmg.motion.axes import UP_AXES
 from mlmg.motion.feet import find_legs
 from mlmg.motion.skeleton import CHANNEL_NAMES, Skeleton
 
@@ -191,6 +192,8 @@ def _check_skeleton(meta: dict, arrays: dict[str, np.ndarray]) -> tuple[int, int
             raise PartsError(f"joint {_show(names[j])} has channels {_show(chans)}: "
                              f"each of {', '.join(CHANNEL_NAMES)} at most once")
     _end_sites(_field(sm, "end_sites", "meta.skeleton"), n, "meta.skeleton.end_sites")
+    if sm.get("up", "y") not in UP_AXES:  # files before it was kept were Y-up
+        raise PartsError(f"meta.skeleton.up is {_show(sm['up'])}, not one of {', '.join(UP_AXES)}")
     parents = _array(arrays, "skeleton/parents", "i", (n,))
     # depth-first order (each parent before its child) is what rules out a cycle
     _in_range(parents[1:], -1 if n == 1 else 0, np.arange(1, n), "skeleton/parents", "joints before it")

@@ -20,6 +20,7 @@ from mlmg.errors import BVHError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.motion import quat
 from mlmg.motion._motion_parse import scan_numbers
+from mlmg.motion.axes import file_pose, file_skeleton
 from mlmg.motion.clip import Clip, check_same_skeleton
 from mlmg.motion.skeleton import CHANNEL_NAMES, POSITION_CHANNELS, Skeleton
 
@@ -340,7 +341,9 @@ def channels_to_pose(skeleton: Skeleton, table: np.ndarray) -> tuple[np.ndarray,
 
 
 def pose_to_channels(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """The (F, channels) table for a pose sequence, Euler angles unwrapped to stay continuous."""
+    """The (F, channels) table for a pose sequence, Euler angles unwrapped to stay continuous,
+    turned back to the up axis of the skeleton's files."""
+    rotations, translations = file_pose(skeleton, rotations, translations)
     n_frames = rotations.shape[0]
     table = np.empty((n_frames, skeleton.n_channels))
     column = 0
@@ -424,11 +427,12 @@ def _format_hierarchy(skeleton: Skeleton) -> list[str]:
 
 
 def format_bvh(clip: Clip) -> str:
-    """The BVH text of a clip: its own channel values if it has them, else from its pose."""
+    """The BVH text of a clip: its own channel values if it has them, else from its pose; with
+    the up axis of the files its skeleton came from."""
     table = clip.channel_values
     if table is None:
         table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
-    lines = _format_hierarchy(clip.skeleton)
+    lines = _format_hierarchy(file_skeleton(clip.skeleton))
     lines += ["MOTION", f"Frames: {clip.n_frames}", f"Frame Time: {1.0 / clip.fps:.9g}"]
     # 15 significant digits: a number read from a file is written back as the same text (whatever
     # the scanner did with its last bit), and angles from quaternions keep ~1e-15 of their value.

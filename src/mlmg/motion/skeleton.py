@@ -24,13 +24,17 @@ CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
 
 @dataclass(frozen=True, eq=False)
 class Skeleton:
-    """A joint tree: names, parent indices (-1 for the root), rest offsets and BVH channels."""
+    """A joint tree: names, parent indices (-1 for the root), rest offsets and BVH channels.
+
+    Offsets and motion are Y-up inside mlmg; ``up`` is the axis that was up in the files the
+    skeleton came from, which the BVH writer turns back to (mlmg.motion.axes)."""
 
     names: tuple[str, ...]
     parents: np.ndarray
     offsets: np.ndarray
     channels: tuple[tuple[str, ...], ...]
     end_sites: tuple[tuple[tuple[float, float, float], ...], ...] = field(default=())
+    up: str = "y"
 
     def __post_init__(self) -> None:
         if not self.end_sites:

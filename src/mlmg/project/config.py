@@ -193,6 +193,9 @@ class ProjectConfig(_Strict):
 
     name: str = "mlmg-project"
     clip_dir: str = "."
+    up: Literal["auto", "y", "z", "x", "-y", "-z", "-x"] = Field(
+        "auto", description="the axis that is up in the clip files (auto: detected from the motion)"
+    )
     build: BuildParams = BuildParams()
     layers: tuple[LayerConfig, ...] = Field(min_length=1)
     clips: tuple[ClipConfig, ...] = Field(min_length=1)

@@ -4,8 +4,10 @@ Clip names come from the file names less their common prefix; tags from the word
 (``dataset-1_walk_happy_001`` gives clip ``walk_happy_001`` with tags WALK and HAPPY), kept to
 words Motion Script can say; layers are guessed from the skeleton's topology (full body, upper
 body, each arm). Clips are grouped by skeleton, since one graph needs one: a folder of several
-skeletons gets one config per skeleton. The project rate is the rate of most of the clips' time;
-thresholds are left to the build, which picks each layer's for connectivity.
+skeletons gets one config per skeleton. The axis that is up in the files is detected from the
+motion and written down (``up``), so a Z-up library builds like a Y-up one. The project rate is
+the rate of most of the clips' time; thresholds are left to the build, which picks each layer's
+for connectivity.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import tomli_w
 
 from mlmg.errors import ConfigError
 from mlmg.fileio import atomic_write_bytes
+from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton, guess_layers
@@ -86,7 +89,8 @@ def _common_prefix(stems: list[str]) -> str:
 def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str | Path) -> dict:
     """The config dict of one skeleton's clips (paths relative to the config file)."""
     prefix = _common_prefix([f.stem for f in group.files])
-    first = group.clips[0]
+    up = detect_up(group.clips)
+    first = to_y_up(group.clips[0], up)
     layers = guess_layers(first.skeleton, first.positions()[0])
     clips = []
     for f in group.files:
@@ -97,6 +101,7 @@ def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str |
     return {
         "name": name,
         "clip_dir": clip_dir,
+        "up": up,
         "build": {
             "fps": fps,
             "window_seconds": round(1 / 3, 4),

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from mlmg.errors import ConfigError, MlmgError
+from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
 from mlmg.motion.resample import nominal_rate, resample, same_rate
@@ -71,6 +72,7 @@ class Project:
     weights: list[np.ndarray]
     frames: FrameParams
     resampled: dict[str, float] = field(default_factory=dict)  # clip name -> the rate it was captured at
+    up_detected: bool = False  # the files' up axis (the skeleton's ``up``) was detected, not given
 
     @property
     def skeleton(self) -> Skeleton:
@@ -158,6 +160,8 @@ def load_project(path: str | Path) -> Project:
     for clip, cfg, name in zip(clips, config.clips, config.clip_names(), strict=True):
         clip.name = name
         clip.tags = cfg.tags
+    up = detect_up(clips) if config.up == "auto" else config.up
+    clips = [to_y_up(c, up) for c in clips]
     fps = config.build.fps or project_rate([c.fps for c in clips], [c.n_frames for c in clips])
     resampled = {c.name: c.fps for c in clips if not same_rate(c.fps, fps)}
     clips = [resample(c, fps) if c.name in resampled else c for c in clips]
@@ -199,4 +203,5 @@ def load_project(path: str | Path) -> Project:
         weights=weights,
         frames=frames,
         resampled=resampled,
+        up_detected=config.up == "auto",
     )

@@ -47,6 +47,7 @@ from mlmg.apps.server.session import (
 from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
+from mlmg.motion.axes import upright
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
@@ -103,7 +104,7 @@ def create_app(
             assert isinstance(session.source, GraphPlayer)
             crowd.remove(session.source.controller)
     else:
-        clip = load_bvh(bvh_path)
+        clip = upright(load_bvh(bvh_path))
         info = clip_info(clip)
         stepper = Stepper(clip.fps, clock())
 

@@ -94,6 +94,7 @@ def feet(
 ) -> None:
     """Foot height and speed over time with the planted frames shaded."""
     from mlmg.apps.viz.feet import plot_feet
+    from mlmg.motion.axes import upright
     from mlmg.motion.bvh import load_bvh
 
-    console.print(f"wrote {plot_feet(load_bvh(bvh_path), output)}")
+    console.print(f"wrote {plot_feet(upright(load_bvh(bvh_path)), output)}")
