@@ -600,6 +600,22 @@ def test_load_bvhs_names_the_first_joint_that_differs(tmp_path: Path) -> None:
         mlmg.load_bvhs(paths)
 
 
+def test_bones_that_differ_by_calibration_noise_are_one_skeleton_in_any_unit(tmp_path: Path) -> None:
+    """Takes of one figure differ by a fraction of a millimetre: one skeleton, whether the files
+    are in centimetres or metres (an absolute tolerance split a metre library in two)."""
+    for scale in (1.0, 0.01):
+        def scaled(text: str, head: float, scale: float = scale) -> str:
+            return text.replace("OFFSET 0 12 0", f"OFFSET 0 {head * scale:.9g} 0")
+
+        paths = [tmp_path / f"a{scale}.bvh", tmp_path / f"b{scale}.bvh", tmp_path / f"c{scale}.bvh"]
+        paths[0].write_text(scaled(SMALL, 12.0))
+        paths[1].write_text(scaled(SMALL, 12.02))  # 0.2 mm on a 12 cm bone
+        paths[2].write_text(scaled(SMALL, 12.6))  # 5 %: another figure
+        assert len(mlmg.load_bvhs(paths[:2])) == 2
+        with pytest.raises(BVHError, match=r"joint 'Head' has offset"):
+            mlmg.load_bvhs([paths[0], paths[2]])
+
+
 def test_load_bvhs_reports_a_bad_file(tmp_path: Path) -> None:
     paths = [tmp_path / "good.bvh", tmp_path / "bad.bvh"]
     paths[0].write_text(SMALL)

@@ -385,17 +385,18 @@ def demo(
 
 
 def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # noqa: ANN001 - RunResult
-    """What a synthesis run wrote and how good it is."""
+    """What a synthesis run wrote and how good it is (lengths to 3 significant figures, so a
+    library in metres reads as well as one in centimetres)."""
     m = result.metrics
     console.print(
         f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
-        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.2f}, "
-        f"max {m.transition_rms_max:.2f}; foot skating {m.foot_skating_ratio:.1%} "
+        f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.3g}, "
+        f"max {m.transition_rms_max:.3g}; foot skating {m.foot_skating_ratio:.1%} "
         f"({', '.join(f'{k} {v:.1%}' for k, v in m.foot_skating_per_foot.items())}; "
         f"{m.skating_in_blends:.0%} of it inside blends; the clips it played: {result.source_foot_skating:.1%}); "
         f"loops repeated {m.loop_repeat_share:.0%}; "
-        f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
-        "elsewhere (units/s)",
+        f"velocity jump at blends {m.velocity_jump_boundary:.3g} vs {m.velocity_jump_elsewhere:.3g} "
+        "elsewhere (skeleton units/s)",
         highlight=False,
     )
     for problem in result.problems:

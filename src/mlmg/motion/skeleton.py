@@ -20,6 +20,7 @@ from mlmg.names import NameIndex, did_you_mean
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
+BONE_TOLERANCE = 0.01  # bones of one skeleton in two files: the same length and direction within 1 %
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,8 +154,11 @@ class Skeleton:
         """``None`` if both skeletons are the same, else the first joint that differs and how.
 
         Offsets of joints whose position channels replace them are not compared: files of one
-        set often store the first frame there.
+        set often store the first frame there. Other offsets are the same within ``BONE_TOLERANCE``
+        of the bone's length (plus a hair of the skeleton's size, for zero-length bones), in
+        whatever unit the files use: takes of one figure differ by calibration noise.
         """
+        hair = 1e-4 * max(float(np.linalg.norm(self.offsets, axis=1).max()), np.finfo(float).tiny)
         for j in range(max(self.n_joints, other.n_joints)):
             if j >= self.n_joints or j >= other.n_joints:
                 extra = self.names[j] if j < self.n_joints else other.names[j]
@@ -169,7 +173,9 @@ class Skeleton:
                     f"and {' '.join(other.channels[j])} in the other"
                 )
             replaced = all(c in self.channels[j] for c in POSITION_CHANNELS)
-            if not replaced and not np.allclose(self.offsets[j], other.offsets[j], rtol=1e-4, atol=1e-4):
+            a, b = self.offsets[j], other.offsets[j]
+            bone = max(float(np.linalg.norm(a)), float(np.linalg.norm(b)))
+            if not replaced and float(np.linalg.norm(a - b)) > BONE_TOLERANCE * bone + hair:
                 return (
                     f"joint {self.names[j]!r} has offset {self.offsets[j].tolist()} in one "
                     f"and {other.offsets[j].tolist()} in the other"
