@@ -409,3 +409,26 @@ def test_a_looping_walk_never_freezes_a_frame(sample_graph, start):
     loops = [e for e in controller.events if e.event == "transition"]
     assert len(loops) >= 5
     assert steps.min() > steps.mean() / 3, (int(steps.argmin()), float(steps.min()), float(np.median(steps)))
+
+
+def test_a_clip_whose_only_loop_lands_where_it_starts_plays_on(tmp_path):
+    """One walk take alone: its graph is a single loop whose landing is where playback starts.
+    The loop's landing is in the run the clip plays on from, which the search used to leave out
+    (it counted only landings behind the current frame or in other clips): a dead end at once."""
+    from conftest import SAMPLES
+
+    from mlmg.construct.layers import build_multilayer
+    from mlmg.project import load_project
+    from mlmg.project.init import write_default_config
+
+    folder = tmp_path / "one"
+    folder.mkdir()
+    (folder / "walk.bvh").write_bytes((SAMPLES / "dataset-1_walk_normal_001.bvh").read_bytes())
+    [(config, _, _)] = write_default_config(folder, tmp_path / "one.toml")
+    graph = build_multilayer(load_project(config))
+    body = graph.layers[graph.root_layer].graph
+    assert body.transitions.rms.size == 1 and body.trans_dst[0] == 0  # the premise: one loop, onto node 0
+    c = Controller(graph, seed=0)
+    assert c.tracks[graph.root_layer].frame == body.node_frame[0]  # playback starts on that node
+    run(c, 600)
+    assert sum(li == graph.root_layer for _, li, _ in c.taken) >= 15  # 20 s of a loop of about 1 s

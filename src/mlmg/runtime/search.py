@@ -193,6 +193,25 @@ class LayerSearch:
         """Each edge's source node (for analyses; a plan finds the few it needs in ``indptr``)."""
         return np.repeat(np.arange(self.graph.n_nodes, dtype=np.int64), np.diff(self.indptr))
 
+    @cached_property
+    def transition_position(self) -> np.ndarray:
+        """Each transition's position among the CSR edges (its weight is ``weights(...)[position]``)."""
+        at = np.flatnonzero(self.edge >= 0)
+        position = np.empty(self.graph.transitions.rms.size, dtype=np.int64)
+        position[self.edge[at]] = at
+        return position
+
+    @cached_property
+    def _landing_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """Transitions by the node they land on, and where each node's run of them starts."""
+        order = np.argsort(self.graph.trans_dst, kind="stable")
+        return order, np.searchsorted(self.graph.trans_dst[order], np.arange(self.graph.n_nodes + 1))
+
+    def _landing_in(self, first: int, stop: int) -> np.ndarray:
+        """The transitions that land on nodes ``first .. stop - 1``."""
+        order, starts = self._landing_order
+        return order[starts[first] : starts[stop]]
+
     def weights(self, smooth: bool) -> np.ndarray:
         """Each edge's weight: playback edges their seconds, a transition its blend's seconds plus
         its cost at ``SMOOTH_COST_SECONDS`` (``smooth``) or ``COST_SECONDS``; made on first use."""
@@ -264,16 +283,24 @@ class LayerSearch:
                 run_end = self.clip_first[clip + 1]
                 is_target &= ~((reached >= start) & (reached < run_end))
             candidates = reached[is_target]
+            into = np.full(candidates.size, -1)  # a transition taken after the path to each candidate
+            travel = dist[candidates]
+            if leave and candidates.size == 0 and clip in targets:
+                # no other way on: a transition back into this run of the clip (a loop within it)
+                into = self._landing_in(start, run_end)
+                into = into[np.isfinite(dist[g.trans_src[into]])]
+                candidates = g.trans_dst[into]
+                travel = dist[g.trans_src[into]] + self.weights(smooth)[self.transition_position[into]]
             if candidates.size == 0:
                 return None
-            total = dist[candidates]
+            total = travel
             if landing_penalty is not None:
-                total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
-            pick = np.lexsort((candidates, total))[0]
-            best = int(candidates[pick])
-            edges = _path_transitions(via, self.edge, self.indptr, start, best)
-            arrival = float(lead + dist[best])
-            return Plan(tuple(edges.tolist()), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
+                total = travel + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + travel)
+            pick = int(np.lexsort((candidates, total))[0])
+            best, last = int(candidates[pick]), int(into[pick])
+            upto = best if last < 0 else int(g.trans_src[last])
+            edges = _path_transitions(via, self.edge, self.indptr, start, upto).tolist() + ([last] if last >= 0 else [])
+            return Plan(tuple(edges), float(lead + travel[pick]), int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
             if large:
                 dist[reached] = np.inf
