@@ -79,3 +79,28 @@ def test_names_and_tags_from_awkward_file_names_are_script_words(tmp_path):
         for word in [clip["name"], *clip["tags"]]:
             [term] = parse_command(f"{word} with Upper-Body {word.lower()}").hybrid.terms[:1]
             assert term.word == word
+
+
+def test_clips_too_short_for_a_transition_are_left_out_and_named(tmp_path):
+    """A T-pose file (one frame) and a clip shorter than the window beside real takes: the build
+    refuses such clips, so init leaves them out of the config, says which, and the config builds."""
+    from mlmg.construct.layers import build_multilayer
+    from mlmg.motion.bvh import load_bvh, save_bvh
+
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    for f in ("dataset-1_walk_happy_001.bvh", "dataset-1_bye_normal_001.bvh"):
+        shutil.copy(SAMPLES / f, folder)
+    walk = load_bvh(folder / "dataset-1_walk_happy_001.bvh")
+    save_bvh(walk.frames(0, 1), folder / "dataset-1_tpose_001.bvh")
+    save_bvh(walk.frames(0, 10), folder / "dataset-1_short_001.bvh")  # the window is 10 frames at 30 fps
+    out = tmp_path / "project.toml"
+    result = runner.invoke(app, ["init", str(folder), "-o", str(out)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    left_out = "dataset-1_short_001.bvh, dataset-1_tpose_001.bvh"
+    assert f"left out 2 clips shorter than a window and a frame: {left_out}" in said
+    assert f"wrote {out}: 2 clips" in said
+    project = load_project(out)
+    assert sorted(c.name for c in project.clips) == ["bye_normal_001", "walk_happy_001"]
+    assert len(build_multilayer(project).clips) == 2

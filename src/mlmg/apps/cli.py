@@ -126,6 +126,10 @@ def init(
         )
         if len(written) > 1:
             console.print(f"  {group.describe()}", highlight=False)
+        if group.too_short:
+            names = ", ".join(f.name for f in group.too_short)
+            console.print(f"  left out {len(group.too_short)} clips shorter than a window and a frame: {names}",
+                          highlight=False)  # fmt: skip
 
 
 @app.command()

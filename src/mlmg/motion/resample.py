@@ -25,6 +25,11 @@ def nominal_rate(fps: float) -> float:
     return float(round(fps)) if same_rate(fps, round(fps)) else float(fps)
 
 
+def frames_at(n_frames: int, clip_fps: float, fps: float) -> int:
+    """How many frames ``n_frames`` at ``clip_fps`` become at ``fps`` (what ``resample`` makes)."""
+    return n_frames if same_rate(clip_fps, fps) else max(1, round(n_frames * fps / nominal_rate(clip_fps)))
+
+
 def resample(clip: Clip, fps: float) -> Clip:
     """The clip at ``fps`` for the same length of time (n frames at r fps last n / r s), vectorized.
 
@@ -38,7 +43,7 @@ def resample(clip: Clip, fps: float) -> Clip:
     if same_rate(clip.fps, fps):
         return clip
     rate = nominal_rate(clip.fps)
-    n_out = max(1, round(clip.n_frames * fps / rate))
+    n_out = frames_at(clip.n_frames, clip.fps, fps)
     src = np.minimum(np.arange(n_out) * (rate / fps), clip.n_frames - 1)  # source frame of each output frame
     lo = np.floor(src).astype(np.int64)
     hi = np.minimum(lo + 1, clip.n_frames - 1)

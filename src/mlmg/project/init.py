@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import tomli_w
@@ -24,9 +24,10 @@ from mlmg.fileio import atomic_write_bytes
 from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
+from mlmg.motion.resample import frames_at
 from mlmg.motion.skeleton import Skeleton, guess_layers
 from mlmg.names import is_script_word
-from mlmg.project.config import DEFAULT_CEILING_FRACTION
+from mlmg.project.config import DEFAULT_CEILING_FRACTION, BuildParams
 from mlmg.project.load import project_rate
 
 HEADER = """\
@@ -38,6 +39,9 @@ HEADER = """\
 """
 
 
+WINDOW_SECONDS = round(1 / 3, 4)  # the window init writes (the build's default, to 4 places)
+
+
 @dataclass
 class SkeletonGroup:
     """Clips of one skeleton; ``differs`` says how it differs from the first group's."""
@@ -46,6 +50,7 @@ class SkeletonGroup:
     files: list[Path]
     clips: list[Clip]
     differs: str | None = None
+    too_short: list[Path] = field(default_factory=list)  # left out: shorter than a window and a frame
 
     def describe(self) -> str:
         sk = self.skeleton
@@ -87,7 +92,16 @@ def _common_prefix(stems: list[str]) -> str:
 
 
 def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str | Path) -> dict:
-    """The config dict of one skeleton's clips (paths relative to the config file)."""
+    """The config dict of one skeleton's clips (paths relative to the config file); clips too
+    short for a transition window and a frame (a T-pose file) are left out, in ``too_short``."""
+    fps = project_rate([c.fps for c in group.clips], [c.n_frames for c in group.clips])
+    window = BuildParams(window_seconds=WINDOW_SECONDS).in_frames(fps).window
+    fits = [frames_at(c.n_frames, c.fps, fps) > window for c in group.clips]
+    group.too_short = [f for f, ok in zip(group.files, fits, strict=True) if not ok]
+    if not any(fits):
+        raise ConfigError(f"every clip of {group.describe()} is shorter than the {window}-frame window and a frame")
+    group.files = [f for f, ok in zip(group.files, fits, strict=True) if ok]
+    group.clips = [c for c, ok in zip(group.clips, fits, strict=True) if ok]
     prefix = _common_prefix([f.stem for f in group.files])
     up = detect_up(group.clips)
     first = to_y_up(group.clips[0], up)
@@ -97,14 +111,13 @@ def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str |
         clip_name, tags = _name_and_tags(f.stem, prefix)
         clips.append({"file": f.name, "name": clip_name, "tags": tags})
     clip_dir = os.path.relpath(folder.resolve(), Path(relative_to).resolve().parent)
-    fps = project_rate([c.fps for c in group.clips], [c.n_frames for c in group.clips])
     return {
         "name": name,
         "clip_dir": clip_dir,
         "up": up,
         "build": {
             "fps": fps,
-            "window_seconds": round(1 / 3, 4),
+            "window_seconds": WINDOW_SECONDS,
             "oms_segment_seconds": round(1 / 3, 4),
             "coverage": 0.95,
             "ceiling_fraction": DEFAULT_CEILING_FRACTION,
