@@ -72,7 +72,7 @@ def lock_cost(graph, steps: int = 1500, repeats: int = 5) -> dict:
     t0 = time.perf_counter()
     for _ in range(steps):
         poses.append(c.step())
-        contacts.append(compose.foot_contact(c.state))
+        contacts.append(compose.foot_contacts(c.state))
     step_us = (time.perf_counter() - t0) / steps * 1e6
     best_contact = best_apply = np.inf
     for _ in range(repeats):
@@ -80,11 +80,11 @@ def lock_cost(graph, steps: int = 1500, repeats: int = 5) -> dict:
         work = [(r.copy(), t.copy()) for r, t in poses]
         t0 = time.perf_counter()
         for _ in range(steps):
-            compose.foot_contact(c.state)
+            compose.foot_contacts(c.state)
         best_contact = min(best_contact, (time.perf_counter() - t0) / steps)
         t0 = time.perf_counter()
-        for (r, t), contact in zip(work, contacts, strict=True):
-            lock.apply(r, t, contact, True)  # the whole cost: as inside a blend
+        for (r, t), (shown, other) in zip(work, contacts, strict=True):
+            lock.apply(r, t, shown, True, other)  # the whole cost: as inside a blend
         best_apply = min(best_apply, (time.perf_counter() - t0) / steps)
     return {"step_us": step_us, "contact_us": best_contact * 1e6, "lock_apply_us": best_apply * 1e6,
             "lock_us_per_frame": (best_contact + best_apply) * 1e6}

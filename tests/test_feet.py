@@ -73,6 +73,13 @@ def test_contacts_do_not_depend_on_units_or_frame_rate():
     assert (at_120 != at_30).mean() < 0.05
 
 
+def _at_reach_limit(knee: np.ndarray, knee_range: np.ndarray) -> np.ndarray:
+    """(frames - 1,) a step of one leg whose knee is at one of the clips' limits on either of its
+    two frames: the IK's reach ends there, and a toe held short of its pin catches up the frame after."""
+    limit = np.isclose(knee, knee_range[0], atol=1e-3) | np.isclose(knee, knee_range[1], atol=1e-3)
+    return limit[1:] | limit[:-1]
+
+
 def test_a_locked_toe_stays_put_while_the_body_slides():
     clip = _clip("walk_normal")
     sk = clip.skeleton
@@ -84,32 +91,43 @@ def test_a_locked_toe_stays_put_while_the_body_slides():
         lock.apply(rot[f], trans[f], feet.contact(0, f), True)  # a disturbance, as a blend makes
     _, locked = forward_kinematics(sk, rot, trans)
     _, loose = forward_kinematics(sk, clip.rotations, trans)
-    for i, leg in enumerate(feet.legs):
-        held = feet.contacts[1:, i] & feet.contacts[:-1, i]
-        moved = np.linalg.norm(np.diff(locked[:, leg.toe], axis=0), axis=1)[held]
-        loose_moved = np.linalg.norm(np.diff(loose[:, leg.toe], axis=0), axis=1)[held]
-        assert moved.max() < 1e-6 and loose_moved.mean() > 0.3
     angles = knee_angles(locked, feet.legs)
+    for i, leg in enumerate(feet.legs):
+        # the toe's ground position (x, z) is held (its height is the motion's own), but where the
+        # straight leg cannot reach it
+        held = feet.contacts[1:, i] & feet.contacts[:-1, i]
+        reach = held & ~_at_reach_limit(angles[:, i], feet.knee_range[i])
+        moved = np.linalg.norm(np.diff(locked[:, leg.toe][:, [0, 2]], axis=0), axis=1)
+        loose_moved = np.linalg.norm(np.diff(loose[:, leg.toe][:, [0, 2]], axis=0), axis=1)
+        assert reach.sum() > 0.8 * held.sum() and moved[reach].max() < 1e-6 and loose_moved[held].mean() > 0.3
     assert (angles >= feet.knee_range[:, 0] - 1e-9).all() and (angles <= feet.knee_range[:, 1] + 1e-9).all()
 
 
 def test_a_released_foot_rejoins_the_motion_smoothly():
+    """A released pull fades out over the shortest fade or longer, as its slip needs: the pull only
+    shrinks, never faster than the acceleration bound, and is gone when the fade is over."""
     clip = _clip("walk_normal")
     sk = clip.skeleton
     feet = FootData.from_clips(sk, [clip])
     lock = FootLock(sk, feet.knee_range, clip.fps, release_seconds=0.2)
     rot, trans = clip.rotations.copy(), clip.translations.copy()
     trans[:, sk.pelvis(), 0] += np.linspace(0, 20, clip.n_frames)  # drifts 20 cm over the clip
-    for f in range(clip.n_frames):
-        lock.apply(rot[f], trans[f], feet.contact(0, f), True)  # a disturbance, as a blend makes
-    _, locked = forward_kinematics(sk, rot, trans)
-    _, loose = forward_kinematics(sk, clip.rotations, trans)
     i, leg = 0, feet.legs[0]
     lift = np.flatnonzero(feet.contacts[:-1, i] & ~feet.contacts[1:, i])[0] + 1
-    fade = lock.release_frames
-    gap = np.linalg.norm(locked[:, leg.toe] - loose[:, leg.toe], axis=1)
-    assert gap[lift + int(fade) + 1] < 1e-6  # back on the motion once the fade is over
-    assert np.all(np.diff(gap[lift : lift + int(fade) + 1]) <= 1e-9)  # and the pull only shrinks
+    fades = []
+    for f in range(clip.n_frames):
+        lock.apply(rot[f], trans[f], feet.contact(0, f), True)  # a disturbance, as a blend makes
+        fades.append(lock.state[i, 11])
+    _, locked = forward_kinematics(sk, rot, trans)
+    _, loose = forward_kinematics(sk, clip.rotations, trans)
+    fade = int(fades[lift])
+    gap = locked[:, leg.toe] - loose[:, leg.toe]
+    size = np.linalg.norm(gap, axis=1)
+    assert fade >= lock.release[0] and size[lift] > 1.0  # a pull worth fading
+    assert size[lift + fade] < 1e-6  # back on the motion once the fade is over
+    assert np.all(np.diff(size[lift : lift + fade + 1]) <= 1e-9)  # and the pull only shrinks
+    kick = np.linalg.norm(np.diff(gap[lift : lift + fade + 2], 2, axis=0), axis=1)  # the fade's own
+    assert kick.max() <= lock.release[1] * 1.01  # at most the bound's acceleration
 
 
 def play_walks(graph, foot_lock: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -123,7 +141,7 @@ def play_walks(graph, foot_lock: bool) -> tuple[np.ndarray, np.ndarray, np.ndarr
         if f % 120 == 0:
             c.request("Full-Body", ["walk_proud", "walk_normal"][f // 120 % 2])
         poses.append(c.step())
-        contacts.append(compose.foot_contact(c.state).copy())
+        contacts.append(np.stack(compose.foot_contacts(c.state)))
         blending.append(c.state.tracks[graph.root_layer].blend is not None)
     _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
     return world, np.array(contacts), np.array(blending)
@@ -131,22 +149,23 @@ def play_walks(graph, foot_lock: bool) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def test_planted_toes_hold_through_the_controllers_transitions(sample_graph):
     g = sample_graph
-    world, held, blending = play_walks(g, foot_lock=True)
+    world, contacts, blending = play_walks(g, foot_lock=True)
     free, _, _ = play_walks(g, foot_lock=False)  # the same path: locking only post-processes poses
     assert blending.sum() > 5 * g.window
-    # a toe is pinned from a blended frame in contact (or a touch-down in a blend) to its lift-off
-    pinned = np.zeros_like(held)
-    for f in range(held.shape[0]):
-        pinned[f] = held[f] & (blending[f] | (pinned[f - 1] if f else False))
+    # a toe is pinned from a blended frame in contact (or a touch-down in a blend) until it lifts
+    # on both sides of the blend
+    shown, other = contacts[:, 0], contacts[:, 1]
+    pinned = np.zeros_like(shown)
+    for f in range(shown.shape[0]):
+        before = pinned[f - 1] if f else np.zeros_like(shown[f])
+        pinned[f] = (shown[f] & (blending[f] | before)) | (before & other[f])
     knees = knee_angles(world, g.feet.legs)
     for i, leg in enumerate(g.feet.legs):
         still = pinned[1:, i] & pinned[:-1, i]
-        slide = np.linalg.norm(np.diff(world[:, leg.toe], axis=0), axis=1)
-        free_slide = np.linalg.norm(np.diff(free[:, leg.toe], axis=0), axis=1)
+        slide = np.linalg.norm(np.diff(world[:, leg.toe][:, [0, 2]], axis=0), axis=1)  # on the ground
+        free_slide = np.linalg.norm(np.diff(free[:, leg.toe][:, [0, 2]], axis=0), axis=1)
         # a pinned toe only moves when the leg is at the end of its reach (the clips' knee limits)
-        at_limit = np.isclose(knees[1:, i], g.feet.knee_range[i, 0], atol=1e-3) | np.isclose(
-            knees[1:, i], g.feet.knee_range[i, 1], atol=1e-3
-        )
+        at_limit = _at_reach_limit(knees[:, i], g.feet.knee_range[i])
         assert still.sum() > 20 and not (still & (slide > 1e-6) & ~at_limit).any()
         # and together they slide far less than the same toes unlocked (measured: 18 % and 0 %)
         assert slide[still].sum() < 0.25 * free_slide[still].sum()
@@ -192,5 +211,5 @@ def test_outside_blends_the_lock_leaves_the_capture_alone():
     for f in range(clip.n_frames):
         lock.apply(rot[f], trans[f], feet.contact(0, f), f == start)  # a one-frame "blend" at start
     _, locked = forward_kinematics(sk, rot, trans)
-    held = np.linalg.norm(locked[start + 1 : end, leg.toe] - locked[start, leg.toe], axis=1)
+    held = np.linalg.norm(locked[start + 1 : end, leg.toe][:, [0, 2]] - locked[start, leg.toe][[0, 2]], axis=1)
     assert end - start > 2 and held.max() < 1e-6

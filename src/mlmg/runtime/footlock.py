@@ -6,7 +6,8 @@ pinned where it touched down; the ankle's IK target is the ankle moved by the to
 foot keeps its own orientation. The IK turns the hip and the knee in the plane the leg already
 bends in (the knee keeps its direction), with the knee angle clamped to the range the clips
 themselves show, so it never hyperextends or folds further than captured; the ankle keeps its
-world rotation. When the contact ends, the remaining pull fades out over ``release_seconds``.
+world rotation. When the contact ends, the remaining pull fades out over ``release_seconds`` or
+longer, as the slip it gathered needs (``RELEASE_ACCEL``).
 
 The per-frame work is two numba calls over preallocated arrays (no allocation per frame).
 """
@@ -18,10 +19,20 @@ import math
 import numpy as np
 from numba import njit
 
-from mlmg.motion.feet import Leg, find_legs, knee_angles
+from mlmg.motion.feet import Leg, find_legs, knee_angles, leg_length
 from mlmg.motion.quat_jit import qmul as _qmul
 from mlmg.motion.quat_jit import qrot as _qrot
 from mlmg.motion.skeleton import Skeleton
+
+STATE_FIELDS = 12  # per leg: anchor (3), pull at release (3), pull now (3), locked, fade left, fade length
+# A released pull fades so that it adds at most this acceleration to the foot (leg lengths per s^2,
+# about 4 m/s^2 for an 85 cm leg; a stepping foot reaches 25 m/s^2): a slip of 10 cm lets go over
+# 0.4 s instead of the shortest 0.1 s, which had kicked the foot at 3 m/s^2 per frame.
+RELEASE_ACCEL = 5.0
+# In a blend, a pin the shown side's contact started stays while the other side still has the toe
+# planted and weighs at least this share of the frame: the two clips seldom touch down on the same
+# frame, and a pin dropped when the shown side changes is released and re-planted a frame later.
+HOLD_SHARE = 0.25
 
 
 @njit(cache=True)
@@ -117,33 +128,44 @@ def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, 
 
 
 @njit(cache=True)
-def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee_lo, knee_hi, release_frames, wq, wp):  # noqa: ANN001, ANN202, E501
+def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee_lo, knee_hi, release, wq, wp):  # noqa: ANN001, ANN202, E501
     """One frame of locking for every leg. ``state[leg]`` = anchor (3), pull at release (3),
-    pull now (3), locked flag, frames of fade left. A toe is pinned at a touch-down during a
-    blend of the whole body (``blending``), or when a blend starts while it is planted, and held
-    until it lifts: outside blends the clip's feet are the capture's own, and a pin would only
-    gather the capture's small slide and release it at once when the foot lifts."""
+    pull now (3), locked flag, frames of fade left, frames the fade lasts. ``release`` = the
+    shortest fade (frames), the largest acceleration it may add (units per frame^2): a pull that
+    gathered a long slip lets go over more frames. ``contact[0]`` is the contact of the motion
+    shown, ``contact[1]`` that of the other side of a blend (the same outside one). A toe is pinned
+    at a touch-down during a blend of the whole body (``blending``), or when a blend starts while
+    it is planted, and held until it lifts (on both sides, see ``HOLD_SHARE``): outside blends the
+    clip's feet are the capture's own, and a pin would only gather the capture's small slide and
+    release it at once when the foot lifts.
+
+    Only the toe's ground position (x, z) is held; its height stays the motion's, so a release
+    never drags a lifting foot along the floor."""
     for leg in range(chains.shape[0]):
         n = lengths[leg]
         _chain_world(rot, trans, chains[leg], n, wq, wp)
         toe = (wp[n - 1, 0], wp[n - 1, 1], wp[n - 1, 2])
         st = state[leg]
-        if contact[leg] and (st[9] != 0.0 or blending):
+        if (contact[0, leg] and (st[9] != 0.0 or blending)) or (st[9] != 0.0 and contact[1, leg]):
             if st[9] == 0.0:  # touch-down (or a blend begins): pin the toe where it is
                 st[9], st[10] = 1.0, 0.0
                 st[0], st[1], st[2] = toe
-            for d in range(3):
+            for d in (0, 2):
                 st[6 + d] = st[d] - toe[d]
         elif st[9] != 0.0:  # lift-off: fade out what the pin still pulls
-            st[9], st[10] = 0.0, release_frames
-            for d in range(3):
+            for d in (0, 2):
                 st[3 + d] = st[d] - toe[d]
                 st[6 + d] = st[3 + d]
+            # a smoothstep fade of a pull P over n frames accelerates the foot by 6 P / n^2 at most
+            slip = math.sqrt(st[3] * st[3] + st[5] * st[5])
+            st[9] = 0.0
+            st[10] = max(release[0], math.ceil(math.sqrt(6.0 * slip / release[1])))
+            st[11] = st[10]
         elif st[10] > 0.0:
             st[10] -= 1.0
-            w = st[10] / release_frames
+            w = st[10] / st[11]
             w = w * w * (3.0 - 2.0 * w)
-            for d in range(3):
+            for d in (0, 2):
                 st[6 + d] = st[3 + d] * w
         else:
             st[6], st[7], st[8] = 0.0, 0.0, 0.0
@@ -153,7 +175,10 @@ def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee
 class FootLock:
     """Keeps planted feet in place on a stream of composed poses (one instance per character)."""
 
-    def __init__(self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.1):
+    def __init__(
+        self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.1,
+        release_accel: float = RELEASE_ACCEL,
+    ):
         self.legs: list[Leg] = find_legs(skeleton)
         n = len(self.legs)
         depth = max((len(skeleton.ancestors(leg.toe)) for leg in self.legs), default=1)
@@ -167,18 +192,25 @@ class FootLock:
             self.chains[i, : len(chain)] = chain
             self.lengths[i] = len(chain)
             self.slots[i] = [chain.index(leg.hip), chain.index(leg.knee), chain.index(leg.ankle)]
-        self.release_frames = float(max(1, int(round(release_seconds * fps))))
-        self.state = np.zeros((n, 11))
+        leg = float(np.mean([leg_length(skeleton, g) for g in self.legs])) if self.legs else 1.0
+        # the shortest fade in frames; the acceleration bound in units per frame^2
+        self.release = np.array([float(max(1, int(round(release_seconds * fps)))), release_accel * leg / fps**2])
+        self.state = np.zeros((n, STATE_FIELDS))
         self._wq = np.zeros((depth, 4))
         self._wp = np.zeros((depth, 3))
 
-    def apply(self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray, blending: bool) -> None:
+    def apply(
+        self, rotations: np.ndarray, translations: np.ndarray, contact: np.ndarray, blending: bool,
+        other: np.ndarray | None = None,
+    ) -> None:
         """Pin the toes of the legs in ``contact`` (a bool per leg) on this pose, in place;
-        ``blending``: the whole body is inside a blend."""
+        ``blending``: the whole body is inside a blend, ``other``: the contacts of its other side
+        (which keep a pin held, never start one)."""
         if self.legs:
+            both = np.stack([contact, contact if other is None else other])
             lock_step(
-                rotations, translations, self.chains, self.lengths, self.slots, contact, blending, self.state,
-                self.knee_lo, self.knee_hi, self.release_frames, self._wq, self._wp,
+                rotations, translations, self.chains, self.lengths, self.slots, both, blending, self.state,
+                self.knee_lo, self.knee_hi, self.release, self._wq, self._wp,
             )
 
     @property

@@ -20,9 +20,9 @@ from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Blend, Mode
+from mlmg.runtime.footlock import STATE_FIELDS
 
 MODE_CODE = {mode: code for code, mode in enumerate(Mode)}  # kernels.FOLLOW ... kernels.FADE
-FOOT_FIELDS = 11  # per leg: anchor, pull at release, pull now, locked, frames of fade left
 ROW_ARRAYS = ("tf", "steps", "played", "stale", "slot_rot", "slot_trans", "out_rot", "out_trans", "foot_state")
 
 
@@ -56,8 +56,7 @@ class Batch:
             t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64),
         )  # fmt: skip
         lock = t.feet
-        release = np.array([lock.release_frames])
-        self.feet = (t.contacts, lock.chains, lock.lengths, lock.slots, lock.knee_lo, lock.knee_hi, release)
+        self.feet = (t.contacts, lock.chains, lock.lengths, lock.slots, lock.knee_lo, lock.knee_hi, lock.release)
         self.flags = np.zeros(6, dtype=np.int64)
         self.flags[kernels.F_ROOT], self.flags[kernels.F_WINDOW] = t.root, t.window
         self.flags[kernels.F_SPLICE_TIMING] = settings.splice_timing
@@ -70,7 +69,7 @@ class Batch:
         depth = max(1, lock.chains.shape[1])
         self.work = np.zeros((t.n_layers, kernels.N_FIELDS))
         self.tmp_r, self.tmp_t = np.zeros((t.n_joints, 4)), np.zeros((t.n_joints, 3))
-        self.contact = np.zeros(t.n_legs, dtype=np.bool_)
+        self.contact = np.zeros((2, t.n_legs), dtype=np.bool_)  # the shown side's, the other side's
         self.wq, self.wp = np.zeros((depth, 4)), np.zeros((depth, 3))
         self.one = np.zeros(1, dtype=np.int64)
         self.states: list[State] = []
@@ -92,7 +91,7 @@ class Batch:
             "slot_trans": ((capacity, t.n_layers, t.window, t.n_joints, 3), np.float64),
             "out_rot": ((capacity, t.n_joints, 4), np.float64),
             "out_trans": ((capacity, t.n_joints, 3), np.float64),
-            "foot_state": ((capacity, t.n_legs, FOOT_FIELDS), np.float64),
+            "foot_state": ((capacity, t.n_legs, STATE_FIELDS), np.float64),
         }
         for name, (shape, dtype) in shapes.items():
             fresh = np.zeros(shape, dtype=dtype)

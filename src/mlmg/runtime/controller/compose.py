@@ -10,6 +10,7 @@ from mlmg.motion.alignment import IDENTITY
 from mlmg.runtime.blend import align_root, source_weights
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.footlock import HOLD_SHARE
 from mlmg.runtime.splice import posture_rotation
 
 
@@ -35,18 +36,22 @@ def pose(state: State) -> tuple[np.ndarray, np.ndarray]:
     return rot, trans
 
 
-def foot_contact(state: State) -> np.ndarray:
-    """Which legs the whole-body motion has planted now: the clip being played, or during a blend
-    the side that dominates the frame shown (so a contact that both clips hold holds throughout)."""
+def foot_contacts(state: State) -> tuple[np.ndarray, np.ndarray]:
+    """Which legs the whole-body motion has planted now: the clip being played (twice), or during
+    a blend the side that dominates the frame shown, then the other side while it weighs at least
+    ``HOLD_SHARE`` of the frame (the shown side's again once it weighs less)."""
     body = state.tracks[state.root]
     feet = state.graph.feet
     if body.blend is None:
-        return feet.contact(body.clip, int(body.frame))
+        shown = feet.contact(body.clip, int(body.frame))
+        return shown, shown
     t, e = body.blend.t + body.blend.offset, body.blend.edge
     table = state.graph.layers[state.root].graph.transitions
-    if _source_share(state, body.blend.t) >= 0.5:
-        return feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
-    return feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
+    src = feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
+    dst = feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
+    share = _source_share(state, body.blend.t)
+    shown, other = (src, dst) if share >= 0.5 else (dst, src)
+    return shown, other if min(share, 1.0 - share) >= HOLD_SHARE else shown
 
 
 def _source_share(state: State, t: int) -> float:

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from mlmg.motion.quat_jit import about_y, qmul, slerp
-from mlmg.runtime.footlock import lock_step
+from mlmg.runtime.footlock import HOLD_SHARE, lock_step
 from mlmg.runtime.pose_jit import align_root_pose
 
 # fields of a track's row (float64; integers are held exactly)
@@ -188,25 +188,29 @@ def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.spli
 @njit(cache=True)
 def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp):  # noqa: ANN001, ANN201
     """The post-process of a row's final pose (J, 4), (J, 3), in place: foot locking on the
-    whole-body motion's contacts (compose.foot_contact)."""
-    if not flags[F_FOOT_LOCK] or contact.size == 0:
+    whole-body motion's contacts (compose.foot_contacts: ``contact`` (2, legs) gets the shown
+    side's, then the other side's)."""
+    if not flags[F_FOOT_LOCK] or contact.shape[1] == 0:
         return
     clip_start, src_clip, src_frame, dst_clip, dst_frame, sw = g[0], g[7], g[8], g[9], g[10], g[22]
     if body[EDGE] < 0.0:
         at = _clip_row(int(body[CLIP]), body[FRAME], clip_start)
+        other = at
     else:
         t = int(body[BT])
         shifted = t + int(body[BOFF])
         root, e = flags[F_ROOT], int(body[EDGE])
-        if _source_share(t, sw, flags[F_INERTIALIZE]) >= 0.5:
-            at = _clip_row(src_clip[root][e], src_frame[root][e] + shifted, clip_start)
-        else:
-            at = _clip_row(dst_clip[root][e], dst_frame[root][e] + shifted, clip_start)
+        src = _clip_row(src_clip[root][e], src_frame[root][e] + shifted, clip_start)
+        dst = _clip_row(dst_clip[root][e], dst_frame[root][e] + shifted, clip_start)
+        share = _source_share(t, sw, flags[F_INERTIALIZE])
+        at, other = (src, dst) if share >= 0.5 else (dst, src)
+        if min(share, 1.0 - share) < HOLD_SHARE:
+            other = at
     contacts = feet[0]
-    for leg in range(contact.size):
-        contact[leg] = contacts[at, leg]
+    for leg in range(contact.shape[1]):
+        contact[0, leg], contact[1, leg] = contacts[at, leg], contacts[other, leg]
     lock_step(rot, trans, feet[1], feet[2], feet[3], contact, body[EDGE] >= 0.0, foot_state[row], feet[4], feet[5],
-              feet[6][0], wq, wp)
+              feet[6], wq, wp)
 
 
 @njit(cache=True)
@@ -269,7 +273,7 @@ def step_rows(rows, tf, steps, played, stale, slow, work, g, feet, flags, params
     its Python tracks lag behind); the others go to ``slow``, untouched. Returns how many.
 
     ``buffers`` = blend frames (rows, layers, k, J, 4) and (..., 3), poses (rows, J, 4) and
-    (rows, J, 3), foot-lock state (rows, legs, 11), then scratch space."""
+    (rows, J, 3), foot-lock state (rows, legs, footlock.STATE_FIELDS), then scratch space."""
     n_slow = 0
     for i in range(rows.size):
         row = rows[i]

@@ -34,7 +34,8 @@ class ReferenceController(Controller):
         self._played[state.tracks[state.root].clip] += 1
         rot, trans = compose.pose(state)
         if self.foot_lock is not None:
-            self.foot_lock.apply(rot, trans, compose.foot_contact(state), state.tracks[state.root].blend is not None)
+            shown, other = compose.foot_contacts(state)
+            self.foot_lock.apply(rot, trans, shown, state.tracks[state.root].blend is not None, other)
         self._shown = (rot, trans)
         return rot, trans
 
