@@ -3,8 +3,9 @@
 Plays the demo script and each command of the runtime benchmark (12 s from its start clip, the
 command held) with every combination, and reports per run: the foot-skating ratio against the
 level of the source clips the run played, the velocity jump at blend boundaries against
-elsewhere, the transition RMS, the knee-angle range against the clips' own, and what foot
-locking costs per frame (the controller's step timed with and without it, in the same run).
+elsewhere and inside blends against the unblended frames beside them, the transition RMS, the
+knee-angle range against the clips' own, and what foot locking costs per frame (the controller's
+step timed with and without it, in the same run).
 
     python benchmarks/quality.py [--graph bandai.mlmg] [--seconds 12]
 """
@@ -58,6 +59,9 @@ def measure(graph, script: str, start: str | None, settings: Settings) -> dict:
         "jump_blend": m.velocity_jump_boundary,
         "jump_elsewhere": m.velocity_jump_elsewhere,
         "jump_ratio": m.velocity_jump_boundary / max(m.velocity_jump_elsewhere, 1e-9),
+        "jump_in_blends": m.velocity_jump_in_blends,
+        "jump_around_blends": m.velocity_jump_around_blends,
+        "blend_jump_ratio": m.velocity_jump_in_blends / max(m.velocity_jump_around_blends, 1e-9),
         "rms_mean": m.transition_rms_mean,
         "knee_outside_deg": float(np.degrees(outside)),
     }
@@ -108,6 +112,8 @@ def main() -> None:
             "skating_ratio_median": float(np.median([r["skating_ratio"] for r in mine])),
             "jump_ratio_worst": max(r["jump_ratio"] for r in mine),
             "jump_ratio_median": float(np.median([r["jump_ratio"] for r in mine])),
+            "blend_jump_ratio_worst": max(r["blend_jump_ratio"] for r in mine),
+            "blend_jump_ratio_median": float(np.median([r["blend_jump_ratio"] for r in mine])),
             "rms_mean": float(np.mean([r["rms_mean"] for r in mine])),
             "knee_outside_deg_max": max(r["knee_outside_deg"] for r in mine),
         }
@@ -115,10 +121,11 @@ def main() -> None:
     print(json.dumps({"runs": rows, "summary": summary, "cost": cost}, indent=1))
     print()
     print(f"{'mode':>17} {'skating/src med':>15} {'worst':>6} {'jump/else med':>13} {'worst':>6} "
-          f"{'rms':>5} {'knee out':>8}")
+          f"{'in/around blends med':>20} {'worst':>6} {'rms':>5} {'knee out':>8}")
     for mode, s in summary.items():
         print(f"{mode:>17} {s['skating_ratio_median']:>15.2f} {s['skating_ratio_worst']:>6.2f} "
-              f"{s['jump_ratio_median']:>13.2f} {s['jump_ratio_worst']:>6.2f} {s['rms_mean']:>5.2f} "
+              f"{s['jump_ratio_median']:>13.2f} {s['jump_ratio_worst']:>6.2f} "
+              f"{s['blend_jump_ratio_median']:>20.2f} {s['blend_jump_ratio_worst']:>6.2f} {s['rms_mean']:>5.2f} "
               f"{s['knee_outside_deg_max']:>7.2f}d")
     print(f"foot locking adds {cost['lock_us_per_frame']:.1f} us per frame (contact {cost['contact_us']:.1f}, "
           f"IK {cost['lock_apply_us']:.1f}); a whole step takes {cost['step_us']:.0f} us here")

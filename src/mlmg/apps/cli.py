@@ -391,8 +391,9 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         f"({', '.join(f'{k} {v:.1%}' for k, v in m.foot_skating_per_foot.items())}; "
         f"{m.skating_in_blends:.0%} of it inside blends; the clips it played: {result.source_foot_skating:.1%}); "
         f"loops repeated {m.loop_repeat_share:.0%}; "
-        f"velocity jump at blends {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
-        "elsewhere (units/s)",
+        f"velocity jump at blend boundaries {m.velocity_jump_boundary:.1f} vs {m.velocity_jump_elsewhere:.1f} "
+        f"elsewhere, inside blends {m.velocity_jump_in_blends:.1f} vs {m.velocity_jump_around_blends:.1f} "
+        "beside them (units/s)",
         highlight=False,
     )
     for problem in result.problems:

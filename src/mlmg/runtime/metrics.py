@@ -24,6 +24,8 @@ class Metrics:
     foot_skating_ratio: float
     velocity_jump_boundary: float  # mean over blend boundaries, units per second
     velocity_jump_elsewhere: float  # the same statistic over all other frames, for scale
+    velocity_jump_in_blends: float  # mean over every frame a blend moves (see blend_jumps)
+    velocity_jump_around_blends: float  # ... and over the unblended frames next to those
     foot_skating_per_foot: dict[str, float]  # the ratio for each foot joint, by name
     skating_in_blends: float  # share of the skating frames that fall inside a blend
     loop_repeat_share: float  # share of transitions that repeat one of the three before them
@@ -74,6 +76,34 @@ def velocity_jumps(positions: np.ndarray, fps: float) -> np.ndarray:
     return np.linalg.norm(np.diff(velocity, axis=0), axis=-1).mean(axis=1)
 
 
+def blend_jumps(jumps: np.ndarray, blend_frames: np.ndarray) -> tuple[float, float]:
+    """(in blends, around them): the mean velocity jump over the frames whose jump a blend moves
+    (each run of blended frames and the frame either side of it), and the motion's own level beside
+    those runs (per run, the mean of the unblended frames before it and of those after it, as many
+    either side as the run is long, the two sides weighing alike), weighted by the runs' lengths.
+    A run without unblended frames on both sides (at the start or end of the output) is left out.
+
+    The boundary statistic of :func:`evaluate` compares the few frames where blends start and end
+    with every other frame of a run: a run that walks, then stands, samples its boundaries in the
+    walk and the rest mostly in the stand, and a C2 blend is smoothest at its ends (its extra
+    acceleration lies inside). This one compares each blend with the motion right beside it."""
+    touched = np.zeros(jumps.size, dtype=bool)  # jumps[i] is centred on frame i + 1
+    blended = np.flatnonzero(blend_frames)
+    for d in (-2, -1, 0):
+        at = blended + d
+        touched[at[(at >= 0) & (at < jumps.size)]] = True
+    padded = np.concatenate([[False], touched, [False]])
+    inside, beside, frames = 0.0, 0.0, 0
+    for s, e in zip(np.flatnonzero(~padded[:-1] & padded[1:]), np.flatnonzero(padded[:-1] & ~padded[1:]), strict=True):
+        lo, hi = max(0, s - (e - s)), e + (e - s)
+        before, after = jumps[lo:s][~touched[lo:s]], jumps[e:hi][~touched[e:hi]]
+        if before.size and after.size:
+            inside += float(jumps[s:e].sum())
+            beside += (e - s) * 0.5 * float(before.mean() + after.mean())
+            frames += e - s
+    return (inside / frames, beside / frames) if frames else (0.0, 0.0)
+
+
 def evaluate(
     skeleton: Skeleton,
     rotations: np.ndarray,
@@ -98,6 +128,7 @@ def evaluate(
     mask = np.zeros(jumps.size, dtype=bool)
     mask[idx] = True
     rms = np.array(transition_rms) if transition_rms else np.zeros(0)
+    in_blends, around_blends = blend_jumps(jumps, in_blend[: jumps.size + 2])
     return Metrics(
         frames=int(rotations.shape[0]),
         transitions=len(transition_rms),
@@ -106,6 +137,8 @@ def evaluate(
         foot_skating_ratio=float(skating.sum() / max(low.sum(), 1)),
         velocity_jump_boundary=float(jumps[mask].mean()) if mask.any() else 0.0,
         velocity_jump_elsewhere=float(jumps[~mask].mean()) if (~mask).any() else 0.0,
+        velocity_jump_in_blends=in_blends,
+        velocity_jump_around_blends=around_blends,
         foot_skating_per_foot={
             skeleton.names[f]: float(skating[:, i].sum() / max(low[:, i].sum(), 1)) for i, f in enumerate(feet)
         },
