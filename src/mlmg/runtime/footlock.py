@@ -196,6 +196,7 @@ class FootLock:
         # the shortest fade in frames; the acceleration bound in units per frame^2
         self.release = np.array([float(max(1, int(round(release_seconds * fps)))), release_accel * leg / fps**2])
         self.state = np.zeros((n, STATE_FIELDS))
+        self._contact = np.zeros((2, n), dtype=np.bool_)  # the shown side's contacts, the other side's
         self._wq = np.zeros((depth, 4))
         self._wp = np.zeros((depth, 3))
 
@@ -207,9 +208,10 @@ class FootLock:
         ``blending``: the whole body is inside a blend, ``other``: the contacts of its other side
         (which keep a pin held, never start one)."""
         if self.legs:
-            both = np.stack([contact, contact if other is None else other])
+            self._contact[0] = contact
+            self._contact[1] = contact if other is None else other
             lock_step(
-                rotations, translations, self.chains, self.lengths, self.slots, both, blending, self.state,
+                rotations, translations, self.chains, self.lengths, self.slots, self._contact, blending, self.state,
                 self.knee_lo, self.knee_hi, self.release, self._wq, self._wp,
             )
 
