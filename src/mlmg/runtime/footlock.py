@@ -6,8 +6,8 @@ pinned where it touched down; the ankle's IK target is the ankle moved by the to
 foot keeps its own orientation. The IK turns the hip and the knee in the plane the leg already
 bends in (the knee keeps its direction), with the knee angle clamped to the range the clips
 themselves show, so it never hyperextends or folds further than captured; the ankle keeps its
-world rotation. When the contact ends, the remaining pull fades out over ``release_seconds`` or
-longer, as the slip it gathered needs (``RELEASE_ACCEL``).
+world rotation. When the contact ends, the remaining pull and its velocity decay on a critically
+damped spring (half-life ``release_seconds`` or longer, as the slip it gathered needs).
 
 The per-frame work is two numba calls over preallocated arrays (no allocation per frame).
 """
@@ -19,15 +19,17 @@ import math
 import numpy as np
 from numba import njit
 
-from mlmg.motion.feet import Leg, find_legs, knee_angles, leg_length
+from mlmg.motion.feet import LIFT_SPEED, Leg, find_legs, knee_angles, leg_length
 from mlmg.motion.quat_jit import qmul as _qmul
 from mlmg.motion.quat_jit import qrot as _qrot
 from mlmg.motion.skeleton import Skeleton
 
-STATE_FIELDS = 12  # per leg: anchor (3), pull at release (3), pull now (3), locked, fade left, fade length
-# A released pull fades so that it adds at most this acceleration to the foot (leg lengths per s^2,
-# about 4 m/s^2 for an 85 cm leg; a stepping foot reaches 25 m/s^2): a slip of 10 cm lets go over
-# 0.4 s instead of the shortest 0.1 s, which had kicked the foot at 3 m/s^2 per frame.
+# per leg: anchor (3), pull at release (3), pull now (3), locked, frames since release, frames the
+# release lasts (0: none), the pull's velocity at release (3, per frame), the spring's decay per frame
+STATE_FIELDS = 16
+# A released pull decays so that it adds at most this acceleration to the foot (leg lengths per s^2,
+# about 4 m/s^2 for an 85 cm leg; a stepping foot reaches 25 m/s^2): a slip of 10 cm decays with a
+# half-life of 0.2 s instead of the shortest, ``release_seconds``.
 RELEASE_ACCEL = 5.0
 # In a blend, a pin the shown side's contact started stays while the other side still has the toe
 # planted and weighs at least this share of the frame: the two clips seldom touch down on the same
@@ -128,45 +130,59 @@ def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, 
 
 
 @njit(cache=True)
-def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee_lo, knee_hi, release, wq, wp):  # noqa: ANN001, ANN202, E501
-    """One frame of locking for every leg. ``state[leg]`` = anchor (3), pull at release (3),
-    pull now (3), locked flag, frames of fade left, frames the fade lasts. ``release`` = the
-    shortest fade (frames), the largest acceleration it may add (units per frame^2): a pull that
-    gathered a long slip lets go over more frames. ``contact[0]`` is the contact of the motion
-    shown, ``contact[1]`` that of the other side of a blend (the same outside one). A toe is pinned
-    at a touch-down during a blend of the whole body (``blending``), or when a blend starts while
-    it is planted, and held until it lifts (on both sides, see ``HOLD_SHARE``): outside blends the
-    clip's feet are the capture's own, and a pin would only gather the capture's small slide and
-    release it at once when the foot lifts.
+def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee_lo, knee_hi, release, wq, wp):  # noqa: ANN001, ANN202, E501, C901
+    """One frame of locking for every leg (``state[leg]``: see ``STATE_FIELDS``).
+
+    ``contact[0]`` is the contact of the motion shown, ``contact[1]`` that of the other side of a
+    blend (the same outside one). A toe is pinned at a touch-down during a blend of the whole body
+    (``blending``) or during a release, or when a blend starts while it is planted, and held until
+    it lifts: outside blends the clip's feet are the capture's own, and a pin would only gather the
+    capture's small slide and release it at once when the foot lifts. A pin also holds while only
+    the other side has the toe planted (see ``HOLD_SHARE``) and the motion moves the toe no faster
+    than a planted toe may move (``release[2]``, units per frame).
 
     Only the toe's ground position (x, z) is held; its height stays the motion's, so a release
-    never drags a lifting foot along the floor."""
+    never drags a lifting foot along the floor. A release hands the pull and its velocity to a
+    critically damped spring (the toe starts from rest, as it was pinned), whose half-life is at
+    least ``release[0]`` frames and long enough that the pull adds at most ``release[1]`` units per
+    frame^2; its last 60 % also taper it to exactly zero."""
     for leg in range(chains.shape[0]):
         n = lengths[leg]
         _chain_world(rot, trans, chains[leg], n, wq, wp)
         toe = (wp[n - 1, 0], wp[n - 1, 1], wp[n - 1, 2])
         st = state[leg]
-        if (contact[0, leg] and (st[9] != 0.0 or blending)) or (st[9] != 0.0 and contact[1, leg]):
-            if st[9] == 0.0:  # touch-down (or a blend begins): pin the toe where it is
-                st[9], st[10] = 1.0, 0.0
-                st[0], st[1], st[2] = toe
+        locked, fading = st[9] != 0.0, st[11] > 0.0
+        held = False
+        if locked and contact[1, leg] and not contact[0, leg]:
+            dx, dz = st[0] - toe[0] - st[6], st[2] - toe[2] - st[8]  # how far the motion moved the toe
+            held = dx * dx + dz * dz <= release[2] * release[2]
+        if (contact[0, leg] and (locked or blending or fading)) or held:
+            if not locked:  # pin the toe where it is shown (with what a release still pulls)
+                st[9], st[11] = 1.0, 0.0
+                for d in range(3):
+                    st[d] = toe[d] + st[6 + d]
             for d in (0, 2):
                 st[6 + d] = st[d] - toe[d]
-        elif st[9] != 0.0:  # lift-off: fade out what the pin still pulls
+        elif locked:  # lift-off: the pull and its velocity go to the spring
             for d in (0, 2):
-                st[3 + d] = st[d] - toe[d]
-                st[6 + d] = st[3 + d]
-            # a smoothstep fade of a pull P over n frames accelerates the foot by 6 P / n^2 at most
+                now = st[d] - toe[d]
+                st[12 + d] = now - st[6 + d]
+                st[3 + d] = now
+                st[6 + d] = now
             slip = math.sqrt(st[3] * st[3] + st[5] * st[5])
-            st[9] = 0.0
-            st[10] = max(release[0], math.ceil(math.sqrt(6.0 * slip / release[1])))
-            st[11] = st[10]
-        elif st[10] > 0.0:
-            st[10] -= 1.0
-            w = st[10] / st[11]
-            w = w * w * (3.0 - 2.0 * w)
-            for d in (0, 2):
-                st[6 + d] = st[3 + d] * w
+            halflife = max(release[0], 2.0 * math.log(2.0) * math.sqrt(slip / release[1]))
+            st[9], st[10], st[11], st[15] = 0.0, 0.0, math.ceil(4.0 * halflife), 2.0 * math.log(2.0) / halflife
+        elif fading:
+            st[10] += 1.0
+            t, length, y = st[10], st[11], st[15]
+            if t >= length:
+                st[11] = 0.0
+                st[6], st[7], st[8] = 0.0, 0.0, 0.0
+            else:
+                u = min(1.0, (length - t) / (0.6 * length))
+                fade = math.exp(-y * t) * u * u * (3.0 - 2.0 * u)
+                for d in (0, 2):
+                    st[6 + d] = (st[3 + d] + (st[12 + d] + y * st[3 + d]) * t) * fade
         else:
             st[6], st[7], st[8] = 0.0, 0.0, 0.0
     _solve_legs(rot, trans, chains, lengths, slots, state[:, 6:9], knee_lo, knee_hi, wq, wp)
@@ -193,8 +209,9 @@ class FootLock:
             self.lengths[i] = len(chain)
             self.slots[i] = [chain.index(leg.hip), chain.index(leg.knee), chain.index(leg.ankle)]
         leg = float(np.mean([leg_length(skeleton, g) for g in self.legs])) if self.legs else 1.0
-        # the shortest fade in frames; the acceleration bound in units per frame^2
-        self.release = np.array([float(max(1, int(round(release_seconds * fps)))), release_accel * leg / fps**2])
+        # the shortest half-life of a release in frames; its acceleration bound in units per frame^2;
+        # the fastest a planted toe moves (the contact rule's), in units per frame
+        self.release = np.array([max(1.0, release_seconds * fps), release_accel * leg / fps**2, LIFT_SPEED * leg / fps])
         self.state = np.zeros((n, STATE_FIELDS))
         self._contact = np.zeros((2, n), dtype=np.bool_)  # the shown side's contacts, the other side's
         self._wq = np.zeros((depth, 4))
