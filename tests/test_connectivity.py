@@ -67,17 +67,44 @@ def layer_connector(project, li: int) -> tuple[Connector, float]:
 
 
 def test_the_threshold_is_the_smallest_candidate_that_covers(tmp_path):
-    """Exact: the chosen count of candidates covers 95 % of clips and frames, one fewer does not;
-    and the largest component only grows with the threshold."""
+    """Exact: the chosen count of candidates covers 95 % of the clips and of the frames the
+    ceiling's component plays, one fewer does not; and the largest component only grows with the
+    threshold."""
     project = load_project(sample_project(tmp_path))
     conn, ceiling = layer_connector(project, 1)
     threshold, m = choose_threshold(conn, 0.95, ceiling)
     n = conn.layout.members.size
-    need = covering(int(np.ceil(0.95 * n)), 0.95 * conn.layout.n_frames)
+    top = conn.at(conn.count_below(ceiling))
+    need = covering(int(np.ceil(0.95 * n)), 0.95 * top.frames[top.largest])
     assert need(conn.at(m)) and not need(conn.at(m - 1))
     assert threshold == conn.sorted_rms[m - 1] <= ceiling
     held = [conn.at(k).clips.max() for k in np.linspace(1, conn.count_below(ceiling), 25).astype(int)]
     assert all(a <= b for a, b in zip(held, held[1:], strict=False))
+
+
+def test_long_takes_are_played_whole_not_through_a_short_loop_each(tmp_path):
+    """The sample's clips joined into three long takes (as LaFAN1 ships its capture): a tiny loop
+    inside each take joins every take at a threshold of a few units, so a component's frames
+    counted as its clips' whole lengths (100 %) chose that, and the graph played a few percent of
+    some takes. Counted as the frames it plays, the threshold rises until it plays nearly all."""
+    from mlmg.motion.bvh import load_bvhs, save_bvh
+    from mlmg.motion.clip import Clip
+
+    clips = load_bvhs(sorted(SAMPLES.glob("*.bvh")))
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    for t in range(3):
+        part = clips[t::3]
+        rotations = np.concatenate([c.rotations for c in part])
+        translations = np.concatenate([c.translations for c in part])
+        save_bvh(Clip(part[0].skeleton, rotations, translations, part[0].fps), folder / f"take_{t}.bvh")
+    [(config, _, _)] = write_default_config(folder, tmp_path / "takes.toml")
+    graph = build_multilayer(load_project(config))
+    for lg in graph.layers:
+        lengths = lg.graph.clip_lengths
+        played = (lg.graph.after.coverage * lengths).sum() / lengths.sum()
+        assert played >= 0.8, (lg.name, played)
+        assert lg.graph.after.coverage.min() >= 0.6, (lg.name, lg.graph.after.coverage)
 
 
 def test_automatic_layers_keep_every_clip_under_the_ceiling(bridged):
@@ -109,9 +136,8 @@ def test_bridges_join_what_the_threshold_leaves_out_and_searches_avoid_them(brid
         t = lg.graph.transitions
         plain = t.cost < BRIDGE_PENALTY
         comp = strong_components(
-            t.src_clip[plain], t.src_frame[plain], t.dst_clip[plain], t.dst_frame[plain],
-            bridged.window, lg.graph.clip_lengths,
-        )  # fmt: skip
+            t.src_clip[plain], t.src_frame[plain], t.dst_clip[plain], t.dst_frame[plain], bridged.window
+        )
         held = comp.held()
         if lg.connectivity.bridges:
             assert held.size < lg.members.size

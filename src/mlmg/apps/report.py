@@ -125,23 +125,24 @@ def _at(graph: MultiLayerGraph, clip: int, frame: int) -> str:
 
 
 def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
-    """One layer's coverage: clips and frames kept, the threshold and how it was chosen."""
+    """One layer's coverage: clips kept, the share of their frames the graph plays (from each
+    clip's first node to its last), the threshold and how it was chosen."""
     lg = graph.layers[li]
     lengths = lg.graph.clip_lengths
     held = np.flatnonzero(lg.graph.after.coverage > 0)
     members = lg.members
     share = held.size / members.size
-    frames = lengths[held].sum() / lengths[members].sum()
+    played = (lg.graph.after.coverage * lengths)[members].sum() / lengths[members].sum()
     text = Text.assemble(
         (lg.name, "bold"),
-        f": keeps {held.size} of {members.size} clips ({share:.0%}, {frames:.0%} of the frames) "
+        f": keeps {held.size} of {members.size} clips ({share:.0%}; it plays {played:.0%} of their frames) "
         f"at threshold {lg.threshold:.2f}",
     )
     c = lg.connectivity
     if c is None:
         return text
     how = {
-        "auto": f"the smallest keeping {c.target:.0%}",
+        "auto": f"the smallest keeping {c.target:.0%} of the clips and of what the ceiling plays",
         "fixed": "set in the config",
         "quantile": "a quantile of the minima",
     }[c.mode]

@@ -2,10 +2,10 @@
 candidate minima, bridges for the groups it still leaves out, and why a clip is lost.
 
 Adding transitions only merges strongly connected components (a new node splits a playback edge
-and changes no reachability), so "some component holds this many clips and frames" is monotone
-in the threshold: a bisection over the sorted candidate RMS values, one SCC per probe, finds the
-smallest threshold exactly. Pairs a hand-written ``threshold`` rule bounds keep the rule's bound
-throughout (the rules win); forbidden directions never appear.
+and changes no reachability), so "some component holds this many clips and plays this many of
+their frames" is monotone in the threshold: a bisection over the sorted candidate RMS values,
+one SCC per probe, finds the smallest threshold exactly. Pairs a hand-written ``threshold`` rule
+bounds keep the rule's bound throughout (the rules win); forbidden directions never appear.
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ class Connector:
     def at(self, m: int) -> Components:
         """The components with the ``m`` cheapest free pairs accepted."""
         e = self.upto[m]
-        comp = components_of(self.node_clip, self.node_frame, self.src[:e], self.dst[:e], self.layout.lengths)
+        comp = components_of(self.node_clip, self.node_frame, self.src[:e], self.dst[:e])
         self._shares[m] = self.shares(comp)
         self._labels[m] = comp.labels.astype(np.int32)
         return comp
@@ -107,7 +107,7 @@ class Connector:
     def components(self, mask: np.ndarray) -> Components:
         """The components with the pairs in ``mask`` in force."""
         active = mask[self.edge_pair]
-        return components_of(self.node_clip, self.node_frame, self.src[active], self.dst[active], self.layout.lengths)
+        return components_of(self.node_clip, self.node_frame, self.src[active], self.dst[active])
 
     def shares(self, comp: Components) -> tuple[float, float]:
         """Clip and frame share of the largest component (0, 0 without one)."""
@@ -140,19 +140,20 @@ def covering(clips: int, frames: float):  # noqa: ANN202 - a predicate on Compon
 
 def choose_threshold(conn: Connector, coverage: float, ceiling: float) -> tuple[float, int]:
     """The smallest threshold (a candidate's RMS, at most ``ceiling``) whose largest component
-    holds ``coverage`` of the layer's clips and of their frames; if none under the ceiling does,
-    the smallest that holds as many clips as the ceiling would. Returns it and the free pairs
-    it accepts."""
+    holds ``coverage`` of the layer's clips and of the frames the ceiling's largest component
+    plays (the most any threshold allowed could: the frames before a clip's first landing and
+    after its last departure are never played, so a share of all frames would be out of reach
+    for short clips); if no threshold under the ceiling holds that many clips, the smallest that
+    holds as many as the ceiling does, and ``coverage`` of its frames. Returns it and the free
+    pairs it accepts."""
     top = conn.count_below(ceiling)
     if top == 0:
         return float(ceiling), 0
-    need = covering(math.ceil(coverage * conn.layout.members.size - 1e-9), coverage * conn.layout.n_frames)
     best = conn.at(top)
     if best.largest < 0:
         return float(ceiling), 0
-    if not need(best):
-        need = covering(int(best.clips[best.largest]), 0.0)
-    m = conn.smallest(1, top, need)
+    clips = min(math.ceil(coverage * conn.layout.members.size - 1e-9), int(best.clips[best.largest]))
+    m = conn.smallest(1, top, covering(clips, coverage * float(best.frames[best.largest])))
     return float(conn.sorted_rms[m - 1]), m
 
 

@@ -19,8 +19,11 @@ class Components:
 
     Nodes are the frames where a transition leaves (``src_frame``) or lands (``dst_frame +
     window``), sorted by clip then frame; consecutive nodes of a clip are joined by playback.
-    ``largest`` is the component holding the most clips (then the most of their frames, then
-    the most nodes): the part of the graph that keeps the most of the library.
+    ``largest`` is the component holding the most clips (then the most frames, then the most
+    nodes): the part of the graph that keeps the most of the library. A component's frames are
+    the ones it can play: per clip it holds, from its first node to its last (every node between
+    is in it too: playback reaches them from the first, and they reach the last). Counting the
+    held clips' whole lengths instead let a loop of a second stand for a three-minute take.
     """
 
     node_clip: np.ndarray
@@ -29,7 +32,7 @@ class Components:
     src: np.ndarray  # node each transition leaves
     dst: np.ndarray  # node each transition lands on
     clips: np.ndarray  # per component: how many clips it holds
-    frames: np.ndarray  # per component: the frames of those clips
+    frames: np.ndarray  # per component: the frames it plays of those clips
     largest: int
 
     def clips_of(self, label: int) -> np.ndarray:
@@ -55,9 +58,7 @@ def node_graph(
     return (nodes >> 32).astype(np.int32), (nodes & 0xFFFFFFFF).astype(np.int32), inverse[:n_t], inverse[n_t:]
 
 
-def components_of(
-    node_clip: np.ndarray, node_frame: np.ndarray, src: np.ndarray, dst: np.ndarray, clip_lengths: np.ndarray
-) -> Components:
+def components_of(node_clip: np.ndarray, node_frame: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Components:
     """Strongly connected components (scipy's, Tarjan-style) of nodes joined by the transitions
     ``src -> dst`` and by playback. Nodes no transition touches only relay playback, so a fixed
     node set can serve every subset of its transitions."""
@@ -70,11 +71,16 @@ def components_of(
     cols = np.concatenate([dst, same_clip_next + 1])
     adjacency = csr_matrix((np.ones(rows.size, dtype=np.float32), (rows, cols)), shape=(n, n))
     n_labels, labels = connected_components(adjacency, directed=True, connection="strong")
-    # per component: clips held and their frames, from the distinct (label, clip) pairs
-    pairs = np.unique(labels.astype(np.int64) * (1 << 32) + node_clip)
-    pair_label, pair_clip = pairs >> 32, pairs & 0xFFFFFFFF
+    # per component: the clips held and the frames played of each, from the (label, clip) runs of
+    # nodes (a stable sort keeps each run in frame order: its ends are its first and last frame)
+    key = labels.astype(np.int64) * (1 << 32) + node_clip
+    order = np.argsort(key, kind="stable")
+    run_start = np.flatnonzero(np.concatenate([[True], key[order][1:] != key[order][:-1]]))
+    run_end = np.concatenate([run_start[1:], [n]]) - 1
+    pair_label = labels[order[run_start]]
     clips = np.bincount(pair_label, minlength=n_labels)
-    frames = np.bincount(pair_label, weights=np.asarray(clip_lengths, dtype=np.float64)[pair_clip], minlength=n_labels)
+    span = node_frame[order[run_end]].astype(np.float64) - node_frame[order[run_start]] + 1
+    frames = np.bincount(pair_label, weights=span, minlength=n_labels)
     size = np.bincount(labels, minlength=n_labels)
     largest = int(np.lexsort((size, frames, clips))[-1])
     return Components(node_clip, node_frame, labels, src, dst, clips, frames, largest)
@@ -86,10 +92,9 @@ def strong_components(
     dst_clip: np.ndarray,
     dst_frame: np.ndarray,
     window: int,
-    clip_lengths: np.ndarray,
 ) -> Components:
     """The node graph of a set of transitions and its strongly connected components."""
-    return components_of(*node_graph(src_clip, src_frame, dst_clip, dst_frame, window), clip_lengths)
+    return components_of(*node_graph(src_clip, src_frame, dst_clip, dst_frame, window))
 
 
 def _stats(node_clip: np.ndarray, node_frame: np.ndarray, n_trans: int, lengths: np.ndarray) -> GraphStats:
@@ -112,7 +117,7 @@ def build_graph(layer: str, transitions: TransitionTable, clip_lengths: np.ndarr
     """Nodes and edges from a transition table, then the largest strongly connected component."""
     lengths = np.asarray(clip_lengths, dtype=np.int64)
     t = transitions
-    comp = strong_components(t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, window, lengths)
+    comp = strong_components(t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, window)
     before = _stats(comp.node_clip, comp.node_frame, t.size, lengths)
     keep = comp.labels == comp.largest
     renumber = np.cumsum(keep) - 1

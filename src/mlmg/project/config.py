@@ -43,7 +43,7 @@ class BuildParams(_Strict):
     given, wins over its seconds key. Both are converted once, at the project's ``fps``.
     With neither ``threshold`` nor ``threshold_quantile``, each layer picks its own threshold:
     the smallest whose largest strongly connected component keeps ``coverage`` of the clips and
-    of their frames, never above the ceiling (``ceiling``, or ``ceiling_fraction`` of the
+    of the frames the ceiling's component plays, never above the ceiling (``ceiling``, or ``ceiling_fraction`` of the
     figure's height); clips that still fall out are joined by bridges (see the README).
     """
 
@@ -54,7 +54,7 @@ class BuildParams(_Strict):
     window: int | None = Field(None, ge=2, le=MAX_FRAMES, description="the same in frames; wins over window_seconds")
     threshold: float | None = Field(None, gt=0, le=MAX_DISTANCE, description="largest RMS point error of a transition")
     threshold_quantile: float | None = Field(None, gt=0, lt=1, description="or: this quantile of all local minima")
-    coverage: float = Field(0.95, gt=0, le=1, description="automatic threshold: share of clips and frames to keep")
+    coverage: float = Field(0.95, gt=0, le=1, description="automatic threshold: share of clips and frames played")
     ceiling: float | None = Field(
         None, gt=0, le=MAX_DISTANCE, description="automatic threshold and bridges stay below this RMS"
     )

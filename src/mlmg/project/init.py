@@ -33,7 +33,7 @@ from mlmg.project.load import project_rate
 HEADER = """\
 # mlmg project config, written by `mlmg init`; edit names, tags and layers freely.
 # Times are in seconds. With no threshold, each layer takes the smallest one whose largest
-# strongly connected part keeps `coverage` of the clips and frames, under a ceiling of
+# strongly connected part keeps `coverage` of the clips and frames it can play, under a ceiling of
 # `ceiling_fraction` of the figure's height, and bridges what still falls out; set
 # `threshold = N` (skeleton units) in [build] or in a layer to fix it by hand.
 """

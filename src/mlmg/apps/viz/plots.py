@@ -400,7 +400,7 @@ def plot_motion_graph(
 def plot_connectivity(
     graph: MultiLayerGraph, layer: str | None = None, out: str | os.PathLike[str] = "connectivity.png"
 ) -> Path:
-    """Share of the clips and of their frames in the largest strong component against the
+    """Share of the clips and of the frames it plays in the largest strong component against the
     threshold (from the build's record, measured at the dots), with the chosen threshold, the
     target, the ceiling and what the bridges added marked."""
     lg = _layer(graph, layer)
