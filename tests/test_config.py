@@ -127,8 +127,34 @@ def test_missing_clip_file_and_duplicate_names(tmp_path):
     path = write(tmp_path, '[[clips]]\nfile = "nope.bvh"\n')
     with pytest.raises(ConfigError, match="'nope.bvh' not found"):
         load_project(path)
-    path = write(tmp_path, '[[clips]]\nfile = "dataset-1_run_happy_001.bvh"\nname = "walk"\n')
-    with pytest.raises(ConfigError, match="two clips are named 'walk'"):
+    path = write(tmp_path, '[[clips]]\nfile = "dataset-1_run_happy_001.bvh"\nname = "WALK"\n')
+    with pytest.raises(ConfigError, match=r"clips\[2\] is named 'WALK' like clips\[0\]: every clip needs its own name"):
+        load_project(path)
+
+
+def test_a_long_take_cut_into_clips_that_share_its_file(tmp_path):
+    """Two [[clips]] of one file, from 0 to 2 s and from 2 s on: each is those frames of the file
+    (read once), with its own name and tags; a cut past the file's end names the clip and the
+    file's length."""
+    cut = MINIMAL.format(clip_dir=SAMPLES.as_posix(), extra="", extra_layers="").replace(
+        'name = "walk"\ntags = ["WALK"]',
+        'name = "walk_start"\nend = 2.0\ntags = ["START"]\n[[clips]]\nfile = "dataset-1_walk_normal_001.bvh"\n'
+        'name = "walk_rest"\nstart = 2.0\ntags = ["WALK"]',
+    )
+    path = tmp_path / "cut.toml"
+    path.write_text(cut)
+    project = load_project(path)
+    whole = load_project(write(tmp_path)).clips[0]
+    start, rest = project.clips[0], project.clips[1]
+    assert (start.name, start.tags, rest.name, rest.tags) == ("walk_start", ("START",), "walk_rest", ("WALK",))
+    assert start.n_frames == 60 and rest.n_frames == whole.n_frames - 60
+    np.testing.assert_array_equal(np.concatenate([start.rotations, rest.rotations]), whole.rotations)
+    path.write_text(cut.replace("start = 2.0", "start = 20.0"))
+    with pytest.raises(ConfigError, match=r"clips\[1\]: start = 20 s is past the end of dataset-1_walk_normal_001.bvh, "
+                                          r"which lasts 6.5 s \(195 frames at 30 fps\)"):
+        load_project(path)
+    path.write_text(cut.replace("end = 2.0", "end = 0.5\nstart = 1.0"))
+    with pytest.raises(ConfigError, match=r"clips\[0\]: start \(1 s\) must come before end \(0.5 s\)"):
         load_project(path)
 
 

@@ -67,10 +67,12 @@ def test_script_words_agree_with_the_grammar(word, said):
 def test_names_and_tags_from_awkward_file_names_are_script_words(tmp_path):
     folder = tmp_path / "clips"
     folder.mkdir()
-    for name in ("Walk-Fast_02", "01_run", "take_2nd_and_s", "Bye.Wave_Happy"):
+    for name in ("Walk-Fast_02", "01_run", "take_2nd_and_s", "Bye.Wave_Happy", "walk 1", "walk_1"):
         shutil.copy(SAMPLES / "dataset-1_walk_normal_001.bvh", folder / f"{name}.bvh")
-    [(_, config, _)] = write_default_config(folder, tmp_path / "p.toml")
+    [(path, config, _)] = write_default_config(folder, tmp_path / "p.toml")
     by_file = {c["file"]: c for c in config["clips"]}
+    assert {by_file["walk 1.bvh"]["name"], by_file["walk_1.bvh"]["name"]} == {"walk_1", "walk_1_2"}  # cleaned alike
+    load_project(path)  # which needs every name its own
     assert by_file["01_run.bvh"]["name"] == "clip_01_run" and by_file["01_run.bvh"]["tags"] == ["RUN"]
     assert by_file["take_2nd_and_s.bvh"]["tags"] == ["TAKE"]  # 2ND, AND and S cannot be said
     assert by_file["Walk-Fast_02.bvh"]["tags"] == ["WALK-FAST"]

@@ -24,6 +24,7 @@ DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transiti
 # upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
 MAX_FPS = 10_000
 MAX_SECONDS = 3600  # an hour: any time key
+MAX_TAKE_SECONDS = 86_400  # a day: where a clip starts or ends in its file
 MAX_FRAMES = 1_000_000  # any frames key
 MAX_DISTANCE = 1_000_000  # thresholds and ceilings, in the skeleton's units (cm: 10 km)
 MAX_TILE = 8192  # windows per side: a tile of float64 distances is then 512 MiB
@@ -150,13 +151,23 @@ class LayerConfig(_Strict):
 
 
 class ClipConfig(_Strict):
-    """One BVH file; its tags hold for the root layer, ``layer_tags`` for named layers."""
+    """One BVH file, or the part of it from ``start`` to ``end`` seconds (a long take cut into
+    named, tagged clips: several entries may share a file); its tags hold for the root layer,
+    ``layer_tags`` for named layers."""
 
     file: str
     name: str | None = None
+    start: float | None = Field(None, ge=0, le=MAX_TAKE_SECONDS, description="seconds into the file the clip starts")
+    end: float | None = Field(None, gt=0, le=MAX_TAKE_SECONDS, description="seconds into the file the clip ends")
     tags: tuple[str, ...] = ()
     layer_tags: dict[str, tuple[str, ...]] = Field(default_factory=dict)
     exclude_layers: tuple[str, ...] = ()
+
+    @model_validator(mode="after")
+    def _start_before_end(self) -> ClipConfig:
+        if self.start is not None and self.end is not None and self.start >= self.end:
+            raise ValueError(f"start ({self.start:g} s) must come before end ({self.end:g} s)")
+        return self
 
 
 class TransitionRule(_Strict):
@@ -208,6 +219,11 @@ class ProjectConfig(_Strict):
         for dup in {n for n in layer_names if layer_names.count(n) > 1}:
             raise ValueError(f"layer {dup!r} is defined twice")
         known = {n.lower() for n in layer_names}
+        first_named: dict[str, int] = {}
+        for i, name in enumerate(self.clip_names()):
+            j = first_named.setdefault(name.lower(), i)
+            if j != i:
+                raise ValueError(f"clips[{i}] is named {name!r} like clips[{j}]: every clip needs its own name")
         for i, clip in enumerate(self.clips):
             for layer in list(clip.layer_tags) + list(clip.exclude_layers):
                 if layer.lower() not in known:
@@ -299,9 +315,6 @@ def parse_config(text: str, path: str | Path = "<config>") -> ProjectConfig:
         problems = [_describe(e) for e in exc.errors()]
         more = f" (and {len(problems) - 1} more: {'; '.join(problems[1:4])})" if len(problems) > 1 else ""
         raise ConfigError(problems[0] + more, path) from None
-    names = config.clip_names()
-    for dup in sorted({n for n in names if names.count(n) > 1}):
-        raise ConfigError(f"two clips are named {dup!r}; give one a distinct 'name'", path)
     return config
 
 

@@ -106,9 +106,14 @@ def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str |
     up = detect_up(group.clips)
     first = to_y_up(group.clips[0], up)
     layers = guess_layers(first.skeleton, first.positions()[0])
-    clips = []
+    clips, taken = [], set()
     for f in group.files:
         clip_name, tags = _name_and_tags(f.stem, prefix)
+        base, n = clip_name, 1
+        while clip_name.lower() in taken:  # two file names that clean up alike ("walk 1", "walk_1")
+            n += 1
+            clip_name = f"{base}_{n}"
+        taken.add(clip_name.lower())
         clips.append({"file": f.name, "name": clip_name, "tags": tags})
     clip_dir = os.path.relpath(folder.resolve(), Path(relative_to).resolve().parent)
     return {

@@ -6,6 +6,7 @@ This is where names meet data: layer roots and weights must name real joints, la
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +20,15 @@ from mlmg.motion.clip import Clip
 from mlmg.motion.resample import nominal_rate, resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
-from mlmg.project.config import FrameParams, ProjectConfig, TransitionRule, clip_paths, load_config, matches
+from mlmg.project.config import (
+    ClipConfig,
+    FrameParams,
+    ProjectConfig,
+    TransitionRule,
+    clip_paths,
+    load_config,
+    matches,
+)
 
 
 def layer_parents(layers: list[Layer]) -> list[int]:
@@ -148,6 +157,21 @@ class Project:
         return allowed
 
 
+def _part(clip: Clip, cfg: ClipConfig, where: str, path: Path) -> Clip:
+    """The frames of ``clip`` from ``cfg.start`` to ``cfg.end`` seconds (the whole clip without
+    them), as a clip of its own; a ConfigError if that is not inside the file."""
+    first = 0 if cfg.start is None else round(cfg.start * clip.fps)
+    stop = clip.n_frames if cfg.end is None else round(cfg.end * clip.fps)
+    past = ("start", cfg.start) if first >= clip.n_frames else ("end", cfg.end) if stop > clip.n_frames else None
+    if past is not None:
+        raise ConfigError(
+            f"{where}: {past[0]} = {past[1]:g} s is past the end of {cfg.file}, which lasts {clip.duration:.4g} s "
+            f"({clip.n_frames} frames at {clip.fps:g} fps)",
+            path,
+        )
+    return clip.frames(first, max(stop, first + 1))
+
+
 def load_project(path: str | Path) -> Project:
     """Read a config and its clips, and resolve layers, weights and tags against the skeleton."""
     path = Path(path)
@@ -156,10 +180,15 @@ def load_project(path: str | Path) -> Project:
     for cfg, file in zip(config.clips, files, strict=True):
         if not file.is_file():
             raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
-    clips = load_bvhs(files)
-    for clip, cfg, name in zip(clips, config.clips, config.clip_names(), strict=True):
+    uses = Counter(files)
+    read = dict(zip(uses, load_bvhs(list(uses)), strict=True))  # each file once, however many clips cut it
+    clips = []
+    for i, (cfg, file, name) in enumerate(zip(config.clips, files, config.clip_names(), strict=True)):
+        shared = uses[file] > 1 or cfg.start is not None or cfg.end is not None
+        clip = _part(read[file], cfg, f"clips[{i}]", path) if shared else read[file]
         clip.name = name
         clip.tags = cfg.tags
+        clips.append(clip)
     up = detect_up(clips) if config.up == "auto" else config.up
     clips = [to_y_up(c, up) for c in clips]
     fps = config.build.fps or project_rate([c.fps for c in clips], [c.n_frames for c in clips])
