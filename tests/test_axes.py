@@ -70,6 +70,7 @@ def test_a_z_up_file_reads_as_its_y_up_original_and_is_written_back_z_up(origina
     clip = to_y_up(as_read, "z")
     assert clip.skeleton.up == "z"
     np.testing.assert_allclose(clip.positions(), original.positions(), atol=1e-6)
+    assert format_bvh(clip) == path.read_text()  # with the numbers it was read with: the file itself
     # written from its pose (not the file's own numbers), it comes out as the Z-up file was
     clip.channel_values = None
     again = tmp_path / "again.bvh"
