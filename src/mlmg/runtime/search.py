@@ -39,6 +39,17 @@ CORRIDOR_TARGETS = 8  # the corridor follows the clip paths to this many nearest
 TREE_MEMORY_BYTES = 64 * 2**20
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """``array`` as a read-only view: numba compiles a kernel apart for writable and read-only
+    arrays, and a graph built in memory (the demo) must run the kernels a graph loaded from its
+    file (memory-mapped, read-only) runs, one compiled copy of each in the cache."""
+    if not array.flags.writeable:
+        return array
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 @dataclass(frozen=True)
 class Plan:
     """Transitions to take in order; ``arrival`` seconds until the target clip is reached."""
@@ -178,11 +189,13 @@ class LayerSearch:
         self.level = level
         n = graph.n_nodes
         ptr, order = graph.out_csr()
-        self.indptr, self.indices, self.edge = _node_edges(graph.node_clip, ptr, order, graph.trans_dst)
+        self._node_clip = _read_only(graph.node_clip)
+        self.indptr, self.indices, self.edge = _node_edges(self._node_clip, ptr, order, _read_only(graph.trans_dst))
         self._weights: dict[bool, np.ndarray] = {}
         self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
         self._dist = np.full(n, np.inf)
         self._via = np.full(n, -1, dtype=np.int64)
+        self._via_read = _read_only(self._via)  # what a path is walked back on, as a kept tree's
         self._touched = np.empty(n, dtype=np.int64)
         self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
         self._trees: OrderedDict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
@@ -199,8 +212,10 @@ class LayerSearch:
         found = self._weights.get(smooth)
         if found is None:
             g, cost_seconds = self.graph, SMOOTH_COST_SECONDS if smooth else COST_SECONDS
-            found = self._weights[smooth] = _edge_weights(self.indices, self.edge, g.node_frame, g.transitions.cost,
-                                                          float(self.fps), g.window / self.fps, cost_seconds)
+            found = self._weights[smooth] = _edge_weights(
+                self.indices, self.edge, _read_only(g.node_frame), _read_only(g.transitions.cost), float(self.fps),
+                g.window / self.fps, cost_seconds,
+            )
         return found
 
     def corridor(self, clip: int, targets: np.ndarray, leave: bool) -> np.ndarray:
@@ -253,7 +268,7 @@ class LayerSearch:
         allowed = self.corridor(clip, targets, leave) if large else self._all_clips
         if large:
             dist, via = self._dist, self._via
-            count = _dijkstra(self.indptr, self.indices, self.weights(smooth), g.node_clip, allowed, start,
+            count = _dijkstra(self.indptr, self.indices, self.weights(smooth), self._node_clip, allowed, start,
                               SEARCH_LIMIT, dist, via, self._touched)
             reached = self._touched[:count].copy()
         else:
@@ -271,7 +286,7 @@ class LayerSearch:
                 total = total + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + total)
             pick = np.lexsort((candidates, total))[0]
             best = int(candidates[pick])
-            edges = _path_transitions(via, self.edge, self.indptr, start, best)
+            edges = _path_transitions(self._via_read if large else via, self.edge, self.indptr, start, best)
             arrival = float(lead + dist[best])
             return Plan(tuple(edges.tolist()), arrival, int(g.node_clip[best]), int(g.node_frame[best]))
         finally:
@@ -287,7 +302,7 @@ class LayerSearch:
         if found is not None:
             self._trees.move_to_end(key)
             return found
-        count = _dijkstra(self.indptr, self.indices, self.weights(smooth), self.graph.node_clip, self._all_clips,
+        count = _dijkstra(self.indptr, self.indices, self.weights(smooth), self._node_clip, self._all_clips,
                           start, SEARCH_LIMIT, self._dist, self._via, self._touched)
         reached = self._touched[:count].copy()
         found = (self._dist.copy(), self._via.copy(), reached)
