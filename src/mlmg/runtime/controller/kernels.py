@@ -106,8 +106,8 @@ def _copy_joint(src_r, src_t, j, rot, trans):  # noqa: ANN001, ANN202 - joint j 
 
 
 @njit(cache=True)
-def _sample(clip, frame, joints, n, g, rot, trans):  # noqa: ANN001, ANN202 - compose.track_pose of a clip
-    clip_start, clip_rot, clip_trans = g[0], g[1], g[2]
+def _sample(clip, frame, joints, n, clip_start, clip_rot, clip_trans, rot, trans):  # noqa: ANN001, ANN202
+    """compose.track_pose of a clip."""
     count = clip_start[clip + 1] - clip_start[clip]
     f = min(frame, float(count - 1))
     lo = int(math.floor(f))
@@ -137,71 +137,74 @@ def _source_share(t, sw, inertialize):  # noqa: ANN001, ANN202 - compose._source
 
 @njit(cache=True)
 def _clip_row(clip, frame, clip_start):  # noqa: ANN001, ANN202 - the table row of int(frame), clamped into the clip
+    # every caller passes (int, float), as to _corrected: one compiled signature each
     return clip_start[clip] + min(max(int(frame), 0), clip_start[clip + 1] - clip_start[clip] - 1)
 
 
 @njit(cache=True)
-def _body_heading(body, root, g, inertialize):  # noqa: ANN001, ANN202 - compose.body_heading
-    clip_start, heading = g[0], g[3]
-    src_clip, src_frame, dst_clip, dst_frame, theta = g[7], g[8], g[9], g[10], g[11]
-    sw = g[22]
+def _body_heading(body, clip_start, heading, src_clip, src_frame, dst_clip, dst_frame,  # noqa: ANN001, ANN202
+                  theta, sw, inertialize):  # noqa: ANN001
+    """compose.body_heading; the transition columns are the whole-body layer's."""
     if body[EDGE] < 0.0:
         return heading[_clip_row(int(body[CLIP]), body[FRAME], clip_start)] + body[THETA]
     t = int(body[BT])
     at = t + int(body[BOFF])
     e = int(body[EDGE])
-    src = heading[_clip_row(src_clip[root][e], src_frame[root][e] + at, clip_start)]
-    dst = heading[_clip_row(dst_clip[root][e], dst_frame[root][e] + at, clip_start)] + theta[root][e]
+    src = heading[_clip_row(np.int64(src_clip[e]), float(src_frame[e] + at), clip_start)]
+    dst = heading[_clip_row(np.int64(dst_clip[e]), float(dst_frame[e] + at), clip_start)] + theta[e]
     dst += np.rint((src - dst) / (2 * np.pi)) * 2 * np.pi
     w = _source_share(t, sw, inertialize)
     return w * src + (1.0 - w) * dst + body[THETA]
 
 
 @njit(cache=True)
-def _corrected(li, clip, frame, heading_now, aw, g):  # noqa: ANN001, ANN202 - splice.posture_rotation
-    row = _clip_row(clip, frame, g[0])
-    turn = about_y(heading_now - g[3][row])
-    q = g[4]
+def _corrected(li, clip, frame, heading_now, aw, clip_start, heading, q):  # noqa: ANN001, ANN202
+    """splice.posture_rotation."""
+    row = _clip_row(clip, frame, clip_start)
+    turn = about_y(heading_now - heading[row])
     world = qmul(turn[0], turn[1], turn[2], turn[3], q[row, li, 0], q[row, li, 1], q[row, li, 2], q[row, li, 3])
     return qmul(-aw[0], -aw[1], -aw[2], aw[3], world[0], world[1], world[2], world[3])
 
 
 @njit(cache=True)
-def _splice(li, tr, rot, heading_now, g):  # noqa: ANN001, ANN202 - compose.splice_posture: the layer root's rotation
-    src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
-    attach_chain, attach_size, sw = g[18], g[19], g[22]
-    chain = attach_chain[li]
+def _splice(li, tr, rot, heading_now, clip_start, heading, root_world, src_clip, src_frame,  # noqa: ANN001, ANN202
+            dst_clip, dst_frame, chain, chain_size, sw):  # noqa: ANN001
+    """compose.splice_posture: layer ``li``'s root rotation; the transition columns and the
+    attachment chain are that layer's."""
     aw = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
-    for i in range(1, attach_size[li]):
+    for i in range(1, chain_size):
         j = chain[i]
         aw = qmul(aw[0], aw[1], aw[2], aw[3], rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3])
     if tr[EDGE] < 0.0:
-        return _corrected(li, int(tr[CLIP]), tr[FRAME], heading_now, aw, g)
+        return _corrected(li, int(tr[CLIP]), tr[FRAME], heading_now, aw, clip_start, heading, root_world)
     t = int(tr[BT])
     at = t + int(tr[BOFF])
     e = int(tr[EDGE])
-    a = _corrected(li, src_clip[li][e], src_frame[li][e] + at, heading_now, aw, g)
-    b = _corrected(li, dst_clip[li][e], dst_frame[li][e] + at, heading_now, aw, g)
+    a = _corrected(li, np.int64(src_clip[e]), float(src_frame[e] + at), heading_now, aw, clip_start, heading,
+                   root_world)
+    b = _corrected(li, np.int64(dst_clip[e]), float(dst_frame[e] + at), heading_now, aw, clip_start, heading,
+                   root_world)
     return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - sw[t])
 
 
 @njit(cache=True)
-def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp):  # noqa: ANN001, ANN201
+def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,  # noqa: ANN001, ANN201
+                clip_start, src_clip, src_frame, dst_clip, dst_frame, sw):  # noqa: ANN001
     """The post-process of a row's final pose (J, 4), (J, 3), in place: foot locking on the
-    whole-body motion's contacts (compose.foot_contact)."""
+    whole-body motion's contacts (compose.foot_contact); the transition columns are the
+    whole-body layer's."""
     if not flags[F_FOOT_LOCK] or contact.size == 0:
         return
-    clip_start, src_clip, src_frame, dst_clip, dst_frame, sw = g[0], g[7], g[8], g[9], g[10], g[22]
     if body[EDGE] < 0.0:
         at = _clip_row(int(body[CLIP]), body[FRAME], clip_start)
     else:
         t = int(body[BT])
         shifted = t + int(body[BOFF])
-        root, e = flags[F_ROOT], int(body[EDGE])
+        e = int(body[EDGE])
         if _source_share(t, sw, flags[F_INERTIALIZE]) >= 0.5:
-            at = _clip_row(src_clip[root][e], src_frame[root][e] + shifted, clip_start)
+            at = _clip_row(np.int64(src_clip[e]), float(src_frame[e] + shifted), clip_start)
         else:
-            at = _clip_row(dst_clip[root][e], dst_frame[root][e] + shifted, clip_start)
+            at = _clip_row(np.int64(dst_clip[e]), float(dst_frame[e] + shifted), clip_start)
     contacts = feet[0]
     for leg in range(contact.size):
         contact[leg] = contacts[at, leg]
@@ -213,7 +216,10 @@ def finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, 
 def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
     slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
+    clip_start, clip_rot, clip_trans, heading, root_world = g[0], g[1], g[2], g[3], g[4]
+    src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
     layer_joints, layer_size, root_joint, pelvis_chain, order, sw = g[14], g[15], g[16], g[17], g[20], g[22]
+    attach_chain, attach_size = g[18], g[19]
     root, window = flags[F_ROOT], flags[F_WINDOW]
     rot, trans = out_rot[row], out_trans[row]
     body = tf[row, root]
@@ -223,7 +229,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         for j in range(n_joints):
             _copy_joint(slot_rot[row, root, t], slot_trans[row, root, t], j, rot, trans)
     else:
-        _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, g, rot, trans)
+        _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
             align_root_pose(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
     heading_now = 0.0
@@ -240,12 +246,17 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 j = joints[i]
                 _copy_joint(slot_rot[row, li, t], slot_trans[row, li, t], j, tmp_r, tmp_t)
         else:
-            _sample(int(tr[CLIP]), tr[FRAME], joints, n, g, tmp_r, tmp_t)
+            _sample(int(tr[CLIP]), tr[FRAME], joints, n, clip_start, clip_rot, clip_trans, tmp_r, tmp_t)
         if flags[F_SPLICE_POSTURE]:
             if not heading_known:
-                heading_now, heading_known = _body_heading(body, root, g, flags[F_INERTIALIZE]), True
+                heading_now = _body_heading(body, clip_start, heading, src_clip[root], src_frame[root], dst_clip[root],
+                                            dst_frame[root], g[11][root], sw, flags[F_INERTIALIZE])
+                heading_known = True
             rj = root_joint[li]
-            tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(li, tr, rot, heading_now, g)
+            tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(
+                li, tr, rot, heading_now, clip_start, heading, root_world, src_clip[li], src_frame[li], dst_clip[li],
+                dst_frame[li], attach_chain[li], attach_size[li], sw,
+            )
         if tr[MODE] == FADE:
             w = sw[min(int(tr[FADE_T]), window - 1)]
             for i in range(n):
@@ -259,7 +270,8 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
             for i in range(n):
                 j = joints[i]
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
-    finish_pose(row, body, rot, trans, g, feet, flags, foot_state, contact, wq, wp)
+    finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
+                src_frame[root], dst_clip[root], dst_frame[root], sw)
 
 
 @njit(cache=True)
