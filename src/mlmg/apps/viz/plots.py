@@ -248,6 +248,7 @@ def plot_oms(
                         fontsize=font - 1,
                         color=colour,
                         fontstyle=style,
+                        in_layout=False,  # inside its cell: the layout need not measure each of n * n texts
                     )
     off = table.copy()
     np.fill_diagonal(off, np.inf)
