@@ -255,12 +255,12 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
                 seg_state[0] = -1
         # minima of row r - 1 now that its lower neighbours are known; the last interior
         # row, when no halo row follows it (bottom of the tile), against a row of inf
-        if ri0 <= r - 1 < ri1:
-            count = _detect(dr, ar, br, flags, r - 1, max(ci0, r) if diag else ci0, ci1, 1,
+        if ri0 <= r - 1 < ri1:  # (np.int64(1): a literal 1 would compile _detect apart from _matrix_minima's)
+            count = _detect(dr, ar, br, flags, r - 1, max(ci0, r) if diag else ci0, ci1, np.int64(1),
                             ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
         if r == ri1 - 1 and nr == ri1:
             dr[(r + 1) % 3, :] = np.inf
-            count = _detect(dr, ar, br, flags, r, max(ci0, r + 1) if diag else ci0, ci1, 1,
+            count = _detect(dr, ar, br, flags, r, max(ci0, r + 1) if diag else ci0, ci1, np.int64(1),
                             ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
     return count
 
