@@ -159,6 +159,10 @@ def load_project(path: str | Path) -> Project:
         clip.name = name
         clip.tags = cfg.tags
     fps = config.build.fps or project_rate([c.fps for c in clips], [c.n_frames for c in clips])
+    try:  # before any resampling: a rate that gives too many frames is refused without making them
+        frames = config.build.in_frames(fps)
+    except ConfigError as exc:
+        raise ConfigError(exc.message, path) from None
     resampled = {c.name: c.fps for c in clips if not same_rate(c.fps, fps)}
     clips = [resample(c, fps) if c.name in resampled else c for c in clips]
     skeleton = clips[0].skeleton
@@ -184,10 +188,6 @@ def load_project(path: str | Path) -> Project:
         weights.append(w)
     try:
         parents = layer_parents(layers)
-    except ConfigError as exc:
-        raise ConfigError(exc.message, path) from None
-    try:
-        frames = config.build.in_frames(fps)
     except ConfigError as exc:
         raise ConfigError(exc.message, path) from None
     return Project(
