@@ -27,7 +27,8 @@ def check_inputs(points: Sequence[np.ndarray], w: np.ndarray, k: int) -> tuple[l
     w = np.asarray(w, dtype=np.float64)
     clips = []
     for c, p in enumerate(points):
-        p = np.asarray(p, dtype=np.float64)
+        # contiguous: a layer's points (an einsum's strided result) would compile the kernels again
+        p = np.ascontiguousarray(p, dtype=np.float64)
         if p.ndim != 3 or p.shape[2] != 3:
             raise BuildError(f"clip {c}: points must have shape (frames, joints, 3), got {p.shape}")
         if w.shape != (p.shape[1],):
