@@ -224,10 +224,7 @@ class Batch:
         for row in self.dirty:
             self.push(row)
         self.dirty.clear()
-        n_slow = kernels.step_rows(
-            rows, self.tf, self.steps, self.played, self.stale, self.slow, self.work, self.g, self.feet, self.flags,
-            self.params, self.buffers,
-        )  # fmt: skip
+        n_slow = self._kernel(rows, rows.size, True)
         if not n_slow:
             return
         stepped, failures = 0, []
@@ -243,9 +240,16 @@ class Batch:
                 continue
             self.slow[stepped] = row
             stepped += 1
-        kernels.compose_rows(self.slow, stepped, self.tf, self.g, self.feet, self.flags, self.buffers)
+        self._kernel(self.slow, stepped, False)  # compose the rows the Python code stepped
         if failures:
             raise StepFailures(failures)
+
+    def _kernel(self, rows: np.ndarray, n: int, advance: bool) -> int:
+        """kernels.step_rows on this batch's arrays."""
+        return kernels.step_rows(
+            rows, n, advance, self.tf, self.steps, self.played, self.stale, self.slow, self.work, self.g, self.feet,
+            self.flags, self.params, self.buffers,
+        )
 
     def step_one(self, row: int) -> None:
         """One frame of one row; its error, if its step fails, is raised as it is."""

@@ -275,35 +275,33 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True)
-def step_rows(rows, tf, steps, played, stale, slow, work, g, feet, flags, params, buffers):  # noqa: ANN001, ANN201
-    """Step every row of ``rows`` whose step is quiet (advance, count the step and the whole-body
-    clip's frame in ``played``, compose; marked stale:
-    its Python tracks lag behind); the others go to ``slow``, untouched. Returns how many.
+def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, flags, params,  # noqa: ANN001, ANN201
+              buffers):  # noqa: ANN001
+    """With ``advance``: step every row of ``rows[:n]`` whose step is quiet (advance, count the
+    step and the whole-body clip's frame in ``played``, compose; marked stale: its Python tracks
+    lag behind); the others go to ``slow``, untouched. Returns how many. Without ``advance``:
+    compose the poses of ``rows[:n]`` (steps the Python code made) and return 0. One kernel for
+    both: numba compiles and optimizes a kernel's callees (all of the composition) again into
+    every kernel that calls them, about 2 s of a fresh install's first run per kernel.
 
     ``buffers`` = blend frames (rows, layers, k, J, 4) and (..., 3), poses (rows, J, 4) and
     (rows, J, 3), foot-lock state (rows, legs, 11), then scratch space."""
     n_slow = 0
-    for i in range(rows.size):
+    for i in range(n):
         row = rows[i]
-        for li in range(work.shape[0]):
-            for f in range(work.shape[1]):
-                work[li, f] = tf[row, li, f]
-        if not _advance(work, g, flags, params):
-            slow[n_slow] = row
-            n_slow += 1
-            continue
-        for li in range(work.shape[0]):
-            for f in range(work.shape[1]):
-                tf[row, li, f] = work[li, f]
-        steps[row] += 1
-        played[row, int(work[flags[F_ROOT], CLIP])] += 1
-        stale[row] = 1
+        if advance:
+            for li in range(work.shape[0]):
+                for f in range(work.shape[1]):
+                    work[li, f] = tf[row, li, f]
+            if not _advance(work, g, flags, params):
+                slow[n_slow] = row
+                n_slow += 1
+                continue
+            for li in range(work.shape[0]):
+                for f in range(work.shape[1]):
+                    tf[row, li, f] = work[li, f]
+            steps[row] += 1
+            played[row, int(work[flags[F_ROOT], CLIP])] += 1
+            stale[row] = 1
         _compose(row, tf, g, feet, flags, buffers)
     return n_slow
-
-
-@njit(cache=True)
-def compose_rows(rows, n, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN201
-    """Compose the poses of ``rows[:n]`` (steps made by the Python code)."""
-    for i in range(n):
-        _compose(rows[i], tf, g, feet, flags, buffers)
