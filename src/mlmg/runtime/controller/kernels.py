@@ -212,7 +212,7 @@ def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,
               feet[6][0], wq, wp)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # into step_rows, its one caller: compiled and optimized once, there
 def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
     slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
