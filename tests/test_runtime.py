@@ -412,9 +412,11 @@ def test_a_looping_walk_never_freezes_a_frame(sample_graph, start):
 
 
 def test_a_clip_whose_only_loop_lands_where_it_starts_plays_on(tmp_path):
-    """One walk take alone: its graph is a single loop whose landing is where playback starts.
-    The loop's landing is in the run the clip plays on from, which the search used to leave out
-    (it counted only landings behind the current frame or in other clips): a dead end at once."""
+    """One walk take alone, at a threshold that keeps one transition: its graph is a single loop
+    whose landing is where playback starts. The loop's landing is in the run the clip plays on
+    from, which the search used to leave out (it counted only landings behind the current frame
+    or in other clips): a dead end at once."""
+    import tomli_w
     from conftest import SAMPLES
 
     from mlmg.construct.layers import build_multilayer
@@ -424,8 +426,10 @@ def test_a_clip_whose_only_loop_lands_where_it_starts_plays_on(tmp_path):
     folder = tmp_path / "one"
     folder.mkdir()
     (folder / "walk.bvh").write_bytes((SAMPLES / "dataset-1_walk_normal_001.bvh").read_bytes())
-    [(config, _, _)] = write_default_config(folder, tmp_path / "one.toml")
-    graph = build_multilayer(load_project(config))
+    [(path, config, _)] = write_default_config(folder, tmp_path / "one.toml")
+    config["build"]["threshold"] = 1.05  # the walk's cleanest loop is 1.03, its next 1.19
+    path.write_bytes(tomli_w.dumps(config).encode())
+    graph = build_multilayer(load_project(path))
     body = graph.layers[graph.root_layer].graph
     assert body.transitions.rms.size == 1 and body.trans_dst[0] == 0  # the premise: one loop, onto node 0
     c = Controller(graph, seed=0)
