@@ -24,9 +24,10 @@ class Settings:
     ``max_rate=1`` turns time-warp off in that direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
-    sample: median 0.98 / 0.90 / 1.13 s instead of 1.02 / 1.13 / 1.88 s for 1 / 2 / 3 layers; the
-    mean transition RMS is lower with 2 layers and 2 % higher with 3 (p95 lower with both), and a
-    return to one layer takes about 0.55 s longer (benchmarks/runtime.py), so they stay opt-in.
+    sample: median 0.98 / 0.90 / 1.13 s instead of 1.00 / 1.13 / 1.83 s for 1 / 2 / 3 layers; the
+    mean transition RMS is lower with 2 layers and 2 % higher with 3 (p95 lower with 3: an early
+    arm leaves from the parent's current clip, not its target), and a return to one layer from 3
+    takes about 0.1 s longer (benchmarks/runtime.py), so they stay opt-in.
     """
 
     min_rate: float = 0.8
