@@ -415,11 +415,14 @@ def plot_connectivity(
     x, clips, frames = c.curve.T
     # measured at the dots (the build's probes); between two dots the share is somewhere in between
     ax.step(x, clips, where="post", color="C0", lw=2.0, marker=".", ms=4, label="clips in the largest strong component")
-    ax.step(x, frames, where="post", color="C1", lw=1.4, ls="--", label="their frames")
+    ax.step(x, frames, where="post", color="C1", lw=1.4, ls="--", label="the frames it plays")
     ax.axvspan(c.ceiling, max(float(x.max()), c.ceiling) * 1.05, color="#cccccc", alpha=0.6, lw=0)
     ax.axvline(c.ceiling, color="#777777", lw=1.0, label=f"ceiling {c.ceiling:.1f} (figure height {c.height:.0f})")
     if c.mode == "auto":
         ax.axhline(c.target, color="C2", lw=1.0, ls=":", label=f"target {c.target:.0%}")
+        at_ceiling = float(frames[max(np.searchsorted(x, c.ceiling, side="right") - 1, 0)])
+        ax.axhline(c.target * at_ceiling, color="C1", lw=1.0, ls=":",
+                   label=f"frames: {c.target:.0%} of what the ceiling plays")  # fmt: skip
     at = float(clips[np.searchsorted(x, c.threshold, side="right") - 1])
     how = {"auto": "chosen", "fixed": "set in the config", "quantile": "quantile"}[c.mode]
     ax.plot([c.threshold], [at], "o", ms=9, mfc="C3", mec="black", zorder=5, label=f"{how}: {c.threshold:.2f}")
