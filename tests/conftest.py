@@ -36,6 +36,40 @@ def numba_cache_is_cold() -> bool:
     return False
 
 
+def stale_numba_caches(src: Path = REPO / "src") -> list[Path]:
+    """The in-tree cache files of numba kernels that compiled in code from another kernel module
+    changed since: numba checks only a kernel's own file, so after an edit to footlock.py the
+    kernels that inline its lock_step would keep running the old one (a fresh clone or install
+    has no cache)."""
+    kernels = {m for m in (src / "mlmg").rglob("*.py") if "@njit" in m.read_text()}
+    imports: dict[Path, set[Path]] = {}  # the kernel modules each kernel module imports
+    for module in kernels:
+        names = re.findall(r"^\s*(?:from|import) (mlmg(?:\.\w+)+)", module.read_text(), re.MULTILINE)
+        imports[module] = {p for p in (src / (n.replace(".", "/") + ".py") for n in names) if p in kernels}
+
+    def depends_on(module: Path) -> set[Path]:
+        seen, todo = set(), [module]
+        while todo:
+            for dep in imports.get(todo.pop(), ()):
+                if dep not in seen:
+                    seen.add(dep)
+                    todo.append(dep)
+        return seen
+
+    stale = []
+    for module in imports:
+        changed = max((d.stat().st_mtime for d in depends_on(module)), default=0.0)
+        caches = (module.parent / "__pycache__").glob(module.stem + ".*.nb[ic]")
+        stale += [c for c in caches if c.stat().st_mtime < changed]  # (and files of kernels since moved)
+    return stale
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if not hasattr(config, "workerinput"):  # once, before any worker imports a kernel
+        for cache in stale_numba_caches():
+            cache.unlink(missing_ok=True)
+
+
 # The modules that take long for their few tests. Under pytest-xdist they run first, one per worker
 # as it comes free, so that no worker is left running one of them alone at the end (the Makefile
 # passes --no-loadscope-reorder, which keeps this order instead of putting the most tests first).
@@ -48,7 +82,9 @@ LONG_MODULES = (
 # subprocesses) or, for every module not named here, "all". Measured per module with an empty
 # NUMBA_CACHE_DIR (the kernels whose cache files a run of the module leaves there); a module named
 # here that needs more only compiles it itself, as every worker did before the warm-up existed.
-KERNEL_FREE = ("test_script_parser.py", "test_config_fuzz.py", "test_graph.py", "test_outputs.py")
+KERNEL_FREE = (
+    "test_script_parser.py", "test_config_fuzz.py", "test_graph.py", "test_outputs.py", "test_numba_cache.py",
+)
 BUILD_KERNELS_ONLY = (
     "test_bad_inputs.py", "test_blend.py", "test_bvh.py", "test_bvh_fuzz.py", "test_bvh_limits.py", "test_config.py",
     "test_connectivity.py", "test_distance.py", "test_graph_validation.py", "test_init.py", "test_layer_tree.py",
