@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+from conftest import SAMPLES
 
 import mlmg
 from mlmg.runtime.blend import blend_poses
 from mlmg.runtime.metrics import blend_jumps, evaluate, velocity_jumps
 
-SAMPLE = Path(__file__).resolve().parents[1] / "data" / "bandai-namco-1"
-
 
 def _clip(kind: str) -> mlmg.Clip:
-    return mlmg.load_bvh(SAMPLE / f"dataset-1_{kind}_001.bvh")
+    return mlmg.load_bvh(SAMPLES / f"dataset-1_{kind}_001.bvh")
 
 
 def test_stretches_marked_blended_but_played_as_captured_score_as_their_surroundings():

@@ -202,8 +202,7 @@ def build_multilayer(
             "frames": int(lengths.sum()),
             "fps": project.frames.fps,
             "resampled": project.resampled,
-            "up": project.skeleton.up,
-            "up_detected": project.up_detected,
+            "up_detected": project.up_detected,  # the axis itself is the skeleton's (Skeleton.up)
         },
         feet=FootData.from_clips(project.skeleton, project.clips, positions),
     )

@@ -81,7 +81,11 @@ class Project:
     weights: list[np.ndarray]
     frames: FrameParams
     resampled: dict[str, float] = field(default_factory=dict)  # clip name -> the rate it was captured at
-    up_detected: bool = False  # the files' up axis (the skeleton's ``up``) was detected, not given
+
+    @property
+    def up_detected(self) -> bool:
+        """Whether the files' up axis (the skeleton's ``up``) was detected rather than given."""
+        return self.config.up == "auto"
 
     @property
     def skeleton(self) -> Skeleton:
@@ -232,5 +236,4 @@ def load_project(path: str | Path) -> Project:
         weights=weights,
         frames=frames,
         resampled=resampled,
-        up_detected=config.up == "auto",
     )
