@@ -129,8 +129,8 @@ def test_a_remembered_search_equals_a_fresh_one(sample_graph):
     lg = g.layers[g.root_layer]
     walk, bow = g.clip_index("walk_normal"), g.clip_index("bow_normal")
 
-    def late(frames, arrival):
-        return 0.01 * frames
+    def late(landings):
+        return 0.01 * landings.frame
 
     asks = [
         (walk, 30.2, [bow], False, False, None),

@@ -300,12 +300,14 @@ def test_sync_blend_only_when_a_transition_would_be_good(sample_graph):
         c.release("Upper-Body")
         for _ in range(200):
             track = c.tracks[upper]
-            before = (track.clip, track.frame, *c.effective(0)) if track.mode in (Mode.RETURN, Mode.SYNC) else None
+            before = (track.clip, track.frame) if track.mode in (Mode.RETURN, Mode.SYNC) else None
             n = len(c.events)
             c.step()
             if any(e.event == "sync-blend" for e in c.events[n:]):
                 seen += 1
-                clip, frame, parent_clip, parent_frame = before
+                # the part decides where it stood against where its parent is: the parent moves
+                # first in a frame (and plays on, not blending, when a part blends into it)
+                (clip, frame), (parent_clip, parent_frame) = before, c.effective(0)
                 a, b = c.state.features.cloud(upper, clip), c.state.features.cloud(upper, parent_clip)
                 k, w = g.window, c.state.features.layers[upper].cloud_weights
                 f, p = int(frame), int(parent_frame)

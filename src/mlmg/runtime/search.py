@@ -60,6 +60,21 @@ class Plan:
     landing_frame: int
 
 
+@dataclass(frozen=True)
+class Landings:
+    """The candidate ends of a plan, for a landing penalty: each one's clip, frame and arrival
+    (seconds); the last transition on the way there: the clip and frame it leaves from and the
+    frame it lands on, whence the candidate is played on to (-1 for all three: none, the
+    candidate is played on to from the start)."""
+
+    clip: np.ndarray
+    frame: np.ndarray
+    arrival: np.ndarray
+    from_clip: np.ndarray
+    from_frame: np.ndarray
+    landed_frame: np.ndarray
+
+
 @njit(cache=True, nogil=True)
 def _dijkstra(indptr, indices, weights, node_clip, allowed, start, limit, dist, via, touched):
     """Shortest distances from ``start`` over nodes whose clip is ``allowed``, up to ``limit``.
@@ -135,6 +150,20 @@ def _path_transitions(via, edge, indptr, start, end):  # noqa: ANN001, ANN202
             count -= 1
             out[count] = edge[e]
         node = np.searchsorted(indptr, e, side="right") - 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _last_transitions(via, edge, nodes):  # noqa: ANN001, ANN202
+    """The last transition on the search's path to each of ``nodes`` (-1: none): walked back
+    along playback edges (from node n - 1 to n) to the node a transition reached."""
+    out = np.full(nodes.size, -1, dtype=np.int64)
+    for i in range(nodes.size):
+        node = nodes[i]
+        while via[node] >= 0 and edge[via[node]] < 0:
+            node -= 1
+        if via[node] >= 0:
+            out[i] = edge[via[node]]
     return out
 
 
@@ -267,13 +296,13 @@ class LayerSearch:
         *,
         leave: bool = False,
         smooth: bool = False,
-        landing_penalty: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        landing_penalty: Callable[[Landings], np.ndarray] | None = None,
     ) -> Plan | None:
         """The cheapest plan from (clip, frame) to any node of a clip in ``targets``.
 
         With ``leave`` the plan must take at least one transition even if ``clip`` is a target
         (used to loop a clip that is about to end); ``smooth`` weighs transition quality over
-        time, for plans nobody is waiting for. ``landing_penalty(frames, arrival_seconds)`` adds
+        time, for plans nobody is waiting for. ``landing_penalty(landings)`` (:class:`Landings`) adds
         seconds per candidate landing (e.g. how long synchronizing from there would take).
         """
         g = self.graph
@@ -293,24 +322,19 @@ class LayerSearch:
         else:
             dist, via, reached = self._tree(start, smooth)
         try:
-            is_target = np.isin(g.node_clip[reached], targets)
-            if leave:  # nodes reached by playing on from here do not count: a transition must come
-                run_end = self.clip_first[clip + 1]
-                is_target &= ~((reached >= start) & (reached < run_end))
-            candidates = reached[is_target]
-            into = np.full(candidates.size, -1)  # a transition taken after the path to each candidate
-            travel = dist[candidates]
-            if leave and candidates.size == 0 and clip in targets:
-                # no other way on: a transition back into this run of the clip (a loop within it)
-                into = self._landing_in(start, run_end)
-                into = into[np.isfinite(dist[g.trans_src[into]])]
+            if leave:  # the candidates are the transitions into a target: one must be taken
+                into = self._ways_in(targets, dist, start, self.clip_first[clip + 1])
                 candidates = g.trans_dst[into]
                 travel = dist[g.trans_src[into]] + self.weights(smooth)[self.transition_position[into]]
+            else:
+                candidates = reached[np.isin(g.node_clip[reached], targets)]
+                into = np.full(candidates.size, -1)  # a transition taken after the path to each candidate
+                travel = dist[candidates]
             if candidates.size == 0:
                 return None
             total = travel
             if landing_penalty is not None:
-                total = travel + landing_penalty(g.node_frame[candidates].astype(np.float64), lead + travel)
+                total = travel + landing_penalty(self._landings(candidates, into, via, lead + travel))
             pick = int(np.lexsort((candidates, total))[0])
             best, last = int(candidates[pick]), int(into[pick])
             upto = best if last < 0 else int(g.trans_src[last])
@@ -321,6 +345,33 @@ class LayerSearch:
             if large:
                 dist[reached] = np.inf
                 via[reached] = -1
+
+    def _ways_in(self, targets: np.ndarray, dist: np.ndarray, start: int, run_end: int) -> np.ndarray:
+        """The transitions into a clip of ``targets`` whose source the search reached. One that
+        lands ahead in the run being played (``start`` .. ``run_end`` - 1) only skips frames, so
+        those count only when there is no other way on (a loop within a one-take clip)."""
+        g = self.graph
+        clips = np.unique(np.asarray(targets, dtype=np.int64))
+        into = np.concatenate([self._landing_in(int(self.clip_first[c]), int(self.clip_first[c + 1])) for c in clips])
+        into = into[np.isfinite(dist[g.trans_src[into]])]
+        ahead = (g.trans_dst[into] >= start) & (g.trans_dst[into] < run_end)
+        return into if ahead.all() else into[~ahead]
+
+    def _landings(self, candidates: np.ndarray, into: np.ndarray, via: np.ndarray, arrival: np.ndarray) -> Landings:
+        """The candidates as :class:`Landings`: ``into`` the transition after each one's path
+        (-1: none), else the last one on the path ``via`` holds."""
+        g = self.graph
+        edge = np.where(into >= 0, into, _last_transitions(via, self.edge, candidates))
+        taken = edge >= 0
+        src, dst = g.trans_src[np.maximum(edge, 0)], g.trans_dst[np.maximum(edge, 0)]
+
+        def where_taken(values: np.ndarray) -> np.ndarray:
+            return np.where(taken, values, -1).astype(np.float64)
+
+        return Landings(
+            g.node_clip[candidates], g.node_frame[candidates].astype(np.float64), arrival,
+            np.where(taken, g.node_clip[src], -1), where_taken(g.node_frame[src]), where_taken(g.node_frame[dst]),
+        )
 
     def _tree(self, start: int, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distances, reaching edges and the nodes reached from ``start`` over the whole graph

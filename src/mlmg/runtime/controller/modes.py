@@ -11,13 +11,14 @@ from mlmg.runtime.controller.track import Homing, Mode, Track
 
 def start(state: State, track: Track, clip: int, frame: float) -> None:
     """(root) FOLLOW -> PLAY at the start of a run."""
-    track.mode, track.clip, track.frame, track.home = Mode.PLAY, clip, frame, clip
+    track.mode, track.clip, track.frame, track.home, track.homes = Mode.PLAY, clip, frame, clip, (clip,)
     state.log(track.layer, "start")
 
 
 def take_over(state: State, track: Track, clip: int, frame: float) -> None:
     """FOLLOW -> PLAY: a child starts from exactly what its parent shows (rule 1 allowed it)."""
     track.clip, track.frame, track.rate, track.mode = clip, frame, 1.0, Mode.PLAY
+    track.homes = ()  # until a plan is adopted: loops go back to the clip taken over
     state.log(track.layer, "take-over")
 
 

@@ -9,31 +9,57 @@ import numpy as np
 from mlmg.errors import RequestError
 from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.state import State
-from mlmg.runtime.controller.track import Track
-from mlmg.runtime.search import Plan
+from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.search import Landings, Plan
 
 LOOP_LOOKAHEAD = 1.0  # seconds before a clip's last graph node at which its loop is planned
 SHORT_LOOP_PENALTY = 60.0  # weighted seconds: a short loop is taken only when no longer one exists
 
 
-def _loop_preference(state: State, li: int, home: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """Extra weight per candidate landing in ``home``: a short replay before the next loop is
-    penalized, and a seeded jitter of up to ``loop_margin`` breaks near-ties."""
+def _cycles(state: State, li: int, landings: Landings) -> tuple[np.ndarray, np.ndarray]:
+    """Frames each landing of a loop surely replays before the next loop leaves (from the blend's
+    start to where that loop is planned), and the cycle it makes: back within one clip, on to
+    where this loop leaves (the next may leave there again), else the same."""
+    planned_at = state.features.layers[li].last_node[landings.clip] - LOOP_LOOKAHEAD * state.fps
+    sure = planned_at - landings.frame + state.window
+    back = (landings.from_clip == landings.clip) & (landings.from_frame >= landings.landed_frame)
+    return sure, np.where(back, np.maximum(landings.from_frame - landings.landed_frame + state.window, sure), sure)
+
+
+def _loop_preference(state: State, li: int) -> Callable[[Landings], np.ndarray]:
+    """Extra weight per candidate landing of a loop, for variety (see ``_cycles``). One that
+    surely replays less than ``min_loop_seconds`` weighs at least half of ``SHORT_LOOP_PENALTY``,
+    so it is taken only when no longer one exists; among those, the longer its cycle the less,
+    so a clip too short for the minimum still takes its longest loop, not its cheapest. A seeded
+    jitter of up to ``loop_margin`` breaks near-ties."""
     settings = state.settings
-    replay = state.features.last_node_frame(li, home) - LOOP_LOOKAHEAD * state.fps
     shortest = settings.min_loop_seconds * state.fps
 
-    def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
-        short = (replay - frames) < shortest
-        return SHORT_LOOP_PENALTY * short + settings.loop_margin * state.rng.random(frames.size)
+    def penalty(landings: Landings) -> np.ndarray:
+        sure, cycle = _cycles(state, li, landings)
+        shortfall = np.clip(1.0 - cycle / shortest, 0.0, 1.0) if shortest > 0 else np.zeros(cycle.size)
+        short = (sure < shortest) * (0.5 + 0.5 * shortfall)
+        return SHORT_LOOP_PENALTY * short + settings.loop_margin * state.rng.random(cycle.size)
 
     return penalty
 
 
-def adopt(state: State, track: Track, plan: Plan) -> None:
-    """Follow ``plan`` to its target clip, which becomes the track's home."""
+def _cycles_short(state: State, li: int, plan: Plan) -> bool:
+    """Does the loop ``plan`` make a cycle shorter than ``min_loop_seconds``?"""
+    g = state.graph.layers[li].graph
+    e = plan.transitions[-1]
+    src, dst = int(g.trans_src[e]), int(g.trans_dst[e])
+    one = np.ones(1)
+    landing = Landings(np.array([plan.target_clip]), one * plan.landing_frame, one * plan.arrival,
+                       np.array([g.node_clip[src]]), one * g.node_frame[src], one * g.node_frame[dst])  # fmt: skip
+    return bool(_cycles(state, li, landing)[1][0] < state.settings.min_loop_seconds * state.fps)
+
+
+def adopt(state: State, track: Track, plan: Plan, homes: np.ndarray) -> None:
+    """Follow ``plan`` to its target clip, which becomes the track's home; ``homes`` are all the
+    clips that answer the request, where its loops may go."""
     track.plan = list(plan.transitions)
-    track.home = plan.target_clip
+    track.home, track.homes = plan.target_clip, tuple(int(c) for c in homes)
     track.arrived = not plan.transitions
     names = state.clip_names
     if not plan.transitions:
@@ -52,15 +78,26 @@ def plan_loop(state: State, track: Track) -> None:
     """Commit to a clean way on from this clip, back home (the clip is ending, or a child needs to
     know where its parent will be); a child with no way on fades into its parent.
 
-    For variety, landings that would replay less than ``min_loop_seconds`` of home before the
-    next loop lose to longer ones, and ways on within ``loop_margin`` of the cheapest are drawn
-    by the controller's seed, so long motion does not repeat the graph's shortest cycle."""
+    For variety, landings that would replay less than ``min_loop_seconds`` before the next loop
+    lose to longer ones, and ways on within ``loop_margin`` of the cheapest are drawn by the
+    controller's seed, so long motion does not repeat the graph's shortest cycle. When home has
+    no loop that long, the way on may lead to any clip that answers the track's request (a
+    request for a tag: a short clip of it does not stutter while others could play), unless a
+    part of the body plays its own motion: its way back needs the parent to keep to its clip
+    (measured: returns to one layer 0.3 s slower in the 3-layer latency benchmark otherwise)."""
     li = track.layer
     search = state.searches[li]
-    plan = search.plan(
-        track.clip, track.frame, np.array([track.home]), leave=True, smooth=True,
-        landing_penalty=_loop_preference(state, li, track.home),
-    )
+
+    def way_on(homes: np.ndarray) -> Plan | None:
+        return search.plan(track.clip, track.frame, homes, leave=True, smooth=True,
+                           landing_penalty=_loop_preference(state, li))  # fmt: skip
+
+    plan = way_on(np.array([track.home]))
+    steady = any(state.tracks[c].mode is not Mode.FOLLOW for c in state.graph.tree.descendants[li])
+    if len(track.homes) > 1 and not steady and (plan is None or _cycles_short(state, li, plan)):
+        wider = way_on(np.array(track.homes))
+        if wider is not None and (plan is None or not _cycles_short(state, li, wider)):
+            plan = wider
     if plan is None:
         plan = search.plan(
             track.clip, track.frame, state.graph.layers[li].graph.clips_present(), leave=True, smooth=True
@@ -71,5 +108,5 @@ def plan_loop(state: State, track: Track) -> None:
             return
         last = state.features.last_node_frame(li, track.clip)
         raise RequestError(f"{state.graph.layers[li].name}: dead end at {state.clip_names[track.clip]} frame {last}")
-    track.plan = list(plan.transitions)
+    track.plan, track.home = list(plan.transitions), plan.target_clip
     state.log(li, "loop", f"via {len(plan.transitions)} transitions")

@@ -70,7 +70,7 @@ def handle_pending(state: State, li: int) -> None:
     clip, frame = state.effective(li)
     if clip in pending.targets:  # already there: no change of motion, so nothing unwinds
         if track.mode is Mode.PLAY:
-            track.home, track.arrived = clip, True
+            track.home, track.arrived, track.homes = clip, True, tuple(int(c) for c in pending.targets)
         _settle(track, Answer.ACCEPTED)
         state.log(li, "arrive", "already playing it")
         return
@@ -94,7 +94,7 @@ def handle_pending(state: State, li: int) -> None:
             state.log(li, "refused", reason)
             _settle(track, Answer.REFUSED, reason)
         return
-    adopt(state, track, plan)
+    adopt(state, track, plan, pending.targets)
     _settle(track, Answer.ACCEPTED)
 
 

@@ -12,6 +12,7 @@ from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.planning import plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.search import Landings
 
 MISSED_SYNC_SECONDS = 5.0  # what a return landing costs when the parent will have left by then
 MAX_SYNC_HOPS = 2  # hops within the parent's clip before the time-warp has to do
@@ -67,7 +68,7 @@ def steer_back(state: State, track: Track) -> bool:
     return True
 
 
-def sync_penalty(state: State, child: Track) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+def sync_penalty(state: State, child: Track) -> Callable[[Landings], np.ndarray]:
     """Seconds of time-warp a landing in the parent's clip would need to meet the parent, which
     plays on meanwhile; landings that meet it after it leaves its clip, or never (time-warp off
     in that direction), count as misses."""
@@ -81,9 +82,9 @@ def sync_penalty(state: State, child: Track) -> Callable[[np.ndarray, np.ndarray
         leaves = int(table.src_frame[parent.plan[0]]) + state.head_shift(parent)
     fps, warp_frames = state.fps, state.settings.warp_frames
 
-    def penalty(frames: np.ndarray, arrival: np.ndarray) -> np.ndarray:
-        there = parent_frame + arrival * fps
-        warp = warp_frames(there - frames)
+    def penalty(landings: Landings) -> np.ndarray:
+        there = parent_frame + landings.arrival * fps
+        warp = warp_frames(there - landings.frame)
         reachable = np.isfinite(warp)
         missed = ~reachable | (there + warp > leaves)
         return np.where(reachable, warp, 0.0) / fps + np.where(missed, MISSED_SYNC_SECONDS, 0.0)

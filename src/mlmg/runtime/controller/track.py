@@ -63,6 +63,7 @@ class Track:
     plan: list[int] = field(default_factory=list)
     blend: Blend | None = None
     home: int = -1  # the clip the last adopted plan leads to
+    homes: tuple[int, ...] = ()  # every clip that answers the track's request: its loops may go to any
     arrived: bool = True  # at home, with no transition left to take
     pending: Pending | None = None
     fade_t: int = 0
