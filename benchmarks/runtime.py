@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from sample import sample_graph
 
+from mlmg.errors import MlmgError
 from mlmg.runtime import search as search_module
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.controller.reference import ReferenceController
@@ -97,14 +98,20 @@ def until(runner: ScriptRunner, done, limit_s: float = 30.0) -> float | None:
 QUICK = Settings(early_children=True, early_start=True)  # quick answers (issue 13), against Settings()
 
 
-def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
+def latency(graph, layers: int, trials: int, settings: Settings, commands: list[tuple[str, str]] | None = None) -> dict:
+    """Latency and transition RMS over ``commands`` ((start clip, command) pairs naming ``layers``
+    layers; by default this benchmark's); a command the graph cannot resolve counts as unresolved."""
     rng = np.random.default_rng(layers)
-    to, back, rms, to_rms, failed = [], [], [], [], 0
-    for start_clip, command in COMMANDS[layers]:
+    to, back, rms, to_rms, failed, unresolved = [], [], [], [], 0, 0
+    for start_clip, command in COMMANDS[layers] if commands is None else commands:
         for _ in range(trials):
             controller = random_start(graph, start_clip, rng, settings)
             runner = ScriptRunner(controller)
-            resolution = runner.submit(command)
+            try:
+                resolution = runner.submit(command)
+            except MlmgError:
+                unresolved += 1
+                continue
             named = [a.layer for a in resolution.assignments]
             t = until(runner, lambda c=controller, n=named: all(c.arrived(li) for li in n))
             if t is None:
@@ -113,7 +120,7 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
             to.append(t)
             to_rms.extend(controller.transition_rms())
             if layers > 1:
-                runner.submit("WALK" if "WALK" in command else "IDLE")
+                runner.submit(command.split(" with ")[0])  # the root layer's term alone
                 t = until(
                     runner, lambda c=controller, n=named: not any(c.active(li) for li in n if li != graph.root_layer)
                 )
@@ -136,6 +143,7 @@ def latency(graph, layers: int, trials: int, settings: Settings) -> dict:
         "to_rms_p95": float(np.percentile(to_rms, 95)),
         "trials": len(to),
         "failed": failed,
+        "unresolved": unresolved,
     }
 
 
