@@ -15,6 +15,7 @@ from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
 from mlmg.runtime.controller import Answer, Controller, Event, EventLog, Mode, Settings, modes
 from mlmg.runtime.controller.compose import splice_posture
+from mlmg.script.runner import ScriptRunner
 
 
 def names(graph, layer):
@@ -438,3 +439,32 @@ def test_a_clip_whose_only_loop_lands_where_it_starts_plays_on(tmp_path):
     assert c.tracks[graph.root_layer].frame == body.node_frame[0]  # playback starts on that node
     run(c, 600)
     assert sum(li == graph.root_layer for _, li, _ in c.taken) >= 15  # 20 s of a loop of about 1 s
+
+
+def test_a_return_that_cannot_meet_its_parent_blends_in_at_once(sample_graph):
+    """Walking with the upper body talking, then WALK: the upper body comes back into the walk 54
+    frames ahead of the body, too far for time-warp or a hop to meet it before the body loops. It
+    blends in at once, rather than after return_seconds of trying, which the thesis' plain
+    behaviour (no sync-blend) still does."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    back, reasons = {}, {}
+    for sync_blend in (True, False):
+        c = Controller(g, start="walk_normal", frame=30, seed=0, settings=Settings(sync_blend=sync_blend))
+        runner = ScriptRunner(c)
+        runner.submit("WALK with Upper-Body TALK")
+        while not (c.active(upper) and c.arrived(upper)):
+            runner.step()
+        start, begun = len(c.events), c.time
+        runner.submit("WALK")
+        while c.active(upper):
+            n = len(c.events)
+            runner.step()
+            for e in c.events[n:]:
+                if e.event == "forced-blend":
+                    reasons[sync_blend] = e.detail
+                    assert e.clip == g.clip_names[c.effective(g.root_layer)[0]]  # in the parent's clip
+        back[sync_blend] = c.time - begun
+        assert [e.detail for e in c.events[start:] if e.event == "release"] == ["blended into the parent"]
+    assert reasons == {True: "cannot meet the parent before it leaves its clip", False: "not back within 3 s"}
+    assert back[True] < 2.0 <= Settings().return_seconds < back[False]

@@ -357,6 +357,14 @@ class LayerSearch:
         ahead = (g.trans_dst[into] >= start) & (g.trans_dst[into] < run_end)
         return into if ahead.all() else into[~ahead]
 
+    def landing(self, plan: Plan) -> Landings:
+        """The end of a plan that takes a transition, as the one candidate of :class:`Landings`."""
+        g, e = self.graph, plan.transitions[-1]
+        src, dst = g.trans_src[e], g.trans_dst[e]
+        one = np.ones(1)
+        return Landings(np.array([plan.target_clip]), one * plan.landing_frame, one * plan.arrival,
+                        np.array([g.node_clip[src]]), one * g.node_frame[src], one * g.node_frame[dst])  # fmt: skip
+
     def _landings(self, candidates: np.ndarray, into: np.ndarray, via: np.ndarray, arrival: np.ndarray) -> Landings:
         """The candidates as :class:`Landings`: ``into`` the transition after each one's path
         (-1: none), else the last one on the path ``via`` holds."""

@@ -46,13 +46,8 @@ def _loop_preference(state: State, li: int) -> Callable[[Landings], np.ndarray]:
 
 def _cycles_short(state: State, li: int, plan: Plan) -> bool:
     """Does the loop ``plan`` make a cycle shorter than ``min_loop_seconds``?"""
-    g = state.graph.layers[li].graph
-    e = plan.transitions[-1]
-    src, dst = int(g.trans_src[e]), int(g.trans_dst[e])
-    one = np.ones(1)
-    landing = Landings(np.array([plan.target_clip]), one * plan.landing_frame, one * plan.arrival,
-                       np.array([g.node_clip[src]]), one * g.node_frame[src], one * g.node_frame[dst])  # fmt: skip
-    return bool(_cycles(state, li, landing)[1][0] < state.settings.min_loop_seconds * state.fps)
+    cycle = _cycles(state, li, state.searches[li].landing(plan))[1][0]
+    return bool(cycle < state.settings.min_loop_seconds * state.fps)
 
 
 def adopt(state: State, track: Track, plan: Plan, homes: np.ndarray) -> None:

@@ -18,10 +18,12 @@ class Settings:
     jitter; ``sync_blend`` lets a returning part blend into its parent's motion the moment the two
     are as close as a transition of the graph must be, rather than only after time-warping to the
     parent's exact frame (the part is synchronized before the parent moves on either way, in half
-    the time); the splice corrections cut hand and head jitter by about a quarter and halve how far
-    the chest strays from the body's heading. ``Settings(keep_compatible=False, sync_blend=False,
-    splice_posture=False, splice_timing=False)`` is the thesis' plain behaviour. ``min_rate=1`` or
-    ``max_rate=1`` turns time-warp off in that direction.
+    the time), and at once when neither time-warp nor a hop can meet the parent before it leaves
+    its clip, rather than after ``return_seconds``; the splice corrections cut hand and head jitter
+    by about a quarter and halve how far the chest strays from the body's heading.
+    ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False, splice_timing=False)``
+    is the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that
+    direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
     sample: median 0.98 / 0.90 / 1.13 s instead of 1.00 / 1.13 / 1.83 s for 1 / 2 / 3 layers; the

@@ -12,7 +12,7 @@ from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.planning import plan_loop
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Mode, Track
-from mlmg.runtime.search import Landings
+from mlmg.runtime.search import Landings, Plan
 
 MISSED_SYNC_SECONDS = 5.0  # what a return landing costs when the parent will have left by then
 MAX_SYNC_HOPS = 2  # hops within the parent's clip before the time-warp has to do
@@ -57,9 +57,16 @@ def steer_back(state: State, track: Track) -> bool:
     homing.expected_parent_frame = parent_frame + 1.0
     if (warp / state.fps > left and homing.hops < MAX_SYNC_HOPS) or jumped:
         # too far to warp in time (or the parent just jumped): hop within the clip instead
+        penalty = sync_penalty(state, track)
         plan = state.searches[li].plan(
-            track.clip, track.frame, np.array([parent_clip]), leave=True, landing_penalty=sync_penalty(state, track)
+            track.clip, track.frame, np.array([parent_clip]), leave=True, landing_penalty=penalty
         )
+        hop_meets = plan is not None and plan.transitions and _meets(state, li, plan, penalty)
+        if settings.sync_blend and not hop_meets and not _warp_meets(state, track, gap):
+            # neither a hop nor the time-warp meets the parent before it leaves its clip: what
+            # waiting would end in (a blend after return_seconds), now
+            modes.start_fade(state, track, "cannot meet the parent before it leaves its clip")
+            return False
         if plan is not None and plan.transitions:
             modes.resume_return(track, hop=plan.transitions)
             return True
@@ -68,18 +75,36 @@ def steer_back(state: State, track: Track) -> bool:
     return True
 
 
-def sync_penalty(state: State, child: Track) -> Callable[[Landings], np.ndarray]:
-    """Seconds of time-warp a landing in the parent's clip would need to meet the parent, which
-    plays on meanwhile; landings that meet it after it leaves its clip, or never (time-warp off
-    in that direction), count as misses."""
+def _parent_course(state: State, child: Track) -> tuple[float, int]:
+    """The parent's frame now and the frame at which it leaves its clip (its way on committed
+    now if it had none, so its future is known)."""
     parent = state.owner(state.parents[child.layer])
     if parent.mode is Mode.PLAY and not parent.plan and parent.blend is None:
-        plan_loop(state, parent)  # commit the parent's way on now, so its future is known
-    parent_frame = parent.frame
+        plan_loop(state, parent)
     leaves = state.features.last_node_frame(parent.layer, parent.clip)
     if parent.plan:
         table = state.graph.layers[parent.layer].graph.transitions
         leaves = int(table.src_frame[parent.plan[0]]) + state.head_shift(parent)
+    return parent.frame, leaves
+
+
+def _warp_meets(state: State, track: Track, gap: float) -> bool:
+    """Does time-warp close ``gap`` frames before the parent leaves its clip?"""
+    parent_frame, leaves = _parent_course(state, track)
+    warp = float(state.settings.warp_frames(gap))
+    return np.isfinite(warp) and parent_frame + warp <= leaves
+
+
+def _meets(state: State, li: int, plan: Plan, penalty: Callable[[Landings], np.ndarray]) -> bool:
+    """Does the return ``plan`` land where it can meet the parent (``penalty`` below a miss)?"""
+    return bool(penalty(state.searches[li].landing(plan))[0] < MISSED_SYNC_SECONDS)
+
+
+def sync_penalty(state: State, child: Track) -> Callable[[Landings], np.ndarray]:
+    """Seconds of time-warp a landing in the parent's clip would need to meet the parent, which
+    plays on meanwhile; landings that meet it after it leaves its clip, or never (time-warp off
+    in that direction), count as misses."""
+    parent_frame, leaves = _parent_course(state, child)
     fps, warp_frames = state.fps, state.settings.warp_frames
 
     def penalty(landings: Landings) -> np.ndarray:
