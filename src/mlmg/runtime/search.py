@@ -224,6 +224,7 @@ class LayerSearch:
         self.clip_first = np.searchsorted(graph.node_clip, np.arange(graph.clip_lengths.size + 1))
         self._dist = np.full(n, np.inf)
         self._via = np.full(n, -1, dtype=np.int64)
+        self._node_frames = graph.node_frame.astype(np.float64)  # for landing penalties
         self._via_read = _read_only(self._via)  # what a path is walked back on, as a kept tree's
         self._touched = np.empty(n, dtype=np.int64)
         self._all_clips = np.ones(graph.clip_lengths.size, dtype=bool)
@@ -350,12 +351,16 @@ class LayerSearch:
         """The transitions into a clip of ``targets`` whose source the search reached. One that
         lands ahead in the run being played (``start`` .. ``run_end`` - 1) only skips frames, so
         those count only when there is no other way on (a loop within a one-take clip)."""
-        g = self.graph
-        clips = np.unique(np.asarray(targets, dtype=np.int64))
-        into = np.concatenate([self._landing_in(int(self.clip_first[c]), int(self.clip_first[c + 1])) for c in clips])
+        g, first = self.graph, self.clip_first
+        if len(targets) == 1:  # a loop home: the common case, a crowd's thousands a second
+            into = self._landing_in(int(first[targets[0]]), int(first[targets[0] + 1]))
+        else:
+            clips = np.unique(np.asarray(targets, dtype=np.int64))
+            into = np.concatenate([self._landing_in(int(first[c]), int(first[c + 1])) for c in clips])
         into = into[np.isfinite(dist[g.trans_src[into]])]
-        ahead = (g.trans_dst[into] >= start) & (g.trans_dst[into] < run_end)
-        return into if ahead.all() else into[~ahead]
+        dst = g.trans_dst[into]
+        ahead = (dst >= start) & (dst < run_end)
+        return into[~ahead] if ahead.any() and not ahead.all() else into
 
     def landing(self, plan: Plan) -> Landings:
         """The end of a plan that takes a transition, as the one candidate of :class:`Landings`."""
@@ -368,17 +373,16 @@ class LayerSearch:
     def _landings(self, candidates: np.ndarray, into: np.ndarray, via: np.ndarray, arrival: np.ndarray) -> Landings:
         """The candidates as :class:`Landings`: ``into`` the transition after each one's path
         (-1: none), else the last one on the path ``via`` holds."""
-        g = self.graph
+        g, frames = self.graph, self._node_frames
+        if into.size and into.min() >= 0:  # every candidate is a transition's landing (a plan that must leave)
+            src, dst = g.trans_src[into], g.trans_dst[into]
+            return Landings(g.node_clip[dst], frames[dst], arrival, g.node_clip[src], frames[src], frames[dst])
         edge = np.where(into >= 0, into, _last_transitions(via, self.edge, candidates))
         taken = edge >= 0
         src, dst = g.trans_src[np.maximum(edge, 0)], g.trans_dst[np.maximum(edge, 0)]
-
-        def where_taken(values: np.ndarray) -> np.ndarray:
-            return np.where(taken, values, -1).astype(np.float64)
-
         return Landings(
-            g.node_clip[candidates], g.node_frame[candidates].astype(np.float64), arrival,
-            np.where(taken, g.node_clip[src], -1), where_taken(g.node_frame[src]), where_taken(g.node_frame[dst]),
+            g.node_clip[candidates], frames[candidates], arrival, np.where(taken, g.node_clip[src], -1),
+            np.where(taken, frames[src], -1.0), np.where(taken, frames[dst], -1.0),
         )
 
     def _tree(self, start: int, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

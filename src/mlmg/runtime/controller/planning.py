@@ -17,11 +17,11 @@ SHORT_LOOP_PENALTY = 60.0  # weighted seconds: a short loop is taken only when n
 
 
 def _cycles(state: State, li: int, landings: Landings) -> tuple[np.ndarray, np.ndarray]:
-    """Frames each landing of a loop surely replays before the next loop leaves (from the blend's
-    start to where that loop is planned), and the cycle it makes: back within one clip, on to
-    where this loop leaves (the next may leave there again), else the same."""
+    """Frames each landing of a loop surely replays before the next loop (from the landing to
+    where that loop is planned), and the cycle it makes (from the blend's start): back within
+    one clip, on to where this loop leaves (the next may leave there again), else the same."""
     planned_at = state.features.layers[li].last_node[landings.clip] - LOOP_LOOKAHEAD * state.fps
-    sure = planned_at - landings.frame + state.window
+    sure = planned_at - landings.frame
     back = (landings.from_clip == landings.clip) & (landings.from_frame >= landings.landed_frame)
     return sure, np.where(back, np.maximum(landings.from_frame - landings.landed_frame + state.window, sure), sure)
 
