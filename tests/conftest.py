@@ -74,8 +74,8 @@ def pytest_configure(config: pytest.Config) -> None:
 # as it comes free, so that no worker is left running one of them alone at the end (the Makefile
 # passes --no-loadscope-reorder, which keeps this order instead of putting the most tests first).
 LONG_MODULES = (
-    "test_scale.py", "test_viewer_browser.py", "test_library_shared.py", "test_plots.py", "test_rate_invariance.py",
-    "test_wheel.py",
+    "test_scale.py", "test_viewer_browser.py", "test_viewer_zup.py", "test_library_shared.py", "test_plots.py",
+    "test_rate_invariance.py", "test_wheel.py",
 )
 # With a cold numba cache, which step of the warm-up (numba_warmup.py) a module waits for: none
 # (no kernel at all), "build" (only the BVH scanner's and the graph build's kernels, also in its
