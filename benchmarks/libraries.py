@@ -41,6 +41,7 @@ from scale_library import DEFAULT_DATA, mirrored
 from mlmg.apps.synthesis import run_script
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import load_graph, save_graph
+from mlmg.motion.axes import written_up
 from mlmg.motion.bvh import load_bvh, pose_to_channels, save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.resample import resample
@@ -71,8 +72,7 @@ def cmu_inches(clip: Clip) -> Clip:
 
 
 def z_up(clip: Clip) -> Clip:
-    """The clip as a Z-up file has it (the writer turns a skeleton's motion back to its ``up``)."""
-    return replace(clip, skeleton=replace(clip.skeleton, up="z"), channel_values=None)
+    return written_up(clip, "z")
 
 
 def at(fps: float) -> Callable[[Clip], Clip]:

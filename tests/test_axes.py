@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from mlmg.construct.layers import build_multilayer
 from mlmg.errors import ConfigError, GraphFileError
 from mlmg.graph.store import load_graph, save_graph
-from mlmg.motion.axes import detect_up, to_y_up
+from mlmg.motion.axes import detect_up, to_y_up, written_up
 from mlmg.motion.bvh import format_bvh, load_bvh, load_bvhs, save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
@@ -79,6 +79,18 @@ def test_a_z_up_file_reads_as_its_y_up_original_and_is_written_back_z_up(origina
     np.testing.assert_array_equal(back.skeleton.offsets, as_read.skeleton.offsets)
     assert back.skeleton.end_sites == as_read.skeleton.end_sites
     np.testing.assert_allclose(back.positions(), as_read.positions(), atol=1e-6)
+
+
+def test_a_clip_written_up_another_way_is_what_a_tool_with_that_up_writes(originals, tmp_path):
+    """``written_up``'s files read back as the whole world turned (the reference ``_turned``)."""
+    original = next(c for c in originals if "run_proud" in c.name)
+    for up in FROM_Y_UP:
+        save_bvh(written_up(original, up), tmp_path / "written.bvh")
+        save_bvh(_turned(original, up), tmp_path / "turned.bvh")
+        written, turned = load_bvh(tmp_path / "written.bvh"), load_bvh(tmp_path / "turned.bvh")
+        np.testing.assert_allclose(written.skeleton.offsets, turned.skeleton.offsets, atol=1e-6)
+        np.testing.assert_allclose(written.positions(), turned.positions(), atol=1e-4)
+        assert detect_up([written]) == up
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,6 @@ from __future__ import annotations
 import io
 import shutil
 from collections.abc import Iterator
-from dataclasses import replace
 from pathlib import Path
 
 import httpx
@@ -36,9 +35,8 @@ from test_viewer_browser import (  # noqa: F401 - browser and context are fixtur
 from mlmg.apps.server.app import clip_info
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import save_graph
-from mlmg.motion.axes import detect_up, to_y_up
+from mlmg.motion.axes import detect_up, to_y_up, written_up
 from mlmg.motion.bvh import load_bvh, save_bvh
-from mlmg.motion.clip import Clip
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 
@@ -67,11 +65,6 @@ TEST_SOCKET = """{
 LIT = 0.6  # every channel of the figure's lit bones and joints (root-layer grey) is brighter; nothing else's is
 
 
-def z_up(clip: Clip) -> Clip:
-    """The clip as a Z-up file has it (the writer turns a skeleton's motion back to its ``up``)."""
-    return replace(clip, skeleton=replace(clip.skeleton, up="z"), channel_values=None)
-
-
 @pytest.fixture(scope="module")
 def libraries(tmp_path_factory) -> dict[str, Path]:
     """The clips as their Y-up files and as Z-up files, each library made into a graph as a user
@@ -85,7 +78,7 @@ def libraries(tmp_path_factory) -> dict[str, Path]:
             if up == "y":
                 shutil.copy(file, folder / file.name)
             else:
-                save_bvh(z_up(load_bvh(file)), folder / file.name)
+                save_bvh(written_up(load_bvh(file), "z"), folder / file.name)
         [(config, settings, _)] = write_default_config(folder, root / up / "lib.toml")
         assert settings["up"] == up
         paths[up] = root / up / "lib.mlmg"

@@ -72,6 +72,15 @@ def to_y_up(clip: Clip, up: str) -> Clip:
                    translations=translations)  # fmt: skip
 
 
+def written_up(clip: Clip, up: str) -> Clip:
+    """A Y-up clip as a file with ``up`` up has it: the BVH writer turns its motion that way (for
+    exporting to a Z-up tool, and for the Z-up libraries the tests and benchmarks make)."""
+    check_up(up)
+    if clip.skeleton.up != "y":
+        raise MlmgError(f"clip {clip.name!r} is already written {clip.skeleton.up!r} up")
+    return replace(clip, skeleton=replace(clip.skeleton, up=up), channel_values=None)
+
+
 def upright(clip: Clip) -> Clip:
     """A lone clip (one shown or plotted on its own) turned Y-up by its own detected up axis; a
     clip of one frame, which has no motion to tell by, is taken as Y-up."""
