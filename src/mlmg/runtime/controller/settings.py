@@ -26,10 +26,10 @@ class Settings:
     direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
-    sample: median 0.98 / 0.90 / 1.13 s instead of 1.00 / 1.13 / 1.83 s for 1 / 2 / 3 layers; the
-    mean transition RMS is lower with 2 layers and 2 % higher with 3 (p95 lower with 3: an early
-    arm leaves from the parent's current clip, not its target), and a return to one layer from 3
-    takes about 0.1 s longer (benchmarks/runtime.py), so they stay opt-in.
+    sample: median 0.98 / 0.90 / 1.13 s instead of 1.00 / 1.12 / 1.88 s for 1 / 2 / 3 layers; the
+    mean transition RMS is lower with 2 layers and 3 % higher with 3 (p95 lower with 3: an early
+    arm leaves from the parent's current clip, not its target), so they stay opt-in
+    (benchmarks/runtime.py).
     """
 
     min_rate: float = 0.8
