@@ -18,7 +18,7 @@ def start(state: State, track: Track, clip: int, frame: float) -> None:
 def take_over(state: State, track: Track, clip: int, frame: float) -> None:
     """FOLLOW -> PLAY: a child starts from exactly what its parent shows (rule 1 allowed it)."""
     track.clip, track.frame, track.rate, track.mode = clip, frame, 1.0, Mode.PLAY
-    track.homes = ()  # until a plan is adopted: loops go back to the clip taken over
+    track.homes = ()  # the last request's clips no longer answer: until a plan is adopted, loops go home
     state.log(track.layer, "take-over")
 
 

@@ -61,7 +61,7 @@ def steer_back(state: State, track: Track) -> bool:
         plan = state.searches[li].plan(
             track.clip, track.frame, np.array([parent_clip]), leave=True, landing_penalty=penalty
         )
-        hop_meets = plan is not None and plan.transitions and _meets(state, li, plan, penalty)
+        hop_meets = plan is not None and bool(plan.transitions) and _meets(state, li, plan, penalty)
         if settings.sync_blend and not hop_meets and not _warp_meets(state, track, gap):
             # neither a hop nor the time-warp meets the parent before it leaves its clip: what
             # waiting would end in (a blend after return_seconds), now
