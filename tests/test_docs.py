@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import re
 import shlex
+import shutil
 import zipfile
 
 import pytest
-from conftest import REPO
+from conftest import REPO, sample_files
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -62,3 +63,22 @@ def test_the_format_page_names_every_entry_of_a_saved_graph(sample_graph_path):
         if f"`{entry}`" not in page and f"`{entry.rsplit('/', 1)[-1]}`" not in page:
             missing.append(entry)
     assert not missing, f"docs/format.md does not describe {sorted(set(missing))}"
+
+
+def test_the_own_clips_guide_shows_what_init_build_and_info_print(tmp_path, monkeypatch):
+    """The guide's walkthrough on the sample clips copied as one's own: the lines it shows for
+    `mlmg info` of a clip and `mlmg init`, and `mlmg info` of the built graph's layer summary."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "clips").mkdir()
+    for f in sample_files():
+        shutil.copy(f, tmp_path / "clips" / f.name)
+    env = {"COLUMNS": "300"}
+    (_, console), (_, info_block) = blocks("guide.md", "console")[0], blocks("guide.md", "text")[0]
+    shown = [line for line in console.splitlines() if not line.startswith(("$", "..."))]
+    clip_info = CliRunner().invoke(app, ["info", "clips/dataset-1_walk_normal_001.bvh"], env=env)
+    init = CliRunner().invoke(app, ["init", "clips", "-o", "my.toml"], env=env)
+    assert clip_info.exit_code == 0 and init.exit_code == 0
+    assert shown == clip_info.output.splitlines()[-2:] + init.output.splitlines()
+    assert CliRunner().invoke(app, ["build", "my.toml", "-o", "my.mlmg"], env=env).exit_code == 0
+    graph_info = CliRunner().invoke(app, ["info", "my.mlmg"], env=env).output.splitlines()
+    assert info_block.splitlines() == graph_info[: len(info_block.splitlines())]
