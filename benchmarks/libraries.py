@@ -10,7 +10,10 @@ in styles chosen by a seed. Variants of that mix:
 - ``mirrored``: left and right swapped in the names and the motion;
 - ``cmu-inches``: joints renamed as CMU's files name them (Hips, LeftUpLeg, ...), lengths in inches;
 - ``z-up``: the world turned Z-up, as Blender and 3ds Max write it;
-- ``everything``: 60 fps, mirrored, CMU names, inches and Z-up at once.
+- ``rotations-only``: three rotation channels per joint below the pelvis, as most exporters write;
+- ``hips-root``: the Hips as the root joint (no static joint above it), as CMU and Mixamo have it;
+- ``everything``: 60 fps, mirrored, rotation channels only, the Hips as root, CMU names, inches and
+  Z-up at once.
 
 Reported per variant: the build's time; per layer, the threshold as a share of the figure's
 height, the transitions and the clips its graph keeps; at run time, for commands between motion
@@ -41,14 +44,16 @@ from scale_library import DEFAULT_DATA, mirrored
 from mlmg.apps.synthesis import run_script
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import load_graph, save_graph
+from mlmg.motion import quat
 from mlmg.motion.axes import written_up
 from mlmg.motion.bvh import load_bvh, pose_to_channels, save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.resample import resample
-from mlmg.motion.skeleton import forward_kinematics
+from mlmg.motion.skeleton import Skeleton, forward_kinematics
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 from mlmg.runtime.controller import Settings
+from mlmg.runtime.metrics import figure_height
 from mlmg.script import parse_script
 
 # Bandai's joint names as CMU's BVH files name the same joints
@@ -71,6 +76,30 @@ def cmu_inches(clip: Clip) -> Clip:
     return replace(clip, skeleton=skeleton, translations=clip.translations / INCH_CM, channel_values=None)
 
 
+def rotations_only(clip: Clip) -> Clip:
+    """Three rotation channels on every joint below the two that carry the trajectory (Bandai's
+    static root and its Hips), as most exporters write: those bones keep their rest length."""
+    sk = clip.skeleton
+    channels = tuple(ch if j <= 1 else tuple(c for c in ch if c.endswith("rotation"))
+                     for j, ch in enumerate(sk.channels))
+    translations = clip.translations.copy()
+    translations[:, 2:] = sk.offsets[None, 2:]
+    return replace(clip, skeleton=replace(sk, channels=channels), translations=translations, channel_values=None)
+
+
+def hips_root(clip: Clip) -> Clip:
+    """The Hips as the root joint, as CMU's and Mixamo's files have it: Bandai's static root joint
+    dropped, its transform folded into the Hips'."""
+    sk = clip.skeleton
+    r0, t0 = clip.rotations[:, 0], clip.translations[:, 0]
+    rotations, translations = clip.rotations[:, 1:].copy(), clip.translations[:, 1:].copy()
+    rotations[:, 0] = quat.multiply(r0, rotations[:, 0])
+    translations[:, 0] = t0 + np.einsum("fab,fb->fa", quat.to_matrix(r0), translations[:, 0])
+    parents = np.concatenate([[-1], sk.parents[2:] - 1])
+    skeleton = Skeleton(sk.names[1:], parents, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:], sk.up)
+    return Clip(skeleton, rotations, translations, clip.fps, name=clip.name)
+
+
 def z_up(clip: Clip) -> Clip:
     return written_up(clip, "z")
 
@@ -86,7 +115,9 @@ VARIANTS: dict[str, list[Callable[[Clip], Clip]]] = {
     "mirrored": [mirrored],
     "cmu-inches": [cmu_inches],
     "z-up": [z_up],
-    "everything": [at(60.0), mirrored, cmu_inches, z_up],
+    "rotations-only": [rotations_only],
+    "hips-root": [hips_root],
+    "everything": [at(60.0), mirrored, rotations_only, hips_root, cmu_inches, z_up],
 }
 
 
@@ -124,8 +155,10 @@ def write_variant(files: list[Path], steps: list[Callable[[Clip], Clip]], folder
 
 
 def layer_rows(graph) -> list[dict]:  # noqa: ANN001 - MultiLayerGraph
-    _, positions = forward_kinematics(graph.skeleton, graph.clips[0].rotations[:1], graph.clips[0].translations[:1])
-    height = float(np.ptp(positions[0, :, 1]))
+    clip = graph.clips[0]
+    _, positions = forward_kinematics(graph.skeleton, clip.rotations, clip.translations)
+    moving = np.ptp(positions, axis=0).max(axis=-1) > 0  # a static root joint on the floor is no part of the figure
+    height = figure_height(positions[:, moving])
     rows = []
     for lg in graph.layers:
         rows.append({
@@ -210,7 +243,7 @@ def main() -> None:
     print(json.dumps({"clips": [f.name for f in files], "variants": rows}, indent=1))
     print()
     print(f"{len(files)} clips from {args.data}")
-    print(f"{'variant':>11} {'fps':>4} {'frames':>7} {'build s':>7} | kept clips per layer | thr/height | "
+    print(f"{'variant':>14} {'fps':>4} {'frames':>7} {'build s':>7} | kept clips per layer | thr/height | "
           f"1L lat med/p90/refused | 2L lat med/p90/refused | rms/thr | skate | jump | in/around")
     for r in rows:
         kept = "/".join(str(x["clips_kept"]) for x in r["layers"]) + f" of {r['layers'][0]['clips']}"
@@ -219,7 +252,7 @@ def main() -> None:
         cells = [f"{x['to_median_s']:.2f}/{x['to_p90_s']:.2f}/{x['failed'] + x['unresolved']}" if x else "-"
                  for x in lat]
         t = r["tour"]
-        print(f"{r['variant']:>11} {r['fps']:>4g} {r['frames']:>7} {r['build_s']:>7.1f} | {kept:>20} | {thr} | "
+        print(f"{r['variant']:>14} {r['fps']:>4g} {r['frames']:>7} {r['build_s']:>7.1f} | {kept:>20} | {thr} | "
               f"{cells[0]:>22} | {cells[1]:>22} | {r['latency'][1]['rms_over_threshold']:>7.2f} | "
               f"{t['skating_ratio']:>5.2f} | {t['jump_ratio']:>4.2f} | {t['blend_jump_ratio']:>9.2f}")
     print("(thr/height: each layer's threshold as a share of the figure's height; lat in seconds of motion)")

@@ -20,15 +20,23 @@ SPEEDS = (1.0, 1.15, 0.87, 1.3, 0.8, 1.07, 0.93, 1.22, 0.83, 1.11, 0.9, 1.26, 0.
 
 
 def mirrored(clip):  # noqa: ANN001, ANN201 - mlmg Clip in, Clip out
-    """The clip mirrored in the x = 0 plane: left and right joints swap, x flips."""
+    """The clip mirrored in the x = 0 plane: left and right joints swap, x flips (in the motion and
+    in the skeleton's offsets and end sites, so a file whose joints carry no position channels
+    mirrors too)."""
+    from dataclasses import replace
+
     from mlmg.motion.clip import Clip
 
-    names = clip.skeleton.names
+    sk = clip.skeleton
+    names = sk.names
     swap = [names.index(n[:-2] + {"_L": "_R", "_R": "_L"}[n[-2:]]) if n[-2:] in ("_L", "_R") else j
             for j, n in enumerate(names)]
+    flip = np.array([-1.0, 1.0, 1.0])
+    ends = tuple(tuple(tuple((np.asarray(e) * flip).tolist()) for e in sk.end_sites[j]) for j in swap)
+    skeleton = replace(sk, offsets=sk.offsets[swap] * flip, end_sites=ends)
     rot = clip.rotations[:, swap] * np.array([1.0, -1.0, -1.0, 1.0])
-    trans = clip.translations[:, swap] * np.array([-1.0, 1.0, 1.0])
-    return Clip(skeleton=clip.skeleton, rotations=rot, translations=trans, fps=clip.fps, name=clip.name + "_m")
+    trans = clip.translations[:, swap] * flip
+    return Clip(skeleton=skeleton, rotations=rot, translations=trans, fps=clip.fps, name=clip.name + "_m")
 
 
 def warped(clip, speed: float):  # noqa: ANN001, ANN201
