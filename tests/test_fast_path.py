@@ -56,12 +56,13 @@ def play(controller, commands):
 
 
 QUICK = Settings(early_children=True, early_start=True)
+BLEND_IN = Settings(fade_in_seconds=0.4)  # every part's request blends in (its paths take longer)
 
 
 @pytest.mark.parametrize(
     "settings",
-    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False), QUICK],
-    ids=["default", "inertialize-thesis-rules", "quick-answers"],
+    [Settings(), Settings(blending="inertialize", keep_compatible=False, sync_blend=False), QUICK, BLEND_IN],
+    ids=["default", "inertialize-thesis-rules", "quick-answers", "blend-in"],
 )
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch, name, settings):
@@ -83,6 +84,8 @@ def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch
     if name not in ("one layer", "early start"):
         assert {"return", "release"} <= happened
     assert len(python_steps) < 2 * FRAMES / 3  # returns and synchronization are Python steps
+    if settings is BLEND_IN and name != "one layer":
+        assert "fade-in" in happened
     if settings is QUICK and name == "early start":
         assert {e.layer for e in fast.events if "frames early" in e.detail} == {"Upper-Body", "Left-Arm"}
 

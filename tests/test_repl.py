@@ -159,10 +159,12 @@ def test_refusals_are_printed(sample_graph):
 
 def test_a_late_refusal_is_printed(sample_graph):
     """guide_happy's frames past 34 are not in the Upper-Body graph, so a take-over there
-    never finds a path: the request is refused after its timeout, while playing on."""
+    never finds a path: the request is refused after its timeout, while playing on (with the
+    part's blend-in off: by default it would blend into bye_happy at once)."""
     out = io.StringIO()
     session = Session(sample_graph, start="guide_happy", out=out, clock=Clock())
     session.controller.settings.request_timeout = 0.3  # before guide_happy ends and the body moves on
+    session.controller.settings.fade_in_seconds = float("inf")
     session.handle(":play 1.5")
     session.handle("Upper-Body bye_happy")
     assert "refused" not in out.getvalue()

@@ -15,6 +15,7 @@ from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.blend import align_root, blend_poses
 from mlmg.runtime.controller import Answer, Controller, Event, EventLog, Mode, Settings, modes
 from mlmg.runtime.controller.compose import splice_posture
+from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.script.runner import ScriptRunner
 
 
@@ -468,3 +469,57 @@ def test_a_return_that_cannot_meet_its_parent_blends_in_at_once(sample_graph):
         assert [e.detail for e in c.events[start:] if e.event == "release"] == ["blended into the parent"]
     assert reasons == {True: "cannot meet the parent before it leaves its clip", False: "not back within 3 s"}
     assert back[True] < 2.0 <= Settings().return_seconds < back[False]
+
+
+def test_a_part_without_a_quick_way_to_its_target_blends_in_at_once(sample_graph):
+    """Walking, Upper-Body guide_tired: the upper body's graph needs two transitions and 2.45 s to
+    get there. With fade_in_seconds below that, the part plays guide_tired at once, blended in
+    from the walk's upper body over one window: its first frame is the walk's, within a
+    millimetre or so, and a window later it has arrived. Off (inf), it takes the graph's way."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    joints = list(GraphFeatures.of(g).layers[upper].joints)
+
+    def run(settings: Settings) -> tuple[Controller, list[np.ndarray]]:
+        c = Controller(g, start="walk_normal", frame=40, seed=0, settings=settings)
+        c.request("Upper-Body", "guide_tired")
+        poses = []
+        for _ in range(int(4 * g.fps)):
+            rot, trans = c.step()
+            poses.append(forward_kinematics(g.skeleton, rot[None], trans[None])[1][0])
+        return c, poses
+
+    walking, walk_poses = run(Settings(fade_in_seconds=float("inf")))
+    graph_way = [e for e in walking.events if e.layer == "Upper-Body" and e.event == "transition"]
+    assert len(graph_way) >= 2 and not any(e.event == "fade-in" for e in walking.events)
+    blended, poses = run(Settings(fade_in_seconds=2.0))
+    faded = [e for e in blended.events if e.layer == "Upper-Body" and e.event in ("fade-in", "arrive", "transition")]
+    assert [e.event for e in faded[:2]] == ["fade-in", "arrive"]
+    start = round(faded[0].time * g.fps)
+    assert round(faded[1].time * g.fps) - start == g.window  # arrived once the window's blend is done
+    assert blended.status()["Upper-Body"].clip == "guide_tired"
+    # the body is the same in both runs until the fade: its first frame shows the walk's upper body
+    first = np.abs(poses[start][joints] - walk_poses[start][joints]).max()
+    assert first < 0.2  # cm: the part's own share of that frame is 1 - w(1 / 11), about 0.1 %
+
+
+def test_a_part_released_while_blending_in_blends_back_out_from_where_it_got_to(sample_graph):
+    """Released 4 frames into its blend-in, the part blends out from that same mix (no jump): its
+    joints move no more from frame to frame across the release than during the blend-in, and it
+    follows its parent again within a window."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    joints = list(GraphFeatures.of(g).layers[upper].joints)
+    c = Controller(g, start="walk_normal", frame=40, seed=0, settings=Settings(fade_in_seconds=0.1))
+    c.request("Upper-Body", "guide_tired")
+    poses = []
+    for step in range(3 * g.window):
+        if step == 4:
+            assert c.status()["Upper-Body"].mode is Mode.FADE_IN
+            assert c.release("Upper-Body").accepted
+        rot, trans = c.step()
+        poses.append(forward_kinematics(g.skeleton, rot[None], trans[None])[1][0][joints])
+    moves = np.abs(np.diff(np.stack(poses), axis=0)).max(axis=(1, 2))  # moves[i]: frame i to i + 1
+    assert moves[3] <= 1.5 * moves[:3].max()  # frame 3 (blending in) to 4 (the first blending out)
+    assert [e.event for e in c.events if e.layer == "Upper-Body"][-2:] == ["fade-out", "release"]
+    assert not c.active(upper)

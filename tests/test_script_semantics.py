@@ -251,8 +251,9 @@ def test_for_holds_once_the_target_is_reached(sample_graph):
 def test_a_request_refused_later_is_reported_and_the_script_moves_on(sample_graph):
     """Upper-Body cannot take over from guide_happy past frame 34 (its graph's last node in that
     clip), so the queued request is refused once no path has come in time. The runner learns it
-    from the request's outcome, not from the run log, which here keeps only its newest two events."""
-    settings = Settings(request_timeout=0.3)
+    from the request's outcome, not from the run log, which here keeps only its newest two events.
+    (With fade_in_seconds, the default, the part would blend into bye_happy at once instead.)"""
+    settings = Settings(request_timeout=0.3, fade_in_seconds=float("inf"))
     controller = Controller(sample_graph, start="guide_happy", frame=35, seed=0, event_limit=2, settings=settings)
     runner = ScriptRunner(controller)
     resolutions = runner.resolve_script(parse_script("Upper-Body bye_happy\nWALK\n"))

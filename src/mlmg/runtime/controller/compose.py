@@ -26,8 +26,9 @@ def pose(state: State) -> tuple[np.ndarray, np.ndarray]:
         r, t = track_pose(state, track)
         if state.settings.splice_posture:
             r = splice_posture(state, track, rot, r)
-        if track.mode is Mode.FADE:
+        if track.mode in (Mode.FADE, Mode.FADE_IN):
             w = source_weights(state.window)[min(track.fade_t, state.window - 1)]
+            w = 1.0 - w if track.mode is Mode.FADE_IN else w
             r = quat.slerp(rot[joints], r[joints], w)
             t = trans[joints] + (t[joints] - trans[joints]) * w
             rot[joints], trans[joints] = r, t

@@ -103,3 +103,13 @@ class GraphFeatures:
             world_rot, world_pos = forward_kinematics(self.skeleton, c.rotations, c.translations, only=layer.joints)
             self._clouds[key] = layer_points(world_rot, world_pos, self.skeleton, layer)
         return self._clouds[key]
+
+    def window_rms(self, li: int, clip: int, frame: int, other: int, frames: np.ndarray, k: int) -> np.ndarray:
+        """The RMS point error (layer ``li``'s cloud, its weights, no alignment: a part's cloud is in
+        its own frame) between the k frames of ``clip`` from ``frame`` and those of ``other`` from
+        each of ``frames``; all windows must lie inside their clips."""
+        a, b = self.cloud(li, clip)[frame : frame + k], self.cloud(li, other)
+        w = self.layers[li].cloud_weights
+        windows = b[np.asarray(frames)[:, None] + np.arange(k)]  # (n, k, L, 3)
+        sq = np.einsum("nfj,j->n", np.square(windows - a).sum(axis=-1), w)
+        return np.sqrt(sq / (k * w.sum()))

@@ -27,7 +27,7 @@ MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LE
 BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
 N_FIELDS = 17
 # Mode codes (track.Mode in this order)
-FOLLOW, PLAY, RETURN, SYNC, FADE = range(5)
+FOLLOW, PLAY, RETURN, SYNC, FADE, FADE_IN = range(6)
 # flags[] and params[] of a batch: its settings and the graph's constants
 F_ROOT, F_WINDOW, F_SPLICE_TIMING, F_SPLICE_POSTURE, F_INERTIALIZE, F_FOOT_LOCK = range(6)
 P_FPS, P_LOOKAHEAD, P_MIN_RATE, P_MAX_RATE = range(4)
@@ -260,8 +260,10 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 li, tr, rot, heading_now, clip_start, heading, root_world, src_clip[li], src_frame[li], dst_clip[li],
                 dst_frame[li], attach_chain[li], attach_size[li], sw,
             )
-        if tr[MODE] == FADE:
+        if tr[MODE] == FADE or tr[MODE] == FADE_IN:
             w = sw[min(int(tr[FADE_T]), window - 1)]
+            if tr[MODE] == FADE_IN:
+                w = 1.0 - w
             for i in range(n):
                 j = joints[i]
                 rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(

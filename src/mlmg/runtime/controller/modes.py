@@ -49,8 +49,26 @@ def start_fade(state: State, track: Track, why: str, event: str = "forced-blend"
     """RETURN, SYNC or PLAY -> FADE: blend into the parent's motion over one window."""
     track.mode = Mode.FADE
     track.fade_t = 0
+    state.fades.append((state.n_steps, track.layer))  # shown from this step's frame on
     track.plan = []
     state.log(track.layer, event, why)
+
+
+def start_fade_in(state: State, track: Track, clip: int, frame: int, why: str) -> None:
+    """FOLLOW -> FADE_IN: the layer plays ``clip`` from ``frame`` at once, blended in from its
+    parent's motion over one window (its graph has no way there soon enough)."""
+    # requests are handled before the tracks advance: this step's advance brings the blend to its
+    # first frame (0), and ``frame`` is the first the layer shows
+    track.mode, track.clip, track.frame, track.rate, track.fade_t = Mode.FADE_IN, clip, float(frame - 1), 1.0, -1
+    track.plan, track.home, track.arrived = [], clip, False
+    state.fades.append((state.n_steps, track.layer))
+    state.log(track.layer, "fade-in", why)
+
+
+def faded_in(state: State, track: Track) -> None:
+    """FADE_IN -> PLAY: the layer shows its own clip alone; the request has arrived."""
+    track.mode, track.arrived = Mode.PLAY, True
+    state.log(track.layer, "arrive")
 
 
 def follow(state: State, track: Track, why: str) -> None:

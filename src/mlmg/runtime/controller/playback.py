@@ -33,11 +33,14 @@ def advance(state: State, track: Track) -> None:
     if track.blend is not None:
         _advance_blend(state, track)
         return
-    if track.mode is Mode.FADE:
+    if track.mode in (Mode.FADE, Mode.FADE_IN):
         track.fade_t += 1
         track.frame = min(track.frame + 1, state.graph.clips[track.clip].n_frames - 1)
         if track.fade_t >= state.window:
-            modes.follow(state, track, "blended into the parent")
+            if track.mode is Mode.FADE:
+                modes.follow(state, track, "blended into the parent")
+            else:
+                modes.faded_in(state, track)
         return
     if track.mode in (Mode.RETURN, Mode.SYNC):
         if state.time - track.homing.since > settings.return_seconds:

@@ -9,9 +9,10 @@ import numpy as np
 
 from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.outcome import Answer, RequestOutcome
-from mlmg.runtime.controller.planning import adopt
+from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD, adopt
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Mode, Pending, Track
+from mlmg.runtime.search import Plan
 
 
 def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
@@ -53,10 +54,14 @@ def release(state: State, li: int) -> RequestOutcome:
         return RequestOutcome.refuse("the root layer cannot be released")
     track = state.tracks[li]
     _settle(track, Answer.WITHDRAWN, "released")
-    if track.mode is Mode.PLAY:
+    if track.mode in (Mode.PLAY, Mode.FADE_IN):
         for child in state.graph.tree.children[li]:
             release(state, child)
+    if track.mode is Mode.PLAY:
         modes.hand_back(state, track)
+    elif track.mode is Mode.FADE_IN:  # blends back out from where the blend in has got to
+        modes.start_fade(state, track, "released while blending in", event="fade-out")
+        track.fade_t = state.window - 1 - track.fade_t
     return RequestOutcome(Answer.ACCEPTED)
 
 
@@ -65,7 +70,7 @@ def handle_pending(state: State, li: int) -> None:
     parent, plan; refuse it when no path has come within the timeout."""
     track = state.tracks[li]
     pending = track.pending
-    if pending is None or track.blend is not None:
+    if pending is None or track.blend is not None or track.mode is Mode.FADE_IN:
         return
     clip, frame = state.effective(li)
     if clip in pending.targets:  # already there: no change of motion, so nothing unwinds
@@ -85,9 +90,14 @@ def handle_pending(state: State, li: int) -> None:
         _unwind(state, busy, pending.targets)
         if any(state.tracks[c].mode is not Mode.FOLLOW for c in below if c not in state.kept):
             return
-    if li != state.root and track.mode is Mode.FOLLOW:
+    following = li != state.root and track.mode is Mode.FOLLOW
+    if following:
         modes.take_over(state, track, clip, frame)
     plan = state.searches[li].plan(track.clip, track.frame, pending.targets)
+    bound = state.settings.fade_in_seconds  # inf: off
+    if following and bound < np.inf and (plan is None or plan.arrival > bound):
+        _fade_in(state, track, pending, plan)
+        return
     if plan is None:
         if state.time - pending.since > state.settings.request_timeout:
             reason = "no path to the target in time"
@@ -95,6 +105,27 @@ def handle_pending(state: State, li: int) -> None:
             _settle(track, Answer.REFUSED, reason)
         return
     adopt(state, track, plan, pending.targets)
+    _settle(track, Answer.ACCEPTED)
+
+
+def _fade_in(state: State, track: Track, pending: Pending, plan: Plan | None) -> None:
+    """A part that would wait longer than ``fade_in_seconds`` for its graph's way to the target
+    blends in from its parent's motion at once: into the target's frame whose window is closest to
+    what the parent shows, among those with at least a loop's lookahead of the graph after them."""
+    li, k = track.layer, state.window
+    target = int(plan.target_clip) if plan is not None else int(pending.targets[0])
+    g = state.graph.layers[li].graph
+    nodes = g.node_frame[g.node_clip == target]
+    n_frames = state.graph.clips[target].n_frames
+    last = state.features.last_node_frame(li, target) - LOOP_LOOKAHEAD * state.fps
+    frames = nodes[(nodes + k <= n_frames) & (nodes <= last)]
+    frames = frames if frames.size else nodes[:1]
+    start = min(int(track.frame), state.graph.clips[track.clip].n_frames - k)
+    rms = state.features.window_rms(li, track.clip, start, target, frames, k)
+    frame = int(frames[int(np.argmin(rms))])
+    way = "no way" if plan is None else f"the way there takes {plan.arrival:.2f} s"
+    modes.start_fade_in(state, track, target, frame, f"into {state.clip_names[target]} frame {frame} ({way})")
+    track.homes = tuple(int(c) for c in pending.targets)
     _settle(track, Answer.ACCEPTED)
 
 

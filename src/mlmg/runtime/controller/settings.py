@@ -20,16 +20,19 @@ class Settings:
     parent's exact frame (the part is synchronized before the parent moves on either way, in half
     the time), and at once when neither time-warp nor a hop can meet the parent before it leaves
     its clip, rather than after ``return_seconds``; the splice corrections cut hand and head jitter
-    by about a quarter and halve how far the chest strays from the body's heading.
-    ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False, splice_timing=False)``
-    is the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that
+    by about a quarter and halve how far the chest strays from the body's heading;
+    ``fade_in_seconds`` bounds a part's wait as ``return_seconds`` bounds its way back: a part
+    whose graph has no way to its target within it plays the target at once, blended in from its
+    parent's motion over one window (on a 29-clip library of 17 motion types, 2-layer commands'
+    median 2.87 -> 1.97 s, p90 8.69 -> 3.27 s; on the sample it never comes into play).
+    ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False, splice_timing=False,
+    fade_in_seconds=inf)`` is the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that
     direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
-    sample: median 0.98 / 0.90 / 1.13 s instead of 1.00 / 1.12 / 1.88 s for 1 / 2 / 3 layers; the
-    mean transition RMS is lower with 2 layers and 3 % higher with 3 (p95 lower with 3: an early
-    arm leaves from the parent's current clip, not its target), so they stay opt-in
-    (benchmarks/runtime.py).
+    sample: median 0.98 / 0.88 / 1.07 s instead of 1.00 / 1.12 / 1.88 s for 1 / 2 / 3 layers; the
+    mean transition RMS is lower with 2 layers and 6 % higher with 3 (an early arm leaves from the
+    parent's current clip, not its target), so they stay opt-in (benchmarks/runtime.py).
     """
 
     min_rate: float = 0.8
@@ -38,6 +41,7 @@ class Settings:
     keep_compatible: bool = True  # keep a child's motion across a parent change when it fits (measured better)
     keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x to the current one
     request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+    fade_in_seconds: float = 3.0  # a part whose graph has no way to its target this soon blends in (inf: off)
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
     blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
@@ -55,6 +59,8 @@ class Settings:
             raise RequestError(f"child_choice must be 'oms' or 'path', not {self.child_choice!r}")
         if self.blending not in ("crossfade", "inertialize"):
             raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
+        if not self.fade_in_seconds > 0:
+            raise RequestError(f"fade_in_seconds must be a positive number of seconds, not {self.fade_in_seconds}")
         if not 0 < self.inertia_halflife < float("inf"):
             raise RequestError(f"inertia_halflife must be a positive number of seconds, not {self.inertia_halflife}")
         if not 0 < self.min_rate <= 1 <= self.max_rate:

@@ -127,9 +127,7 @@ def matches_parent(state: State, track: Track, parent_clip: int, parent_frame: f
     if track.clip == parent_clip and abs(mine - theirs) < 1:
         return False  # already together: the time-warp finishes it
     features = state.features
-    a, b = features.cloud(li, track.clip), features.cloud(li, parent_clip)
-    if mine + k > a.shape[0] or theirs + k > b.shape[0]:
+    if mine + k > features.clips[track.clip].n_frames or theirs + k > features.clips[parent_clip].n_frames:
         return False
-    w = features.layers[li].cloud_weights
-    sq = np.einsum("fj,j->", np.square(a[mine : mine + k] - b[theirs : theirs + k]).sum(axis=-1), w)
-    return float(np.sqrt(sq / (k * w.sum()))) <= state.graph.layers[li].threshold
+    rms = features.window_rms(li, track.clip, mine, parent_clip, np.array([theirs]), k)[0]
+    return float(rms) <= state.graph.layers[li].threshold

@@ -13,13 +13,15 @@ from mlmg.runtime.controller.outcome import RequestOutcome
 
 class Mode(Enum):
     """FOLLOW shows the parent's motion; PLAY plays the layer's own graph; RETURN heads back to
-    the parent's clip, SYNC time-warps to the parent's frame, FADE blends into the parent."""
+    the parent's clip, SYNC time-warps to the parent's frame, FADE blends into the parent, FADE_IN
+    blends from the parent into the layer's own clip (a request whose path would take too long)."""
 
     FOLLOW = "follow"
     PLAY = "play"
     RETURN = "return"
     SYNC = "sync"
     FADE = "fade"
+    FADE_IN = "fade-in"
 
 
 @dataclass

@@ -10,7 +10,8 @@ const MODE_HELP = {
   follow: "showing its parent's motion",
   return: "going back to the parent's clip before handing control back (rule 2)",
   sync: "time-warping to the parent's frame",
-  fade: "a forced blend back to the parent",
+  fade: "blending back into the parent's motion",
+  "fade-in": "blending in from the parent's motion (its graph has no quick way to the target)",
 };
 const MAX_EVENTS = 80;
 const UP = new THREE.Vector3(0, 1, 0);
