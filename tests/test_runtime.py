@@ -474,8 +474,8 @@ def test_a_return_that_cannot_meet_its_parent_blends_in_at_once(sample_graph):
 def test_a_part_without_a_quick_way_to_its_target_blends_in_at_once(sample_graph):
     """Walking, Upper-Body guide_tired: the upper body's graph needs two transitions and 2.45 s to
     get there. With fade_in_seconds below that, the part plays guide_tired at once, blended in
-    from the walk's upper body over one window: its first frame is the walk's, within a
-    millimetre or so, and a window later it has arrived. Off (inf), it takes the graph's way."""
+    from the walk's upper body: its first frame is the walk's, within a millimetre or so, and it
+    arrives when the blend is done. Off (inf), it takes the graph's way."""
     g = sample_graph
     upper = g.layer_index("Upper-Body")
     joints = list(GraphFeatures.of(g).layers[upper].joints)
@@ -496,7 +496,9 @@ def test_a_part_without_a_quick_way_to_its_target_blends_in_at_once(sample_graph
     faded = [e for e in blended.events if e.layer == "Upper-Body" and e.event in ("fade-in", "arrive", "transition")]
     assert [e.event for e in faded[:2]] == ["fade-in", "arrive"]
     start = round(faded[0].time * g.fps)
-    assert round(faded[1].time * g.fps) - start == g.window  # arrived once the window's blend is done
+    length = int(faded[0].detail.split(" over ")[1].split(" frames")[0])
+    assert g.window <= length <= 3 * g.window  # longer the larger the gap, as gentle as a transition at the threshold
+    assert round(faded[1].time * g.fps) - start == length  # arrived once the blend is done
     assert blended.status()["Upper-Body"].clip == "guide_tired"
     # the body is the same in both runs until the fade: its first frame shows the walk's upper body
     first = np.abs(poses[start][joints] - walk_poses[start][joints]).max()

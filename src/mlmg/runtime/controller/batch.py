@@ -176,6 +176,7 @@ class Batch:
                     -1 if blend is None else blend.edge, 0 if blend is None else blend.t, track.fade_t,
                     track.home, track.arrived, len(track.plan), track.plan[0] if track.plan else -1,
                     track.pending is not None, 0 if blend is None else blend.offset, state.head_shift(track),
+                    track.fade_frames,
                 )
             )  # fmt: skip
         self.tables.fill(clips)

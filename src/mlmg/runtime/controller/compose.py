@@ -28,7 +28,8 @@ def pose(state: State) -> tuple[np.ndarray, np.ndarray]:
             r = splice_posture(state, track, rot, r)
         if track.mode in (Mode.FADE, Mode.FADE_IN):
             w = source_weights(state.window)[min(track.fade_t, state.window - 1)]
-            w = 1.0 - w if track.mode is Mode.FADE_IN else w
+            if track.mode is Mode.FADE_IN:  # the own share rises over the blend-in's frames
+                w = 1.0 - source_weights(track.fade_frames)[min(track.fade_t, track.fade_frames - 1)]
             r = quat.slerp(rot[joints], r[joints], w)
             t = trans[joints] + (t[joints] - trans[joints]) * w
             rot[joints], trans[joints] = r, t

@@ -143,21 +143,21 @@ class Controller:
         """The RMS point error of every transition taken so far, in skeleton units."""
         return list(self._state.taken_rms)
 
-    def _blend_starts(self) -> list[int]:
-        """The output frame where each blend started: a transition's, or a part's fade into or out
-        of its parent's motion (each lasts one window)."""
-        return [start for start, _, _ in self.taken] + [start for start, _ in self._state.fades]
+    def _blends(self) -> list[tuple[int, int]]:
+        """(output frame where it started, frames) of each blend: a transition's (one window), or
+        a part's fade into or out of its parent's motion."""
+        return [(start, self.window) for start, _, _ in self.taken] + [(s, n) for s, _, n in self._state.fades]
 
     def blend_mask(self, frames: int) -> np.ndarray:
         """(frames,) True on the output frames shown inside a blend of any layer."""
         mask = np.zeros(frames, dtype=bool)
-        for start in self._blend_starts():
-            mask[start : start + self.window] = True
+        for start, length in self._blends():
+            mask[start : start + length] = True
         return mask
 
     def blend_boundaries(self) -> list[int]:
         """Output frames where a blend started or ended."""
-        return sorted({f for start in self._blend_starts() for f in (start, start + self.window)})
+        return sorted({f for start, length in self._blends() for f in (start, start + length)})
 
     # --- stepping ---------------------------------------------------------------------------
 

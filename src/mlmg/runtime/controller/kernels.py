@@ -25,7 +25,8 @@ from mlmg.runtime.pose_jit import align_root_pose
 # fields of a track's row (float64; integers are held exactly)
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
 BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
-N_FIELDS = 17
+FADE_LEN = 17  # how many frames a blend-in lasts
+N_FIELDS = 18
 # Mode codes (track.Mode in this order)
 FOLLOW, PLAY, RETURN, SYNC, FADE, FADE_IN = range(6)
 # flags[] and params[] of a batch: its settings and the graph's constants
@@ -262,8 +263,9 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
             )
         if tr[MODE] == FADE or tr[MODE] == FADE_IN:
             w = sw[min(int(tr[FADE_T]), window - 1)]
-            if tr[MODE] == FADE_IN:
-                w = 1.0 - w
+            if tr[MODE] == FADE_IN:  # the part's own share: blend.source_weights' rise over FADE_LEN frames
+                p = (min(tr[FADE_T], tr[FADE_LEN] - 1.0) + 1.0) / (tr[FADE_LEN] + 1.0)
+                w = p * p * p * (p * (6.0 * p - 15.0) + 10.0)
             for i in range(n):
                 j = joints[i]
                 rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slerp(

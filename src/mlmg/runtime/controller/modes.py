@@ -49,20 +49,21 @@ def start_fade(state: State, track: Track, why: str, event: str = "forced-blend"
     """RETURN, SYNC or PLAY -> FADE: blend into the parent's motion over one window."""
     track.mode = Mode.FADE
     track.fade_t = 0
-    state.fades.append((state.n_steps, track.layer))  # shown from this step's frame on
+    state.fades.append((state.n_steps, track.layer, state.window))  # shown from this step's frame on
     track.plan = []
     state.log(track.layer, event, why)
 
 
-def start_fade_in(state: State, track: Track, clip: int, frame: int, why: str) -> None:
+def start_fade_in(state: State, track: Track, clip: int, frame: int, frames: int, why: str) -> None:
     """FOLLOW -> FADE_IN: the layer plays ``clip`` from ``frame`` at once, blended in from its
-    parent's motion over one window (its graph has no way there soon enough)."""
+    parent's motion over ``frames`` (its graph has no way there soon enough)."""
+    track.mode, track.clip, track.frame, track.rate = Mode.FADE_IN, clip, float(frame), 1.0
+    track.plan, track.home, track.arrived, track.fade_frames = [], clip, False, frames
+    state.fades.append((state.n_steps, track.layer, frames))
+    state.log(track.layer, "fade-in", why)
     # requests are handled before the tracks advance: this step's advance brings the blend to its
     # first frame (0), and ``frame`` is the first the layer shows
-    track.mode, track.clip, track.frame, track.rate, track.fade_t = Mode.FADE_IN, clip, float(frame - 1), 1.0, -1
-    track.plan, track.home, track.arrived = [], clip, False
-    state.fades.append((state.n_steps, track.layer))
-    state.log(track.layer, "fade-in", why)
+    track.frame, track.fade_t = float(frame - 1), -1
 
 
 def faded_in(state: State, track: Track) -> None:

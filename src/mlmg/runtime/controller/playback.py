@@ -36,7 +36,7 @@ def advance(state: State, track: Track) -> None:
     if track.mode in (Mode.FADE, Mode.FADE_IN):
         track.fade_t += 1
         track.frame = min(track.frame + 1, state.graph.clips[track.clip].n_frames - 1)
-        if track.fade_t >= state.window:
+        if track.fade_t >= (state.window if track.mode is Mode.FADE else track.fade_frames):
             if track.mode is Mode.FADE:
                 modes.follow(state, track, "blended into the parent")
             else:

@@ -7,12 +7,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mlmg.runtime.blend import source_weights
 from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.outcome import Answer, RequestOutcome
 from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD, adopt
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.track import Mode, Pending, Track
 from mlmg.runtime.search import Plan
+
+MAX_FADE_IN_WINDOWS = 3.0  # the longest blend-in, in windows
 
 
 def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
@@ -59,9 +62,10 @@ def release(state: State, li: int) -> RequestOutcome:
             release(state, child)
     if track.mode is Mode.PLAY:
         modes.hand_back(state, track)
-    elif track.mode is Mode.FADE_IN:  # blends back out from where the blend in has got to
+    elif track.mode is Mode.FADE_IN:  # blends back out from about where the blend in has got to
+        own = 1.0 - source_weights(track.fade_frames)[min(track.fade_t, track.fade_frames - 1)]
         modes.start_fade(state, track, "released while blending in", event="fade-out")
-        track.fade_t = state.window - 1 - track.fade_t
+        track.fade_t = int(np.argmin(np.abs(source_weights(state.window) - own)))
     return RequestOutcome(Answer.ACCEPTED)
 
 
@@ -122,9 +126,13 @@ def _fade_in(state: State, track: Track, pending: Pending, plan: Plan | None) ->
     frames = frames if frames.size else nodes[:1]
     start = min(int(track.frame), state.graph.clips[track.clip].n_frames - k)
     rms = state.features.window_rms(li, track.clip, start, target, frames, k)
-    frame = int(frames[int(np.argmin(rms))])
+    best = int(np.argmin(rms))
+    frame = int(frames[best])
+    # as gentle as a transition at the threshold: longer as the gap is larger, up to 3 windows
+    length = round(k * float(np.clip(rms[best] / state.graph.layers[li].threshold, 1.0, MAX_FADE_IN_WINDOWS)))
     way = "no way" if plan is None else f"the way there takes {plan.arrival:.2f} s"
-    modes.start_fade_in(state, track, target, frame, f"into {state.clip_names[target]} frame {frame} ({way})")
+    why = f"into {state.clip_names[target]} frame {frame}, rms {rms[best]:.2f}, over {length} frames ({way})"
+    modes.start_fade_in(state, track, target, frame, length, why)
     track.homes = tuple(int(c) for c in pending.targets)
     _settle(track, Answer.ACCEPTED)
 

@@ -23,8 +23,9 @@ class Settings:
     by about a quarter and halve how far the chest strays from the body's heading;
     ``fade_in_seconds`` bounds a part's wait as ``return_seconds`` bounds its way back: a part
     whose graph has no way to its target within it plays the target at once, blended in from its
-    parent's motion over one window (on a 29-clip library of 17 motion types, 2-layer commands'
-    median 2.87 -> 1.97 s, p90 8.69 -> 3.27 s; on the sample it never comes into play).
+    parent's motion over one to three windows, as gently as a transition at the layer's threshold
+    (on a 29-clip library of 17 motion types, 2-layer commands' median 2.87 -> 2.40 s, p90 8.69 ->
+    3.50 s; on the sample it never comes into play by default).
     ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False, splice_timing=False,
     fade_in_seconds=inf)`` is the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that
     direction.

@@ -47,7 +47,7 @@ class State:
         self.transition_frames = transition_frames
         self.kept: frozenset[int] = frozenset()  # children that keep their motion (keep_compatible)
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
-        self.fades: list[tuple[int, int]] = []  # (output frame of a fade's first frame, layer): in or out
+        self.fades: list[tuple[int, int, int]] = []  # (output frame of a fade's first, layer, frames): in or out
         self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
         self.n_steps = 0
 

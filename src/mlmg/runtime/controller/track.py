@@ -69,4 +69,5 @@ class Track:
     arrived: bool = True  # at home, with no transition left to take
     pending: Pending | None = None
     fade_t: int = 0
+    fade_frames: int = 0  # how long a blend-in (FADE_IN) lasts; a fade out lasts one window
     homing: Homing = field(default_factory=Homing)
