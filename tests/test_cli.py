@@ -13,7 +13,10 @@ from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 from typer.testing import CliRunner
 
 import mlmg
-from mlmg.apps.cli import app
+from mlmg.apps.cli import app, print_run_summary
+from mlmg.apps.synthesis import run_script
+from mlmg.runtime.controller import Settings
+from mlmg.script import parse_script
 
 runner = CliRunner()
 
@@ -109,3 +112,16 @@ def test_init_example_copies_a_sample_project_that_loads_from_its_new_folder(tmp
     assert again.exit_code == 2 and "not an empty folder" in again.output
     neither = runner.invoke(app, ["init"])
     assert neither.exit_code == 2 and "--example DIR" in neither.output
+
+
+def test_the_run_summary_counts_the_blends_that_stand_in_for_a_graph_way(sample_graph, tmp_path, capsys):
+    """Blend-ins (a part whose graph had no way to its target in time) and forced blends back are
+    named in the summary when a run has them, and only then."""
+    script = parse_script("WALK with Upper-Body guide_tired for 2 sec")
+    for settings, shown in ((Settings(), False), (Settings(fade_in_seconds=1.0), True)):
+        result = run_script(sample_graph, script, start="walk_normal", seed=0, settings=settings)
+        fades = sum(e["event"] == "fade-in" for e in result.events)
+        print_run_summary(result, tmp_path / "x.bvh", tmp_path / "x.events.json", sample_graph.fps)
+        text = " ".join(capsys.readouterr().out.split())
+        assert (fades > 0) == shown
+        assert (f"blend-ins {fades} (a part whose graph had no quick way to its target)" in text) == shown

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Annotated
 
@@ -392,6 +393,12 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
     """What a synthesis run wrote and how good it is (lengths to 3 significant figures, so a
     library in metres reads as well as one in centimetres)."""
     m = result.metrics
+    blends = Counter(e["event"] for e in result.events if e["event"] in ("fade-in", "forced-blend"))
+    fallbacks = (
+        f"; blend-ins {blends['fade-in']} (a part whose graph had no quick way to its target), "
+        f"forced blends back {blends['forced-blend']} (a part that could not meet its parent)"
+        if blends else ""
+    )
     console.print(
         f"wrote {bvh} ({m.frames} frames, {m.frames / fps:.1f} s) and {events}\n"
         f"transitions {m.transitions}: RMS error mean {m.transition_rms_mean:.3g}, "
@@ -401,7 +408,7 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         f"loops repeated {m.loop_repeat_share:.0%}; "
         f"velocity jump at blend boundaries {m.velocity_jump_boundary:.3g} vs {m.velocity_jump_elsewhere:.3g} "
         f"elsewhere, inside blends {m.velocity_jump_in_blends:.3g} vs {m.velocity_jump_around_blends:.3g} "
-        "beside them (skeleton units/s)",
+        f"beside them (skeleton units/s){fallbacks}",
         highlight=False,
     )
     for problem in result.problems:
