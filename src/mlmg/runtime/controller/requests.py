@@ -1,5 +1,6 @@
 """Requests and releases: rule 1 when a request comes, rule 2 (children unwind, deepest first,
-unless their motion fits the new parent clip) before a queued request is planned."""
+unless their motion fits the new parent clip) before a queued request is planned, and a part's
+wait for its graph's way bounded by a blend-in."""
 
 from __future__ import annotations
 
@@ -71,7 +72,8 @@ def release(state: State, li: int) -> RequestOutcome:
 
 def handle_pending(state: State, li: int) -> None:
     """Move a queued request on: unwind the children it needs back (rule 2), take over from the
-    parent, plan; refuse it when no path has come within the timeout."""
+    parent, plan; blend a part in at once when its graph's way would take longer than
+    ``fade_in_seconds``; refuse it when no path has come within the timeout."""
     track = state.tracks[li]
     pending = track.pending
     if pending is None or track.blend is not None or track.mode is Mode.FADE_IN:
