@@ -54,6 +54,8 @@ def test_a_project_resamples_clips_to_its_rate(tmp_path, walk_clip):
     save_bvh(resample(walk_clip, 60.0), folder / "walk_normal_60fps.bvh")
     [(path, config, _)] = write_default_config(folder, tmp_path / "p.toml")
     assert config["build"]["fps"] == 30
+    said = CliRunner().invoke(app, ["init", str(folder), "-o", str(tmp_path / "q.toml")], env={"COLUMNS": "300"})
+    assert "1 clips at 60 fps are resampled to 30 fps (the rate with the largest share" in said.output
     project = load_project(path)
     assert all(abs(c.fps - 30.0) < 1e-3 for c in project.clips)
     assert list(project.resampled) == ["walk_normal_60fps"]

@@ -104,6 +104,7 @@ def init(
 ) -> None:
     """Write a starting project config from a folder of BVH files (one per skeleton found), or copy out
     the sample project."""
+    from mlmg.motion.resample import same_rate
     from mlmg.project.init import write_default_config
 
     if (folder is None) == (example is None):
@@ -127,6 +128,12 @@ def init(
         )
         if len(written) > 1:
             console.print(f"  {group.describe()}", highlight=False)
+        others = sorted({round(c.fps, 3) for c in group.clips if not same_rate(c.fps, config["build"]["fps"])})
+        if others:
+            n = sum(not same_rate(c.fps, config["build"]["fps"]) for c in group.clips)
+            console.print(f"  {n} clips at {', '.join(f'{r:g}' for r in others)} fps are resampled to "
+                          f"{config['build']['fps']:g} fps (the rate with the largest share of the clips' time); set "
+                          "[build] fps to build at another", highlight=False)  # fmt: skip
         if group.too_short:
             names = ", ".join(f.name for f in group.too_short)
             console.print(f"  left out {len(group.too_short)} clips shorter than a window and a frame: {names}",
