@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import break_on_next_step
 
-from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.crowd import Crowd, CrowdStepError
 from mlmg.script.runner import ScriptRunner
 
@@ -22,13 +22,18 @@ FRAMES = 360
 LEAVES_AT, JOINS_AT = 100, 180  # character 1 leaves the crowd, a new one joins
 
 
-def test_crowd_equals_separate_controllers_frame_for_frame(sample_graph):
+@pytest.mark.parametrize(
+    ("settings", "blend_ins"),
+    [(Settings(), False), (Settings(fade_in_seconds=0.4), True)],
+    ids=["default", "blend-ins"],
+)
+def test_crowd_equals_separate_controllers_frame_for_frame(sample_graph, settings, blend_ins):
     g = sample_graph
-    crowd = Crowd(g, capacity=2)  # grows as characters join
+    crowd = Crowd(g, settings, capacity=2)  # grows as characters join
     together, alone = {}, {}
     for i, (clip, frame, seed, _) in enumerate(CHARACTERS):
         together[i] = ScriptRunner(crowd.add(clip, frame=frame, seed=seed), record=False)
-        alone[i] = ScriptRunner(Controller(g, clip, frame=frame, seed=seed), record=False)
+        alone[i] = ScriptRunner(Controller(g, clip, frame=frame, seed=seed, settings=settings), record=False)
     scripts = {i: c[3] for i, c in enumerate(CHARACTERS)}
     compared, most_layers = 0, 0
     for frame in range(FRAMES):
@@ -37,7 +42,7 @@ def test_crowd_equals_separate_controllers_frame_for_frame(sample_graph):
             alone.pop(1)
         if frame == JOINS_AT:
             together[9] = ScriptRunner(crowd.add("walk_proud", seed=9), record=False)
-            alone[9] = ScriptRunner(Controller(g, "walk_proud", seed=9), record=False)
+            alone[9] = ScriptRunner(Controller(g, "walk_proud", seed=9, settings=settings), record=False)
             scripts[9] = {JOINS_AT: "WALK with Upper-Body TALK"}
         for i in together:
             if frame in scripts[i]:
@@ -59,6 +64,8 @@ def test_crowd_equals_separate_controllers_frame_for_frame(sample_graph):
         assert mine.taken == theirs.taken and mine.status() == theirs.status()
     assert compared == sum(len(together) if f >= JOINS_AT else 4 if f >= LEAVES_AT else 5 for f in range(FRAMES))
     assert most_layers == 3
+    faded = any(e.event == "fade-in" for runner in together.values() for e in runner.controller.events)
+    assert faded == blend_ins  # with the short bound, parts' requests blend in (none do on the sample otherwise)
 
 
 def test_a_crowd_steps_only_the_members_asked_for(sample_graph):
