@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 import mlmg
 from mlmg.apps.cli import app, print_run_summary
+from mlmg.apps.repl import Session
 from mlmg.apps.synthesis import run_script
 from mlmg.runtime.controller import Settings
 from mlmg.script import parse_script
@@ -125,3 +126,23 @@ def test_the_run_summary_counts_the_blends_that_stand_in_for_a_graph_way(sample_
         text = " ".join(capsys.readouterr().out.split())
         assert (fades > 0) == shown
         assert (f"blend-ins {fades} (a part whose graph had no quick way to its target)" in text) == shown
+
+
+def test_run_settings_take_effect(sample_graph_path, tmp_path):
+    """`--set KEY=VALUE` reaches the controller: with fade_in_seconds=1 the upper body, whose way
+    to guide_tired takes 2.45 s, blends in; with the default it takes the graph's way."""
+    fades = {}
+    for pairs in ([], ["--set", "fade_in_seconds=1", "--set", "foot_lock=off"]):
+        out = tmp_path / f"run{len(pairs)}.bvh"
+        result = runner.invoke(app, ["run", str(sample_graph_path), "-c", "WALK with Upper-Body guide_tired for 2 sec",
+                                     "--start", "walk_normal", "-o", str(out), *pairs])  # fmt: skip
+        assert result.exit_code == 0, result.output
+        events = json.loads(out.with_suffix(".events.json").read_text())["events"]
+        fades[len(pairs)] = sum(e["event"] == "fade-in" for e in events)
+    assert fades == {0: 0, 4: 1}
+
+
+def test_the_repl_plays_with_the_settings_given(sample_graph):
+    settings = Settings().with_pairs(["blending=inertialize", "early_children=yes"])
+    assert settings.blending == "inertialize" and settings.early_children is True
+    assert Session(sample_graph, settings=settings).controller.settings == settings

@@ -30,7 +30,7 @@ from mlmg.apps.server.session import (
 from mlmg.apps.server.stepper import LAG_RESET_SECONDS, LoopClock, Stepper
 from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
-from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.crowd import Crowd
 
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
@@ -606,3 +606,14 @@ def test_view_mode_plays_the_file_and_loops(tmp_path):
             j = clip.skeleton.n_joints
             got = frames[1][HEADER_FLOATS + 4 * j :].reshape(j, 3)
             assert np.allclose(got, clip.translations[1], atol=1e-3)
+
+
+def test_every_tab_plays_with_the_servers_settings(sample_graph_path):
+    """`mlmg serve --set ...`: the settings reach each tab's controller."""
+    settings = Settings(blending="inertialize", fade_in_seconds=1.0)
+    app = create_app(graph_path=sample_graph_path, settings=settings)
+    with TestClient(app) as client, client.websocket_connect("/ws") as ws:
+        hello(ws)
+        next_frame(ws)
+        [session] = app.state.sessions.values()
+        assert session.source.controller.settings == settings

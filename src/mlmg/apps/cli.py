@@ -36,6 +36,18 @@ SeedOption = Annotated[
     int, typer.Option(min=0, max=2**63 - 1, help="Random seed, 0 or more (the start clip when --start is not given).")
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an output file even if it is read-only.")]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", metavar="KEY=VALUE", help="A run-time setting (mlmg.Settings), e.g. blending=inertialize or "
+                 "fade_in_seconds=inf; repeat for more."),
+]  # fmt: skip
+
+
+def settings_from(pairs: list[str] | None):  # noqa: ANN201 - mlmg.Settings (imported late: fast --help)
+    """The run-time settings ``--set`` gives (the defaults for none)."""
+    from mlmg.runtime.controller import Settings
+
+    return Settings().with_pairs(pairs or [])
 
 
 def _version(value: bool) -> None:
@@ -278,6 +290,7 @@ def run(
     scale: Annotated[
         float, typer.Option(help="glTF only: metres per skeleton unit (0.01 for centimetres); glTF means metres.")
     ] = 1.0,
+    setting: SetOption = None,
 ) -> None:
     """Synthesize motion from Motion Script and write BVH or glTF plus NAME.events.json."""
     from mlmg.apps.synthesis import run_script, write_run
@@ -286,6 +299,7 @@ def run(
 
     if script is None and not command:
         raise MlmgError("give a script file or at least one -c/--do command")
+    settings = settings_from(setting)
     if seconds is not None and not (math.isfinite(seconds) and 0 < seconds <= MAX_RUN_SECONDS):
         raise MlmgError(f"--seconds must be a number of seconds above 0 and at most {MAX_RUN_SECONDS:g}, not {seconds}")
     check_writable(output, force=force)
@@ -295,7 +309,7 @@ def run(
     parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
     graph = load_graph(graph_path)
     with console.status("synthesizing"):
-        result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start)
+        result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start, settings=settings)
     for text in result.explanations:
         console.print(text, highlight=False)
     events_path = write_run(result, output, gltf_scale=scale)
@@ -323,11 +337,12 @@ def repl(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
     seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
+    setting: SetOption = None,
 ) -> None:
     """Type Motion Script at a live character (prompt Motion Script>>>, history, tab completion, :save)."""
     from mlmg.apps.repl import run_repl
 
-    run_repl(graph_path, seed=seed, start=start)
+    run_repl(graph_path, seed=seed, start=start, settings=settings_from(setting))
 
 
 @app.command()
@@ -337,11 +352,12 @@ def serve(
     host: Annotated[str, typer.Option(help="Address to bind (loopback unless told otherwise).")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port.")] = 8000,
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
+    setting: SetOption = None,
 ) -> None:
     """The interactive viewer: one live controller per browser tab, a button row per layer."""
     from mlmg.apps.server.commands import serve as serve_graph
 
-    serve_graph(graph_path, host=host, port=port, open_browser=open_browser)
+    serve_graph(graph_path, host=host, port=port, open_browser=open_browser, settings=settings_from(setting))
 
 
 @app.command()

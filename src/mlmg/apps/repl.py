@@ -26,7 +26,7 @@ from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.names import did_you_mean
-from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.parser import completion_context, parse_command
 from mlmg.script.resolver import Resolution
 from mlmg.script.runner import ScriptRunner
@@ -125,9 +125,10 @@ class Session:
         clock: Callable[[], float] = time.monotonic,
         record_seconds: float = RECORD_SECONDS,
         event_limit: int = EVENT_LIMIT,
+        settings: Settings | None = None,
     ):
         self.graph = graph
-        self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit)
+        self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit, settings=settings)
         self.runner = ScriptRunner(self.controller, record=False)  # the session keeps a bounded recording
         capacity = max(1, int(round(record_seconds * graph.fps)))
         self.recorder = Recorder(graph.skeleton.n_joints, capacity, dtype=np.float64)
@@ -308,8 +309,10 @@ def run_repl(
     seed: int = 0,
     start: str | None = None,
     history_file: str | Path | None = None,
+    settings: Settings | None = None,
 ) -> None:
-    """Run the prompt on a graph file until :quit or end of input.
+    """Run the prompt on a graph file until :quit or end of input, the character playing with
+    ``settings``.
 
     Raises MlmgError only for a graph that cannot be opened or a start clip it does not have;
     from then on every error is printed and the prompt returns.
@@ -317,7 +320,7 @@ def run_repl(
     from mlmg.graph.store import load_graph
 
     graph = load_graph(graph_path)
-    session = Session(graph, seed=seed, start=start)
+    session = Session(graph, seed=seed, start=start, settings=settings)
     interactive = sys.stdin.isatty()
     history = Path(history_file if history_file is not None else DEFAULT_HISTORY).expanduser()
     restore = _setup_readline(Completer(graph), history) if interactive else None

@@ -51,7 +51,7 @@ from mlmg.motion.axes import upright
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
-from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.crowd import Crowd
 
 STATIC = Path(__file__).parent / "static"
@@ -73,6 +73,7 @@ def create_app(
     *,
     loopback_only: bool = False,
     clock: Callable[[], Clock] = LoopClock,
+    settings: Settings | None = None,
 ) -> FastAPI:
     """The app for one graph (``mlmg serve``) or one BVH file (``mlmg view``); exactly one is given.
 
@@ -80,7 +81,7 @@ def create_app(
     answers only requests whose Host is a loopback form, which guards a loopback server against
     DNS rebinding (``hosts``).
     ``clock`` makes the clock of the one play loop that steps every session (wall time unless a
-    test gives a virtual one).
+    test gives a virtual one); ``settings`` are every tab's controller's.
     """
     if (graph_path is None) == (bvh_path is None):
         raise ValueError("give exactly one of graph_path and bvh_path")
@@ -88,9 +89,9 @@ def create_app(
         raise ValueError("max_sessions must be at least 1")
     if graph_path is not None:
         graph = load_graph(graph_path)
-        Controller(graph)  # fail now, not in the first tab, if the graph cannot be played
+        Controller(graph, settings=settings)  # fail now, not in the first tab, if the graph cannot be played
         info = graph_info(graph)
-        crowd = Crowd(graph, capacity=max_sessions)  # every tab's controller, stepped together
+        crowd = Crowd(graph, settings, capacity=max_sessions)  # every tab's controller, stepped together
         stepper = Stepper(graph.fps, clock(), crowd)
 
         def new_session() -> Session:

@@ -22,6 +22,7 @@ from mlmg.apps.server.app import create_app
 from mlmg.apps.server.hosts import is_loopback
 from mlmg.apps.server.session import MAX_MESSAGE_BYTES
 from mlmg.errors import MlmgError
+from mlmg.runtime.controller import Settings
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
@@ -30,9 +31,16 @@ PING_INTERVAL = 2.0  # seconds between websocket pings to each client
 PING_TIMEOUT = 3.0  # a client that has not answered a ping by then is cut off: it does not read
 
 
-def serve(graph_path: Path, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, open_browser: bool = False) -> None:
-    """Serve the interactive viewer for a built graph until Ctrl+C."""
-    app = create_app(graph_path=graph_path, loopback_only=is_loopback(host))
+def serve(
+    graph_path: Path,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    open_browser: bool = False,
+    settings: Settings | None = None,
+) -> None:
+    """Serve the interactive viewer for a built graph until Ctrl+C; every tab's controller plays
+    with ``settings``."""
+    app = create_app(graph_path=graph_path, loopback_only=is_loopback(host), settings=settings)
     _serve(app, host, port, open_browser, f"graph {graph_path}")
 
 

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from mlmg.errors import RequestError
+from mlmg.names import did_you_mean
+
+_TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
 @dataclass
@@ -66,6 +70,34 @@ class Settings:
             raise RequestError(f"inertia_halflife must be a positive number of seconds, not {self.inertia_halflife}")
         if not 0 < self.min_rate <= 1 <= self.max_rate:
             raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
+
+    def with_pairs(self, pairs: Iterable[str]) -> Settings:
+        """These settings with ``KEY=VALUE`` pairs applied (as ``mlmg run --set`` gives them): the
+        key a field's name, the value read as that field's type (a bool as true/false, yes/no,
+        on/off or 1/0; a number as a float, ``inf`` too); a bad pair names itself and what was
+        expected."""
+        kinds = {f.name: f.type for f in fields(self)}
+        changes: dict[str, object] = {}
+        for pair in pairs:
+            key, eq, text = pair.partition("=")
+            key, text = key.strip(), text.strip()
+            if not eq or not key:
+                raise RequestError(f"setting {pair!r}: expected KEY=VALUE, e.g. blending=inertialize")
+            if key not in kinds:
+                raise RequestError(f"setting {pair!r}: no setting {key!r}{did_you_mean(key, list(kinds))}")
+            kind = kinds[key]
+            if kind == "bool":
+                if text.lower() not in _TRUE + _FALSE:
+                    raise RequestError(f"setting {pair!r}: {key} is true or false, not {text!r}")
+                changes[key] = text.lower() in _TRUE
+            elif kind == "float":
+                try:
+                    changes[key] = float(text)
+                except ValueError:
+                    raise RequestError(f"setting {pair!r}: {key} is a number, not {text!r}") from None
+            else:
+                changes[key] = text
+        return replace(self, **changes)
 
     def warp_frames(self, gap: np.ndarray | float) -> np.ndarray:
         """Frames of time-warp that close a ``gap`` of frames to the parent (positive: the parent
