@@ -13,6 +13,7 @@ from conftest import EXAMPLE_CONFIG, SAMPLES
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
+from mlmg.apps.report import hard_to_reach
 from mlmg.apps.viz import PlotError, plot_connectivity
 from mlmg.construct.connectivity import Connector, Layout, choose_threshold, covering
 from mlmg.construct.distance import scan
@@ -23,6 +24,7 @@ from mlmg.graph.store import load_graph, save_graph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
+from mlmg.runtime.search import LayerSearch
 
 runner = CliRunner()
 RULES = [
@@ -223,3 +225,31 @@ def test_plot_connectivity_marks_the_chosen_threshold(bridged, tmp_path):
     layers[1] = dataclasses.replace(layers[1], connectivity=None)  # as in a file from before the record
     with pytest.raises(PlotError, match="no connectivity record"):
         plot_connectivity(dataclasses.replace(bridged, layers=layers), "Upper-Body", tmp_path / "x.png")
+
+
+def test_the_clips_hard_to_reach_are_those_the_search_reaches_last(sample_graph):
+    """`mlmg info` names the clips a typical other clip reaches only slowly. Ranked with no bound,
+    the farthest by that measure is also reached later by the local search itself (from the first
+    node of every other clip) than the nearest, and each count of transitions in is the table's."""
+    g = sample_graph
+    li = g.layer_index("Upper-Body")
+    lg = g.layers[li]
+    ranked = hard_to_reach(g, li, seconds=0.0)
+    present = lg.graph.clips_present()
+    assert sorted(c for c, _, _ in ranked) == sorted(present.tolist())
+    assert [s for _, s, _ in ranked] == sorted((s for _, s, _ in ranked), reverse=True)
+    t = lg.graph.transitions
+    assert all(n == ((t.dst_clip == c) & (t.src_clip != c)).sum() for c, _, n in ranked)
+    search = LayerSearch(lg.graph, g.fps, lg.level)
+
+    def reached_in(target: int) -> float:
+        times = []
+        for c in present[present != target]:
+            first = int(lg.graph.node_frame[lg.graph.node_clip == c][0])
+            plan = search.plan(int(c), float(first), np.array([target]))
+            times.append(plan.arrival if plan is not None else np.inf)
+        return float(np.median(times))
+
+    farthest, nearest = ranked[0][0], ranked[-1][0]
+    assert reached_in(farthest) > reached_in(nearest)
+    assert hard_to_reach(g, li, seconds=ranked[0][1]) == []  # the bound is strict

@@ -13,8 +13,10 @@ from rich.tree import Tree
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.project import Project
+from mlmg.runtime.controller import Settings
 
 MAX_CLIP_ROWS = 60  # a larger library's clip table shows its least covered clips only
+HARD_TO_REACH_SECONDS = Settings().fade_in_seconds  # a clip this far away is named (parts blend in past it)
 
 
 def _rich_tree(tree: LayerTree, label: Callable[[int], Text]) -> Tree:
@@ -181,9 +183,39 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
     return lines
 
 
+def hard_to_reach(
+    graph: MultiLayerGraph, li: int, seconds: float = HARD_TO_REACH_SECONDS
+) -> list[tuple[int, float, int]]:
+    """The layer's clips that a typical other clip reaches only in more than ``seconds`` (the
+    median over the other clips of its clip-level shortest path, which a path from a given frame
+    only exceeds): (clip, those seconds, transitions into it from other clips), the farthest first."""
+    lg = graph.layers[li]
+    dist, t = np.array(lg.level.dist, dtype=np.float64), lg.graph.transitions
+    np.fill_diagonal(dist, np.nan)
+    present = lg.graph.clips_present()  # a clip pruned away is reported as lost, not here
+    out = []
+    for c in present:
+        ways = dist[present, c]
+        ways = ways[np.isfinite(ways)]
+        typical = float(np.median(ways)) if ways.size else np.inf
+        if typical > seconds:
+            into = int(((t.dst_clip == c) & (t.src_clip != c)).sum())
+            out.append((int(c), typical, into))
+    return sorted(out, key=lambda x: -x[1])
+
+
 def print_connectivity(graph: MultiLayerGraph, console: Console) -> None:
-    """Per layer, a coverage line, then its bridges and lost clips."""
+    """Per layer, a coverage line, then its bridges and lost clips, and the clips hard to reach."""
     for li in [int(i) for i in graph.tree.order]:
         console.print(coverage_line(graph, li), highlight=False)
         for line in connectivity_notes(graph, li):
             console.print(line, highlight=False)
+        far = hard_to_reach(graph, li)
+        if far:
+            listed = ", ".join(f"{graph.clip_names[c]} ({s:.1f} s, {n} transition{'s' * (n != 1)} in)"
+                               for c, s, n in far[:6])  # fmt: skip
+            more = f" and {len(far) - 6} more" if len(far) > 6 else ""
+            then = "the body takes that long to get there" if li == graph.root_layer else (
+                "a part asked for one blends in from its parent's motion (fade_in_seconds)")
+            console.print(f"  hard to reach from the other clips (typically over {HARD_TO_REACH_SECONDS:g} s): "
+                          f"{listed}{more}; {then}", highlight=False)  # fmt: skip
