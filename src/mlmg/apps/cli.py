@@ -140,10 +140,10 @@ def init(
         )
         if len(written) > 1:
             console.print(f"  {group.describe()}", highlight=False)
-        others = sorted({round(c.fps, 3) for c in group.clips if not same_rate(c.fps, config["build"]["fps"])})
-        if others:
-            n = sum(not same_rate(c.fps, config["build"]["fps"]) for c in group.clips)
-            console.print(f"  {n} clips at {', '.join(f'{r:g}' for r in others)} fps are resampled to "
+        resampled = [c.fps for c in group.clips if not same_rate(c.fps, config["build"]["fps"])]
+        if resampled:
+            rates = ", ".join(f"{r:g}" for r in sorted({round(r, 3) for r in resampled}))
+            console.print(f"  {len(resampled)} clips at {rates} fps are resampled to "
                           f"{config['build']['fps']:g} fps (the rate with the largest share of the clips' time); set "
                           "[build] fps to build at another", highlight=False)  # fmt: skip
         if group.too_short:

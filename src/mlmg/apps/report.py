@@ -16,7 +16,7 @@ from mlmg.project import Project
 from mlmg.runtime.controller import Settings
 
 MAX_CLIP_ROWS = 60  # a larger library's clip table shows its least covered clips only
-HARD_TO_REACH_SECONDS = Settings().fade_in_seconds  # a clip this far away is named (parts blend in past it)
+HARD_TO_REACH_SECONDS = Settings.fade_in_seconds  # a clip this far away is named (parts blend in past it)
 
 
 def _rich_tree(tree: LayerTree, label: Callable[[int], Text]) -> Tree:
@@ -190,18 +190,19 @@ def hard_to_reach(
     median over the other clips of its clip-level shortest path, which a path from a given frame
     only exceeds): (clip, those seconds, transitions into it from other clips), the farthest first."""
     lg = graph.layers[li]
-    dist, t = np.array(lg.level.dist, dtype=np.float64), lg.graph.transitions
-    np.fill_diagonal(dist, np.nan)
     present = lg.graph.clips_present()  # a clip pruned away is reported as lost, not here
-    out = []
-    for c in present:
-        ways = dist[present, c]
-        ways = ways[np.isfinite(ways)]
-        typical = float(np.median(ways)) if ways.size else np.inf
-        if typical > seconds:
-            into = int(((t.dst_clip == c) & (t.src_clip != c)).sum())
-            out.append((int(c), typical, into))
-    return sorted(out, key=lambda x: -x[1])
+    ways = np.array(lg.level.dist, dtype=np.float64)[np.ix_(present, present)]  # (from, to)
+    ways[~np.isfinite(ways)] = np.nan
+    np.fill_diagonal(ways, np.nan)
+    reached = ~np.isnan(ways).all(axis=0)
+    typical = np.full(present.size, np.inf)
+    typical[reached] = np.nanmedian(ways[:, reached], axis=0)
+    t = lg.graph.transitions
+    other = t.src_clip != t.dst_clip
+    into = np.bincount(t.dst_clip[other], minlength=len(graph.clips))
+    far = np.flatnonzero(typical > seconds)
+    far = far[np.argsort(-typical[far], kind="stable")]
+    return [(int(present[i]), float(typical[i]), int(into[present[i]])) for i in far]
 
 
 def print_connectivity(graph: MultiLayerGraph, console: Console) -> None:

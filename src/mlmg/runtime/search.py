@@ -63,16 +63,15 @@ class Plan:
 @dataclass(frozen=True)
 class Landings:
     """The candidate ends of a plan, for a landing penalty: each one's clip, frame and arrival
-    (seconds); the last transition on the way there: the clip and frame it leaves from and the
-    frame it lands on, whence the candidate is played on to (-1 for all three: none, the
-    candidate is played on to from the start)."""
+    (seconds); in a plan that must leave, each candidate is the landing of the plan's last
+    transition, and ``from_clip`` / ``from_frame`` say where that transition leaves from (-1 in
+    other plans, whose candidates may be played on to after a landing)."""
 
     clip: np.ndarray
     frame: np.ndarray
     arrival: np.ndarray
     from_clip: np.ndarray
     from_frame: np.ndarray
-    landed_frame: np.ndarray
 
 
 @njit(cache=True, nogil=True)
@@ -150,20 +149,6 @@ def _path_transitions(via, edge, indptr, start, end):  # noqa: ANN001, ANN202
             count -= 1
             out[count] = edge[e]
         node = np.searchsorted(indptr, e, side="right") - 1
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _last_transitions(via, edge, nodes):  # noqa: ANN001, ANN202
-    """The last transition on the search's path to each of ``nodes`` (-1: none): walked back
-    along playback edges (from node n - 1 to n) to the node a transition reached."""
-    out = np.full(nodes.size, -1, dtype=np.int64)
-    for i in range(nodes.size):
-        node = nodes[i]
-        while via[node] >= 0 and edge[via[node]] < 0:
-            node -= 1
-        if via[node] >= 0:
-            out[i] = edge[via[node]]
     return out
 
 
@@ -335,7 +320,7 @@ class LayerSearch:
                 return None
             total = travel
             if landing_penalty is not None:
-                total = travel + landing_penalty(self._landings(candidates, into, via, lead + travel))
+                total = travel + landing_penalty(self._landings(candidates, into, lead + travel))
             pick = int(np.lexsort((candidates, total))[0])
             best, last = int(candidates[pick]), int(into[pick])
             upto = best if last < 0 else int(g.trans_src[last])
@@ -363,27 +348,19 @@ class LayerSearch:
         return into[~ahead] if ahead.any() and not ahead.all() else into
 
     def landing(self, plan: Plan) -> Landings:
-        """The end of a plan that takes a transition, as the one candidate of :class:`Landings`."""
-        g, e = self.graph, plan.transitions[-1]
-        src, dst = g.trans_src[e], g.trans_dst[e]
-        one = np.ones(1)
-        return Landings(np.array([plan.target_clip]), one * plan.landing_frame, one * plan.arrival,
-                        np.array([g.node_clip[src]]), one * g.node_frame[src], one * g.node_frame[dst])  # fmt: skip
+        """The end of a plan that must leave (its last transition's landing), as :class:`Landings`."""
+        last = np.array(plan.transitions[-1:], dtype=np.int64)
+        return self._landings(self.graph.trans_dst[last], last, np.array([plan.arrival]))
 
-    def _landings(self, candidates: np.ndarray, into: np.ndarray, via: np.ndarray, arrival: np.ndarray) -> Landings:
-        """The candidates as :class:`Landings`: ``into`` the transition after each one's path
-        (-1: none), else the last one on the path ``via`` holds."""
+    def _landings(self, candidates: np.ndarray, into: np.ndarray, arrival: np.ndarray) -> Landings:
+        """The candidates as :class:`Landings`; ``into`` the transition landing on each (a plan
+        that must leave), or -1 for all (another plan)."""
         g, frames = self.graph, self._node_frames
-        if into.size and into.min() >= 0:  # every candidate is a transition's landing (a plan that must leave)
-            src, dst = g.trans_src[into], g.trans_dst[into]
-            return Landings(g.node_clip[dst], frames[dst], arrival, g.node_clip[src], frames[src], frames[dst])
-        edge = np.where(into >= 0, into, _last_transitions(via, self.edge, candidates))
-        taken = edge >= 0
-        src, dst = g.trans_src[np.maximum(edge, 0)], g.trans_dst[np.maximum(edge, 0)]
-        return Landings(
-            g.node_clip[candidates], frames[candidates], arrival, np.where(taken, g.node_clip[src], -1),
-            np.where(taken, frames[src], -1.0), np.where(taken, frames[dst], -1.0),
-        )
+        if into.size and into.min() >= 0:
+            src = g.trans_src[into]
+            return Landings(g.node_clip[candidates], frames[candidates], arrival, g.node_clip[src], frames[src])
+        none = np.full(candidates.size, -1)
+        return Landings(g.node_clip[candidates], frames[candidates], arrival, none, none.astype(np.float64))
 
     def _tree(self, start: int, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distances, reaching edges and the nodes reached from ``start`` over the whole graph

@@ -22,8 +22,8 @@ def _cycles(state: State, li: int, landings: Landings) -> tuple[np.ndarray, np.n
     one clip, on to where this loop leaves (the next may leave there again), else the same."""
     planned_at = state.features.layers[li].last_node[landings.clip] - LOOP_LOOKAHEAD * state.fps
     sure = planned_at - landings.frame
-    back = (landings.from_clip == landings.clip) & (landings.from_frame >= landings.landed_frame)
-    return sure, np.where(back, np.maximum(landings.from_frame - landings.landed_frame + state.window, sure), sure)
+    back = (landings.from_clip == landings.clip) & (landings.from_frame >= landings.frame)
+    return sure, np.where(back, np.maximum(landings.from_frame - landings.frame + state.window, sure), sure)
 
 
 def _loop_preference(state: State, li: int) -> Callable[[Landings], np.ndarray]:

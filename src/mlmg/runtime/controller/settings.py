@@ -86,6 +86,7 @@ class Settings:
             if key not in kinds:
                 raise RequestError(f"setting {pair!r}: no setting {key!r}{did_you_mean(key, list(kinds))}")
             kind = kinds[key]
+            kind = kind if isinstance(kind, str) else kind.__name__  # the annotation, as text
             if kind == "bool":
                 if text.lower() not in _TRUE + _FALSE:
                     raise RequestError(f"setting {pair!r}: {key} is true or false, not {text!r}")
