@@ -198,7 +198,7 @@ def tour(graph, seconds: float) -> str:  # noqa: ANN001
     return "\n".join(lines)
 
 
-def measure(name: str, files: list[Path], workdir: Path, trials: int) -> dict:
+def measure(name: str, files: list[Path], workdir: Path, trials: int, settings: Settings) -> dict:
     folder = workdir / name
     write_variant(files, VARIANTS[name], folder)
     config = folder / "project.toml"
@@ -214,10 +214,10 @@ def measure(name: str, files: list[Path], workdir: Path, trials: int) -> dict:
                  "build_s": build_s, "layers": layer_rows(graph), "latency": {}}  # fmt: skip
     threshold = {lg.name: lg.threshold for lg in graph.layers}
     for layers, pairs in commands(graph, rng).items():
-        lat = latency(graph, layers, trials, Settings(), pairs)
+        lat = latency(graph, layers, trials, settings, pairs)
         lat["rms_over_threshold"] = lat["rms_mean"] / threshold[graph.layers[0].name]
         row["latency"][layers] = lat
-    run = run_script(graph, parse_script(tour(graph, 4.0)), seed=0)
+    run = run_script(graph, parse_script(tour(graph, 4.0)), seed=0, settings=settings)
     m = run.metrics
     row["tour"] = {
         "skating_ratio": m.foot_skating_ratio / max(run.source_foot_skating, 1e-9),
@@ -237,9 +237,11 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=5, help="random start frames per command")
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/mlmg-libraries"))
     parser.add_argument("--only", default=",".join(VARIANTS))
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a run-time setting")
     args = parser.parse_args()
+    settings = Settings().with_pairs(args.set)
     files = chosen_files(args.data, args.per_type)
-    rows = [measure(name, files, args.workdir, args.trials) for name in args.only.split(",")]
+    rows = [measure(name, files, args.workdir, args.trials, settings) for name in args.only.split(",")]
     print(json.dumps({"clips": [f.name for f in files], "variants": rows}, indent=1))
     print()
     print(f"{len(files)} clips from {args.data}")

@@ -86,6 +86,15 @@ def random_start(graph, clip: str, rng: np.random.Generator, settings: Settings)
     return Controller(graph, start=clip, frame=int(rng.integers(frames[0], frames[-1] + 1)), seed=0, settings=settings)
 
 
+def blends_in(controller: Controller, layers: list[int], asked: int) -> int:
+    """Frames from ``asked`` until the last of ``layers`` began its last blend since then (a
+    transition or a blend-in; none: it was there already). A layer that arrived early and then
+    looped counts its loop's blend, so this is an upper bound on when the target shows."""
+    starts = [s for s, li, _ in controller.taken if li in layers and s >= asked]
+    starts += [s for s, li, _ in controller.fades if li in layers and s >= asked]
+    return max(starts, default=asked) - asked
+
+
 def until(runner: ScriptRunner, done, limit_s: float = 30.0) -> float | None:
     start = runner.controller.time
     while runner.controller.time - start < limit_s:
@@ -102,7 +111,7 @@ def latency(graph, layers: int, trials: int, settings: Settings, commands: list[
     """Latency and transition RMS over ``commands`` ((start clip, command) pairs naming ``layers``
     layers; by default this benchmark's); a command the graph cannot resolve counts as unresolved."""
     rng = np.random.default_rng(layers)
-    to, back, rms, to_rms, failed, unresolved = [], [], [], [], 0, 0
+    to, shows, back, rms, to_rms, failed, unresolved = [], [], [], [], [], 0, 0
     for start_clip, command in COMMANDS[layers] if commands is None else commands:
         for _ in range(trials):
             controller = random_start(graph, start_clip, rng, settings)
@@ -113,11 +122,13 @@ def latency(graph, layers: int, trials: int, settings: Settings, commands: list[
                 unresolved += 1
                 continue
             named = [a.layer for a in resolution.assignments]
+            asked = controller.n_steps
             t = until(runner, lambda c=controller, n=named: all(c.arrived(li) for li in n))
             if t is None:
                 failed += 1
                 continue
             to.append(t)
+            shows.append(blends_in(controller, named, asked) / graph.fps)
             to_rms.extend(controller.transition_rms())
             if layers > 1:
                 runner.submit(command.split(" with ")[0])  # the root layer's term alone
@@ -129,10 +140,9 @@ def latency(graph, layers: int, trials: int, settings: Settings, commands: list[
                 else:
                     back.append(t)
             rms.extend(controller.transition_rms())
-    blend = graph.window / graph.fps  # every arrival ends with one blend into the target
     return {
         "to_median_s": statistics.median(to),
-        "to_blend_start_median_s": statistics.median([max(0.0, t - blend) for t in to]),
+        "to_blend_start_median_s": statistics.median(shows),
         "to_p90_s": float(np.percentile(to, 90)),
         "back_median_s": statistics.median(back) if back else None,
         "back_p90_s": float(np.percentile(back, 90)) if back else None,

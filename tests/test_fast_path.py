@@ -78,6 +78,9 @@ def test_fast_path_plays_the_reference_frame_for_frame(sample_graph, monkeypatch
     np.testing.assert_allclose(trans, ref_trans, rtol=0, atol=1e-7)
     assert [e.as_dict() for e in fast.events] == [e.as_dict() for e in reference.events]
     assert fast.taken == reference.taken
+    assert fast.taken_frames == reference.taken_frames
+    # cross-fades in these scenes include blends longer than a window (blend_length); inertialization's never are
+    assert (max(fast.taken_frames) > fast.window) == (settings.blending == "crossfade")
     # the scenario blends and returns, and a good share of its frames were the kernel's
     happened = {e.event for e in fast.events}
     assert "transition" in happened

@@ -62,8 +62,10 @@ def test_rule_two_unwinds_deepest_first_and_synchronizes(sample_graph):
     g = sample_graph
     # a walk with the upper body guiding and the left arm walking: both have room to meet their
     # parents' frames before the parent leaves its clip (started from guide_normal, whose graph
-    # part ends 8 frames after the upper body lands, a one-frame difference decides it)
-    c = Controller(g, start="walk_normal", seed=0, settings=Settings(keep_compatible=False, sync_blend=False))
+    # part ends 8 frames after the upper body lands, a one-frame difference decides it; a longer
+    # blend of the parent's loop leaves earlier, so the thesis' one-window blends)
+    thesis = Settings(keep_compatible=False, sync_blend=False, adaptive_blends=False)
+    c = Controller(g, start="walk_normal", seed=0, settings=thesis)
     take_over(c, "Upper-Body", "guide_normal")
     take_over(c, "Left-Arm", "walk_normal")
     start = len(c.events)
@@ -525,3 +527,19 @@ def test_a_part_released_while_blending_in_blends_back_out_from_where_it_got_to(
     assert moves[3] <= 1.5 * moves[:3].max()  # frame 3 (blending in) to 4 (the first blending out)
     assert [e.event for e in c.events if e.layer == "Upper-Body"][-2:] == ["fade-out", "release"]
     assert not c.active(upper)
+
+
+def test_a_layer_that_arrived_stays_arrived_through_its_loops(sample_graph):
+    """arrived() answers "is the request answered": a loop's blend back within the clip asked for
+    does not take the answer back."""
+    c = Controller(sample_graph, start="walk_normal", seed=0)
+    upper = sample_graph.layer_index("Upper-Body")
+    assert c.request(upper, "guide_normal").accepted
+    while not c.arrived(upper):
+        c.step()
+    arrived, loops = [], 0
+    for _ in range(int(10 * c.fps)):
+        c.step()
+        arrived.append(c.arrived(upper))
+        loops += c.status()["Upper-Body"].blending
+    assert loops > 0 and all(arrived)

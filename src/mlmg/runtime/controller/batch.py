@@ -15,6 +15,7 @@ import numpy as np
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import kernels, planning, playback
 from mlmg.runtime.controller.blend_cache import BLEND_CACHE_SIZE, TransitionFrames
+from mlmg.runtime.controller.blend_length import MAX_WINDOWS
 from mlmg.runtime.controller.compose import pose as reference_pose
 from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.controller.settings import Settings
@@ -81,14 +82,15 @@ class Batch:
     def _allocate(self, capacity: int) -> None:
         """(Re)make the per-row arrays with room for ``capacity`` rows, keeping the rows in use."""
         t, n = self.tables, len(self.states)
+        longest = MAX_WINDOWS * t.window  # a blend's frames (blend_length)
         shapes = {
             "tf": ((capacity, t.n_layers, kernels.N_FIELDS), np.float64),
             "steps": ((capacity,), np.int64),
             "played": ((capacity, t.n_clips), np.int64),
             "stale": ((capacity,), np.uint8),
             "slow": ((capacity,), np.int64),
-            "slot_rot": ((capacity, t.n_layers, t.window, t.n_joints, 4), np.float64),
-            "slot_trans": ((capacity, t.n_layers, t.window, t.n_joints, 3), np.float64),
+            "slot_rot": ((capacity, t.n_layers, longest, t.n_joints, 4), np.float64),
+            "slot_trans": ((capacity, t.n_layers, longest, t.n_joints, 3), np.float64),
             "out_rot": ((capacity, t.n_joints, 4), np.float64),
             "out_trans": ((capacity, t.n_joints, 3), np.float64),
             "foot_state": ((capacity, t.n_legs, STATE_FIELDS), np.float64),
@@ -166,8 +168,8 @@ class Batch:
                 edges = self.graph.layers[li].graph.transitions
                 clips += [int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])]
             if blend is not None and blend is not shown[li]:
-                self.slot_rot[row, li] = blend.rotations
-                self.slot_trans[row, li] = blend.translations
+                self.slot_rot[row, li, : blend.frames] = blend.rotations
+                self.slot_trans[row, li, : blend.frames] = blend.translations
             shown[li] = blend
             theta, x0, z0 = track.align
             values.append(
@@ -176,7 +178,7 @@ class Batch:
                     -1 if blend is None else blend.edge, 0 if blend is None else blend.t, track.fade_t,
                     track.home, track.arrived, len(track.plan), track.plan[0] if track.plan else -1,
                     track.pending is not None, 0 if blend is None else blend.offset, state.head_shift(track),
-                    track.fade_frames,
+                    track.fade_frames, 0 if blend is None else blend.frames,
                 )
             )  # fmt: skip
         self.tables.fill(clips)

@@ -51,16 +51,17 @@ def foot_contacts(state: State) -> tuple[np.ndarray, np.ndarray]:
     table = state.graph.layers[state.root].graph.transitions
     src = feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
     dst = feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
-    share = _source_share(state, body.blend.t)
+    share = _source_share(state, body.blend.t, body.blend.frames)
     shown, other = (src, dst) if share >= 0.5 else (dst, src)
     return shown, other if min(share, 1.0 - share) >= HOLD_SHARE else shown
 
 
-def _source_share(state: State, t: int) -> float:
-    """How much of blend frame ``t`` is the source's (inertialization shows the destination)."""
+def _source_share(state: State, t: int, frames: int) -> float:
+    """How much of frame ``t`` of a blend of ``frames`` is the source's (inertialization shows
+    the destination)."""
     if state.settings.blending == "inertialize":
         return 1.0 if t == 0 else 0.0
-    return float(source_weights(state.window)[t])
+    return float(source_weights(frames)[t])
 
 
 def body_heading(state: State) -> float:
@@ -70,7 +71,7 @@ def body_heading(state: State) -> float:
     body = state.tracks[state.root]
 
     def heading(clip: int, frame: float) -> float:
-        return float(rhythms[clip].heading[min(int(frame), clips[clip].n_frames - 1)])
+        return float(rhythms[clip].heading[min(max(int(frame), 0), clips[clip].n_frames - 1)])
 
     if body.blend is None:
         return heading(body.clip, body.frame) + body.align[0]
@@ -79,7 +80,7 @@ def body_heading(state: State) -> float:
     src = heading(int(table.src_clip[e]), table.src_frame[e] + at)
     dst = heading(int(table.dst_clip[e]), table.dst_frame[e] + at) + float(table.theta[e])
     dst += np.round((src - dst) / (2 * np.pi)) * 2 * np.pi  # the short way round
-    w = _source_share(state, t)
+    w = _source_share(state, t, body.blend.frames)
     return w * src + (1.0 - w) * dst + body.align[0]
 
 
@@ -113,7 +114,7 @@ def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.nda
     heading = body_heading(state)
 
     def corrected(clip: int, frame: float) -> np.ndarray:
-        f = min(int(frame), clips[clip].n_frames - 1)
+        f = min(max(int(frame), 0), clips[clip].n_frames - 1)
         return posture_rotation(rhythms[clip], f, root_joint, attach_world, heading)
 
     own = own.copy()
@@ -124,5 +125,5 @@ def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.nda
         table = state.graph.layers[track.layer].graph.transitions
         src = corrected(int(table.src_clip[e]), table.src_frame[e] + at)
         dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + at)
-        own[root_joint] = quat.slerp(src, dst, np.float64(1.0 - source_weights(state.window)[t]))
+        own[root_joint] = quat.slerp(src, dst, np.float64(1.0 - source_weights(track.blend.frames)[t]))
     return own

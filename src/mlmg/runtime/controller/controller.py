@@ -58,6 +58,8 @@ class Controller:
         self.fps, self.window, self.root = self._state.fps, self._state.window, self._state.root
         self.events: EventLog = self._state.events
         self.taken = self._state.taken  # (output frame of the blend's start, layer, edge)
+        self.taken_frames = self._state.taken_frames  # how many frames each of those blended
+        self.fades = self._state.fades  # (output frame of a part's fade's first, layer, frames): in or out
         root_graph = graph.layers[self.root].graph
         present = root_graph.clips_present()
         clip = int(present[self.rng.integers(present.size)]) if start is None else self._state.clip_index(start)
@@ -120,9 +122,10 @@ class Controller:
         return self._current().tracks[li].mode is not Mode.FOLLOW
 
     def arrived(self, li: int) -> bool:
-        """True once a layer's last request is answered: it plays the clip it was asked for."""
+        """True once a layer's last request is answered: it plays the clip it was asked for (a
+        loop's blend within what it was asked for counts)."""
         track = self._current().tracks[li]
-        if track.pending is not None or track.blend is not None:
+        if track.pending is not None:
             return False
         return track.mode is Mode.FOLLOW or (track.mode is Mode.PLAY and track.arrived)
 
@@ -144,9 +147,10 @@ class Controller:
         return list(self._state.taken_rms)
 
     def _blends(self) -> list[tuple[int, int]]:
-        """(output frame where it started, frames) of each blend: a transition's (one window), or
-        a part's fade into or out of its parent's motion."""
-        return [(start, self.window) for start, _, _ in self.taken] + [(s, n) for s, _, n in self._state.fades]
+        """(output frame where it started, frames) of each blend: a transition's, or a part's fade
+        into or out of its parent's motion."""
+        transitions = [(start, n) for (start, _, _), n in zip(self.taken, self.taken_frames, strict=True)]
+        return transitions + [(s, n) for s, _, n in self.fades]
 
     def blend_mask(self, frames: int) -> np.ndarray:
         """(frames,) True on the output frames shown inside a blend of any layer."""

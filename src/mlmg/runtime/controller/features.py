@@ -15,6 +15,7 @@ from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.motion.skeleton import Layer, forward_kinematics
 from mlmg.runtime.controller.basin import Basins
+from mlmg.runtime.controller.blend_length import BlendLengths
 from mlmg.runtime.controller.tables import GraphTables
 from mlmg.runtime.lazy import LazyList
 from mlmg.runtime.search import LayerSearch
@@ -72,6 +73,15 @@ class GraphFeatures:
             [rig.cloud_weights for rig in self.layers],
             [lg.graph.transitions for lg in graph.layers],
             [lg.threshold for lg in graph.layers],
+            graph.window,
+            graph.root_layer,
+        )
+        self.blend_lengths = BlendLengths(
+            self.cloud,
+            [rig.cloud_weights for rig in self.layers],
+            [lg.graph.transitions for lg in graph.layers],
+            graph.feet,
+            fps,
             graph.window,
             graph.root_layer,
         )

@@ -26,7 +26,8 @@ from mlmg.runtime.pose_jit import align_root_pose
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
 BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
 FADE_LEN = 17  # how many frames a blend-in lasts
-N_FIELDS = 18
+BLEN = 18  # how many frames the transition under way blends (blend_length)
+N_FIELDS = 19
 # Mode codes (track.Mode in this order)
 FOLLOW, PLAY, RETURN, SYNC, FADE, FADE_IN = range(6)
 # flags[] and params[] of a batch: its settings and the graph's constants
@@ -62,14 +63,14 @@ def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.a
         clip = int(tr[CLIP])
         if tr[EDGE] >= 0.0:  # a blend under way
             tr[BT] += 1.0
-            if tr[BT] < window:
+            if tr[BT] < tr[BLEN]:
                 continue
             e = int(tr[EDGE])
             if li == root:  # alignment.compose(align, transition's alignment)
                 c, s = math.cos(tr[THETA]), math.sin(tr[THETA])
                 ti, xi, zi = theta[li][e], x0[li][e], z0[li][e]
                 tr[THETA], tr[X0], tr[Z0] = tr[THETA] + ti, c * xi + s * zi + tr[X0], -s * xi + c * zi + tr[Z0]
-            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[li][e], float(dst_frame[li][e] + window) + tr[BOFF], -1.0
+            tr[CLIP], tr[FRAME], tr[EDGE] = dst_clip[li][e], float(dst_frame[li][e]) + tr[BLEN] + tr[BOFF], -1.0
             if tr[PLAN_LEN] == 0.0 and mode == PLAY and tr[CLIP] == tr[HOME] and tr[ARRIVED] == 0.0:
                 return False  # arrives: logged
             continue
@@ -130,10 +131,16 @@ def _sample(clip, frame, joints, n, clip_start, clip_rot, clip_trans, rot, trans
 
 
 @njit(cache=True)
-def _source_share(t, sw, inertialize):  # noqa: ANN001, ANN202 - compose._source_share
+def _source_share(t, n, inertialize):  # noqa: ANN001, ANN202 - compose._source_share
     if inertialize:
         return 1.0 if t == 0 else 0.0
-    return sw[t]
+    return _source_weight(t, n)
+
+
+@njit(cache=True, inline="always")
+def _source_weight(t, n):  # noqa: ANN001, ANN202 - blend.source_weights(n)[t]
+    p = (t + 1.0) / (n + 1.0)
+    return 1.0 - p * p * p * (p * (6.0 * p - 15.0) + 10.0)
 
 
 @njit(cache=True)
@@ -144,7 +151,7 @@ def _clip_row(clip, frame, clip_start):  # noqa: ANN001, ANN202 - the table row 
 
 @njit(cache=True)
 def _body_heading(body, clip_start, heading, src_clip, src_frame, dst_clip, dst_frame,  # noqa: ANN001, ANN202
-                  theta, sw, inertialize):  # noqa: ANN001
+                  theta, inertialize):  # noqa: ANN001
     """compose.body_heading; the transition columns are the whole-body layer's."""
     if body[EDGE] < 0.0:
         return heading[_clip_row(int(body[CLIP]), body[FRAME], clip_start)] + body[THETA]
@@ -154,7 +161,7 @@ def _body_heading(body, clip_start, heading, src_clip, src_frame, dst_clip, dst_
     src = heading[_clip_row(np.int64(src_clip[e]), float(src_frame[e] + at), clip_start)]
     dst = heading[_clip_row(np.int64(dst_clip[e]), float(dst_frame[e] + at), clip_start)] + theta[e]
     dst += np.rint((src - dst) / (2 * np.pi)) * 2 * np.pi
-    w = _source_share(t, sw, inertialize)
+    w = _source_share(t, int(body[BLEN]), inertialize)
     return w * src + (1.0 - w) * dst + body[THETA]
 
 
@@ -169,7 +176,7 @@ def _corrected(li, clip, frame, heading_now, aw, clip_start, heading, q):  # noq
 
 @njit(cache=True)
 def _splice(li, tr, rot, heading_now, clip_start, heading, root_world, src_clip, src_frame,  # noqa: ANN001, ANN202
-            dst_clip, dst_frame, chain, chain_size, sw):  # noqa: ANN001
+            dst_clip, dst_frame, chain, chain_size):  # noqa: ANN001
     """compose.splice_posture: layer ``li``'s root rotation; the transition columns and the
     attachment chain are that layer's."""
     aw = (rot[chain[0], 0], rot[chain[0], 1], rot[chain[0], 2], rot[chain[0], 3])
@@ -185,12 +192,12 @@ def _splice(li, tr, rot, heading_now, clip_start, heading, root_world, src_clip,
                    root_world)
     b = _corrected(li, np.int64(dst_clip[e]), float(dst_frame[e] + at), heading_now, aw, clip_start, heading,
                    root_world)
-    return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - sw[t])
+    return slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], 1.0 - _source_weight(t, int(tr[BLEN])))
 
 
 @njit(cache=True)
 def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,  # noqa: ANN001, ANN201
-                clip_start, src_clip, src_frame, dst_clip, dst_frame, sw):  # noqa: ANN001
+                clip_start, src_clip, src_frame, dst_clip, dst_frame):  # noqa: ANN001
     """The post-process of a row's final pose (J, 4), (J, 3), in place: foot locking on the
     whole-body motion's contacts (compose.foot_contacts: ``contact`` (2, legs) gets the shown
     side's, then the other side's); the transition columns are the whole-body layer's."""
@@ -205,7 +212,7 @@ def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,
         e = int(body[EDGE])
         src = _clip_row(np.int64(src_clip[e]), float(src_frame[e] + shifted), clip_start)
         dst = _clip_row(np.int64(dst_clip[e]), float(dst_frame[e] + shifted), clip_start)
-        share = _source_share(t, sw, flags[F_INERTIALIZE])
+        share = _source_share(t, int(body[BLEN]), flags[F_INERTIALIZE])
         at, other = (src, dst) if share >= 0.5 else (dst, src)
         if min(share, 1.0 - share) < HOLD_SHARE:
             other = at
@@ -254,12 +261,12 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         if flags[F_SPLICE_POSTURE]:
             if not heading_known:
                 heading_now = _body_heading(body, clip_start, heading, src_clip[root], src_frame[root], dst_clip[root],
-                                            dst_frame[root], g[11][root], sw, flags[F_INERTIALIZE])
+                                            dst_frame[root], g[11][root], flags[F_INERTIALIZE])
                 heading_known = True
             rj = root_joint[li]
             tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(
                 li, tr, rot, heading_now, clip_start, heading, root_world, src_clip[li], src_frame[li], dst_clip[li],
-                dst_frame[li], attach_chain[li], attach_size[li], sw,
+                dst_frame[li], attach_chain[li], attach_size[li],
             )
         if tr[MODE] == FADE or tr[MODE] == FADE_IN:
             w = sw[min(int(tr[FADE_T]), window - 1)]
@@ -278,7 +285,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 j = joints[i]
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
-                src_frame[root], dst_clip[root], dst_frame[root], sw)
+                src_frame[root], dst_clip[root], dst_frame[root])
 
 
 @njit(cache=True)

@@ -70,41 +70,48 @@ def advance(state: State, track: Track) -> None:
     track.frame += track.rate
     if track.plan:
         src, shift = int(table.src_frame[track.plan[0]]), state.head_shift(track)
-        if track.frame >= src + shift:  # the transition starts (early, within its basin, if it may)
+        if track.frame >= src + shift:  # the transition starts (early or with its lead, if it may)
+            early = state.early_shift(track) < 0
             offset = min(0, max(shift, int(np.floor(track.frame)) - src))
             track.frame = float(src + offset)
             # a blend's first frame is the frame it leaves from; a plan made on that very frame
             # finds it on screen already: skip it (showing it twice freezes the body a frame)
-            _start_blend(state, track, track.plan.pop(0), offset, skip=int(src + offset <= shown))
+            _start_blend(state, track, track.plan.pop(0), offset, skip=int(src + offset <= shown), early=early)
 
 
-def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int = 0) -> None:
+def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int = 0, early: bool = False) -> None:
+    """Start transition ``e`` ``offset`` (<= 0) frames before its stored frames: an early start
+    (``early``: the window slid back, blend_length's one window long) or the lead of a blend that
+    lasts longer than a window (the blend ends where the window ends)."""
     li = track.layer
     t = state.graph.layers[li].graph.transitions
-    rot, trans = state.transition_frames.get(li, e, offset)
+    frames = state.window if early else state.window - offset
+    rms = state.features.basins.rms(li, e, offset) if early else float(t.rms[e])
+    rot, trans = state.transition_frames.get(li, e, offset, frames)
     if li == state.root and track.align != IDENTITY:
         rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align)
-    track.blend = Blend(rot, trans, e, t=skip, offset=offset)
+    track.blend = Blend(rot, trans, e, t=skip, offset=offset, frames=frames)
     track.rate = 1.0
     state.taken.append((state.n_steps - skip, li, e))  # when its first frame showed
-    rms = state.features.basins.rms(li, e, offset)
     state.taken_rms.append(rms)
+    state.taken_frames.append(frames)
     dst = state.clip_names[int(t.dst_clip[e])]
-    early = f", {-offset} frames early" if offset else ""
-    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + offset + state.window}, rms {rms:.2f}{early}")
+    ahead = f", {-offset} frames early" if early and offset else ""
+    longer = f", blended over {frames} frames" if frames > state.window else ""
+    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + offset + frames}, rms {rms:.2f}{ahead}{longer}")
 
 
 def _advance_blend(state: State, track: Track) -> None:
     blend = track.blend
     assert blend is not None
     blend.t += 1
-    if blend.t < state.window:
+    if blend.t < blend.frames:
         return
     li, e = track.layer, blend.edge
     t = state.graph.layers[li].graph.transitions
     if li == state.root:
         track.align = compose(track.align, (t.theta[e], t.x0[e], t.z0[e]))
-    track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + blend.offset + state.window)
+    track.clip, track.frame = int(t.dst_clip[e]), float(t.dst_frame[e] + blend.offset + blend.frames)
     track.blend = None
     if not track.plan and track.mode is Mode.PLAY and track.clip == track.home and not track.arrived:
         track.arrived = True

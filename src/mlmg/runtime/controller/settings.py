@@ -29,10 +29,13 @@ class Settings:
     whose graph has no way to its target within it plays the target at once, blended in from its
     parent's motion over one to three windows, as gently as a transition at the layer's threshold
     (on a 29-clip library of 17 motion types, 2-layer commands' median 2.87 -> 2.40 s, p90 8.69 ->
-    3.50 s; on the sample it never comes into play by default).
-    ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False, splice_timing=False,
-    fade_in_seconds=inf)`` is the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that
-    direction.
+    3.50 s; on the sample it never comes into play by default); ``adaptive_blends`` lets a
+    cross-fade start up to two windows early where the two motions are still and their gap would
+    show, never mixing a planted foot with a swinging one (blend_length; on the sample's quality
+    runs the worst velocity jump inside blends against beside them 2.41 -> 1.85, arrivals
+    unchanged). ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False,
+    splice_timing=False, fade_in_seconds=inf, adaptive_blends=False)`` is the thesis' plain
+    behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
     sample: median 0.98 / 0.88 / 1.07 s instead of 1.00 / 1.12 / 1.88 s for 1 / 2 / 3 layers; the
@@ -49,6 +52,7 @@ class Settings:
     fade_in_seconds: float = 3.0  # a part whose graph has no way to its target this soon blends in (inf: off)
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
+    adaptive_blends: bool = True  # a cross-fade lasts as long as its gap and the motion's pace ask (blend_length)
     blending: str = "crossfade"  # or "inertialize": the destination plays at once, the offset fades
     inertia_halflife: float = 0.15  # seconds: how fast inertialization's offset and velocity decay
     min_loop_seconds: float = 2.0  # a loop that replays less than this is taken only if no longer one exists

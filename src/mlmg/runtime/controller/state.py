@@ -49,6 +49,7 @@ class State:
         self.taken: list[tuple[int, int, int]] = []  # (output frame of the blend's start, layer, edge)
         self.fades: list[tuple[int, int, int]] = []  # (output frame of a fade's first, layer, frames): in or out
         self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
+        self.taken_frames: list[int] = []  # how many frames each blended (blend_length)
         self.n_steps = 0
 
     @property
@@ -68,8 +69,19 @@ class State:
         return track.clip, track.frame
 
     def head_shift(self, track: Track) -> int:
+        """Frames (<= 0) before its stored frame at which the next transition of ``track`` starts:
+        early (:meth:`early_shift`), or else with the lead of a cross-fade longer than a window
+        (``adaptive_blends``, blend_length; inertialization's pace is its half-life)."""
+        if not track.plan:
+            return 0
+        early = self.early_shift(track)
+        if early < 0 or not self.settings.adaptive_blends or self.settings.blending != "crossfade":
+            return early
+        return -self.features.blend_lengths.lead(track.layer, track.plan[0])
+
+    def early_shift(self, track: Track) -> int:
         """Frames (<= 0) before its stored frame at which the next transition of ``track`` may
-        start: early only for the last transition of a request's path (``early_start``)."""
+        start with its window slid back: only the last transition of a request's path (``early_start``)."""
         if not self.settings.early_start or track.mode is not Mode.PLAY or track.arrived or len(track.plan) != 1:
             return 0
         return self.features.basins.earliest(track.layer, track.plan[0])

@@ -26,14 +26,16 @@ class Mode(Enum):
 
 @dataclass
 class Blend:
-    """A transition under way: its blended frames and how far into them the track is;
-    ``offset`` (<= 0) frames before the stored transition's frames, when it started early."""
+    """A transition under way: its blended frames (``frames`` of them: blend_length) and how far
+    into them the track is; ``offset`` (<= 0) frames before the stored transition's frames, when
+    it started early."""
 
     rotations: np.ndarray
     translations: np.ndarray
     edge: int
     t: int = 0
     offset: int = 0
+    frames: int = 0
 
 
 @dataclass

@@ -1,0 +1,90 @@
+"""A transition's cross-fade lasts as long as its gap and the pace of the motions it joins ask
+(blend_length): longer in still motion, one window in vigorous motion, never mixing a planted
+foot with a swinging one for longer, and ending where the window ends, so arrivals hold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlmg.apps.synthesis import run_script
+from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.controller.features import GraphFeatures
+from mlmg.script import parse_script
+
+WINDOW_ONLY = Settings(adaptive_blends=False)
+
+
+def kind(name: str) -> str:
+    return name.split("_")[0]
+
+
+def test_still_motion_blends_longer_than_locomotion(sample_graph):
+    """On the whole-body graph, nearly every transition between the sample's standing clips starts
+    its blend early; most between its walks and runs keep the window."""
+    g = sample_graph
+    leads = GraphFeatures.of(g).blend_lengths
+    table = g.layers[g.root_layer].graph.transitions
+    names = g.clip_names
+    moving, standing = [], []
+    for e in range(table.src_clip.size):
+        pair = {kind(names[table.src_clip[e]]), kind(names[table.dst_clip[e]])}
+        if pair <= {"walk", "run"}:
+            moving.append(leads.lead(g.root_layer, e))
+        elif pair <= {"bow", "guide", "respond", "call"}:
+            standing.append(leads.lead(g.root_layer, e))
+    assert len(moving) > 500 and len(standing) > 50
+    assert np.median(moving) == 0 and np.mean(np.array(moving) > 0) < 0.5
+    assert np.mean(np.array(standing) > 0) > 0.9 and np.median(standing) >= g.window
+
+
+def test_a_whole_body_lead_never_mixes_a_planted_foot_with_a_swinging_one(sample_graph):
+    g = sample_graph
+    leads = GraphFeatures.of(g).blend_lengths
+    table = g.layers[g.root_layer].graph.transitions
+    feet = g.feet
+    checked = 0
+    for e in range(table.src_clip.size):
+        lead = leads.lead(g.root_layer, e)
+        if lead == 0:
+            continue
+        i, j = int(table.src_frame[e]), int(table.dst_frame[e])
+        before = np.arange(1, lead + 1)
+        src = feet.contacts[feet.starts[table.src_clip[e]] + i - before]
+        dst = feet.contacts[feet.starts[table.dst_clip[e]] + np.maximum(j - before, 0)]
+        np.testing.assert_array_equal(src, dst)
+        assert lead <= i
+        checked += 1
+    assert checked > 100
+
+
+def test_a_longer_blend_starts_earlier_and_arrives_when_the_window_would(sample_graph):
+    """The upper body's walk -> guide transition (still arms against swinging ones) starts its
+    blend early; the part arrives on the same frame as with one-window blends."""
+
+    def played(settings: Settings) -> tuple[dict[str, float], Controller]:
+        c = Controller(sample_graph, start="walk_normal", seed=0, settings=settings)
+        assert c.request("Upper-Body", "guide_normal").accepted
+        for _ in range(45):
+            c.step()
+        return {e.event: e.time for e in c.events if e.layer == "Upper-Body"}, c
+
+    window, plain = played(WINDOW_ONLY)
+    adaptive, c = played(Settings())
+    assert adaptive["arrive"] == window["arrive"]
+    lead = c.taken_frames[0] - c.window
+    assert lead > 0 and plain.taken_frames == [c.window]
+    assert adaptive["transition"] == pytest.approx(window["transition"] - lead / sample_graph.fps, abs=1e-3)
+
+
+def test_longer_blends_pop_less_in_still_motion(sample_graph):
+    """Standing with the upper body talking: inside the blends, the velocity jump against the
+    motion beside them falls (one-window blends there show as pops, 2.4x the motion beside)."""
+    script = parse_script("IDLE with Upper-Body TALK for 12 sec")
+    runs = {
+        name: run_script(sample_graph, script, start="bow_normal", seed=0, settings=settings)
+        for name, settings in {"window": WINDOW_ONLY, "adaptive": Settings()}.items()
+    }
+    ratio = {n: r.metrics.velocity_jump_in_blends / r.metrics.velocity_jump_around_blends for n, r in runs.items()}
+    assert ratio["window"] > 2.0
+    assert ratio["adaptive"] < 0.7 * ratio["window"]
