@@ -1,18 +1,21 @@
 """Motion quality with and without foot locking, cross-fade against inertialization.
 
 Plays the demo script and each command of the runtime benchmark (12 s from its start clip, the
-command held) with every combination, and reports per run: the foot-skating ratio against the
+command held) with every combination, and the default's one-window cross-fades as the reference
+for the blend length (blend_length), and reports per run: the foot-skating ratio against the
 level of the source clips the run played, the velocity jump at blend boundaries against
 elsewhere and inside blends against the unblended frames beside them, the transition RMS, the
-knee-angle range against the clips' own, and what foot locking costs per frame (the controller's
-step timed with and without it, in the same run).
+knee-angle range against the clips' own, how long each layer's blends are, and what foot locking
+costs per frame (the controller's step timed with and without it, in the same run). ``--plot``
+draws the velocity jump of a standing run with either blend length, and each layer's lengths.
 
-    python benchmarks/quality.py [--graph bandai.mlmg] [--seconds 12]
+    python benchmarks/quality.py [--graph bandai.mlmg] [--seconds 12] [--plot docs/img/blend-length.png]
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import time
 from pathlib import Path
@@ -22,15 +25,20 @@ from runtime import COMMANDS
 from sample import REPO, sample_graph
 
 from mlmg.apps.synthesis import run_script
+from mlmg.fileio import atomic_write_bytes
 from mlmg.motion.feet import knee_angles
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings, compose
+from mlmg.runtime.controller.blend_length import MAX_WINDOWS
+from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.footlock import FootLock
+from mlmg.runtime.metrics import velocity_jumps
 from mlmg.script import parse_script
 
 MODES = {
     "crossfade": Settings(foot_lock=False),
     "crossfade+lock": Settings(),
+    "window+lock": Settings(adaptive_blends=False),  # the default with every blend one window long
     "inertialize": Settings(blending="inertialize", foot_lock=False),
     "inertialize+lock": Settings(blending="inertialize"),
 }
@@ -94,10 +102,63 @@ def lock_cost(graph, steps: int = 1500, repeats: int = 5) -> dict:
             "lock_us_per_frame": (best_contact + best_apply) * 1e6}
 
 
+def blend_lengths(graph) -> dict:
+    """Per layer, how many frames each transition's cross-fade lasts (blend_length)."""
+    leads = GraphFeatures.of(graph).blend_lengths
+    out = {}
+    for li, lg in enumerate(graph.layers):
+        frames = graph.window + np.array([leads.lead(li, e) for e in range(lg.graph.transitions.src_clip.size)])
+        out[lg.name] = {
+            "longer_share": float(np.mean(frames > graph.window)),
+            "median_frames": float(np.median(frames)),
+            "counts": np.bincount(frames).tolist(),
+        }
+    return out
+
+
+def plot(graph, lengths: dict, path: Path) -> None:
+    """The velocity jump over a standing run (bow_normal, IDLE with the upper body talking) with
+    one-window and with adaptive blends, the blends shaded; below, each layer's blend lengths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), gridspec_kw={"height_ratios": [3, 2]})
+    script = parse_script(f"IDLE with Upper-Body TALK for {12:g} sec")
+    for name, settings, color in (("one window", MODES["window+lock"], "tab:red"),
+                                  ("adaptive", MODES["crossfade+lock"], "tab:blue")):  # fmt: skip
+        run = run_script(graph, script, seconds=12.0, start="bow_normal", seed=0, settings=settings)
+        _, positions = forward_kinematics(graph.skeleton, run.clip.rotations, run.clip.translations)
+        jumps = velocity_jumps(positions, graph.fps)
+        seconds = (np.arange(jumps.size) + 1) / graph.fps
+        m = run.metrics
+        top.plot(seconds, jumps, color=color, lw=1, label=f"{name}: inside / beside blends "
+                 f"{m.velocity_jump_in_blends / m.velocity_jump_around_blends:.2f}")  # fmt: skip
+    top.set(xlabel="seconds", ylabel="velocity jump (units/s per frame)",
+            title="bow_normal: IDLE with Upper-Body TALK, 12 s")  # fmt: skip
+    top.legend()
+    width = 0.8 / len(lengths)
+    for i, (layer, n) in enumerate(lengths.items()):
+        counts = np.array(n["counts"], dtype=float)
+        frames = np.arange(counts.size)
+        bottom.bar(frames + i * width, counts / counts.sum(), width=width, label=layer)
+    bottom.set(xlabel=f"blend length, frames (window {graph.window})", ylabel="share of transitions",
+               xlim=(graph.window - 1, graph.window * MAX_WINDOWS + 1))  # fmt: skip
+    bottom.set_yscale("log")
+    bottom.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--graph", type=Path, default=None)
     parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument("--plot", type=Path, default=None, help="a PNG of the blend lengths")
     args = parser.parse_args()
     graph = sample_graph(args.graph)
     rows = []
@@ -118,7 +179,8 @@ def main() -> None:
             "knee_outside_deg_max": max(r["knee_outside_deg"] for r in mine),
         }
     cost = lock_cost(graph)
-    print(json.dumps({"runs": rows, "summary": summary, "cost": cost}, indent=1))
+    lengths = blend_lengths(graph)
+    print(json.dumps({"runs": rows, "summary": summary, "cost": cost, "blend_lengths": lengths}, indent=1))
     print()
     print(f"{'mode':>17} {'skating/src med':>15} {'worst':>6} {'jump/else med':>13} {'worst':>6} "
           f"{'in/around blends med':>20} {'worst':>6} {'rms':>5} {'knee out':>8}")
@@ -127,6 +189,11 @@ def main() -> None:
               f"{s['jump_ratio_median']:>13.2f} {s['jump_ratio_worst']:>6.2f} "
               f"{s['blend_jump_ratio_median']:>20.2f} {s['blend_jump_ratio_worst']:>6.2f} {s['rms_mean']:>5.2f} "
               f"{s['knee_outside_deg_max']:>7.2f}d")
+    for layer, n in lengths.items():
+        print(f"{layer} blends: {n['longer_share'] * 100:.0f} % of its transitions longer than a window, "
+              f"median {n['median_frames']:g} frames (window {graph.window})")
+    if args.plot:
+        plot(graph, lengths, args.plot)
     print(f"foot locking adds {cost['lock_us_per_frame']:.1f} us per frame (contact {cost['contact_us']:.1f}, "
           f"IK {cost['lock_apply_us']:.1f}); a whole step takes {cost['step_us']:.0f} us here")
 
