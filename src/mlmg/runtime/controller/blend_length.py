@@ -9,9 +9,9 @@ velocity jump (the run metrics' statistic) stays within ``SMOOTH`` times the two
 over the same frames is taken, or else the smoothest. A whole-body blend grows only over frames
 where both motions have the same feet planted: one that mixes a swinging foot with a planted
 one for longer slides the foot (measured: a 29-frame walk-to-stand blend skated twice as often
-as the window's). A blend grows backwards: it starts
-earlier and ends where the window ends, so a plan's arrival times hold and no clip is read past
-the window; a destination without frames before its window holds its first (blend_cache).
+as the window's). A blend grows backwards: it starts earlier and ends where the window ends,
+so a plan's arrival times hold and no clip is read past the window; a destination without
+frames before its window holds its first (blend_cache).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ MAX_WINDOWS = 3  # the longest blend, in windows
 
 
 class BlendLengths:
-    """Blend leads of a graph's transitions, made on first use; ``clouds(li, clip)`` gives a
+    """How early each of a graph's transitions starts its blend, found on first use; ``clouds(li, clip)`` gives a
     layer's point cloud (F, P, 3) over a clip (GraphFeatures.cloud), ``weights[li]`` its points'
     weights, ``root`` the whole-body layer (its destination clouds take the transition's alignment,
     ``feet`` its contacts)."""
