@@ -11,6 +11,7 @@ from mlmg.apps.synthesis import run_script
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.script import parse_script
+from mlmg.script.runner import ScriptRunner
 
 WINDOW_ONLY = Settings(adaptive_blends=False)
 
@@ -88,3 +89,27 @@ def test_longer_blends_pop_less_in_still_motion(sample_graph):
     ratio = {n: r.metrics.velocity_jump_in_blends / r.metrics.velocity_jump_around_blends for n, r in runs.items()}
     assert ratio["window"] > 2.0
     assert ratio["adaptive"] < 0.7 * ratio["window"]
+
+
+def test_a_returning_part_blends_over_one_window(sample_graph):
+    """Rule 2's way back takes no lead: until its transition's window a returning part may still
+    blend into its parent at once (sync_blend). walk_happy's upper body waves, then goes back to
+    the walk through transitions that, played forward, would blend longer."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    c = Controller(g, start="walk_happy", seed=0)
+    runner = ScriptRunner(c)
+    runner.submit("WALK with Upper-Body WAVE")
+    runner.step()  # the request goes out
+    while not c.arrived(upper):
+        runner.step()
+    asked = c.n_steps
+    runner.submit("WALK")
+    runner.step()
+    while c.active(upper):
+        runner.step()
+    back = [(e, n) for (s, li, e), n in zip(c.taken, c.taken_frames, strict=True) if li == upper and s >= asked]
+    leads = GraphFeatures.of(g).blend_lengths
+    assert len(back) >= 2
+    assert all(n == g.window for _, n in back)
+    assert any(leads.lead(upper, e) > 0 for e, _ in back)

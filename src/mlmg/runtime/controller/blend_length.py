@@ -9,9 +9,9 @@ velocity jump (the run metrics' statistic) stays within ``SMOOTH`` times the two
 over the same frames is taken, or else the smoothest. A whole-body blend grows only over frames
 where both motions have the same feet planted: one that mixes a swinging foot with a planted
 one for longer slides the foot (measured: a 29-frame walk-to-stand blend took its run's foot
-skating from 0.78 to 1.33 times the clips' own). A blend grows backwards: it starts earlier and ends where the window ends,
-so a plan's arrival times hold and no clip is read past the window; a destination without
-frames before its window holds its first (blend_cache).
+skating from 0.78 to 1.33 times the clips' own). A blend grows backwards: it starts earlier and
+ends where the window ends, so a plan's arrival times hold and no clip is read past the window;
+a destination without frames before its window holds its first (blend_cache).
 """
 
 from __future__ import annotations

@@ -71,12 +71,16 @@ class State:
     def head_shift(self, track: Track) -> int:
         """Frames (<= 0) before its stored frame at which the next transition of ``track`` starts:
         early (:meth:`early_shift`), or else with the lead of a cross-fade longer than a window
-        (``adaptive_blends``, blend_length; inertialization's pace is its half-life)."""
+        (``adaptive_blends``, blend_length; inertialization's pace is its half-life). A returning
+        part takes none: until its transition's window it may still blend into its parent at
+        once (sync_blend), which a lead would forgo (2-layer returns 1.23 -> 1.40 s median)."""
         if not track.plan:
             return 0
         early = self.early_shift(track)
         if early < 0 or not self.settings.adaptive_blends or self.settings.blending != "crossfade":
             return early
+        if track.mode is not Mode.PLAY:
+            return 0
         return -self.features.blend_lengths.lead(track.layer, track.plan[0])
 
     def early_shift(self, track: Track) -> int:
