@@ -54,8 +54,13 @@ class Batch:
             t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node,
             t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
             t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
-            t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64),
+            t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64), t.slot_offset,
         )  # fmt: skip
+        # the joints of each layer's blend frames that a row's slot keeps (tables.slot_offset)
+        self.slot_joints = [
+            np.arange(t.n_joints) if li == t.root else t.layer_joints[li, : t.layer_size[li]]
+            for li in range(t.n_layers)
+        ]
         lock = t.feet
         self.feet = (t.contacts, lock.chains, lock.lengths, lock.slots, lock.knee_lo, lock.knee_hi, lock.release)
         self.flags = np.zeros(6, dtype=np.int64)
@@ -89,8 +94,8 @@ class Batch:
             "played": ((capacity, t.n_clips), np.int64),
             "stale": ((capacity,), np.uint8),
             "slow": ((capacity,), np.int64),
-            "slot_rot": ((capacity, t.n_layers, longest, t.n_joints, 4), np.float64),
-            "slot_trans": ((capacity, t.n_layers, longest, t.n_joints, 3), np.float64),
+            "slot_rot": ((capacity, longest, t.slot_width, 4), np.float64),
+            "slot_trans": ((capacity, longest, t.slot_width, 3), np.float64),
             "out_rot": ((capacity, t.n_joints, 4), np.float64),
             "out_trans": ((capacity, t.n_joints, 3), np.float64),
             "foot_state": ((capacity, t.n_legs, STATE_FIELDS), np.float64),
@@ -168,8 +173,10 @@ class Batch:
                 edges = self.graph.layers[li].graph.transitions
                 clips += [int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])]
             if blend is not None and blend is not shown[li]:
-                self.slot_rot[row, li, : blend.frames] = blend.rotations
-                self.slot_trans[row, li, : blend.frames] = blend.translations
+                joints = self.slot_joints[li]
+                at = slice(int(self.tables.slot_offset[li]), int(self.tables.slot_offset[li]) + joints.size)
+                self.slot_rot[row, : blend.frames, at] = blend.rotations[:, joints]
+                self.slot_trans[row, : blend.frames, at] = blend.translations[:, joints]
             shown[li] = blend
             theta, x0, z0 = track.align
             values.append(

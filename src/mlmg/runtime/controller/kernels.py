@@ -107,6 +107,15 @@ def _copy_joint(src_r, src_t, j, rot, trans):  # noqa: ANN001, ANN202 - joint j 
     trans[j, 0], trans[j, 1], trans[j, 2] = src_t[j, 0], src_t[j, 1], src_t[j, 2]
 
 
+@njit(cache=True, inline="always")
+def _copy_slot(slot_r, slot_t, offset, joints, n, rot, trans):  # noqa: ANN001, ANN202
+    """A layer's blend frame from a row's slot (its ``n`` joints from ``offset``) into a pose."""
+    for i in range(n):
+        j, at = joints[i], offset + i
+        rot[j, 0], rot[j, 1], rot[j, 2], rot[j, 3] = slot_r[at, 0], slot_r[at, 1], slot_r[at, 2], slot_r[at, 3]
+        trans[j, 0], trans[j, 1], trans[j, 2] = slot_t[at, 0], slot_t[at, 1], slot_t[at, 2]
+
+
 @njit(cache=True)
 def _sample(clip, frame, joints, n, clip_start, clip_rot, clip_trans, rot, trans):  # noqa: ANN001, ANN202
     """compose.track_pose of a clip."""
@@ -235,10 +244,10 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     rot, trans = out_rot[row], out_trans[row]
     body = tf[row, root]
     n_joints = rot.shape[0]
+    slot_offset = g[24]
     if body[EDGE] >= 0.0:
         t = int(body[BT])
-        for j in range(n_joints):
-            _copy_joint(slot_rot[row, root, t], slot_trans[row, root, t], j, rot, trans)
+        _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[root], g[23], n_joints, rot, trans)
     else:
         _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
@@ -253,9 +262,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         joints, n = layer_joints[li], layer_size[li]
         if tr[EDGE] >= 0.0:
             t = int(tr[BT])
-            for i in range(n):
-                j = joints[i]
-                _copy_joint(slot_rot[row, li, t], slot_trans[row, li, t], j, tmp_r, tmp_t)
+            _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[li], joints, n, tmp_r, tmp_t)
         else:
             _sample(int(tr[CLIP]), tr[FRAME], joints, n, clip_start, clip_rot, clip_trans, tmp_r, tmp_t)
         if flags[F_SPLICE_POSTURE]:
@@ -298,8 +305,9 @@ def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, f
     both: numba compiles and optimizes a kernel's callees (all of the composition) again into
     every kernel that calls them, about 2 s of a fresh install's first run per kernel.
 
-    ``buffers`` = blend frames (rows, layers, k, J, 4) and (..., 3), poses (rows, J, 4) and
-    (rows, J, 3), foot-lock state (rows, legs, footlock.STATE_FIELDS), then scratch space."""
+    ``buffers`` = blend frames (rows, frames, slot joints, 4) and (..., 3) (tables.slot_offset),
+    poses (rows, J, 4) and (rows, J, 3), foot-lock state (rows, legs, footlock.STATE_FIELDS), then
+    scratch space."""
     n_slow = 0
     for i in range(n):
         row = rows[i]

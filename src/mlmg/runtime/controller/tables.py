@@ -89,6 +89,11 @@ class GraphTables:
         for li, rig in enumerate(rigs):
             self.layer_joints[li, : rig.joints.size] = rig.joints
             self.attach_chain[li, : len(rig.attach_chain)] = rig.attach_chain
+        # a row's blend frames hold, side by side, every joint for the whole body and each part's
+        # own joints (the only ones its composition reads): slot_offset[li] is where layer li's begin
+        sizes = np.where(np.arange(n_layers) == self.root, self.n_joints, self.layer_size)
+        self.slot_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self.slot_width = int(sizes.sum())
         self.pelvis_chain = np.array(sk.pelvis_chain, dtype=np.int64)
         self.order = np.asarray(graph.tree.order, dtype=np.int64)
         self.parents = np.asarray(graph.tree.parents, dtype=np.int64)
