@@ -38,8 +38,8 @@ class Settings:
     behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that direction.
 
     ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
-    sample: median 0.98 / 0.88 / 1.07 s instead of 1.00 / 1.12 / 1.88 s for 1 / 2 / 3 layers; the
-    mean transition RMS is lower with 2 layers and 6 % higher with 3 (an early arm leaves from the
+    sample: median 0.98 / 0.87 / 1.07 s instead of 1.00 / 1.12 / 1.83 s for 1 / 2 / 3 layers; the
+    mean transition RMS is lower with 2 layers and 2 % higher with 3 (an early arm leaves from the
     parent's current clip, not its target), so they stay opt-in (benchmarks/runtime.py).
     """
 
