@@ -81,8 +81,8 @@ def advance(state: State, track: Track) -> None:
 
 def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int = 0, early: bool = False) -> None:
     """Start transition ``e`` ``offset`` (<= 0) frames before its stored frames: an early start
-    (``early``: the window slid back, blend_length's one window long) or the lead of a blend that
-    lasts longer than a window (the blend ends where the window ends)."""
+    (``early``: the window slid back within its basin, one window long) or the lead of a blend
+    that lasts longer than a window (blend_length: it ends where the window ends)."""
     li = track.layer
     t = state.graph.layers[li].graph.transitions
     frames = state.window if early else state.window - offset
