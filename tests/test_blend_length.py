@@ -4,6 +4,8 @@ foot with a swinging one for longer, and ending where the window ends, so arriva
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -79,13 +81,22 @@ def test_a_longer_blend_starts_earlier_and_arrives_when_the_window_would(sample_
 
 
 def test_longer_blends_pop_less_in_still_motion(sample_graph):
-    """Standing with the upper body talking: inside the blends, the velocity jump against the
-    motion beside them falls (one-window blends there show as pops, 2.4x the motion beside)."""
+    """Standing with the upper body talking, the same transitions blended longer: inside the
+    blends, the velocity jump against the motion beside them falls (one-window blends there show
+    as pops, 2.4x the motion beside). The upper body waits for the whole body here (early_children
+    off), so both runs take the same transitions and land on the same frames."""
     script = parse_script("IDLE with Upper-Body TALK for 12 sec")
-    runs = {
-        name: run_script(sample_graph, script, start="bow_normal", seed=0, settings=settings)
-        for name, settings in {"window": WINDOW_ONLY, "adaptive": Settings()}.items()
-    }
+    arms = {"window": replace(WINDOW_ONLY, early_children=False), "adaptive": Settings(early_children=False)}
+    runs = {name: run_script(sample_graph, script, start="bow_normal", seed=0, settings=s) for name, s in arms.items()}
+
+    def transitions(run, layer: str) -> list[str]:  # noqa: ANN001 - where each lands, and its RMS
+        return [e["detail"].split(", blended over")[0] for e in run.events
+                if e["event"] == "transition" and e["layer"] == layer]  # fmt: skip
+
+    for layer in ("Full-Body", "Upper-Body"):  # a blend that starts earlier may fit in before the run ends
+        window, adaptive = transitions(runs["window"], layer), transitions(runs["adaptive"], layer)
+        assert len(window) >= 3 and adaptive[: len(window)] == window and len(adaptive) - len(window) <= 1
+    assert any("blended over" in e["detail"] for e in runs["adaptive"].events if e["event"] == "transition")
     ratio = {n: r.metrics.velocity_jump_in_blends / r.metrics.velocity_jump_around_blends for n, r in runs.items()}
     assert ratio["window"] > 2.0
     assert ratio["adaptive"] < 0.7 * ratio["window"]

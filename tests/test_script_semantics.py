@@ -445,9 +445,9 @@ def test_fuzz_long_well_formed_commands(resolver, vocabulary, data):
 
 @pytest.mark.parametrize("early", [False, True])
 def test_a_child_request_waits_for_the_parents_arrival_or_only_for_its_path(sample_graph, early):
-    """By default a child's request goes out once its parent has arrived; with
-    ``early_children`` as soon as the parent has its path and shows a clip in the child's graph
-    (rule 1 holds then), which answers the whole command sooner."""
+    """Without ``early_children`` a child's request goes out once its parent has arrived; with it
+    (the default) as soon as the parent has its path and shows a clip in the child's graph (rule 1
+    holds then) and the way from there is no rougher, which answers the whole command sooner."""
     g = sample_graph
     upper = g.layer_index("Upper-Body")
     c = Controller(g, start="walk_normal", frame=40, seed=0, settings=Settings(early_children=early))
@@ -466,3 +466,41 @@ def test_a_child_request_waits_for_the_parents_arrival_or_only_for_its_path(samp
     assert asked_at is not None
     assert parent_arrived is not early  # early: it went out while the parent was still on its way
     assert "TALK" in g.layers[upper].tags[c.effective(upper)[0]]
+
+
+def test_an_early_part_waits_while_its_way_now_is_rougher(sample_graph):
+    """From bow_normal frame 20, the upper body's way to TALK from the clip the body shows is at
+    first rougher (mean transition RMS) than the way from where the whole body will land: the
+    part waits, then goes as soon as the way now is as smooth, still before the body arrives."""
+    g = sample_graph
+    upper = g.layer_index("Upper-Body")
+    c = Controller(g, start="bow_normal", frame=20, seed=0)
+    assert c.settings.early_children
+    runner = ScriptRunner(c)
+    resolution = runner.submit("IDLE with Upper-Body TALK")
+    talk = next(a.clips for a in resolution.assignments if a.layer == upper)
+    fits = []  # after each step, what the runner's check saw
+    while upper not in runner.current.outcomes:
+        runner.step()
+        fits.append(c.early_fits(upper, list(talk)))
+    assert len(fits) >= 5 and not any(fits[1:-1]) and fits[-1]
+    assert not c.arrived(g.root_layer)  # it went before the body arrived
+
+
+def test_a_part_whose_parent_only_passes_through_its_target_still_takes_over(sample_graph):
+    """walk_normal frame 30: the upper body's way to TALK passes through bye_normal, the left
+    arm's WAVE candidate, and the arm's early request comes while it shows bye_normal. That is not
+    "already playing it": the upper body moves on, so the arm takes over and keeps waving."""
+    g = sample_graph
+    arm = g.layer_index("Left-Arm")
+    c = Controller(g, start="walk_normal", frame=30, seed=62)
+    runner = ScriptRunner(c)
+    resolution = runner.submit("WALK with Upper-Body TALK with Left-Arm WAVE")
+    for _ in range(int(10 * c.fps)):
+        runner.step()
+        if all(c.arrived(a.layer) for a in resolution.assignments) and arm in runner.current.outcomes:
+            break
+    passed = [e for e in c.events if e.layer == "Upper-Body" and e.event == "transition"]
+    assert any("bye_normal" in e.detail for e in passed)  # the upper body's way passes through it
+    assert c.active(arm) and "WAVE" in g.layers[arm].tags[c.effective(arm)[0]]
+    assert not any(e.layer == "Left-Arm" and e.detail == "already playing it" for e in c.events)

@@ -13,7 +13,7 @@ from mlmg.errors import ScriptError
 from mlmg.runtime.controller import Answer, Controller, RequestOutcome
 from mlmg.script.ast import Command, Script
 from mlmg.script.parser import parse_command
-from mlmg.script.resolver import Resolution, Resolver, term_error
+from mlmg.script.resolver import Assignment, Resolution, Resolver, term_error
 
 # Layers playing their own motion -> (the clips they may show, what chose them), None if unknown.
 _Showing = dict[int, tuple[tuple[int, ...], str] | None]
@@ -157,19 +157,21 @@ class ScriptRunner:
             p = int(parents[a.layer])
             while p >= 0 and p not in named:
                 p = int(parents[p])
-            if p >= 0 and (p not in active.outcomes or not self._parent_ready(p, a.layer, active.outcomes[p])):
+            if p >= 0 and (p not in active.outcomes or not self._parent_ready(p, a, active.outcomes[p])):
                 continue
             outcome = self.controller.request(a.layer, list(a.clips))
             active.outcomes[a.layer] = outcome
             self._queued.append((text, a.layer, outcome))
 
-    def _parent_ready(self, parent: int, child: int, outcome: RequestOutcome) -> bool:
+    def _parent_ready(self, parent: int, child: Assignment, outcome: RequestOutcome) -> bool:
         if self.controller.arrived(parent):
             return True
+        li = child.layer
         return (
             self.controller.settings.early_children
             and outcome.answer is Answer.ACCEPTED
-            and self.controller.effective(int(self.graph.tree.parents[child]))[0] in self.resolver.present[child]
+            and self.controller.effective(int(self.graph.tree.parents[li]))[0] in self.resolver.present[li]
+            and self.controller.early_fits(li, list(child.clips))
         )
 
     def _note_refusals(self) -> None:

@@ -107,6 +107,12 @@ class Controller:
         items = [clips] if isinstance(clips, str) or not isinstance(clips, Iterable) else list(clips)
         return requests.request(state, li, [state.clip_index(c) for c in items])
 
+    def early_fits(self, layer: str | int, clips: Sequence[int]) -> bool:
+        """Would a request of part ``layer`` for ``clips`` (indices), sent now while its parent is
+        still on its way, take a way no rougher than once the parent arrives (requests.early_fits)?"""
+        state = self._current()
+        return requests.early_fits(state, state.layer_index(layer), clips)
+
     def release(self, layer: str | int) -> RequestOutcome:
         """Hand ``layer`` back to its parent: return to the parent's clip and synchronize."""
         state = self.state

@@ -38,18 +38,60 @@ def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
                 f"rule 1: the {graph.layers[lg.parent].name} motion "
                 f"{state.clip_names[parent_clip]!r} is not in the {lg.name} graph",
             )
-        if usable.size > 1 and state.settings.child_choice == "oms":
-            # thesis 5.2: the candidate that fits the parent's motion (where it is heading) best,
-            fit = lg.oms[state.destination(lg.parent), usable]  # ties broken by the global path from here
-            tied = usable[fit <= fit.min() + 1e-9]
-            here = state.effective(li)[0]
-            usable = tied[np.argsort(lg.level.dist[here, tied], kind="stable")[:1]]
+        usable = _fitting(state, li, usable)
     track = state.tracks[li]
     _settle(track, Answer.WITHDRAWN, "replaced by a later request")
     outcome = RequestOutcome(Answer.QUEUED)
     track.pending = Pending(usable, state.time, outcome)
     state.log(li, "request", ", ".join(state.clip_names[c] for c in usable))
     return outcome
+
+
+def _fitting(state: State, li: int, usable: np.ndarray) -> np.ndarray:
+    """A part's candidates for a request: with ``child_choice`` "oms" (thesis 5.2) the one that
+    fits the parent's motion (where it is heading) best, ties broken by the global path from here."""
+    if usable.size <= 1 or state.settings.child_choice != "oms":
+        return usable
+    lg = state.graph.layers[li]
+    fit = lg.oms[state.destination(lg.parent), usable]
+    tied = usable[fit <= fit.min() + 1e-9]
+    here = state.effective(li)[0]
+    return tied[np.argsort(lg.level.dist[here, tied], kind="stable")[:1]]
+
+
+def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
+    """Would part ``li``'s request for ``clips``, sent now while its parent is still on its way
+    (``early_children``), take a way no rougher than from where the parent will arrive? The mean
+    RMS of the two plans' transitions decides: from the clip the part shows now, and from the
+    parent's landing in its target. A part whose early way is rougher waits for the parent; so
+    does one with no way now. With no landing to compare (the parent is there, or blends in) or
+    one the part's graph lacks (rule 1 would refuse it then), it goes now."""
+    parent = state.owner(state.parents[li])
+    table = state.graph.layers[parent.layer].graph.transitions
+    if not parent.plan:
+        return True
+    last, offset, frames = parent.plan[-1], 0, state.window
+    lg = state.graph.layers[li]
+    present = lg.graph.clips_present()
+    landing = int(table.dst_clip[last])
+    usable = np.array(sorted(set(clips)), dtype=np.int64)
+    usable = usable[np.isin(usable, present)]
+    if landing not in present or usable.size == 0:
+        return True
+    targets = _fitting(state, li, usable)
+    search = state.searches[li]
+    now = search.plan(*state.effective(li), targets)
+    if now is None:
+        return False
+    later = search.plan(landing, float(table.dst_frame[last] + offset + frames), targets)
+    if later is None:
+        return True
+    rms = lg.graph.transitions.rms
+
+    def roughness(plan: Plan) -> float:
+        return float(np.mean(rms[list(plan.transitions)])) if plan.transitions else 0.0
+
+    return roughness(now) <= roughness(later)
 
 
 def release(state: State, li: int) -> RequestOutcome:
@@ -79,7 +121,9 @@ def handle_pending(state: State, li: int) -> None:
     if pending is None or track.blend is not None or track.mode is Mode.FADE_IN:
         return
     clip, frame = state.effective(li)
-    if clip in pending.targets:  # already there: no change of motion, so nothing unwinds
+    # already there, and staying (a part that follows a parent on its way elsewhere is not: with
+    # early_children it may ask while the parent passes through a clip it wants): nothing unwinds
+    if clip in pending.targets and state.destination(li) == clip:
         if track.mode is Mode.PLAY:
             track.home, track.arrived, track.homes = clip, True, tuple(int(c) for c in pending.targets)
         _settle(track, Answer.ACCEPTED)

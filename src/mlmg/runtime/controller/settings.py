@@ -34,13 +34,17 @@ class Settings:
     show, never mixing a planted foot with a swinging one (blend_length; on the sample's quality
     runs the worst velocity jump inside blends against beside them 2.41 -> 1.85, arrivals
     unchanged). ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False,
-    splice_timing=False, fade_in_seconds=inf, adaptive_blends=False)`` is the thesis' plain
-    behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that direction.
+    splice_timing=False, fade_in_seconds=inf, adaptive_blends=False, early_children=False)`` is
+    the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that direction.
 
-    ``early_children`` and ``early_start`` (quick answers, off by default) answer sooner on the
-    sample: median 0.98 / 0.87 / 1.07 s instead of 1.00 / 1.12 / 1.83 s for 1 / 2 / 3 layers; the
-    mean transition RMS is lower with 2 layers and 2 % higher with 3 (an early arm leaves from the
-    parent's current clip, not its target), so they stay opt-in (benchmarks/runtime.py).
+    ``early_children`` (on) sends a script's part request once its parent has its path rather
+    than when the parent arrives, unless the part's way from the clip the body shows now is
+    rougher than from where the parent will land (requests.early_fits): on the sample 2 / 3 layers
+    answer in a median 0.93 / 1.27 s instead of 1.12 / 1.83 s and return in 1.07 / 1.63 s instead
+    of 1.33 / 1.70 s, with a lower mean transition RMS (5.44 / 4.65 against 5.65 / 4.74); without
+    the guard they answered in 0.90 / 1.07 s at 4.85 with 3 layers. ``early_start`` (off) lets a
+    request's last transition start early, within its basin: 0.98 / 0.92 / 1.20 s for 1 / 2 / 3
+    layers, a 1-layer mean RMS 0.6 % higher and 3-layer returns in 2.03 s (benchmarks/runtime.py).
     """
 
     min_rate: float = 0.8
@@ -60,7 +64,7 @@ class Settings:
     foot_lock: bool = True  # planted feet stay put through transitions, blends and layers (two-bone IK)
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
     child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
-    early_children: bool = False  # a script's child request goes out once its parent has a path, not on arrival
+    early_children: bool = True  # a script's child request goes out once its parent has a path (if no rougher)
     early_start: bool = False  # a request's last transition may start early, within its basin (basin.py)
 
     def __post_init__(self) -> None:
