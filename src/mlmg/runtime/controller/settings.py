@@ -42,7 +42,9 @@ class Settings:
     rougher than from where the parent will land (requests.early_fits): on the sample 2 / 3 layers
     answer in a median 0.93 / 1.27 s instead of 1.12 / 1.83 s and return in 1.07 / 1.63 s instead
     of 1.33 / 1.70 s, with a lower mean transition RMS (5.44 / 4.65 against 5.65 / 4.74); without
-    the guard they answered in 0.90 / 1.07 s at 4.85 with 3 layers. ``early_start`` (off) lets a
+    the guard they answered in 0.90 / 1.07 s at 4.85 with 3 layers. On a 29-clip library of 17
+    motion types (benchmarks/libraries.py) 2-layer commands answer in 1.67 s instead of 2.40 s,
+    their mean RMS 3 % higher (7.68 against 7.45, p95 13.26 against 13.24). ``early_start`` (off) lets a
     request's last transition start early, within its basin: 0.98 / 0.92 / 1.20 s for 1 / 2 / 3
     layers, a 1-layer mean RMS 0.6 % higher and 3-layer returns in 2.03 s (benchmarks/runtime.py).
     """
