@@ -100,11 +100,13 @@ layer. `experiments/latency.py`
 ![Latency](experiments/latency.png)
 
 **Where and why ours differs.** The thesis' time to the target grows by {thesis_step:.2f} s a layer,
-ours by {ours_step:.2f} s (medians; the thesis gives one figure per number of layers). As in the
-thesis, a layer is sent its request once the layer above it has arrived, so the times add up layer
-by layer; each layer's way is shorter here: the local search finds the cheapest way over playback
-seconds plus transition cost (scipy's Dijkstra on the node graph) where the thesis searched frame
-by frame (BFS). Some tasks start with the body already playing a motion with its target tag (WALK
+ours by {ours_step:.2f} s (medians; the thesis gives one figure per number of layers). In the
+thesis a layer is sent its request once the layer above it has arrived, so the times add up layer
+by layer; here it goes out as soon as the layer above has its path, unless its way from where the
+body is now is rougher than from where the layer above will land (`Settings.early_children`), so
+the layers move together. Each layer's way is shorter too: the local search finds the cheapest
+way over playback seconds plus transition cost (scipy's Dijkstra on the node graph) where the
+thesis searched frame by frame (BFS). Some tasks start with the body already playing a motion with its target tag (WALK
 from a walk), so only the parts move. Going back to one layer uses the sync-blend: a part blends
 into its parent's motion as soon as a transition would be as good as the graph's, instead of
 time-warping to the parent's exact frame first (`benchmarks/runtime.py` measures both). The data
@@ -199,8 +201,10 @@ for, the plain graph {plain['terms_shown'] / plain['terms']:.0%} (it gives up th
 gesture). The plain graph gets there sooner and with fewer transitions because it only has to
 reach one clip; the layered graph also keeps the body's motion going, with the transitions that
 takes. The whole-body transitions the layered graph takes have {compare(lay['root_rms_mean'], plain['root_rms_mean'])}
-RMS error than the plain graph's, whose body has to go wherever the gesture is, often from a walk
-or a run to a standing clip (locomotion and standing motion are rarely close). Its blends stand out
+RMS error than the plain graph's ({lay['root_rms_mean']:.2f} against {plain['root_rms_mean']:.2f} cm): the
+plain graph's body has to go wherever the gesture is, often from a walk or a run to a standing
+clip (locomotion and standing motion are rarely close), the layered graph's keeps to its motion
+and loops in it while the parts arrive. Its blends stand out
 {compare(ratio(lay), ratio(plain), "less", "more")} from the motion around them (the velocity jump
 at a blend against the one elsewhere). Foot skating is {compare(lay['foot_skating_mean'], plain['foot_skating_mean'])}
 in the layered runs, which keep walking, than in the plain ones, which end in standing clips: the
