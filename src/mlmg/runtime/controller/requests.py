@@ -64,13 +64,14 @@ def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
     (``early_children``), take a way no rougher than from where the parent will arrive? The mean
     RMS of the two plans' transitions decides: from the clip the part shows now, and from the
     parent's landing in its target. A part whose early way is rougher waits for the parent; so
-    does one with no way now. With no landing to compare (the parent is there, or blends in) or
-    one the part's graph lacks (rule 1 would refuse it then), it goes now."""
+    does one with no way now. When the parent has no transition left to take (it is there, or in
+    its last blend: measured, waiting for that blend's landing made 3-layer answers 0.16 s slower)
+    or lands in a clip the part's graph lacks (rule 1 would refuse it then), it goes now."""
     parent = state.owner(state.parents[li])
-    table = state.graph.layers[parent.layer].graph.transitions
     if not parent.plan:
         return True
-    last, offset, frames = parent.plan[-1], 0, state.window
+    table = state.graph.layers[parent.layer].graph.transitions
+    last = parent.plan[-1]
     lg = state.graph.layers[li]
     present = lg.graph.clips_present()
     landing = int(table.dst_clip[last])
@@ -83,7 +84,7 @@ def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
     now = search.plan(*state.effective(li), targets)
     if now is None:
         return False
-    later = search.plan(landing, float(table.dst_frame[last] + offset + frames), targets)
+    later = search.plan(landing, float(table.dst_frame[last] + state.window), targets)
     if later is None:
         return True
     rms = lg.graph.transitions.rms
