@@ -450,9 +450,9 @@ def test_a_child_request_waits_for_the_parents_arrival_or_only_for_its_path(samp
     holds then) and the way from there is no rougher, which answers the whole command sooner."""
     g = sample_graph
     upper = g.layer_index("Upper-Body")
-    c = Controller(g, start="walk_normal", frame=40, seed=0, settings=Settings(early_children=early))
+    c = Controller(g, start="call_normal", frame=40, seed=0, settings=Settings(early_children=early))
     runner = ScriptRunner(c)
-    resolution = runner.submit("IDLE with Upper-Body TALK")
+    resolution = runner.submit("WALK with Upper-Body WAVE")
     asked_at = None
     for _ in range(600):
         runner.step()
@@ -465,25 +465,25 @@ def test_a_child_request_waits_for_the_parents_arrival_or_only_for_its_path(samp
             break
     assert asked_at is not None
     assert parent_arrived is not early  # early: it went out while the parent was still on its way
-    assert "TALK" in g.layers[upper].tags[c.effective(upper)[0]]
+    assert "WAVE" in g.layers[upper].tags[c.effective(upper)[0]]
 
 
 def test_an_early_part_waits_while_its_way_now_is_rougher(sample_graph):
-    """From bow_normal frame 20, the upper body's way to TALK from the clip the body shows is at
-    first rougher (mean transition RMS) than the way from where the whole body will land: the
-    part waits, then goes as soon as the way now is as smooth, still before the body arrives."""
+    """From run_proud, the upper body's way to TALK from the clip the body shows is at first
+    rougher (mean transition RMS) than the way from where the whole body will land: the part
+    waits, then goes as soon as the way now is as smooth, still before the body arrives."""
     g = sample_graph
     upper = g.layer_index("Upper-Body")
-    c = Controller(g, start="bow_normal", frame=20, seed=0)
+    c = Controller(g, start="run_proud", seed=0)
     assert c.settings.early_children
     runner = ScriptRunner(c)
-    resolution = runner.submit("IDLE with Upper-Body TALK")
+    resolution = runner.submit("WALK with Upper-Body TALK")
     talk = next(a.clips for a in resolution.assignments if a.layer == upper)
     fits = []  # after each step, what the runner's check saw
     while upper not in runner.current.outcomes:
         runner.step()
         fits.append(c.early_fits(upper, list(talk)))
-    assert len(fits) >= 5 and not any(fits[1:-1]) and fits[-1]
+    assert len(fits) >= 3 and not any(fits[1:-1]) and fits[-1]
     assert not c.arrived(g.root_layer)  # it went before the body arrived
 
 

@@ -63,15 +63,20 @@ def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
     """Would part ``li``'s request for ``clips``, sent now while its parent is still on its way
     (``early_children``), take a way no rougher than from where the parent will arrive? The mean
     RMS of the two plans' transitions decides: from the clip the part shows now, and from the
-    parent's landing in its target. A part whose early way is rougher waits for the parent; so
-    does one with no way now. When the parent has no transition left to take (it is there, or in
-    its last blend: measured, waiting for that blend's landing made 3-layer answers 0.16 s slower)
-    or lands in a clip the part's graph lacks (rule 1 would refuse it then), it goes now."""
+    parent's landing in its target (at the end of its plan, or of the blend it is in). A part
+    whose early way is rougher waits for the parent; so does one with no way now. One whose
+    parent is there, or lands in a clip the part's graph lacks (rule 1 would refuse it then),
+    goes now. (Letting a part go whenever its parent was in its last blend answered sooner, but
+    made the 2-layer RMS on a 29-clip library 3 % higher than waiting; this way it is 0.4 % at
+    most, and lower on the sample.)"""
     parent = state.owner(state.parents[li])
-    if not parent.plan:
-        return True
     table = state.graph.layers[parent.layer].graph.transitions
-    last = parent.plan[-1]
+    if parent.plan:
+        last, late = parent.plan[-1], 0  # the last transition's blend ends where its window does
+    elif parent.blend is not None:
+        last, late = parent.blend.edge, parent.blend.offset + parent.blend.frames - state.window
+    else:
+        return True
     lg = state.graph.layers[li]
     present = lg.graph.clips_present()
     landing = int(table.dst_clip[last])
@@ -84,7 +89,7 @@ def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
     now = search.plan(*state.effective(li), targets)
     if now is None:
         return False
-    later = search.plan(landing, float(table.dst_frame[last] + state.window), targets)
+    later = search.plan(landing, float(table.dst_frame[last] + state.window + late), targets)
     if later is None:
         return True
     rms = lg.graph.transitions.rms

@@ -40,13 +40,14 @@ class Settings:
     ``early_children`` (on) sends a script's part request once its parent has its path rather
     than when the parent arrives, unless the part's way from the clip the body shows now is
     rougher than from where the parent will land (requests.early_fits): on the sample 2 / 3 layers
-    answer in a median 0.93 / 1.27 s instead of 1.12 / 1.83 s and return in 1.07 / 1.63 s instead
-    of 1.33 / 1.70 s, with a lower mean transition RMS (5.44 / 4.65 against 5.65 / 4.74); without
-    the guard they answered in 0.90 / 1.07 s at 4.85 with 3 layers. On a 29-clip library of 17
-    motion types (benchmarks/libraries.py) 2-layer commands answer in 1.67 s instead of 2.40 s,
-    their mean RMS 3 % higher (7.68 against 7.45, p95 13.26 against 13.24). ``early_start`` (off) lets a
-    request's last transition start early, within its basin: 0.98 / 0.92 / 1.20 s for 1 / 2 / 3
-    layers, a 1-layer mean RMS 0.6 % higher and 3-layer returns in 2.03 s (benchmarks/runtime.py).
+    answer in a median 0.93 / 1.42 s instead of 1.12 / 1.83 s and return in 1.15 / 1.63 s instead
+    of 1.33 / 1.70 s, the mean transition RMS lower (5.44 / 4.65 against 5.65 / 4.74); on a
+    29-clip library of 17 motion types (benchmarks/libraries.py) 2-layer commands answer in 1.87 s
+    instead of 2.40 s at the same RMS (7.44 against 7.45; at 120 fps 1.80 against 2.22 s, 7.49
+    against 7.46). Without the guard they answered in 0.90 / 1.07 s, at 3-layer RMS 2.4 % higher.
+    ``early_start`` (off) lets a request's last transition start early, within its basin: 0.98 /
+    0.93 / 1.38 s for 1 / 2 / 3 layers, the 1- and 3-layer mean RMS 0.6 and 0.9 % higher
+    (benchmarks/runtime.py).
     """
 
     min_rate: float = 0.8
