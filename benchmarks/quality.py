@@ -15,17 +15,17 @@ draws the velocity jump of a standing run with either blend length, and each lay
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 from runtime import COMMANDS
 from sample import REPO, sample_graph
 
 from mlmg.apps.synthesis import run_script
-from mlmg.fileio import atomic_write_bytes
+from mlmg.apps.viz.plots import save_figure
 from mlmg.motion.feet import knee_angles
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings, compose
@@ -119,12 +119,8 @@ def blend_lengths(graph) -> dict:
 def plot(graph, lengths: dict, path: Path) -> None:
     """The velocity jump over a standing run (bow_normal, IDLE with the upper body talking) with
     one-window and with adaptive blends, the blends shaded; below, each layer's blend lengths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), gridspec_kw={"height_ratios": [3, 2]})
+    fig = Figure(figsize=(10, 6.5))
+    top, bottom = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 2]})
     script = parse_script(f"IDLE with Upper-Body TALK for {12:g} sec")
     for name, settings, color in (("one window", MODES["window+lock"], "tab:red"),
                                   ("adaptive", MODES["crossfade+lock"], "tab:blue")):  # fmt: skip
@@ -148,10 +144,7 @@ def plot(graph, lengths: dict, path: Path) -> None:
     bottom.set_yscale("log")
     bottom.legend()
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path)
 
 
 def main() -> None:

@@ -4,6 +4,7 @@ foot with a swinging one for longer, and ending where the window ends, so arriva
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -16,6 +17,15 @@ from mlmg.script import parse_script
 from mlmg.script.runner import ScriptRunner
 
 WINDOW_ONLY = Settings(adaptive_blends=False)
+
+
+def steps_until(runner: ScriptRunner, done: Callable[[], bool], seconds: float = 10.0) -> None:
+    """Step until ``done()``, failing the test if that takes longer than ``seconds`` of motion."""
+    for _ in range(int(seconds * runner.controller.fps)):
+        if done():
+            return
+        runner.step()
+    pytest.fail(f"not done within {seconds:g} s")
 
 
 def kind(name: str) -> str:
@@ -112,13 +122,11 @@ def test_a_returning_part_blends_over_one_window(sample_graph):
     runner = ScriptRunner(c)
     runner.submit("WALK with Upper-Body WAVE")
     runner.step()  # the request goes out
-    while not c.arrived(upper):
-        runner.step()
+    steps_until(runner, lambda: c.arrived(upper))
     asked = c.n_steps
     runner.submit("WALK")
     runner.step()
-    while c.active(upper):
-        runner.step()
+    steps_until(runner, lambda: not c.active(upper))
     back = [(e, n) for (s, li, e), n in zip(c.taken, c.taken_frames, strict=True) if li == upper and s >= asked]
     leads = GraphFeatures.of(g).blend_lengths
     assert len(back) >= 2

@@ -535,8 +535,12 @@ def test_a_layer_that_arrived_stays_arrived_through_its_loops(sample_graph):
     c = Controller(sample_graph, start="walk_normal", seed=0)
     upper = sample_graph.layer_index("Upper-Body")
     assert c.request(upper, "guide_normal").accepted
-    while not c.arrived(upper):
+    for _ in range(int(5 * c.fps)):
         c.step()
+        if c.arrived(upper):
+            break
+    else:
+        pytest.fail("the upper body did not arrive within 5 s")
     arrived, loops = [], 0
     for _ in range(int(10 * c.fps)):
         c.step()

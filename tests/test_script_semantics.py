@@ -480,9 +480,13 @@ def test_an_early_part_waits_while_its_way_now_is_rougher(sample_graph):
     resolution = runner.submit("WALK with Upper-Body TALK")
     talk = next(a.clips for a in resolution.assignments if a.layer == upper)
     fits = []  # after each step, what the runner's check saw
-    while upper not in runner.current.outcomes:
+    for _ in range(int(5 * c.fps)):
         runner.step()
         fits.append(c.early_fits(upper, list(talk)))
+        if upper in runner.current.outcomes:
+            break
+    else:
+        pytest.fail("the upper body's request did not go out within 5 s")
     assert len(fits) >= 3 and not any(fits[1:-1]) and fits[-1]
     assert not c.arrived(g.root_layer)  # it went before the body arrived
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from mlmg.apps.viz.plots import PlotError, _save
+from mlmg.apps.viz.plots import PlotError, save_figure
 from mlmg.motion.clip import Clip
 from mlmg.motion.feet import detect_contacts, find_legs
 
@@ -45,4 +45,4 @@ def plot_feet(clip: Clip, out: str | os.PathLike[str] = "feet.png") -> Path:
         speed_ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("seconds")
     fig.suptitle(f"{clip.name}: feet ({clip.n_frames} frames at {clip.fps:g} fps)", fontsize=11)
-    return _save(fig, out)
+    return save_figure(fig, out)

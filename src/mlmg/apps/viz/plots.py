@@ -30,7 +30,15 @@ from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.names import NameIndex
 
-__all__ = ["PlotError", "distance_matrix", "plot_connectivity", "plot_distance", "plot_motion_graph", "plot_oms"]
+__all__ = [
+    "PlotError",
+    "distance_matrix",
+    "plot_connectivity",
+    "plot_distance",
+    "plot_motion_graph",
+    "plot_oms",
+    "save_figure",
+]
 
 DPI = 120
 CMAP = "magma"  # dark = similar, in every plot
@@ -71,7 +79,7 @@ def _member_clip(graph: MultiLayerGraph, lg: LayerGraph, name: str) -> int:
 # --------------------------------------------------------------------------------------------
 
 
-def _save(fig: Figure, out: str | os.PathLike[str]) -> Path:
+def save_figure(fig: Figure, out: str | os.PathLike[str]) -> Path:
     """Render to PNG bytes, then write atomically: a viewer never sees half a picture."""
     path = Path(out)
     if not path.parent.is_dir():
@@ -190,7 +198,7 @@ def plot_distance(
             1, Line2D([], [], ls="none", marker="+", color="#3cb81e", label=f"transition {name_b} \u2192 {name_a}")
         )
     fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -263,7 +271,7 @@ def plot_oms(
         + " left out)",
         fontsize=10,
     )
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -390,7 +398,7 @@ def plot_motion_graph(
         f"{len(edges) + len(bridges)} clip-to-clip edges (threshold {lg.threshold:.3g} {units})",
         fontsize=11,
     )
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -445,4 +453,4 @@ def plot_connectivity(
         names = ", ".join(graph.clip_names[x.clip] for x in c.lost[:6]) + (" ..." if len(c.lost) > 6 else "")
         title += f"; lost: {names}"
     ax.set_title(title, fontsize=11)
-    return _save(fig, out)
+    return save_figure(fig, out)

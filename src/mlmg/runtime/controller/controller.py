@@ -103,15 +103,14 @@ class Controller:
         """Ask ``layer`` to play one of ``clips`` (names or indices). The outcome is QUEUED or
         REFUSED with the reason; a queued one is updated in place when it is settled."""
         state = self.state
-        li = state.layer_index(layer)
-        items = [clips] if isinstance(clips, str) or not isinstance(clips, Iterable) else list(clips)
-        return requests.request(state, li, [state.clip_index(c) for c in items])
+        return requests.request(state, state.layer_index(layer), _clip_indices(state, clips))
 
-    def early_fits(self, layer: str | int, clips: Sequence[int]) -> bool:
-        """Would a request of part ``layer`` for ``clips`` (indices), sent now while its parent is
-        still on its way, take a way no rougher than once the parent arrives (requests.early_fits)?"""
+    def early_fits(self, layer: str | int, clips: str | int | Sequence[str | int]) -> bool:
+        """Would a request of part ``layer`` for ``clips`` (as for :meth:`request`), sent now while
+        its parent is still on its way, take a way no rougher than once the parent arrives
+        (requests.early_fits)?"""
         state = self._current()
-        return requests.early_fits(state, state.layer_index(layer), clips)
+        return requests.early_fits(state, state.layer_index(layer), _clip_indices(state, clips))
 
     def release(self, layer: str | int) -> RequestOutcome:
         """Hand ``layer`` back to its parent: return to the parent's clip and synchronize."""
@@ -186,3 +185,9 @@ class Controller:
         """The state, current, for reading."""
         self._batch.sync(self._slot.row)
         return self._state
+
+
+def _clip_indices(state: State, clips: str | int | Sequence[str | int]) -> list[int]:
+    """One clip or several, by name or index, as indices (a RequestError for an unknown one)."""
+    items = [clips] if isinstance(clips, str) or not isinstance(clips, Iterable) else list(clips)
+    return [state.clip_index(c) for c in items]

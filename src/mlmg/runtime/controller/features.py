@@ -68,22 +68,12 @@ class GraphFeatures:
             self.layers.append(rig)
         self._clouds: dict[tuple[int, int], np.ndarray] = {}
         self._tables: GraphTables | None = None
-        self.basins = Basins(
-            self.cloud,
-            [rig.cloud_weights for rig in self.layers],
-            [lg.graph.transitions for lg in graph.layers],
-            [lg.threshold for lg in graph.layers],
-            graph.window,
-            graph.root_layer,
-        )
+        weights = [rig.cloud_weights for rig in self.layers]
+        transitions = [lg.graph.transitions for lg in graph.layers]
+        thresholds = [lg.threshold for lg in graph.layers]
+        self.basins = Basins(self.cloud, weights, transitions, thresholds, graph.window, graph.root_layer)
         self.blend_lengths = BlendLengths(
-            self.cloud,
-            [rig.cloud_weights for rig in self.layers],
-            [lg.graph.transitions for lg in graph.layers],
-            graph.feet,
-            fps,
-            graph.window,
-            graph.root_layer,
+            self.cloud, weights, transitions, graph.feet, fps, graph.window, graph.root_layer
         )
 
     @classmethod
