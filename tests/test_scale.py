@@ -83,6 +83,49 @@ def test_local_cluster_builds_the_same_file_even_when_its_workers_die(tmp_path):
     assert digest(tmp_path / "local.mlmg") == digest(tmp_path / "dask.mlmg") == digest(tmp_path / "lost.mlmg")
 
 
+def _weighted_sum(block: np.ndarray, scale: float) -> float:
+    return float(block.sum() * scale)
+
+
+def test_a_round_whose_connection_closes_runs_again_and_one_that_keeps_failing_says_so(clips, monkeypatch):
+    """A worker that dies while the scheduler scatters to it closes the client's stream (seen in CI
+    as CommClosedError from ConnectionPool.scatter): that round runs again; a cluster whose stream
+    never comes back ends in a BuildError after the retries, not a traceback or a hang."""
+    from distributed.comm import CommClosedError
+
+    from mlmg.construct import executors
+    from mlmg.construct.executors import Shared
+
+    shared = {"walk": clips[0], "run": clips[2]}
+    tasks = [(Shared("walk"), 1.0), (Shared("run"), 2.0), (Shared("walk"), -3.0)]
+    expected = {i: _weighted_sum(shared[t[0].key], t[1]) for i, t in enumerate(tasks)}
+    cluster = DaskExecutor(workers=1)
+    try:
+        real_scatter, calls = cluster.client.scatter, []
+
+        def scatter_closing_once(data, **kw):
+            calls.append(1)
+            if len(calls) == 1:
+                raise CommClosedError("in <TCP (closed) ConnectionPool.scatter>: Stream is closed")
+            return real_scatter(data, **kw)
+
+        monkeypatch.setattr(cluster.client, "scatter", scatter_closing_once)
+        assert dict(cluster.run(_weighted_sum, shared, tasks)) == expected
+        assert len(calls) == 1 + len({t[0].key for t in tasks})  # the closed one, then each block once
+
+        def scatter_closing(data, **kw):
+            calls.append(1)
+            raise CommClosedError("Stream is closed")
+
+        monkeypatch.setattr(cluster.client, "scatter", scatter_closing)
+        calls.clear()
+        with pytest.raises(mlmg.errors.BuildError, match="Dask cluster failed.*CommClosedError.*resumes"):
+            list(cluster.run(_weighted_sum, shared, tasks))
+        assert len(calls) == 1 + executors.LOST_DATA_RETRIES
+    finally:
+        cluster.close()
+
+
 def test_a_killed_build_resumes_to_the_same_file(tmp_path):
     config = subset_config(tmp_path, None, tile=64)  # 924 small tiles: time to kill it half way
     clean = tmp_path / "clean.mlmg"

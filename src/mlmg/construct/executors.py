@@ -99,6 +99,7 @@ class LocalExecutor:
 
 _worker_ready = False
 LOST_DATA_RETRIES = 3
+WORKER_WAIT_S = 60.0
 
 
 def _on_worker(fn: Callable, *args: Any) -> Any:
@@ -117,8 +118,9 @@ class DaskExecutor:
     ``workers``, a LocalCluster of that many single-threaded worker processes on loopback.
 
     Shared objects are scattered once; results come back to this process. Dask re-runs the
-    tasks of a lost worker elsewhere, and a shared object lost with it is scattered again (up to
-    ``LOST_DATA_RETRIES`` times); a build stopped altogether resumes from the tile cache."""
+    tasks of a lost worker elsewhere; a round that loses a shared object or a connection to lost
+    workers is run again once a worker is back (up to ``LOST_DATA_RETRIES`` times), scattering
+    again what the tasks left need; a build stopped altogether resumes from the tile cache."""
 
     def __init__(self, address: str | None = None, workers: int | None = None):
         try:
@@ -147,24 +149,34 @@ class DaskExecutor:
             return
         from distributed import KilledWorker
         from distributed.client import FutureCancelledError
-        from distributed.comm import CommClosedError
 
         left = set(range(len(tasks)))
         for attempt in range(LOST_DATA_RETRIES + 1):
             try:
                 yield from self._round(fn, shared, tasks, left)
                 return
-            except FutureCancelledError as exc:
+            except KilledWorker as exc:  # a task that kills every worker it runs on: no retry helps
                 failure: Exception = exc
-                if attempt == LOST_DATA_RETRIES:
-                    break
-            except (KilledWorker, CommClosedError, TimeoutError, OSError) as exc:
-                failure = exc
                 break
+            except (FutureCancelledError, OSError, TimeoutError) as exc:  # OSError: CommClosedError too
+                failure = exc
+                if attempt == LOST_DATA_RETRIES or not self._workers_back():
+                    break
         raise BuildError(
             f"the Dask cluster failed ({type(failure).__name__}: {failure}); the tiles finished so far are cached: "
             "the same command resumes"
         )
+
+    def _workers_back(self) -> bool:
+        """Wait for a worker to serve the next round; False if none comes or the scheduler is gone.
+
+        Lost workers fail a round in more ways than cancelled futures: a scatter the scheduler
+        sends to a worker that just died closes the client's stream (CommClosedError)."""
+        try:
+            self.client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except (OSError, TimeoutError):
+            return False
+        return True
 
     def _round(self, fn: Callable, shared: dict[str, Any], tasks: Sequence[tuple], left: set[int]) -> Iterator:
         """Scatter the shared objects and run the tasks in ``left``, removing each as it is yielded.
