@@ -12,6 +12,8 @@ in styles chosen by a seed. Variants of that mix:
 - ``z-up``: the world turned Z-up, as Blender and 3ds Max write it;
 - ``rotations-only``: three rotation channels per joint below the pelvis, as most exporters write;
 - ``hips-root``: the Hips as the root joint (no static joint above it), as CMU and Mixamo have it;
+- ``game-rig``: Unreal mannequin's names, limb twist joints, curling fingers and IK helper joints
+  under the root (benchmarks/game_rig.py): 22 joints become 67, end joints mid-limb and outside the figure;
 - ``everything``: 60 fps, mirrored, rotation channels only, the Hips as root, CMU names, inches and
   Z-up at once.
 
@@ -37,6 +39,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from game_rig import game_rig
 from runtime import latency
 from sample import REPO
 from scale_library import DEFAULT_DATA, mirrored
@@ -117,6 +120,7 @@ VARIANTS: dict[str, list[Callable[[Clip], Clip]]] = {
     "z-up": [z_up],
     "rotations-only": [rotations_only],
     "hips-root": [hips_root],
+    "game-rig": [game_rig],
     "everything": [at(60.0), mirrored, rotations_only, hips_root, cmu_inches, z_up],
 }
 
@@ -174,7 +178,8 @@ def layer_rows(graph) -> list[dict]:  # noqa: ANN001 - MultiLayerGraph
 def commands(graph, rng: np.random.Generator) -> dict[int, list[tuple[str, str]]]:  # noqa: ANN001
     """(start clip, command) pairs between motion types: one layer ("DASH" from a walk), and two
     (a type with another type on the second layer, which init names Upper-Body)."""
-    names = list(graph.clip_names)
+    root = graph.layers[graph.root_layer].graph
+    names = [n for i, n in enumerate(graph.clip_names) if (root.node_clip == i).any()]  # a dropped clip cannot start
     types = sorted({motion_type(n).upper() for n in names})
     start_of = {t: next(n for n in names if motion_type(n).upper() == t) for t in types}
     second = graph.layers[1].name if len(graph.layers) > 1 else None

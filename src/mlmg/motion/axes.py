@@ -124,10 +124,13 @@ def detect_up(clips: Sequence[Clip]) -> str:
 def _sampled_pairs(clip: Clip) -> np.ndarray:
     """World positions (pairs, 2, joints, 3) at up to ``DETECT_FRAMES`` evenly spread frames and
     the frame after each, in the file's own axes. The root joint is left out: in many skeletons
-    it is not on the body but on the floor, travelling with it or fixed at the origin."""
+    it is not on the body but on the floor, travelling with it or fixed at the origin; so are a
+    game rig's helper joints beside the figure (``Skeleton.figure_weights``), whose chains start
+    at the root."""
     n = clip.n_frames
     starts = np.unique(np.linspace(0, n - 2, min(DETECT_FRAMES, n - 1)).astype(np.int64))
     frames = np.stack([starts, starts + 1], axis=1).ravel()
     _, positions = forward_kinematics(clip.skeleton, clip.rotations[frames], clip.translations[frames])
-    body = slice(1 if clip.skeleton.n_joints > 1 else 0, None)
-    return positions.reshape(starts.size, 2, clip.skeleton.n_joints, 3)[:, :, body]
+    sk = clip.skeleton
+    body = [j for j in range(1, sk.n_joints) if sk.figure_weights[j] > 0] or [0]
+    return positions.reshape(starts.size, 2, sk.n_joints, 3)[:, :, body]

@@ -426,6 +426,13 @@ def _format_hierarchy(skeleton: Skeleton) -> list[str]:
     return lines
 
 
+def _file_columns(skeleton: Skeleton) -> np.ndarray:
+    """The channel table's columns in the order the hierarchy is written: depth first. A skeleton
+    made in code may list a joint after a later sibling's children (a finger added to a hand)."""
+    starts = np.cumsum([0] + [len(c) for c in skeleton.channels])
+    return np.concatenate([np.arange(starts[j], starts[j + 1]) for j in skeleton.depth_first()]).astype(np.int64)
+
+
 def format_bvh(clip: Clip) -> str:
     """The BVH text of a clip: its own channel values if it has them, else from its pose; with
     the up axis of the files its skeleton came from."""
@@ -433,6 +440,7 @@ def format_bvh(clip: Clip) -> str:
     if table is None:
         table = pose_to_channels(clip.skeleton, clip.rotations, clip.translations)
     lines = _format_hierarchy(file_skeleton(clip.skeleton))
+    table = table[:, _file_columns(clip.skeleton)]
     lines += ["MOTION", f"Frames: {clip.n_frames}", f"Frame Time: {1.0 / clip.fps:.9g}"]
     # 15 significant digits: a number read from a file is written back as the same text (whatever
     # the scanner did with its last bit), and angles from quaternions keep ~1e-15 of their value.

@@ -50,13 +50,15 @@ def find_legs(skeleton: Skeleton) -> list[Leg]:
         chain = skeleton.ancestors(leaf)
         if pelvis in chain[:-1]:
             branch_ends[chain[chain.index(pelvis) + 1]].append(leaf)
-    # the upper body holds the most end joints (head and hands); a leg ends in one foot
+    # the upper body holds the most end joints (head and hands); a leg ends in its toe, the end
+    # joint farthest along its bones (a game rig's twist joints end half way along the thigh)
     upper = max(branches, key=lambda b: len(branch_ends[b]))
+    reach = skeleton.reach
     legs = []
     for b in branches:
-        if b == upper or len(branch_ends[b]) != 1:
+        if b == upper or not branch_ends[b]:
             continue
-        chain = skeleton.ancestors(branch_ends[b][0])
+        chain = skeleton.ancestors(max(branch_ends[b], key=lambda j: reach[j]))
         chain = chain[chain.index(b) :]
         if len(chain) < 3:
             continue

@@ -103,6 +103,16 @@ class Skeleton:
             inside[j] = p >= 0 and inside[p] and j not in excluded
         return tuple(int(j) for j in np.flatnonzero(inside))
 
+    def depth_first(self) -> list[int]:
+        """The joints in the order a BVH file lists them: each joint, then its children's subtrees
+        in index order (the identity for a skeleton read from a file)."""
+        order, stack = [], [0]
+        while stack:
+            j = stack.pop()
+            order.append(j)
+            stack.extend(reversed(self._child_lists[j]))
+        return order
+
     def leaves(self) -> list[int]:
         has_child = np.bincount(self.parents[1:], minlength=self.n_joints) > 0
         return [int(j) for j in np.flatnonzero(~has_child)]
@@ -125,7 +135,7 @@ class Skeleton:
         return lca
 
     def pelvis(self) -> int:
-        """The joint where legs and spine meet: the common ancestor of all end joints.
+        """The joint where legs and spine meet: the common ancestor of the figure's end joints.
 
         Root motion lives here in files (like Bandai's) whose root joint stands still.
         """
@@ -135,8 +145,72 @@ class Skeleton:
     def pelvis_chain(self) -> tuple[int, ...]:
         """The joints from the root down to the pelvis, both included; made once, as the run
         time moves the body by this chain every frame."""
+        return tuple(self.ancestors(self._pelvis()))
+
+    def _pelvis(self) -> int:
+        """The common ancestor of the figure's end joints.
+
+        Game rigs hang helper joints from the root beside the figure (Unreal's ik_foot_root and
+        ik_hand_root chains): end joints outside it, which would make the root the pelvis. A root
+        branch is a helper when it holds no chain of three bones (every limb has a hip or shoulder
+        offset, an upper and a lower bone) and the helpers are a small part of the rig."""
         leaves = self.leaves()
-        return tuple(self.ancestors(self.common_ancestor(leaves) if len(leaves) > 1 else 0))
+        lca = self.common_ancestor(leaves) if len(leaves) > 1 else 0
+        if lca != 0:
+            return lca
+        bones = self.bones_below()
+        nonzero = np.linalg.norm(self.offsets, axis=1) > 0
+        limbs = [c for c in self.children(0) if bones[c] + nonzero[c] >= 3]
+        if len(limbs) != 1:
+            return lca
+        figure = self.subtree(limbs[0])
+        if 4 * (self.n_joints - 1 - len(figure)) > self.n_joints:
+            return lca
+        in_figure = set(figure)
+        inside = [j for j in leaves if j in in_figure]
+        return self.common_ancestor(inside) if len(inside) > 1 else limbs[0]
+
+    @functools.cached_property
+    def figure_weights(self) -> np.ndarray:
+        """Per joint, its default weight in the distance's point clouds: 1, but 0 for helper joints
+        outside the figure (:meth:`pelvis`), and the joints of a cluster (the fingers of a hand, the
+        toes of a foot) share one weight among them.
+
+        A game rig's IK helpers repeat the hands and feet, and 15 finger joints would make a hand
+        weigh 16 times an elbow: transitions would be chosen for the hands. A cluster is what
+        hangs below a joint with three or more branches, within a tenth of the rig's reach."""
+        weights = np.ones(self.n_joints)
+        figure = set(self.pelvis_chain) | set(self.subtree(self.pelvis()))
+        weights[[j for j in range(self.n_joints) if j not in figure]] = 0.0
+        reach = self.reach
+        farthest = reach.copy()  # bone length from the root to the farthest joint below
+        for j in range(self.n_joints - 1, 0, -1):
+            farthest[self.parents[j]] = max(farthest[self.parents[j]], farthest[j])
+        short = 0.1 * farthest[0]
+        for j in range(self.n_joints):
+            below = list(self.subtree(j)[1:])
+            cluster = len(self.children(j)) >= 3 and farthest[j] - reach[j] <= short and weights[j] > 0
+            if cluster and (weights[below] == 1.0).all():  # the outermost cluster joint shares for all
+                weights[below] = 1.0 / len(below)
+        return weights
+
+    @functools.cached_property
+    def reach(self) -> np.ndarray:
+        """Per joint, the summed length of the bones from the root down to it."""
+        bone = np.linalg.norm(self.offsets, axis=1)
+        reach = np.zeros(self.n_joints)
+        for j in range(1, self.n_joints):
+            reach[j] = reach[self.parents[j]] + bone[j]
+        return reach
+
+    def bones_below(self) -> np.ndarray:
+        """Per joint, the most bones of non-zero length on one chain from it down to an end joint."""
+        nonzero = np.linalg.norm(self.offsets, axis=1) > 0
+        count = np.zeros(self.n_joints, dtype=np.int64)
+        for j in range(self.n_joints - 1, 0, -1):  # children come after their parents
+            p = self.parents[j]
+            count[p] = max(count[p], count[j] + int(nonzero[j]))
+        return count
 
     def rotation_order(self, joint: int) -> str:
         """Euler axes of the joint's rotation channels in file order, e.g. ``"ZXY"``."""

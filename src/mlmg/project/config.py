@@ -125,7 +125,8 @@ class FrameParams:
 
 
 class LayerConfig(_Strict):
-    """A body part: the subtree of ``root`` less ``exclude``; ``weights`` per joint (default 1)."""
+    """A body part: the subtree of ``root`` less ``exclude``; ``weights`` per joint (default:
+    ``Skeleton.figure_weights``, 1 but for helper joints and clusters such as fingers)."""
 
     name: str = Field(min_length=1)
     root: str = Field(min_length=1)

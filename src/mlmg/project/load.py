@@ -209,7 +209,7 @@ def load_project(path: str | Path) -> Project:
             layer = Layer.from_root(skeleton, lc.name, lc.root, lc.exclude)
         except MlmgError as exc:
             raise ConfigError(f"layer {lc.name!r}: {exc}", path) from None
-        w = np.ones(len(layer.joints))
+        w = skeleton.figure_weights[list(layer.joints)]
         for joint, value in lc.weights.items():
             try:
                 j = skeleton.index(joint)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mlmg.motion.feet import find_legs
 from mlmg.motion.skeleton import Skeleton, forward_kinematics
 
 REFERENCE_HEIGHT_CM = 170.0
@@ -40,9 +41,12 @@ class Metrics:
 
 
 def foot_joints(skeleton: Skeleton, pose: np.ndarray) -> list[int]:
-    """The two lowest end joints in a pose (toes or feet): what touches the ground."""
-    leaves = skeleton.leaves()
-    return sorted(leaves, key=lambda j: pose[j, 1])[:2]
+    """The legs' toes, what touches the ground; for a skeleton without legs, the two lowest end
+    joints in a pose (a game rig's IK helpers may lie lower than its toes)."""
+    legs = find_legs(skeleton)
+    if len(legs) >= 2:
+        return sorted(leg.toe for leg in legs)
+    return sorted(skeleton.leaves(), key=lambda j: pose[j, 1])[:2]
 
 
 def figure_height(positions: np.ndarray) -> float:

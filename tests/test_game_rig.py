@@ -1,0 +1,121 @@
+"""A game engine's rig (Unreal's mannequin in shape: twist joints, fingers, IK helpers beside the
+figure, benchmarks/game_rig.py) made from the sample's clips: mlmg finds the same body in it as in
+Bandai's 22 joints, weighs it the same way and writes it back as it moves."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SAMPLES
+
+import mlmg
+from mlmg.construct.layers import build_multilayer
+from mlmg.motion.bvh import load_bvh, save_bvh
+from mlmg.motion.feet import detect_contacts, find_legs
+from mlmg.motion.skeleton import forward_kinematics, guess_layers
+from mlmg.project import load_project
+from mlmg.project.init import write_default_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from game_rig import FINGERS, game_rig, unreal_names, with_ik_helpers  # noqa: E402
+
+CLIPS = ("walk_normal", "run_happy", "bye_normal", "guide_normal", "bow_normal", "walk_tired")
+
+
+def _sample(kind: str) -> mlmg.Clip:
+    return mlmg.load_bvh(SAMPLES / f"dataset-1_{kind}_001.bvh")
+
+
+@pytest.fixture(scope="module")
+def walk_rig() -> tuple[mlmg.Clip, mlmg.Clip]:
+    clip = _sample("walk_normal")
+    return clip, game_rig(clip)
+
+
+def test_the_rig_keeps_the_original_joints_moving_as_they_did(walk_rig):
+    """The premise of every other test here: the rig adds joints and moves none."""
+    clip, rig = walk_rig
+    _, before = forward_kinematics(clip.skeleton, clip.rotations, clip.translations)
+    _, after = forward_kinematics(rig.skeleton, rig.rotations, rig.translations)
+    assert rig.skeleton.n_joints == 67
+    np.testing.assert_allclose(after[:, : clip.skeleton.n_joints], before, atol=1e-9)
+
+
+def test_helpers_beside_the_figure_do_not_move_the_pelvis_layers_or_legs(walk_rig):
+    """IK chains hanging from the root put end joints outside the figure: the common ancestor of
+    all end joints is then the root. The pelvis, the four layers and the legs are those of the
+    same clip on Bandai's skeleton."""
+    clip, rig = walk_rig
+    sk = rig.skeleton
+    _, pose = forward_kinematics(sk, rig.rotations[:1], rig.translations[:1])
+    assert sk.names[sk.pelvis()] == "pelvis"
+    assert [sk.names[j] for j in sk.pelvis_chain] == ["root", "pelvis"]
+    assert guess_layers(sk, pose[0]) == [
+        ("Full-Body", "root"), ("Upper-Body", "spine_01"), ("Left-Arm", "clavicle_l"), ("Right-Arm", "clavicle_r"),
+    ]  # fmt: skip
+    legs = {(sk.names[g.hip], sk.names[g.knee], sk.names[g.ankle], sk.names[g.toe]) for g in find_legs(sk)}
+    assert legs == {("thigh_l", "calf_l", "foot_l", "ball_l"), ("thigh_r", "calf_r", "foot_r", "ball_r")}
+    _, positions = forward_kinematics(sk, rig.rotations, rig.translations)
+    _, original = forward_kinematics(clip.skeleton, clip.rotations, clip.translations)
+    ours = detect_contacts(positions, sk, find_legs(sk), rig.fps)
+    theirs = detect_contacts(original, clip.skeleton, find_legs(clip.skeleton), clip.fps)
+    np.testing.assert_array_equal(ours, theirs)
+
+
+def test_helpers_weigh_nothing_and_a_hands_fingers_weigh_one_joint(walk_rig):
+    clip, rig = walk_rig
+    sk = rig.skeleton
+    weights = dict(zip(sk.names, sk.figure_weights, strict=True))
+    assert np.array_equal(clip.skeleton.figure_weights, np.ones(clip.skeleton.n_joints))
+    assert all(weights[n] == 0.0 for n in sk.names if n.startswith("ik_"))
+    for side in "lr":
+        fingers = [weights[f"{finger}_0{k}_{side}"] for finger in FINGERS for k in (1, 2, 3)]
+        assert len(fingers) == 15 and sum(fingers) == pytest.approx(1.0)
+        assert weights[f"hand_{side}"] == weights[f"lowerarm_twist_01_{side}"] == 1.0
+
+
+def test_a_skeleton_listed_out_of_depth_first_order_is_written_as_it_moves(walk_rig, tmp_path):
+    """The rig appends fingers after the legs, so its joints are not in the depth-first order a
+    BVH file lists them in; the writer used to put the channel columns in the rig's order under a
+    depth-first hierarchy, and the file read back moved its joints up to 2.5 m off."""
+    _, rig = walk_rig
+    assert rig.skeleton.depth_first() != list(range(rig.skeleton.n_joints))
+    save_bvh(rig, tmp_path / "rig.bvh")
+    back = load_bvh(tmp_path / "rig.bvh")
+    assert back.skeleton.depth_first() == list(range(back.skeleton.n_joints))
+    order = [back.skeleton.names.index(n) for n in rig.skeleton.names]
+    _, written = forward_kinematics(back.skeleton, back.rotations, back.translations)
+    _, made = forward_kinematics(rig.skeleton, rig.rotations, rig.translations)
+    np.testing.assert_allclose(written[:, order], made, atol=1e-6)
+
+
+def _built(steps, tmp_path: Path, name: str):  # noqa: ANN001, ANN202
+    folder = tmp_path / name
+    folder.mkdir()
+    for kind in CLIPS:
+        clip = _sample(kind)
+        for step in steps:
+            clip = step(clip)
+        save_bvh(clip, folder / f"{kind}.bvh")
+    config = tmp_path / f"{name}.toml"
+    write_default_config(folder, config)
+    return build_multilayer(load_project(config))
+
+
+def test_a_folder_of_rig_clips_builds_like_the_plain_skeleton(tmp_path):
+    """`mlmg init` and a build, no edits: IK helpers that repeat the feet and hands change no
+    transition of any layer, and the whole rig keeps every clip in every layer."""
+    plain = _built([unreal_names], tmp_path, "plain")
+    helped = _built([unreal_names, with_ik_helpers], tmp_path, "helped")
+    for a, b in zip(plain.layers, helped.layers, strict=True):
+        assert (a.name, a.threshold) == (b.name, pytest.approx(b.threshold))
+        for field in ("node_clip", "node_frame"):
+            np.testing.assert_array_equal(getattr(a.graph, field), getattr(b.graph, field))
+    rig = _built([game_rig], tmp_path, "rig")
+    assert [layer.name for layer in rig.layers] == ["Full-Body", "Upper-Body", "Left-Arm", "Right-Arm"]
+    for layer in rig.layers:
+        kept = np.unique(layer.graph.node_clip)
+        assert len(kept) == len(CLIPS), f"{layer.name} keeps {len(kept)} of {len(CLIPS)} clips"
