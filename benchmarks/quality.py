@@ -26,7 +26,7 @@ from sample import REPO, sample_graph
 
 from mlmg.apps.synthesis import run_script
 from mlmg.apps.viz.plots import save_figure
-from mlmg.motion.feet import knee_angles
+from mlmg.motion.feet import detect_contacts, knee_angles
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings, compose
 from mlmg.runtime.controller.blend_length import MAX_WINDOWS
@@ -61,6 +61,7 @@ def measure(graph, script: str, start: str | None, settings: Settings) -> dict:
     lo, hi = graph.feet.knee_range[:, 0], graph.feet.knee_range[:, 1]
     outside = float(np.maximum(np.maximum(lo - knees, knees - hi), 0.0).max())
     return {
+        "positions": positions,  # for planted_lift; not printed
         "skating": m.foot_skating_ratio,
         "skating_source": run.source_foot_skating,
         "skating_ratio": m.foot_skating_ratio / max(run.source_foot_skating, 1e-9),
@@ -73,6 +74,16 @@ def measure(graph, script: str, start: str | None, settings: Settings) -> dict:
         "rms_mean": m.transition_rms_mean,
         "knee_outside_deg": float(np.degrees(outside)),
     }
+
+
+def planted_lift(graph, locked: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """How far above the unlocked run's toes the locked run holds them, over the frames an
+    unlocked toe is planted (the same plan: locking changes no search). A pin the leg cannot
+    reach lifts the foot off the floor. ``locked``, ``free``: the runs' world positions (F, J, 3)."""
+    legs = graph.feet.legs
+    toes = [leg.toe for leg in legs]
+    planted = detect_contacts(free, graph.skeleton, legs, graph.fps)
+    return (locked[:, toes, 1] - free[:, toes, 1])[planted]
 
 
 def lock_cost(graph, steps: int = 1500, repeats: int = 5) -> dict:
@@ -158,6 +169,15 @@ def main() -> None:
     for name, start, script in scripts(args.seconds):
         for mode, settings in MODES.items():
             rows.append({"run": name, "mode": mode, **measure(graph, script, start, settings)})
+    free = {(r["run"], r["mode"]): r["positions"] for r in rows if "+" not in r["mode"]}
+    lifts: dict[str, list[np.ndarray]] = {}
+    for r in rows:
+        positions = r.pop("positions")
+        unlocked = (r["run"], r["mode"].removesuffix("+lock"))
+        if unlocked in free and unlocked[1] != r["mode"]:  # window+lock has no unlocked twin
+            lift = planted_lift(graph, positions, free[unlocked])
+            r["planted_lift_max"] = float(lift.max(initial=0.0))
+            lifts.setdefault(r["mode"], []).append(lift)
     summary = {}
     for mode in MODES:
         mine = [r for r in rows if r["mode"] == mode]
@@ -171,6 +191,9 @@ def main() -> None:
             "rms_mean": float(np.mean([r["rms_mean"] for r in mine])),
             "knee_outside_deg_max": max(r["knee_outside_deg"] for r in mine),
         }
+        if mode in lifts:
+            lift = np.concatenate(lifts[mode])
+            summary[mode] |= {"planted_lift_p95": float(np.percentile(lift, 95)), "planted_lift_max": float(lift.max())}
     cost = lock_cost(graph)
     lengths = blend_lengths(graph)
     print(json.dumps({"runs": rows, "summary": summary, "cost": cost, "blend_lengths": lengths}, indent=1))
@@ -182,6 +205,10 @@ def main() -> None:
               f"{s['jump_ratio_median']:>13.2f} {s['jump_ratio_worst']:>6.2f} "
               f"{s['blend_jump_ratio_median']:>20.2f} {s['blend_jump_ratio_worst']:>6.2f} {s['rms_mean']:>5.2f} "
               f"{s['knee_outside_deg_max']:>7.2f}d")
+    for mode, s in summary.items():
+        if "planted_lift_p95" in s:
+            print(f"{mode}: a planted toe held above the unlocked run's by {s['planted_lift_p95']:.2f} (p95), "
+                  f"{s['planted_lift_max']:.2f} at most (units of the clips)")
     for layer, n in lengths.items():
         print(f"{layer} blends: {n['longer_share'] * 100:.0f} % of its transitions longer than a window, "
               f"median {n['median_frames']:g} frames (window {graph.window})")

@@ -222,3 +222,39 @@ def test_outside_blends_the_lock_leaves_the_capture_alone():
     _, locked = forward_kinematics(sk, rot, trans)
     held = np.linalg.norm(locked[start + 1 : end, leg.toe][:, [0, 2]] - locked[start, leg.toe][[0, 2]], axis=1)
     assert end - start > 2 and held.max() < 1e-6
+
+
+def _run_then_bow(graph, foot_lock: bool) -> np.ndarray:
+    """World positions of RUN for 200 frames from walk_normal, then BOW for 200."""
+    from mlmg.runtime.controller import Controller, Settings
+    from mlmg.script.runner import ScriptRunner
+
+    runner = ScriptRunner(Controller(graph, start="walk_normal", seed=1, settings=Settings(foot_lock=foot_lock)))
+    poses = []
+    for f in range(400):
+        if f % 200 == 0:
+            runner.submit(["RUN", "BOW"][f // 200])
+        runner.step()
+        poses.append(runner.controller.pose())
+    _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
+    return world
+
+
+def test_a_stance_the_leg_cannot_reach_from_its_pin_stands_on_the_floor(sample_graph):
+    """From a run into a bow, the right toe pinned where the run planted it is out of the standing
+    leg's reach for the whole bow: the lock used to stretch the leg towards it and hold the foot
+    off the floor (the ankle 13 cm, the toe 6 cm) for 6 s. The pin is let go (footlock.REACH_PATIENCE): 3 s into the bow
+    both toes are as high as the bow has them (the left one held, within reach, 13 cm from the
+    bow's spot: a pin that holds), and the right one stands on the bow's own spot."""
+    g = sample_graph
+    locked, free = _run_then_bow(g, True), _run_then_bow(g, False)
+    planted = detect_contacts(free, g.skeleton, g.feet.legs, g.fps)
+    bowing = np.arange(400) >= 200 + 3 * int(g.fps)
+    gaps = []
+    for i, leg in enumerate(g.feet.legs):
+        standing = bowing & planted[:, i]
+        assert standing.sum() > 100
+        lift = locked[standing, leg.toe, 1] - free[standing, leg.toe, 1]
+        assert np.abs(lift).max() < 0.01, f"{g.skeleton.names[leg.toe]} is held {lift.max():.1f} off the floor"
+        gaps.append(np.linalg.norm(locked[standing, leg.toe][:, [0, 2]] - free[standing, leg.toe][:, [0, 2]], axis=1))
+    assert min(gap.max() for gap in gaps) < 1e-6 < max(gap.min() for gap in gaps)

@@ -25,8 +25,17 @@ from mlmg.motion.quat_jit import qrot as _qrot
 from mlmg.motion.skeleton import Skeleton
 
 # per leg: anchor (3), pull at release (3), pull now (3), locked, frames since release, frames the
-# release lasts (0: none), the pull's velocity at release (3, per frame), the spring's decay per frame
-STATE_FIELDS = 16
+# release lasts (0: none), the pull's velocity at release (3, per frame), the spring's decay per frame,
+# the leg could not reach its pin last frame, the pin was let go for that until the contact ends
+STATE_FIELDS = 18
+# A pin the leg cannot reach within the clips' knee range (by more than REACH_SLACK of its length)
+# for REACH_PATIENCE seconds is let go. The IK then points the straightest leg at the pin, which
+# lifts the foot: a step's toe-off does so for a few frames, but after a transition into a stance
+# elsewhere the pin stayed out of reach as long as the stance lasted, and held the foot off the
+# floor (the ankle 13 cm for 6 s on the sample's run-to-bow). Pulling only as far as the leg reaches, at the
+# motion's height, was tried too: it drags the toe, and doubled the slide of a walk's planted feet.
+REACH_SLACK = 0.05
+REACH_PATIENCE = 0.25
 # A released pull decays so that it adds at most this acceleration to the foot (leg lengths per s^2,
 # about 4 m/s^2 for an 85 cm leg; a stepping foot reaches 25 m/s^2): a slip of 10 cm decays with a
 # half-life of 0.2 s instead of the shortest, ``release_seconds``.
@@ -72,13 +81,16 @@ def _angle(ux, uy, uz, vx, vy, vz):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True)
-def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, wp):  # noqa: ANN001, ANN202, C901
-    """Move each pulled leg's ankle by ``pull[leg]`` with two-bone IK (in place on ``rot``).
+def _solve_legs(rot, trans, chains, lengths, slots, state, knee_lo, knee_hi, wq, wp):  # noqa: ANN001, ANN202, C901
+    """Move each pulled leg's ankle by its pull (``state[leg, 6:9]``) with two-bone IK (in place on
+    ``rot``); ``state[leg, 16]`` counts the frames in a row it was out of reach (``REACH_PATIENCE``).
 
     ``slots[leg]`` = positions of hip, knee, ankle within the leg's chain; ``knee_lo/hi`` the
     interior knee angles (radians) that the clips show, which bound the hip-ankle reach."""
     for leg in range(chains.shape[0]):
-        dx, dy, dz = pull[leg, 0], pull[leg, 1], pull[leg, 2]
+        dx, dy, dz = state[leg, 6], state[leg, 7], state[leg, 8]
+        out_for = state[leg, 16]
+        state[leg, 16] = 0.0
         if dx * dx + dy * dy + dz * dz < 1e-12:
             continue
         chain = chains[leg]
@@ -95,6 +107,9 @@ def _solve_legs(rot, trans, chains, lengths, slots, pull, knee_lo, knee_hi, wq, 
             continue
         reach_lo = math.sqrt(max(lab * lab + lcb * lcb - 2.0 * lab * lcb * math.cos(knee_lo[leg]), 0.0))
         reach_hi = math.sqrt(max(lab * lab + lcb * lcb - 2.0 * lab * lcb * math.cos(knee_hi[leg]), 0.0))
+        slack = REACH_SLACK * (lab + lcb)
+        if lat > reach_hi + slack or lat < reach_lo - slack:
+            state[leg, 16] = out_for + 1.0
         lat = min(max(lat, reach_lo), reach_hi)
         if lat < 1e-9:
             continue
@@ -141,10 +156,12 @@ def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee
     the other side has the toe planted (see ``HOLD_SHARE``) and the motion moves the toe no faster
     than a planted toe may move (``release[2]``, units per frame).
 
-    Only the toe's ground position (x, z) is held; its height stays the motion's, so a release
-    never drags a lifting foot along the floor. A release hands the pull and its velocity to a
-    critically damped spring (the toe starts from rest, as it was pinned), whose half-life is at
-    least ``release[0]`` frames and long enough that the pull adds at most ``release[1]`` units per
+    Only the toe's ground position (x, z) is held; its height stays the motion's (unless the leg
+    cannot reach), so a release never drags a lifting foot along the floor. A pin out of reach for
+    ``release[3]`` frames is released as at a lift-off, and the toe is not pinned again before its
+    contact ends (``REACH_PATIENCE``). A release hands the pull and its velocity to a critically
+    damped spring (the toe starts from rest, as it was pinned), whose half-life is at least
+    ``release[0]`` frames and long enough that the pull adds at most ``release[1]`` units per
     frame^2; its last 60 % also taper it to exactly zero."""
     for leg in range(chains.shape[0]):
         n = lengths[leg]
@@ -152,18 +169,24 @@ def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee
         toe = (wp[n - 1, 0], wp[n - 1, 1], wp[n - 1, 2])
         st = state[leg]
         locked, fading = st[9] != 0.0, st[11] > 0.0
+        if not contact[0, leg]:
+            st[17] = 0.0  # a pin given up for its reach may start again at the next touch-down
+        out_of_reach = locked and st[16] >= release[3]
         held = False
         if locked and contact[1, leg] and not contact[0, leg]:
             dx, dz = st[0] - toe[0] - st[6], st[2] - toe[2] - st[8]  # how far the motion moved the toe
             held = dx * dx + dz * dz <= release[2] * release[2]
-        if (contact[0, leg] and (locked or blending or fading)) or held:
+        pinned = (contact[0, leg] and (locked or blending or fading)) or held
+        if pinned and not out_of_reach and st[17] == 0.0:
             if not locked:  # pin the toe where it is shown (with what a release still pulls)
                 st[9], st[11] = 1.0, 0.0
                 for d in range(3):
                     st[d] = toe[d] + st[6 + d]
             for d in (0, 2):
                 st[6 + d] = st[d] - toe[d]
-        elif locked:  # lift-off: the pull and its velocity go to the spring
+        elif locked:  # lift-off, or out of reach: the pull and its velocity go to the spring
+            if out_of_reach:
+                st[17] = 1.0
             for d in (0, 2):
                 now = st[d] - toe[d]
                 st[12 + d] = now - st[6 + d]
@@ -185,7 +208,7 @@ def lock_step(rot, trans, chains, lengths, slots, contact, blending, state, knee
                     st[6 + d] = (st[3 + d] + (st[12 + d] + y * st[3 + d]) * t) * fade
         else:
             st[6], st[7], st[8] = 0.0, 0.0, 0.0
-    _solve_legs(rot, trans, chains, lengths, slots, state[:, 6:9], knee_lo, knee_hi, wq, wp)
+    _solve_legs(rot, trans, chains, lengths, slots, state, knee_lo, knee_hi, wq, wp)
 
 
 class FootLock:
@@ -210,8 +233,10 @@ class FootLock:
             self.slots[i] = [chain.index(leg.hip), chain.index(leg.knee), chain.index(leg.ankle)]
         leg = float(np.mean([leg_length(skeleton, g) for g in self.legs])) if self.legs else 1.0
         # the shortest half-life of a release in frames; its acceleration bound in units per frame^2;
-        # the fastest a planted toe moves (the contact rule's), in units per frame
-        self.release = np.array([max(1.0, release_seconds * fps), release_accel * leg / fps**2, LIFT_SPEED * leg / fps])
+        # the fastest a planted toe moves (the contact rule's), in units per frame; the frames a pin
+        # may stay out of reach
+        self.release = np.array([max(1.0, release_seconds * fps), release_accel * leg / fps**2, LIFT_SPEED * leg / fps,
+                                 max(1.0, REACH_PATIENCE * fps)])  # fmt: skip
         self.state = np.zeros((n, STATE_FIELDS))
         self._contact = np.zeros((2, n), dtype=np.bool_)  # the shown side's contacts, the other side's
         self._wq = np.zeros((depth, 4))
