@@ -4,11 +4,15 @@ scripted scenarios with one to three active layers, blends, returns and fades.""
 
 from __future__ import annotations
 
+import sys
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from mlmg.graph.store import load_graph
-from mlmg.motion.skeleton import Skeleton
+from mlmg.motion.skeleton import Skeleton, aligned_joints
 from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
 from mlmg.runtime.controller.basin import REACH, SLACK
@@ -18,6 +22,9 @@ from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.search import LayerSearch
 from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from game_rig import game_rig  # noqa: E402
 
 # start clip, start frame, (frame, command)s: each scenario plays 1-3 layers, changes the parent
 # under active children (rule 2: returns, synchronization, sync-blends) and ends with the
@@ -113,16 +120,22 @@ def test_reading_and_changing_the_state_between_steps_keeps_both_paths_equal(sam
 
 def test_the_fused_root_alignment_equals_the_numpy_one(sample_graph):
     """pose_jit.align_root_frames against blend.align_root, with a root joint above the pelvis
-    (Bandai's) and with the pelvis as the root."""
+    (Bandai's), with the pelvis as the root, and with a game rig's IK helpers beside the pelvis."""
     sk = sample_graph.skeleton
     clip = sample_graph.clips[0]
     rot, trans = clip.rotations[:20], clip.translations[:20]
     hips_root = Skeleton(sk.names[1:], sk.parents[1:] - 1, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:])
+    rig = game_rig(replace(clip, rotations=rot, translations=trans, channel_values=None))
+    helpers = aligned_joints(rig.skeleton, [rig.rotations], [rig.translations])
+    names = rig.skeleton.names
     assert len(sk.pelvis_chain) == 2 and hips_root.pelvis_chain == (0,)
-    for skeleton, r, t in ((sk, rot, trans), (hips_root, rot[:, 1:], trans[:, 1:])):
+    assert sorted(names[j] for j, _ in helpers) == ["ik_foot_l", "ik_foot_r", "ik_hand_gun", "pelvis"]
+    cases = ((sk, rot, trans, None), (hips_root, rot[:, 1:], trans[:, 1:], None),
+             (rig.skeleton, rig.rotations, rig.translations, helpers))  # fmt: skip
+    for skeleton, r, t, moved in cases:
         for alignment in ((0.7, 12.0, -30.0), (-2.9, -150.0, 4.0), (0.0, 0.0, 0.0)):
-            want = align_root(skeleton, r, t, *alignment)
-            got = align_root_frames(skeleton, r, t, *alignment)
+            want = align_root(skeleton, r, t, *alignment, moved)
+            got = align_root_frames(skeleton, r, t, *alignment, moved)
             np.testing.assert_allclose(got[0], want[0], atol=1e-12)
             np.testing.assert_allclose(got[1], want[1], atol=1e-9)
             assert not np.array_equal(got[1], t) or alignment == (0.0, 0.0, 0.0)

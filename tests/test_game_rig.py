@@ -119,3 +119,31 @@ def test_a_folder_of_rig_clips_builds_like_the_plain_skeleton(tmp_path):
     for layer in rig.layers:
         kept = np.unique(layer.graph.node_clip)
         assert len(kept) == len(CLIPS), f"{layer.name} keeps {len(kept)} of {len(CLIPS)} clips"
+
+
+def test_helpers_go_where_the_figure_goes_through_transitions(tmp_path):
+    """The IK helpers hang from the root, beside the pelvis that an alignment moves: they were left
+    where the source clip had its feet and hands, metres from the figure after a few transitions.
+    They move with it now (MultiLayerGraph.aligned_joints): outside blends each helper is on its foot or
+    hand, as the clips have it."""
+    from mlmg.runtime.controller import Controller, Settings
+
+    graph = _built([game_rig], tmp_path, "rig")
+    names = graph.skeleton.names
+    pairs = [(names.index(h), names.index(j)) for h, j in
+             (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"))]
+    controller = Controller(graph, start="walk_normal", seed=1, settings=Settings(foot_lock=False))
+    poses, blending, aligned = [], [], []
+    for f in range(900):
+        if f % 150 == 0:
+            controller.request("Full-Body", list(CLIPS)[f // 150 % len(CLIPS)])
+        poses.append(controller.step())
+        track = controller.state.tracks[graph.root_layer]
+        blending.append(track.blend is not None)
+        aligned.append(any(abs(a) > 1.0 for a in track.align[1:]))
+    _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
+    plain = ~np.array(blending)
+    assert np.array(aligned)[plain].sum() > 300  # played moved by alignments, not in the clips' own place
+    for helper, joint in pairs:
+        gap = np.linalg.norm(world[plain, helper] - world[plain, joint], axis=1)
+        assert gap.max() < 1e-6, f"{names[helper]} is {gap.max():.1f} from {names[joint]}"

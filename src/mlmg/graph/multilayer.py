@@ -18,7 +18,7 @@ from mlmg.graph.motion_level import MotionLevel
 from mlmg.graph.transitions import TransitionTable
 from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
-from mlmg.motion.skeleton import Layer, Skeleton
+from mlmg.motion.skeleton import Layer, Skeleton, aligned_joints
 from mlmg.names import NameIndex
 
 # build_info entries that are wall-clock times: kept in memory for the build's report, never in
@@ -100,6 +100,11 @@ class MultiLayerGraph:
     def clip_names(self) -> tuple[str, ...]:
         """Every clip's name, made once (looked up per clip by the resolver, the server, reports)."""
         return tuple(c.name for c in self.clips)
+
+    @functools.cached_property
+    def aligned_joints(self) -> tuple:
+        """The joints an alignment moves, with their parents' chains (``skeleton.aligned_joints``)."""
+        return aligned_joints(self.skeleton, [c.rotations for c in self.clips], [c.translations for c in self.clips])
 
     @functools.cached_property
     def tree(self) -> LayerTree:

@@ -31,28 +31,33 @@ def align_root(
     theta: float,
     x0: float,
     z0: float,
+    moved: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A pose sequence (F, J, ...) moved by an alignment: the body turned about +Y by theta,
     then shifted by (x0, 0, z0).
 
-    The move is applied to the pelvis' world transform, and the joints above it (a root joint
-    that stays put while the pelvis carries the motion) keep their own values, so they never
-    jump when one alignment replaces another. Where the pelvis is the root, this is simply the
-    root's transform.
+    The move is applied to the world transform of each of the ``moved`` joints
+    (``MultiLayerGraph.aligned_joints``; by default the pelvis): the joints above them (a root joint that
+    stays put while the pelvis carries the motion) keep their own values, so they never jump when
+    one alignment replaces another. Where the pelvis is the root, this is simply the root's
+    transform.
     """
     rotations = rotations.copy()
     translations = translations.copy()
-    chain = skeleton.pelvis_chain
-    pelvis = chain[-1]
+    if moved is None:
+        moved = ((skeleton.pelvis_chain[-1], skeleton.pelvis_chain[:-1]),)
     shift = np.array([x0, 0.0, z0])
-    if len(chain) == 1:
-        rotations[:, pelvis] = quat.multiply(quat.about_y(theta), rotations[:, pelvis])
-        translations[:, pelvis] = quat.rotate_y(theta, translations[:, pelvis]) + shift
-        return rotations, translations
-    q_world, p_world = _chain_world(skeleton, chain, rotations, translations)
-    q_world = quat.multiply(quat.about_y(theta), q_world)
-    p_world = quat.rotate_y(theta, p_world) + shift
-    _put_pelvis(skeleton, chain, rotations, translations, q_world, p_world, rotations, translations)
+    for joint, above in moved:  # no moved joint is above another, so each parent is as it came
+        if not above:
+            rotations[:, joint] = quat.multiply(quat.about_y(theta), rotations[:, joint])
+            translations[:, joint] = quat.rotate_y(theta, translations[:, joint]) + shift
+            continue
+        q_parent, p_parent = _chain_world(skeleton, above, rotations, translations)
+        r_parent = quat.to_matrix(q_parent)
+        q_world = quat.multiply(quat.about_y(theta), quat.multiply(q_parent, rotations[:, joint]))
+        p_world = quat.rotate_y(theta, p_parent + np.einsum("fab,fb->fa", r_parent, translations[:, joint])) + shift
+        rotations[:, joint] = quat.multiply(quat.conjugate(q_parent), q_world)
+        translations[:, joint] = np.einsum("fba,fb->fa", r_parent, p_world - p_parent)
     return rotations, translations
 
 

@@ -26,43 +26,58 @@ def _chain_world(rot, trans, chain, n):  # noqa: ANN001, ANN202 - blend._chain_w
 
 
 @njit(cache=True)
-def align_root_pose(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN201 - blend.align_root of one pose, in place
-    n = chain.size
-    pelvis = chain[n - 1]
+def align_root_pose(rot, trans, moved, th, x, z):  # noqa: ANN001, ANN201 - blend.align_root of one pose, in place
+    """``moved``: the rows of :func:`moved_rows` (joint, its parent chain's length, the chain)."""
     turn = about_y(th)
     c, s = math.cos(th), math.sin(th)
-    if n == 1:
-        q = rot[pelvis]
-        rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
-            turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3]
+    for i in range(moved.shape[0]):
+        joint, n = moved[i, 0], moved[i, 1]
+        q = (rot[joint, 0], rot[joint, 1], rot[joint, 2], rot[joint, 3])
+        p = (trans[joint, 0], trans[joint, 1], trans[joint, 2])
+        if n == 0:  # the root: its local transform is its world one
+            rot[joint, 0], rot[joint, 1], rot[joint, 2], rot[joint, 3] = qmul(
+                turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3]
+            )
+            trans[joint, 0], trans[joint, 2] = c * p[0] + s * p[2] + x, -s * p[0] + c * p[2] + z
+            continue
+        qp, pp = _chain_world(rot, trans, moved[i, 2:], n)
+        q = qmul(qp[0], qp[1], qp[2], qp[3], q[0], q[1], q[2], q[3])
+        o = matrix_rotate(qp[0], qp[1], qp[2], qp[3], p[0], p[1], p[2], False)
+        p = (pp[0] + o[0], pp[1] + o[1], pp[2] + o[2])
+        q = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
+        p = (c * p[0] + s * p[2] + x, p[1], -s * p[0] + c * p[2] + z)
+        rot[joint, 0], rot[joint, 1], rot[joint, 2], rot[joint, 3] = qmul(
+            -qp[0], -qp[1], -qp[2], qp[3], q[0], q[1], q[2], q[3]
         )
-        px, pz = trans[pelvis, 0], trans[pelvis, 2]
-        trans[pelvis, 0], trans[pelvis, 2] = c * px + s * pz + x, -s * px + c * pz + z
-        return
-    q, p = _chain_world(rot, trans, chain, n)
-    q = qmul(turn[0], turn[1], turn[2], turn[3], q[0], q[1], q[2], q[3])
-    p = (c * p[0] + s * p[2] + x, p[1], -s * p[0] + c * p[2] + z)
-    qp, pp = _chain_world(rot, trans, chain, n - 1)
-    rot[pelvis, 0], rot[pelvis, 1], rot[pelvis, 2], rot[pelvis, 3] = qmul(
-        -qp[0], -qp[1], -qp[2], qp[3], q[0], q[1], q[2], q[3]
-    )
-    trans[pelvis, 0], trans[pelvis, 1], trans[pelvis, 2] = matrix_rotate(
-        qp[0], qp[1], qp[2], qp[3], p[0] - pp[0], p[1] - pp[1], p[2] - pp[2], True
-    )
+        trans[joint, 0], trans[joint, 1], trans[joint, 2] = matrix_rotate(
+            qp[0], qp[1], qp[2], qp[3], p[0] - pp[0], p[1] - pp[1], p[2] - pp[2], True
+        )
 
 
 @njit(cache=True)
-def _align_frames(rot, trans, chain, th, x, z):  # noqa: ANN001, ANN202
+def _align_frames(rot, trans, moved, th, x, z):  # noqa: ANN001, ANN202
     for f in range(rot.shape[0]):
-        align_root_pose(rot[f], trans[f], chain, th, x, z)
+        align_root_pose(rot[f], trans[f], moved, th, x, z)
+
+
+def moved_rows(skeleton: Skeleton, moved: tuple | None = None) -> np.ndarray:
+    """``MultiLayerGraph.aligned_joints`` (by default the pelvis alone) as the int64 rows the
+    kernels read: the joint, its parent chain's length, the chain from the root (padded)."""
+    if moved is None:
+        moved = ((skeleton.pelvis_chain[-1], skeleton.pelvis_chain[:-1]),)
+    rows = np.zeros((len(moved), 2 + max(1, max(len(above) for _, above in moved))), dtype=np.int64)
+    for i, (joint, above) in enumerate(moved):
+        rows[i, :2] = joint, len(above)
+        rows[i, 2 : 2 + len(above)] = above
+    return rows
 
 
 def align_root_frames(
-    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, theta: float, x0: float, z0: float
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, theta: float, x0: float, z0: float,
+    moved: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``blend.align_root`` of a pose sequence (F, J, ...), in one fused loop (new arrays)."""
     rotations = np.array(rotations, dtype=np.float64)
     translations = np.array(translations, dtype=np.float64)
-    chain = np.array(skeleton.pelvis_chain, dtype=np.int64)
-    _align_frames(rotations, translations, chain, float(theta), float(x0), float(z0))
+    _align_frames(rotations, translations, moved_rows(skeleton, moved), float(theta), float(x0), float(z0))
     return rotations, translations

@@ -49,7 +49,7 @@ class TransitionFrames:
         dst_r, dst_t = b.rotations[at], b.translations[at]
         whole_body = li == graph.root_layer
         if whole_body:
-            dst_r, dst_t = align_root(graph.skeleton, dst_r, dst_t, t.theta[e], t.x0[e], t.z0[e])
+            dst_r, dst_t = align_root(graph.skeleton, dst_r, dst_t, t.theta[e], t.x0[e], t.z0[e], graph.aligned_joints)
         made = self.make(graph.skeleton, src_r, src_t, dst_r, dst_t, world_pelvis=whole_body)
         self._kept[key] = made
         if len(self._kept) > self.size:

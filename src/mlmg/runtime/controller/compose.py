@@ -98,7 +98,7 @@ def track_pose(state: State, track: Track) -> tuple[np.ndarray, np.ndarray]:
         rot = quat.slerp(clip.rotations[lo], clip.rotations[lo + 1], np.float64(w))
         trans = clip.translations[lo] * (1 - w) + clip.translations[lo + 1] * w
     if track.layer == state.root and track.align != IDENTITY:
-        r, t = align_root(state.graph.skeleton, rot[None], trans[None], *track.align)
+        r, t = align_root(state.graph.skeleton, rot[None], trans[None], *track.align, state.graph.aligned_joints)
         return r[0], t[0]
     return rot, trans
 

@@ -238,7 +238,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
     clip_start, clip_rot, clip_trans, heading, root_world = g[0], g[1], g[2], g[3], g[4]
     src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
-    layer_joints, layer_size, root_joint, pelvis_chain, order, sw = g[14], g[15], g[16], g[17], g[20], g[22]
+    layer_joints, layer_size, root_joint, order, sw = g[14], g[15], g[16], g[20], g[22]
     attach_chain, attach_size = g[18], g[19]
     root, window = flags[F_ROOT], flags[F_WINDOW]
     rot, trans = out_rot[row], out_trans[row]
@@ -251,7 +251,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     else:
         _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
-            align_root_pose(rot, trans, pelvis_chain, body[THETA], body[X0], body[Z0])
+            align_root_pose(rot, trans, g[25], body[THETA], body[X0], body[Z0])
     heading_now = 0.0
     heading_known = False
     for k in range(order.size):

@@ -89,7 +89,7 @@ def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int 
     rms = state.features.basins.rms(li, e, offset) if early else float(t.rms[e])
     rot, trans = state.transition_frames.get(li, e, offset, frames)
     if li == state.root and track.align != IDENTITY:
-        rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align)
+        rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align, state.graph.aligned_joints)
     track.blend = Blend(rot, trans, e, t=skip, offset=offset, frames=frames)
     track.rate = 1.0
     state.taken.append((state.n_steps - skip, li, e))  # when its first frame showed
