@@ -8,7 +8,8 @@ joints moving exactly as before:
 - :func:`with_ik_helpers`: ik_foot_root and ik_hand_root chains hanging from the root beside the
   figure, following the feet and hands (end joints outside the figure).
 
-:func:`game_rig` does all four: Bandai's 22 joints become 67.
+:func:`game_rig` does all four: Bandai's 22 joints become 67. :func:`with_root_motion` moves the
+motion onto the root joint, as engines export root motion.
 """
 
 from __future__ import annotations
@@ -140,3 +141,20 @@ def game_rig(clip: Clip) -> Clip:
     for step in (unreal_names, with_twist_joints, with_fingers, with_ik_helpers):
         clip = step(clip)
     return clip
+
+
+def with_root_motion(clip: Clip) -> Clip:
+    """The root joint carries the motion as engines extract it: the pelvis' ground position and
+    heading every frame (Bandai's root stands still at the origin), the pelvis under it."""
+    sk = clip.skeleton
+    pelvis = sk.pelvis()
+    assert sk.parents[pelvis] == 0, "the pelvis hangs from the root"
+    world_r, world_p = forward_kinematics(sk, clip.rotations, clip.translations, only=[pelvis])
+    world_q = Rotation.from_matrix(world_r[:, pelvis]).as_quat()
+    root_q = quat.about_y(quat.yaw(world_q))
+    root_p = world_p[:, pelvis] * np.array([1.0, 0.0, 1.0])
+    rotations, translations = clip.rotations.copy(), clip.translations.copy()
+    rotations[:, 0], translations[:, 0] = root_q, root_p
+    rotations[:, pelvis] = quat.multiply(quat.conjugate(root_q), world_q)
+    translations[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(root_q), world_p[:, pelvis] - root_p)
+    return replace(clip, rotations=rotations, translations=translations, channel_values=None)

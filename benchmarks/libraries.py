@@ -12,6 +12,8 @@ in styles chosen by a seed. Variants of that mix:
 - ``z-up``: the world turned Z-up, as Blender and 3ds Max write it;
 - ``rotations-only``: three rotation channels per joint below the pelvis, as most exporters write;
 - ``hips-root``: the Hips as the root joint (no static joint above it), as CMU and Mixamo have it;
+- ``root-motion``: the root joint carries the pelvis' ground track and heading, as engines export
+  root motion (Bandai's root stands still at the origin);
 - ``game-rig``: Unreal mannequin's names, limb twist joints, curling fingers and IK helper joints
   under the root (benchmarks/game_rig.py): 22 joints become 67, end joints mid-limb and outside the figure;
 - ``everything``: 60 fps, mirrored, rotation channels only, the Hips as root, CMU names, inches and
@@ -39,7 +41,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from game_rig import game_rig
+from game_rig import game_rig, with_root_motion
 from runtime import latency
 from sample import REPO
 from scale_library import DEFAULT_DATA, mirrored
@@ -121,6 +123,7 @@ VARIANTS: dict[str, list[Callable[[Clip], Clip]]] = {
     "rotations-only": [rotations_only],
     "hips-root": [hips_root],
     "game-rig": [game_rig],
+    "root-motion": [with_root_motion],
     "everything": [at(60.0), mirrored, rotations_only, hips_root, cmu_inches, z_up],
 }
 

@@ -20,7 +20,7 @@ from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from game_rig import FINGERS, game_rig, unreal_names, with_ik_helpers  # noqa: E402
+from game_rig import FINGERS, game_rig, unreal_names, with_ik_helpers, with_root_motion  # noqa: E402
 
 CLIPS = ("walk_normal", "run_happy", "bye_normal", "guide_normal", "bow_normal", "walk_tired")
 
@@ -121,20 +121,14 @@ def test_a_folder_of_rig_clips_builds_like_the_plain_skeleton(tmp_path):
         assert len(kept) == len(CLIPS), f"{layer.name} keeps {len(kept)} of {len(CLIPS)} clips"
 
 
-def test_helpers_go_where_the_figure_goes_through_transitions(tmp_path):
-    """The IK helpers hang from the root, beside the pelvis that an alignment moves: they were left
-    where the source clip had its feet and hands, metres from the figure after a few transitions.
-    They move with it now (MultiLayerGraph.aligned_joints): outside blends each helper is on its foot or
-    hand, as the clips have it."""
+def _played(graph, seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World positions of whole-body requests through every clip (feet unlocked), whether each
+    frame is in a whole-body blend, and whether its alignment moves it."""
     from mlmg.runtime.controller import Controller, Settings
 
-    graph = _built([game_rig], tmp_path, "rig")
-    names = graph.skeleton.names
-    pairs = [(names.index(h), names.index(j)) for h, j in
-             (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"))]
     controller = Controller(graph, start="walk_normal", seed=1, settings=Settings(foot_lock=False))
     poses, blending, aligned = [], [], []
-    for f in range(900):
+    for f in range(int(seconds * graph.fps)):
         if f % 150 == 0:
             controller.request("Full-Body", list(CLIPS)[f // 150 % len(CLIPS)])
         poses.append(controller.step())
@@ -142,8 +136,35 @@ def test_helpers_go_where_the_figure_goes_through_transitions(tmp_path):
         blending.append(track.blend is not None)
         aligned.append(any(abs(a) > 1.0 for a in track.align[1:]))
     _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
-    plain = ~np.array(blending)
-    assert np.array(aligned)[plain].sum() > 300  # played moved by alignments, not in the clips' own place
+    return world, np.array(blending), np.array(aligned)
+
+
+def test_a_root_that_carries_the_motion_goes_with_the_figure(tmp_path):
+    """Engines export root motion on the root joint (the pelvis' ground track) where Bandai's root
+    stands still. The build does not care; at run time the root was left on each source clip's
+    track, 14 m from the figure; it is now aligned with it, and blends with it."""
+    plain = _built([unreal_names], tmp_path, "plain")
+    graph = _built([unreal_names, with_root_motion], tmp_path, "root-motion")
+    assert [layer.threshold for layer in graph.layers] == pytest.approx([layer.threshold for layer in plain.layers])
+    world, _, aligned = _played(graph)
+    assert aligned.sum() > 300
+    pelvis = graph.skeleton.pelvis()
+    ground_gap = np.linalg.norm((world[:, 0] - world[:, pelvis])[:, [0, 2]], axis=1)
+    assert ground_gap.max() < 1e-6 and np.abs(world[:, 0, 1]).max() < 1e-6
+
+
+def test_helpers_go_where_the_figure_goes_through_transitions(tmp_path):
+    """The IK helpers hang from the root, beside the pelvis that an alignment moves: they were left
+    where the source clip had its feet and hands, metres from the figure after a few transitions.
+    They move with it now (MultiLayerGraph.aligned_joints): outside blends each helper is on its foot or
+    hand, as the clips have it."""
+    graph = _built([game_rig], tmp_path, "rig")
+    names = graph.skeleton.names
+    pairs = [(names.index(h), names.index(j)) for h, j in
+             (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"))]
+    world, blending, aligned = _played(graph)
+    plain = ~blending
+    assert aligned[plain].sum() > 300  # played moved by alignments, not in the clips' own place
     for helper, joint in pairs:
         gap = np.linalg.norm(world[plain, helper] - world[plain, joint], axis=1)
         assert gap.max() < 1e-6, f"{names[helper]} is {gap.max():.1f} from {names[joint]}"

@@ -392,18 +392,20 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
 def aligned_joints(skeleton: Skeleton, rotations: Sequence[np.ndarray], translations: Sequence[np.ndarray]) -> tuple:
     """The joints an alignment moves, each with its parent's chain from the root: (joint, chain).
 
-    The pelvis, under the joints above it (a root that stays put while the pelvis carries the
-    motion, as Bandai's does), and, beside that chain, a game rig's helper joints that follow the
-    feet and hands (Unreal's ik_foot_l under ik_foot_root under the root): the topmost of each side
-    branch that moves in the clips (``rotations``, ``translations``: per clip (F, J, ...)). Joints
-    that stand still stay put, so they never jump when one alignment replaces another."""
+    The topmost joint of the pelvis' chain that moves in the clips (``rotations``,
+    ``translations``: per clip (F, J, ...)): the pelvis under a root that stays put (Bandai's), or
+    a root that carries the motion (an engine's root motion: the pelvis' ground track). Beside the
+    chain above it, a game rig's helper joints that follow the feet and hands (Unreal's ik_foot_l
+    under ik_foot_root under the root): the topmost moving joint of each side branch. Joints that
+    stand still stay put, so they never jump when one alignment replaces another."""
     chain = skeleton.pelvis_chain
     moving = np.zeros(skeleton.n_joints, dtype=bool)
     first_r, first_t = rotations[0][0], translations[0][0]
     for r, t in zip(rotations, translations, strict=True):
         moving |= (np.abs(r - first_r).max(axis=(0, 2)) > 1e-9) | (np.abs(t - first_t).max(axis=(0, 2)) > 1e-9)
-    out = [(chain[-1], tuple(chain[:-1]))]
-    todo = [c for k, j in enumerate(chain[:-1]) for c in skeleton.children(j) if c != chain[k + 1]]
+    top = next((k for k, j in enumerate(chain) if moving[j]), len(chain) - 1)
+    out = [(chain[top], tuple(chain[:top]))]
+    todo = [c for k, j in enumerate(chain[:top]) for c in skeleton.children(j) if c != chain[k + 1]]
     while todo:
         joint = todo.pop(0)
         if moving[joint]:

@@ -80,15 +80,12 @@ def _put_pelvis(
     trans: np.ndarray,
     q_world: np.ndarray,
     p_world: np.ndarray,
-    carrier_rot: np.ndarray,
-    carrier_trans: np.ndarray,
 ) -> None:
-    """Give the joints above the pelvis the carrier pose's values and the pelvis the local
-    transform that puts it at (q_world, p_world) under them (in place)."""
+    """Give the pelvis the local transform that puts it at (q_world, p_world) under the joints
+    above it as they are blended (in place): a root that stands still is the same on both sides,
+    and a root that carries the motion blends with the figure."""
     above, pelvis = chain[:-1], chain[-1]
-    rot[:, above] = carrier_rot[:, above]
-    trans[:, above] = carrier_trans[:, above]
-    q_parent, p_parent = _chain_world(skeleton, above, carrier_rot, carrier_trans)
+    q_parent, p_parent = _chain_world(skeleton, above, rot, trans)
     rot[:, pelvis] = quat.multiply(quat.conjugate(q_parent), q_world)
     trans[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(q_parent), p_world - p_parent)
 
@@ -106,7 +103,7 @@ def blend_poses(
 
     Local rotations are slerped and local translations lerped with the smooth source weight
     (:func:`source_weights`); with ``world_pelvis`` (whole-body transitions) the pelvis is
-    blended in world space and written back relative to the source's joints above it.
+    blended in world space and written back under the joints above it as they are blended.
     """
     k = src_rot.shape[0]
     w_dst = 1.0 - source_weights(k)
@@ -118,7 +115,7 @@ def blend_poses(
         q_dst, p_dst = _chain_world(skeleton, chain, dst_rot, dst_trans)
         q_world = quat.slerp(q_src, q_dst, w_dst)
         p_world = p_src + (p_dst - p_src) * w_dst[:, None]
-        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world, src_rot, src_trans)
+        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world)
     return rot, trans
 
 
@@ -177,5 +174,5 @@ def inertialize_poses(
         q_world = quat.multiply(rotation_offsets(q_src, q_dst), q_dst)
         v_world = (p_src[1] - p_src[0]) - (p_dst[1] - p_dst[0])
         p_world = p_dst + spring_offsets(p_src[0] - p_dst[0], v_world / dt, k, dt, halflife)
-        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world, dst_rot, dst_trans)
+        _put_pelvis(skeleton, chain, rot, trans, q_world, p_world)
     return rot, trans
