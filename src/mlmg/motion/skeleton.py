@@ -158,7 +158,7 @@ class Skeleton:
         lca = self.common_ancestor(leaves) if len(leaves) > 1 else 0
         if lca != 0:
             return lca
-        bones = self.bones_below()
+        bones = self._bones_below()
         nonzero = np.linalg.norm(self.offsets, axis=1) > 0
         limbs = [c for c in self.children(0) if bones[c] + nonzero[c] >= 3]
         if len(limbs) != 1:
@@ -203,7 +203,7 @@ class Skeleton:
             reach[j] = reach[self.parents[j]] + bone[j]
         return reach
 
-    def bones_below(self) -> np.ndarray:
+    def _bones_below(self) -> np.ndarray:
         """Per joint, the most bones of non-zero length on one chain from it down to an end joint."""
         nonzero = np.linalg.norm(self.offsets, axis=1) > 0
         count = np.zeros(self.n_joints, dtype=np.int64)
@@ -402,7 +402,8 @@ def aligned_joints(skeleton: Skeleton, rotations: Sequence[np.ndarray], translat
     moving = np.zeros(skeleton.n_joints, dtype=bool)
     first_r, first_t = rotations[0][0], translations[0][0]
     for r, t in zip(rotations, translations, strict=True):
-        moving |= (np.abs(r - first_r).max(axis=(0, 2)) > 1e-9) | (np.abs(t - first_t).max(axis=(0, 2)) > 1e-9)
+        turned = 1.0 - np.abs(np.einsum("fjc,jc->fj", r, first_r)).min(axis=0) > 1e-9  # q and -q alike
+        moving |= turned | (np.abs(t - first_t).max(axis=(0, 2)) > 1e-9)
     top = next((k for k, j in enumerate(chain) if moving[j]), len(chain) - 1)
     out = [(chain[top], tuple(chain[:top]))]
     todo = [c for k, j in enumerate(chain[:top]) for c in skeleton.children(j) if c != chain[k + 1]]
