@@ -153,18 +153,56 @@ def test_a_root_that_carries_the_motion_goes_with_the_figure(tmp_path):
     assert ground_gap.max() < 1e-6 and np.abs(world[:, 0, 1]).max() < 1e-6
 
 
-def test_helpers_go_where_the_figure_goes_through_transitions(tmp_path):
-    """The IK helpers hang from the root, beside the pelvis that an alignment moves: they were left
-    where the source clip had its feet and hands, metres from the figure after a few transitions.
-    They move with it now (MultiLayerGraph.aligned_joints): outside blends each helper is on its foot or
-    hand, as the clips have it."""
+def test_helpers_stay_on_their_joints_through_transitions_layers_and_locked_feet(tmp_path):
+    """The IK helpers hang from the root, beside the pelvis an alignment moves: they were left where
+    each source clip had its feet and hands, 17 m off after a few transitions. They move with the
+    figure now (MultiLayerGraph.aligned_joints), and each copy is put on its joint in every pose
+    composed (MultiLayerGraph.helper_targets): inside blends, with the feet locked, and with the
+    upper body in another motion. The fast path plays the reference frame for frame."""
+    from mlmg.runtime.controller import Controller, Mode
+    from mlmg.runtime.controller.reference import ReferenceController
+    from mlmg.script.runner import ScriptRunner
+
     graph = _built([game_rig], tmp_path, "rig")
     names = graph.skeleton.names
     pairs = [(names.index(h), names.index(j)) for h, j in
-             (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"))]
-    world, blending, aligned = _played(graph)
-    plain = ~blending
-    assert aligned[plain].sum() > 300  # played moved by alignments, not in the clips' own place
+             (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"),
+              ("ik_hand_gun", "hand_r"))]  # fmt: skip
+    assert sorted(graph.helper_targets) == sorted(pairs)
+    script = ["WALK with Upper-Body BYE", "RUN", "BOW with Upper-Body GUIDE", "WALK"]
+    played = []
+    for kind in (Controller, ReferenceController):
+        runner = ScriptRunner(kind(graph, start="walk_normal", seed=1), record=False)
+        poses, layered = [], 0
+        for f in range(600):
+            if f % 150 == 0:
+                runner.submit(script[f // 150])
+            poses.append(runner.step())
+            layered += runner.controller.state.tracks[1].mode is not Mode.FOLLOW
+        played.append((np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]), layered))
+    (rot, trans, layered), (ref_rot, ref_trans, _) = played
+    np.testing.assert_allclose(rot, ref_rot, atol=1e-9)
+    np.testing.assert_allclose(trans, ref_trans, atol=1e-9)
+    assert layered > 100  # the upper body played its own motion
+    _, world = forward_kinematics(graph.skeleton, rot, trans)
     for helper, joint in pairs:
-        gap = np.linalg.norm(world[plain, helper] - world[plain, joint], axis=1)
+        gap = np.linalg.norm(world[:, helper] - world[:, joint], axis=1)
         assert gap.max() < 1e-6, f"{names[helper]} is {gap.max():.1f} from {names[joint]}"
+
+
+def test_copies_are_found_in_a_resampled_rig_and_not_in_bandais(walk_rig):
+    """A library resampled to the project's rate interpolates a helper and its joint along different
+    chains (1.3 cm apart for a hand at 60 fps); the copies are still found. Bandai's rig has none."""
+    from mlmg.motion.helpers import helper_targets
+    from mlmg.motion.resample import resample
+
+    clip, rig = walk_rig
+    names = rig.skeleton.names
+    for fps in (30.0, 60.0, 24.0):
+        made = resample(rig, fps) if fps != 30.0 else rig
+        found = helper_targets(made.skeleton, [made.rotations], [made.translations])
+        assert sorted((names[h], names[j]) for h, j in found) == [
+            ("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_gun", "hand_r"), ("ik_hand_l", "hand_l"),
+            ("ik_hand_r", "hand_r"),
+        ]  # fmt: skip
+    assert helper_targets(clip.skeleton, [clip.rotations], [clip.translations]) == ()

@@ -18,6 +18,7 @@ from mlmg.graph.motion_level import MotionLevel
 from mlmg.graph.transitions import TransitionTable
 from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
+from mlmg.motion.helpers import helper_targets
 from mlmg.motion.skeleton import Layer, Skeleton, aligned_joints
 from mlmg.names import NameIndex
 
@@ -105,6 +106,11 @@ class MultiLayerGraph:
     def aligned_joints(self) -> tuple:
         """The joints an alignment moves, with their parents' chains (``skeleton.aligned_joints``)."""
         return aligned_joints(self.skeleton, [c.rotations for c in self.clips], [c.translations for c in self.clips])
+
+    @functools.cached_property
+    def helper_targets(self) -> tuple:
+        """The helper joints that copy a joint of the figure, with it (``motion.helpers``)."""
+        return helper_targets(self.skeleton, [c.rotations for c in self.clips], [c.translations for c in self.clips])
 
     @functools.cached_property
     def tree(self) -> LayerTree:

@@ -72,6 +72,36 @@ def moved_rows(skeleton: Skeleton, moved: tuple | None = None) -> np.ndarray:
     return rows
 
 
+@njit(cache=True)
+def follow_helpers(rot, trans, rows):  # noqa: ANN001, ANN201 - one pose, in place
+    """Put each helper on its joint (``follow_rows``), in file order, so a helper under another
+    (ik_hand_l under ik_hand_gun) is placed under its parent's new place."""
+    depth = (rows.shape[1] - 3) // 2
+    for i in range(rows.shape[0]):
+        helper, n_parent, n_target = rows[i, 0], rows[i, 1], rows[i, 2]
+        qt, pt = _chain_world(rot, trans, rows[i, 3 + depth :], n_target)
+        qp, pp = _chain_world(rot, trans, rows[i, 3:], n_parent)
+        rot[helper, 0], rot[helper, 1], rot[helper, 2], rot[helper, 3] = qmul(
+            -qp[0], -qp[1], -qp[2], qp[3], qt[0], qt[1], qt[2], qt[3]
+        )
+        trans[helper, 0], trans[helper, 1], trans[helper, 2] = matrix_rotate(
+            qp[0], qp[1], qp[2], qp[3], pt[0] - pp[0], pt[1] - pp[1], pt[2] - pp[2], True
+        )
+
+
+def follow_rows(skeleton: Skeleton, pairs: tuple) -> np.ndarray:
+    """``MultiLayerGraph.helper_targets`` as the int64 rows ``follow_helpers`` reads: the helper,
+    its parent chain's and its joint's chain's lengths, then both chains from the root (padded)."""
+    chains = [(skeleton.ancestors(h)[:-1], skeleton.ancestors(j)) for h, j in pairs]
+    depth = max([1] + [max(len(a), len(b)) for a, b in chains])
+    rows = np.zeros((len(pairs), 3 + 2 * depth), dtype=np.int64)
+    for i, ((h, _), (above, target)) in enumerate(zip(pairs, chains, strict=True)):
+        rows[i, :3] = h, len(above), len(target)
+        rows[i, 3 : 3 + len(above)] = above
+        rows[i, 3 + depth : 3 + depth + len(target)] = target
+    return rows
+
+
 def align_root_frames(
     skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, theta: float, x0: float, z0: float,
     moved: tuple | None = None,

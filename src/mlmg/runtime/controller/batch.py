@@ -55,7 +55,7 @@ class Batch:
             t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
             t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
             t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64), t.slot_offset,
-            t.moved,
+            t.moved, t.follow,
         )  # fmt: skip
         # the joints of each layer's blend frames that a row's slot keeps (tables.slot_offset)
         self.slot_joints = [

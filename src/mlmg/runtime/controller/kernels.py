@@ -20,7 +20,7 @@ from numba import njit
 
 from mlmg.motion.quat_jit import about_y, qmul, slerp
 from mlmg.runtime.footlock import HOLD_SHARE, lock_step
-from mlmg.runtime.pose_jit import align_root_pose
+from mlmg.runtime.pose_jit import align_root_pose, follow_helpers
 
 # fields of a track's row (float64; integers are held exactly)
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
@@ -293,6 +293,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
                 src_frame[root], dst_clip[root], dst_frame[root])
+    follow_helpers(rot, trans, g[26])
 
 
 @njit(cache=True)

@@ -1,6 +1,7 @@
 """The reference path: every frame decided by the Python code of ``playback`` and composed by
-numpy (``compose.pose``), the feet locked by ``FootLock``, as the controller ran before the flat
-kernel. The fast path is tested frame for frame against it and benchmarked beside it."""
+numpy (``compose.pose``), the feet locked by ``FootLock`` and a rig's helpers put on their joints,
+as the controller ran before the flat kernel. The fast path is tested frame for frame against it
+and benchmarked beside it."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import compose, playback
 from mlmg.runtime.controller.controller import Controller
 from mlmg.runtime.footlock import FootLock
+from mlmg.runtime.pose_jit import follow_helpers, follow_rows
 
 
 class ReferenceController(Controller):
@@ -23,6 +25,7 @@ class ReferenceController(Controller):
         self.foot_lock = FootLock(graph.skeleton, feet.knee_range, self.fps) if self.settings.foot_lock else None
         self._shown: tuple[np.ndarray, np.ndarray] | None = None  # the last pose step() returned
         self._played = np.zeros(len(graph.clips), dtype=np.int64)
+        self._follow = follow_rows(graph.skeleton, graph.helper_targets)
 
     @property
     def frames_played(self) -> np.ndarray:
@@ -36,6 +39,7 @@ class ReferenceController(Controller):
         if self.foot_lock is not None:
             shown, other = compose.foot_contacts(state)
             self.foot_lock.apply(rot, trans, shown, state.tracks[state.root].blend is not None, other)
+        follow_helpers(rot, trans, self._follow)
         self._shown = (rot, trans)
         return rot, trans
 

@@ -14,7 +14,7 @@ import numpy as np
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.blend import source_weights
 from mlmg.runtime.footlock import FootLock
-from mlmg.runtime.pose_jit import moved_rows
+from mlmg.runtime.pose_jit import follow_rows, moved_rows
 
 if TYPE_CHECKING:
     from mlmg.runtime.controller.features import GraphFeatures
@@ -97,6 +97,7 @@ class GraphTables:
         self.slot_width = int(sizes.sum())
         self.pelvis_chain = np.array(sk.pelvis_chain, dtype=np.int64)
         self.moved = moved_rows(sk, graph.aligned_joints)  # the joints an alignment moves
+        self.follow = follow_rows(sk, graph.helper_targets)  # helpers kept on their joints
         self.order = np.asarray(graph.tree.order, dtype=np.int64)
         self.parents = np.asarray(graph.tree.parents, dtype=np.int64)
         self.source_weights = np.ascontiguousarray(source_weights(graph.window), dtype=np.float64)
