@@ -34,7 +34,7 @@ from multiprocessing.queues import Queue
 from multiprocessing.synchronize import Event as EventType
 from pathlib import Path
 
-import httpx
+import httpx2 as httpx
 import numpy as np
 from websockets.asyncio.client import connect
 

@@ -13,7 +13,7 @@ import threading
 import time
 import tracemalloc
 
-import httpx
+import httpx2 as httpx
 import numpy as np
 import pytest
 import uvicorn
