@@ -158,3 +158,29 @@ def with_root_motion(clip: Clip) -> Clip:
     rotations[:, pelvis] = quat.multiply(quat.conjugate(root_q), world_q)
     translations[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(root_q), world_p[:, pelvis] - root_p)
     return replace(clip, rotations=rotations, translations=translations, channel_values=None)
+
+
+MIXAMO_SIDES = {"l": "Left", "r": "Right"}
+MIXAMO_LIMBS = {"clavicle": "Shoulder", "upperarm": "Arm", "lowerarm": "ForeArm", "hand": "Hand", "thigh": "UpLeg",
+                "calf": "Leg", "foot": "Foot", "ball": "ToeBase"}  # fmt: skip
+MIXAMO_MIDDLE = {"pelvis": "Hips", "spine_01": "Spine", "spine_02": "Spine1", "neck_01": "Neck", "head": "Head"}
+
+
+def _mixamo_name(name: str) -> str:
+    """An Unreal-style name as Mixamo's rigs have it, with their ``mixamorig:`` namespace."""
+    parts = name.split("_")
+    if name in MIXAMO_MIDDLE:
+        base = MIXAMO_MIDDLE[name]
+    elif len(parts) == 2 and parts[0] in MIXAMO_LIMBS:
+        base = MIXAMO_SIDES[parts[1]] + MIXAMO_LIMBS[parts[0]]
+    elif len(parts) == 3 and parts[0] in FINGERS:  # index_02_l -> LeftHandIndex2
+        base = f"{MIXAMO_SIDES[parts[2]]}Hand{parts[0].capitalize()}{int(parts[1])}"
+    else:
+        base = name
+    return f"mixamorig:{base}"
+
+
+def mixamo_names(clip: Clip) -> Clip:
+    """Mixamo's joint names (``mixamorig:LeftHandIndex2``) for a clip with Unreal-style names."""
+    sk = clip.skeleton
+    return replace(clip, skeleton=replace(sk, names=tuple(_mixamo_name(n) for n in sk.names)), channel_values=None)

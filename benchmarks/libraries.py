@@ -14,6 +14,8 @@ in styles chosen by a seed. Variants of that mix:
 - ``hips-root``: the Hips as the root joint (no static joint above it), as CMU and Mixamo have it;
 - ``root-motion``: the root joint carries the pelvis' ground track and heading, as engines export
   root motion (Bandai's root stands still at the origin);
+- ``mixamo``: the Hips as root, Mixamo's namespaced names (``mixamorig:LeftHandIndex2``) and
+  curling fingers;
 - ``game-rig``: Unreal mannequin's names, limb twist joints, curling fingers and IK helper joints
   under the root (benchmarks/game_rig.py): 22 joints become 67, end joints mid-limb and outside the figure;
 - ``everything``: 60 fps, mirrored, rotation channels only, the Hips as root, CMU names, inches and
@@ -41,7 +43,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from game_rig import game_rig, with_root_motion
+from game_rig import game_rig, mixamo_names, unreal_names, with_fingers, with_root_motion
 from runtime import latency
 from sample import REPO
 from scale_library import DEFAULT_DATA, mirrored
@@ -124,6 +126,7 @@ VARIANTS: dict[str, list[Callable[[Clip], Clip]]] = {
     "hips-root": [hips_root],
     "game-rig": [game_rig],
     "root-motion": [with_root_motion],
+    "mixamo": [hips_root, unreal_names, with_fingers, mixamo_names],
     "everything": [at(60.0), mirrored, rotations_only, hips_root, cmu_inches, z_up],
 }
 

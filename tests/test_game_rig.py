@@ -20,7 +20,15 @@ from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from game_rig import FINGERS, game_rig, unreal_names, with_ik_helpers, with_root_motion  # noqa: E402
+from game_rig import (  # noqa: E402
+    FINGERS,
+    game_rig,
+    mixamo_names,
+    unreal_names,
+    with_fingers,
+    with_ik_helpers,
+    with_root_motion,
+)
 
 CLIPS = ("walk_normal", "run_happy", "bye_normal", "guide_normal", "bow_normal", "walk_tired")
 
@@ -75,6 +83,22 @@ def test_helpers_weigh_nothing_and_a_hands_fingers_weigh_one_joint(walk_rig):
         fingers = [weights[f"{finger}_0{k}_{side}"] for finger in FINGERS for k in (1, 2, 3)]
         assert len(fingers) == 15 and sum(fingers) == pytest.approx(1.0)
         assert weights[f"hand_{side}"] == weights[f"lowerarm_twist_01_{side}"] == 1.0
+
+
+def test_fingers_share_a_weight_whether_or_not_a_root_stands_on_the_floor(walk_rig):
+    """Mixamo's rigs have the Hips as root: no static root joint on the floor 94 cm below, which a
+    scale read from the root would count (its first cluster rule missed Mixamo's fingers, and the
+    whole body kept 28 of 29 clips of the mix)."""
+    from libraries import hips_root
+
+    clip, _ = walk_rig
+    mixamo = mixamo_names(with_fingers(unreal_names(hips_root(clip)))).skeleton
+    assert mixamo.names[0] == "mixamorig:Hips" and mixamo.pelvis() == 0
+    weights = dict(zip(mixamo.names, mixamo.figure_weights, strict=True))
+    for side in ("Left", "Right"):
+        fingers = [w for n, w in weights.items() if n.startswith(f"mixamorig:{side}Hand") and n[-1].isdigit()]
+        assert len(fingers) == 15 and sum(fingers) == pytest.approx(1.0)
+    assert sum(weights.values()) == pytest.approx(clip.skeleton.n_joints - 1 + 2)  # Bandai's less its root
 
 
 def test_a_skeleton_listed_out_of_depth_first_order_is_written_as_it_moves(walk_rig, tmp_path):

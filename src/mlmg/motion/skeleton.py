@@ -178,7 +178,8 @@ class Skeleton:
 
         A game rig's IK helpers repeat the hands and feet, and 15 finger joints would make a hand
         weigh 16 times an elbow: transitions would be chosen for the hands. A cluster is what
-        hangs below a joint with three or more branches, within a tenth of the rig's reach."""
+        hangs below a joint with three or more branches, within a fifth of the figure's reach from
+        the pelvis (a hand's length is about a sixth of it; a root on the floor does not count)."""
         weights = np.ones(self.n_joints)
         figure = set(self.pelvis_chain) | set(self.subtree(self.pelvis()))
         weights[[j for j in range(self.n_joints) if j not in figure]] = 0.0
@@ -186,7 +187,7 @@ class Skeleton:
         farthest = reach.copy()  # bone length from the root to the farthest joint below
         for j in range(self.n_joints - 1, 0, -1):
             farthest[self.parents[j]] = max(farthest[self.parents[j]], farthest[j])
-        short = 0.1 * farthest[0]
+        short = 0.2 * (farthest[self.pelvis()] - reach[self.pelvis()])
         for j in range(self.n_joints):
             below = list(self.subtree(j)[1:])
             cluster = len(self.children(j)) >= 3 and farthest[j] - reach[j] <= short and weights[j] > 0
