@@ -1,6 +1,7 @@
 """Pose kernels (numba) shared by the stepping kernels and the Python code: the world transform
-down a joint chain and the move of a pose by a planar alignment at the pelvis, the same maths as
-``blend.align_root`` (the numpy reference) one pose at a time."""
+down a joint chain, the move of a pose by a planar alignment at the joints it moves (the same maths
+as ``blend.align_root``, the numpy reference, one pose at a time), and a rig's helpers put on the
+joints they copy."""
 
 from __future__ import annotations
 
