@@ -1,6 +1,7 @@
-"""The viewer on a Z-up library, in the real browser of test_viewer_browser: the figure stands up,
-plays and answers a clip button exactly as on the Y-up build of the same clips, and `view` of a
-Z-up file shows the file's motion standing up.
+"""The viewer on libraries other than the sample, in the real browser of test_viewer_browser: on a
+Z-up library the figure stands up, plays and answers a clip button exactly as on the Y-up build of
+the same clips, `view` of a Z-up file shows the file's motion standing up, and a game engine's rig
+shows its figure without the helper joints beside it.
 
 mlmg turns Z-up files Y-up on reading and the page works Y-up, so a Z-up graph's page must show,
 frame for frame, what the Y-up graph's page shows. Two tabs, one per build, are paused at the same
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import io
 import shutil
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,6 +41,9 @@ from mlmg.motion.axes import detect_up, to_y_up, written_up
 from mlmg.motion.bvh import load_bvh, save_bvh
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from game_rig import game_rig  # noqa: E402
 
 CLIP_FILES = [SAMPLES / f"dataset-1_{name}_001.bvh" for name in ("walk_normal", "run_proud", "bow_normal")]
 RUN = "run_proud_001"
@@ -84,6 +89,13 @@ def libraries(tmp_path_factory) -> dict[str, Path]:
         paths[up] = root / up / "lib.mlmg"
         save_graph(build_multilayer(load_project(config)), paths[up])
     paths["walk"] = root / "z" / "lib" / CLIP_FILES[0].name
+    rig = root / "rig" / "lib"
+    rig.mkdir(parents=True)
+    for file in CLIP_FILES:
+        save_bvh(game_rig(load_bvh(file)), rig / file.name)
+    [(config, _, _)] = write_default_config(rig, root / "rig" / "lib.toml")
+    paths["rig"] = root / "rig" / "lib.mlmg"
+    save_graph(build_multilayer(load_project(config)), paths["rig"])
     return paths
 
 
@@ -94,6 +106,7 @@ def servers(libraries) -> Iterator[dict[str, Server]]:
         "z": Server("serve", libraries["z"]),
         "y": Server("serve", libraries["y"]),
         "view": Server("view", libraries["walk"]),
+        "rig": Server("serve", libraries["rig"]),
     }
     yield started
     for server in started.values():
@@ -241,5 +254,31 @@ def test_view_shows_a_z_up_file_standing_as_its_y_up_original(pages, servers):
     for shown, at in ((first, at_first), (later, at_later), (frame, joints)):  # the n-th frame sent is file frame n - 1
         np.testing.assert_allclose(at, positions[(shown - 1) % len(positions)], atol=0.01, err_msg=str(shown))
     assert_standing(info, joints)
+    assert_framed_upright(tab)
+    assert tab.errors == []
+
+
+def test_a_game_rigs_helpers_are_not_drawn_and_its_figure_stays_framed(pages, servers):
+    """A game rig's IK helpers hang from the root at the origin: drawn, they were bones from the
+    origin to each foot and hand, and the camera framed the origin with the figure. The page draws
+    the pelvis' subtree only (api/info's ``hidden``, the page's mlmgViewer.drawn()), and the figure
+    stays upright in view as it walks away from the origin."""
+    info = httpx.get(servers["rig"].url + "api/info").json()
+    sk = info["skeleton"]
+    hidden = sorted(sk["names"][j] for j in sk["hidden"])
+    assert hidden == ["ik_foot_l", "ik_foot_r", "ik_foot_root", "ik_hand_gun", "ik_hand_l", "ik_hand_r",
+                      "ik_hand_root", "root"]  # fmt: skip
+    tab = Tab(pages, servers["rig"].url)
+    drawn = sorted(sk["names"][j] for j in tab.page.evaluate("() => mlmgViewer.drawn()"))
+    assert len(drawn) == len(sk["names"]) - len(hidden) and not set(drawn) & set(hidden)
+    pelvis, away = sk["pelvis"], 0.0
+    for _ in range(40):  # the session plays on from where it starts: until the figure is well off the origin
+        frame, joints = settled(tab)
+        away = float(np.linalg.norm(joints[pelvis, [0, 2]]))
+        if away > 50.0:
+            break
+        tab.wait_for_frame(frame + 15)
+    assert away > 50.0, f"the pelvis is {away:.1f} from the origin, where the helpers' roots stay"
+    tab.toggle_pause(True)
     assert_framed_upright(tab)
     assert tab.errors == []

@@ -43,13 +43,14 @@ class Figure {
     this.n = sk.parents.length;
     this.header = info.limits.header_floats;
     this.pelvis = sk.pelvis;
-    // Joints above the pelvis (a root that stands still while the hips carry the path) are not drawn.
-    this.hidden = new Set();
-    for (let p = this.parents[this.pelvis]; p >= 0; p = this.parents[p]) this.hidden.add(p);
+    // Joints outside the pelvis' subtree (a root that stands still while the hips carry the path,
+    // a game rig's IK helpers) are not drawn, nor framed.
+    this.hidden = new Set(sk.hidden);
     this.rot = Array.from({ length: this.n }, () => new THREE.Quaternion());
     this.pos = Array.from({ length: this.n }, () => new THREE.Vector3());
     this.tips = [];
     sk.end_sites.forEach((sites, j) => {
+      if (this.hidden.has(j)) return;
       for (const o of sites) {
         if (Math.hypot(...o) > 1e-6) this.tips.push({ joint: j, offset: new THREE.Vector3(...o), pos: new THREE.Vector3() });
       }
@@ -515,9 +516,11 @@ async function main() {
   requestAnimationFrame(tick);
 
   // Read-only views of what is on screen, for tests and the browser console: the frame count of
-  // the pose drawn and its joints' world positions (the page's own forward kinematics).
+  // the pose drawn and its joints' world positions (the page's own forward kinematics), and the
+  // joints drawn as a sphere or as the end of a bone.
   window.mlmgViewer = Object.freeze({
     shown: () => ({ frame: shown, joints: figure.pos.map((p) => p.toArray()) }),
+    drawn: () => [...new Set([...figure.joints, ...figure.bones].map((part) => part.mesh.userData.joint))],
   });
 }
 
