@@ -78,7 +78,7 @@ def test_the_own_clips_guide_shows_what_init_build_and_info_print(tmp_path, monk
     clip_info = CliRunner().invoke(app, ["info", "clips/dataset-1_walk_normal_001.bvh"], env=env)
     init = CliRunner().invoke(app, ["init", "clips", "-o", "my.toml"], env=env)
     assert clip_info.exit_code == 0 and init.exit_code == 0
-    assert shown == clip_info.output.splitlines()[-2:] + init.output.splitlines()
+    assert shown == clip_info.output.splitlines()[-3:] + init.output.splitlines()
     assert CliRunner().invoke(app, ["build", "my.toml", "-o", "my.mlmg"], env=env).exit_code == 0
     graph_info = CliRunner().invoke(app, ["info", "my.mlmg"], env=env).output.splitlines()
     assert info_block.splitlines() == graph_info[: len(info_block.splitlines())]

@@ -230,3 +230,33 @@ def test_copies_are_found_in_a_resampled_rig_and_not_in_bandais(walk_rig):
             ("ik_hand_r", "hand_r"),
         ]  # fmt: skip
     assert helper_targets(clip.skeleton, [clip.rotations], [clip.translations]) == ()
+
+
+def test_init_says_what_it_read_off_the_rig(tmp_path):
+    """`mlmg init` names the legs it found (or says none were, and what that costs), the helpers
+    it set aside and the joints that share a weight, so a user sees what was guessed."""
+    from typer.testing import CliRunner
+
+    from mlmg.apps.cli import app
+
+    folder = tmp_path / "rig"
+    folder.mkdir()
+    for kind in CLIPS[:2]:
+        save_bvh(game_rig(_sample(kind)), folder / f"{kind}.bvh")
+    result = CliRunner().invoke(app, ["init", str(folder), "-o", str(tmp_path / "rig.toml")], env={"COLUMNS": "300"})
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert "legs: thigh_l .. ball_l, thigh_r .. ball_r" in said
+    helpers = "ik_foot_root, ik_foot_l, ik_foot_r, ik_hand_root, ik_hand_gun, ik_hand_l, ik_hand_r"
+    assert ("7 helper joints beside the figure weigh 0 and are not drawn; they move with it, and one that copies a "
+            f"joint stays on it: {helpers}") in said  # fmt: skip
+    assert "joints sharing one weight (fingers, toes): 15 under hand_l, 15 under hand_r" in said
+    stick = tmp_path / "stick"
+    stick.mkdir()
+    lines = ["HIERARCHY", "ROOT A", "{", "OFFSET 0 0 0", "CHANNELS 3 Xposition Yposition Zposition", "JOINT B", "{",
+             "OFFSET 0 1 0", "CHANNELS 1 Zrotation", "End Site", "{", "OFFSET 0 1 0", "}", "}", "}", "MOTION",
+             "Frames: 20", "Frame Time: 0.1", *[f"{f} 0 0 {3 * f}" for f in range(20)]]  # fmt: skip
+    (stick / "stick.bvh").write_text("\n".join(lines) + "\n")
+    result = CliRunner().invoke(app, ["init", str(stick), "-o", str(tmp_path / "stick.toml")], env={"COLUMNS": "300"})
+    assert result.exit_code == 0, result.output
+    assert "no legs found: no foot contacts, no foot locking, no skating figures" in " ".join(result.output.split())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -17,6 +17,9 @@ from mlmg.apps.errors import OneLineTyper, err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
 from mlmg.errors import MlmgError, OutputError
 from mlmg.fileio import check_writable
+
+if TYPE_CHECKING:
+    from mlmg.motion.skeleton import Skeleton
 
 app = OneLineTyper(
     name="mlmg",
@@ -102,6 +105,35 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
     )
     layers = guess_layers(sk, clip.positions()[0])
     console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({r})" for n, r in layers))
+    for line in figure_notes(sk):
+        console.print(line, highlight=False)
+
+
+def figure_notes(sk: Skeleton) -> list[str]:
+    """What mlmg reads off a skeleton besides its layers: the legs (foot contacts and locking need
+    them), helper joints beside the figure, and clusters of small joints sharing one weight."""
+    import numpy as np
+
+    from mlmg.motion.feet import find_legs
+
+    legs = find_legs(sk)
+    notes = [f"legs: {', '.join(f'{sk.names[leg.hip]} .. {sk.names[leg.toe]}' for leg in legs)}" if legs else
+             "no legs found: no foot contacts, no foot locking, no skating figures"]  # fmt: skip
+    weights = sk.figure_weights
+    helpers = [sk.names[j] for j in range(sk.n_joints) if weights[j] == 0.0]
+    if helpers:
+        notes.append(f"{len(helpers)} helper joints beside the figure weigh 0 and are not drawn; they move with "
+                     f"it, and one that copies a joint stays on it: {', '.join(helpers)}")  # fmt: skip
+    shared: dict[int, int] = {}
+    for j in np.flatnonzero((weights > 0.0) & (weights < 1.0)):
+        top = int(j)
+        while 0.0 < weights[sk.parents[top]] < 1.0:
+            top = int(sk.parents[top])
+        shared[int(sk.parents[top])] = shared.get(int(sk.parents[top]), 0) + 1
+    if shared:
+        notes.append("joints sharing one weight (fingers, toes): "
+                     + ", ".join(f"{n} under {sk.names[j]}" for j, n in shared.items()))  # fmt: skip
+    return notes
 
 
 @app.command()
@@ -140,6 +172,8 @@ def init(
         )
         if len(written) > 1:
             console.print(f"  {group.describe()}", highlight=False)
+        for line in figure_notes(group.clips[0].skeleton):
+            console.print(f"  {line}", highlight=False)
         resampled = [c.fps for c in group.clips if not same_rate(c.fps, config["build"]["fps"])]
         if resampled:
             rates = ", ".join(f"{r:g}" for r in sorted({round(r, 3) for r in resampled}))
