@@ -260,3 +260,17 @@ def test_init_says_what_it_read_off_the_rig(tmp_path):
     result = CliRunner().invoke(app, ["init", str(stick), "-o", str(tmp_path / "stick.toml")], env={"COLUMNS": "300"})
     assert result.exit_code == 0, result.output
     assert "no legs found: no foot contacts, no foot locking, no skating figures" in " ".join(result.output.split())
+
+
+def test_a_glb_of_the_rig_draws_the_figure_alone_and_keeps_every_joint(walk_rig, tmp_path):
+    """The glTF's skin keeps all 67 joints (an engine retargets onto its own IK helpers), but its
+    stick-figure mesh had bones from the origin to each foot and hand along the helpers."""
+    from mlmg.motion.gltf import gltf_document, stick_figure
+
+    _, rig = walk_rig
+    sk = rig.skeleton
+    _, _, joints = stick_figure(sk)
+    figure = set(sk.subtree(sk.pelvis()))
+    assert set(joints.tolist()) <= figure and len(set(joints.tolist())) == len(figure)
+    doc, _ = gltf_document(rig)
+    assert len(doc["skins"][0]["joints"]) == sk.n_joints == 67

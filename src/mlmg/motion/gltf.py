@@ -83,17 +83,19 @@ def continuous(q: np.ndarray) -> np.ndarray:
 
 
 def _bone_segments(skeleton: Skeleton) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
-    """(start, end, start joint, end joint) of every bone in the rest pose, end sites included.
+    """(start, end, start joint, end joint) of every bone of the figure (the pelvis' subtree) in the
+    rest pose, end sites included.
 
     Joints above the pelvis (a root that stays at the origin while the pelvis carries the motion)
-    get no bone: it would stretch from the origin to wherever the character has walked.
+    get no bone: it would stretch from the origin to wherever the character has walked. Nor do a
+    game rig's helpers beside the figure (ik_foot_root -> ik_foot_l: the origin to a foot).
     """
     rest = skeleton.rest_positions()
-    carriers = set(skeleton.pelvis_chain[:-1])
+    figure = set(skeleton.subtree(skeleton.pelvis()))
     segments = []
-    for j in range(skeleton.n_joints):
+    for j in sorted(figure):
         p = int(skeleton.parents[j])
-        if p >= 0 and p not in carriers:
+        if p in figure:
             segments.append((rest[p], rest[j], p, j))
         segments += [(rest[j], rest[j] + np.asarray(site), j, j) for site in skeleton.end_sites[j]]
     return [s for s in segments if np.linalg.norm(s[1] - s[0]) > 1e-9]
