@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from mlmg.graph.store import load_graph
-from mlmg.motion.skeleton import Skeleton, aligned_joints
+from mlmg.motion.helpers import aligned_joints
+from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.blend import align_root
 from mlmg.runtime.controller import Controller, Settings, playback
 from mlmg.runtime.controller.basin import REACH, SLACK

@@ -18,8 +18,8 @@ from mlmg.graph.motion_level import MotionLevel
 from mlmg.graph.transitions import TransitionTable
 from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
-from mlmg.motion.helpers import helper_targets
-from mlmg.motion.skeleton import Layer, Skeleton, aligned_joints
+from mlmg.motion.helpers import aligned_joints, helper_targets
+from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 
 # build_info entries that are wall-clock times: kept in memory for the build's report, never in
@@ -104,7 +104,7 @@ class MultiLayerGraph:
 
     @functools.cached_property
     def aligned_joints(self) -> tuple:
-        """The joints an alignment moves, with their parents' chains (``skeleton.aligned_joints``)."""
+        """The joints an alignment moves, with their parents' chains (``motion.helpers``)."""
         return aligned_joints(self.skeleton, [c.rotations for c in self.clips], [c.translations for c in self.clips])
 
     @functools.cached_property

@@ -91,11 +91,10 @@ def _bone_segments(skeleton: Skeleton) -> list[tuple[np.ndarray, np.ndarray, int
     game rig's helpers beside the figure (ik_foot_root -> ik_foot_l: the origin to a foot).
     """
     rest = skeleton.rest_positions()
-    figure = set(skeleton.subtree(skeleton.pelvis()))
     segments = []
-    for j in sorted(figure):
+    for j in sorted(skeleton.figure):
         p = int(skeleton.parents[j])
-        if p in figure:
+        if p in skeleton.figure:
             segments.append((rest[p], rest[j], p, j))
         segments += [(rest[j], rest[j] + np.asarray(site), j, j) for site in skeleton.end_sites[j]]
     return [s for s in segments if np.linalg.norm(s[1] - s[0]) > 1e-9]

@@ -147,6 +147,12 @@ class Skeleton:
         time moves the body by this chain every frame."""
         return tuple(self.ancestors(self._pelvis()))
 
+    @functools.cached_property
+    def figure(self) -> frozenset[int]:
+        """The joints of the figure: the pelvis' subtree (not a root that stands still above it,
+        nor a game rig's helpers hanging from the root beside it)."""
+        return frozenset(self.subtree(self.pelvis()))
+
     def _pelvis(self) -> int:
         """The common ancestor of the figure's end joints.
 
@@ -181,8 +187,8 @@ class Skeleton:
         hangs below a joint with three or more branches, within a fifth of the figure's reach from
         the pelvis (a hand's length is about a sixth of it; a root on the floor does not count)."""
         weights = np.ones(self.n_joints)
-        figure = set(self.pelvis_chain) | set(self.subtree(self.pelvis()))
-        weights[[j for j in range(self.n_joints) if j not in figure]] = 0.0
+        kept = self.figure | set(self.pelvis_chain)
+        weights[[j for j in range(self.n_joints) if j not in kept]] = 0.0
         reach = self.reach
         farthest = reach.copy()  # bone length from the root to the farthest joint below
         for j in range(self.n_joints - 1, 0, -1):
@@ -389,29 +395,3 @@ def guess_layers(skeleton: Skeleton, pose: np.ndarray | None = None) -> list[tup
         layers += [(f"Arm-{i + 1}", root) for i, (_, root) in enumerate(arms)]
     return layers
 
-
-def aligned_joints(skeleton: Skeleton, rotations: Sequence[np.ndarray], translations: Sequence[np.ndarray]) -> tuple:
-    """The joints an alignment moves, each with its parent's chain from the root: (joint, chain).
-
-    The topmost joint of the pelvis' chain that moves in the clips (``rotations``,
-    ``translations``: per clip (F, J, ...)): the pelvis under a root that stays put (Bandai's), or
-    a root that carries the motion (an engine's root motion: the pelvis' ground track). Beside the
-    chain above it, a game rig's helper joints that follow the feet and hands (Unreal's ik_foot_l
-    under ik_foot_root under the root): the topmost moving joint of each side branch. Joints that
-    stand still stay put, so they never jump when one alignment replaces another."""
-    chain = skeleton.pelvis_chain
-    moving = np.zeros(skeleton.n_joints, dtype=bool)
-    first_r, first_t = rotations[0][0], translations[0][0]
-    for r, t in zip(rotations, translations, strict=True):
-        turned = 1.0 - np.abs(np.einsum("fjc,jc->fj", r, first_r)).min(axis=0) > 1e-9  # q and -q alike
-        moving |= turned | (np.abs(t - first_t).max(axis=(0, 2)) > 1e-9)
-    top = next((k for k, j in enumerate(chain) if moving[j]), len(chain) - 1)
-    out = [(chain[top], tuple(chain[:top]))]
-    todo = [c for k, j in enumerate(chain[:top]) for c in skeleton.children(j) if c != chain[k + 1]]
-    while todo:
-        joint = todo.pop(0)
-        if moving[joint]:
-            out.append((joint, tuple(skeleton.ancestors(joint)[:-1])))
-        else:
-            todo.extend(skeleton.children(joint))
-    return tuple(out)

@@ -13,6 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 from mlmg.motion import quat
+from mlmg.motion.helpers import pelvis_alone
 from mlmg.motion.skeleton import Skeleton
 
 
@@ -45,7 +46,7 @@ def align_root(
     rotations = rotations.copy()
     translations = translations.copy()
     if moved is None:
-        moved = ((skeleton.pelvis_chain[-1], skeleton.pelvis_chain[:-1]),)
+        moved = pelvis_alone(skeleton)
     shift = np.array([x0, 0.0, z0])
     for joint, above in moved:  # no moved joint is above another, so each parent is as it came
         if not above:

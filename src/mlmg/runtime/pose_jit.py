@@ -10,6 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
+from mlmg.motion.helpers import pelvis_alone
 from mlmg.motion.quat_jit import about_y, matrix_rotate, qmul
 from mlmg.motion.skeleton import Skeleton
 
@@ -65,7 +66,7 @@ def moved_rows(skeleton: Skeleton, moved: tuple | None = None) -> np.ndarray:
     """``MultiLayerGraph.aligned_joints`` (by default the pelvis alone) as the int64 rows the
     kernels read: the joint, its parent chain's length, the chain from the root (padded)."""
     if moved is None:
-        moved = ((skeleton.pelvis_chain[-1], skeleton.pelvis_chain[:-1]),)
+        moved = pelvis_alone(skeleton)
     rows = np.zeros((len(moved), 2 + max(1, max(len(above) for _, above in moved))), dtype=np.int64)
     for i, (joint, above) in enumerate(moved):
         rows[i, :2] = joint, len(above)

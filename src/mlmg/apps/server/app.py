@@ -314,14 +314,13 @@ def _skeleton_info(skeleton: Skeleton) -> dict:
     """``hidden``: the joints the page does not draw, all but the pelvis' subtree: a root that
     stands still while the hips carry the path, and a game rig's helpers hanging beside the
     figure (a bone from the root to each foot, and the camera framing the origin)."""
-    figure = set(skeleton.subtree(skeleton.pelvis()))
     return {
         "names": list(skeleton.names),
         "parents": [int(p) for p in skeleton.parents],
         "offsets": skeleton.offsets.tolist(),
         "end_sites": [[list(map(float, s)) for s in sites] for sites in skeleton.end_sites],
         "pelvis": skeleton.pelvis(),
-        "hidden": [j for j in range(skeleton.n_joints) if j not in figure],
+        "hidden": [j for j in range(skeleton.n_joints) if j not in skeleton.figure],
     }
 
 

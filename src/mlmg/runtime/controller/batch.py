@@ -53,9 +53,9 @@ class Batch:
         self.g = (
             t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node,
             t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
-            t.layer_joints, t.layer_size, t.root_joint, t.pelvis_chain, t.attach_chain, t.attach_size,
+            t.layer_joints, t.layer_size, t.root_joint, t.moved, t.attach_chain, t.attach_size,
             t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64), t.slot_offset,
-            t.moved, t.follow,
+            t.follow,
         )  # fmt: skip
         # the joints of each layer's blend frames that a row's slot keeps (tables.slot_offset)
         self.slot_joints = [

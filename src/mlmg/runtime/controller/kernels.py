@@ -251,7 +251,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     else:
         _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
-            align_root_pose(rot, trans, g[25], body[THETA], body[X0], body[Z0])
+            align_root_pose(rot, trans, g[17], body[THETA], body[X0], body[Z0])
     heading_now = 0.0
     heading_known = False
     for k in range(order.size):
@@ -293,7 +293,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
                 src_frame[root], dst_clip[root], dst_frame[root])
-    follow_helpers(rot, trans, g[26])
+    follow_helpers(rot, trans, g[25])
 
 
 @njit(cache=True)

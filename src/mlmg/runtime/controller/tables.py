@@ -95,7 +95,6 @@ class GraphTables:
         sizes = np.where(np.arange(n_layers) == self.root, self.n_joints, self.layer_size)
         self.slot_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         self.slot_width = int(sizes.sum())
-        self.pelvis_chain = np.array(sk.pelvis_chain, dtype=np.int64)
         self.moved = moved_rows(sk, graph.aligned_joints)  # the joints an alignment moves
         self.follow = follow_rows(sk, graph.helper_targets)  # helpers kept on their joints
         self.order = np.asarray(graph.tree.order, dtype=np.int64)
