@@ -129,7 +129,7 @@ def blend_lengths(graph) -> dict:
 
 def plot(graph, lengths: dict, path: Path) -> None:
     """The velocity jump over a standing run (bow_normal, IDLE with the upper body talking) with
-    one-window and with adaptive blends, the blends shaded; below, each layer's blend lengths."""
+    one-window and with adaptive blends; below, each layer's blend lengths."""
     fig = Figure(figsize=(10, 6.5))
     top, bottom = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 2]})
     script = parse_script(f"IDLE with Upper-Body TALK for {12:g} sec")

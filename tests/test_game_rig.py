@@ -116,68 +116,73 @@ def test_a_skeleton_listed_out_of_depth_first_order_is_written_as_it_moves(walk_
     np.testing.assert_allclose(written[:, order], made, atol=1e-6)
 
 
-def _built(steps, tmp_path: Path, name: str):  # noqa: ANN001, ANN202
-    folder = tmp_path / name
+def _built(steps, folder: Path):  # noqa: ANN001, ANN202
+    """The sample's CLIPS turned by ``steps``, made into a graph as a user would (init, build)."""
     folder.mkdir()
     for kind in CLIPS:
         clip = _sample(kind)
         for step in steps:
             clip = step(clip)
         save_bvh(clip, folder / f"{kind}.bvh")
-    config = tmp_path / f"{name}.toml"
+    config = folder.with_suffix(".toml")
     write_default_config(folder, config)
     return build_multilayer(load_project(config))
 
 
-def test_a_folder_of_rig_clips_builds_like_the_plain_skeleton(tmp_path):
+@pytest.fixture(scope="module")
+def graphs(tmp_path_factory) -> dict:
+    """The graphs of the same clips on the plain skeleton (Unreal's names) and with each rig part."""
+    root = tmp_path_factory.mktemp("rigs")
+    made = {"plain": [unreal_names], "helped": [unreal_names, with_ik_helpers], "rig": [game_rig],
+            "root-motion": [unreal_names, with_root_motion]}  # fmt: skip
+    return {name: _built(steps, root / name) for name, steps in made.items()}
+
+
+def test_a_folder_of_rig_clips_builds_like_the_plain_skeleton(graphs):
     """`mlmg init` and a build, no edits: IK helpers that repeat the feet and hands change no
     transition of any layer, and the whole rig keeps every clip in every layer."""
-    plain = _built([unreal_names], tmp_path, "plain")
-    helped = _built([unreal_names, with_ik_helpers], tmp_path, "helped")
+    plain, helped = graphs["plain"], graphs["helped"]
     for a, b in zip(plain.layers, helped.layers, strict=True):
         assert (a.name, a.threshold) == (b.name, pytest.approx(b.threshold))
         for field in ("node_clip", "node_frame"):
             np.testing.assert_array_equal(getattr(a.graph, field), getattr(b.graph, field))
-    rig = _built([game_rig], tmp_path, "rig")
+    rig = graphs["rig"]
     assert [layer.name for layer in rig.layers] == ["Full-Body", "Upper-Body", "Left-Arm", "Right-Arm"]
     for layer in rig.layers:
         kept = np.unique(layer.graph.node_clip)
         assert len(kept) == len(CLIPS), f"{layer.name} keeps {len(kept)} of {len(CLIPS)} clips"
 
 
-def _played(graph, seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World positions of whole-body requests through every clip (feet unlocked), whether each
-    frame is in a whole-body blend, and whether its alignment moves it."""
+def _played(graph, seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """World positions of whole-body requests through every clip (feet unlocked), and whether
+    each frame's alignment moves it."""
     from mlmg.runtime.controller import Controller, Settings
 
     controller = Controller(graph, start="walk_normal", seed=1, settings=Settings(foot_lock=False))
-    poses, blending, aligned = [], [], []
+    poses, aligned = [], []
     for f in range(int(seconds * graph.fps)):
         if f % 150 == 0:
             controller.request("Full-Body", list(CLIPS)[f // 150 % len(CLIPS)])
         poses.append(controller.step())
-        track = controller.state.tracks[graph.root_layer]
-        blending.append(track.blend is not None)
-        aligned.append(any(abs(a) > 1.0 for a in track.align[1:]))
+        aligned.append(any(abs(a) > 1.0 for a in controller.state.tracks[graph.root_layer].align[1:]))
     _, world = forward_kinematics(graph.skeleton, np.stack([r for r, _ in poses]), np.stack([t for _, t in poses]))
-    return world, np.array(blending), np.array(aligned)
+    return world, np.array(aligned)
 
 
-def test_a_root_that_carries_the_motion_goes_with_the_figure(tmp_path):
+def test_a_root_that_carries_the_motion_goes_with_the_figure(graphs):
     """Engines export root motion on the root joint (the pelvis' ground track) where Bandai's root
     stands still. The build does not care; at run time the root was left on each source clip's
     track, 14 m from the figure; it is now aligned with it, and blends with it."""
-    plain = _built([unreal_names], tmp_path, "plain")
-    graph = _built([unreal_names, with_root_motion], tmp_path, "root-motion")
+    plain, graph = graphs["plain"], graphs["root-motion"]
     assert [layer.threshold for layer in graph.layers] == pytest.approx([layer.threshold for layer in plain.layers])
-    world, _, aligned = _played(graph)
+    world, aligned = _played(graph)
     assert aligned.sum() > 300
     pelvis = graph.skeleton.pelvis()
     ground_gap = np.linalg.norm((world[:, 0] - world[:, pelvis])[:, [0, 2]], axis=1)
     assert ground_gap.max() < 1e-6 and np.abs(world[:, 0, 1]).max() < 1e-6
 
 
-def test_helpers_stay_on_their_joints_through_transitions_layers_and_locked_feet(tmp_path):
+def test_helpers_stay_on_their_joints_through_transitions_layers_and_locked_feet(graphs):
     """The IK helpers hang from the root, beside the pelvis an alignment moves: they were left where
     each source clip had its feet and hands, 17 m off after a few transitions. They move with the
     figure now (MultiLayerGraph.aligned_joints), and each copy is put on its joint in every pose
@@ -187,7 +192,7 @@ def test_helpers_stay_on_their_joints_through_transitions_layers_and_locked_feet
     from mlmg.runtime.controller.reference import ReferenceController
     from mlmg.script.runner import ScriptRunner
 
-    graph = _built([game_rig], tmp_path, "rig")
+    graph = graphs["rig"]
     names = graph.skeleton.names
     pairs = [(names.index(h), names.index(j)) for h, j in
              (("ik_foot_l", "foot_l"), ("ik_foot_r", "foot_r"), ("ik_hand_r", "hand_r"), ("ik_hand_l", "hand_l"),
@@ -262,7 +267,7 @@ def test_init_says_what_it_read_off_the_rig(tmp_path):
     assert "no legs found: no foot contacts, no foot locking, no skating figures" in " ".join(result.output.split())
 
 
-def test_a_glb_of_the_rig_draws_the_figure_alone_and_keeps_every_joint(walk_rig, tmp_path):
+def test_a_glb_of_the_rig_draws_the_figure_alone_and_keeps_every_joint(walk_rig):
     """The glTF's skin keeps all 67 joints (an engine retargets onto its own IK helpers), but its
     stick-figure mesh had bones from the origin to each foot and hand along the helpers."""
     from mlmg.motion.gltf import gltf_document, stick_figure
@@ -270,7 +275,6 @@ def test_a_glb_of_the_rig_draws_the_figure_alone_and_keeps_every_joint(walk_rig,
     _, rig = walk_rig
     sk = rig.skeleton
     _, _, joints = stick_figure(sk)
-    figure = set(sk.subtree(sk.pelvis()))
-    assert set(joints.tolist()) <= figure and len(set(joints.tolist())) == len(figure)
+    assert set(joints.tolist()) <= sk.figure and len(set(joints.tolist())) == len(sk.figure)
     doc, _ = gltf_document(rig)
     assert len(doc["skins"][0]["joints"]) == sk.n_joints == 67
