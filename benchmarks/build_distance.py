@@ -5,8 +5,8 @@
 Loads every BVH in DIR (default ../shared/data/bandai-namco-1/data), full-body world positions,
 uniform weights, and reports: the scan's seconds (BVH loading and numba compile excluded; the
 compile is timed on its own, with a fresh numba cache unless --warm-cache), window pairs per
-second, GEMM GFLOP/s against a plain numpy float32 matmul of the same shape timed in this run,
-peak RSS, minima found, the reference's pairs per second on a random sample of minima (so the
+second, GEMM GFLOP/s against a plain numpy float64 matmul of the same shape (the scan's GEMMs
+are exact float64) timed in this run, peak RSS, minima found, the reference's pairs per second on a random sample of minima (so the
 speed-up is a ratio from one run) and the largest difference between the two on that sample.
 Prints a table, then the same numbers as JSON.
 """
@@ -27,13 +27,13 @@ DEFAULT_DATA = REPO.parent / "shared" / "data" / "bandai-namco-1" / "data"
 
 
 def matmul_gflops(shape_a: tuple[int, int], shape_b: tuple[int, int], seconds: float = 0.5) -> float:
-    """float32 GFLOP/s of numpy's matmul on these shapes, with numpy's default threading."""
+    """float64 GFLOP/s of numpy's matmul on these shapes, with numpy's default threading."""
     import numpy as np
 
     rng = np.random.default_rng(0)
-    a = rng.standard_normal(shape_a, dtype=np.float32)
-    b = rng.standard_normal(shape_b, dtype=np.float32)
-    out = np.empty((shape_a[0], shape_b[1]), dtype=np.float32)
+    a = rng.standard_normal(shape_a, dtype=np.float64)
+    b = rng.standard_normal(shape_b, dtype=np.float64)
+    out = np.empty((shape_a[0], shape_b[1]), dtype=np.float64)
     np.matmul(a, b, out=out)
     runs, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:

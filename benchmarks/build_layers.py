@@ -11,7 +11,7 @@ reports peak RSS after each phase and the graph sizes per layer.
 
 Against what yardstick: the reference per-pair distance is far too slow for a whole build, so the
 run reports its window pairs per second on a random sample (speed-up is a ratio from one run),
-next to the machine's numpy float32 matmul GFLOP/s (a large square product, and one with the
+next to the machine's numpy float64 matmul GFLOP/s (a large square product, and one with the
 skinny inner dimension of the build's GEMMs) and the build's window pairs per second and nominal
 GFLOP/s (6 N^2 J / 2 flops per layer, docs/architecture.md "Distance", upper triangle). The numba kernels
 are compiled before the timed build (on-disk cache; --cold-cache times a fresh compile on its own).
@@ -77,13 +77,13 @@ def write_config(files: list[Path], folder: Path) -> Path:
 
 
 def matmul_gflops(m: int, k: int, n: int, seconds: float = 0.5) -> float:
-    """float32 GFLOP/s of numpy's matmul (m x k) @ (k x n) with numpy's default threading."""
+    """float64 GFLOP/s of numpy's matmul (m x k) @ (k x n) with numpy's default threading."""
     import numpy as np
 
     rng = np.random.default_rng(0)
-    a = rng.standard_normal((m, k), dtype=np.float32)
-    b = rng.standard_normal((k, n), dtype=np.float32)
-    out = np.empty((m, n), dtype=np.float32)
+    a = rng.standard_normal((m, k), dtype=np.float64)
+    b = rng.standard_normal((k, n), dtype=np.float64)
+    out = np.empty((m, n), dtype=np.float64)
     np.matmul(a, b, out=out)
     runs, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:

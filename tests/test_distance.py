@@ -18,6 +18,7 @@ from mlmg.construct.distance import (
     reference_window_distance,
     scan,
 )
+from mlmg.construct.distance.features import exact_grid, reference_point, window_features
 from mlmg.errors import BuildError
 
 K = 10
@@ -130,15 +131,14 @@ def test_reverse_pair_has_the_inverse_alignment(clips, weights):
 def test_distance_block_matches_reference(clips, local_clips, weights, align):
     pts = clips if align else local_clips
     rms, theta, x0, z0 = distance_block(pts[0], pts[1], weights, K, align=align)
-    rms32 = distance_block(pts[0], pts[1], weights, K, align=align, dtype=np.float32)[0]
     rng = np.random.default_rng(2)
     rows, cols = rng.integers(rms.shape[0], size=40), rng.integers(rms.shape[1], size=40)
     for i, j in zip(rows, cols, strict=True):
         ref = reference_window_distance(pts[0], pts[1], i, j, weights, K, align=align)
-        assert rms[i, j] == pytest.approx(ref[0], rel=1e-8)
-        assert rms32[i, j] == pytest.approx(ref[0], rel=1e-3)
-        assert angle_diff(theta[i, j], ref[1]) < 1e-8
-        np.testing.assert_allclose((x0[i, j], z0[i, j]), ref[2:], atol=1e-7)
+        # the GEMM's operands are rounded to about 2**-22 of the points' extent (features.Grid)
+        assert rms[i, j] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
+        assert angle_diff(theta[i, j], ref[1]) < 1e-5
+        np.testing.assert_allclose((x0[i, j], z0[i, j]), ref[2:], atol=1e-3)
 
 
 @pytest.mark.parametrize("align", [True, False])
@@ -146,41 +146,45 @@ def test_scan_finds_exactly_the_block_minima(clips, local_clips, weights, align)
     """float64: the same candidates as whole matrices, with the reference's values."""
     pts = clips if align else local_clips
     expected = brute_force_candidates(pts, weights, K, align, gap=K)
-    res = scan(pts, weights, K, align=align, dtype=np.float64, tile=64)
+    res = scan(pts, weights, K, align=align, tile=64)
     assert keys(res) == sorted(expected)
     assert res.n_minima == len(expected)
     for n in np.random.default_rng(3).choice(res.size, size=30, replace=False):
         a, i, b, j = keys(res)[n]
         ref = reference_window_distance(pts[a], pts[b], i, j, weights, K, align=align)
-        assert res.rms[n] == pytest.approx(ref[0], rel=1e-8)
-        assert angle_diff(res.theta[n], ref[1]) < 1e-8
-        np.testing.assert_allclose((res.x0[n], res.z0[n]), ref[2:], atol=1e-7)
+        assert res.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
+        assert angle_diff(res.theta[n], ref[1]) < 1e-5
+        np.testing.assert_allclose((res.x0[n], res.z0[n]), ref[2:], atol=1e-3)
 
 
-def test_scan_float32_matches_reference(clips, weights):
-    res = scan(clips, weights, K)
-    ref = np.array([reference_window_distance(clips[a], clips[b], i, j, weights, K)
-                    for a, i, b, j in keys(res)])
-    np.testing.assert_allclose(res.rms, ref[:, 0], rtol=1e-3)
-    assert angle_diff(res.theta, ref[:, 1]).max() < 1e-3
-    np.testing.assert_allclose(res.x0, ref[:, 2], atol=1e-2)
-    np.testing.assert_allclose(res.z0, ref[:, 3], atol=1e-2)
-    exact = set(keys(scan(clips, weights, K, dtype=np.float64)))
-    assert len(exact.symmetric_difference(keys(res))) <= 0.005 * len(exact)
+def test_the_gemm_is_exact_so_blas_cannot_round_it(clips, local_clips, weights):
+    """Every GEMM operand is a whole number of grid units and every dot product stays below
+    2**52 of them: BLAS's float64 product equals the integer one, whatever its kernel."""
+    w = weights * np.linspace(0.3, 1.7, weights.size)  # uneven weights: rows and columns differ
+    for pts, align in ((clips, True), (local_clips, False)):
+        feat = window_features(pts, w, K, align)
+        grid = exact_grid(pts, w, reference_point(pts), align)
+        pairs = [(feat.fa, feat.fbt, grid.a, grid.b)]
+        if align:
+            pairs += [(feat.fa, feat.fbt2, grid.a, grid.b), (feat.fa3, feat.fbt3, grid.a3, grid.b3)]
+        for rows, cols, sa, sb in pairs:
+            ia, ib = rows * sa, cols * sb
+            assert np.array_equal(ia, np.rint(ia)) and np.array_equal(ib, np.rint(ib))
+            exact = ia.astype(np.int64) @ ib.astype(np.int64)  # numpy's integer matmul: no BLAS
+            assert np.abs(ia).sum(axis=1).max() * np.abs(ib).max() < 2.0**53
+            assert np.array_equal(rows @ cols, exact / (sa * sb))
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_tile_size_does_not_change_the_candidates(clips, weights, dtype):
-    runs = [scan(clips, weights, K, tile=t, dtype=dtype, oms_segment=15) for t in (64, 100, 2048)]
+def test_tile_size_does_not_change_the_candidates(clips, weights):
+    runs = [scan(clips, weights, K, tile=t, oms_segment=15) for t in (64, 100, 2048)]
     for res in runs[:2]:
         assert keys(res) == keys(runs[2])
-        np.testing.assert_allclose(res.rms, runs[2].rms, rtol=1e-5 if dtype == np.float32 else 1e-12)
-        np.testing.assert_allclose(res.oms, runs[2].oms, rtol=1e-5 if dtype == np.float32 else 1e-12)
+        assert np.array_equal(res.rms, runs[2].rms) and np.array_equal(res.oms, runs[2].oms)
 
 
 def test_same_clip_pairs_and_gap(clips, weights):
-    default = scan(clips, weights, K, dtype=np.float64)
-    near = scan(clips, weights, K, dtype=np.float64, same_clip_gap=1)
+    default = scan(clips, weights, K)
+    near = scan(clips, weights, K, same_clip_gap=1)
     same = default.clip_a == default.clip_b
     assert (default.frame_a[same] + K <= default.frame_b[same]).all()
     assert (default.clip_a <= default.clip_b).all()
@@ -190,9 +194,9 @@ def test_same_clip_pairs_and_gap(clips, weights):
 
 
 def test_keep_below_and_histogram(clips, weights):
-    full = scan(clips, weights, K, dtype=np.float64)
+    full = scan(clips, weights, K)
     cut = float(np.quantile(full.rms, 0.2))
-    kept = scan(clips, weights, K, dtype=np.float64, keep_below=cut)
+    kept = scan(clips, weights, K, keep_below=cut)
     assert keys(kept) == [key for key, r in zip(keys(full), full.rms, strict=True) if r <= cut]
     assert kept.n_minima == full.n_minima == full.size  # the histogram counts all minima
     for q in (0.05, 0.5, 0.95):
@@ -205,7 +209,7 @@ def test_keep_below_and_histogram(clips, weights):
 
 def test_oms_matches_whole_matrices(clips, weights):
     s = 25
-    res = scan(clips, weights, K, dtype=np.float64, oms_segment=s, tile=64)
+    res = scan(clips, weights, K, oms_segment=s, tile=64)
     n = len(clips)
     direct = np.zeros((n, n))
     for a in range(n):
@@ -214,7 +218,7 @@ def test_oms_matches_whole_matrices(clips, weights):
             direct[a, b] = np.mean([rms[u : u + s, v : v + s].min()
                                     for u in range(0, rms.shape[0], s) for v in range(0, rms.shape[1], s)])
     # atol: OMS(A, A) includes self-pairs D(i, i) = 0, where rms = sqrt(D / W) amplifies rounding
-    np.testing.assert_allclose(res.oms, direct, rtol=1e-9, atol=1e-5)
+    np.testing.assert_allclose(res.oms, direct, rtol=1e-9, atol=1e-4)
     np.testing.assert_array_equal(res.oms, res.oms.T)
 
 
@@ -223,7 +227,7 @@ def test_windows_of_one_frame_and_clips_of_exactly_k_frames(clips, weights):
     pts = [clips[0][:30], clips[1][:25], clips[2][:K]]
     for k, p in ((1, pts[:2]), (K, pts)):
         expected = brute_force_candidates(p, weights, k, True, gap=k)
-        assert keys(scan(p, weights, k, dtype=np.float64, tile=16)) == sorted(expected)
+        assert keys(scan(p, weights, k, tile=16)) == sorted(expected)
 
 
 def test_progress_is_reported(clips, weights):
@@ -297,8 +301,7 @@ def test_errors(clips, weights):
     bad[3, 2, 1] = np.nan
     with pytest.raises(BuildError, match="clip 0: joint positions are not all finite"):
         scan([bad], weights, K)
-    for kwargs in ({"same_clip_gap": 0}, {"tile": 1}, {"oms_segment": 0}, {"keep_below": -1.0},
-                   {"dtype": np.int32}):
+    for kwargs in ({"same_clip_gap": 0}, {"tile": 1}, {"oms_segment": 0}, {"keep_below": -1.0}):
         with pytest.raises(BuildError):
             scan(clips, weights, K, **kwargs)
 
@@ -311,7 +314,7 @@ def test_errors(clips, weights):
 @pytest.mark.slow
 @pytest.mark.skipif(not shared_files(), reason="the full data set in ../shared is absent")
 def test_full_dataset_sample_matches_reference():
-    """A slice of the full set (40 clips): fast float32 candidates equal the reference."""
+    """A slice of the full set (40 clips): the fast path's candidates have the reference's values."""
     pts = [mlmg.load_bvh(f).positions() for f in shared_files()[::4]]
     w = np.ones(pts[0].shape[1])
     res = scan(pts, w, K, keep_below=10.0, oms_segment=30)
@@ -320,5 +323,5 @@ def test_full_dataset_sample_matches_reference():
     for n in np.random.default_rng(4).choice(res.size, size=200, replace=False):
         a, i, b, j = keys(res)[n]
         ref = reference_window_distance(pts[a], pts[b], i, j, w, K)
-        assert res.rms[n] == pytest.approx(ref[0], rel=1e-3)
-        assert angle_diff(res.theta[n], ref[1]) < 1e-3
+        assert res.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
+        assert angle_diff(res.theta[n], ref[1]) < 1e-5

@@ -163,6 +163,44 @@ def test_tile_size_executor_and_threads_do_not_change_a_bit(clips):
         assert all(same_scan(r, runs[0]) for r in runs[1:])
 
 
+SCAN_DIGEST = """
+import hashlib, sys
+import numpy as np
+import mlmg
+from mlmg.construct.distance import scan
+clips = [mlmg.load_bvh(f).positions() for f in sys.argv[1:]]
+w = np.linspace(0.5, 1.5, clips[0].shape[1])
+out, size = hashlib.sha256(), 0
+rng = np.random.default_rng(0)
+plain = rng.standard_normal((300, 77)) @ rng.standard_normal((77, 190))  # an inexact GEMM: its kernel shows
+for align in (True, False):
+    pts = clips if align else [p - p[:, 1:2] for p in clips]
+    res = scan(pts, w, 10, align=align, keep_below=9.0, oms_segment=10, tile=int(64 if align else 300))
+    for f in {fields!r}:
+        out.update(np.ascontiguousarray(getattr(res, f)).tobytes())
+    size += res.size
+print(out.hexdigest(), size, hashlib.sha256(plain.tobytes()).hexdigest())
+"""
+
+
+def test_every_blas_kernel_gives_the_same_bits():
+    """OpenBLAS picks its GEMM kernel by CPU (OPENBLAS_CORETYPE forces one): a scan must not
+    see which. Four kernel families (AVX2, AVX-512, AVX, SSE3), one or two threads."""
+    files = [str(SAMPLES / f"dataset-1_{n}_001.bvh") for n in SUBSET]
+    code = SCAN_DIGEST.format(fields=FIELDS)
+    runs = {}
+    for core, threads in (("Haswell", "2"), ("SkylakeX", "1"), ("Sandybridge", "2"), ("Prescott", "1")):
+        env = os.environ | {"OPENBLAS_CORETYPE": core, "OPENBLAS_NUM_THREADS": threads}
+        done = subprocess.run([sys.executable, "-c", code, *files], env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        runs[core] = done.stdout.split()
+    first = runs["Haswell"]
+    assert int(first[1]) > 100  # candidates to compare
+    assert all(r[:2] == first[:2] for r in runs.values()), runs
+    assert len({r[2] for r in runs.values()}) > 1  # the kernels do differ: a plain GEMM's bits change
+
+
 def test_an_edited_clip_recomputes_only_its_tiles(clips, tmp_path):
     w = np.ones(clips[0].shape[1])
     ids = [f"clip{i}" for i in range(len(clips))]

@@ -305,7 +305,9 @@ def world_transforms(
             world_pos[:, i] = translations[:, j]
         else:
             k = column[int(p)]
-            world_rot[:, i] = world_rot[:, k] @ local[:, i]
+            # einsum, not `@`: a stack of 3 x 3 products goes to BLAS, whose kernel (and so the
+            # last bits of every position) depends on the CPU; einsum's sums of three are fixed
+            world_rot[:, i] = np.einsum("fab,fbc->fac", world_rot[:, k], local[:, i])
             world_pos[:, i] = world_pos[:, k] + np.einsum("fab,fb->fa", world_rot[:, k], translations[:, j])
     return world_rot, world_pos
 

@@ -6,10 +6,19 @@ other coordinates relative to a reference point per joint. Every value here is a
 frame (or one window) and of per-clip or per-scan constants only, summed in a fixed order, so a
 window's features are the same bits whichever other clips share its layout: that is what lets a
 tile's result be cached by its clips' content and be the same for any tiling.
+
+The GEMM is exact. Its operands are rounded to a grid of powers of two (:class:`Grid`, one per
+scan) so fine that every product and every partial sum of a row-column dot product is a whole
+number of grid units below 2**52: float64 holds each exactly, so BLAS gives the same bits in
+any summation order, blocking, kernel (FMA or not) or thread count, on any CPU. The window
+energies are the GEMMs' own exact self-products, so the cancellation in D sees one rounding of
+the points, not two. The grid's step is about 2**-22 of the points' extent (1e-5 cm on a
+figure), far below any distance a threshold tells apart.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -48,8 +57,9 @@ def check_inputs(points: Sequence[np.ndarray], w: np.ndarray, k: int) -> tuple[l
 def reference_point(clips: Sequence[np.ndarray]) -> np.ndarray:
     """Per joint, a point near the data's mean (J, 3), rounded to a coarse power-of-two grid.
 
-    Coordinates are taken relative to it so the GEMM's float32 sums stay small. Rounding makes
-    it stable: one clip more or less almost never moves it, so cached tiles stay valid.
+    Coordinates are taken relative to it so the GEMM's operands stay small (a finer grid, see
+    :class:`Grid`). Rounding makes it stable: one clip more or less almost never moves it, so
+    cached tiles stay valid.
     """
     total = sum(p.sum(axis=0) for p in clips)
     mean = total / sum(p.shape[0] for p in clips)
@@ -58,10 +68,57 @@ def reference_point(clips: Sequence[np.ndarray]) -> np.ndarray:
     return np.round(mean / grid) * grid
 
 
+EXACT_BITS = 52  # a dot product's partial sums stay below 2**EXACT_BITS grid units: exact in float64
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The GEMM operands' rounding: row operands (weighted) are multiples of 1 / ``a``, column
+    operands of 1 / ``b`` (``a3``, ``b3`` for the heights' GEMM), all powers of two."""
+
+    a: float
+    b: float
+    a3: float
+    b3: float
+
+
+def _scales(bound_b: float, w_max: float, width: int) -> tuple[float, float]:
+    """Powers of two (row, column) that put |w v| <= w_max bound_b and |v| <= bound_b on grids
+    whose dot products of ``width`` terms stay below 2**EXACT_BITS units."""
+    bits = EXACT_BITS - math.ceil(math.log2(max(width, 1)))
+    bits_a, bits_b = bits // 2, bits - bits // 2
+    top_b = math.ceil(math.log2(bound_b)) if bound_b > 0 else 0
+    top_a = math.ceil(math.log2(bound_b * w_max)) if bound_b * w_max > 0 else 0
+    return 2.0 ** (bits_a - top_a), 2.0 ** (bits_b - top_b)
+
+
+def exact_grid(clips: Sequence[np.ndarray], w: np.ndarray, ref: np.ndarray, align: bool) -> Grid:
+    """The grid for a scan of ``clips``, from bounds on what the GEMMs see: a joint's horizontal
+    offset from its frame's weighted centroid is at most the frame's extent, a height or a
+    plain coordinate its distance to the reference point. Only the bounds' powers of two
+    matter, so the grid (and cached tiles) stays put as clips come and go."""
+    w_max = float(np.max(w))
+    j = w.size
+    if align:
+        reach = max(float(max(np.ptp(p[:, :, 0], axis=1).max(), np.ptp(p[:, :, 2], axis=1).max())) for p in clips)
+        height = max(float(np.abs(p[:, :, 1] - ref[:, 1]).max()) for p in clips)
+        a, b = _scales(reach, w_max, 2 * j)
+        a3, b3 = _scales(height, w_max, j)
+        return Grid(a, b, a3, b3)
+    reach = max(float(np.abs(p - ref).max()) for p in clips)
+    a, b = _scales(reach, w_max, 3 * j)
+    return Grid(a, b, 1.0, 1.0)
+
+
+def _on_grid(x: np.ndarray, scale: float) -> np.ndarray:
+    """``x`` rounded to multiples of 1 / ``scale`` (a power of two: both steps are exact)."""
+    return np.rint(x * scale) / scale
+
+
 def clip_shift(p: np.ndarray, w: np.ndarray) -> np.ndarray:
     """A clip's mean weighted horizontal centroid (x, z): taken off its centroids, added back to
     the alignment's translation."""
-    cx, cz, _, _ = _frame_sums(p, w, np.zeros((w.size, 3)), True)
+    cx, cz = _centroids(p, w)
     return np.array([_mean(cx), _mean(cz)])
 
 
@@ -74,45 +131,23 @@ def _mean(v):
 
 
 @njit(cache=True)
-def _frame_sums(p, w, ref, align):
-    """Per frame, in a fixed order: weighted centroid x, z (align) and the weighted squared
-    norms of the GEMM's coordinates: qh = sum w (xh^2 + zh^2), qy = sum w y^2 (align) or q =
-    sum w |p - ref|^2 in qh (plain)."""
+def _centroids(p, w):
+    """Per frame, in a fixed order: the weighted horizontal centroid (x, z)."""
     n, nj = p.shape[0], p.shape[1]
     wj = 0.0
     for j in range(nj):
         wj += w[j]
     cx = np.zeros(n)
     cz = np.zeros(n)
-    qh = np.zeros(n)
-    qy = np.zeros(n)
     for f in range(n):
-        if align:
-            sx = 0.0
-            sz = 0.0
-            for j in range(nj):
-                sx += w[j] * p[f, j, 0]
-                sz += w[j] * p[f, j, 2]
-            cx[f] = sx / wj
-            cz[f] = sz / wj
-            a = 0.0
-            b = 0.0
-            for j in range(nj):
-                xh = p[f, j, 0] - cx[f]
-                zh = p[f, j, 2] - cz[f]
-                yh = p[f, j, 1] - ref[j, 1]
-                a += w[j] * (xh * xh + zh * zh)
-                b += w[j] * (yh * yh)
-            qh[f] = a
-            qy[f] = b
-        else:
-            a = 0.0
-            for j in range(nj):
-                for d in range(3):
-                    v = p[f, j, d] - ref[j, d]
-                    a += w[j] * (v * v)
-            qh[f] = a
-    return cx, cz, qh, qy
+        sx = 0.0
+        sz = 0.0
+        for j in range(nj):
+            sx += w[j] * p[f, j, 0]
+            sz += w[j] * p[f, j, 2]
+        cx[f] = sx / wj
+        cz[f] = sz / wj
+    return cx, cz
 
 
 @njit(cache=True)
@@ -182,9 +217,9 @@ def window_features(
     w: np.ndarray,
     k: int,
     align: bool,
-    dtype,
     *,
     ref: np.ndarray | None = None,
+    grid: Grid | None = None,
     shifts: np.ndarray | None = None,
     clips: Sequence[int] | None = None,
     first_frames: Sequence[int] | None = None,
@@ -192,7 +227,8 @@ def window_features(
     """Features of ``pieces`` (each (n, J, 3), frames of one clip) laid end to end.
 
     ``ref`` is the per-joint reference point (default :func:`reference_point` of the pieces),
-    ``shifts`` each piece's clip shift (default its own :func:`clip_shift`), ``clips`` and
+    ``grid`` the GEMM operands' rounding (default :func:`exact_grid` of the pieces), ``shifts``
+    each piece's clip shift (default its own :func:`clip_shift`), ``clips`` and
     ``first_frames`` each piece's clip and the clip frame of its first frame (default: piece
     index, 0). Between pieces at least one window is invalid, so minima never span two pieces.
     """
@@ -202,6 +238,7 @@ def window_features(
     n_f = int((n + pad).sum())
     n_joints = w.size
     ref = reference_point(pieces) if ref is None else np.asarray(ref, dtype=np.float64)
+    grid = exact_grid(pieces, w, ref, align) if grid is None else grid
     if shifts is None:
         shifts = np.array([clip_shift(p, w) for p in pieces]) if align else np.zeros((len(pieces), 2))
     clips = range(len(pieces)) if clips is None else clips
@@ -224,25 +261,28 @@ def window_features(
     fbt3 = np.zeros((n_joints, n_f) if align else (1, 1))
     for i, p in enumerate(pieces):
         lo, hi, wn = int(frame0[i]), int(frame0[i] + n[i]), int(n[i] - k + 1)
-        pcx, pcz, qh, qy = _frame_sums(p, w, ref, align)
         if align:
+            pcx, pcz = _centroids(p, w)
             xh = p[:, :, 0] - pcx[:, None]
             zh = p[:, :, 2] - pcz[:, None]
             yh = p[:, :, 1] - ref[:, 1]
             pcx = pcx - shifts[i, 0]
             pcz = pcz - shifts[i, 1]
-            fa[lo:hi] = np.concatenate([xh * w, zh * w], axis=1)
-            fbt[:, lo:hi] = np.concatenate([xh.T, zh.T], axis=0)
-            fbt2[:, lo:hi] = np.concatenate([zh.T, -xh.T], axis=0)
-            fa3[lo:hi] = yh * w
-            fbt3[:, lo:hi] = yh.T
+            rows = _on_grid(np.concatenate([xh * w, zh * w], axis=1), grid.a)
+            cols = _on_grid(np.concatenate([xh, zh], axis=1), grid.b)
+            rows3, cols3 = _on_grid(yh * w, grid.a3), _on_grid(yh, grid.b3)
+            fa[lo:hi], fbt[:, lo:hi], fa3[lo:hi], fbt3[:, lo:hi] = rows, cols.T, rows3, cols3.T
+            fbt2[:, lo:hi] = np.concatenate([cols[:, n_joints:], -cols[:, :n_joints]], axis=1).T
             cx[lo:hi], cz[lo:hi] = pcx, pcz
-            q = qh + qy
+            # the GEMMs' own self-products (exact sums, so in any order): G(f, f) to the bit
+            q = (rows * cols).sum(axis=1) + (rows3 * cols3).sum(axis=1)
         else:
             ph = p - ref
-            fa[lo:hi] = np.concatenate([ph[:, :, d] * w for d in range(3)], axis=1)
-            fbt[:, lo:hi] = np.concatenate([ph[:, :, d].T for d in range(3)], axis=0)
-            q = qh
+            rows = _on_grid(np.concatenate([ph[:, :, d] * w for d in range(3)], axis=1), grid.a)
+            cols = _on_grid(np.concatenate([ph[:, :, d] for d in range(3)], axis=1), grid.b)
+            fa[lo:hi], fbt[:, lo:hi] = rows, cols.T
+            pcx = pcz = np.zeros(p.shape[0])
+            q = (rows * cols).sum(axis=1)
         wcx, wcz, we = _window_sums(pcx, pcz, q, k, wj)
         e[lo : lo + wn], cbx[lo : lo + wn], cbz[lo : lo + wn] = we, wcx, wcz
         piece_of[lo : lo + wn] = i
@@ -254,11 +294,11 @@ def window_features(
         w_joint=wj,
         frame0=frame0,
         n_frames=n,
-        fa=np.ascontiguousarray(fa, dtype=dtype),
-        fbt=np.ascontiguousarray(fbt, dtype=dtype),
-        fbt2=np.ascontiguousarray(fbt2, dtype=dtype),
-        fa3=np.ascontiguousarray(fa3, dtype=dtype),
-        fbt3=np.ascontiguousarray(fbt3, dtype=dtype),
+        fa=fa,
+        fbt=fbt,
+        fbt2=fbt2,
+        fa3=fa3,
+        fbt3=fbt3,
         cx=cx,
         cz=cz,
         shift=np.asarray(shifts, dtype=np.float64).reshape(len(pieces), 2),

@@ -62,23 +62,22 @@ def distance_block(
     w: np.ndarray,
     k: int,
     align: bool = True,
-    dtype=np.float64,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Full (windows of A) x (windows of B) matrices ``(rms, theta, x0, z0)`` for two clips.
 
     For plots and tests on small clips: it holds whole matrices. Same features and formula as
-    :func:`scan` (GEMM in ``dtype``), but windows are summed plainly in float64 with numpy.
+    :func:`scan` (the same exact GEMM), but windows are summed plainly in float64 with numpy.
     """
     clips, w = check_inputs([pa, pb], w, k)
-    feat = window_features(clips, w, k, align, dtype)
+    feat = window_features(clips, w, k, align)
     ra = np.arange(feat.frame0[0], feat.frame0[0] + feat.n_frames[0])
     rb = np.arange(feat.frame0[1], feat.frame0[1] + feat.n_frames[1])
     na, nb = ra.size - k + 1, rb.size - k + 1
-    g = (feat.fa[ra] @ feat.fbt[:, rb]).astype(np.float64)
+    g = feat.fa[ra] @ feat.fbt[:, rb]
     wj = feat.w_joint
     if align:
-        g2 = (feat.fa[ra] @ feat.fbt2[:, rb]).astype(np.float64)
-        g3 = (feat.fa3[ra] @ feat.fbt3[:, rb]).astype(np.float64)
+        g2 = feat.fa[ra] @ feat.fbt2[:, rb]
+        g3 = feat.fa3[ra] @ feat.fbt3[:, rb]
         g += wj * (np.outer(feat.cx[ra], feat.cx[rb]) + np.outer(feat.cz[ra], feat.cz[rb]))
         g2 += wj * (np.outer(feat.cx[ra], feat.cz[rb]) - np.outer(feat.cz[ra], feat.cx[rb]))
         h = [sum(m[t : t + na, t : t + nb] for t in range(k)) for m in (g, g2, g3)]

@@ -4,8 +4,9 @@ N x N matrix nor the full candidate list.
 
 How the fast path works. Clips are grouped into blocks (:mod:`.blocks`) and every pair of
 blocks is one tile task (:mod:`.tile`); the upper triangle of the (window x window) matrix is
-the set of tiles. Per tile and strip of rows, float32 GEMMs give per-frame-pair sums G1 = sum
-w(xA xB + zA zB), G2 = sum w(xA zB - zA xB), G3 = sum w yA yB. Cancellation is kept out of the
+the set of tiles. Per tile and strip of rows, exact float64 GEMMs (operands on a power-of-two
+grid, see :mod:`.features`) give per-frame-pair sums G1 = sum w(xA xB + zA zB),
+G2 = sum w(xA zB - zA xB), G3 = sum w yA yB, the same bits on any CPU and BLAS. Cancellation is kept out of the
 GEMM: x and z are taken relative to each frame's weighted horizontal centroid (the centroid part
 is an exact float64 rank-2 term added afterwards) and y relative to a reference height per
 joint. A numba kernel adds the window sums H along diagonals from a ring of the last k G rows
@@ -35,7 +36,7 @@ from numpy.typing import ArrayLike
 from mlmg.construct.distance.blocks import Block, plan_blocks, plan_tiles
 from mlmg.construct.distance.budget import BudgetStore
 from mlmg.construct.distance.cache import TileCache
-from mlmg.construct.distance.features import check_inputs, clip_shift, reference_point
+from mlmg.construct.distance.features import check_inputs, clip_shift, exact_grid, reference_point
 from mlmg.construct.distance.kernel import HIST_BINS, HIST_LO, HIST_PER_DECADE
 from mlmg.construct.distance.tile import (
     BACKWARD,
@@ -51,7 +52,7 @@ from mlmg.construct.distance.tile import (
 from mlmg.construct.executors import LocalExecutor, Shared
 from mlmg.errors import BuildError
 
-KERNEL_VERSION = "scan-2"  # part of every cache key: bump when a tile's result changes
+KERNEL_VERSION = "scan-3"  # part of every cache key: bump when a tile's result changes
 
 
 @dataclass
@@ -151,7 +152,7 @@ def _block_input(block: Block, key: str, clips: list[np.ndarray], shifts: np.nda
     )
 
 
-def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, dtype, n_clips) -> None:
+def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, n_clips) -> None:
     if gap < 1:
         raise BuildError(f"same_clip_gap must be at least 1, got {gap}")
     if int(tile) != tile or tile < 2:
@@ -169,8 +170,6 @@ def _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, dtyp
             raise BuildError(f"{name} must be a positive integer or None, got {v!r}")
     if int(span) != span or span < 1:
         raise BuildError(f"the budget span must be a positive number of frames, got {span!r}")
-    if np.dtype(dtype) not in (np.float32, np.float64):
-        raise BuildError(f"dtype must be float32 or float64, got {np.dtype(dtype)}")
 
 
 def scan(
@@ -183,7 +182,6 @@ def scan(
     oms_segment: int | None = None,
     same_clip_gap: int | None = None,
     tile: int = 2048,
-    dtype=np.float32,
     progress: Callable[[int, int], None] | None = None,
     allowed: np.ndarray | None = None,
     per_clip: int | None = None,
@@ -209,8 +207,7 @@ def scan(
 
     With ``oms_segment = s`` each clip's window starts are cut into runs of s and OMS(A, B) =
     mean over segment pairs (u, v) of the min rms over u x v (OMS(A, A) included, no gap rule).
-    ``tile`` is the target block size in windows; ``dtype`` the GEMM precision (float32 fast,
-    float64 for tests). ``progress(done, total)`` is called after each tile. ``clip_ids``
+    ``tile`` is the target block size in windows. ``progress(done, total)`` is called after each tile. ``clip_ids``
     (e.g. clip names; default content hashes) decide where blocks end; ``executor`` runs the
     tiles (default: threads here, see :mod:`mlmg.construct.executors`) and ``cache`` keeps
     finished ones. Raises BuildError for bad input (a clip shorter than k names its index and
@@ -221,19 +218,19 @@ def scan(
     k = int(k)
     n_clips = len(clips)
     gap = k if same_clip_gap is None else int(same_clip_gap)
-    _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, dtype, n_clips)
+    _check(k, gap, tile, oms_segment, keep_below, per_clip, per_span, span, n_clips)
     seg = None if oms_segment is None else int(oms_segment)
     ref = reference_point(clips)
     shifts = np.array([clip_shift(p, w) for p in clips]) if align else np.zeros((n_clips, 2))
     params = ScanParams(
-        k=k, align=bool(align), w=w, ref=ref, gap=gap, segment=seg, dtype=np.dtype(dtype).str,
+        k=k, align=bool(align), w=w, ref=ref, gap=gap, segment=seg, grid=exact_grid(clips, w, ref, align),
         per_clip=None if per_clip is None else int(per_clip), per_span=None if per_span is None else int(per_span),
         span=int(span),
         oms_unit=2.0 ** np.floor(np.log2(max(float(np.abs(ref).max()), 1e-30))),
     )
     params = dataclasses.replace(params, key=_digest(
-        KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, params.dtype, params.per_clip, params.per_span,
-                                    params.span, params.oms_unit]), _array_key(w), _array_key(ref)))
+        KERNEL_VERSION, json.dumps([k, bool(align), gap, seg, dataclasses.astuple(params.grid), params.per_clip,
+                                    params.per_span, params.span, params.oms_unit]), _array_key(w), _array_key(ref)))
     limit = np.full((n_clips, n_clips), np.inf) if keep_below is None else np.broadcast_to(
         np.asarray(keep_below, dtype=np.float64), (n_clips, n_clips))
     allow = np.ones((n_clips, n_clips), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from mlmg.construct.distance.budget import kept_by_budget
-from mlmg.construct.distance.features import Features, pair_alignment, rms_from_d, segment_ids, window_features
+from mlmg.construct.distance.features import Features, Grid, pair_alignment, rms_from_d, segment_ids, window_features
 from mlmg.construct.distance.kernel import HIST_BINS, oms_piece_sums, strip_kernel
 
 STRIP_ROWS = 128  # frame rows per GEMM strip: the strip's G stays in L2
@@ -36,7 +36,7 @@ class ScanParams:
     ref: np.ndarray
     gap: int
     segment: int | None
-    dtype: str
+    grid: Grid
     per_clip: int | None
     per_span: int | None
     span: int
@@ -100,8 +100,8 @@ def _features(block: BlockInput, params: ScanParams) -> Features:
             _features_kept.move_to_end(key)
             return _features_kept[key]
     feat = window_features(
-        block.points, params.w, params.k, params.align, np.dtype(params.dtype),
-        ref=params.ref, shifts=block.shifts, first_frames=block.first_frames,
+        block.points, params.w, params.k, params.align,
+        ref=params.ref, grid=params.grid, shifts=block.shifts, first_frames=block.first_frames,
     )
     frames = -(-feat.fa.shape[0] // _step(params.k)) * _step(params.k)
     feat.fa, feat.fa3 = _pad(feat.fa, frames, 0), _pad(feat.fa3, frames, 0) if params.align else feat.fa3
@@ -242,9 +242,9 @@ def run_tile(
     found_i, found_c = [], []
     t_gemm = t_kernel = flops = 0.0
     strips = 0
-    # every GEMM has STRIP_ROWS frame rows and a multiple of 64 columns (zero padding): calls of
-    # one shape, so BLAS rounds each element alike wherever it falls (measured: OpenBLAS gives
-    # other bits in a few small or ragged shapes)
+    # the GEMMs are exact (the operands are on a Grid: see features), so any shape gives the
+    # same bits; whole strips of STRIP_ROWS rows and multiples of 64 columns keep BLAS on its
+    # fast path
     step = _step(k)
     n_strips = -(-(nr + k - 1) // step)
     a_rows = (fr.fa, fr.fa3) if params.align else (fr.fa,)
