@@ -5,12 +5,16 @@ from __future__ import annotations
 import json
 import logging
 import socket
+import time
 
 import anyio
 import numpy as np
 import pytest
 from conftest import SAMPLES
 from fastapi.testclient import TestClient
+from fuzzing import budget
+from hypothesis import given
+from hypothesis import strategies as st
 from starlette.websockets import WebSocketDisconnect
 
 from mlmg.apps.server import app as app_module
@@ -25,6 +29,7 @@ from mlmg.apps.server.session import (
     GraphPlayer,
     Recorder,
     Session,
+    decode,
     json_depth,
 )
 from mlmg.apps.server.stepper import LAG_RESET_SECONDS, LoopClock, Stepper
@@ -337,7 +342,76 @@ def test_deeply_nested_json_is_refused_without_a_traceback(client, caplog, text)
 def test_json_depth_skips_brackets_inside_strings():
     assert json_depth('{"type": "script", "text": "[[[[[[[[[[[[{{{{{{{{\\"]]]"}') == 1
     assert json_depth('{"a": [1, {"b": [[]]}]}') == 5
+    assert json_depth('["\\\\", [[]]]') == 3  # an escaped backslash ends nothing: the string closes
     assert json_depth("7") == 0
+    assert json_depth("") == 0
+
+
+def scanned_depth(text: str) -> int:
+    """json_depth the slow way, a character at a time: a backslash skips the next character,
+    quotes open and close strings, and brackets outside them count."""
+    depth = deepest = 0
+    inside = skip = False
+    for char in text:
+        if skip:
+            skip = False
+        elif char == "\\":
+            skip = True
+        elif char == '"':
+            inside = not inside
+        elif not inside and char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif not inside and char in "]}":
+            depth -= 1
+    return deepest
+
+
+@budget(200)
+@given(st.text(alphabet='[]{}"\\a,:é', max_size=60))
+def test_json_depth_is_what_a_character_scan_finds(text):
+    assert json_depth(text) == scanned_depth(text)
+
+
+def nesting(value: object) -> int:
+    if isinstance(value, list):
+        return 1 + max(map(nesting, value), default=0)
+    if isinstance(value, dict):
+        return 1 + max(map(nesting, value.values()), default=0)
+    return 0
+
+
+KEYS = st.text(alphabet='[]{}"\\a', max_size=4)
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.text(alphabet='[]{}"\\ab\u2603\n', max_size=8),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(KEYS, inner, max_size=3),
+    max_leaves=10,
+)
+
+
+@budget(200)
+@given(JSON_VALUES, st.booleans())
+def test_json_depth_of_json_is_how_deeply_it_nests(value, ascii_only):
+    assert json_depth(json.dumps(value, ensure_ascii=ascii_only)) == nesting(value)
+
+
+@pytest.mark.parametrize("frame", [
+    '"' + '\\"' * 7999,  # an unterminated string of escaped quotes: 2 s with a regex for the strings
+    '"' + "\\" * 8000,
+    '"' * 16_000,
+    "[" * 16_000,
+    '{"type": "script", "text": "' + '\\"[' * 5000 + '"}',
+])
+def test_hostile_frames_are_checked_in_well_under_50_ms(frame):
+    """Every check of a message is linear in its size: a 16 KB frame of the worst kind takes well
+    under 50 ms (about 0.4 ms here), so it cannot hold up the event loop."""
+    assert len(frame.encode()) <= MAX_MESSAGE_BYTES
+    times = []
+    for _ in range(3):
+        start = time.perf_counter()
+        decode(frame)
+        times.append(time.perf_counter() - start)
+    assert min(times) < 0.05, f"{min(times) * 1e3:.0f} ms"
 
 
 # --- Motion Script --------------------------------------------------------------------------------

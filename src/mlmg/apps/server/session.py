@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import secrets
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -61,7 +60,8 @@ class PoseSource(Protocol):
 
 ScriptHandler = Callable[["str | Command"], str]  # a command (text, or as checked) in, what it asked of whom out
 ScriptCheck = Callable[[str], "Command"]  # a command's text in, parsed and resolved; raises MlmgError
-_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_QUOTE, _BACKSLASH = ord('"'), ord("\\")
+_OPEN, _CLOSE = (ord("["), ord("{")), (ord("]"), ord("}"))
 
 
 class ClipPlayer:
@@ -350,11 +350,22 @@ def decode(text: str) -> dict | list[dict]:
 
 
 def json_depth(text: str) -> int:
-    """How deeply the arrays and objects of JSON ``text`` nest (brackets inside strings not
-    counted; an unterminated string's are, which only overstates the depth of invalid JSON)."""
-    codes = np.frombuffer(_JSON_STRING.sub("", text).encode("utf-8", "surrogatepass"), dtype=np.uint8)
-    steps = np.isin(codes, (ord("["), ord("{"))).astype(np.int64) - np.isin(codes, (ord("]"), ord("}")))
-    return int(np.cumsum(steps).max(initial=0))
+    """How deeply the arrays and objects of JSON ``text`` nest, brackets inside strings not
+    counted, in time linear in its length (vectorized: a regex for the strings took 2 s on a
+    16 KB frame of escaped quotes). A backslash escapes the character after it wherever it is:
+    outside a string that is invalid JSON, where the parser stops, so the depth it could reach
+    is never understated; an unterminated string's brackets are not counted, nor parsed."""
+    codes = np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    if codes.size == 0:
+        return 0
+    index = np.arange(codes.size)
+    other = np.maximum.accumulate(np.where(codes == _BACKSLASH, -1, index))  # the last non-backslash up to i
+    escaped = np.zeros(codes.size, dtype=bool)
+    escaped[1:] = (index[:-1] - other[:-1]) % 2 == 1  # an odd run of backslashes just before it
+    quotes = (codes == _QUOTE) & ~escaped
+    counted = ~escaped & (np.cumsum(quotes) % 2 == 0)  # outside every string
+    steps = np.isin(codes, _OPEN).astype(np.int64) - np.isin(codes, _CLOSE)
+    return int(np.cumsum(steps * counted).max(initial=0))
 
 
 def _reply(kind: str | None, msg_id: int | str | None, ok: bool, text: str, **extra: str) -> dict:
