@@ -1,25 +1,32 @@
 """The viewer on a real uvicorn server (in a thread, with the configuration ``mlmg serve`` uses):
 clients that never read are dropped within seconds, oversize and deeply nested messages are
-refused without a traceback, and downloads are streamed with their limits."""
+refused without a traceback, and downloads are streamed with their limits; and on uvicorn's
+protocol over an in-memory transport, a send on a connection closed under the app, forced on
+every path that sends, ends its session quietly."""
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import json
 import logging
 import socket
+import struct
 import threading
 import time
 import tracemalloc
 
+import anyio
 import httpx2 as httpx
 import numpy as np
 import pytest
 import uvicorn
+from uvicorn.server import ServerState
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
 from mlmg.apps.server.app import DOWNLOAD_SLOTS
 from mlmg.apps.server.commands import PING_INTERVAL, PING_TIMEOUT, WS_MAX_BYTES, _listen, server_config
@@ -213,3 +220,161 @@ def test_downloads_are_streamed_one_per_session_within_a_global_limit(live):
         assert got.hexdigest() == digest  # the 9,000-frame file, whole
         print(f"a 9,000-frame download ({expected / 1e6:.1f} MB): {peak / 1e6:.1f} MB traced at most")
         assert peak < expected
+
+
+# --- a send after the connection closed ----------------------------------------------------------
+
+
+class Transport:
+    """The asyncio transport under a uvicorn protocol, in memory, whose data is slow to reach the
+    client (as on a loaded machine): a close reaches the protocol (connection_lost) only once
+    the test says the data is out (:meth:`flushed`), and until then the app may still send."""
+
+    def __init__(self, protocol: asyncio.Protocol) -> None:
+        self.protocol = protocol
+        self.written = bytearray()
+        self.closing = self.lost = False
+
+    def write(self, data: bytes) -> None:
+        self.written += data
+
+    def close(self) -> None:
+        self.closing = True
+
+    abort = close
+
+    def flushed(self) -> None:
+        if self.closing and not self.lost:
+            self.lost = True
+            self.protocol.connection_lost(None)
+
+    def is_closing(self) -> bool:
+        return self.closing
+
+    def pause_reading(self) -> None:
+        pass
+
+    def resume_reading(self) -> None:
+        pass
+
+    def get_extra_info(self, name: str, default=None):
+        return {"sockname": ("127.0.0.1", 8000), "peername": ("127.0.0.1", 50000)}.get(name, default)
+
+
+HANDSHAKE = (
+    b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1:8000\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+    b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+)
+
+
+def oversize_frame_head() -> bytes:
+    """The head of a masked text frame longer than WS_MAX_BYTES: uvicorn closes (1009) on it."""
+    return bytes([0x81, 0x80 | 127]) + struct.pack("!Q", 2 * WS_MAX_BYTES) + b"\x00\x00\x00\x00"
+
+
+class CloseBefore:
+    """The app between uvicorn and ``app``: just before the app sends the first message that
+    ``when`` matches, uvicorn closes the connection (a frame over its size limit arrives) or, if
+    ``lost``, the client goes away; the disconnect message uvicorn queues is held back from the
+    app until that send is done. So the app sends on a connection closed under it, every time:
+    the interleaving a loaded machine produces now and then."""
+
+    def __init__(self, app, when, lost: bool) -> None:
+        self.app, self.when, self.lost = app, when, lost
+        self.sent = asyncio.Event()
+        self.outcome: str | None = None  # what that send did: "sent", or the exception it raised
+
+    async def __call__(self, scope, receive, send) -> None:
+        async def held_receive():
+            message = await receive()
+            if message["type"] == "websocket.disconnect":
+                await self.sent.wait()
+            return message
+
+        async def closing_send(message):
+            if self.sent.is_set() or not self.when(message):
+                return await send(message)
+            protocol = send.__self__  # uvicorn's protocol of this connection
+            if self.lost:
+                protocol.transport.close()
+                protocol.transport.flushed()
+            else:
+                protocol.data_received(oversize_frame_head())
+            try:
+                await send(message)
+                self.outcome = "sent"
+            except BaseException as exc:
+                self.outcome = type(exc).__name__
+                raise
+            finally:
+                self.sent.set()
+
+        await self.app(scope, held_receive, closing_send)
+
+
+def text_of(kind: str):
+    return lambda message: message.get("text") is not None and json.loads(message["text"])["type"] == kind
+
+
+def open_tab(config, state: ServerState) -> Transport:
+    """A connection through the protocol ``mlmg serve`` uses, its handshake sent."""
+    protocol = config.ws_protocol_class(config=config, server_state=state, app_state={})
+    transport = Transport(protocol)
+    protocol.connection_made(transport)
+    protocol.data_received(HANDSHAKE)
+    return transport
+
+
+def explode(*_):
+    raise RuntimeError("boom")
+
+
+@pytest.mark.parametrize("lost", [False, True], ids=["closed", "lost"])
+@pytest.mark.parametrize("path", ["frame", "refusal", "stalled", "crashed"])
+def test_a_send_on_a_connection_closed_under_the_app_ends_the_session_quietly(sample_graph_path, monkeypatch, path,
+                                                                               lost):
+    """uvicorn closes a connection itself (on a message over its size limit, bad UTF-8, a ping
+    unanswered) and tells the app by a disconnect message; what the app sends before it has read
+    that message used to raise RuntimeError ("Unexpected ASGI message 'websocket.send', after
+    sending 'websocket.close'"), logged as a crashed session. Here the close comes just before a
+    send on each path: the play loop's next frame, the refusal of a tab over the limit, the close
+    of a client that stopped reading, and the report of a crashed session; and the client goes
+    away just before each. The send is a disconnect (an OSError, as ASGI says) or nothing (a
+    close once closed), and nothing is logged but the crash itself."""
+    monkeypatch.setattr(app_module, "SEND_TIMEOUT", 0.3)
+    app = create_app(graph_path=sample_graph_path, max_sessions=1)
+    when = {
+        "frame": lambda message: message.get("bytes") is not None,
+        "refusal": text_of("refused"),
+        "stalled": lambda message: message["type"] == "websocket.close",
+        "crashed": text_of("crashed"),
+    }[path]
+    harness = CloseBefore(app, when, lost)
+    config = server_config(harness)
+    config.load()
+
+    async def main() -> None:
+        state = ServerState()
+        async with app.router.lifespan_context(app):
+            with anyio.fail_after(30):
+                tab = open_tab(config, state)
+                while b'"hello"' not in tab.written:
+                    await asyncio.sleep(0.01)
+                if path == "refusal":
+                    open_tab(config, state)  # one more than max_sessions
+                if path == "stalled":
+                    tab.protocol.pause_writing()  # its client reads no more: every send waits
+                if path == "crashed":
+                    next(iter(app.state.sessions.values())).source.played = explode
+                await harness.sent.wait()
+                tab.close()
+                tab.flushed()
+                while state.tasks:
+                    await asyncio.sleep(0.01)
+        assert not app.state.sessions
+
+    with Records().on("uvicorn", "mlmg") as log:
+        asyncio.run(main())
+    assert harness.outcome == ("sent" if path == "stalled" and not lost else "ClientDisconnected")  # sent: a no-op
+    expected = [e for e in log.errors() if path == "crashed" and "crashed" in e and "RuntimeError: boom" in e]
+    assert log.errors() == expected and len(expected) == (path == "crashed")

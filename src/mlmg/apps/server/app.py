@@ -179,16 +179,13 @@ def create_app(
             return
         await ws.accept()
         if len(sessions) >= max_sessions:
-            await ws.send_text(
-                json.dumps(
-                    {
-                        "type": "refused",
-                        "message": f"the viewer is busy: {max_sessions} sessions are open, its limit; "
-                        "close another tab and reload this one",
-                    }
-                )
+            refusal = (
+                f"the viewer is busy: {max_sessions} sessions are open, its limit; "
+                "close another tab and reload this one"
             )
-            await ws.close(code=CLOSE_TRY_AGAIN_LATER, reason="too many sessions")
+            await _last_words(
+                ws, {"type": "refused", "message": refusal}, code=CLOSE_TRY_AGAIN_LATER, reason="too many sessions"
+            )
             return
         session: Session | None = None
         try:
@@ -199,21 +196,13 @@ def create_app(
             pass  # the tab went away
         except* _Stalled:
             log.warning("viewer session %s closed: its client took no message for %g s", session.id, SEND_TIMEOUT)
-            with anyio.move_on_after(1.0):  # the close frame may not get through either
-                await ws.close(CLOSE_POLICY, f"not reading: no message could be sent for {SEND_TIMEOUT:g} s")
+            reason = f"not reading: no message could be sent for {SEND_TIMEOUT:g} s"
+            await _last_words(ws, code=CLOSE_POLICY, reason=reason)
         except* Exception as failure:  # one session's failure must not reach the others
             exc = failure.exceptions[0]
             log.error("viewer session %s crashed", session.id if session else "(starting)", exc_info=exc)
-            with contextlib.suppress(Exception):
-                await ws.send_text(
-                    json.dumps(
-                        {
-                            "type": "crashed",
-                            "message": f"this session stopped: {type(exc).__name__}: {exc}; reload for a new one",
-                        }
-                    )
-                )
-                await ws.close(code=CLOSE_INTERNAL_ERROR)
+            crash = f"this session stopped: {type(exc).__name__}: {exc}; reload for a new one"
+            await _last_words(ws, {"type": "crashed", "message": crash}, code=CLOSE_INTERNAL_ERROR)
         finally:
             if session is not None:
                 sessions.pop(session.id, None)
@@ -225,6 +214,15 @@ def create_app(
 
 class _Stalled(Exception):
     """The client took no message for SEND_TIMEOUT seconds: it does not read."""
+
+
+async def _last_words(ws: WebSocket, *messages: dict, code: int, reason: str = "") -> None:
+    """Send ``messages`` and close with ``code``, unless the tab has gone or its connection has
+    closed meanwhile (then no one is told), or it does not take them within a second."""
+    with contextlib.suppress(WebSocketDisconnect, WebSocketDisconnected), anyio.move_on_after(1.0):
+        for message in messages:
+            await ws.send_text(json.dumps(message))
+        await ws.close(code, reason)
 
 
 async def _run(ws: WebSocket, session: Session, stepper: Stepper, worker: anyio.CapacityLimiter) -> None:

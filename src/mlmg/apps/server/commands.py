@@ -16,6 +16,8 @@ from pathlib import Path
 
 import uvicorn
 from fastapi import FastAPI
+from starlette.types import Message
+from uvicorn.protocols.utils import ClientDisconnected
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from mlmg.apps.server.app import create_app
@@ -84,7 +86,7 @@ def server_config(app: FastAPI) -> uvicorn.Config:
     stops answering pings) cut off within PING_INTERVAL + PING_TIMEOUT seconds."""
     return uvicorn.Config(
         app,
-        ws=_CutOffSilentClients,
+        ws=_ViewerWebSocket,
         ws_max_size=WS_MAX_BYTES,
         ws_ping_interval=PING_INTERVAL,
         ws_ping_timeout=PING_TIMEOUT,
@@ -93,15 +95,30 @@ def server_config(app: FastAPI) -> uvicorn.Config:
     )
 
 
-class _CutOffSilentClients(WebSocketsSansIOProtocol):
-    """uvicorn's websocket protocol, except that a client whose ping goes unanswered is cut off.
-    uvicorn only starts the closing handshake then, which a client that does not read never
-    finishes: its connection, and the session on it, would live on (kept open by the unsent
-    data) until the client went away."""
+class _ViewerWebSocket(WebSocketsSansIOProtocol):
+    """uvicorn's websocket protocol with two changes.
+
+    A client whose ping goes unanswered is cut off. uvicorn only starts the closing handshake
+    then, which a client that does not read never finishes: its connection, and the session on
+    it, would live on (kept open by the unsent data) until the client went away.
+
+    A message the app sends after the protocol closed the connection itself (a message over
+    WS_MAX_BYTES, bad UTF-8, a ping unanswered) is a disconnect: ClientDisconnected, an OSError,
+    as ASGI asks of a send on a closed connection. uvicorn raised RuntimeError ("Unexpected ASGI
+    message 'websocket.send', after sending 'websocket.close'"), and the app cannot avoid that
+    send: it learns of the close from a message it may not have read yet, and until the unsent
+    data is out (slow, on a loaded machine) the connection is not reported lost."""
 
     def keepalive_timeout(self) -> None:
         super().keepalive_timeout()
         self.transport.abort()  # connection_lost follows: the app is told the client went away
+
+    async def send(self, message: Message) -> None:  # type: ignore[override]
+        if self.close_sent and self.handshake_complete and self.initial_response is None:
+            if message["type"] == "websocket.close":
+                return  # closed already
+            raise ClientDisconnected
+        await super().send(message)
 
 
 def _open_when_up(server: uvicorn.Server, url: str, timeout: float = 10.0) -> None:
