@@ -11,6 +11,7 @@ import contextlib
 import hashlib
 import json
 import logging
+import re
 import socket
 import struct
 import threading
@@ -30,6 +31,7 @@ from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
 from mlmg.apps.server.app import DOWNLOAD_SLOTS
 from mlmg.apps.server.commands import PING_INTERVAL, PING_TIMEOUT, WS_MAX_BYTES, _listen, server_config
+from mlmg.apps.server.protocols import HEAD_TIMEOUT
 from mlmg.motion.bvh import format_bvh
 from mlmg.motion.clip import Clip
 
@@ -153,6 +155,55 @@ def test_oversize_and_deep_messages_are_refused_without_a_traceback(live):
         while frames < 10:  # the other tab plays on
             frames += isinstance(good.recv(timeout=10), bytes)
     assert log.errors() == []
+
+
+def closed_by_server(sock: socket.socket) -> bool:
+    """Whether the server has closed ``sock`` (its end of file, or a reset), without waiting."""
+    try:
+        return sock.recv(1 << 16, socket.MSG_DONTWAIT) == b""
+    except BlockingIOError:
+        return False
+    except ConnectionError:
+        return True
+
+
+def length(response: bytes) -> int:
+    """The Content-Length of an HTTP response's head."""
+    return int(re.search(rb"content-length: (\d+)", response, re.IGNORECASE).group(1))
+
+
+def test_requests_that_never_finish_their_head_are_dropped_within_the_deadline(live):
+    """200 connections that send half a request's head (one of them a byte every quarter second,
+    one nothing at all, one after a whole request it was answered) are all closed within
+    HEAD_TIMEOUT (and a second of grace), none before it, while a request sent whole on a
+    connection opened with them is answered."""
+    app, host, port = live
+    opened = time.monotonic()
+    half = [socket.create_connection((host, port)) for _ in range(200)]
+    head = f"GET /api/info HTTP/1.1\r\nHost: {host}:{port}\r\nAccept: */*\r\n"
+    try:
+        half[2].sendall(f"{head}\r\n".encode())
+        answer = b""
+        while b"\r\n\r\n" not in answer or len(answer.partition(b"\r\n\r\n")[2]) < length(answer):
+            answer += half[2].recv(1 << 16)
+        assert answer.startswith(b"HTTP/1.1 200")
+        for sock in half[1:]:
+            sock.sendall(head.encode())
+        with httpx.Client(base_url=f"http://{host}:{port}", timeout=10) as http:
+            assert http.get("/api/info").status_code == 200
+        trickle = half[1]
+        while not all(map(closed_by_server, half)):
+            waited = time.monotonic() - opened
+            assert waited < HEAD_TIMEOUT + 1.0, f"{sum(map(closed_by_server, half))} of 200 closed after {waited:.1f} s"
+            with contextlib.suppress(OSError):
+                trickle.sendall(b"X")  # a byte every quarter second does not move the deadline
+            time.sleep(0.25 if waited < HEAD_TIMEOUT - 1.0 else 0.05)
+            if waited < HEAD_TIMEOUT - 0.5:
+                assert not any(map(closed_by_server, half)), f"closed before the deadline, after {waited:.1f} s"
+        print(f"200 half-sent requests dropped after {time.monotonic() - opened:.1f} s")
+    finally:
+        for sock in half:
+            sock.close()
 
 
 def fill_recording(session, frames: int, seed: int = 0) -> None:

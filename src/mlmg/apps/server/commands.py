@@ -16,12 +16,10 @@ from pathlib import Path
 
 import uvicorn
 from fastapi import FastAPI
-from starlette.types import Message
-from uvicorn.protocols.utils import ClientDisconnected
-from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from mlmg.apps.server.app import create_app
 from mlmg.apps.server.hosts import is_loopback
+from mlmg.apps.server.protocols import HeadDeadline, ViewerWebSocket
 from mlmg.apps.server.session import MAX_MESSAGE_BYTES
 from mlmg.errors import MlmgError
 from mlmg.runtime.controller import Settings
@@ -82,43 +80,19 @@ def _serve(app: FastAPI, host: str, port: int, open_browser: bool, what: str) ->
 
 
 def server_config(app: FastAPI) -> uvicorn.Config:
-    """How the viewer is served: capped websocket messages, and a client that stops reading (so
-    stops answering pings) cut off within PING_INTERVAL + PING_TIMEOUT seconds."""
+    """How the viewer is served: capped websocket messages, a client that stops reading (so
+    stops answering pings) cut off within PING_INTERVAL + PING_TIMEOUT seconds, and one that
+    does not finish a request's head within HEAD_TIMEOUT (``protocols``)."""
     return uvicorn.Config(
         app,
-        ws=_ViewerWebSocket,
+        http=HeadDeadline,
+        ws=ViewerWebSocket,
         ws_max_size=WS_MAX_BYTES,
         ws_ping_interval=PING_INTERVAL,
         ws_ping_timeout=PING_TIMEOUT,
         log_level="warning",
         access_log=False,
     )
-
-
-class _ViewerWebSocket(WebSocketsSansIOProtocol):
-    """uvicorn's websocket protocol with two changes.
-
-    A client whose ping goes unanswered is cut off. uvicorn only starts the closing handshake
-    then, which a client that does not read never finishes: its connection, and the session on
-    it, would live on (kept open by the unsent data) until the client went away.
-
-    A message the app sends after the protocol closed the connection itself (a message over
-    WS_MAX_BYTES, bad UTF-8, a ping unanswered) is a disconnect: ClientDisconnected, an OSError,
-    as ASGI asks of a send on a closed connection. uvicorn raised RuntimeError ("Unexpected ASGI
-    message 'websocket.send', after sending 'websocket.close'"), and the app cannot avoid that
-    send: it learns of the close from a message it may not have read yet, and until the unsent
-    data is out (slow, on a loaded machine) the connection is not reported lost."""
-
-    def keepalive_timeout(self) -> None:
-        super().keepalive_timeout()
-        self.transport.abort()  # connection_lost follows: the app is told the client went away
-
-    async def send(self, message: Message) -> None:  # type: ignore[override]
-        if self.close_sent and self.handshake_complete and self.initial_response is None:
-            if message["type"] == "websocket.close":
-                return  # closed already
-            raise ClientDisconnected
-        await super().send(message)
 
 
 def _open_when_up(server: uvicorn.Server, url: str, timeout: float = 10.0) -> None:
