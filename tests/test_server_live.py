@@ -157,6 +157,49 @@ def test_oversize_and_deep_messages_are_refused_without_a_traceback(live):
     assert log.errors() == []
 
 
+ESCAPED_QUOTES = '"' + '\\"' * 7999  # an unterminated string of 16,000 bytes: a regex for strings took 2 s on it
+
+
+def test_a_tab_keeps_its_frame_rate_while_four_clients_send_hostile_frames(live):
+    """Four clients send 16 KB frames of escaped quotes as fast as the server reads them (50 a
+    second each) for three seconds; each gets its error replies, and another tab's frames, as the
+    play loop stamped them, keep 30 fps with no gap over a quarter second (a quadratic check froze
+    it: no frame in 8 s)."""
+    app, host, port = live
+    url = f"ws://{host}:{port}/ws"
+    errors = [0] * 4
+
+    def hostile(i: int) -> None:
+        with connect(url, max_size=None) as ws:
+            json.loads(ws.recv(timeout=10))
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:
+                ws.send(ESCAPED_QUOTES)
+                while not isinstance(reply := ws.recv(timeout=10), str) or json.loads(reply)["type"] != "error":
+                    pass
+                assert json.loads(reply)["message"].startswith("not JSON: Unterminated string")
+                errors[i] += 1
+
+    with connect(url) as good:
+        json.loads(good.recv(timeout=10))
+        senders = [threading.Thread(target=hostile, args=(i,)) for i in range(4)]
+        for sender in senders:
+            sender.start()
+        stamps = []
+        start = time.monotonic()
+        while time.monotonic() - start < 3.0:
+            message = good.recv(timeout=10)
+            if isinstance(message, bytes):
+                stamps.append(float(np.frombuffer(message, "<f4", count=4)[3]))
+        for sender in senders:
+            sender.join(30)
+    gaps = np.diff(stamps)
+    print(f"hostile frames answered: {errors}; the other tab: {len(gaps) / gaps.sum():.1f} fps, "
+          f"largest gap {gaps.max() * 1e3:.0f} ms")
+    assert min(errors) >= 30  # each client was answered, over and over
+    assert len(gaps) / gaps.sum() >= 29.0 and gaps.max() < 0.25
+
+
 def closed_by_server(sock: socket.socket) -> bool:
     """Whether the server has closed ``sock`` (its end of file, or a reset), without waiting."""
     try:
@@ -225,10 +268,11 @@ def test_downloads_are_streamed_one_per_session_within_a_global_limit(live):
     """Five minutes of recording (9,000 frames, 21 MB of BVH) in flight for two sessions: the
     same session's second download is refused (429), a third session's too (503, try again), and
     once one ends the third goes through; the server's memory for a whole download stays below
-    the size of its text, which is never held whole."""
+    the size of its text, which is never held whole; downloads given up midway log nothing."""
     app, host, port = live
     base = f"http://{host}:{port}"
     with contextlib.ExitStack() as stack:
+        log = stack.enter_context(Records().on("uvicorn", "mlmg"))
         sockets = [stack.enter_context(connect(f"ws://{host}:{port}/ws")) for _ in range(3)]
         hellos = [json.loads(ws.recv(timeout=10)) for ws in sockets]
         for ws in sockets:
@@ -271,6 +315,7 @@ def test_downloads_are_streamed_one_per_session_within_a_global_limit(live):
         assert got.hexdigest() == digest  # the 9,000-frame file, whole
         print(f"a 9,000-frame download ({expected / 1e6:.1f} MB): {peak / 1e6:.1f} MB traced at most")
         assert peak < expected
+    assert log.errors() == []
 
 
 # --- a send after the connection closed ----------------------------------------------------------
