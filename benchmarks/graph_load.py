@@ -12,11 +12,14 @@ JSON, then a plain table.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import tempfile
 import time
 from pathlib import Path
 from unittest import mock
+
+import numpy as np
 
 from mlmg.graph import multilayer, store
 from mlmg.graph.validate import check_parts
@@ -58,8 +61,8 @@ def main() -> None:
             rows[f"verify={verify}"] = {"checked_ms": checked * 1e3, "unchecked_ms": unchecked * 1e3}
         with store.zipfile.ZipFile(path) as zf:
             meta = json.loads(zf.read(store.META))
-            names = [n for n in zf.namelist() if n.endswith(".npy")]
-            arrays = store._read_arrays(zf, names, path)
+            arrays = {store._key(n): np.load(io.BytesIO(zf.read(n)), allow_pickle=False)
+                      for n in zf.namelist() if n.endswith(".npy")}
         checks = []
         for _ in range(args.runs):
             start = time.perf_counter()

@@ -84,7 +84,7 @@ def test_a_file_over_the_size_limit_is_refused_before_reading(tmp_path: Path, mo
     path = tmp_path / "c.bvh"
     path.write_bytes(_chain_bvh(3))
     monkeypatch.setattr(bvh, "MAX_BYTES", 100)
-    with pytest.raises(BVHError, match=r"over the 0 MiB limit \(raise it with mlmg --max-input-mb N\)"):
+    with pytest.raises(BVHError, match=r"over the limit of 100 bytes \(raise it with mlmg --max-input-mb N\)"):
         load_bvh(path)
     monkeypatch.setattr(bvh, "MAX_BYTES", os.path.getsize(path))
     assert load_bvh(path).skeleton.n_joints == 4
@@ -101,6 +101,6 @@ def test_the_command_line_flag_sets_the_limit(tmp_path: Path, monkeypatch: pytes
     assert path.stat().st_size > 2**20
     result = CliRunner().invoke(app, ["--max-input-mb", "1", "info", str(path)])
     assert result.exit_code == 2
-    assert "over the 1 MiB limit" in result.output
+    assert "over the limit of 1 MiB" in result.output
     result = CliRunner().invoke(app, ["--max-input-mb", "100", "info", str(path)])
     assert result.exit_code == 0, result.output

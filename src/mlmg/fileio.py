@@ -1,6 +1,9 @@
 """Writing a user's files safely: each file is either the old one or the whole new one, a set of
 files written together lands as a unit, and targets are checked before long work starts.
 
+Inputs are read only from regular files, checked before they are opened: a FIFO would block the
+open forever and a device such as /dev/zero never ends (see ``open_input``).
+
 Temporary files are named ``.NAME.PID.RANDOM.tmp`` beside their target, so the next write to a
 target can tell the leftovers of a killed process (its PID is gone) from a live writer's. A set
 of files is committed through a journal (``.NAME.pair``) that lists the finished temporaries:
@@ -12,13 +15,59 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
-from mlmg.errors import OutputError
+from mlmg.errors import LocatedError, OutputError
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def _not_regular(mode: int) -> str | None:
+    """What a file of this mode is, if it is not a regular file (None if it is)."""
+    if stat.S_ISREG(mode):
+        return None
+    return next((kind for test, kind in _KINDS if test(mode)), "not a regular file")
+
+
+def open_input(path: str | os.PathLike[str], *, error: type[LocatedError], what: str) -> BinaryIO:
+    """``path`` opened for reading, if it is a regular file (after links), else ``error``.
+
+    The kind is checked before the open (opening a FIFO blocks until a writer comes; some devices
+    act when opened), the open does not block, and the descriptor is checked again: a file
+    swapped for another between the two is refused too. Other OSErrors (no such file, no
+    permission) are the caller's to word."""
+    text = os.fspath(path)
+    kind = _not_regular(os.stat(text).st_mode)
+    if kind is None:
+        fd = os.open(text, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+        kind = _not_regular(os.fstat(fd).st_mode)
+        if kind is None:
+            os.set_blocking(fd, True)
+            return os.fdopen(fd, "rb")
+        os.close(fd)
+    raise error(f"{kind}, not a regular file ({what} must be a file on disk)", text)
+
+
+def read_input(
+    path: str | os.PathLike[str], *, limit: int, error: type[LocatedError], what: str, hint: str = ""
+) -> bytes:
+    """The bytes of a regular file (``open_input``) of at most ``limit`` bytes, else ``error``.
+
+    The size on disk is checked before reading, and the read stops one byte past the limit (a
+    file that grows while it is read is refused, not read whole)."""
+    with open_input(path, error=error, what=what) as fh:
+        size = os.fstat(fh.fileno()).st_size
+        data = b"" if size > limit else fh.read(limit + 1)
+    if size > limit or len(data) > limit:
+        amount = f"{limit / 2**20:g} MiB" if limit >= 2**20 else f"{limit:,} bytes"
+        raise error(f"the file is over the limit of {amount}{hint}", os.fspath(path))
+    return data
 
 
 def check_writable(path: str | os.PathLike[str], *, force: bool = False) -> Path:

@@ -15,8 +15,8 @@ from rich.tree import Tree
 from mlmg._version import __version__
 from mlmg.apps.errors import OneLineTyper, err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
-from mlmg.errors import MlmgError, OutputError
-from mlmg.fileio import check_writable
+from mlmg.errors import MlmgError, OutputError, ScriptError
+from mlmg.fileio import check_writable, read_input
 
 if TYPE_CHECKING:
     from mlmg.motion.skeleton import Skeleton
@@ -474,8 +474,10 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
 
 def read_script(path: Path) -> str:
     """A Motion Script file's text, or an error naming the file (and the line of a bad byte)."""
+    from mlmg.script.parser import MAX_SCRIPT_CHARS
+
     try:
-        data = path.read_bytes()
+        data = read_input(path, limit=4 * MAX_SCRIPT_CHARS, error=ScriptError, what="a Motion Script")
     except OSError as exc:
         raise MlmgError(f"{path}: cannot read the script: {exc.strerror}") from None
     try:

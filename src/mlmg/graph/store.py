@@ -15,6 +15,7 @@ compressed arrays are read; schema 1 clips have no source or channel table).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -24,15 +25,17 @@ import os
 import struct
 import zipfile
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, BinaryIO, NamedTuple
 
 import numpy as np
 
 from mlmg._version import __version__
 from mlmg.errors import GraphFileError, MlmgError
-from mlmg.fileio import atomic_writer
+from mlmg.fileio import atomic_writer, open_input
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.graph.validate import PartsError
+from mlmg.graph.validate import PartsError, array_limits, check_meta
 
 FORMAT = "mlmg-graph"
 SCHEMA = 3
@@ -42,7 +45,12 @@ ALIGN = 64
 _PAD_ID = 0xD935  # the extra-field id zipalign uses for padding
 _DATE = (1980, 1, 1, 0, 0, 0)
 MAX_JSON_BYTES = 64 << 20  # meta.json of a 10,000-clip library is a few MB
-MAX_INFLATED_BYTES = 1 << 30  # compressed (schema 1 and 2) arrays are read into memory, all of them
+# JSON's lists and objects, and its values, counted before it is parsed: Python holds an empty list
+# in 64 bytes, so 60 KB of zip inflating to 21 M of them took 1.7 GB. A 10,000-clip library's
+# meta.json holds about 300,000 lists and 1.5 M values.
+MAX_JSON_CONTAINERS = 2_000_000
+MAX_JSON_VALUES = 6_000_000
+MAX_INFLATED_BYTES = 256 << 20  # compressed (schema 1 and 2) arrays are read into memory, all of them
 _LOCAL_HEADER = struct.Struct("<4s5H3L2H")  # zip local file header, 30 bytes
 
 
@@ -114,7 +122,7 @@ def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
     return size
 
 
-def _data_offset(fh, info: zipfile.ZipInfo, path: Path) -> int:
+def _data_offset(fh: BinaryIO, info: zipfile.ZipInfo, path: Path) -> int:
     """Where an entry's data starts in the file (past its local header, whose extra field may
     differ from the central directory's)."""
     fh.seek(info.header_offset)
@@ -125,7 +133,18 @@ def _data_offset(fh, info: zipfile.ZipInfo, path: Path) -> int:
     return info.header_offset + _LOCAL_HEADER.size + header[9] + header[10]
 
 
-def _read_npy_header(fh, name: str, size: int, path: Path) -> tuple[tuple[int, ...], bool, np.dtype]:
+class _Header(NamedTuple):
+    """An array entry's .npy header, read before any of its data: shape, order, dtype, where the
+    data starts in the entry and (a stored entry) in the file."""
+
+    shape: tuple[int, ...]
+    fortran: bool
+    dtype: np.dtype
+    data_start: int
+    file_offset: int | None
+
+
+def _read_npy_header(fh: IO[bytes], name: str, size: int, path: Path) -> tuple[tuple[int, ...], bool, np.dtype]:
     """An entry's .npy header, read from ``fh`` and checked against the entry's ``size`` before
     anything is allocated: plain numbers only (no objects, records or foreign byte order), and
     exactly the bytes its shape needs (a header claiming 10**12 elements is refused here)."""
@@ -149,41 +168,69 @@ def _read_npy_header(fh, name: str, size: int, path: Path) -> tuple[tuple[int, .
     return shape, fortran, dtype
 
 
-def _mapped_array(view: mmap.mmap, fh, offset: int, name: str, size: int, path: Path) -> np.ndarray:
-    """The .npy array stored at ``offset``: a read-only view of the map, parsed from its header
-    (no pickle can be involved: only plain dtypes are accepted)."""
-    if offset + size > len(view):
-        raise GraphFileError(f"entry {name} runs past the end of the file", path)
-    fh.seek(offset)
-    shape, fortran, dtype = _read_npy_header(fh, name, size, path)
-    count = math.prod(shape)
-    flat = np.frombuffer(view, dtype=dtype, count=count, offset=fh.tell()) if count else np.zeros(0, dtype)
-    return flat.reshape(shape, order="F" if fortran else "C")
+def _header(zf: zipfile.ZipFile, fh: BinaryIO, name: str, path: Path) -> _Header:
+    """An entry's .npy header: read where the file stores it, or from the first bytes inflated."""
+    info = zf.getinfo(name)
+    if info.compress_type == zipfile.ZIP_STORED:
+        offset = _data_offset(fh, info, path)
+        if offset + info.file_size > os.fstat(fh.fileno()).st_size:
+            raise GraphFileError(f"entry {name} runs past the end of the file", path)
+        fh.seek(offset)
+        shape, fortran, dtype = _read_npy_header(fh, name, info.file_size, path)
+        return _Header(shape, fortran, dtype, fh.tell() - offset, fh.tell())
+    with _entry_reader(zf, name, path) as entry:
+        shape, fortran, dtype = _read_npy_header(entry, name, info.file_size, path)
+        return _Header(shape, fortran, dtype, entry.tell(), None)
 
 
-def _inflated_array(zf: zipfile.ZipFile, name: str, path: Path) -> np.ndarray:
-    """A compressed .npy entry (schema 1 and 2 files), its header checked before its data is read."""
-    size = zf.getinfo(name).file_size
-    with zf.open(name) as entry:
-        shape, fortran, dtype = _read_npy_header(entry, name, size, path)
-        data = entry.read(math.prod(shape) * dtype.itemsize)
-    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+def _mapped_array(view: mmap.mmap, header: _Header) -> np.ndarray:
+    """A stored entry's array: a read-only view of the file's map (no pickle can be involved:
+    only plain dtypes are accepted)."""
+    count = math.prod(header.shape)
+    if not count:
+        return np.zeros(header.shape, header.dtype)
+    flat = np.frombuffer(view, dtype=header.dtype, count=count, offset=header.file_offset)
+    return flat.reshape(header.shape, order="F" if header.fortran else "C")
+
+
+def _inflated_array(zf: zipfile.ZipFile, name: str, header: _Header, path: Path) -> np.ndarray:
+    """A compressed .npy entry (schema 1 and 2 files), inflated in steps straight into an array of
+    the size its checked header gives (the zip module stops at the entry's declared size)."""
+    out = np.empty(math.prod(header.shape), dtype=header.dtype)
+    with _entry_reader(zf, name, path) as entry:
+        entry.read(header.data_start)
+        view, filled = memoryview(out).cast("B"), 0
+        while filled < len(view):
+            got = entry.readinto(view[filled : filled + (1 << 24)])
+            if not got:
+                raise GraphFileError(f"entry {name} ends before its data does", path)
+            filled += got
+        view.release()
+    return out.reshape(header.shape, order="F" if header.fortran else "C")
+
+
+@contextlib.contextmanager
+def _entry_reader(zf: zipfile.ZipFile, name: str, path: Path) -> Iterator[IO[bytes]]:
+    """A compressed entry opened for reading, whatever zlib or the zip module say of damage
+    raised as the GraphFileError that names the entry."""
+    try:
+        with zf.open(name) as entry:
+            yield entry
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
+        raise GraphFileError(f"entry {name} is damaged ({exc})", path) from None
 
 
 def _verify(zf: zipfile.ZipFile, name: str, digest: str, path: Path) -> None:
     """Stream an entry through SHA-256 (without holding it, nor mapping it)."""
     h = hashlib.sha256()
-    try:
-        with zf.open(name) as entry:
-            while chunk := entry.read(1 << 24):
-                h.update(chunk)
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
-        raise GraphFileError(f"entry {name} is damaged ({exc})", path) from None
+    with _entry_reader(zf, name, path) as entry:
+        while chunk := entry.read(1 << 24):
+            h.update(chunk)
     if h.hexdigest() != digest:
         raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
 
 
-def _verify_all(zf: zipfile.ZipFile, sums: dict[str, str], path: Path) -> None:
+def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: Path) -> None:
     """Every entry's SHA-256: a stored one hashed where the file maps it (no read through the
     zip module, whose copies and CRC took half the time of a large graph's load), a
     compressed one streamed."""
@@ -192,7 +239,7 @@ def _verify_all(zf: zipfile.ZipFile, sums: dict[str, str], path: Path) -> None:
         _verify(zf, name, sums[name], path)
     if not stored:
         return
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
+    with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
         data = memoryview(view)
         try:
             for name in sorted(stored):
@@ -206,11 +253,10 @@ def _verify_all(zf: zipfile.ZipFile, sums: dict[str, str], path: Path) -> None:
             data.release()
 
 
-def _check_entries(zf: zipfile.ZipFile, path: Path) -> None:
+def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
     """Refuse, from the zip directory alone, an entry that would cost more than the file is
     worth: a method mlmg does not write, a stored entry larger than the file, a JSON entry over
     MAX_JSON_BYTES, or compressed entries inflating past MAX_INFLATED_BYTES in all."""
-    file_size = path.stat().st_size
     inflated = 0
     for info in zf.infolist():
         name, size = info.filename, info.file_size
@@ -231,11 +277,27 @@ def _check_entries(zf: zipfile.ZipFile, path: Path) -> None:
                 )
 
 
+def _json(zf: zipfile.ZipFile, name: str, path: Path) -> object:
+    """A JSON entry (its size already bounded by the directory), its lists, objects and values
+    counted before it is parsed: an over-count (brackets and commas inside strings count too)
+    that bounds what the parser builds."""
+    data = zf.read(name)
+    containers = data.count(b"[") + data.count(b"{")
+    values = data.count(b",") + 1
+    if containers > MAX_JSON_CONTAINERS or values > MAX_JSON_VALUES:
+        raise GraphFileError(
+            f"entry {name} holds {containers:,} lists and objects and {values:,} values, above the "
+            f"{MAX_JSON_CONTAINERS:,} and {MAX_JSON_VALUES:,} allowed",
+            path,
+        )
+    return json.loads(data)
+
+
 def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:
     """The manifest, its format, schema and checksum table checked for type."""
     if MANIFEST not in names:
         raise GraphFileError("not a .mlmg graph file (no manifest): written by another program?", path)
-    manifest = json.loads(zf.read(MANIFEST))
+    manifest = _json(zf, MANIFEST, path)
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise GraphFileError("not a .mlmg graph file (foreign manifest)", path)
     schema = manifest.get("schema")
@@ -274,50 +336,86 @@ DAMAGE = (
 
 
 def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLayerGraph:
-    """Open a .mlmg file, checking format, schema version, entry sizes, (``verify``) every
+    """Open a .mlmg file, checking that it is a regular file, then format, schema version, entry
+    sizes, meta.json, every array's header against what meta.json needs, (``verify``) every
     checksum and then every part (mlmg.graph.validate): anything wrong is a GraphFileError.
 
-    Uncompressed arrays are memory-mapped; compressed ones (schema 1 files) are read."""
+    Uncompressed arrays are memory-mapped; compressed ones (schema 1 and 2 files) are read."""
     path = Path(path)
     try:
-        zf = zipfile.ZipFile(path)
+        fh = open_input(path, error=GraphFileError, what="a graph")
     except FileNotFoundError:
         raise GraphFileError("no such graph file", path) from None
-    except IsADirectoryError:
-        raise GraphFileError("a directory, not a graph file", path) from None
-    except DAMAGE:
-        raise GraphFileError(
-            "not a .mlmg graph file (not a zip archive, or truncated); rebuild it with `mlmg build`", path
-        ) from None
-    try:
-        with zf:
-            _check_entries(zf, path)
-            manifest = _manifest(zf, set(zf.namelist()), path)
-            sums = manifest["sha256"]
-            if verify:
-                _verify_all(zf, sums, path)
-            meta = json.loads(zf.read(META))
-            arrays = _read_arrays(zf, [n for n in sums if n != META], path)
-            return MultiLayerGraph.from_parts(meta, arrays)
-    except GraphFileError:
-        raise
-    except PartsError as exc:
-        raise GraphFileError(str(exc), path) from None
-    except (MlmgError, *DAMAGE) as exc:
-        damage = f"{type(exc).__name__}: {_clip(exc, 200)}"
-        raise GraphFileError(f"the file's contents are damaged ({damage})", path) from None
+    except OSError as exc:
+        raise GraphFileError(f"cannot read the file: {exc.strerror}", path) from None
+    with fh:
+        try:
+            zf = zipfile.ZipFile(fh)
+        except DAMAGE:
+            raise GraphFileError(
+                "not a .mlmg graph file (not a zip archive, or truncated); rebuild it with `mlmg build`", path
+            ) from None
+        try:
+            with zf:
+                return _load(zf, fh, path, verify)
+        except GraphFileError:
+            raise
+        except PartsError as exc:
+            raise GraphFileError(str(exc), path) from None
+        except (MlmgError, *DAMAGE) as exc:
+            damage = f"{type(exc).__name__}: {_clip(exc, 200)}"
+            raise GraphFileError(f"the file's contents are damaged ({damage})", path) from None
 
 
-def _read_arrays(zf: zipfile.ZipFile, names: list[str], path: Path) -> dict[str, np.ndarray]:
+def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiLayerGraph:
+    _check_entries(zf, os.fstat(fh.fileno()).st_size, path)
+    sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
+    if verify:
+        _verify(zf, META, sums[META], path)
+    meta = _json(zf, META, path)
+    check_meta(meta)  # what the arrays' sizes are checked against, before any of them is read
+    headers = {n: _header(zf, fh, n, path) for n in sums if n != META}
+    limits = array_limits(meta, _frames(zf, fh, headers, len(meta["clips"]), path))
+    for name, header in headers.items():
+        key = _key(name)
+        if key in limits and math.prod(header.shape) > limits[key]:
+            raise GraphFileError(
+                f"entry {name} claims shape {header.shape}: more than the {limits[key]:,} values "
+                "a graph of meta.json's clips, joints and frames holds there",
+                path,
+            )
+    if verify:
+        _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, path)
+    # an entry mlmg does not know is checked (above) but not read: it could be any size
+    arrays = _read_arrays(zf, fh, {n: h for n, h in headers.items() if _key(n) in limits}, path)
+    return MultiLayerGraph.from_parts(meta, arrays)
+
+
+def _key(name: str) -> str:
+    return name.removeprefix("arrays/").removesuffix(".npy")
+
+
+def _frames(zf: zipfile.ZipFile, fh: BinaryIO, headers: dict[str, _Header], n_clips: int, path: Path) -> int:
+    """The frames of all clips, from clips/lengths (read first, if it holds one whole number per
+    clip), for the sizes of the per-frame arrays; 0 if it does not (validate then says why)."""
+    name = "arrays/clips/lengths.npy"
+    header = headers.get(name)
+    if header is None or header.dtype.kind not in "iu" or header.shape != (n_clips,):
+        return 0
+    lengths = _read_arrays(zf, fh, {name: header}, path)["clips/lengths"]
+    return int(np.clip(lengths, 0, 1 << 40).astype(np.int64).sum())
+
+
+def _read_arrays(
+    zf: zipfile.ZipFile, fh: BinaryIO, headers: dict[str, _Header], path: Path
+) -> dict[str, np.ndarray]:
+    """Each entry's array, by the key from_parts uses: stored ones mapped, compressed ones inflated."""
     arrays: dict[str, np.ndarray] = {}
-    stored = [n for n in names if zf.getinfo(n).compress_type == zipfile.ZIP_STORED]
+    stored = {n: h for n, h in headers.items() if h.file_offset is not None}
     if stored:
-        with open(path, "rb") as fh:
-            view = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-            for name in stored:
-                info = zf.getinfo(name)
-                arrays[name] = _mapped_array(view, fh, _data_offset(fh, info, path), name, info.file_size, path)
-    for name in names:
+        view = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        arrays.update((n, _mapped_array(view, h)) for n, h in stored.items())
+    for name, header in headers.items():
         if name not in arrays:
-            arrays[name] = _inflated_array(zf, name, path)
-    return {n.removeprefix("arrays/").removesuffix(".npy"): a for n, a in arrays.items()}
+            arrays[name] = _inflated_array(zf, name, header, path)
+    return {_key(n): a for n, a in arrays.items()}

@@ -17,12 +17,16 @@ import numpy as np
 from mlmg.errors import MlmgError
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.motion.axes import UP_AXES
+from mlmg.motion.bvh import MAX_COORDINATE
 from mlmg.motion.feet import find_legs
+from mlmg.motion.resample import MAX_FPS, MIN_FPS, same_rate
 from mlmg.motion.skeleton import CHANNEL_NAMES, Skeleton
 
 STATS = ("nodes", "playback_edges", "transition_edges", "clips")
 FLOAT_COLUMNS = ("rms", "theta", "x0", "z0", "cost")
 INDEX_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")  # in schema 1 files only
+UNIT_TOLERANCE = 1e-3  # of a rotation quaternion's length: float32 files and slerp stay far inside it
+CONNECTIVITY_MODES = ("auto", "fixed", "quantile")  # how a layer's threshold was chosen (Connectivity.mode)
 MAX_SEGMENT = 1 << 20  # frames in an OMS segment: far above any clip, far below an absurd number
 
 
@@ -133,8 +137,11 @@ def _in_range(a: np.ndarray, lo: int | np.ndarray, hi: int | np.ndarray, key: st
         i = np.unravel_index(int(np.argmax(bad)), a.shape)
         hi_at = hi if np.isscalar(hi) else np.broadcast_to(hi, a.shape)[i]
         lo_at = lo if np.isscalar(lo) else np.broadcast_to(lo, a.shape)[i]
-        at = i[0] if len(i) == 1 else tuple(int(x) for x in i)
-        raise PartsError(f"array {key}[{at}] is {a[i]}, outside the {what} {lo_at}..{hi_at - 1}")
+        raise PartsError(f"array {key}[{_at(i)}] is {a[i]}, outside the {what} {lo_at}..{hi_at - 1}")
+
+
+def _at(index: tuple) -> object:
+    return int(index[0]) if len(index) == 1 else tuple(int(x) for x in index)
 
 
 def _finite(a: np.ndarray, key: str, *, allow_inf: bool = False, least: float | None = None) -> None:
@@ -147,39 +154,138 @@ def _finite(a: np.ndarray, key: str, *, allow_inf: bool = False, least: float | 
         bad |= a < least
     if bad.any():
         i = np.unravel_index(int(np.argmax(bad)), a.shape)
-        at = i[0] if len(i) == 1 else tuple(int(x) for x in i)
         need = "finite" if not allow_inf else "a number"
-        raise PartsError(f"array {key}[{at}] is {a[i]}, not {need}" + (f" >= {least}" if least is not None else ""))
+        raise PartsError(f"array {key}[{_at(i)}] is {a[i]}, not {need}" + (f" >= {least}" if least is not None else ""))
+
+
+def _coordinates(a: np.ndarray, key: str) -> None:
+    """Finite positions no farther out than MAX_COORDINATE: distances square them, and 1e200
+    overflowed into warnings and a build that found no transition, naming the wrong cause."""
+    if a.size == 0:
+        return
+    lo, hi = a.min(), a.max()  # NaN and inf show in these two
+    if np.isfinite(lo) and np.isfinite(hi) and lo >= -MAX_COORDINATE and hi <= MAX_COORDINATE:
+        return
+    _finite(a, key)
+    i = np.unravel_index(int(np.argmax(np.abs(a) > MAX_COORDINATE)), a.shape)
+    raise PartsError(f"array {key}[{_at(i)}] is {a[i]}, beyond the {MAX_COORDINATE:g} a position may reach")
+
+
+def _unit_quaternions(a: np.ndarray, key: str) -> None:
+    """Finite rotations of length 1, in chunks of frames (no copy of a large library's array): a
+    zero quaternion is no rotation (scipy refuses it), and 1e300 overflows every product."""
+    flat = a.reshape(-1, 4)
+    for lo in range(0, flat.shape[0], 1 << 20):
+        part = np.asarray(flat[lo : lo + (1 << 20)], dtype=np.float64)
+        with np.errstate(all="ignore"):
+            bad = ~(np.abs(np.einsum("ij,ij->i", part, part) - 1.0) <= 2 * UNIT_TOLERANCE)  # NaN: refused
+        if bad.any():
+            k = int(np.argmax(bad))
+            at = tuple(np.unravel_index(lo + k, a.shape[:-1]))
+            q = part[k]
+            if not np.isfinite(q).all():
+                c = int(np.argmax(~np.isfinite(q)))
+                raise PartsError(f"array {key}[{_at((*at, c))}] is {q[c]}, not finite")
+            length = float(np.linalg.norm(q))
+            raise PartsError(f"array {key}[{_at(at)}] is {q.tolist()}, not a unit quaternion (length {length:.3g})")
 
 
 # --- the checks ---------------------------------------------------------------------------------------
 
-def check_parts(meta: object, arrays: dict[str, np.ndarray]) -> None:
-    """Raise PartsError naming the first thing in ``meta`` and ``arrays`` that the graph
-    (MultiLayerGraph.from_parts) and the run time could not safely use."""
+def check_meta(meta: object) -> None:
+    """Raise PartsError naming the first thing in meta.json, read alone, that the graph could not
+    use: what the arrays are then checked against (their sizes before they are read, see
+    ``array_limits``, and their values in ``check_parts``)."""
     if not isinstance(meta, dict):
         raise PartsError(f"meta.json holds {_show(meta)}, not a JSON object")
     _str(meta, "name", "meta")
-    n_joints, n_channels = _check_skeleton(meta, arrays)
-    lengths = _check_clips(meta, arrays, n_joints, n_channels)
-    window = _int(meta, "window", "meta", 1, int(lengths.max()))
+    n_joints = _check_skeleton_meta(meta)
+    n_clips = _check_clips_meta(meta, n_joints)
+    _int(meta, "window", "meta", 1, 1 << 40)  # and at most the longest clip: check_parts
     _int(meta, "oms_segment", "meta", 1, MAX_SEGMENT)
-    if "build_info" in meta and not isinstance(meta["build_info"], dict):
-        raise PartsError("meta.build_info is not a JSON object")
-    _check_feet(arrays, int(lengths.sum()), n_joints, meta)
+    _check_build_info(meta)
     layers = _list(meta, "layers", "meta", nonempty=True)
     parents = [_int(lm, "parent", f"layer {i}", -1, len(layers) - 1) for i, lm in enumerate(layers)]
     try:
-        tree = LayerTree.from_parents(parents)
+        LayerTree.from_parents(parents)
     except MlmgError as exc:
         raise PartsError(str(exc)) from None
-    joints = [_check_layer(meta, arrays, i, lengths, window, n_joints) for i in range(len(layers))]
+    for i in range(len(layers)):
+        _check_layer_meta(meta, i, n_clips)
+    _unique([_str(lm, "name", f"layer {i}") for i, lm in enumerate(layers)], "layer")
+
+
+def check_parts(meta: object, arrays: dict[str, np.ndarray]) -> None:
+    """Raise PartsError naming the first thing in ``meta`` and ``arrays`` that the graph
+    (MultiLayerGraph.from_parts) and the run time could not safely use."""
+    check_meta(meta)
+    assert isinstance(meta, dict)  # check_meta says so; for the type checker
+    n_joints, n_channels = _check_skeleton(meta, arrays)
+    lengths = _check_clips(meta, arrays, n_joints, n_channels)
+    window = _int(meta, "window", "meta", 1, int(lengths.max()))
+    _check_feet(arrays, int(lengths.sum()), n_joints, meta)
+    tree = LayerTree.from_parents([lm["parent"] for lm in meta["layers"]])
+    joints = [_check_layer(meta, arrays, i, lengths, window, n_joints) for i in range(len(meta["layers"]))]
     for child, parent in enumerate(tree.parents.tolist()):
         if parent >= 0 and not np.isin(joints[child], joints[parent]).all():
             raise PartsError(f"layer {child}'s joints are not all in its parent layer {parent}")
 
 
-def _check_skeleton(meta: dict, arrays: dict[str, np.ndarray]) -> tuple[int, int]:
+def array_limits(meta: dict, frames: int) -> dict[str, int]:
+    """The most values each array of a graph file can hold, from its meta.json (passed by
+    check_meta) and its clips' frames: what an array's .npy header is checked against before its
+    data is read or inflated. Names missing here are no arrays of a graph (the reader skips them)."""
+    joints, clips = len(meta["skeleton"]["names"]), len(meta["clips"])
+    channels = sum(len(c) for c in meta["skeleton"]["channels"])
+    nodes = frames + clips  # a node per frame of each clip, and one past its last
+    transitions = nodes * nodes
+    square = clips * clips
+    limits = {
+        "skeleton/parents": joints, "skeleton/offsets": 3 * joints, "clips/lengths": clips,
+        "clips/rotations": 4 * frames * joints, "clips/translations": 3 * frames * joints,
+        "clips/channel_values": frames * channels, "clips/offsets": 3 * clips * joints,
+        "feet/legs": 4 * joints, "feet/contacts": frames * joints, "feet/knee_range": 2 * joints,
+    }
+    per_layer = {
+        "joints": joints, "weights": joints, "members": clips, "node_clip": nodes, "node_frame": nodes,
+        "trans_src": transitions, "trans_dst": transitions, "level_cost": square, "level_cost_pairs": 2 * square,
+        "level_cost_values": square, "level_dist": square, "level_pred": square, "oms": square,
+        "coverage_before": clips, "coverage_after": clips, "connectivity_curve": 3 * (transitions + 1),
+        **{f"transitions/{c}": transitions for c in (*FLOAT_COLUMNS, *INDEX_COLUMNS)},
+    }
+    for i in range(len(meta["layers"])):
+        limits.update((f"layers/{i}/{k}", v) for k, v in per_layer.items())
+    return limits
+
+
+def _unique(names: list[str], what: str) -> None:
+    """Names are looked up without case (mlmg.names): two that differ only in case are one name."""
+    first: dict[str, int] = {}
+    for i, name in enumerate(names):
+        j = first.setdefault(name.lower(), i)
+        if j != i:
+            raise PartsError(f"{what} {i} is named {_show(name)} like {what} {j}: every {what} needs its own name")
+
+
+def _rate(v: object) -> bool:
+    return _is_number(v) and MIN_FPS <= v <= MAX_FPS
+
+
+def _check_build_info(meta: dict) -> None:
+    """The build's notes that the reports read: where the up axis came from, the clips resampled."""
+    info = meta.get("build_info", {})
+    if not isinstance(info, dict):
+        raise PartsError("meta.build_info is not a JSON object")
+    if not isinstance(info.get("up_detected", False), bool):
+        raise PartsError(f"meta.build_info.up_detected is {_show(info['up_detected'])}, not true or false")
+    resampled = info.get("resampled", {})
+    if not isinstance(resampled, dict) or not all(isinstance(k, str) and _rate(v) for k, v in resampled.items()):
+        raise PartsError(f"meta.build_info.resampled is {_show(resampled)}, not an object of clip names and "
+                         f"the rates they were captured at ({MIN_FPS:g} to {MAX_FPS:g} fps)")
+
+
+def _check_skeleton_meta(meta: dict) -> int:
+    """The skeleton's names, channels, end sites and up axis; returns the number of joints."""
     sm = _field(meta, "skeleton", "meta")
     names = _list(sm, "names", "meta.skeleton", nonempty=True)
     _strings(names, "meta.skeleton.names")
@@ -194,21 +300,34 @@ def _check_skeleton(meta: dict, arrays: dict[str, np.ndarray]) -> tuple[int, int
     _end_sites(_field(sm, "end_sites", "meta.skeleton"), n, "meta.skeleton.end_sites")
     if sm.get("up", "y") not in UP_AXES:  # files before it was kept were Y-up
         raise PartsError(f"meta.skeleton.up is {_show(sm['up'])}, not one of {', '.join(UP_AXES)}")
+    return n
+
+
+def _check_skeleton(meta: dict, arrays: dict[str, np.ndarray]) -> tuple[int, int]:
+    sm = meta["skeleton"]
+    n = len(sm["names"])
     parents = _array(arrays, "skeleton/parents", "i", (n,))
     # depth-first order (each parent before its child) is what rules out a cycle
     _in_range(parents[1:], -1 if n == 1 else 0, np.arange(1, n), "skeleton/parents", "joints before it")
     if parents[0] != -1:
         raise PartsError(f"array skeleton/parents[0] is {parents[0]}, not -1 (the root)")
-    _finite(_array(arrays, "skeleton/offsets", "f", (n, 3)), "skeleton/offsets")
-    return n, sum(len(c) for c in channels)
+    _coordinates(_array(arrays, "skeleton/offsets", "f", (n, 3)), "skeleton/offsets")
+    return n, sum(len(c) for c in sm["channels"])
 
 
-def _check_clips(meta: dict, arrays: dict[str, np.ndarray], n_joints: int, n_channels: int) -> np.ndarray:
+def _check_clips_meta(meta: dict, n_joints: int) -> int:
+    """Each clip's name, rate, tags, source and end sites; returns the number of clips. A graph
+    plays at one rate (the build resampled every clip to it)."""
     clips = _list(meta, "clips", "meta", nonempty=True)
     for i, cm in enumerate(clips):
         where = f"clip {i}"
         _str(cm, "name", where)
-        _number(cm, "fps", where, positive=True)
+        fps = _number(cm, "fps", where, positive=True)
+        if not MIN_FPS <= fps <= MAX_FPS:
+            raise PartsError(f"{where}.fps is {_show(cm['fps'])}, outside {MIN_FPS:g} to {MAX_FPS:g} frames a second")
+        if not same_rate(fps, clips[0]["fps"]):
+            raise PartsError(f"{where}.fps is {fps:g}, but clip 0 plays at {clips[0]['fps']:g}: "
+                             "a graph's clips share one rate")
         _strings(_field(cm, "tags", where), f"{where}.tags")
         if cm.get("source") is not None:
             _str(cm, "source", where)
@@ -216,18 +335,23 @@ def _check_clips(meta: dict, arrays: dict[str, np.ndarray], n_joints: int, n_cha
             raise PartsError(f"{where}.channel_values is {_show(cm['channel_values'])}, not true or false")
         if cm.get("end_sites") is not None:
             _end_sites(cm["end_sites"], n_joints, f"{where}.end_sites")
-    n_clips = len(clips)
+    _unique([cm["name"] for cm in clips], "clip")
+    return len(clips)
+
+
+def _check_clips(meta: dict, arrays: dict[str, np.ndarray], n_joints: int, n_channels: int) -> np.ndarray:
+    n_clips = len(meta["clips"])
     lengths = _array(arrays, "clips/lengths", "i", (n_clips,))
     _in_range(lengths, 1, 1 << 40, "clips/lengths", "frame counts")
     frames = int(lengths.sum())
-    _finite(_array(arrays, "clips/rotations", "f", (frames, n_joints, 4)), "clips/rotations")
-    _finite(_array(arrays, "clips/translations", "f", (frames, n_joints, 3)), "clips/translations")
+    _unit_quaternions(_array(arrays, "clips/rotations", "f", (frames, n_joints, 4)), "clips/rotations")
+    _coordinates(_array(arrays, "clips/translations", "f", (frames, n_joints, 3)), "clips/translations")
     if "clips/channel_values" in arrays:  # rows: the clips that keep a table (checked by from_parts)
         # not read for finiteness: only writing an unchanged clip back reads it, and its pages stay
         # unmapped until then (rotations and translations the run time reads whole at its start)
         _array(arrays, "clips/channel_values", "f", (None, n_channels))
     if "clips/offsets" in arrays:
-        _finite(_array(arrays, "clips/offsets", "f", (n_clips, n_joints, 3)), "clips/offsets")
+        _coordinates(_array(arrays, "clips/offsets", "f", (n_clips, n_joints, 3)), "clips/offsets")
     return lengths
 
 
@@ -248,16 +372,11 @@ def _check_feet(arrays: dict[str, np.ndarray], frames: int, n_joints: int, meta:
         raise PartsError(f"the file has {legs.shape[0]} legs, its skeleton {len(find_legs(skeleton))}")
 
 
-def _check_layer(
-    meta: dict, arrays: dict[str, np.ndarray], i: int, lengths: np.ndarray, window: int, n_joints: int
-) -> np.ndarray:
-    """One layer's metadata and arrays; returns its joints."""
+def _check_layer_meta(meta: dict, i: int, n_clips: int) -> None:
+    """One layer's metadata: root, exclusions, threshold, per-clip tags, statistics, connectivity."""
     lm = meta["layers"][i]
-    where, p = f"layer {i}", f"layers/{i}/"
-    names = meta["skeleton"]["names"]
-    n_clips = lengths.size
-    _str(lm, "name", where)
-    if _str(lm, "root", where) not in names:
+    where = f"layer {i}"
+    if _str(lm, "root", where) not in meta["skeleton"]["names"]:
         raise PartsError(f"{where}.root {_show(lm['root'])} is not a joint of the skeleton")
     _strings(_field(lm, "exclude", where), f"{where}.exclude")
     _number(lm, "threshold", where)
@@ -270,6 +389,17 @@ def _check_layer(
             raise PartsError(f"{where}.{stats} is not an object of {', '.join(STATS)}")
         for key in STATS:
             _int(block, key, f"{where}.{stats}", 0, 1 << 62)
+    if "connectivity" in lm:
+        _check_connectivity(lm["connectivity"], where, n_clips)
+
+
+def _check_layer(
+    meta: dict, arrays: dict[str, np.ndarray], i: int, lengths: np.ndarray, window: int, n_joints: int
+) -> np.ndarray:
+    """One layer's arrays; returns its joints."""
+    p = f"layers/{i}/"
+    n_clips = lengths.size
+    for stats in ("before", "after"):
         _finite(_array(arrays, p + f"coverage_{stats}", "f", (n_clips,)), p + f"coverage_{stats}")
     joints = _array(arrays, p + "joints", "i", (None,))
     _in_range(joints, 0, n_joints, p + "joints", "joints")
@@ -277,13 +407,14 @@ def _check_layer(
         raise PartsError(f"array {p}joints is empty or repeats a joint")
     _finite(_array(arrays, p + "weights", "f", joints.shape), p + "weights", least=0.0)
     members = _array(arrays, p + "members", "i", (None,))
+    if members.size == 0:
+        raise PartsError(f"array {p}members is empty: the layer has no clips")
     _in_range(members, 0, n_clips, p + "members", "clips")
     _check_nodes(arrays, p, lengths, window)
     _check_level(arrays, p, n_clips)
     _finite(_array(arrays, p + "oms", "f", (n_clips, n_clips)), p + "oms", allow_inf=True)
-    if "connectivity" in lm:
-        _check_connectivity(lm["connectivity"], where, n_clips)
-        _array(arrays, p + "connectivity_curve", "f", (None, 3))
+    if "connectivity" in meta["layers"][i]:
+        _finite(_array(arrays, p + "connectivity_curve", "f", (None, 3)), p + "connectivity_curve", least=0.0)
     return joints
 
 
@@ -348,7 +479,8 @@ def _check_level(arrays: dict[str, np.ndarray], p: str, n_clips: int) -> None:
 
 def _check_connectivity(conn: object, where: str, n_clips: int) -> None:
     where += ".connectivity"
-    _str(conn, "mode", where)
+    if _str(conn, "mode", where) not in CONNECTIVITY_MODES:
+        raise PartsError(f"{where}.mode is {_show(conn['mode'])}, not one of {', '.join(CONNECTIVITY_MODES)}")
     for key in ("threshold", "ceiling", "height", "target", "reach"):
         _number(conn, key, where)
     for b in _list(conn, "bridges", where):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import re
-import stat
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -17,11 +16,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from mlmg.errors import BVHError
-from mlmg.fileio import atomic_write_bytes
+from mlmg.fileio import atomic_write_bytes, read_input
 from mlmg.motion import quat
 from mlmg.motion._motion_parse import scan_numbers
 from mlmg.motion.axes import file_pose, file_skeleton
 from mlmg.motion.clip import Clip, check_same_skeleton
+from mlmg.motion.resample import MAX_FPS, MIN_FPS
 from mlmg.motion.skeleton import CHANNEL_NAMES, POSITION_CHANNELS, Skeleton
 
 _FRAMES = re.compile(rb"[ \t]*Frames[ \t]*:?[ \t]*(\S*)[ \t]*\r?", re.IGNORECASE)
@@ -32,6 +32,7 @@ _HIERARCHY_KEYWORDS = ("JOINT", "End", "}", "{", "OFFSET", "CHANNELS")
 
 MAX_DEPTH = 512  # joints nested deeper than this are refused (real skeletons have a few dozen levels)
 MAX_JOINTS = 100_000
+MAX_COORDINATE = 1e7  # |OFFSET| and position channels: 100 km in cm; squared and summed, still far from overflow
 MAX_BYTES = 1 << 30  # files larger than this are refused unless the limit is raised (mlmg --max-input-mb)
 _QUOTE_CHARS = 40  # what an error message quotes of a token or line at most
 
@@ -102,6 +103,8 @@ class _Tokens:
             raise self.error(f"expected {what}, found {_clipped(tok)}", line) from None
         if not np.isfinite(value):
             raise self.error(f"{what} is {_clipped(tok)}, expected a finite number", line)
+        if abs(value) > MAX_COORDINATE:
+            raise self.error(f"{what} is {_clipped(tok)}, beyond the {MAX_COORDINATE:g} a position may reach", line)
         return value
 
 
@@ -266,6 +269,10 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
     if not np.isfinite(frame_time) or frame_time <= 0:
         message = f"'Frame Time:' must be a positive number of seconds, found {_quoted(time_text)}"
         raise BVHError(message, path, time_line)
+    if not 1 / MAX_FPS <= frame_time <= 1 / MIN_FPS:  # checked before anything is sized by the rate
+        message = (f"'Frame Time:' is {_quoted(time_text)}, not {1 / MAX_FPS:g} to {1 / MIN_FPS:g} s "
+                   f"(mlmg reads clips of {MIN_FPS:g} to {MAX_FPS:g} frames a second)")
+        raise BVHError(message, path, time_line)
 
     body = data[pos:]
     first_data_line = time_line + 1
@@ -307,10 +314,25 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
                           for c in chans][column]
         raise BVHError(f"frame {frame}: {channel} of joint {joint!r} is {table[frame, column]}, "
                        "expected a finite number", path, line)
+    _check_positions(skeleton, table, path, first_data_line, filled)
     rotations, translations = channels_to_pose(skeleton, table)
     clip_name = name if name is not None else Path(path).stem
     return Clip(skeleton, rotations, translations, fps=1.0 / frame_time, name=clip_name,
                 source=path, channel_values=table)
+
+
+def _check_positions(skeleton: Skeleton, table: np.ndarray, path: str, first_line: int, lines: np.ndarray) -> None:
+    """Position channels no farther out than MAX_COORDINATE (as OFFSETs): distances square them."""
+    columns = [(name, chan) for name, chans in zip(skeleton.names, skeleton.channels, strict=True) for chan in chans]
+    positions = np.flatnonzero([chan in POSITION_CHANNELS for _, chan in columns])
+    if positions.size == 0:
+        return
+    far = np.abs(table[:, positions]) > MAX_COORDINATE
+    if far.any():
+        frame, k = np.unravel_index(int(np.argmax(far)), far.shape)
+        joint, channel = columns[positions[k]]
+        raise BVHError(f"frame {frame}: {channel} of joint {joint!r} is {table[frame, positions[k]]:g}, beyond the "
+                       f"{MAX_COORDINATE:g} a position may reach", path, first_line + int(lines[frame]))
 
 
 def channels_to_pose(skeleton: Skeleton, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -372,17 +394,10 @@ def load_bvh(path: str | os.PathLike[str], name: str | None = None, tags: Iterab
     """Read a BVH file into a Clip (name defaults to the file's stem)."""
     path = os.fspath(path)
     try:
-        info = os.stat(path)
-        if not stat.S_ISREG(info.st_mode):
-            raise BVHError("not a regular file (a BVH clip must be a file on disk)", path)
-        with open(path, "rb") as fh:
-            data = fh.read(MAX_BYTES + 1)
+        data = read_input(path, limit=MAX_BYTES, error=BVHError, what="a BVH clip",
+                          hint=" (raise it with mlmg --max-input-mb N)")
     except OSError as exc:
         raise BVHError(f"cannot read the file: {exc.strerror}", path) from None
-    if len(data) > MAX_BYTES:
-        raise BVHError(
-            f"the file is over the {MAX_BYTES / 2**20:.0f} MiB limit (raise it with mlmg --max-input-mb N)", path
-        )
     clip = parse_bvh(data, path, name)
     clip.tags = tuple(tags)
     return clip

@@ -12,6 +12,11 @@ from mlmg.errors import BVHError
 from mlmg.motion import quat
 from mlmg.motion.clip import Clip
 
+# the frame rates mlmg reads (a BVH's 'Frame Time', a graph file's clips, a config's fps): far
+# outside any capture, and what keeps every frame count and per-frame step finite
+MIN_FPS = 1.0
+MAX_FPS = 10_000.0
+MAX_UPSAMPLE = 8.0  # a project rate at most this many times a clip's own: more invents nearly every frame
 RATE_TOLERANCE = 1e-4  # relative: "Frame Time: 0.00833333" is 120 fps, not a rate to resample to
 
 

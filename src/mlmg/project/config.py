@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pydantic.fields import FieldInfo
 
 from mlmg.errors import ConfigError
+from mlmg.fileio import read_input
 
 DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
 # upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
@@ -30,6 +31,7 @@ MAX_DISTANCE = 1_000_000  # thresholds and ceilings, in the skeleton's units (cm
 MAX_TILE = 8192  # windows per side: a tile of float64 distances is then 512 MiB
 MAX_KEPT = 1_000_000
 MAX_WEIGHT = 1_000_000
+MAX_CONFIG_BYTES = 8 << 20  # a 10,000-clip library's config is about 2 MB
 
 
 class _Strict(BaseModel):
@@ -217,7 +219,8 @@ class ProjectConfig(_Strict):
     @model_validator(mode="after")
     def _names_known(self) -> ProjectConfig:
         layer_names = [layer.name for layer in self.layers]
-        for dup in {n for n in layer_names if layer_names.count(n) > 1}:
+        lowered = [n.lower() for n in layer_names]  # names are looked up without case (mlmg.names)
+        for dup in {n for n, low in zip(layer_names, lowered, strict=True) if lowered.count(low) > 1}:
             raise ValueError(f"layer {dup!r} is defined twice")
         known = {n.lower() for n in layer_names}
         first_named: dict[str, int] = {}
@@ -323,7 +326,7 @@ def load_config(path: str | Path) -> ProjectConfig:
     """Read and validate a project config file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_input(path, limit=MAX_CONFIG_BYTES, error=ConfigError, what="a config").decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read the config: {exc.strerror}", path) from None
     except UnicodeDecodeError:

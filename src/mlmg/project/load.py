@@ -17,7 +17,7 @@ from mlmg.errors import ConfigError, MlmgError
 from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
-from mlmg.motion.resample import nominal_rate, resample, same_rate
+from mlmg.motion.resample import MAX_UPSAMPLE, nominal_rate, resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 from mlmg.project.config import (
@@ -176,6 +176,20 @@ def _part(clip: Clip, cfg: ClipConfig, where: str, path: Path) -> Clip:
     return clip.frames(first, max(stop, first + 1))
 
 
+def _check_upsampling(clips: list[Clip], fps: float, path: Path) -> None:
+    """Refuse, before any frame is made, a project rate more than MAX_UPSAMPLE times a clip's:
+    nearly every frame would be invented (a 0.01 fps clip at 30 fps is 3,000 frames of one pose),
+    and the build's time grows with the square of the frames."""
+    slowest = min(clips, key=lambda c: c.fps)
+    if fps > MAX_UPSAMPLE * slowest.fps:
+        raise ConfigError(
+            f"the project plays at {fps:g} fps, {fps / slowest.fps:.3g} times the {slowest.fps:.4g} fps of clip "
+            f"{slowest.name!r}: mlmg resamples a clip to at most {MAX_UPSAMPLE:g} times its own rate "
+            "(a lower build.fps, or that clip left out)",
+            path,
+        )
+
+
 def load_project(path: str | Path) -> Project:
     """Read a config and its clips, and resolve layers, weights and tags against the skeleton."""
     path = Path(path)
@@ -201,6 +215,7 @@ def load_project(path: str | Path) -> Project:
     except ConfigError as exc:
         raise ConfigError(exc.message, path) from None
     resampled = {c.name: c.fps for c in clips if not same_rate(c.fps, fps)}
+    _check_upsampling(clips, fps, path)
     clips = [resample(c, fps) if c.name in resampled else c for c in clips]
     skeleton = clips[0].skeleton
     layers, weights = [], []
