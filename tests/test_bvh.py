@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 import mlmg
 from mlmg.errors import BVHError
 from mlmg.motion import quat
-from mlmg.motion._motion_parse import scan_numbers
+from mlmg.motion._motion_parse import scan_motion
 from mlmg.motion.bvh import format_bvh, parse_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Layer, Skeleton, forward_kinematics, guess_layers
@@ -415,19 +415,22 @@ ORDINARY_FLOATS = st.floats(allow_nan=False, allow_infinity=False).filter(
 def test_scanner_reads_numbers_as_python_does(values: list[float], fmt: int) -> None:
     tokens = [NUMBER_FORMATS[fmt].format(v) for v in values]
     text = " ".join(tokens[: len(tokens) // 2]) + "\r\n\t" + "  ".join(tokens[len(tokens) // 2 :])
-    got, per_line, bad_line, _ = scan_numbers(text.encode(), len(tokens))
-    assert bad_line == -1
-    assert per_line.tolist() == [len(tokens) // 2, len(tokens) - len(tokens) // 2]
-    np.testing.assert_allclose(got, [float(t) for t in tokens], rtol=5e-16, atol=0)
+    half, rest = len(tokens) // 2, len(tokens) - len(tokens) // 2
+    scan = scan_motion(text.encode(), 2, rest)  # frames of the second line's count
+    assert scan.bad_line == -1
+    assert scan.filled == (half > 0) + 1 and scan.last_filled == 1
+    assert scan.wrong_line == (0 if 0 < half != rest else -1)  # the first line, when its count differs
+    np.testing.assert_allclose(scan.values, [float(t) for t in tokens], rtol=5e-16, atol=0)
 
 
 def test_scanner_special_words() -> None:
-    got, _, bad_line, _ = scan_numbers(b"nan -inf +Infinity 0e999 -0 1e-400 .5 5.", 8)
-    assert bad_line == -1
+    scan = scan_motion(b"nan -inf +Infinity 0e999 -0 1e-400 .5 5.", 1, 8)
+    got = scan.values
+    assert scan.bad_line == -1 and scan.wrong_line == -1
     assert np.isnan(got[0]) and got[1] == -np.inf and got[2] == np.inf
     assert got[3:].tolist() == [0.0, 0.0, 0.0, 0.5, 5.0] and np.signbit(got[4])
     for bad in (b"1.2.3", b"1e", b"-", b"1,5", b"nanx", b"0x10"):
-        assert scan_numbers(b"1 " + bad, 2)[2] == 0, bad
+        assert scan_motion(b"1 " + bad, 1, 2).bad_line == 0, bad
 
 
 # --- bad input ------------------------------------------------------------------------------------

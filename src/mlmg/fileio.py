@@ -63,7 +63,9 @@ def read_input(
     file that grows while it is read is refused, not read whole)."""
     with open_input(path, error=error, what=what) as fh:
         size = os.fstat(fh.fileno()).st_size
-        data = b"" if size > limit else fh.read(limit + 1)
+        data = b"" if size > limit else fh.read(size + 1)  # one byte more shows a file that grew
+        if len(data) > size:
+            data += fh.read(limit + 1 - len(data))
     if size > limit or len(data) > limit:
         amount = f"{limit / 2**20:g} MiB" if limit >= 2**20 else f"{limit:,} bytes"
         raise error(f"the file is over the limit of {amount}{hint}", os.fspath(path))

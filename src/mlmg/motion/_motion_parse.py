@@ -8,6 +8,8 @@ Bandai set take a fraction of a second.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
@@ -28,42 +30,47 @@ _INFINITY = _word_key("infinity")
 
 
 @numba.njit(cache=True, nogil=True)
-def _grown(counts: np.ndarray, size: int) -> np.ndarray:
-    """``counts`` copied into the start of a zeroed array of ``size`` (>= counts.size) by a loop: a
-    slice assignment would compile numba's shape-mismatch error message, string formatting that
-    tripled the scanner's compile time (about 3 s of a fresh clone's first load)."""
-    out = np.zeros(size, dtype=np.int64)
-    for k in range(counts.size):
-        out[k] = counts[k]
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int):  # noqa: ANN202
-    """Return (values, count, numbers-per-line, lines, bad_line, bad_col).
+def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int, n_channels: int, frame_cap: int):  # noqa: ANN202
+    """Return (values, count, frame_lines, filled, last_filled, wrong_line, wrong_got, wrong_frame,
+    bad_line, bad_col, bad_pos).
 
     Only the first ``capacity`` numbers are stored (more means a malformed file, which the
-    per-line counts already show); ``count`` counts them all. Never growing ``values`` keeps the
-    loop about 2.5 times faster: a reassigned array defeats numba's optimisation of the stores.
+    counts below show); ``count`` counts them all. Never growing ``values`` keeps the loop
+    about 2.5 times faster: a reassigned array defeats numba's optimisation of the stores.
 
-    ``bad_line >= 0`` marks the first token that is not a number (line index within ``buf``,
-    0-based, and byte column). ``nan``/``inf``/``infinity`` are read as such, so the caller can
-    report non-finite values by frame.
+    Nothing is kept per line, so a file of 100 M blank lines costs no memory: ``frame_lines``
+    holds the line (0-based, within ``buf``) of each of the first ``frame_cap`` lines that hold
+    numbers, ``filled`` counts those lines and ``last_filled`` is the last of them. The first line
+    whose count is not ``n_channels`` is ``wrong_line`` (-1: none), with its count and how many
+    lines with numbers came before it.
+
+    ``bad_line >= 0`` marks the first token that is not a number (line index, byte column, byte
+    offset in ``buf``). ``nan``/``inf``/``infinity`` are read as such, so the caller can report
+    non-finite values by frame.
     """
     n = buf.size
     values = np.empty(capacity, dtype=np.float64)
-    per_line = np.zeros(16, dtype=np.int64)
+    frame_lines = np.empty(frame_cap, dtype=np.int64)
+    filled = 0
+    last_filled = -1
+    wrong_line = -1
+    wrong_got = 0
+    wrong_frame = 0
     count = 0
     line = 0
     line_start = 0
     in_line_count = 0
     i = 0
-    while i < n:
-        c = buf[i]
+    while i <= n:
+        c = buf[i] if i < n else 10  # the end of the buffer ends its last line
         if c == 10:  # newline
-            if line >= per_line.size:
-                per_line = _grown(per_line, per_line.size * 2)
-            per_line[line] = in_line_count
+            if in_line_count:
+                if in_line_count != n_channels and wrong_line < 0:
+                    wrong_line, wrong_got, wrong_frame = line, in_line_count, filled
+                if filled < frame_cap:
+                    frame_lines[filled] = line
+                filled += 1
+                last_filled = line
             line += 1
             in_line_count = 0
             i += 1
@@ -146,25 +153,38 @@ def _scan(buf: np.ndarray, pow10: np.ndarray, capacity: int):  # noqa: ANN202
                 ok = True
                 i = j
         if not ok or (i < n and buf[i] > 32):
-            return values, count, per_line, line, line, start - line_start
+            return (values, count, frame_lines, filled, last_filled, wrong_line, wrong_got, wrong_frame,
+                    line, start - line_start, start)
         if count < capacity:
             values[count] = -value if negative else value
         count += 1
         in_line_count += 1
-    if line >= per_line.size:
-        per_line = _grown(per_line, per_line.size + 1)
-    per_line[line] = in_line_count
-    return values, count, per_line, line + 1, -1, -1
+    return values, count, frame_lines, filled, last_filled, wrong_line, wrong_got, wrong_frame, -1, -1, -1
 
 
-def scan_numbers(data: bytes, expected: int) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """Numbers in ``data`` (the first ``expected`` of them) and how many stood on each line.
+class Motion(NamedTuple):
+    """What the scanner found in a MOTION block (lines counted from 0 within it)."""
 
-    Returns (values, numbers_per_line, bad_line, bad_column); ``bad_line`` is -1 when every
-    token was a number.
-    """
+    values: np.ndarray  # the first n_frames * n_channels numbers, in order
+    frame_lines: np.ndarray  # the line of each of the first n_frames + 1 lines holding numbers
+    filled: int  # lines holding numbers
+    last_filled: int  # the last of them (-1: none)
+    wrong_line: int  # the first line holding some numbers but not n_channels (-1: none)
+    wrong_got: int  # how many it holds
+    wrong_frame: int  # lines holding numbers before it
+    bad_line: int  # the first token that is not a number: its line (-1: none),
+    bad_col: int  # byte column
+    bad_pos: int  # and byte offset in the block
+
+
+def scan_motion(data: bytes, n_frames: int, n_channels: int) -> Motion:
+    """Every number in ``data``, counted by line against ``n_channels`` numbers for each of
+    ``n_frames`` frames, in memory bounded by what the frames need (never by the lines)."""
     buf = np.frombuffer(data, dtype=np.uint8)
     # Every number but the last takes at least two bytes, so a wild 'Frames:' cannot over-allocate.
-    capacity = min(expected, buf.size // 2 + 1)
-    values, count, per_line, lines, bad_line, bad_col = _scan(buf, _POW10, capacity)
-    return values[: min(count, capacity)], per_line[:lines], int(bad_line), int(bad_col)
+    capacity = min(n_frames * n_channels, buf.size // 2 + 1)
+    frame_cap = min(n_frames + 1, buf.size // (2 * max(n_channels, 1)) + 2)
+    found = _scan(buf, _POW10, capacity, n_channels, frame_cap)
+    values, count = found[0], found[1]
+    return Motion(values[: min(count, capacity)], found[2][: min(found[3], frame_cap)],
+                  *(int(x) for x in found[3:]))

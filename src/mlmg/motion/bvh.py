@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from mlmg.errors import BVHError
 from mlmg.fileio import atomic_write_bytes, read_input
 from mlmg.motion import quat
-from mlmg.motion._motion_parse import scan_numbers
+from mlmg.motion._motion_parse import scan_motion
 from mlmg.motion.axes import file_pose, file_skeleton
 from mlmg.motion.clip import Clip, check_same_skeleton
 from mlmg.motion.resample import MAX_FPS, MIN_FPS
@@ -35,6 +35,10 @@ MAX_JOINTS = 100_000
 MAX_COORDINATE = 1e7  # |OFFSET| and position channels: 100 km in cm; squared and summed, still far from overflow
 MAX_BYTES = 1 << 30  # files larger than this are refused unless the limit is raised (mlmg --max-input-mb)
 _QUOTE_CHARS = 40  # what an error message quotes of a token or line at most
+_TOKEN = re.compile(rb"[^ \t\n\r\x0b\x0c]+")  # a token of the MOTION block, for its message
+_WORD = re.compile(r"\S+")  # a token of the HIERARCHY: what str.split() splits out
+_SPACE = re.compile(rb"[ \t\n\r\x0b\x0c]*")
+_FIELD_BYTES = 1 << 16  # of a 'Frames:' or 'Frame Time:' line, read at most (the rest cannot fit the pattern)
 
 
 def _clipped(text: str) -> str:
@@ -55,38 +59,45 @@ def _last_line(data: bytes) -> int:
 
 
 class _Tokens:
-    """Whitespace tokens of the HIERARCHY with their line numbers, for precise errors.
+    """Whitespace tokens of the HIERARCHY with their line numbers, for precise errors, read one at
+    a time (a 40 MB header of junk held as a list of tokens took 2 GB before its first error).
 
     Lines are split on ``\\n`` only, as the MOTION scanner counts them, so both agree on numbers.
     ``end`` says what stops the tokens (the end of the file, or MOTION) and ``end_line`` where.
     """
 
     def __init__(self, text: str, path: str, end: str, end_line: int):
-        self.items: list[tuple[str, int]] = []
-        for n, line in enumerate(text.split("\n"), start=1):
-            self.items.extend((tok, n) for tok in line.split())
-        self.pos = 0
+        self._text = text
+        self._words = _WORD.finditer(text)
+        self._line, self._at = 1, 0
+        self._ahead = self._read()
         self.path = path
         self.end = end
         self.last_line = end_line
+
+    def _read(self) -> tuple[str, int] | None:
+        word = next(self._words, None)
+        if word is None:
+            return None
+        self._line += self._text.count("\n", self._at, word.start())
+        self._at = word.start()
+        return word.group(), self._line
 
     def error(self, message: str, line: int | None = None) -> BVHError:
         return BVHError(message, self.path, line if line is not None else self.line())
 
     def line(self) -> int:
-        if self.pos < len(self.items):
-            return self.items[self.pos][1]
-        return self.last_line
+        return self._ahead[1] if self._ahead is not None else self.last_line
 
     def next(self, what: str) -> str:
-        if self.pos >= len(self.items):
+        if self._ahead is None:
             raise self.error(f"{self.end}: expected {what}")
-        tok = self.items[self.pos][0]
-        self.pos += 1
+        tok = self._ahead[0]
+        self._ahead = self._read()
         return tok
 
     def peek(self) -> str | None:
-        return self.items[self.pos][0] if self.pos < len(self.items) else None
+        return self._ahead[0] if self._ahead is not None else None
 
     def expect(self, word: str) -> None:
         line = self.line()
@@ -218,15 +229,15 @@ def _motion_field(
     Blank lines before it are skipped. Returns the value, its line number and the offset just past
     the line, so the next field (or the frame data) is read from there.
     """
-    while True:
-        end = data.find(b"\n", pos)
-        end = len(data) if end < 0 else end
-        text = data[pos:end]
-        if text.strip():
-            break
-        if end >= len(data):
-            raise BVHError(f"file ends before {what!r}", path, _last_line(data))
-        pos, line = end + 1, line + 1
+    # past the blank lines: one regex over the whitespace and a search back to its last newline,
+    # not a Python loop (nor a repeated group, which keeps state per line) over 100 M blank lines
+    blank = data.rfind(b"\n", pos, _SPACE.match(data, pos).end()) + 1 or pos
+    line += data.count(b"\n", pos, blank)
+    end = data.find(b"\n", blank, blank + _FIELD_BYTES)
+    text = data[blank : end if end >= 0 else blank + _FIELD_BYTES]
+    if not text.strip() and end < 0 and blank + _FIELD_BYTES >= len(data):
+        raise BVHError(f"file ends before {what!r}", path, _last_line(data))
+    end = end if end >= 0 else len(data)
     match = pattern.fullmatch(text)
     if match is None:
         raise BVHError(f"expected {what!r}, found {_quoted(text.strip())}", path, line)
@@ -245,7 +256,7 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
                          "'MOTION' comes before the HIERARCHY is complete", motion_line)
     else:
         tokens = _Tokens(_decode_header(data, path), path, "file ends inside the HIERARCHY", _last_line(data))
-    if not tokens.items:
+    if tokens.peek() is None:
         raise BVHError("empty file: expected 'HIERARCHY'", path, 1)
     skeleton = _parse_hierarchy(tokens)
     if motion is None:
@@ -274,36 +285,33 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
                    f"(mlmg reads clips of {MIN_FPS:g} to {MAX_FPS:g} frames a second)")
         raise BVHError(message, path, time_line)
 
-    body = data[pos:]
+    body = memoryview(data)[pos:]  # not a copy: the frames are nearly all of the file
     first_data_line = time_line + 1
     n_channels = skeleton.n_channels
-    values, per_line, bad_line, bad_col = scan_numbers(body, n_frames * n_channels)
-    if bad_line >= 0:
-        bad = body.split(b"\n")[bad_line][bad_col:].split()[0]
-        message = f"expected a number, found {_quoted(bad)} (column {bad_col + 1})"
-        raise BVHError(message, path, first_data_line + bad_line)
-    filled = np.flatnonzero(per_line)
-    wrong = filled[per_line[filled] != n_channels]
-    if wrong.size:
-        line = int(wrong[0])
-        got = int(per_line[line])
-        frame = int(np.searchsorted(filled, line))
-        if line == filled[-1] and got < n_channels and frame < n_frames and not body.endswith(b"\n"):
+    scan = scan_motion(body, n_frames, n_channels)
+    if scan.bad_line >= 0:
+        bad = bytes(_TOKEN.match(body, scan.bad_pos, scan.bad_pos + 4 * _QUOTE_CHARS + 1).group())
+        message = f"expected a number, found {_quoted(bad)} (column {scan.bad_col + 1})"
+        raise BVHError(message, path, first_data_line + scan.bad_line)
+    if scan.wrong_line >= 0:
+        line, got, frame = scan.wrong_line, scan.wrong_got, scan.wrong_frame
+        if line == scan.last_filled and got < n_channels and frame < n_frames and not data.endswith(b"\n"):
             message = (f"file is truncated: frame {frame}, its last line, has only {got} of its "
                        f"{n_channels} values ('Frames: {n_frames}' was declared)")
         else:
             message = f"frame {frame} has {got} values, expected {n_channels} (one per channel)"
         raise BVHError(message, path, first_data_line + line)
-    if filled.size < n_frames:
+    if scan.filled < n_frames:
         raise BVHError(
-            f"file is truncated: it ends after {filled.size} of the {n_frames} frames declared "
+            f"file is truncated: it ends after {scan.filled} of the {n_frames} frames declared "
             "by 'Frames:'", path, _last_line(data),
         )
-    if filled.size > n_frames:
+    if scan.filled > n_frames:
         raise BVHError(
-            f"{filled.size} frame lines, but 'Frames: {n_frames}' was declared",
-            path, first_data_line + int(filled[n_frames]),
+            f"{scan.filled} frame lines, but 'Frames: {n_frames}' was declared",
+            path, first_data_line + int(scan.frame_lines[n_frames]),
         )
+    values, filled = scan.values, scan.frame_lines
     table = values.reshape(n_frames, n_channels)
     finite = np.isfinite(table).all(axis=1)
     if not finite.all():
