@@ -35,10 +35,13 @@ def write_parts(
     compress: int = zipfile.ZIP_STORED,
     compressed: tuple[str, ...] | None = None,
     manifest: dict | None = None,
+    zeros: dict[str, tuple[bytes, int]] | None = None,
 ) -> Path:
     """A schema-3 file of these parts (``raw``: entries written as given bytes, e.g. a hand-made
     .npy header), its manifest's checksums recomputed; ``manifest`` entries override the manifest's.
-    The arrays named in ``compressed`` (default: all) are written with ``compress``, the rest stored."""
+    The arrays named in ``compressed`` (default: all) are written with ``compress``, the rest stored.
+    ``zeros``: entries of a header and that many zero bytes, deflated as they are written (a
+    900 MB array that packs into 1 MB, never held whole)."""
     sums: dict[str, str] = {}
     with zipfile.ZipFile(path, "w") as zf:
         meta_bytes = meta if isinstance(meta, bytes) else json.dumps(meta).encode()
@@ -56,6 +59,18 @@ def write_parts(
         for name, data in (raw or {}).items():
             sums[name] = hashlib.sha256(data).hexdigest()
             zf.writestr(name, data)
+        for name, (header, count) in (zeros or {}).items():
+            sha = hashlib.sha256(header)
+            info = zipfile.ZipInfo(name)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w") as entry:
+                entry.write(header)
+                block = bytes(1 << 24)
+                for lo in range(0, count, len(block)):
+                    chunk = block[: min(len(block), count - lo)]
+                    sha.update(chunk)
+                    entry.write(chunk)
+            sums[name] = sha.hexdigest()
         head = {"format": store.FORMAT, "schema": store.SCHEMA, "mlmg_version": "0.1.0", "sha256": sums}
         zf.writestr(store.MANIFEST, json.dumps(head | (manifest or {})), compress_type=zipfile.ZIP_DEFLATED)
     return path

@@ -65,6 +65,24 @@ EDITS: dict[str, Callable[[dict, dict], None]] = {
     "nan-rotation": _set("clips/rotations", (0, 0, 0), np.nan),
     "unknown-channel": _meta(lambda m: m["skeleton"]["channels"][1].__setitem__(0, "Wrotation")),
     "window-1e9": _meta(lambda m: m.update(window=10**9)),
+    "resampled-text": _meta(lambda m: m["build_info"].update(resampled="all")),
+    "members-empty": lambda m, a: a.update({"layers/1/members": np.zeros(0, np.int64)}),
+    "rotation-1e300": _set("clips/rotations", (0, 0, 0), 1e300),
+    "rotation-zero": _set("clips/rotations", (0, 0), 0.0),
+    "fps-1e300": _meta(lambda m: m["clips"][0].update(fps=1e300)),
+    "fps-1e-300": _meta(lambda m: m["clips"][0].update(fps=1e-300)),
+    "fps-1e6": _meta(lambda m: m["clips"][1].update(fps=1e6)),
+    "fps-mixed": _meta(lambda m: m["clips"][1].update(fps=60.0)),
+    "curve-nan": _set("layers/0/connectivity_curve", (0, 1), np.nan),
+    "clip-name-twice": _meta(lambda m: m["clips"][1].update(name=m["clips"][0]["name"].upper())),
+    "layer-name-twice": _meta(lambda m: m["layers"][1].update(name=m["layers"][0]["name"])),
+    "position-1e200": _set("clips/translations", (0, 0, 0), 1e200),
+}
+# generated .mlmg cases of a size measured in hundreds of MB once unpacked (entry, its .npy header's
+# shape and the array it replaces): deflated zeros, checksums right
+BOMBS: dict[str, tuple[str, tuple[int, ...], str]] = {
+    "oms-900mb": ("arrays/layers/0/oms.npy", (10_607, 10_607), "layers/0/oms"),  # past the inflate cap
+    "oms-200mb": ("arrays/layers/0/oms.npy", (5_000, 5_000), "layers/0/oms"),  # under it: against meta.json
 }
 # generated cases whose damage is in the container: (meta.json bytes, or None to keep it; extra raw entries;
 # arrays to leave out; compression of the arrays)
@@ -96,10 +114,38 @@ def make_graphs(sample: Path, folder: Path) -> None:
         write_parts(
             folder / f"{name}.mlmg", meta_bytes or meta, a, raw, compress=compress, compressed=("skeleton/parents",)
         )
+    for name, (entry, shape, replaced) in BOMBS.items():
+        header = _npy_header(shape)
+        a = {k: v for k, v in arrays.items() if k != replaced}
+        write_parts(folder / f"{name}.mlmg", meta, a, zeros={entry: (header, 8 * int(np.prod(shape)))})
+    lists = {**meta, "build_info": {**meta["build_info"], "notes": "LISTS"}}
+    write_parts(folder / "meta-20m-lists.mlmg",  # 60 MB of JSON that deflates to 60 kB
+                json.dumps(lists).encode().replace(b'"LISTS"', b"[" + b"[]," * 20_000_000 + b"[]]"), arrays)
     write_parts(folder / "newer-schema.mlmg", meta, arrays, manifest={"schema": 99, "mlmg_version": "9.0"})
     (folder / "truncated.mlmg").write_bytes(sample.read_bytes()[:5000])
     deflated = write_parts(folder / "damaged-deflate.mlmg", meta, arrays, compress=zipfile.ZIP_DEFLATED)
     scramble_deflated(deflated, "arrays/clips/rotations.npy")
+
+
+def make_inputs(folder: Path) -> None:
+    """The generated cases that are not graphs, into ``folder`` (gen/): special files (FIFOs, links
+    to devices, a directory named like a graph), BVH files of 40 to 100 MB, and configs of clips
+    beside them."""
+    folder.mkdir()
+    for name in ("fifo.bvh", "fifo.toml", "fifo.ms", "fifo.mlmg"):
+        os.mkfifo(folder / name)
+    (folder / "zero.mlmg").symlink_to("/dev/zero")
+    (folder / "urandom.mlmg").symlink_to("/dev/urandom")
+    (folder / "folder.mlmg").mkdir()
+    walk = REPO / "data" / "bandai-namco-1" / "dataset-1_walk_normal_001.bvh"
+    (folder / "walk.bvh").symlink_to(walk)
+    data = walk.read_bytes()
+    frames = data.index(b"\n", data.index(b"Frame Time")) + 1
+    (folder / "newlines.bvh").write_bytes(data[:frames] + b"\n" * 100_000_000)
+    (folder / "junk-header.bvh").write_bytes(b"HIERARCHY\n" + b"x " * 20_000_000 + b"\n" + data[data.index(b"MOTION"):])
+    (folder / "slow.bvh").write_bytes(data.replace(b"Frame Time:\t0.0333333", b"Frame Time: 100"))
+    (folder / "slow.toml").write_text('[[layers]]\nname = "Full-Body"\nroot = "joint_Root"\n\n'
+                                      '[[clips]]\nfile = "walk.bvh"\n\n[[clips]]\nfile = "slow.bvh"\n')
 
 
 def workspace(sample: Path, folder: Path) -> Path:
@@ -111,6 +157,7 @@ def workspace(sample: Path, folder: Path) -> Path:
     for stored in (BAD / "mlmg").iterdir():
         (folder / "mlmg" / stored.name).symlink_to(stored)
     make_graphs(sample, folder / "mlmg")
+    make_inputs(folder / "gen")
     (folder / "sample.mlmg").symlink_to(sample)
     return folder
 

@@ -186,7 +186,8 @@ def _unit_quaternions(a: np.ndarray, key: str) -> None:
             if not np.isfinite(q).all():
                 c = int(np.argmax(~np.isfinite(q)))
                 raise PartsError(f"array {key}[{_at((*at, c))}] is {q[c]}, not finite")
-            length = float(np.linalg.norm(q))
+            with np.errstate(over="ignore"):
+                length = float(np.linalg.norm(q))
             raise PartsError(f"array {key}[{_at(at)}] is {q.tolist()}, not a unit quaternion (length {length:.3g})")
 
 
