@@ -253,7 +253,7 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
 def test_bad_settings_are_refused():
     with pytest.raises(mlmg.errors.MlmgError, match="blending"):
         Settings(blending="morph")
-    with pytest.raises(mlmg.errors.MlmgError, match="rates"):
+    with pytest.raises(mlmg.errors.MlmgError, match="min_rate is 1.2, outside the allowed range"):
         Settings(min_rate=1.2)
     with pytest.raises(mlmg.errors.MlmgError, match="child_choice"):
         Settings(child_choice="random")

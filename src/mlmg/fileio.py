@@ -12,23 +12,38 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import stat
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
 from mlmg.errors import OutputError
 
+# what a temporary's name adds to its target's: ".", ".PID" (up to 7 digits: Linux' pid_max is 2**22),
+# ".RANDOM" (mkstemp's 8 letters) and ".tmp"
+_TEMP_EXTRA = len(".") + len(".1234567") + len(".abcdefgh") + len(".tmp")
+_TEMP_MIDDLE = re.compile(r"(\d+)\.[a-z0-9_]+")  # PID.RANDOM of a temporary's name
+_MAX_JOURNAL_BYTES = 1 << 16  # a journal lists a few names
 
-def check_writable(path: str | os.PathLike[str], *, force: bool = False) -> Path:
-    """Refuse, before any work, an output that could not be written (or that is read-only).
+
+def check_writable(
+    path: str | os.PathLike[str], *, force: bool = False, inputs: Iterable[str | os.PathLike[str]] = ()
+) -> Path:
+    """Refuse, before any work, an output that could not be written, that is read-only, that is
+    not a regular file, or that is one of the command's ``inputs`` (the same file, whatever link
+    or spelling leads to it).
 
     A read-only file (no write bit, whoever runs mlmg, root included) is only replaced with ``force``:
-    its mode says the user meant to keep it."""
+    its mode says the user meant to keep it. Every name the write makes (the file, its temporary,
+    a pair's journal) must fit the folder's limit on a name's length."""
     text = os.fspath(path)
     if not text.strip():
         raise OutputError("the output path is empty")
+    if text.endswith(("/", os.sep)):
+        raise OutputError("ends with '/', so it names a folder: give a file name", text)
     target = Path(text)
     folder = target.parent
     if target.is_dir():
@@ -37,9 +52,37 @@ def check_writable(path: str | os.PathLike[str], *, force: bool = False) -> Path
         raise OutputError(f"the folder {folder} does not exist", target)
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputError(f"the folder {folder} is not writable", target)
-    if target.exists() and not target.stat().st_mode & 0o222 and not force:
+    _check_name_lengths(target)
+    try:
+        info = target.stat()
+    except FileNotFoundError:
+        return target
+    except OSError as exc:
+        raise OutputError(f"cannot look at the file: {exc.strerror}", target) from None
+    if not stat.S_ISREG(info.st_mode):
+        raise OutputError("is not a regular file (a device, a FIFO or a socket): only files are replaced", target)
+    for given in inputs:
+        with contextlib.suppress(OSError):
+            if os.path.samefile(target, given):
+                same = "" if os.fspath(given) == text else f" ({os.fspath(given)})"
+                raise OutputError(f"is an input of this command{same}: write the output elsewhere", target)
+    if not info.st_mode & 0o222 and not force:
         raise OutputError("the file is read-only; pass --force to replace it", target)
     return target
+
+
+def _check_name_lengths(target: Path) -> None:
+    """The longest name a write of ``target`` makes beside it, its temporary (longer than the
+    file and its journal), fits the folder's limit: ENAMETOOLONG would otherwise come after the
+    work, or from the second file of a pair."""
+    try:
+        most = os.pathconf(target.parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        most = 255
+    size = len(target.name.encode(errors="surrogateescape"))
+    if size + _TEMP_EXTRA > most:
+        raise OutputError(f"the name is too long: {size} bytes, and mlmg writes its temporary beside it with "
+                          f"{_TEMP_EXTRA} more, where the folder takes names up to {most}", target)  # fmt: skip
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, sync: bool = True) -> None:
@@ -58,7 +101,7 @@ def atomic_write_files(files: Mapping[str | os.PathLike[str], bytes], *, sync: b
         return
     journal = _journal(targets[0])
     for target in targets:
-        _recover(_journal(target))
+        _recover(_journal(target), targets)
         _remove_orphans(target)
     temps: list[str] = []
     try:
@@ -151,25 +194,95 @@ def _write_synced(path: Path, data: bytes) -> None:
         os.fsync(fh.fileno())
 
 
-def _recover(journal: Path) -> None:
-    """Finish the renames of a set whose writer was killed after every temporary was complete."""
+def _recover(journal: Path, targets: list[Path]) -> None:
+    """Finish the renames of a set whose writer was killed after every temporary was complete.
+
+    The journal must be mlmg's own: a regular file listing [temporary, target] pairs, each
+    temporary named as one of its target's, beside it, and a regular file of this user; the
+    renames happen in the journal's folder. Anything else is refused, never acted on: whoever can
+    write into the folder could otherwise have it move any file over any other."""
+    try:
+        info = journal.lstat()
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise OutputError(f"cannot read the journal {journal.name}: {exc.strerror}", targets[0]) from None
+    try:
+        for tmp, target in _journal_moves(journal, info, targets):
+            if tmp.exists():
+                os.replace(tmp, target)
+        _unlink_quietly(journal)
+    except OSError as exc:
+        raise OutputError(f"cannot finish the last write's renames: {exc.strerror or exc}", targets[0]) from None
+
+
+def _journal_moves(journal: Path, info: os.stat_result, targets: list[Path]) -> list[tuple[Path, Path]]:
+    """The renames a journal asks for, each checked; an OutputError naming the journal if any is not mlmg's."""
+
+    def refuse(why: str) -> OutputError:
+        return OutputError(f"{journal.name} beside it is not a journal mlmg wrote ({why}); remove it if no mlmg "
+                           "is writing here", targets[0])  # fmt: skip
+
+    if not stat.S_ISREG(info.st_mode) or info.st_size > _MAX_JOURNAL_BYTES:
+        raise refuse("not a small regular file")
     try:
         record = json.loads(journal.read_bytes())
     except (OSError, ValueError):
-        return
-    for tmp, target in record:
-        if os.path.exists(tmp):
-            os.replace(tmp, target)
-    _unlink_quietly(journal)
+        raise refuse("not JSON") from None
+    if not isinstance(record, list) or not all(
+        isinstance(e, list) and len(e) == 2 and all(isinstance(x, str) for x in e) for e in record
+    ):
+        raise refuse("not a list of [temporary, target] pairs")
+    moves = []
+    for tmp_text, target_text in record:
+        tmp, named = Path(tmp_text), Path(target_text)
+        if named.parent != tmp.parent or _orphan_pid(tmp.name, named.name) is None or named.name in ("", ".", ".."):
+            raise refuse(f"it names {_shown(tmp_text)} -> {_shown(target_text)}")
+        moves.append((journal.parent / tmp.name, journal.parent / named.name))  # in its own folder, whatever it says
+    for tmp, _ in moves:
+        with contextlib.suppress(FileNotFoundError):
+            if not _ours(tmp.lstat()):
+                raise refuse(f"{_shown(tmp.name)} is not a file this user made")
+    return moves
+
+
+def _shown(text: str) -> str:
+    """A name from a file, short and with nothing a terminal would act on."""
+    short = text if len(text) <= 60 else text[:57] + "..."
+    return short.encode("unicode_escape", errors="backslashreplace").decode("ascii")
+
+
+def _ours(info: os.stat_result) -> bool:
+    """A regular file (not a link, a folder or a device) owned by the user running mlmg."""
+    return stat.S_ISREG(info.st_mode) and info.st_uid == os.geteuid()
+
+
+def _orphan_pid(name: str, target_name: str) -> int | None:
+    """The writer's PID if ``name`` is a temporary of ``target_name`` by mlmg's pattern, else None
+    (matched as text: a target named ``[ab].bvh`` is no pattern)."""
+    prefix = f".{target_name}."
+    if not (name.startswith(prefix) and name.endswith(".tmp")):
+        return None
+    match = _TEMP_MIDDLE.fullmatch(name[len(prefix) : -len(".tmp")])
+    return int(match[1]) if match else None
 
 
 def _remove_orphans(target: Path) -> None:
-    """Delete temporaries of ``target`` left by processes that no longer run."""
+    """Delete temporaries of ``target`` left by processes that no longer run: regular files of
+    this user whose names are the target's temporaries, letter for letter."""
     folder = target.parent if str(target.parent) else Path(".")
-    for leftover in folder.glob(f".{target.name}.*.tmp"):
-        pid = leftover.name[len(target.name) + 2 :].split(".", 1)[0]
-        if pid.isdigit() and not _alive(int(pid)):
-            _unlink_quietly(leftover)
+    try:
+        entries = os.scandir(folder)
+    except OSError:  # no folder to clean: the write itself says why it fails
+        return
+    with entries:
+        for entry in entries:
+            pid = _orphan_pid(entry.name, target.name)
+            if pid is None or _alive(pid):
+                continue
+            with contextlib.suppress(FileNotFoundError):
+                if _ours(entry.stat(follow_symlinks=False)):
+                    _unlink_quietly(entry.path)
 
 
 def _alive(pid: int) -> bool:

@@ -11,6 +11,25 @@ from collections.abc import Sequence
 
 from mlmg.errors import MlmgError
 
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def plain(text: str, keep: str = "") -> str:
+    """``text`` with every character a terminal could act on (escape sequences, bells, line
+    breaks, bidi overrides: anything not printable) written as a Python escape, e.g. ``\\x1b``,
+    so a name read from a file prints as one line that is only itself; ``keep`` is let through
+    (a message's own line breaks)."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() or ch in keep else _escape(ch) for ch in text)
+
+
+def _escape(ch: str) -> str:
+    code = ord(ch)
+    if ch in _ESCAPES:
+        return _ESCAPES[ch]
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+
 
 def close_matches(word: str, choices: Sequence[str], n: int = 3, cutoff: float = 0.6) -> list[str]:
     """Up to ``n`` of ``choices`` that look like ``word``, compared without case, best first."""

@@ -17,6 +17,7 @@ from mlmg.apps.errors import OneLineTyper, err_console, user_errors
 from mlmg.apps.viz.cli import plot_app
 from mlmg.errors import MlmgError, OutputError
 from mlmg.fileio import check_writable
+from mlmg.names import plain
 
 if TYPE_CHECKING:
     from mlmg.motion.skeleton import Skeleton
@@ -93,10 +94,10 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
     clip = upright(load_bvh(path))
     sk = clip.skeleton
     nodes = {}
-    tree = Tree(Text(path.name, style="bold"))
+    tree = Tree(Text(plain(path.name), style="bold"))
     for j, name in enumerate(sk.names):
         parent = tree if sk.parents[j] < 0 else nodes[int(sk.parents[j])]
-        nodes[j] = parent.add(Text.assemble(name, "  ", (describe_channels(sk.channels[j]), "dim")))
+        nodes[j] = parent.add(Text.assemble(plain(name), "  ", (describe_channels(sk.channels[j]), "dim")))
     console.print(tree)
     console.print(
         f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "
@@ -104,7 +105,7 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
         f"{sk.up.upper()} up ({'detected' if clip.n_frames > 1 else 'assumed: one frame cannot tell'})"
     )
     layers = guess_layers(sk, clip.positions()[0])
-    console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({r})" for n, r in layers))
+    console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({plain(r)})" for n, r in layers))
     for line in figure_notes(sk):
         console.print(line, highlight=False)
 
@@ -116,11 +117,12 @@ def figure_notes(sk: Skeleton) -> list[str]:
 
     from mlmg.motion.feet import find_legs
 
+    names = [plain(n) for n in sk.names]  # from a file: nothing a terminal would act on
     legs = find_legs(sk)
-    notes = [f"legs: {', '.join(f'{sk.names[leg.hip]} .. {sk.names[leg.toe]}' for leg in legs)}" if legs else
+    notes = [f"legs: {', '.join(f'{names[leg.hip]} .. {names[leg.toe]}' for leg in legs)}" if legs else
              "no legs found: no foot contacts, no foot locking, no skating figures"]  # fmt: skip
     weights = sk.figure_weights
-    helpers = [sk.names[j] for j in range(sk.n_joints) if weights[j] == 0.0]
+    helpers = [names[j] for j in range(sk.n_joints) if weights[j] == 0.0]
     if helpers:
         notes.append(f"{len(helpers)} helper joints beside the figure weigh 0 and are not drawn; they move with "
                      f"it, and one that copies a joint stays on it: {', '.join(helpers)}")  # fmt: skip
@@ -132,7 +134,7 @@ def figure_notes(sk: Skeleton) -> list[str]:
         shared[int(sk.parents[top])] = shared.get(int(sk.parents[top]), 0) + 1
     if shared:
         notes.append("joints sharing one weight (fingers, toes): "
-                     + ", ".join(f"{n} under {sk.names[j]}" for j, n in shared.items()))  # fmt: skip
+                     + ", ".join(f"{n} under {names[j]}" for j, n in shared.items()))  # fmt: skip
     return notes
 
 
@@ -164,14 +166,14 @@ def init(
     if len(written) > 1:
         console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")
     for path, config, group in written:
-        layers = ", ".join(f"{x['name']} ({x['root']})" for x in config["layers"])
+        layers = plain(", ".join(f"{x['name']} ({x['root']})" for x in config["layers"]))
         console.print(
             f"wrote {path}: {len(config['clips'])} clips at {config['build']['fps']:g} fps, "
             f"{config['up'].upper()} up; layers {layers}",
             highlight=False,
         )
         if len(written) > 1:
-            console.print(f"  {group.describe()}", highlight=False)
+            console.print(f"  {plain(group.describe())}", highlight=False)
         for line in figure_notes(group.clips[0].skeleton):
             console.print(f"  {line}", highlight=False)
         resampled = [c.fps for c in group.clips if not same_rate(c.fps, config["build"]["fps"])]
@@ -181,7 +183,7 @@ def init(
                           f"{config['build']['fps']:g} fps (the rate with the largest share of the clips' time); set "
                           "[build] fps to build at another", highlight=False)  # fmt: skip
         if group.too_short:
-            names = ", ".join(f.name for f in group.too_short)
+            names = plain(", ".join(f.name for f in group.too_short))
             console.print(f"  left out {len(group.too_short)} clips shorter than a window and a frame: {names}",
                           highlight=False)  # fmt: skip
 
@@ -190,7 +192,7 @@ def init(
 @user_errors
 def build(
     config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Graph file to write.")] = Path("graph.mlmg"),
+    output: Annotated[str, typer.Option("-o", "--output", help="Graph file to write.")] = "graph.mlmg",
     scheduler: Annotated[
         str | None, typer.Option(help="Run the distance tiles on this dask.distributed scheduler (tcp://HOST:PORT).")
     ] = None,
@@ -207,8 +209,9 @@ def build(
 
     Finished distance tiles are kept in a cache folder, so a stopped build (Ctrl-C, a kill, a
     lost worker) resumes where it stopped and an edited clip recomputes only its tiles."""
-    check_writable(output, force=force)
-    graph = build_graph_file(config, output, scheduler=scheduler, workers=workers, cache=cache, use_cache=not no_cache)
+    target = check_writable(output, force=force, inputs=[config])
+    graph = build_graph_file(config, target, scheduler=scheduler, workers=workers, cache=cache,
+                             use_cache=not no_cache, force=force)  # fmt: skip
     from mlmg.apps.report import print_graph_info
 
     print_graph_info(graph, console)
@@ -222,8 +225,10 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
     workers: int | None = None,
     cache: Path | None = None,
     use_cache: bool = True,
+    force: bool = False,
 ):
-    """Load, build with progress for the whole build and per layer, save; shared by `build` and `demo`."""
+    """Load, build with progress for the whole build and per layer, save; shared by `build` and `demo`.
+    The output may be none of the clip files either (checked once the config names them)."""
     import contextlib
     import time
 
@@ -243,10 +248,12 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
     from mlmg.construct.plan import tile_counts
     from mlmg.graph.store import save_graph
     from mlmg.project import load_project
+    from mlmg.project.config import clip_paths
 
     t0 = time.perf_counter()
     with console.status(f"loading {config}"):
         project = load_project(config)
+    check_writable(output, force=force, inputs=[config, *clip_paths(project.config, config)])
     params = project.config.build
     tiles = None
     if use_cache:
@@ -316,8 +323,8 @@ def run(
         float | None, typer.Option(help=f"Length of the output, up to {MAX_RUN_SECONDS:g} s; default: until done.")
     ] = None,
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="File to write: .bvh, or .glb/.gltf (glTF 2.0 with a stick figure).")
-    ] = Path("out.bvh"),
+        str, typer.Option("-o", "--output", help="File to write: .bvh, or .glb/.gltf (glTF 2.0 with a stick figure).")
+    ] = "out.bvh",
     seed: SeedOption = 0,
     start: Annotated[str | None, typer.Option(help="Clip to start in.")] = None,
     force: ForceOption = False,
@@ -327,8 +334,9 @@ def run(
     setting: SetOption = None,
 ) -> None:
     """Synthesize motion from Motion Script and write BVH or glTF plus NAME.events.json."""
-    from mlmg.apps.synthesis import run_script, write_run
+    from mlmg.apps.synthesis import events_path_of, run_script, write_run
     from mlmg.graph.store import load_graph
+    from mlmg.motion.gltf import check_scale
     from mlmg.script import parse_script
 
     if script is None and not command:
@@ -336,18 +344,19 @@ def run(
     settings = settings_from(setting)
     if seconds is not None and not (math.isfinite(seconds) and 0 < seconds <= MAX_RUN_SECONDS):
         raise MlmgError(f"--seconds must be a number of seconds above 0 and at most {MAX_RUN_SECONDS:g}, not {seconds}")
-    check_writable(output, force=force)
-    check_writable(output.with_suffix(".events.json"), force=force)
+    check_scale(scale)
+    inputs = [graph_path, *([script] if script else [])]
+    target = check_writable(output, force=force, inputs=inputs)
+    check_writable(events_path_of(target), force=force, inputs=inputs)
     lines = [] if script is None else [read_script(script)]
     lines += command or []
     parsed = parse_script("\n".join(lines), source=str(script) if script and not command else None)
     graph = load_graph(graph_path)
     with console.status("synthesizing"):
         result = run_script(graph, parsed, seconds=seconds, seed=seed, start=start, settings=settings)
-    for text in result.explanations:
-        console.print(text, highlight=False)
-    events_path = write_run(result, output, gltf_scale=scale)
-    print_run_summary(result, output, events_path, graph.fps)
+    print_explanations(result.explanations)
+    events_path = write_run(result, target, gltf_scale=scale)
+    print_run_summary(result, target, events_path, graph.fps)
 
 
 @app.command()
@@ -468,8 +477,23 @@ def print_run_summary(result, bvh: Path, events: Path, fps: float) -> None:  # n
         f"beside them (skeleton units/s){fallbacks}",
         highlight=False,
     )
-    for problem in result.problems:
-        err_console.print(Text("refused: ", style="yellow") + Text(problem), highlight=False)
+    for refusal in result.refusals:
+        err_console.print(Text("refused: ", style="yellow") + Text(plain(refusal)), highlight=False)
+    if result.cut_short:
+        err_console.print(Text("warning: ", style="yellow") + Text(plain(result.cut_short)), highlight=False)
+
+
+MAX_EXPLAINED = 12  # distinct commands explained before a run; a long script's others are counted
+
+
+def print_explanations(explanations: list[str]) -> None:
+    """How each distinct command of a run was resolved: the first ``MAX_EXPLAINED``, then how many more."""
+    distinct = list(dict.fromkeys(explanations))
+    for text in distinct[:MAX_EXPLAINED]:
+        console.print(text, highlight=False)
+    if len(distinct) > MAX_EXPLAINED:
+        console.print(f"and {len(distinct) - MAX_EXPLAINED:,} more distinct commands (`mlmg explain GRAPH COMMAND` "
+                      "explains one)", highlight=False)  # fmt: skip
 
 
 def read_script(path: Path) -> str:

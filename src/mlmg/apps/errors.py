@@ -13,14 +13,17 @@ from rich.text import Text
 from typer import rich_utils
 
 from mlmg.errors import MlmgError
+from mlmg.names import plain
 
 err_console = Console(stderr=True, markup=False, emoji=False, highlight=False)
 F = TypeVar("F", bound=Callable[..., object])
 
 
 def print_error(message: str) -> None:
-    """``error: message`` on stderr, as plain text on one line."""
-    err_console.print(Text("error: ", style="bold red") + Text(message), highlight=False, soft_wrap=True, emoji=False)
+    """``error: message`` on stderr, as plain text on one line (a script's carets on the lines
+    after it), with every character a terminal would act on escaped: names come from files."""
+    text = Text("error: ", style="bold red") + Text(plain(message, keep="\n\t"))
+    err_console.print(text, highlight=False, soft_wrap=True, emoji=False)
 
 
 class OneLineTyper(typer.Typer):

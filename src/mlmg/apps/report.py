@@ -12,6 +12,7 @@ from rich.tree import Tree
 
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.names import plain
 from mlmg.project import Project
 from mlmg.runtime.controller import Settings
 
@@ -33,22 +34,23 @@ def layer_tree(project: Project) -> Tree:
 
     def label(i: int) -> Text:
         layer = project.layers[i]
-        return Text.assemble((layer.name, "bold"), " ", (f"root {layer.root}, {len(layer.joints)} joints", "dim"))
+        return Text.assemble((plain(layer.name), "bold"), " ",
+                             (f"root {plain(layer.root)}, {len(layer.joints)} joints", "dim"))  # fmt: skip
 
     return _rich_tree(LayerTree.from_parents(project.parents), label)
 
 
 def print_project_summary(project: Project, console: Console) -> None:
     """Clips with frames and per-layer tags, and the layer tree."""
-    table = Table(title=f"{project.config.name}: {len(project.clips)} clips")
+    table = Table(title=f"{plain(project.config.name)}: {len(project.clips)} clips")
     table.add_column("clip")
     table.add_column("frames", justify="right")
     table.add_column("seconds", justify="right")
     for layer in project.layers:
-        table.add_column(f"{layer.name} tags")
+        table.add_column(f"{plain(layer.name)} tags")
     for i, clip in enumerate(project.clips):
-        tags = [" ".join(project.tags(i, j)) for j in range(len(project.layers))]
-        table.add_row(clip.name, str(clip.n_frames), f"{clip.duration:.1f}", *tags)
+        tags = [plain(" ".join(project.tags(i, j))) for j in range(len(project.layers))]
+        table.add_row(plain(clip.name), str(clip.n_frames), f"{clip.duration:.1f}", *tags)
     console.print(table)
     frames = sum(c.n_frames for c in project.clips)
     fps = project.clips[0].fps
@@ -57,12 +59,13 @@ def print_project_summary(project: Project, console: Console) -> None:
 
 
 def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
-    """Layers as a tree with graph sizes before/after SCC pruning, clips and best OMS matches."""
-    names = graph.clip_names
+    """Layers as a tree with graph sizes before/after SCC pruning, clips and best OMS matches
+    (names from the file with every character a terminal would act on escaped)."""
+    names = [plain(n) for n in graph.clip_names]
     frames = sum(c.n_frames for c in graph.clips)
     console.print(
         Text.assemble(
-            (graph.name, "bold"),
+            (plain(graph.name), "bold"),
             f": {len(graph.clips)} clips, {frames} frames at {graph.fps:g} fps, "
             f"window {graph.window}, OMS segment {graph.oms_segment}",
         )
@@ -80,9 +83,9 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         lg = graph.layers[i]
         b, a = lg.graph.before, lg.graph.after
         return Text.assemble(
-            (lg.name, "bold"),
+            (plain(lg.name), "bold"),
             " ",
-            (f"(root {lg.layer.root}, {len(lg.layer.joints)} joints, threshold {lg.threshold:.2f})", "dim"),
+            (f"(root {plain(lg.layer.root)}, {len(lg.layer.joints)} joints, threshold {lg.threshold:.2f})", "dim"),
             f" nodes {b.nodes}->{a.nodes}, transitions {b.transition_edges}->{a.transition_edges}, "
             f"clips {b.clips}->{a.clips}",
         )
@@ -98,12 +101,12 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
     table.add_column("clip")
     table.add_column("frames", justify="right")
     for lg in graph.layers:
-        table.add_column(lg.name)
+        table.add_column(plain(lg.name))
     for c in shown:
         cells = []
         for li, lg in enumerate(graph.layers):
             cov = coverage[c, li]
-            tags = " ".join(lg.tags[c])
+            tags = plain(" ".join(lg.tags[c]))
             cells.append(Text(f"{cov:4.0%} {tags}") if cov > 0 else Text.assemble(("--", "red"), f" {tags}"))
         table.add_row(names[c], str(graph.clips[c].n_frames), *cells)
     console.print(table)
@@ -118,12 +121,12 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
                 best = lg.members[int(np.argmin(fit))]
                 rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
         more = " ..." if len(rows) > 8 else ""
-        console.print(Text.assemble((lg.name, "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))
+        console.print(Text.assemble((plain(lg.name), "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))
     print_connectivity(graph, console)
 
 
 def _at(graph: MultiLayerGraph, clip: int, frame: int) -> str:
-    return f"{graph.clip_names[clip]} {frame / graph.fps:.2f} s"
+    return f"{plain(graph.clip_names[clip])} {frame / graph.fps:.2f} s"
 
 
 def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
@@ -136,7 +139,7 @@ def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
     share = held.size / members.size
     played = (lg.graph.after.coverage * lengths)[members].sum() / lengths[members].sum()
     text = Text.assemble(
-        (lg.name, "bold"),
+        (plain(lg.name), "bold"),
         f": keeps {held.size} of {members.size} clips ({share:.0%}; it plays {played:.0%} of their frames) "
         f"at threshold {lg.threshold:.2f}",
     )
@@ -160,7 +163,7 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
     c = lg.connectivity
     if c is None:
         return []
-    names = graph.clip_names
+    names = [plain(n) for n in graph.clip_names]
     lines = [
         Text(f"  bridge {_at(graph, b.clip_a, b.frame_a)} <-> {_at(graph, b.clip_b, b.frame_b)}, RMS {b.rms:.2f}")
         for b in c.bridges
@@ -213,7 +216,7 @@ def print_connectivity(graph: MultiLayerGraph, console: Console) -> None:
             console.print(line, highlight=False)
         far = hard_to_reach(graph, li)
         if far:
-            listed = ", ".join(f"{graph.clip_names[c]} ({s:.1f} s, {n} transition{'s' * (n != 1)} in)"
+            listed = ", ".join(f"{plain(graph.clip_names[c])} ({s:.1f} s, {n} transition{'s' * (n != 1)} in)"
                                for c, s, n in far[:6])  # fmt: skip
             more = f" and {len(far) - 6} more" if len(far) > 6 else ""
             then = "the body takes that long to get there" if li == graph.root_layer else (

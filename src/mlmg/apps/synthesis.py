@@ -24,9 +24,15 @@ class RunResult:
     clip: Clip
     events: list[dict]
     metrics: Metrics
-    problems: list[str]
+    refusals: list[str]  # requests the controller refused, one line each
+    cut_short: str | None  # what the run's time limit left unplayed, if anything
     explanations: list[str]
     source_foot_skating: float
+
+    @property
+    def problems(self) -> list[str]:
+        """Every refusal, and what was left unplayed: the events file's ``problems``."""
+        return self.refusals + ([self.cut_short] if self.cut_short else [])
 
 
 def run_script(
@@ -70,17 +76,23 @@ def run_script(
         clip=clip,
         events=[e.as_dict() for e in controller.events],
         metrics=metrics,
-        problems=list(runner.problems),
+        refusals=[str(r) for r in runner.refusals],
+        cut_short=runner.cut_short,
         explanations=[r.explain(graph) for r in resolutions],
         source_foot_skating=source_foot_skating(graph.skeleton, graph.clips, controller.frames_played),
     )
+
+
+def events_path_of(path: Path) -> Path:
+    """Where a run's event log goes beside its motion file ``path``: ``NAME.events.json``."""
+    return path.with_suffix(".events.json")
 
 
 def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -> Path:
     """Write the motion (BVH, or glTF for a ``.glb``/``.gltf`` path, lengths times ``gltf_scale``)
     and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
     path = Path(path)
-    events_path = path.with_suffix(".events.json")
+    events_path = events_path_of(path)
     payload = {
         "metrics": result.metrics.as_dict(),
         "source_foot_skating_ratio": round(result.source_foot_skating, 4),

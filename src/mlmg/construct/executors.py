@@ -9,6 +9,7 @@ arguments, so the results are the same bits either way.
 from __future__ import annotations
 
 import ctypes
+import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -18,6 +19,7 @@ from typing import Any
 import numba
 
 from mlmg.errors import BuildError
+from mlmg.project.config import scheduler_problem
 
 
 @dataclass(frozen=True)
@@ -209,11 +211,23 @@ class DaskExecutor:
             cluster.close()
 
 
+def max_workers() -> int:
+    """The most local Dask workers a build may start: more processes than cores only wait, and
+    each holds its own copy of the shared tiles' inputs."""
+    return 2 * (os.cpu_count() or 1)
+
+
 def make_executor(scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
     """The executor a build asked for: a scheduler address, a LocalCluster of ``workers``
     (``workers`` alone), or threads here. Close it when done (``contextlib.closing``)."""
     if workers is not None and workers < 1:
-        raise BuildError(f"workers must be at least 1, got {workers}")
+        raise BuildError(f"workers must be at least 1, got {workers:,}")
+    if workers is not None and workers > max_workers():
+        raise BuildError(f"{workers:,} workers are more than twice this machine's cores (`nproc`): each is a process "
+                         "running one tile at a time, so the rest would only wait")  # fmt: skip
+    problem = None if scheduler is None else scheduler_problem(scheduler)
+    if problem is not None:
+        raise BuildError(problem)
     if scheduler is None and workers is None:
         return LocalExecutor()
     return DaskExecutor(scheduler, None if scheduler else workers)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import struct
 from pathlib import Path
@@ -118,6 +119,22 @@ def stick_figure(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.concatenate(vertices), np.concatenate(faces), np.array(joints)
 
 
+def check_scale(scale: float) -> float:
+    """``scale`` if it is a length factor glTF can take: finite and above 0 (JSON has no NaN or Infinity)."""
+    if not (math.isfinite(scale) and scale > 0):
+        raise MlmgError(f"the glTF scale must be a finite number above 0, not {scale}")
+    return scale
+
+
+def _scaled(lengths: np.ndarray, scale: float) -> np.ndarray:
+    """``lengths * scale``, or an error if a length leaves glTF's 32-bit floats."""
+    out = lengths * check_scale(scale)
+    if out.size and not np.abs(out).max() < np.finfo(np.float32).max:
+        largest = float(np.abs(lengths).max())
+        raise MlmgError(f"a glTF scale of {scale:g} makes lengths up to {largest:.3g} too large for 32-bit floats")
+    return out
+
+
 def gltf_document(clip: Clip, *, scale: float = 1.0, figure: bool = True) -> tuple[dict, bytes]:
     """The glTF JSON and its binary buffer for ``clip`` (lengths multiplied by ``scale``)."""
     sk = clip.skeleton
@@ -125,7 +142,7 @@ def gltf_document(clip: Clip, *, scale: float = 1.0, figure: bool = True) -> tup
         raise MlmgError(f"{clip.name}: a clip with no frames cannot be exported")
     buf = _Buffer()
     rotations = continuous(clip.rotations)
-    translations = clip.translations * scale
+    translations = _scaled(clip.translations, scale)
     nodes: list[dict] = []
     for j, name in enumerate(sk.names):
         node = {"name": name, "rotation": rotations[0, j].tolist(), "translation": translations[0, j].tolist()}
@@ -162,13 +179,13 @@ def _skinned_figure(buf: _Buffer, sk: Skeleton, scale: float) -> dict:
     """Mesh, skin and material of the stick figure; bound in the rest pose (offsets, no rotation)."""
     vertices, faces, joints = stick_figure(sk)
     bind = np.tile(np.eye(4), (sk.n_joints, 1, 1))
-    bind[:, :3, 3] = -sk.rest_positions() * scale
+    bind[:, :3, 3] = -_scaled(sk.rest_positions(), scale)
     joint_index = np.zeros((len(joints), 4), dtype=int)
     joint_index[:, 0] = joints
     weights = np.zeros((len(joints), 4))
     weights[:, 0] = 1.0
     attributes = {
-        "POSITION": buf.add(vertices * scale, FLOAT, target=ARRAY_BUFFER, bounds=True),
+        "POSITION": buf.add(_scaled(vertices, scale), FLOAT, target=ARRAY_BUFFER, bounds=True),
         "JOINTS_0": buf.add(joint_index, UBYTE if sk.n_joints < 256 else USHORT, target=ARRAY_BUFFER),
         "WEIGHTS_0": buf.add(weights, FLOAT, target=ARRAY_BUFFER),
     }

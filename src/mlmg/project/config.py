@@ -30,6 +30,18 @@ MAX_DISTANCE = 1_000_000  # thresholds and ceilings, in the skeleton's units (cm
 MAX_TILE = 8192  # windows per side: a tile of float64 distances is then 512 MiB
 MAX_KEPT = 1_000_000
 MAX_WEIGHT = 1_000_000
+MAX_CLIPS = 10_000  # a layer keeps clips x clips tables (OMS, the motion level): 800 MB each at this count
+MAX_CUT_SHARE = 2  # the clips cut from one file hold at most this many times its frames
+_SCHEDULER = re.compile(r"(?:(?:tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.\-_]*):([0-9]{1,5})")
+
+
+def scheduler_problem(address: str) -> str | None:
+    """Why ``address`` is not a dask.distributed scheduler's address (``tcp://HOST:PORT``), or None."""
+    match = _SCHEDULER.fullmatch(address)
+    if match is not None and 1 <= int(match[2]) <= 65535:
+        return None
+    shown = address if len(address) <= 60 else address[:57] + "..."
+    return f"a scheduler address is tcp://HOST:PORT (or tls://, ws://, wss://), the port 1 to 65535, not {shown!r}"
 
 
 class _Strict(BaseModel):
@@ -84,6 +96,14 @@ class BuildParams(_Strict):
     transitions_per_span: int = Field(24, ge=0, le=MAX_KEPT, description="best transitions kept per span (0: all)")
     scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
     cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
+
+    @field_validator("scheduler")
+    @classmethod
+    def _scheduler_address(cls, v: str | None) -> str | None:
+        problem = None if v is None else scheduler_problem(v)
+        if problem is not None:
+            raise ValueError(problem)
+        return v
 
     @model_validator(mode="after")
     def _one_threshold(self) -> BuildParams:
@@ -210,7 +230,7 @@ class ProjectConfig(_Strict):
     )
     build: BuildParams = BuildParams()
     layers: tuple[LayerConfig, ...] = Field(min_length=1)
-    clips: tuple[ClipConfig, ...] = Field(min_length=1)
+    clips: tuple[ClipConfig, ...] = Field(min_length=1, max_length=MAX_CLIPS)
     transitions: tuple[TransitionRule, ...] = ()
     tag_groups: tuple[TagGroup, ...] = ()
 
@@ -294,6 +314,9 @@ def _describe(error: dict) -> str:
         value = str(error["input"])
         value = value if len(value) <= 40 else value[:37] + "..."
         message = f"{value} is outside the allowed range {_allowed_range(str(error['loc'][-1]), info)}"
+    elif error["type"] == "too_long":
+        ctx = error.get("ctx", {})
+        message = f"{ctx.get('actual_length', 0):,} entries, at most {ctx.get('max_length', 0):,} allowed"
     elif error["type"] == "extra_forbidden":
         message = "unknown key (check its spelling)"
     elif error["type"] == "missing":

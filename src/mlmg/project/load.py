@@ -21,6 +21,7 @@ from mlmg.motion.resample import nominal_rate, resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 from mlmg.project.config import (
+    MAX_CUT_SHARE,
     ClipConfig,
     FrameParams,
     ProjectConfig,
@@ -164,8 +165,7 @@ class Project:
 def _part(clip: Clip, cfg: ClipConfig, where: str, path: Path) -> Clip:
     """The frames of ``clip`` from ``cfg.start`` to ``cfg.end`` seconds (the whole clip without
     them), as a clip of its own; a ConfigError if that is not inside the file."""
-    first = 0 if cfg.start is None else round(cfg.start * clip.fps)
-    stop = clip.n_frames if cfg.end is None else round(cfg.end * clip.fps)
+    first, stop = _bounds(clip, cfg)
     past = ("start", cfg.start) if first >= clip.n_frames else ("end", cfg.end) if stop > clip.n_frames else None
     if past is not None:
         raise ConfigError(
@@ -173,7 +173,33 @@ def _part(clip: Clip, cfg: ClipConfig, where: str, path: Path) -> Clip:
             f"({clip.n_frames} frames at {clip.fps:g} fps)",
             path,
         )
-    return clip.frames(first, max(stop, first + 1))
+    return clip.frames(first, stop)
+
+
+def _bounds(clip: Clip, cfg: ClipConfig) -> tuple[int, int]:
+    """The frames ``cfg`` cuts from ``clip``: [first, stop)."""
+    first = 0 if cfg.start is None else round(cfg.start * clip.fps)
+    stop = clip.n_frames if cfg.end is None else round(cfg.end * clip.fps)
+    return first, max(stop, first + 1)
+
+
+def _check_cut_share(config: ProjectConfig, files: list[Path], read: dict[Path, Clip], path: Path) -> None:
+    """Refuse, before any frame is copied, cuts of one file that hold more than ``MAX_CUT_SHARE``
+    times its frames: cuts may overlap a little, but many copies of the same motion only make the
+    build compare it with itself (3,000 cuts of one take made 1.4 GB of copies)."""
+    held = Counter[Path]()
+    for cfg, file in zip(config.clips, files, strict=True):
+        first, stop = _bounds(read[file], cfg)
+        held[file] += min(stop, read[file].n_frames) - min(first, read[file].n_frames)
+    for file, frames in held.items():
+        n = read[file].n_frames
+        if frames > MAX_CUT_SHARE * n:
+            count = sum(f == file for f in files)
+            raise ConfigError(
+                f"{count:,} clips cut {frames:,} frames from {file.name}, which has {n:,}: the clips of one file may "
+                f"hold at most {MAX_CUT_SHARE} times its frames (overlapping cuts repeat the same motion)",
+                path,
+            )
 
 
 def load_project(path: str | Path) -> Project:
@@ -184,8 +210,11 @@ def load_project(path: str | Path) -> Project:
     for cfg, file in zip(config.clips, files, strict=True):
         if not file.is_file():
             raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
+    spelled: dict[Path, Path] = {}  # one file however its clips spell its path, named as first spelled
+    files = [spelled.setdefault(file.resolve(), file) for file in files]
     uses = Counter(files)
     read = dict(zip(uses, load_bvhs(list(uses)), strict=True))  # each file once, however many clips cut it
+    _check_cut_share(config, files, read, path)
     clips = []
     for i, (cfg, file, name) in enumerate(zip(config.clips, files, config.clip_names(), strict=True)):
         shared = uses[file] > 1 or cfg.start is not None or cfg.end is not None
@@ -227,7 +256,7 @@ def load_project(path: str | Path) -> Project:
         parents = layer_parents(layers)
     except ConfigError as exc:
         raise ConfigError(exc.message, path) from None
-    return Project(
+    project = Project(
         config=config,
         path=path,
         clips=clips,
@@ -237,3 +266,15 @@ def load_project(path: str | Path) -> Project:
         frames=frames,
         resampled=resampled,
     )
+    _check_rules_allow_some(project)
+    return project
+
+
+def _check_rules_allow_some(project: Project) -> None:
+    """Refuse, before any distance is computed, a layer whose [[transitions]] rules forbid every
+    pair of its clips: no threshold gives it a transition, so the build's threshold hint would mislead."""
+    for li, layer in enumerate(project.layers):
+        members = project.members(li)
+        if members.size and not project.allowed_pairs(li)[np.ix_(members, members)].any():
+            raise ConfigError(f"the [[transitions]] rules forbid every pair of clips on layer {layer.name!r} (a clip "
+                              "with itself too), so no threshold gives it a transition", project.path)  # fmt: skip

@@ -7,6 +7,7 @@ say so in plain words, with a caret under the spot, instead of lark's terminal n
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import unicodedata
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
 
 MAX_LINE_CHARS = 10_000  # per command / script line: longer input is refused, never slow
 MAX_SCRIPT_CHARS = 1_000_000  # a whole script
+MAX_LISTED_LINES = 20  # bad lines a message lists; the rest are counted
 
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 _UNIT_SECONDS = {"SEC": 1.0, "MIN": 60.0}
@@ -86,8 +88,8 @@ class SyntaxProblem:
 class ScriptSyntaxError(ScriptError):
     """Motion Script that does not parse: every bad line, each with its column and caret.
 
-    ``problems`` lists them all; ``column`` and ``caret`` are the first one's, for callers that
-    show a single command.
+    ``problems`` lists the first ``MAX_LISTED_LINES`` and ``more`` counts the rest; ``column``
+    and ``caret`` are the first one's, for callers that show a single command.
     """
 
     def __init__(
@@ -96,17 +98,20 @@ class ScriptSyntaxError(ScriptError):
         path: str | Path | None = None,
         *,
         single_command: bool = False,
+        more: int = 0,
     ):
         self.problems = tuple(problems)
+        self.more = more
         first = self.problems[0]
         self.column = first.column
         self.caret = first.caret
-        if len(self.problems) == 1:
+        if len(self.problems) == 1 and not more:
             message = f"column {first.column}: {first.message}\n{_indent(first.caret)}"
             line = None if single_command else first.line
         else:
             listed = "\n".join(p.render() for p in self.problems)
-            message = f"{len(self.problems)} lines have syntax errors:\n{listed}"
+            tail = f"\nand {more:,} more lines with syntax errors" if more else ""
+            message = f"{len(self.problems) + more:,} lines have syntax errors:\n{listed}{tail}"
             line = None
         super().__init__(message, path=path, line=line)
 
@@ -130,7 +135,9 @@ def parse_command(text: str) -> Command:
 def parse_script(text: str, source: str | Path | None = None) -> Script:
     """Parse a script, one command per line; blank lines and ``#`` comments are skipped.
 
-    Every bad line is reported at once, in one :class:`ScriptSyntaxError`.
+    Every bad line is reported at once, in one :class:`ScriptSyntaxError` (the first
+    ``MAX_LISTED_LINES`` in full, the rest counted). A line written again is parsed once: a
+    script of many short lines costs a dictionary look-up a line, not a parse.
     """
     if len(text) > MAX_SCRIPT_CHARS:
         raise ScriptError(
@@ -139,17 +146,31 @@ def parse_script(text: str, source: str | Path | None = None) -> Script:
         )
     commands: list[Command] = []
     problems: list[SyntaxProblem] = []
+    more = 0
+    parsed: dict[str, Command | SyntaxProblem] = {}
     for number, line in enumerate(_LINE_BREAK.split(text.removeprefix("\ufeff")), start=1):
         if not line.split("#", 1)[0].strip():
             continue
-        result = _parse_line(line, number)
+        known = parsed.get(line)
+        result = _parse_line(line, number) if known is None else _on_line(known, number)
+        parsed.setdefault(line, result)
         if isinstance(result, Command):
             commands.append(result)
-        else:
+        elif len(problems) < MAX_LISTED_LINES:
             problems.append(result)
+        else:
+            more += 1
     if problems:
-        raise ScriptSyntaxError(problems, path=source)
+        raise ScriptSyntaxError(problems, path=source, more=more)
     return Script(tuple(commands), None if source is None else str(source))
+
+
+def _on_line(result: Command | SyntaxProblem, number: int) -> Command | SyntaxProblem:
+    """A parsed line's result moved to line ``number`` (the same text parses the same anywhere)."""
+    if isinstance(result, SyntaxProblem):
+        return dataclasses.replace(result, line=number)
+    terms = tuple(dataclasses.replace(t, line=number) for t in result.hybrid.terms)
+    return dataclasses.replace(result, hybrid=Hybrid(terms, result.hybrid.links), line=number)
 
 
 def completion_context(text: str) -> tuple[str, frozenset[str]]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from mlmg.errors import ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.names import did_you_mean
+from mlmg.names import did_you_mean, plain
 from mlmg.script.ast import Command, Term
 from mlmg.script.parser import SyntaxProblem
 
@@ -42,6 +42,8 @@ class Resolution:
     notes: tuple[str, ...]
 
     def explain(self, graph: MultiLayerGraph) -> str:
+        """The command, then each layer's clips and why, what it hands back and how long it holds;
+        characters a terminal would act on in names are escaped."""
         lines = [f"{self.command.source_text}"]
         for a in self.assignments:
             names = ", ".join(graph.clip_names[c] for c in a.clips)
@@ -53,7 +55,7 @@ class Resolution:
         lines += [f"  note: {n}" for n in self.notes]
         if self.command.duration_s is not None:
             lines.append(f"  holds for {self.command.duration_s:g} s once every part has arrived")
-        return "\n".join(lines)
+        return "\n".join(plain(line) for line in lines)  # names from the graph file, printed as they are
 
 
 class _Problem(Exception):
@@ -78,18 +80,20 @@ class Resolver:
             {graph.clip_names[c] for c in present} | {t for c in present for t in lg.tags[c]}
             for lg, present in zip(graph.layers, self.present, strict=True)
         ]
+        # each layer's clips by lower-cased name or tag: a look-up a term, whatever the library's size
+        self._by_word: list[dict[str, list[int]]] = []
+        for lg, present in zip(graph.layers, self.present, strict=True):
+            index: dict[str, list[int]] = {}
+            for c in sorted(present):
+                for w in dict.fromkeys([graph.clip_names[c].lower(), *(t.lower() for t in lg.tags[c])]):
+                    index.setdefault(w, []).append(c)
+            self._by_word.append(index)
 
     # --- words -----------------------------------------------------------------------------
 
     def matching(self, layer: int, word: str) -> list[int]:
         """Clips of ``layer``'s graph whose name or tag on that layer is ``word``."""
-        w = word.lower()
-        lg = self.graph.layers[layer]
-        return [
-            c
-            for c in sorted(self.present[layer])
-            if self.graph.clip_names[c].lower() == w or any(t.lower() == w for t in lg.tags[c])
-        ]
+        return list(self._by_word[layer].get(word.lower(), ()))
 
     def _named_layer(self, term: Term, allowed: list[int], above: int | None) -> list[int]:
         """The layers a term may use: its named graph (checked), Sub's children, or ``allowed``."""

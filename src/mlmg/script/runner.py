@@ -5,6 +5,8 @@ every frame that played."""
 
 from __future__ import annotations
 
+import dataclasses
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,7 +14,7 @@ import numpy as np
 from mlmg.errors import ScriptError
 from mlmg.runtime.controller import Answer, Controller, RequestOutcome
 from mlmg.script.ast import Command, Script
-from mlmg.script.parser import parse_command
+from mlmg.script.parser import MAX_LISTED_LINES, parse_command
 from mlmg.script.resolver import Assignment, Resolution, Resolver, term_error
 
 # Layers playing their own motion -> (the clips they may show, what chose them), None if unknown.
@@ -49,16 +51,17 @@ class ScriptRunner:
         self.graph = controller.graph
         self.resolver = Resolver(self.graph)
         self.current: _Active | None = None
-        self.queue: list[Resolution] = []
+        self.queue: deque[Resolution] = deque()
         self.rotations: list[np.ndarray] = []
         self.translations: list[np.ndarray] = []
         self.refusals: list[Refusal] = []
         self._queued: list[tuple[str, int, RequestOutcome]] = []  # issued, not yet settled
+        self.cut_short: str | None = None  # what a run's time limit left unplayed
 
     @property
     def problems(self) -> list[str]:
-        """Every refusal so far, as one line each."""
-        return [str(r) for r in self.refusals]
+        """Every refusal so far, and what a run's time limit left unplayed, as one line each."""
+        return [str(r) for r in self.refusals] + ([self.cut_short] if self.cut_short else [])
 
     def resolve_script(self, script: Script) -> list[Resolution]:
         """Resolve every line first, so a script with bad lines plays nothing and lists them all.
@@ -66,18 +69,35 @@ class ScriptRunner:
         Rule 1 is checked across lines too: a line that names only a child layer takes over from
         whatever the lines before leave its parent showing, and that is known before playing.
         """
-        out, errors = [], []
+        out: list[Resolution] = []
+        errors: list[str] = []
+        failed = 0
         showing = self._showing_now()
+        resolved: dict[tuple[str, int], Resolution | str] = {}  # a command written again means the same
         for command in script.commands:
+            key = (command.source_text, command.column)
             try:
-                resolution = self.resolver.resolve(command)
+                known = resolved.get(key)
+                if isinstance(known, str):
+                    raise ScriptError(known)
+                if known is None:
+                    try:
+                        known = resolved[key] = self.resolver.resolve(command)
+                    except ScriptError as exc:
+                        resolved[key] = exc.message
+                        raise
+                resolution = dataclasses.replace(known, command=command)
                 showing = self._showing_after(resolution, showing)
                 out.append(resolution)
             except ScriptError as exc:
-                errors.append(f"line {command.line}: {exc.message}")
+                failed += 1
+                if len(errors) < MAX_LISTED_LINES:
+                    errors.append(f"line {command.line}: {exc.message}")
                 showing = dict.fromkeys(range(len(self.graph.layers)))  # unknown after a bad line
         if errors:
-            raise ScriptError(f"{len(errors)} line(s) cannot be played:\n" + "\n".join(errors), path=script.source)
+            more = f"\nand {failed - len(errors):,} more" if failed > len(errors) else ""
+            raise ScriptError(f"{failed:,} line(s) cannot be played:\n" + "\n".join(errors) + more,
+                              path=script.source)  # fmt: skip
         return out
 
     def _showing_now(self) -> _Showing:
@@ -131,7 +151,7 @@ class ScriptRunner:
         """Play these after the current command (and each other), in order."""
         self.queue.extend(resolutions)
         if self.current is None and self.queue:
-            self._start(self.queue.pop(0))
+            self._start(self.queue.popleft())
 
     def _start(self, resolution: Resolution) -> None:
         self.current = _Active(resolution)
@@ -219,7 +239,7 @@ class ScriptRunner:
         self._issue()
         self._note_refusals()
         if self.current is not None and self.queue and self.done_with_current():
-            self._start(self.queue.pop(0))
+            self._start(self.queue.popleft())
 
     def run(self, resolutions: list[Resolution], tail_seconds: float = 2.0, limit_seconds: float = 600.0) -> None:
         """Play a whole script: each line in turn, then ``tail_seconds`` more."""
@@ -228,5 +248,16 @@ class ScriptRunner:
         start = self.controller.time
         while (self.queue or not self.done_with_current()) and self.controller.time - start < limit_seconds:
             self.step()
+        if self.queue or not self.done_with_current():
+            self.cut_short = self._unplayed(limit_seconds)
         for _ in range(int(round(tail_seconds * fps))):
             self.step()
+
+    def _unplayed(self, limit_seconds: float) -> str:
+        """What a run stopped at its time limit did not play: the command it was in, and how many after it."""
+        n = len(self.queue)
+        rest = f"; the {n:,} command{'s' * (n != 1)} after it did not play" if n else ""
+        where = "" if self.current is None else (
+            f": line {self.current.resolution.command.line} ({self.current.resolution.command.source_text}) "
+            "did not finish")  # fmt: skip
+        return f"stopped at the run's {limit_seconds:g} s limit{where}{rest}"

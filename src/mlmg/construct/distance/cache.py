@@ -9,6 +9,8 @@ error, a foreign file) is treated as missing and computed again.
 from __future__ import annotations
 
 import io
+import os
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -24,10 +26,11 @@ class TileCache:
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
-        try:
+        try:  # a folder made and a file written in it, before any work: /proc/self is a folder too
             self.folder.mkdir(parents=True, exist_ok=True)
+            os.rmdir(tempfile.mkdtemp(dir=self.folder))
         except OSError as exc:
-            raise BuildError(f"cannot use the tile cache folder {self.folder}: {exc.strerror}") from None
+            raise BuildError(f"cannot use the tile cache folder {self.folder}: {exc.strerror or exc}") from None
         self.hits = self.writes = 0
 
     def _path(self, key: str) -> Path:

@@ -13,6 +13,26 @@ from mlmg.names import did_you_mean
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
+MAX_SECONDS = 3600.0  # an hour: any time setting (fade_in_seconds may also be inf: never blend in)
+# every number's range, as the config's: low < value <= high (low <= value for _FROM_ZERO)
+_RANGES: dict[str, tuple[float, float]] = {
+    "min_rate": (0.1, 1.0),  # slower than a tenth of the speed, a part would all but stop
+    "max_rate": (1.0, 10.0),
+    "return_seconds": (0.0, MAX_SECONDS),
+    "keep_oms_bound": (0.0, 1000.0),  # a ratio of OMS values
+    "request_timeout": (0.0, MAX_SECONDS),
+    "fade_in_seconds": (0.0, float("inf")),
+    "inertia_halflife": (0.0, MAX_SECONDS),
+    "min_loop_seconds": (0.0, MAX_SECONDS),
+    "loop_margin": (0.0, MAX_SECONDS),
+}
+_FROM_ZERO = frozenset({"min_rate", "max_rate", "min_loop_seconds", "loop_margin"})
+
+
+def _allowed(key: str, low: float, high: float) -> str:
+    return f"{low:g} {'<=' if key in _FROM_ZERO else '<'} {key} <= {high:g}"
+
+
 @dataclass
 class Settings:
     """Tunable behaviour: the thesis' rules with bounded synchronization, plus options beyond it.
@@ -75,12 +95,11 @@ class Settings:
             raise RequestError(f"child_choice must be 'oms' or 'path', not {self.child_choice!r}")
         if self.blending not in ("crossfade", "inertialize"):
             raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
-        if not self.fade_in_seconds > 0:
-            raise RequestError(f"fade_in_seconds must be a positive number of seconds, not {self.fade_in_seconds}")
-        if not 0 < self.inertia_halflife < float("inf"):
-            raise RequestError(f"inertia_halflife must be a positive number of seconds, not {self.inertia_halflife}")
-        if not 0 < self.min_rate <= 1 <= self.max_rate:
-            raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
+        for key, (low, high) in _RANGES.items():
+            value = getattr(self, key)
+            floor = low < value if key not in _FROM_ZERO else low <= value
+            if not (floor and value <= high):  # NaN fails both
+                raise RequestError(f"{key} is {value}, outside the allowed range {_allowed(key, low, high)}")
 
     def with_pairs(self, pairs: Iterable[str]) -> Settings:
         """These settings with ``KEY=VALUE`` pairs applied (as ``mlmg run --set`` gives them): the
@@ -109,6 +128,10 @@ class Settings:
                     raise RequestError(f"setting {pair!r}: {key} is a number, not {text!r}") from None
             else:
                 changes[key] = text
+            try:
+                replace(self, **{key: changes[key]})
+            except RequestError as exc:
+                raise RequestError(f"setting {pair!r}: {exc}") from None
         return replace(self, **changes)
 
     def warp_frames(self, gap: np.ndarray | float) -> np.ndarray:
