@@ -106,3 +106,93 @@ def test_run_checks_its_output_before_loading_anything(tmp_path: Path):
     result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), "-c", "walk", "-o", str(tmp_path)])
     assert result.exit_code == 2
     assert "is a directory" in result.output and "none.mlmg" not in result.output  # the graph was never opened
+
+
+def _dead_pid() -> str:
+    return subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()  # fmt: skip
+
+
+@pytest.mark.parametrize("command", ["build", "run-graph", "run-script", "run-link"])
+def test_an_output_that_is_an_input_is_refused_before_anything_is_read(command: str, tmp_path: Path):
+    """`build p.toml -o p.toml`, `run g.mlmg -c WALK -o g.mlmg`, the script as -o, and the graph
+    through a link: each input is left as it was (the check comes before any file is opened)."""
+    config, graph, script = tmp_path / "p.toml", tmp_path / "g.mlmg", tmp_path / "s.ms"
+    for path in (config, graph, script):
+        path.write_bytes(b"mine")
+    (tmp_path / "link.mlmg").symlink_to(graph)
+    args = {
+        "build": ["build", str(config), "-o", str(config)],
+        "run-graph": ["run", str(graph), "-c", "WALK", "-o", str(graph)],
+        "run-script": ["run", str(graph), str(script), "-o", str(script)],
+        "run-link": ["run", str(tmp_path / "link.mlmg"), "-c", "WALK", "-o", str(graph)],
+    }[command]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2
+    assert "is an input of this command" in result.output
+    assert all(p.read_bytes() == b"mine" for p in (config, graph, script))
+
+
+def test_only_regular_files_are_replaced_and_a_trailing_slash_means_a_folder(tmp_path: Path):
+    with pytest.raises(OutputError, match="not a regular file"):
+        check_writable("/dev/null")
+    assert Path("/dev/null").is_char_device()
+    with pytest.raises(OutputError, match="names a folder"):
+        check_writable(f"{tmp_path}/newdir/")
+    assert not (tmp_path / "newdir").exists()
+
+
+def test_names_too_long_for_the_folder_are_refused_before_work(tmp_path: Path):
+    """A 249-character graph name fits the folder (255) but its temporary does not; a run's -o
+    whose own temporary fits is refused for its events file's (NAME.events.json is 8 longer)."""
+    with pytest.raises(OutputError, match="name is too long"):
+        check_writable(tmp_path / ("g" * 244 + ".mlmg"))
+    result = CliRunner().invoke(app, ["run", str(tmp_path / "none.mlmg"), "-c", "WALK",
+                                      "-o", str(tmp_path / ("r" * 226 + ".bvh"))])  # fmt: skip
+    assert result.exit_code == 2 and "name is too long: 238 bytes" in result.output
+
+
+@pytest.mark.parametrize(
+    "record", ['[["/x/victim", "/x/precious"]]', "5", '[["a"]]', "{", '[[".out.bvh.1.ab.tmp", "../out.bvh"]]']
+)
+def test_a_journal_that_is_not_mlmgs_is_refused_and_never_acted_on(record: str, tmp_path: Path):
+    victim, precious = tmp_path / "victim", tmp_path / "precious"
+    victim.write_bytes(b"victim")
+    precious.write_bytes(b"precious")
+    record = record.replace("/x/", f"{tmp_path}/")
+    journal = tmp_path / ".out.bvh.pair"
+    journal.write_text(record)
+    with pytest.raises(OutputError, match="not a journal mlmg wrote"):
+        atomic_write_files({tmp_path / "out.bvh": b"new", tmp_path / "out.events.json": b"{}"})
+    assert victim.read_bytes() == b"victim" and precious.read_bytes() == b"precious"
+    assert journal.read_text() == record and not (tmp_path / "out.bvh").exists()
+
+
+def test_a_journals_temporary_made_by_another_user_is_refused(tmp_path: Path, monkeypatch):
+    target = tmp_path / "out.bvh"
+    tmp = tmp_path / f".out.bvh.{_dead_pid()}.abcdefgh.tmp"
+    tmp.write_bytes(b"planted")
+    (tmp_path / ".out.bvh.pair").write_text(f'[["{tmp}", "{target}"]]')
+    monkeypatch.setattr(os, "geteuid", lambda: os.getuid() + 1)  # as if the file were someone else's
+    with pytest.raises(OutputError, match="not a file this user made"):
+        atomic_write_files({target: b"new", tmp_path / "out.events.json": b"{}"})
+    assert not target.exists()
+
+
+def test_orphan_clean_up_matches_names_literally_and_removes_only_regular_files(tmp_path: Path):
+    """`-o '[ab].bvh'` once deleted `.a.bvh.PID.y.tmp`, another output's temporary (a glob), and a
+    folder or a link named like an orphan gave a traceback or could be followed."""
+    pid = _dead_pid()
+    other = tmp_path / f".a.bvh.{pid}.y.tmp"
+    other.write_bytes(b"another output's")
+    folder = tmp_path / f".[ab].bvh.{pid}.z.tmp"
+    folder.mkdir()
+    kept = tmp_path / "kept"
+    kept.write_bytes(b"kept")
+    link = tmp_path / f".[ab].bvh.{pid}.w.tmp"
+    link.symlink_to(kept)
+    orphan = tmp_path / f".[ab].bvh.{pid}.v.tmp"
+    orphan.write_bytes(b"half")
+    atomic_write_bytes(tmp_path / "[ab].bvh", b"motion")
+    assert other.exists() and folder.is_dir() and link.is_symlink() and kept.read_bytes() == b"kept"
+    assert not orphan.exists() and (tmp_path / "[ab].bvh").read_bytes() == b"motion"

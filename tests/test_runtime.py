@@ -3,6 +3,7 @@ continuity, BVH output and reproducibility."""
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -547,3 +548,17 @@ def test_a_layer_that_arrived_stays_arrived_through_its_loops(sample_graph):
         arrived.append(c.arrived(upper))
         loops += c.status()["Upper-Body"].blending
     assert loops > 0 and all(arrived)
+
+
+@pytest.mark.parametrize(
+    "pair",
+    ["return_seconds=nan", "return_seconds=-1", "request_timeout=-5", "keep_oms_bound=-inf", "loop_margin=nan",
+     "min_loop_seconds=-1", "min_rate=1e-300", "max_rate=inf", "inertia_halflife=0", "fade_in_seconds=-inf"],
+)
+def test_every_number_setting_is_range_checked_like_the_config(pair: str):
+    key = pair.split("=")[0]
+    with pytest.raises(mlmg.errors.MlmgError, match=rf"setting '{re.escape(pair)}': {key} is .*, outside the allowed "
+                                                    rf"range .*{key} <="):  # fmt: skip
+        Settings().with_pairs([pair])
+    edges = Settings().with_pairs(["fade_in_seconds=inf", "min_loop_seconds=0", "loop_margin=0", "min_rate=1"])
+    assert (edges.fade_in_seconds, edges.min_loop_seconds, edges.min_rate) == (float("inf"), 0.0, 1.0)

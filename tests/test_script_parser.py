@@ -482,3 +482,27 @@ def test_fuzz_words_glued_and_spaced(words: list[str]) -> None:
         run_command(text)
         run_script(text)
         completion_context(text)
+
+
+def test_a_line_written_again_is_parsed_once_at_its_own_line(monkeypatch):
+    """A script of 199,000 WALK lines parses in a dictionary look-up a line, not 199,000 parses."""
+    from mlmg.script import parser
+
+    calls = []
+    real = parser._parse_line
+    monkeypatch.setattr(parser, "_parse_line", lambda text, number: calls.append(number) or real(text, number))
+    script = parse_script("WALK with Upper-Body TALK\n" * 300 + "IDLE\n")
+    assert calls == [1, 301]
+    assert [c.line for c in script.commands] == list(range(1, 302))
+    assert {t.line for t in script.commands[299].hybrid.terms} == {300}
+
+
+def test_many_bad_lines_list_twenty_then_count_the_rest():
+    """20,000 bad lines printed 60,001 lines of errors; now 20 with their carets, and a count."""
+    with pytest.raises(ScriptSyntaxError) as info:
+        parse_script("1\n" * 5000 + "WALK\n" + "?\n" * 5)
+    error = info.value
+    assert len(error.problems) == 20 and error.more == 4985
+    assert str(error).startswith("5,005 lines have syntax errors:\n")
+    assert str(error).endswith("\nand 4,985 more lines with syntax errors")
+    assert len(str(error).splitlines()) == 1 + 20 * 3 + 1

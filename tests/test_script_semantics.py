@@ -508,3 +508,34 @@ def test_a_part_whose_parent_only_passes_through_its_target_still_takes_over(sam
     assert any("bye_normal" in e.detail for e in passed)  # the upper body's way passes through it
     assert c.active(arm) and "WAVE" in g.layers[arm].tags[c.effective(arm)[0]]
     assert not any(e.layer == "Left-Arm" and e.detail == "already playing it" for e in c.events)
+
+
+def test_a_line_written_again_is_resolved_once_and_bad_ones_are_counted_past_twenty(sample_graph, monkeypatch):
+    """199,000 WALK lines cost a look-up each, not a resolution (each was 0.2 ms); 500 unknown
+    words list 20 lines, then how many more."""
+    calls = []
+    real = Resolver.resolve
+    monkeypatch.setattr(Resolver, "resolve", lambda self, command: calls.append(command.line) or real(self, command))
+    runner = ScriptRunner(Controller(sample_graph, seed=0))
+    resolutions = runner.resolve_script(parse_script("WALK\n" * 1000 + "IDLE\n" * 1000))
+    assert calls == [1, 1001]
+    assert [r.command.line for r in resolutions] == list(range(1, 2001))
+    with pytest.raises(ScriptError) as info:
+        runner.resolve_script(parse_script("WALKK\n" * 500, source="bad.ms"))
+    message = str(info.value)
+    assert message.startswith("bad.ms: 500 line(s) cannot be played:")
+    assert message.count("\nline ") == 20 and message.endswith("\nand 480 more")
+
+
+def test_a_run_cut_at_its_time_limit_says_what_it_did_not_play(sample_graph):
+    """`-c 'WALK for 99999 min' -c 'IDLE for 5 sec'` stopped at 600 s with no problem reported."""
+    runner = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    resolutions = runner.resolve_script(parse_script("WALK for 99999 min\nIDLE for 5 sec\n"))
+    runner.run(resolutions, tail_seconds=0.0, limit_seconds=1.0)
+    assert runner.problems == [
+        "stopped at the run's 1 s limit: line 1 (WALK for 99999 min) did not finish; "
+        "the 1 command after it did not play"
+    ]
+    finished = ScriptRunner(Controller(sample_graph, start="walk_normal", seed=0))
+    finished.run(finished.resolve_script(parse_script("WALK for 1 sec\n")), tail_seconds=0.0, limit_seconds=5.0)
+    assert finished.problems == []

@@ -16,6 +16,7 @@ from mlmg.motion.gltf import GLTF_SUFFIXES, format_gltf
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.metrics import Metrics, evaluate, source_foot_skating
 from mlmg.script.ast import Script
+from mlmg.script.resolver import Resolution
 from mlmg.script.runner import ScriptRunner
 
 
@@ -26,7 +27,7 @@ class RunResult:
     metrics: Metrics
     refusals: list[str]  # requests the controller refused, one line each
     cut_short: str | None  # what the run's time limit left unplayed, if anything
-    explanations: list[str]
+    explanations: list[str]  # one per distinct command
     source_foot_skating: float
 
     @property
@@ -78,9 +79,19 @@ def run_script(
         metrics=metrics,
         refusals=[str(r) for r in runner.refusals],
         cut_short=runner.cut_short,
-        explanations=[r.explain(graph) for r in resolutions],
+        explanations=_explanations(graph, resolutions),
         source_foot_skating=source_foot_skating(graph.skeleton, graph.clips, controller.frames_played),
     )
+
+
+def _explanations(graph: MultiLayerGraph, resolutions: list[Resolution]) -> list[str]:
+    """How each distinct command was resolved, in script order (a command written again resolves the same)."""
+    explained: dict[tuple[str, int], str] = {}
+    for r in resolutions:
+        key = (r.command.source_text, r.command.column)
+        if key not in explained:
+            explained[key] = r.explain(graph)
+    return list(explained.values())
 
 
 def events_path_of(path: Path) -> Path:

@@ -7,7 +7,6 @@ say so in plain words, with a caret under the spot, instead of lark's terminal n
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 import unicodedata
@@ -152,6 +151,9 @@ def parse_script(text: str, source: str | Path | None = None) -> Script:
         if not line.split("#", 1)[0].strip():
             continue
         known = parsed.get(line)
+        if isinstance(known, SyntaxProblem) and len(problems) == MAX_LISTED_LINES:
+            more += 1  # counted, not listed: nothing to make
+            continue
         result = _parse_line(line, number) if known is None else _on_line(known, number)
         parsed.setdefault(line, result)
         if isinstance(result, Command):
@@ -168,9 +170,10 @@ def parse_script(text: str, source: str | Path | None = None) -> Script:
 def _on_line(result: Command | SyntaxProblem, number: int) -> Command | SyntaxProblem:
     """A parsed line's result moved to line ``number`` (the same text parses the same anywhere)."""
     if isinstance(result, SyntaxProblem):
-        return dataclasses.replace(result, line=number)
-    terms = tuple(dataclasses.replace(t, line=number) for t in result.hybrid.terms)
-    return dataclasses.replace(result, hybrid=Hybrid(terms, result.hybrid.links), line=number)
+        return SyntaxProblem(number, result.column, result.message, result.text)
+    terms = tuple(Term(t.graph, t.word, t.sub, number, t.column, t.word_column) for t in result.hybrid.terms)
+    r = result  # the constructors, not dataclasses.replace: this runs once a line, replace is 15x slower
+    return Command(Hybrid(terms, r.hybrid.links), r.duration_s, number, r.column, r.source_text, r.duration_text)
 
 
 def completion_context(text: str) -> tuple[str, frozenset[str]]:

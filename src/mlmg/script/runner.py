@@ -5,7 +5,6 @@ every frame that played."""
 
 from __future__ import annotations
 
-import dataclasses
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -86,7 +85,7 @@ class ScriptRunner:
                     except ScriptError as exc:
                         resolved[key] = exc.message
                         raise
-                resolution = dataclasses.replace(known, command=command)
+                resolution = Resolution(command, known.assignments, known.releases, known.notes)
                 showing = self._showing_after(resolution, showing)
                 out.append(resolution)
             except ScriptError as exc:
