@@ -209,6 +209,9 @@ def build(
 
     Finished distance tiles are kept in a cache folder, so a stopped build (Ctrl-C, a kill, a
     lost worker) resumes where it stopped and an edited clip recomputes only its tiles."""
+    from mlmg.construct.executors import check_executor
+
+    check_executor(scheduler, workers)
     target = check_writable(output, force=force, inputs=[config])
     graph = build_graph_file(config, target, scheduler=scheduler, workers=workers, cache=cache,
                              use_cache=not no_cache, force=force)  # fmt: skip

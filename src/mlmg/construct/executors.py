@@ -217,9 +217,8 @@ def max_workers() -> int:
     return 2 * (os.cpu_count() or 1)
 
 
-def make_executor(scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
-    """The executor a build asked for: a scheduler address, a LocalCluster of ``workers``
-    (``workers`` alone), or threads here. Close it when done (``contextlib.closing``)."""
+def check_executor(scheduler: str | None = None, workers: int | None = None) -> None:
+    """A BuildError, before any work, for a worker count or scheduler address no cluster can have."""
     if workers is not None and workers < 1:
         raise BuildError(f"workers must be at least 1, got {workers:,}")
     if workers is not None and workers > max_workers():
@@ -228,6 +227,12 @@ def make_executor(scheduler: str | None = None, workers: int | None = None) -> L
     problem = None if scheduler is None else scheduler_problem(scheduler)
     if problem is not None:
         raise BuildError(problem)
+
+
+def make_executor(scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
+    """The executor a build asked for: a scheduler address, a LocalCluster of ``workers``
+    (``workers`` alone), or threads here. Close it when done (``contextlib.closing``)."""
+    check_executor(scheduler, workers)
     if scheduler is None and workers is None:
         return LocalExecutor()
     return DaskExecutor(scheduler, None if scheduler else workers)

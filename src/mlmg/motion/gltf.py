@@ -128,7 +128,8 @@ def check_scale(scale: float) -> float:
 
 def _scaled(lengths: np.ndarray, scale: float) -> np.ndarray:
     """``lengths * scale``, or an error if a length leaves glTF's 32-bit floats."""
-    out = lengths * check_scale(scale)
+    with np.errstate(over="ignore"):  # an overflow is what is checked next
+        out = lengths * check_scale(scale)
     if out.size and not np.abs(out).max() < np.finfo(np.float32).max:
         largest = float(np.abs(lengths).max())
         raise MlmgError(f"a glTF scale of {scale:g} makes lengths up to {largest:.3g} too large for 32-bit floats")
