@@ -6,8 +6,9 @@ Loads every BVH in DIR (default ../shared/data/bandai-namco-1/data), full-body w
 uniform weights, and reports: the scan's seconds (BVH loading and numba compile excluded; the
 compile is timed on its own, with a fresh numba cache unless --warm-cache), window pairs per
 second, GEMM GFLOP/s against a plain numpy float64 matmul of the same shape (the scan's GEMMs
-are exact float64) timed in this run, peak RSS, minima found, the reference's pairs per second on a random sample of minima (so the
-speed-up is a ratio from one run) and the largest difference between the two on that sample.
+are exact float64) timed in this run, peak RSS, minima found, the reference's pairs per second
+on a random sample of minima (so the speed-up is a ratio from one run) and the largest
+difference between the two on that sample.
 Prints a table, then the same numbers as JSON.
 """
 
