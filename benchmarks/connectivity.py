@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from mlmg.construct.connectivity import Connector, Layout, choose_threshold, covering
+from mlmg.construct.connectivity import Connector, Layout
 from mlmg.construct.distance import scan
+from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.layers import build_multilayer
+from mlmg.construct.threshold import choose_threshold, covering
 from mlmg.construct.transitions import Candidates
 from mlmg.graph.compare import blend_times, share_matched
 from mlmg.motion.bvh import load_bvhs, save_bvh
@@ -112,7 +114,7 @@ def search_against_reference(config: Path) -> list[dict]:
         weights = project.weights[li][cloud_mask(project.skeleton, layer)]
         r = scan(points, weights, k, align=project.parents[li] < 0, keep_below=ceiling)
         cands = Candidates.from_pairs(
-            members[r.clip_a], r.frame_a, members[r.clip_b], r.frame_b, r.rms, r.theta, r.x0, r.z0,
+            WindowPairs(r.clip_a, r.frame_a, r.clip_b, r.frame_b, r.rms, r.theta, r.x0, r.z0).in_clips(members),
             allowed=project.allowed_pairs(li), rule_limit=project.pair_thresholds(li, np.nan),
         )  # fmt: skip
         conn = Connector(cands, Layout(members, lengths, k))

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from mlmg.construct.connectivity import Connector, Layout
+from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph
-from mlmg.construct.transitions import make_transitions
+from mlmg.construct.threshold import ThresholdRule
+from mlmg.construct.transitions import BRIDGE_PENALTY, Candidates, layer_transitions
+from mlmg.errors import BuildError
 from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.alignment import inverse_alignment
 
@@ -54,18 +59,24 @@ def test_motion_level_paths():
     assert np.isclose(level.dist[0, 2], 0.4)
 
 
-def one_pair(allowed: np.ndarray, theta: float = 0.3, x0: float = 10.0, z0: float = -4.0):
-    """Transitions from one accepted window pair, clip 0 frame 30 ~ clip 1 frame 12, rms 2."""
-    return make_transitions(
+def one_pair(allowed: np.ndarray, theta: float = 0.3, x0: float = 10.0, z0: float = -4.0) -> Candidates:
+    """One window pair, clip 0 frame 30 ~ clip 1 frame 12, rms 2, under the rules ``allowed``."""
+    pair = WindowPairs(
         np.array([0]), np.array([30]), np.array([1]), np.array([12]), np.array([2.0]),
         np.array([theta]), np.array([x0]), np.array([z0]),
-        threshold=3.0, allowed=allowed, members=np.array([0, 1]), layer="L", quantile_of_minima=lambda q: 2.0,
     )  # fmt: skip
+    return Candidates.from_pairs(pair, allowed=allowed)
+
+
+def transitions(cands: Candidates, threshold: float = 3.0, bridged: bool = False) -> TransitionTable:
+    """The build's transitions of the candidates: accepted under ``threshold``, or as bridges."""
+    kept, as_bridge = cands.accepted(threshold), np.full(cands.size, bridged)
+    return layer_transitions(cands, kept & ~as_bridge, kept & as_bridge, threshold)
 
 
 def test_both_directions_and_groups():
     allowed = np.ones((2, 2), dtype=bool)
-    t = one_pair(allowed)
+    t = transitions(one_pair(allowed))
     assert t.size == 2
     back = int(np.flatnonzero(t.src_clip == 1)[0])
     assert (t.src_frame[back], t.dst_clip[back], t.dst_frame[back]) == (12, 0, 30)
@@ -73,8 +84,25 @@ def test_both_directions_and_groups():
     assert np.allclose([t.theta[back], t.x0[back], t.z0[back]], [th[0], x[0], z[0]])
     assert np.allclose(t.cost, 1 - np.exp(-2.0 / 3.0))
     allowed[0, 1] = False
-    t = one_pair(allowed, 0.0, 0.0, 0.0)
+    t = transitions(one_pair(allowed, 0.0, 0.0, 0.0))
     assert t.size == 1 and t.src_clip[0] == 1
+
+
+def test_a_bridge_costs_the_penalty_more():
+    plain = transitions(one_pair(np.ones((2, 2), dtype=bool)))
+    bridge = transitions(one_pair(np.ones((2, 2), dtype=bool)), bridged=True)
+    np.testing.assert_allclose(bridge.cost, plain.cost + BRIDGE_PENALTY)
+
+
+def test_a_threshold_that_keeps_nothing_says_what_would():
+    """A fixed threshold under every pair: the build stops, naming the quantiles to try."""
+    cands = one_pair(np.ones((2, 2), dtype=bool))
+    conn = Connector(cands, Layout(np.array([0, 1]), np.array([100, 100]), 5))
+    rule = ThresholdRule("fixed", 1.0, None, 0.95, 10.0, np.full((2, 2), np.nan))
+    with pytest.raises(BuildError, match=r"threshold 1 leaves no transition.*try threshold = 2"):
+        rule.choose(conn, lambda q: 2.0, "L")
+    assert ThresholdRule("fixed", 3.0, None, 0.95, 10.0, rule.marks).choose(conn, lambda q: 2.0, "L") == (3.0, 1)
+
 
 def test_inverse_alignment_undoes_the_alignment():
     rng = np.random.default_rng(1)

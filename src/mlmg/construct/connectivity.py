@@ -1,16 +1,11 @@
-"""Connectivity on any library (docs/architecture.md, Connectivity): a layer's threshold chosen from its
-candidate minima, bridges for the groups it still leaves out, and why a clip is lost.
-
-Adding transitions only merges strongly connected components (a new node splits a playback edge
-and changes no reachability), so "some component holds this many clips and plays this many of
-their frames" is monotone in the threshold: a bisection over the sorted candidate RMS values,
-one SCC per probe, finds the smallest threshold exactly. Pairs a hand-written ``threshold`` rule
-bounds keep the rule's bound throughout (the rules win); forbidden directions never appear.
+"""Connectivity on any library (docs/architecture.md, Connectivity): a layer's strongly connected
+components at any threshold (what :mod:`.threshold` bisects over), bridges for the groups the
+threshold still leaves out, and why a clip is lost. Pairs a hand-written ``threshold`` rule bounds
+keep the rule's bound throughout (the rules win); forbidden directions never appear.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,13 +16,6 @@ from mlmg.graph.connectivity import Bridge, LostClip
 
 CURVE_POINTS = 8  # thresholds probed for `mlmg plot connectivity`, evenly in value and again in rank
 REFINE_PROBES = 48  # more probes, at most, to find the exact threshold that would keep each lost clip
-
-
-def figure_height(positions: list[np.ndarray], body: np.ndarray) -> float:
-    """The figure's height: the median over every frame of the body joints' vertical extent (Y
-    up), so raised hands, a crouch, a jump or a bad frame do not set it."""
-    extent = np.concatenate([np.ptp(p[:, body, 1], axis=1) for p in positions])
-    return float(np.median(extent))
 
 
 @dataclass
@@ -131,30 +119,6 @@ class Connector:
             else:
                 lo = mid + 1
         return lo
-
-
-def covering(clips: int, frames: float):  # noqa: ANN202 - a predicate on Components
-    """Some component holds at least ``clips`` clips and ``frames`` frames."""
-    return lambda comp: bool(np.any((comp.clips >= clips) & (comp.frames >= frames - 1e-9)))
-
-
-def choose_threshold(conn: Connector, coverage: float, ceiling: float) -> tuple[float, int]:
-    """The smallest threshold (a candidate's RMS, at most ``ceiling``) whose largest component
-    holds ``coverage`` of the layer's clips and of the frames the ceiling's largest component
-    plays (the most any threshold allowed could: the frames before a clip's first landing and
-    after its last departure are never played, so a share of all frames would be out of reach
-    for short clips); if no threshold under the ceiling holds that many clips, the smallest that
-    holds as many as the ceiling does, and ``coverage`` of its frames. Returns it and the free
-    pairs it accepts."""
-    top = conn.count_below(ceiling)
-    if top == 0:
-        return float(ceiling), 0
-    best = conn.at(top)
-    if best.largest < 0:
-        return float(ceiling), 0
-    clips = min(math.ceil(coverage * conn.layout.members.size - 1e-9), int(best.clips[best.largest]))
-    m = conn.smallest(1, top, covering(clips, coverage * float(best.frames[best.largest])))
-    return float(conn.sorted_rms[m - 1]), m
 
 
 def coverage_curve(conn: Connector, upto: float, extra: tuple[float, ...] = ()) -> np.ndarray:

@@ -1,7 +1,6 @@
 """Build every layer's graph from one loaded project: forward kinematics once, then per layer the
-tiled distance pass (candidates and OMS block minima together), the threshold (given, a quantile,
-or chosen for connectivity), bridges, transitions, SCC pruning and the motion-level shortest
-paths."""
+steps :func:`_build_layer` names in order: scan, threshold, bridges, transitions, pruning, paths,
+diagnostics, OMS."""
 
 from __future__ import annotations
 
@@ -10,38 +9,146 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mlmg.construct.connectivity import (
-    Connector,
-    Layout,
-    bridges_of,
-    choose_threshold,
-    coverage_curve,
-    explain_lost,
-    figure_height,
-    find_bridges,
-)
-from mlmg.construct.distance import scan
+from mlmg.construct.connectivity import Connector, Layout, bridges_of, coverage_curve, explain_lost, find_bridges
+from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
+from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.plan import scan_options
 from mlmg.construct.prune import build_graph
-from mlmg.construct.transitions import (
-    BRIDGE_PENALTY,
-    Candidates,
-    check_some_transition,
-    pick_threshold,
-    sorted_table,
-)
+from mlmg.construct.threshold import ThresholdRule, figure_height
+from mlmg.construct.transitions import Candidates, layer_transitions
 from mlmg.errors import BuildError
 from mlmg.graph.connectivity import Connectivity
 from mlmg.graph.feet import FootData
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
-from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import Project
 
 Progress = Callable[[str, int, int], None]
-DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kept to explain lost clips
+
+
+def build_multilayer(
+    project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
+) -> MultiLayerGraph:
+    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles.
+
+    ``executor`` runs the distance tiles (default: threads here; see
+    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build."""
+    _check_windows(project)
+    t0 = time.perf_counter()
+    clouds, positions = _layer_clouds(project)
+    fk_seconds = time.perf_counter() - t0
+    height = figure_height(project, positions)
+    layers, timings = [], {}
+    for li, layer in enumerate(project.layers):
+        clock = _Clock()
+        layers.append(_build_layer(project, li, clouds, height, clock, progress, executor, cache))
+        timings[layer.name] = clock.seconds
+    return MultiLayerGraph(
+        name=project.config.name,
+        skeleton=project.skeleton,
+        clips=project.clips,
+        layers=layers,
+        window=project.frames.window,
+        oms_segment=project.frames.oms_segment,
+        build_info={
+            "fk_seconds": fk_seconds,
+            "layers": timings,
+            "frames": int(sum(c.n_frames for c in project.clips)),
+            "fps": project.frames.fps,
+            "resampled": project.resampled,
+            "up_detected": project.up_detected,  # the axis itself is the skeleton's (Skeleton.up)
+        },
+        feet=FootData.from_clips(project.skeleton, project.clips, positions),
+    )
+
+
+def _build_layer(
+    project: Project,
+    li: int,
+    clouds: list[list[np.ndarray]],
+    height: float,
+    clock: _Clock,
+    progress: Progress | None,
+    executor,
+    cache: TileCache | None,
+) -> LayerGraph:
+    """One layer's graph, step by step; ``clock`` records each step's seconds under its name."""
+    layer, k, n_clips = project.layers[li], project.frames.window, len(project.clips)
+    members = project.members(li)
+    if members.size == 0:
+        raise BuildError(f"layer {layer.name!r} has no clips (every clip excludes it)")
+    points = [clouds[li][c] for c in members]
+    clouds[li] = []  # the scan's list is the last reference: freed with it
+    rule = ThresholdRule.of_layer(project, li, height)
+    clock.lap("points")
+
+    result = _scan_layer(project, li, members, points, rule.keep_below, progress, executor, cache)
+    clock.lap("distance")
+
+    cands = Candidates.from_pairs(
+        WindowPairs(
+            result.clip_a, result.frame_a, result.clip_b, result.frame_b, result.rms, result.theta, result.x0, result.z0
+        ).in_clips(members),
+        allowed=project.allowed_pairs(li), rule_limit=rule.marks, direction=result.direction,
+    )  # fmt: skip
+    lengths = np.array([c.n_frames for c in project.clips])
+    conn = Connector(cands, Layout(members, lengths, k))
+    threshold, accepted = rule.choose(conn, result.minima_quantile, layer.name)
+    kept = cands.accepted(threshold)
+    clock.lap("threshold")
+
+    bridged = np.zeros(cands.size, dtype=bool)
+    picks = find_bridges(conn, kept, threshold, rule.ceiling) if rule.mode == "auto" else np.zeros(0, np.int64)
+    bridged[picks] = True
+    table = layer_transitions(cands, kept, bridged, threshold)
+    clock.lap("bridges")
+
+    graph = build_graph(layer.name, table, lengths, k)
+    if graph.n_nodes == 0 or graph.transitions.size == 0:
+        raise BuildError(f"layer {layer.name!r}: no strongly connected part remains; raise the threshold")
+    level = motion_level(graph, n_clips)
+    clock.lap("scc_and_paths")
+
+    connectivity = Connectivity(
+        mode=rule.mode,
+        threshold=threshold,
+        ceiling=rule.ceiling,
+        height=height,
+        target=rule.coverage,
+        reach=float(rule.keep_below if rule.keep_below is not None else cands.rms.max(initial=threshold)),
+        curve=coverage_curve(conn, max(rule.ceiling, threshold), (threshold,)),
+        bridges=bridges_of(cands, picks),
+        lost=explain_lost(conn, accepted, conn.components(kept | bridged), conn.at(accepted)),
+    )
+    clock.lap("diagnostics")
+
+    oms = np.full((n_clips, n_clips), np.inf)
+    oms[np.ix_(members, members)] = result.oms
+    return LayerGraph(
+        layer=layer,
+        parent=project.parents[li],
+        weights=project.weights[li],
+        threshold=threshold,
+        members=members,
+        tags=[project.tags(c, li) for c in range(n_clips)],
+        graph=graph,
+        level=level,
+        oms=oms,
+        connectivity=connectivity,
+    )
+
+
+def _check_windows(project: Project) -> None:
+    """A BuildError naming the first clip too short to hold a window and the frame after it."""
+    k = project.frames.window
+    for clip in project.clips:
+        if clip.n_frames < k + 1:
+            raise BuildError(
+                f"clip {clip.name!r} has {clip.n_frames} frames, fewer than the window ({k}) + 1; "
+                "drop it from the config or shorten build.window_seconds"
+            )
 
 
 def _layer_clouds(project: Project) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
@@ -59,150 +166,45 @@ def _layer_clouds(project: Project) -> tuple[list[list[np.ndarray]], list[np.nda
     return clouds, positions
 
 
-def build_multilayer(
-    project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
-) -> MultiLayerGraph:
-    """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles.
+def _scan_layer(
+    project: Project,
+    li: int,
+    members: np.ndarray,
+    points: list[np.ndarray],
+    keep_below: float | None,
+    progress: Progress | None,
+    executor,
+    cache: TileCache | None,
+) -> ScanResult:
+    """The tiled distance pass over a layer's member clips (indices in ``members`` order)."""
+    layer, params = project.layers[li], project.config.build
 
-    ``executor`` runs the distance tiles (default: threads here; see
-    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build."""
-    params = project.config.build
-    k = project.frames.window
-    for clip in project.clips:
-        if clip.n_frames < k + 1:
-            raise BuildError(
-                f"clip {clip.name!r} has {clip.n_frames} frames, fewer than the window ({k}) + 1; "
-                "drop it from the config or shorten build.window_seconds"
-            )
-    timings: dict[str, dict[str, float]] = {}
-    t0 = time.perf_counter()
-    clouds, positions = _layer_clouds(project)
-    fk_seconds = time.perf_counter() - t0
-    n_clips = len(project.clips)
-    lengths = np.array([c.n_frames for c in project.clips])
-    root = project.layers[project.root_layer]
-    body = np.asarray(root.joints)[cloud_mask(project.skeleton, root)]
-    height = figure_height(positions, body)
-    ceiling = params.ceiling if params.ceiling is not None else params.ceiling_fraction * height
-    layers: list[LayerGraph] = []
-    for li, layer in enumerate(project.layers):
-        t_layer: dict[str, float] = {}
-        t = time.perf_counter()
-        members = project.members(li)
-        if members.size == 0:
-            raise BuildError(f"layer {layer.name!r} has no clips (every clip excludes it)")
-        points = [clouds[li][c] for c in members]
-        clouds[li] = []  # the scan's list is the last reference: freed with it
-        t_layer["points"] = time.perf_counter() - t
+    def report(done: int, total: int) -> None:
+        if progress is not None:
+            progress(layer.name, done, total)
 
-        def report(done: int, total: int, name: str = layer.name) -> None:
-            if progress is not None:
-                progress(name, done, total)
-
-        own = project.config.layers[li].threshold
-        base = own if own is not None else params.threshold
-        quantile = None if own is not None else params.threshold_quantile
-        mode = "fixed" if base is not None else "quantile" if quantile is not None else "auto"
-        rule_limit = project.pair_thresholds(li, np.nan)
-        rules = float(np.nanmax(rule_limit, initial=0.0))
-        # keep the minima up to every bound in force: the ceiling when choosing, else the given
-        # threshold with room for the diagnostics to say what would keep a lost clip; a
-        # quantile needs the scan's histogram first, so it keeps them all
-        if mode == "auto":
-            keep_below: float | None = max(ceiling, rules)
-        elif mode == "fixed":
-            keep_below = max(base, rules, min(ceiling, DIAGNOSTIC_REACH * base))
-        else:
-            keep_below = None
-        t = time.perf_counter()
-        result = scan(
-            points,
-            project.weights[li][cloud_mask(project.skeleton, layer)],
-            k,
-            align=project.parents[li] < 0,
-            keep_below=keep_below,
-            oms_segment=project.frames.oms_segment,
-            same_clip_gap=project.frames.same_clip_gap,
-            tile=params.tile,
-            progress=report,
-            **scan_options(project, li, members, executor, cache),
-        )
-        t_layer["distance"] = time.perf_counter() - t
-        t = time.perf_counter()
-        cands = Candidates.from_pairs(
-            members[result.clip_a], result.frame_a, members[result.clip_b], result.frame_b,
-            result.rms, result.theta, result.x0, result.z0,
-            allowed=project.allowed_pairs(li), rule_limit=rule_limit, direction=result.direction,
-        )  # fmt: skip
-        conn = Connector(cands, Layout(members, lengths, k))
-        if mode == "auto":
-            threshold, accepted = choose_threshold(conn, params.coverage, ceiling)
-        else:
-            threshold = pick_threshold(result.minima_quantile, base, quantile)
-            accepted = conn.count_below(threshold)
-        keep = cands.accepted(threshold)
-        check_some_transition(keep & (cands.forward | cands.backward), threshold, layer.name, result.minima_quantile)
-        t_layer["threshold"] = time.perf_counter() - t
-        t = time.perf_counter()
-        picks = find_bridges(conn, keep, threshold, ceiling) if mode == "auto" else np.zeros(0, dtype=np.int64)
-        bridged = np.zeros(cands.size, dtype=bool)
-        bridged[picks] = True
-        table = sorted_table(
-            TransitionTable.concat([cands.table(keep, threshold), cands.table(bridged, threshold, BRIDGE_PENALTY)])
-        )
-        t_layer["bridges"] = time.perf_counter() - t
-        t = time.perf_counter()
-        graph = build_graph(layer.name, table, lengths, k)
-        if graph.n_nodes == 0 or graph.transitions.size == 0:
-            raise BuildError(f"layer {layer.name!r}: no strongly connected part remains; raise the threshold")
-        level = motion_level(graph, n_clips)
-        t_layer["scc_and_paths"] = time.perf_counter() - t
-        t = time.perf_counter()
-        curve = coverage_curve(conn, max(ceiling, threshold), (threshold,))
-        connectivity = Connectivity(
-            mode=mode,
-            threshold=threshold,
-            ceiling=ceiling,
-            height=height,
-            target=params.coverage,
-            reach=float(keep_below if keep_below is not None else cands.rms.max(initial=threshold)),
-            curve=curve,
-            bridges=bridges_of(cands, picks),
-            lost=explain_lost(conn, accepted, conn.components(keep | bridged), conn.at(accepted)),
-        )
-        t_layer["diagnostics"] = time.perf_counter() - t
-        oms = np.full((n_clips, n_clips), np.inf)
-        oms[np.ix_(members, members)] = result.oms
-        layers.append(
-            LayerGraph(
-                layer=layer,
-                parent=project.parents[li],
-                weights=project.weights[li],
-                threshold=threshold,
-                members=members,
-                tags=[project.tags(c, li) for c in range(n_clips)],
-                graph=graph,
-                level=level,
-                oms=oms,
-                connectivity=connectivity,
-            )
-        )
-        timings[layer.name] = t_layer
-        del points, result, table  # a large layer's candidates must not outlive it into the next scan
-    return MultiLayerGraph(
-        name=project.config.name,
-        skeleton=project.skeleton,
-        clips=project.clips,
-        layers=layers,
-        window=k,
+    return scan(
+        points,
+        project.weights[li][cloud_mask(project.skeleton, layer)],
+        project.frames.window,
+        align=project.parents[li] < 0,
+        keep_below=keep_below,
         oms_segment=project.frames.oms_segment,
-        build_info={
-            "fk_seconds": fk_seconds,
-            "layers": timings,
-            "frames": int(lengths.sum()),
-            "fps": project.frames.fps,
-            "resampled": project.resampled,
-            "up_detected": project.up_detected,  # the axis itself is the skeleton's (Skeleton.up)
-        },
-        feet=FootData.from_clips(project.skeleton, project.clips, positions),
+        same_clip_gap=project.frames.same_clip_gap,
+        tile=params.tile,
+        progress=report,
+        **scan_options(project, li, members, executor, cache),
     )
+
+
+class _Clock:
+    """Wall seconds of consecutive named steps: each :meth:`lap` ends one."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, step: str) -> None:
+        now = time.perf_counter()
+        self.seconds[step] = now - self._last
+        self._last = now
