@@ -8,9 +8,13 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 import typer
+from matplotlib.collections import PathCollection
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 from typer.testing import CliRunner
 
-from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms
+from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms, plots
 from mlmg.apps.viz.cli import plot_app
 from mlmg.construct.distance import reference_window_distance
 from mlmg.errors import MlmgError
@@ -26,22 +30,80 @@ def _check_png(path, min_h: int = 500, min_w: int = 700) -> None:
     assert not list(path.parent.glob(f".{path.name}.*"))  # no temp file left by the atomic write
 
 
+@pytest.fixture
+def drawn(monkeypatch) -> list[Figure]:
+    """The figures the plot functions draw, kept as they are saved (each is still written)."""
+    figures: list[Figure] = []
+    save = plots.save_figure
+
+    def keep(fig: Figure, out):  # noqa: ANN001 - a path
+        figures.append(fig)
+        return save(fig, out)
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figures
+
+
+def _markers(ax, colour: str) -> set[tuple[float, float]]:  # noqa: ANN001 - matplotlib Axes
+    """Where the markers drawn in ``colour`` are, (x, y)."""
+    rgba = to_rgba(colour)
+    return {
+        (float(x), float(y))
+        for c in ax.collections
+        if isinstance(c, PathCollection) and any(np.allclose(e, rgba) for e in (*c.get_edgecolor(), *c.get_facecolor()))
+        for x, y in c.get_offsets()
+    }
+
+
 @pytest.mark.parametrize(
     ("a", "b", "layer"), [("walk_normal", "walk_proud", None), ("Bye_Happy", "guide_normal", "upper-body")]
 )
-def test_plot_distance_writes_png(sample_graph, tmp_path, a, b, layer):
-    out = plot_distance(sample_graph, a, b, layer, tmp_path / "d.png")
+def test_plot_distance_draws_the_distance_and_the_transitions(sample_graph, tmp_path, drawn, a, b, layer):
+    """The heatmap is the windowed distance; a cyan ring sits on each A -> B transition's cell
+    (x: B's landing window, y: A's leaving frame), a green cross on each B -> A one, read across."""
+    g = sample_graph
+    out = plot_distance(g, a, b, layer, tmp_path / "d.png")
     assert out == tmp_path / "d.png"
     _check_png(out)
+    ax = drawn[-1].axes[0]
+    np.testing.assert_array_equal(np.asarray(ax.images[0].get_array()), distance_matrix(g, a, b, layer))
+    t = g.layers[g.root_layer if layer is None else g.layer_index(layer)].graph.transitions
+    ia, ib = (g.clip_index(name.lower()) for name in (a, b))
+    fwd, back = (t.src_clip == ia) & (t.dst_clip == ib), (t.src_clip == ib) & (t.dst_clip == ia)
+    assert fwd.any() and back.any()
+    assert _markers(ax, "#00e5ff") == set(zip(t.dst_frame[fwd].tolist(), t.src_frame[fwd].tolist(), strict=True))
+    assert _markers(ax, "#7cff4d") == set(zip(t.src_frame[back].tolist(), t.dst_frame[back].tolist(), strict=True))
 
 
-def test_plot_oms_writes_png(sample_graph, tmp_path):
-    _check_png(plot_oms(sample_graph, "Upper-Body", tmp_path / "oms.png"), min_h=900, min_w=900)
+def test_plot_oms_draws_the_table_and_boxes_each_rows_best_match(sample_graph, tmp_path, drawn):
+    g = sample_graph
+    _check_png(plot_oms(g, "Upper-Body", tmp_path / "oms.png"), min_h=900, min_w=900)
+    ax = drawn[-1].axes[0]
+    lg = g.layers[g.layer_index("Upper-Body")]
+    table = lg.oms[np.ix_(lg.members, lg.members)]
+    np.testing.assert_array_equal(np.ma.filled(ax.images[0].get_array(), np.inf), table)
+    off = table + np.diag(np.full(table.shape[0], np.inf))  # a clip is not its own best match
+    boxes = {(round(p.get_y() + 0.5), round(p.get_x() + 0.5)) for p in ax.patches if isinstance(p, Rectangle)}
+    assert boxes == {(r, int(np.argmin(off[r]))) for r in range(table.shape[0])}
 
 
 @pytest.mark.parametrize("layer", ["Full-Body", "left-arm"])
-def test_plot_motion_graph_writes_png(sample_graph, tmp_path, layer):
-    _check_png(plot_motion_graph(sample_graph, layer, tmp_path / "g.png"), min_h=900, min_w=1000)
+def test_plot_motion_graph_draws_every_clip_and_edge(sample_graph, tmp_path, drawn, layer):
+    """One circle per member clip, grey exactly for the clips pruning removed, and one arrow per
+    pair of clips some transition joins."""
+    g = sample_graph
+    _check_png(plot_motion_graph(g, layer, tmp_path / "g.png"), min_h=900, min_w=1000)
+    ax = drawn[-1].axes[0]
+    lg = g.layers[g.layer_index(layer)]
+    pruned = np.setdiff1d(lg.members, lg.clips_in_graph())
+    assert pruned.size > 0  # the sample loses a few clips on these layers: the grey is seen
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    grey = [p for p in circles if np.allclose(p.get_facecolor(), to_rgba("#dddddd"))]
+    assert (len(circles), len(grey)) == (lg.members.size, pruned.size)
+    cost = lg.level.cost[np.ix_(lg.members, lg.members)]
+    joined = int((np.isfinite(cost) & ~np.eye(cost.shape[0], dtype=bool)).sum())
+    assert joined > 0
+    assert sum(isinstance(p, FancyArrowPatch) for p in ax.patches) == joined
 
 
 @pytest.mark.parametrize("layer", ["Full-Body", "Upper-Body", "Left-Arm"])

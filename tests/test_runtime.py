@@ -164,15 +164,19 @@ def assert_same_rotation(a: np.ndarray, b: np.ndarray, atol: float) -> None:
 
 
 def test_same_seed_same_motion(sample_graph):
-    a = Controller(sample_graph, seed=11)
-    b = Controller(sample_graph, seed=11)
-    for c in (a, b):
+    """Two controllers with one seed play the same frames and log the same events; one with
+    another seed does not (the seed, not something shared between controllers, decides)."""
+    a, b, other = (Controller(sample_graph, seed=seed) for seed in (11, 11, 12))
+    for c in (a, b, other):
         c.request("Upper-Body", "bye_happy")
     ra, ta = run(a, 200)
     rb, tb = run(b, 200)
+    ro, to = run(other, 200)
     np.testing.assert_array_equal(ra, rb)
     np.testing.assert_array_equal(ta, tb)
     assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
+    assert not np.array_equal(ra, ro) and not np.array_equal(ta, to)
+    assert [e.as_dict() for e in a.events] != [e.as_dict() for e in other.events]
 
 
 def test_blend_is_continuous_on_real_clips(sample_graph):

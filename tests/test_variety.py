@@ -28,9 +28,13 @@ def test_a_loop_shorter_than_the_minimum_loses_to_a_longer_one(sample_graph):
 
 
 def test_variety_is_deterministic_for_a_seed(sample_graph):
-    assert _loops(sample_graph, Settings(loop_margin=3.0), seed=5) == _loops(
-        sample_graph, Settings(loop_margin=3.0), seed=5
-    )
+    """The same seed takes the same loops; another seed draws other ones among the near-ties, so
+    the seed is what decides (40 s of running takes a loop every few seconds)."""
+    settings = Settings(loop_margin=3.0)
+    first = _loops(sample_graph, settings, seed=5)
+    assert len(first) >= 5
+    assert _loops(sample_graph, settings, seed=5) == first
+    assert _loops(sample_graph, settings, seed=6) != first
 
 
 def _short_and_long_stroll(tmp_path):
