@@ -1,6 +1,6 @@
 """The test session's numba warm-up on a fresh clone: `mlmg demo --no-serve`'s work in two steps,
 each marked by a file in the folder given, so that a pytest-xdist worker starts a test module as
-soon as the kernels it needs are in numba's on-disk cache (conftest.warmup_step) instead of
+soon as the kernels it needs are in numba's on-disk cache (numba_cache.warmup_step) instead of
 compiling them itself at the same time:
 
 - ``build``: the sample project loaded and its graph built (the BVH scanner, the distance kernels);

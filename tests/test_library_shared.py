@@ -22,6 +22,7 @@ from mlmg.script import parse_script
 
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.long,
     pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/data/bandai-namco-1 is not here"),
 ]
 runner = CliRunner()

@@ -20,6 +20,8 @@ from mlmg.construct.distance import reference_window_distance
 from mlmg.errors import MlmgError
 from mlmg.motion.clip import cloud_mask, layer_points
 
+pytestmark = pytest.mark.long  # runs first under pytest-xdist (tests/numba_cache.py)
+
 
 def _check_png(path, min_h: int = 500, min_w: int = 700) -> None:
     assert path.stat().st_size > 20_000

@@ -16,6 +16,8 @@ from mlmg.motion.resample import resample
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 
+pytestmark = pytest.mark.long  # runs first under pytest-xdist (tests/numba_cache.py)
+
 
 def init_and_build(folder, out) -> MultiLayerGraph:
     [(path, _, _)] = write_default_config(folder, out)

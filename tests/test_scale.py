@@ -29,6 +29,9 @@ from mlmg.graph.store import load_graph, save_graph
 from mlmg.project import load_project
 from mlmg.runtime import search
 
+pytestmark = pytest.mark.long  # runs first under pytest-xdist (tests/numba_cache.py)
+
+
 SUBSET = ["walk_normal", "walk_tired", "run_happy", "bye_normal", "byebye_happy", "guide_normal", "bow_tired"]
 FIELDS = ("clip_a", "frame_a", "clip_b", "frame_b", "rms", "theta", "x0", "z0", "oms", "hist_counts", "direction")
 

@@ -34,6 +34,7 @@ WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.long,
     # CI sets MLMG_REQUIRE_BROWSER, so there a missing Chromium fails instead of skipping
     pytest.mark.skipif(
         not CHROMIUM.exists() and not os.environ.get("MLMG_REQUIRE_BROWSER"),

@@ -24,6 +24,8 @@ from conftest import REPO
 
 import mlmg
 
+pytestmark = pytest.mark.long  # runs first under pytest-xdist (tests/numba_cache.py)
+
 
 def clean_env() -> dict[str, str]:
     """The environment without anything that could point Python back at the repository."""
