@@ -17,7 +17,7 @@ in styles chosen by a seed. Variants of that mix:
 - ``mixamo``: the Hips as root, Mixamo's namespaced names (``mixamorig:LeftHandIndex2``) and
   curling fingers;
 - ``game-rig``: Unreal mannequin's names, limb twist joints, curling fingers and IK helper joints
-  under the root (benchmarks/game_rig.py): 22 joints become 67, end joints mid-limb and outside the figure;
+  under the root (mlmg.testing.game_rig): 22 joints become 67, end joints mid-limb and outside the figure;
 - ``everything``: 60 fps, mirrored, rotation channels only, the Hips as root, CMU names, inches and
   Z-up at once.
 
@@ -43,7 +43,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from game_rig import game_rig, mixamo_names, unreal_names, with_fingers, with_root_motion
 from runtime import latency
 from sample import REPO
 from scale_library import DEFAULT_DATA, mirrored
@@ -51,17 +50,17 @@ from scale_library import DEFAULT_DATA, mirrored
 from mlmg.apps.synthesis import run_script
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import load_graph, save_graph
-from mlmg.motion import quat
 from mlmg.motion.axes import written_up
 from mlmg.motion.bvh import load_bvh, pose_to_channels, save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.resample import resample
-from mlmg.motion.skeleton import Skeleton, forward_kinematics
+from mlmg.motion.skeleton import forward_kinematics
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
 from mlmg.runtime.controller import Settings
 from mlmg.runtime.metrics import figure_height
 from mlmg.script import parse_script
+from mlmg.testing.game_rig import game_rig, hips_root, mixamo_names, unreal_names, with_fingers, with_root_motion
 
 # Bandai's joint names as CMU's BVH files name the same joints
 CMU_NAMES = {
@@ -92,19 +91,6 @@ def rotations_only(clip: Clip) -> Clip:
     translations = clip.translations.copy()
     translations[:, 2:] = sk.offsets[None, 2:]
     return replace(clip, skeleton=replace(sk, channels=channels), translations=translations, channel_values=None)
-
-
-def hips_root(clip: Clip) -> Clip:
-    """The Hips as the root joint, as CMU's and Mixamo's files have it: Bandai's static root joint
-    dropped, its transform folded into the Hips'."""
-    sk = clip.skeleton
-    r0, t0 = clip.rotations[:, 0], clip.translations[:, 0]
-    rotations, translations = clip.rotations[:, 1:].copy(), clip.translations[:, 1:].copy()
-    rotations[:, 0] = quat.multiply(r0, rotations[:, 0])
-    translations[:, 0] = t0 + np.einsum("fab,fb->fa", quat.to_matrix(r0), translations[:, 0])
-    parents = np.concatenate([[-1], sk.parents[2:] - 1])
-    skeleton = Skeleton(sk.names[1:], parents, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:], sk.up)
-    return Clip(skeleton, rotations, translations, clip.fps, name=clip.name)
 
 
 def z_up(clip: Clip) -> Clip:

@@ -4,9 +4,7 @@ scripted scenarios with one to three active layers, blends, returns and fades.""
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,9 +21,7 @@ from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.search import LayerSearch
 from mlmg.runtime.splice import ClipRhythm
 from mlmg.script.runner import ScriptRunner
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from game_rig import game_rig  # noqa: E402
+from mlmg.testing.game_rig import game_rig
 
 # start clip, start frame, (frame, command)s: each scenario plays 1-3 layers, changes the parent
 # under active children (rule 2: returns, synchronization, sync-blends) and ends with the

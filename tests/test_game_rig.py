@@ -1,10 +1,9 @@
 """A game engine's rig (Unreal's mannequin in shape: twist joints, fingers, IK helpers beside the
-figure, benchmarks/game_rig.py) made from the sample's clips: mlmg finds the same body in it as in
+figure, mlmg.testing.game_rig) made from the sample's clips: mlmg finds the same body in it as in
 Bandai's 22 joints, weighs it the same way and writes it back as it moves."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,11 +17,10 @@ from mlmg.motion.feet import detect_contacts, find_legs
 from mlmg.motion.skeleton import forward_kinematics, guess_layers
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from game_rig import (  # noqa: E402
+from mlmg.testing.game_rig import (
     FINGERS,
     game_rig,
+    hips_root,
     mixamo_names,
     unreal_names,
     with_fingers,
@@ -89,8 +87,6 @@ def test_fingers_share_a_weight_whether_or_not_a_root_stands_on_the_floor(walk_r
     """Mixamo's rigs have the Hips as root: no static root joint on the floor 94 cm below, which a
     scale read from the root would count (its first cluster rule missed Mixamo's fingers, and the
     whole body kept 28 of 29 clips of the mix)."""
-    from libraries import hips_root
-
     clip, _ = walk_rig
     mixamo = mixamo_names(with_fingers(unreal_names(hips_root(clip)))).skeleton
     assert mixamo.names[0] == "mixamorig:Hips" and mixamo.pelvis() == 0

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import io
 import shutil
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -41,9 +40,7 @@ from mlmg.motion.axes import detect_up, to_y_up, written_up
 from mlmg.motion.bvh import load_bvh, save_bvh
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from game_rig import game_rig  # noqa: E402
+from mlmg.testing.game_rig import game_rig
 
 CLIP_FILES = [SAMPLES / f"dataset-1_{name}_001.bvh" for name in ("walk_normal", "run_proud", "bow_normal")]
 RUN = "run_proud_001"

@@ -9,7 +9,8 @@ joints moving exactly as before:
   figure, following the feet and hands (end joints outside the figure).
 
 :func:`game_rig` does all four: Bandai's 22 joints become 67. :func:`with_root_motion` moves the
-motion onto the root joint, as engines export root motion.
+motion onto the root joint, as engines export root motion; :func:`hips_root` drops Bandai's static
+root and :func:`mixamo_names` renames the joints, as Mixamo's rigs have them.
 """
 
 from __future__ import annotations
@@ -158,6 +159,19 @@ def with_root_motion(clip: Clip) -> Clip:
     rotations[:, pelvis] = quat.multiply(quat.conjugate(root_q), world_q)
     translations[:, pelvis] = np.einsum("fba,fb->fa", quat.to_matrix(root_q), world_p[:, pelvis] - root_p)
     return replace(clip, rotations=rotations, translations=translations, channel_values=None)
+
+
+def hips_root(clip: Clip) -> Clip:
+    """The Hips as the root joint, as CMU's and Mixamo's files have it: Bandai's static root joint
+    dropped, its transform folded into the Hips'."""
+    sk = clip.skeleton
+    r0, t0 = clip.rotations[:, 0], clip.translations[:, 0]
+    rotations, translations = clip.rotations[:, 1:].copy(), clip.translations[:, 1:].copy()
+    rotations[:, 0] = quat.multiply(r0, rotations[:, 0])
+    translations[:, 0] = t0 + np.einsum("fab,fb->fa", quat.to_matrix(r0), translations[:, 0])
+    parents = np.concatenate([[-1], sk.parents[2:] - 1])
+    skeleton = Skeleton(sk.names[1:], parents, sk.offsets[1:], sk.channels[1:], sk.end_sites[1:], sk.up)
+    return Clip(skeleton, rotations, translations, clip.fps, name=clip.name)
 
 
 MIXAMO_SIDES = {"l": "Left", "r": "Right"}
