@@ -93,13 +93,13 @@ def main() -> int:
     pick = rng.choice(res.size, size=min(args.sample, res.size), replace=False)
     t0 = time.perf_counter()
     ref = np.array([
-        distance.reference_window_distance(points[res.clip_a[n]], points[res.clip_b[n]],
-                                           res.frame_a[n], res.frame_b[n], w, args.k)
+        distance.reference_window_distance(points[res.pairs.clip_a[n]], points[res.pairs.clip_b[n]],
+                                           res.pairs.frame_a[n], res.pairs.frame_b[n], w, args.k)
         for n in pick
     ])
     ref_pairs_per_s = pick.size / (time.perf_counter() - t0)
-    rel_err = np.abs(res.rms[pick] - ref[:, 0]) / np.maximum(ref[:, 0], 1e-12)
-    theta_err = np.abs(np.angle(np.exp(1j * (res.theta[pick] - ref[:, 1]))))
+    rel_err = np.abs(res.pairs.rms[pick] - ref[:, 0]) / np.maximum(ref[:, 0], 1e-12)
+    theta_err = np.abs(np.angle(np.exp(1j * (res.pairs.theta[pick] - ref[:, 1]))))
     pairs_per_s = res.stats["pairs"] / seconds
 
     report = {

@@ -30,7 +30,6 @@ import tomli_w
 
 from mlmg.construct.connectivity import Connector, Layout
 from mlmg.construct.distance import scan
-from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.threshold import choose_threshold, covering
 from mlmg.construct.transitions import Candidates
@@ -114,7 +113,7 @@ def search_against_reference(config: Path) -> list[dict]:
         weights = project.weights[li][cloud_mask(project.skeleton, layer)]
         r = scan(points, weights, k, align=project.parents[li] < 0, keep_below=ceiling)
         cands = Candidates.from_pairs(
-            WindowPairs(r.clip_a, r.frame_a, r.clip_b, r.frame_b, r.rms, r.theta, r.x0, r.z0).in_clips(members),
+            r.pairs.in_clips(members),
             allowed=project.allowed_pairs(li), rule_limit=project.pair_thresholds(li, np.nan),
         )  # fmt: skip
         conn = Connector(cands, Layout(members, lengths, k))

@@ -17,7 +17,6 @@ from mlmg.apps.report import hard_to_reach
 from mlmg.apps.viz import PlotError, plot_connectivity
 from mlmg.construct.connectivity import Connector, Layout
 from mlmg.construct.distance import scan
-from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.prune import strong_components
 from mlmg.construct.threshold import choose_threshold, covering
@@ -63,7 +62,7 @@ def layer_connector(project, li: int) -> tuple[Connector, float]:
     weights = project.weights[li][cloud_mask(project.skeleton, layer)]
     r = scan(points, weights, project.frames.window, align=project.parents[li] < 0, keep_below=20.0)
     cands = Candidates.from_pairs(
-        WindowPairs(r.clip_a, r.frame_a, r.clip_b, r.frame_b, r.rms, r.theta, r.x0, r.z0).in_clips(members),
+        r.pairs.in_clips(members),
         allowed=project.allowed_pairs(li), rule_limit=project.pair_thresholds(li, np.nan),
     )  # fmt: skip
     lengths = np.array([c.n_frames for c in project.clips])

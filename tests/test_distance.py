@@ -43,7 +43,7 @@ def weights(clips) -> np.ndarray:
 
 
 def keys(res) -> list[tuple[int, int, int, int]]:
-    cols = (res.clip_a, res.frame_a, res.clip_b, res.frame_b)
+    cols = (res.pairs.clip_a, res.pairs.frame_a, res.pairs.clip_b, res.pairs.frame_b)
     return list(zip(*(c.tolist() for c in cols), strict=True))
 
 
@@ -152,9 +152,9 @@ def test_scan_finds_exactly_the_block_minima(clips, local_clips, weights, align)
     for n in np.random.default_rng(3).choice(res.size, size=30, replace=False):
         a, i, b, j = keys(res)[n]
         ref = reference_window_distance(pts[a], pts[b], i, j, weights, K, align=align)
-        assert res.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
-        assert angle_diff(res.theta[n], ref[1]) < 1e-5
-        np.testing.assert_allclose((res.x0[n], res.z0[n]), ref[2:], atol=1e-3)
+        assert res.pairs.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
+        assert angle_diff(res.pairs.theta[n], ref[1]) < 1e-5
+        np.testing.assert_allclose((res.pairs.x0[n], res.pairs.z0[n]), ref[2:], atol=1e-3)
 
 
 def test_the_gemm_is_exact_so_blas_cannot_round_it(clips, local_clips, weights):
@@ -179,15 +179,15 @@ def test_tile_size_does_not_change_the_candidates(clips, weights):
     runs = [scan(clips, weights, K, tile=t, oms_segment=15) for t in (64, 100, 2048)]
     for res in runs[:2]:
         assert keys(res) == keys(runs[2])
-        assert np.array_equal(res.rms, runs[2].rms) and np.array_equal(res.oms, runs[2].oms)
+        assert np.array_equal(res.pairs.rms, runs[2].pairs.rms) and np.array_equal(res.oms, runs[2].oms)
 
 
 def test_same_clip_pairs_and_gap(clips, weights):
     default = scan(clips, weights, K)
     near = scan(clips, weights, K, same_clip_gap=1)
-    same = default.clip_a == default.clip_b
-    assert (default.frame_a[same] + K <= default.frame_b[same]).all()
-    assert (default.clip_a <= default.clip_b).all()
+    same = default.pairs.clip_a == default.pairs.clip_b
+    assert (default.pairs.frame_a[same] + K <= default.pairs.frame_b[same]).all()
+    assert (default.pairs.clip_a <= default.pairs.clip_b).all()
     extra = set(keys(near)) - set(keys(default))
     assert set(keys(default)) <= set(keys(near))
     assert extra and all(a == b and 0 < j - i < K for a, i, b, j in extra)
@@ -195,13 +195,13 @@ def test_same_clip_pairs_and_gap(clips, weights):
 
 def test_keep_below_and_histogram(clips, weights):
     full = scan(clips, weights, K)
-    cut = float(np.quantile(full.rms, 0.2))
+    cut = float(np.quantile(full.pairs.rms, 0.2))
     kept = scan(clips, weights, K, keep_below=cut)
-    assert keys(kept) == [key for key, r in zip(keys(full), full.rms, strict=True) if r <= cut]
+    assert keys(kept) == [key for key, r in zip(keys(full), full.pairs.rms, strict=True) if r <= cut]
     assert kept.n_minima == full.n_minima == full.size  # the histogram counts all minima
     for q in (0.05, 0.5, 0.95):
-        assert kept.minima_quantile(q) == pytest.approx(np.quantile(full.rms, q), rel=0.02)
-    np.testing.assert_allclose(kept.minima_quantile([0.1, 0.9]), np.quantile(full.rms, [0.1, 0.9]),
+        assert kept.minima_quantile(q) == pytest.approx(np.quantile(full.pairs.rms, q), rel=0.02)
+    np.testing.assert_allclose(kept.minima_quantile([0.1, 0.9]), np.quantile(full.pairs.rms, [0.1, 0.9]),
                                rtol=0.02)
     nothing = scan(clips, weights, K, keep_below=0.0)
     assert nothing.size == 0 and nothing.n_minima == full.n_minima
@@ -318,10 +318,10 @@ def test_full_dataset_sample_matches_reference():
     pts = [mlmg.load_bvh(f).positions() for f in shared_files()[::4]]
     w = np.ones(pts[0].shape[1])
     res = scan(pts, w, K, keep_below=10.0, oms_segment=30)
-    assert res.size > 1000 and (res.rms <= 10.0).all()
+    assert res.size > 1000 and (res.pairs.rms <= 10.0).all()
     assert res.oms.shape == (len(pts), len(pts)) and np.isfinite(res.oms).all()
     for n in np.random.default_rng(4).choice(res.size, size=200, replace=False):
         a, i, b, j = keys(res)[n]
         ref = reference_window_distance(pts[a], pts[b], i, j, w, K)
-        assert res.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
-        assert angle_diff(res.theta[n], ref[1]) < 1e-5
+        assert res.pairs.rms[n] == pytest.approx(ref[0], rel=1e-5, abs=1e-4)
+        assert angle_diff(res.pairs.theta[n], ref[1]) < 1e-5

@@ -33,7 +33,7 @@ pytestmark = pytest.mark.long  # runs first under pytest-xdist (tests/numba_cach
 
 
 SUBSET = ["walk_normal", "walk_tired", "run_happy", "bye_normal", "byebye_happy", "guide_normal", "bow_tired"]
-FIELDS = ("clip_a", "frame_a", "clip_b", "frame_b", "rms", "theta", "x0", "z0", "oms", "hist_counts", "direction")
+FIELDS = ("oms", "hist_counts", "direction")  # a scan's arrays beside its pairs' columns
 
 
 def subset_config(folder: Path, names: list[str] | None = SUBSET, **build) -> Path:
@@ -52,8 +52,13 @@ def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def columns(res) -> list[np.ndarray]:  # noqa: ANN001 - a ScanResult
+    """A scan's arrays: its pairs' columns, then FIELDS."""
+    return [*vars(res.pairs).values(), *(getattr(res, f) for f in FIELDS)]
+
+
 def same_scan(a, b) -> bool:
-    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FIELDS)
+    return all(np.array_equal(x, y) for x, y in zip(columns(a), columns(b), strict=True))
 
 
 @pytest.fixture(scope="module")
@@ -179,8 +184,8 @@ plain = rng.standard_normal((300, 77)) @ rng.standard_normal((77, 190))  # an in
 for align in (True, False):
     pts = clips if align else [p - p[:, 1:2] for p in clips]
     res = scan(pts, w, 10, align=align, keep_below=9.0, oms_segment=10, tile=int(64 if align else 300))
-    for f in {fields!r}:
-        out.update(np.ascontiguousarray(getattr(res, f)).tobytes())
+    for column in [*vars(res.pairs).values(), *(getattr(res, f) for f in {fields!r})]:
+        out.update(np.ascontiguousarray(column).tobytes())
     size += res.size
 print(out.hexdigest(), size, hashlib.sha256(plain.tobytes()).hexdigest())
 """
@@ -223,18 +228,18 @@ def test_an_edited_clip_recomputes_only_its_tiles(clips, tmp_path):
 def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
     w = np.ones(clips[0].shape[1])
     full = scan(clips, w, 10, keep_below=10.0)
-    a, b = (c.astype(np.int64) << 32 for c in (full.clip_a, full.clip_b))
-    src = np.concatenate([a | full.frame_a, b | full.frame_b])
-    dst_clip = np.concatenate([full.clip_b, full.clip_a]).astype(np.int64)
-    dst_frame = np.concatenate([full.frame_b, full.frame_a]).astype(np.int64)
-    kept = select(src, dst_clip, dst_frame, np.concatenate([full.rms, full.rms]), 2, 5, span=3)
+    a, b = (c.astype(np.int64) << 32 for c in (full.pairs.clip_a, full.pairs.clip_b))
+    src = np.concatenate([a | full.pairs.frame_a, b | full.pairs.frame_b])
+    dst_clip = np.concatenate([full.pairs.clip_b, full.pairs.clip_a]).astype(np.int64)
+    dst_frame = np.concatenate([full.pairs.frame_b, full.pairs.frame_a]).astype(np.int64)
+    kept = select(src, dst_clip, dst_frame, np.concatenate([full.pairs.rms, full.pairs.rms]), 2, 5, span=3)
     expected = np.zeros(full.size, dtype=np.uint8)
     np.bitwise_or.at(expected, kept % full.size, np.where(kept < full.size, 1, 2).astype(np.uint8))
     budgeted = scan(clips, w, 10, keep_below=10.0, per_clip=2, per_span=5, span=3, tile=100)
     pick = expected > 0
     assert 0 < budgeted.size < full.size
     for f in ("clip_a", "frame_a", "clip_b", "frame_b", "rms"):
-        assert np.array_equal(getattr(budgeted, f), getattr(full, f)[pick])
+        assert np.array_equal(getattr(budgeted.pairs, f), getattr(full.pairs, f)[pick])
     assert np.array_equal(budgeted.direction, expected[pick])
     # the rule itself, on the directed transitions: per 3 frames of a source clip at most 5, at
     # most 2 into one target clip; and every candidate left out had 5 (or 2) better ones there
@@ -255,11 +260,11 @@ def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
 def test_the_tile_budget_mask_is_the_set_select_keeps(clips, per_clip, per_span, span):
     """A tile asks only which candidates stay; uncrowded spans skip the sort, the set is the same."""
     full = scan(clips, np.ones(clips[0].shape[1]), 10, keep_below=10.0)
-    a, b = (c.astype(np.int64) << 32 for c in (full.clip_a, full.clip_b))
-    src = np.concatenate([a | full.frame_a, b | full.frame_b])
-    dst_clip = np.concatenate([full.clip_b, full.clip_a]).astype(np.int64)
-    dst_frame = np.concatenate([full.frame_b, full.frame_a]).astype(np.int64)
-    rms = np.concatenate([full.rms, full.rms])
+    a, b = (c.astype(np.int64) << 32 for c in (full.pairs.clip_a, full.pairs.clip_b))
+    src = np.concatenate([a | full.pairs.frame_a, b | full.pairs.frame_b])
+    dst_clip = np.concatenate([full.pairs.clip_b, full.pairs.clip_a]).astype(np.int64)
+    dst_frame = np.concatenate([full.pairs.frame_b, full.pairs.frame_a]).astype(np.int64)
+    rms = np.concatenate([full.pairs.rms, full.pairs.rms])
     rms[::7] = rms[0]  # ties, broken by the same total order
     expected = np.zeros(src.size, dtype=bool)
     expected[select(src, dst_clip, dst_frame, rms, per_clip, per_span, span)] = True

@@ -12,7 +12,6 @@ import numpy as np
 from mlmg.construct.connectivity import Connector, Layout, bridges_of, coverage_curve, explain_lost, find_bridges
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
-from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.plan import scan_options
 from mlmg.construct.prune import build_graph
@@ -88,9 +87,7 @@ def _build_layer(
     clock.lap("distance")
 
     cands = Candidates.from_pairs(
-        WindowPairs(
-            result.clip_a, result.frame_a, result.clip_b, result.frame_b, result.rms, result.theta, result.x0, result.z0
-        ).in_clips(members),
+        result.pairs.in_clips(members),
         allowed=project.allowed_pairs(li), rule_limit=rule.marks, direction=result.direction,
     )  # fmt: skip
     lengths = np.array([c.n_frames for c in project.clips])

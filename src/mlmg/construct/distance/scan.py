@@ -38,6 +38,7 @@ from mlmg.construct.distance.budget import BudgetStore
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.distance.features import check_inputs, clip_shift, exact_grid, reference_point
 from mlmg.construct.distance.kernel import HIST_BINS, HIST_LO, HIST_PER_DECADE
+from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.distance.tile import (
     BACKWARD,
     FORWARD,
@@ -59,10 +60,10 @@ KERNEL_VERSION = "scan-3"  # part of every cache key: bump when a tile's result 
 class ScanResult:
     """Output of :func:`scan`.
 
-    Candidates: strict local minima of every (clip A, clip B) block with rms <= keep_below and
-    within the transition budget, one row per unordered window pair, ``clip_a < clip_b`` or
-    ``clip_a == clip_b`` and ``frame_a < frame_b``, sorted by (clip_a, frame_a, clip_b,
-    frame_b). ``(theta, x0, z0)`` maps window (clip_b, frame_b) onto (clip_a, frame_a); the
+    ``pairs``, the candidates: strict local minima of every (clip A, clip B) block with rms <=
+    keep_below and within the transition budget, one row per unordered window pair, ``clip_a <
+    clip_b`` or ``clip_a == clip_b`` and ``frame_a < frame_b``, sorted by (clip_a, frame_a,
+    clip_b, frame_b). ``(theta, x0, z0)`` maps window (clip_b, frame_b) onto (clip_a, frame_a); the
     reverse edge (b, j) -> (a, i) has the same rms and the alignment :func:`inverse_alignment`
     gives. ``direction`` says which of the two are kept (FORWARD = 1: a -> b, BACKWARD = 2:
     b -> a, 3: both).
@@ -76,14 +77,7 @@ class ScanResult:
     "strips", "threads".
     """
 
-    clip_a: np.ndarray
-    frame_a: np.ndarray
-    clip_b: np.ndarray
-    frame_b: np.ndarray
-    rms: np.ndarray
-    theta: np.ndarray
-    x0: np.ndarray
-    z0: np.ndarray
+    pairs: WindowPairs
     oms: np.ndarray | None
     hist_edges: np.ndarray
     hist_counts: np.ndarray
@@ -93,11 +87,11 @@ class ScanResult:
 
     def __post_init__(self) -> None:
         if self.direction is None:
-            self.direction = np.full(self.rms.size, FORWARD | BACKWARD, dtype=np.uint8)
+            self.direction = np.full(self.pairs.size, FORWARD | BACKWARD, dtype=np.uint8)
 
     @property
     def size(self) -> int:
-        return int(self.rms.size)
+        return self.pairs.size
 
     @property
     def n_minima(self) -> int:
@@ -354,14 +348,16 @@ class _Accumulator:
             sums = self.oms + self.oms.T - np.diag(np.diag(self.oms))
             oms = sums * (params.oms_unit / 2.0**OMS_BITS) / np.outer(n_seg, n_seg)
         return ScanResult(
-            clip_a=(a[first] >> 32).astype(np.int32),
-            frame_a=(a[first] & 0xFFFFFFFF).astype(np.int32),
-            clip_b=(b[first] >> 32).astype(np.int32),
-            frame_b=(b[first] & 0xFFFFFFFF).astype(np.int32),
-            rms=rms[pick],
-            theta=theta[pick],
-            x0=x0[pick],
-            z0=z0[pick],
+            pairs=WindowPairs(
+                clip_a=(a[first] >> 32).astype(np.int32),
+                frame_a=(a[first] & 0xFFFFFFFF).astype(np.int32),
+                clip_b=(b[first] >> 32).astype(np.int32),
+                frame_b=(b[first] & 0xFFFFFFFF).astype(np.int32),
+                rms=rms[pick],
+                theta=theta[pick],
+                x0=x0[pick],
+                z0=z0[pick],
+            ),
             oms=oms,
             hist_edges=_hist_edges(),
             hist_counts=self.hist.copy(),
