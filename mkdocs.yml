@@ -16,6 +16,7 @@ nav:
   - Bad input: bad-inputs.md
   - Python API: api.md
   - Experiments: experiments.md
+  - Measured figures: benchmarks.md
   - Architecture: architecture.md
 plugins:
   - search

@@ -1,6 +1,6 @@
 """The user docs stay true: the Python API page's examples run, every command shown in the Motion
-Script reference prints what the page says it prints, and the .mlmg format page names every entry
-a saved graph holds. (`make docs` builds the site with mkdocs --strict; CI runs it.)"""
+Script reference prints what the page says it prints, the .mlmg format page names every entry
+a saved graph holds, and the architecture page places every module in its stage. (`make docs` builds the site with mkdocs --strict; CI runs it.)"""
 
 from __future__ import annotations
 
@@ -82,3 +82,19 @@ def test_the_own_clips_guide_shows_what_init_build_and_info_print(tmp_path, monk
     assert CliRunner().invoke(app, ["build", "my.toml", "-o", "my.mlmg"], env=env).exit_code == 0
     graph_info = CliRunner().invoke(app, ["info", "my.mlmg"], env=env).output.splitlines()
     assert info_block.splitlines() == graph_info[: len(info_block.splitlines())]
+
+
+def test_the_architecture_page_places_every_module_in_its_stage():
+    """Each module of src/mlmg is named in the entry of its stage (top-level package) on the
+    architecture page's map, so a module added, moved or renamed shows there too."""
+    section = (DOCS / "architecture.md").read_text(encoding="utf-8").split("## Stage packages")[1].split("\n## ")[0]
+    entries = {}
+    for entry in re.split(r"\n(?=- )", section):
+        stage = re.match(r"- `(\w+)/`", entry)
+        if stage or entry.startswith("- Top level"):
+            entries[stage.group(1) if stage else ""] = entry
+    src = REPO / "src" / "mlmg"
+    modules = [p.relative_to(src) for p in src.rglob("*.py") if p.name != "__init__.py"]
+    assert len(modules) > 90 and len(entries) == 9
+    unplaced = [str(m) for m in modules if f"`{m.stem}`" not in entries.get(m.parts[0] if len(m.parts) > 1 else "", "")]
+    assert unplaced == []

@@ -52,7 +52,7 @@ def blas_single_threaded() -> Iterator[None]:
     """Run OpenBLAS single-threaded meanwhile (no-op for another BLAS).
 
     The scan runs one tile per worker thread. OpenBLAS' own threads, spinning between the
-    many small GEMMs, fight those workers: measured here, GEMM ran 30x slower."""
+    many small GEMMs, would fight those workers for the cores."""
     control = _openblas_thread_control()
     if control is None:
         yield

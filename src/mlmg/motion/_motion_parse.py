@@ -1,9 +1,8 @@
 """A fused one-pass number scanner for BVH MOTION blocks (numba).
 
 It reads every number and counts the numbers on each line in the same pass, so a malformed
-line is found exactly (by line) at no extra cost. At about 450 MB/s it is five times faster than
-``np.fromstring`` followed by a separate per-line count, which is what makes loading the whole
-Bandai set take a fraction of a second.
+line is found exactly (by line) at no extra cost, and one pass over the text is what makes
+loading a whole library quick (docs/benchmarks.md, BVH reading).
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ _INFINITY = _word_key("infinity")
 def _grown(counts: np.ndarray, size: int) -> np.ndarray:
     """``counts`` copied into the start of a zeroed array of ``size`` (>= counts.size) by a loop: a
     slice assignment would compile numba's shape-mismatch error message, string formatting that
-    tripled the scanner's compile time (about 3 s of a fresh clone's first load)."""
+    would weigh on the scanner's compile time (a fresh clone's first load)."""
     out = np.zeros(size, dtype=np.int64)
     for k in range(counts.size):
         out[k] = counts[k]

@@ -6,8 +6,9 @@ are stored sorted by source. A numba Dijkstra answers a request; it touches only
 reaches and resets only those, so a request costs what it explores, not the graph's size.
 
 On a large graph the thesis' two-level search bounds what it explores: the global search (the
-Floyd-Warshall table stored with the graph, clip level) names the clips on the cheapest clip
-paths to the nearest targets, and the local search runs over those clips' frames only.
+all-pairs clip paths stored with the graph, :mod:`mlmg.construct.motion_level`) names the clips
+on the cheapest clip paths to the nearest targets, and the local search runs over those clips'
+frames only.
 """
 
 from __future__ import annotations
