@@ -1,6 +1,7 @@
 """The user docs stay true: the Python API page's examples run, every command shown in the Motion
 Script reference prints what the page says it prints, the .mlmg format page names every entry
-a saved graph holds, and the architecture page places every module in its stage. (`make docs` builds the site with mkdocs --strict; CI runs it.)"""
+a saved graph holds, and the architecture page places every module in its stage. (`make docs`
+builds the site with mkdocs --strict; CI runs it.)"""
 
 from __future__ import annotations
 
