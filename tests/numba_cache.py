@@ -142,6 +142,7 @@ def graph() -> ImportGraph:
     return ImportGraph()
 
 
+@cache
 def warmup_step(test_file: str) -> str | None:
     return graph().step(Path(test_file).stem)
 
@@ -192,7 +193,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         step = {None: 0, "build": 1, "all": 2} if config.workerinput.get("mlmg_warmup") else {}
 
         def key(item: pytest.Item) -> tuple[int, int]:
-            return step.get(warmup_step(item.path.name), 0), 0 if item.get_closest_marker("long") else 1
+            waits = step.get(warmup_step(item.path.name), 0) if step else 0  # the import graph only when used
+            return waits, 0 if item.get_closest_marker("long") else 1
 
         items.sort(key=key)
 
