@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from graph_files import read_parts, scramble_deflated, write_parts
 
 REPO = Path(__file__).resolve().parents[1]
 BAD = REPO / "tests" / "bad_inputs"
@@ -82,9 +83,6 @@ CONTAINERS: dict[str, tuple[bytes | None, dict[str, bytes], tuple[str, ...], int
 
 def make_graphs(sample: Path, folder: Path) -> None:
     """Every generated .mlmg case of the catalogue into ``folder``."""
-    sys.path.insert(0, str(REPO / "tests"))
-    from graph_files import read_parts, scramble_deflated, write_parts
-
     meta, arrays = read_parts(sample)
     for name, edit in EDITS.items():
         m, a = copy.deepcopy(meta), dict(arrays)
