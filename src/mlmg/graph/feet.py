@@ -1,5 +1,6 @@
-"""Per-clip foot contacts and the legs' knee limits, found once when a graph is built and kept in
-the graph: the run time reads a contact per output frame and never looks at raw positions."""
+"""The graph's foot data: per-clip foot contacts and the legs' knee limits, found once when a graph
+is built (by :mod:`mlmg.motion.feet`) and kept in it: the run time reads a contact per output
+frame and never looks at raw positions."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Legs and foot contacts, read off any skeleton and any clip.
+"""Legs and foot contacts, read off any skeleton and any clip (the graph keeps them:
+:mod:`mlmg.graph.feet`; `mlmg plot feet` draws them: :mod:`mlmg.apps.viz.feet`).
 
 A leg is found from the topology: every branch of the pelvis but the upper body ends in a foot.
 Along it, the thigh and the shin are the two longest consecutive bones (a short hip bone before

@@ -1,4 +1,5 @@
-"""Foot height and speed over time, contacts shaded: how planted the feet of a clip are."""
+"""The feet plot (`mlmg plot feet`): toe height and speed over time, contacts shaded, so one sees
+how planted the feet of a clip are (the contacts themselves: :mod:`mlmg.motion.feet`)."""
 
 from __future__ import annotations
 
