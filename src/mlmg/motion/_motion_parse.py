@@ -1,9 +1,8 @@
 """A fused one-pass number scanner for BVH MOTION blocks (numba).
 
 It reads every number and counts the numbers on each line in the same pass, so a malformed
-line is found exactly (by line) at no extra cost. At about 450 MB/s it is five times faster than
-``np.fromstring`` followed by a separate per-line count, which is what makes loading the whole
-Bandai set take a fraction of a second.
+line is found exactly (by line) at no extra cost, and one pass over the text is what makes
+loading a whole library quick (docs/benchmarks.md, BVH reading).
 """
 
 from __future__ import annotations
