@@ -64,6 +64,8 @@ class Crowd:
         If some members' steps raise, the others are stepped all the same and then
         :class:`CrowdStepError` names the failed members (remove them; ``poses`` has the frame)."""
         rows = None if members is None else np.array([m._slot.row for m in members], dtype=np.int64)
+        for member in self.members if members is None else members:
+            member._steer()  # a goal per character (runtime/steering)
         try:
             self._batch.step(rows)
         except StepFailures as failed:

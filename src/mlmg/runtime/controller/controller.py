@@ -28,6 +28,9 @@ from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.status import LayerStatus
 from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.steering.goal import Goal, Stick
+from mlmg.runtime.steering.root import world_root
+from mlmg.runtime.steering.steerer import Steerer
 
 
 class Controller:
@@ -72,6 +75,7 @@ class Controller:
             raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
         modes.start(self._state, self._state.tracks[self.root], clip, float(first))
         self._slot = self._batch.add(self._state)
+        self.steering = Steerer()  # where the root goes (runtime/steering), off until a goal is set
 
     @property
     def state(self) -> State:
@@ -168,10 +172,46 @@ class Controller:
         """Output frames where a blend started or ended."""
         return sorted({f for start, length in self._blends() for f in (start, start + length)})
 
+    # --- steering (runtime/steering: only the root layer's choices and its heading) ----------
+
+    def set_goal(self, goal: Goal | None) -> None:
+        """Steer the root toward ``goal`` (a PointGoal, PathGoal, HeadingGoal or Stick) from the
+        next step on, choosing among the Full-Body clips asked; None stops steering."""
+        self.steering.set_goal(self.state, goal)
+
+    def steer(self, direction: tuple[float, float], speed: float) -> None:
+        """A live stick: go along ``direction`` (x, z in the world) at ``speed`` (0 stands)."""
+        dx, dz = direction
+        norm = float(np.hypot(dx, dz))
+        self.set_goal(Stick((dx / norm, dz / norm) if norm > 0 else (0.0, 0.0), speed if norm > 0 else 0.0))
+
+    def goal_reached(self) -> bool:
+        """True once the last goal is reached (stopped in a standing clip, for a stop)."""
+        return self.steering.reached
+
+    def root_position(self) -> tuple[float, float]:
+        """The root's ground point (x, z) in the world, in the graph's units."""
+        return self._root()[:2]
+
+    def root_heading(self) -> float:
+        """Which way the root faces, radians about +Y (0 faces +Z)."""
+        return self._root()[2]
+
+    def _root(self) -> tuple[float, float, float]:
+        state = self._current()
+        traj = self.steering.graph(self.graph)
+        return world_root(traj.traj, state.tracks[self.root], traj.table, self.settings.blending == "inertialize")
+
+    def _steer(self) -> None:
+        """The steering's decisions for the step about to be made."""
+        if self.steering.active:
+            self.steering.before_step(self.state)
+
     # --- stepping ---------------------------------------------------------------------------
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         """Advance one frame; the composed local rotations (J, 4) and translations (J, 3)."""
+        self._steer()
         self._batch.step_one(self._slot.row)
         return self.pose()
 

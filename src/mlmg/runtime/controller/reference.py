@@ -32,6 +32,7 @@ class ReferenceController(Controller):
         return self._played
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
+        self._steer()
         state = self._state
         playback.step(state)
         self._played[state.tracks[state.root].clip] += 1

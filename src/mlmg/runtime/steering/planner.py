@@ -1,0 +1,151 @@
+"""The search that follows: trajectory matching at the Full-Body transitions a character can take
+within a short horizon. Each candidate (play on, or take a transition whose window starts within
+``HORIZON_SECONDS``) is predicted from the precomputed trajectories: where the root lands (the
+destination frame after the blend, moved by the transition's alignment and the track's own) and
+where it is 1/3, 2/3 and 1 s later. The cost is how far those stray from the desired trajectory
+toward the goal (from the landing, and the landing itself from where the goal wanted the root by
+then), plus how far the facings turn from it, plus the transition's own cost. The cheapest is the
+plan until the next decision (``Steerer`` decides again every few frames)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from weakref import WeakKeyDictionary
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.motion.alignment import Alignment
+from mlmg.runtime.steering.trajectory import FUTURE_SECONDS, RootTrajectory, rotate, wrap
+
+HORIZON_SECONDS = 1.0  # transitions whose window starts this soon are candidates
+FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this share of a second's walk, squared
+COST_WEIGHT = 0.5  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
+STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
+
+Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+class SteerGraph:
+    """The Full-Body facts the planner reads, per graph: the root trajectory, the transitions
+    sorted by (source clip, source frame), the standing clips."""
+
+    _cache: WeakKeyDictionary[MultiLayerGraph, SteerGraph] = WeakKeyDictionary()
+
+    def __init__(self, graph: MultiLayerGraph):
+        self.traj = RootTrajectory(graph)
+        self.root = graph.root_layer
+        lg = graph.layers[self.root]
+        self.table = t = lg.graph.transitions
+        self.window = int(graph.window)
+        self.fps = float(graph.fps)
+        self.order = np.lexsort((t.src_frame, t.src_clip))
+        self.key = t.src_clip[self.order].astype(np.int64) * (1 << 32) + t.src_frame[self.order]
+        self.dst_row = self.traj.row(t.dst_clip, t.dst_frame.astype(np.int64) + self.window)  # each landing's row
+        self.present = np.zeros(len(graph.clips), dtype=bool)
+        self.present[lg.graph.clips_present()] = True
+        self.standing = standing_clips(graph, self.traj, self.present)
+
+    @classmethod
+    def of(cls, graph: MultiLayerGraph) -> SteerGraph:
+        """The planner's tables of ``graph``, made on first use and kept while the graph lives."""
+        return cls._cache.get(graph) or cls._cache.setdefault(graph, cls(graph))
+
+    def leaving(self, clip: int, after: float, until: float) -> np.ndarray:
+        """Transitions out of ``clip`` whose source frame lies in (after, until]."""
+        base = np.int64(clip) * (1 << 32)
+        lo = np.searchsorted(self.key, base + int(np.floor(after)) + 1)
+        hi = np.searchsorted(self.key, base + int(np.floor(until)), side="right")
+        return self.order[lo:hi]
+
+
+def standing_clips(graph: MultiLayerGraph, traj: RootTrajectory, present: np.ndarray) -> np.ndarray:
+    """Where a stopped character goes: the Full-Body clips tagged IDLE or STAND, else the one
+    whose root moves slowest on average; only clips in the Full-Body graph."""
+    tags = graph.layers[graph.root_layer].tags
+    tagged = np.array([bool({"IDLE", "STAND"} & {x.upper() for x in tags[c]}) for c in range(len(graph.clips))])
+    tagged &= present
+    if tagged.any():
+        return np.flatnonzero(tagged)
+    speed = np.where(present, traj.clip_speed, np.inf)
+    return np.array([int(np.argmin(speed))])
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The planner's pick: a transition (-1 to play on), the cost, and the predicted landing."""
+
+    edge: int
+    cost: float
+    landing: tuple[float, float]
+    seconds: float  # until the landing
+
+
+def _landings(sg: SteerGraph, edges: np.ndarray, frame: float, align: Alignment) -> tuple[np.ndarray, ...]:
+    """Per candidate transition: seconds to its landing, and the landing's world (x, z, facing)."""
+    t, traj = sg.table, sg.traj
+    theta, x0, z0 = align
+    seconds = (t.src_frame[edges] + sg.window - frame) / sg.fps
+    row = sg.dst_row[edges]
+    # the destination's clip coordinates -> its source clip's (the edge's alignment) -> the world
+    lx, lz = rotate(t.theta[edges], traj.pos[row, 0], traj.pos[row, 1])
+    wx, wz = rotate(theta, lx + t.x0[edges], lz + t.z0[edges])
+    facing = traj.facing[row] + t.theta[edges] + theta
+    return seconds, wx + x0, wz + z0, facing, row
+
+
+def choose(
+    sg: SteerGraph,
+    clip: int,
+    frame: float,
+    align: Alignment,
+    now: tuple[float, float, float],
+    allowed: np.ndarray,
+    aim: Aim,
+    scale: float,
+    can_stay: bool,
+) -> Choice | None:
+    """The cheapest way on from (clip, frame) among playing on (when ``can_stay``) and the
+    transitions within the horizon into a clip ``allowed`` (a mask over clips); None if none.
+    ``now`` is the root's world (x, z, facing), ``aim(x, z, tau)`` the desired trajectory,
+    ``scale`` the distance (a second's walk) that a squared position error is measured against."""
+    traj = sg.traj
+    edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
+    edges = edges[allowed[sg.table.dst_clip[edges]]]
+    seconds, lx, lz, lf, row = _landings(sg, edges, frame, align)
+    here = int(traj.row(clip, int(frame)))
+    if can_stay:
+        seconds = np.append(seconds, 0.0)
+        lx, lz, lf = np.append(lx, now[0]), np.append(lz, now[1]), np.append(lf, now[2])
+        row = np.append(row, here)
+    if row.size == 0:
+        return None
+    tau = np.asarray(FUTURE_SECONDS)
+    fx, fz = rotate(lf[:, None], traj.future[row, :, 0], traj.future[row, :, 1])
+    px, pz, pf = lx[:, None] + fx, lz[:, None] + fz, lf[:, None] + traj.future_facing[row]
+    ax, az, af = aim(lx, lz, tau)
+    cost = ((px - ax) ** 2 + (pz - az) ** 2).sum(axis=1) / scale**2
+    cost += FACING_WEIGHT * (wrap(pf - af) ** 2).sum(axis=1)
+    # the landing itself against where the goal wanted the root by then, from here
+    bx, bz, _ = aim(np.full(1, now[0]), np.full(1, now[1]), seconds[None, :])
+    cost += ((lx - bx[0]) ** 2 + (lz - bz[0]) ** 2) / scale**2
+    n_edges = edges.size
+    cost[:n_edges] += COST_WEIGHT * sg.table.cost[edges]
+    if can_stay:
+        cost[n_edges] -= STAY_BONUS
+    best = int(np.argmin(cost))
+    edge = int(edges[best]) if best < n_edges else -1
+    return Choice(edge, float(cost[best]), (float(lx[best]), float(lz[best])), float(seconds[best]))
+
+
+def stops(
+    sg: SteerGraph, clip: int, frame: float, align: Alignment, target: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The transitions into a standing clip within the horizon: (edges, where each comes to rest
+    (the root 1 s after landing) from ``target``, seconds to each landing)."""
+    edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
+    edges = edges[np.isin(sg.table.dst_clip[edges], sg.standing)]
+    seconds, lx, lz, lf, row = _landings(sg, edges, frame, align)
+    fx, fz = rotate(lf, sg.traj.future[row, -1, 0], sg.traj.future[row, -1, 1])
+    return edges, np.hypot(lx + fx - target[0], lz + fz - target[1]), seconds

@@ -1,0 +1,253 @@
+"""One character's steering, run before each of its steps: it re-plans the Full-Body track's next
+transition every ``DECIDE_EVERY`` frames (``planner.choose``, among the clips that were asked),
+turns the root toward the goal by a bounded heading warp, and on arrival stops in a standing clip
+(``stop``) or lets what was asked play on. Only the root layer is touched; parts keep their own
+commands.
+
+The warp turns the Full-Body track's alignment about the root's ground point by at most
+``max_turn_degrees`` a second, only while the root moves (faster than ``MOVING_SHARE`` of the
+asked clips' speed) and outside the track's blends (a blend's frames were aligned when it
+started). The foot lock holds the planted feet where they are meanwhile.
+
+Arrival (a point, or a path's end): within reach, the transitions into a standing clip
+(``planner.stops``) are weighed by where the root comes to rest; the one that rests nearest the
+target is taken once it rests within ``radius`` and a later one could not rest nearer. A
+character with no such transition (a run that only leads to walks) is sent to a standing clip by
+an ordinary request once within ``radius``. The goal is reached when the standing clip plays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller import requests
+from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
+from mlmg.runtime.controller.track import Mode
+from mlmg.runtime.steering.aim import Path, aim
+from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
+from mlmg.runtime.steering.planner import HORIZON_SECONDS, SteerGraph, choose, stops
+from mlmg.runtime.steering.root import turned, world_root
+from mlmg.runtime.steering.trajectory import wrap
+
+if TYPE_CHECKING:
+    from mlmg.runtime.controller.state import State
+
+DECIDE_EVERY = 3  # frames between decisions
+MAX_TURN_DEGREES = 90.0  # the heading warp's bound, degrees a second
+TURN_GAIN = 3.0  # per second: the warp closes this share of the facing error a second, up to the bound
+MOVING_SHARE = 0.3  # the warp acts while the root moves faster than this share of the asked speed
+LOOKAHEAD_SECONDS = 0.6  # a path is pursued toward the point this far ahead along it
+LATE_SHARE = 0.7  # a stop whose landing lies past this share of the horizon waits: a later one may rest nearer
+
+
+class Steerer:
+    """The steering of one character (see the module docstring); ``goal`` None: off."""
+
+    def __init__(self, max_turn_degrees: float = MAX_TURN_DEGREES, plan: bool = True):
+        self.goal: Goal | None = None
+        self.reached = False
+        self.max_turn = math.radians(max_turn_degrees)
+        self.plan = plan  # False: warp only (a baseline that turns the root to face the goal)
+        self._path: Path | None = None
+        self._progress = 0.0
+        self._asked: tuple[int, ...] = ()  # the Full-Body clips asked, kept while stopped in a standing one
+        self._stopping = False
+        self._speed = 0.0
+        self.turned = 0.0  # radians of heading warp applied so far
+        self.warped_frames = 0
+
+    @staticmethod
+    def graph(graph: MultiLayerGraph) -> SteerGraph:
+        """The planner's tables of ``graph`` (made once per graph)."""
+        return SteerGraph.of(graph)
+
+    @property
+    def active(self) -> bool:
+        return self.goal is not None and not self.reached
+
+    def set_goal(self, state: State, goal: Goal | None) -> None:
+        """Steer toward ``goal`` from the next step on (None: stop steering; what plays plays on).
+        A character stopped by an earlier arrival is sent back to what was asked then."""
+        self.goal, self.reached, self._progress = goal, False, 0.0
+        self._path = Path(goal.points) if isinstance(goal, PathGoal) else None
+        track = state.tracks[state.root]
+        if goal is not None and self._asked and not _stands(goal):
+            requests.request(state, state.root, list(self._asked))
+            self._asked = ()
+        self._stopping = False
+        if goal is not None:
+            state.log(state.root, "goal", _describe(goal))
+        elif track.plan and track.arrived:  # our plan: drop it, the track loops as it would
+            track.plan = []
+
+    # --- every step ------------------------------------------------------------------------
+
+    def before_step(self, state: State) -> None:
+        """Decide and warp for the step about to be made (the state must be current and will be
+        written back: ``Controller.state``)."""
+        goal = self.goal
+        if goal is None or self.reached:
+            return
+        sg = SteerGraph.of(state.graph)
+        track = state.tracks[state.root]
+        if track.mode is not Mode.PLAY:
+            return
+        if self._stopping:
+            if track.pending is None and track.blend is None and not track.plan and track.clip in sg.standing:
+                self._arrive(state)
+            return
+        now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
+        homes = track.homes or (track.home,)
+        self._speed = float(np.mean(sg.traj.clip_speed[list(homes)])) or 1.0
+        if self._path is not None:
+            self._progress = float(self._path.project(np.array([now[0]]), np.array([now[1]]), self._progress)[0][0])
+        if self._arrival(state, sg, now):
+            return
+        if track.blend is None:
+            self._warp(state, sg, now)
+        if self.plan and track.blend is None and track.pending is None and track.arrived:
+            self._decide(state, sg, now, homes)
+
+    def _target(self) -> tuple[float, float] | None:
+        goal = self.goal
+        if isinstance(goal, PointGoal):
+            return goal.target
+        if isinstance(goal, PathGoal):
+            return float(goal.points[-1][0]), float(goal.points[-1][1])
+        return None
+
+    def _arrival(self, state: State, sg: SteerGraph, now: tuple[float, float, float]) -> bool:
+        """Reached, or stopping toward the target now?"""
+        goal, track = self.goal, state.tracks[state.root]
+        if isinstance(goal, HeadingGoal):
+            if abs(float(wrap(goal.heading - now[2]))) <= goal.tolerance:
+                self._arrive(state)
+                return True
+            return False
+        if isinstance(goal, Stick):
+            if goal.speed <= 0 and track.clip not in sg.standing:
+                return self._stop(state, sg, now, (now[0], now[1]), np.inf)
+            return False
+        assert isinstance(goal, PointGoal | PathGoal)
+        target = self._target()
+        assert target is not None
+        if self._path is not None and self._progress < self._path.total - self._speed * (HORIZON_SECONDS + 1.0):
+            return False
+        distance = math.hypot(target[0] - now[0], target[1] - now[1])
+        if not goal.stop:
+            if distance <= goal.radius:
+                self._arrive(state)
+                return True
+            return False
+        if distance > self._speed * (HORIZON_SECONDS + 1.0) + goal.radius or track.blend is not None:
+            return False
+        return self._stop(state, sg, now, target, goal.radius, late=distance > goal.radius)
+
+    def _stop(self, state: State, sg: SteerGraph, now: tuple, target: tuple, radius: float, late: bool = False) -> bool:
+        """Take the transition into a standing clip that rests nearest ``target`` if it rests
+        within ``radius`` (and, with ``late``, no later one could rest nearer); within ``radius``
+        with none, request a standing clip. True once stopping."""
+        track = state.tracks[state.root]
+        if track.pending is not None or not track.arrived:
+            return False
+        edges, rest, seconds = stops(sg, track.clip, track.frame, track.align, target)
+        if edges.size:
+            best = int(np.argmin(rest))
+            if rest[best] <= radius and not (late and seconds[best] > LATE_SHARE * HORIZON_SECONDS):
+                e = int(edges[best])
+                self._asked = self._asked or tuple(track.homes or (track.home,))
+                track.plan, track.home = [e], int(sg.table.dst_clip[e])
+                track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
+                self._stopping = True
+                state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target")
+                return True
+        at = math.hypot(target[0] - now[0], target[1] - now[1])
+        if at <= radius and not late or radius == np.inf:
+            self._asked = self._asked or tuple(track.homes or (track.home,))
+            requests.request(state, state.root, [int(c) for c in sg.standing])
+            self._stopping = True
+            return True
+        return False
+
+    def _arrive(self, state: State) -> None:
+        self.reached, self._stopping = True, False
+        state.log(state.root, "goal-reached", _describe(self.goal))
+
+    def _warp(self, state: State, sg: SteerGraph, now: tuple[float, float, float]) -> None:
+        """Turn the root toward the desired facing, within the bound, while it moves."""
+        track = state.tracks[state.root]
+        row = int(sg.traj.row(track.clip, int(track.frame)))
+        if sg.traj.speed[row] < MOVING_SHARE * self._speed:
+            return
+        want = self._facing(now)
+        if want is None:
+            return
+        error = float(wrap(want - now[2]))
+        step = max(-self.max_turn, min(self.max_turn, TURN_GAIN * error)) / state.fps
+        if step == 0.0:
+            return
+        track.align = turned(track.align, step, now[0], now[1])
+        self.turned += abs(step)
+        self.warped_frames += 1
+
+    def _facing(self, now: tuple[float, float, float]) -> float | None:
+        """Which way the root should face now (None: no preference)."""
+        goal = self.goal
+        if isinstance(goal, Stick):
+            return math.atan2(*goal.direction) if goal.speed > 0 else None
+        if isinstance(goal, HeadingGoal):
+            return goal.heading
+        if self._path is not None:
+            x, z = self._path.at(np.array(self._progress + LOOKAHEAD_SECONDS * self._speed))
+            tx, tz = float(x), float(z)
+        else:
+            target = self._target()
+            assert target is not None
+            tx, tz = target
+        if math.hypot(tx - now[0], tz - now[1]) < 1e-6:
+            return None
+        return math.atan2(tx - now[0], tz - now[1])
+
+    def _decide(self, state: State, sg: SteerGraph, now: tuple[float, float, float], homes: tuple[int, ...]) -> None:
+        """Re-plan the track's next transition among the asked clips, every few frames."""
+        track = state.tracks[state.root]
+        last = state.features.last_node_frame(state.root, track.clip) - LOOP_LOOKAHEAD * state.fps
+        ending = track.frame + DECIDE_EVERY + 2 >= last
+        if state.n_steps % DECIDE_EVERY and not (ending and not track.plan):
+            return
+        allowed = np.zeros(sg.present.size, dtype=bool)
+        allowed[list(homes)] = True
+        goal, path, progress, speed = self.goal, self._path, self._progress, self._speed
+        assert goal is not None
+        speed_aim = goal.speed if isinstance(goal, Stick) else speed
+
+        def desired(x: np.ndarray, z: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return aim(goal, path, progress, speed_aim, x, z, tau)
+
+        found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending)
+        if found is None:
+            return
+        if found.edge < 0:
+            track.plan = []
+        else:
+            track.plan, track.home = [found.edge], int(sg.table.dst_clip[found.edge])
+
+
+def _stands(goal: Goal) -> bool:
+    return isinstance(goal, Stick) and goal.speed <= 0
+
+
+def _describe(goal: Goal | None) -> str:
+    if isinstance(goal, PointGoal):
+        return f"to ({goal.target[0]:.1f}, {goal.target[1]:.1f})"
+    if isinstance(goal, PathGoal):
+        return f"along {len(goal.points)} points"
+    if isinstance(goal, HeadingGoal):
+        return f"face {math.degrees(goal.heading):.0f} degrees"
+    if isinstance(goal, Stick):
+        return f"stick ({goal.direction[0]:.2f}, {goal.direction[1]:.2f}) at {goal.speed:.1f}"
+    return ""
