@@ -26,12 +26,18 @@ class Path:
         self.total = float(self.length.sum())
         self.end = self.points[-1]
 
-    def project(self, x: np.ndarray, z: np.ndarray, least: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(arc length of the nearest point at or after ``least``, distance to the path) per point."""
-        px = np.stack([np.ravel(x), np.ravel(z)], axis=1)[:, None, :] - self.start[None]  # (n, S, 2)
-        t = np.clip(np.einsum("nsd,sd->ns", px, self.seg) / self.length**2, 0.0, 1.0)
-        s = self.s0[None] + t * self.length[None]
-        gap = np.linalg.norm(px - t[..., None] * self.seg[None], axis=-1)
+    def project(
+        self, x: np.ndarray, z: np.ndarray, least: float = 0.0, most: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(arc length of the nearest point between ``least`` and ``most``, distance to the path)
+        per point; only the segments in that stretch are looked at."""
+        lo = max(int(np.searchsorted(self.s0, least, side="right")) - 1, 0)
+        hi = max(int(np.searchsorted(self.s0, most, side="right")), lo + 1)
+        start, seg, length = self.start[lo:hi], self.seg[lo:hi], self.length[lo:hi]
+        px = np.stack([np.ravel(x), np.ravel(z)], axis=1)[:, None, :] - start[None]  # (n, S, 2)
+        t = np.clip(np.einsum("nsd,sd->ns", px, seg) / length**2, 0.0, 1.0)
+        s = self.s0[lo:hi][None] + t * length[None]
+        gap = np.linalg.norm(px - t[..., None] * seg[None], axis=-1)
         gap = np.where(s >= least - 1e-9, gap, np.inf)
         best = np.argmin(gap, axis=1)
         rows = np.arange(best.size)
@@ -51,11 +57,19 @@ class Path:
 
 
 def aim(
-    goal: Goal, path: Path | None, progress: float, speed: float, x: np.ndarray, z: np.ndarray, tau: np.ndarray
+    goal: Goal,
+    path: Path | None,
+    progress: float,
+    speed: float,
+    x: np.ndarray,
+    z: np.ndarray,
+    tau: np.ndarray,
+    reach: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Desired (x, z, facing), each (n, K), ``tau`` (n, K) or (K,) seconds after being at the
-    points (x, z) (n,), moving at ``speed``; a path's projections are taken at or after
-    ``progress`` (the arc length reached so far), so a path that crosses itself is followed on."""
+    points (x, z) (n,), moving at ``speed``; a path's projections are taken between ``progress``
+    (the arc length reached so far, so a path that crosses itself is followed on) and ``reach``
+    further along it."""
     x, z = np.asarray(x, dtype=np.float64)[:, None], np.asarray(z, dtype=np.float64)[:, None]
     tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), np.broadcast_shapes(x.shape, np.shape(tau)))
     if isinstance(goal, PointGoal):
@@ -69,7 +83,7 @@ def aim(
     if isinstance(goal, PathGoal):
         if path is None:
             raise ValueError("a path goal is aimed along its Path")
-        s, _ = path.project(x[:, 0], z[:, 0], progress)
+        s, _ = path.project(x[:, 0], z[:, 0], progress, progress + reach)
         ax, az = path.at(s[:, None] + speed * tau)
         ahead = path.at(s[:, None] + speed * tau + max(speed, 1e-9) * 0.5)
         facing = np.arctan2(ahead[0] - x, ahead[1] - z)

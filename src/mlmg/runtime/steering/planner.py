@@ -16,13 +16,15 @@ from weakref import WeakKeyDictionary
 import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.alignment import Alignment
 from mlmg.runtime.steering.trajectory import FUTURE_SECONDS, RootTrajectory, rotate, wrap
 
 HORIZON_SECONDS = 1.0  # transitions whose window starts this soon are candidates
 FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this share of a second's walk, squared
-COST_WEIGHT = 0.5  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
+COST_WEIGHT = 2.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
+APPROACH_WEIGHT = 0.5  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
 
 Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
@@ -46,6 +48,18 @@ class SteerGraph:
         self.present = np.zeros(len(graph.clips), dtype=bool)
         self.present[lg.graph.clips_present()] = True
         self.standing = standing_clips(graph, self.traj, self.present)
+        self.stop_wait = self._stop_wait(t)
+
+    def _stop_wait(self, t: TransitionTable) -> np.ndarray:
+        """Per frame row: seconds until its clip's next transition into a standing clip (inf: none)."""
+        into = np.isin(t.dst_clip, self.standing)
+        keys = np.sort(t.src_clip[into].astype(np.int64) * (1 << 32) + t.src_frame[into])
+        traj = self.traj
+        here = traj.clip_of.astype(np.int64) * (1 << 32) + traj.frame_of
+        at = np.searchsorted(keys, here)
+        found = np.append(keys, np.iinfo(np.int64).max)[at]
+        same = (found >> 32) == traj.clip_of
+        return np.where(same, ((found & 0xFFFFFFFF) - traj.frame_of) / self.fps, np.inf)
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> SteerGraph:
@@ -105,11 +119,13 @@ def choose(
     aim: Aim,
     scale: float,
     can_stay: bool,
+    approach: bool = False,
 ) -> Choice | None:
     """The cheapest way on from (clip, frame) among playing on (when ``can_stay``) and the
     transitions within the horizon into a clip ``allowed`` (a mask over clips); None if none.
     ``now`` is the root's world (x, z, facing), ``aim(x, z, tau)`` the desired trajectory,
-    ``scale`` the distance (a second's walk) that a squared position error is measured against."""
+    ``scale`` the distance (a second's walk) that a squared position error is measured against;
+    with ``approach`` (a stop is near) a landing whose clip cannot stop soon costs more."""
     traj = sg.traj
     edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
     edges = edges[allowed[sg.table.dst_clip[edges]]]
@@ -130,6 +146,8 @@ def choose(
     # the landing itself against where the goal wanted the root by then, from here
     bx, bz, _ = aim(np.full(1, now[0]), np.full(1, now[1]), seconds[None, :])
     cost += ((lx - bx[0]) ** 2 + (lz - bz[0]) ** 2) / scale**2
+    if approach:
+        cost += APPROACH_WEIGHT * np.minimum(sg.stop_wait[row], 2.0) ** 2
     n_edges = edges.size
     cost[:n_edges] += COST_WEIGHT * sg.table.cost[edges]
     if can_stay:

@@ -47,11 +47,14 @@ LATE_SHARE = 0.7  # a stop whose landing lies past this share of the horizon wai
 class Steerer:
     """The steering of one character (see the module docstring); ``goal`` None: off."""
 
-    def __init__(self, max_turn_degrees: float = MAX_TURN_DEGREES, plan: bool = True):
+    def __init__(self, max_turn_degrees: float = MAX_TURN_DEGREES, turn_gain: float = TURN_GAIN, plan: bool = True):
         self.goal: Goal | None = None
         self.reached = False
         self.max_turn = math.radians(max_turn_degrees)
-        self.plan = plan  # False: warp only (a baseline that turns the root to face the goal)
+        self.turn_gain = turn_gain
+        # False: warp only, and a standing clip requested within the radius (the baseline that
+        # turns the root to face the goal)
+        self.plan = plan
         self._path: Path | None = None
         self._progress = 0.0
         self._asked: tuple[int, ...] = ()  # the Full-Body clips asked, kept while stopped in a standing one
@@ -104,7 +107,9 @@ class Steerer:
         homes = track.homes or (track.home,)
         self._speed = float(np.mean(sg.traj.clip_speed[list(homes)])) or 1.0
         if self._path is not None:
-            self._progress = float(self._path.project(np.array([now[0]]), np.array([now[1]]), self._progress)[0][0])
+            ahead = self._speed * (HORIZON_SECONDS + 1.0)  # the farthest a step's projection may move on
+            here = self._path.project(np.array([now[0]]), np.array([now[1]]), self._progress, self._progress + ahead)
+            self._progress = float(here[0][0])
         if self._arrival(state, sg, now):
             return
         if track.blend is None:
@@ -155,7 +160,7 @@ class Steerer:
         if track.pending is not None or not track.arrived:
             return False
         edges, rest, seconds = stops(sg, track.clip, track.frame, track.align, target)
-        if edges.size:
+        if edges.size and self.plan:
             best = int(np.argmin(rest))
             if rest[best] <= radius and not (late and seconds[best] > LATE_SHARE * HORIZON_SECONDS):
                 e = int(edges[best])
@@ -187,7 +192,7 @@ class Steerer:
         if want is None:
             return
         error = float(wrap(want - now[2]))
-        step = max(-self.max_turn, min(self.max_turn, TURN_GAIN * error)) / state.fps
+        step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
         if step == 0.0:
             return
         track.align = turned(track.align, step, now[0], now[1])
@@ -224,11 +229,16 @@ class Steerer:
         goal, path, progress, speed = self.goal, self._path, self._progress, self._speed
         assert goal is not None
         speed_aim = goal.speed if isinstance(goal, Stick) else speed
+        reach = 2 * (HORIZON_SECONDS + 1.0) * speed  # how far along a path a landing may project
 
         def desired(x: np.ndarray, z: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            return aim(goal, path, progress, speed_aim, x, z, tau)
+            return aim(goal, path, progress, speed_aim, x, z, tau, reach)
 
-        found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending)
+        target = self._target()
+        near = target is not None and math.hypot(target[0] - now[0], target[1] - now[1]) < 3 * speed
+        approach = near and isinstance(goal, PointGoal | PathGoal) and goal.stop
+        found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending,
+                       approach)  # fmt: skip
         if found is None:
             return
         if found.edge < 0:

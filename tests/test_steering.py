@@ -1,0 +1,146 @@
+"""Steering: the root goes where it is told (a point, a path, a stick) on the sample graph, one
+character or a crowd, while the Full-Body request still says what is played."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mlmg.runtime.controller import Controller
+from mlmg.runtime.crowd import Crowd
+from mlmg.runtime.steering.aim import Path
+from mlmg.runtime.steering.goal import PathGoal, PointGoal
+from mlmg.runtime.steering.planner import SteerGraph
+from mlmg.script.runner import ScriptRunner
+
+WALKS = ["walk_happy", "walk_normal", "walk_proud", "walk_tired"]
+FPS = 30
+
+
+def walking(graph, seed: int) -> Controller:
+    c = Controller(graph, start=WALKS[seed % 4], seed=seed)
+    c.request("Full-Body", WALKS)
+    for _ in range(FPS):
+        c.step()
+    return c
+
+
+def ahead(c: Controller, metres: float, turn_degrees: float) -> tuple[float, float]:
+    """A point ``metres`` away (in cm, the sample's units), ``turn_degrees`` off the root's facing."""
+    x, z = c.root_position()
+    h = c.root_heading() + math.radians(turn_degrees)
+    return x + 100 * metres * math.sin(h), z + 100 * metres * math.cos(h)
+
+
+def run_until_reached(c: Controller, seconds: float) -> list[tuple[float, float]]:
+    track = []
+    for _ in range(int(seconds * FPS)):
+        if c.goal_reached():
+            break
+        c.step()
+        track.append(c.root_position())
+    return track
+
+
+def test_trajectory_leads_where_a_straight_walk_goes_and_goes_on_past_its_end(sample_graph):
+    sg = SteerGraph.of(sample_graph)
+    traj, walk = sg.traj, sample_graph.clip_index("walk_normal")
+    start, end = int(traj.clip_start[walk]), int(traj.clip_start[walk + 1])
+    row = start + 60
+    # the walk goes straight along its facing: a second later the root is a second's walk ahead
+    assert traj.future[row, -1, 1] == pytest.approx(traj.speed[row], rel=0.15)
+    assert abs(traj.future[row, -1, 0]) < 0.1 * traj.speed[row]
+    # from the last frame, the future goes on at the clip's end velocity instead of stopping
+    assert np.linalg.norm(traj.future[end - 1, -1]) > 0.5 * traj.speed[end - 1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_arrival_within_the_bound_from_fixed_seeds(sample_graph, seed):
+    rng = np.random.default_rng(seed)
+    c = walking(sample_graph, seed)
+    target = ahead(c, rng.uniform(3, 10), rng.uniform(-180, 180))
+    c.set_goal(PointGoal(target, radius=25.0))
+    run_until_reached(c, 30)
+    assert c.goal_reached()
+    x, z = c.root_position()
+    assert math.hypot(x - target[0], z - target[1]) <= 50.0
+    assert sample_graph.clip_names[c.effective(0)[0]] not in WALKS  # stopped in a standing clip
+
+
+def test_a_path_that_turns_is_followed(sample_graph):
+    c = walking(sample_graph, 1)
+    x, z = c.root_position()
+    h = c.root_heading()
+    forward, left = np.array([math.sin(h), math.cos(h)]), np.array([math.cos(h), -math.sin(h)])
+    # 4 m ahead, then a quarter circle of 2 m radius, then 4 m across: 6 m off the straight walk
+    arc = [2 * (math.sin(a) * forward + (1 - math.cos(a)) * left) for a in np.linspace(0, math.pi / 2, 12)]
+    points = np.array(
+        [(x, z)] + [(x, z) + 100 * (4 * forward + p) for p in arc] + [(x, z) + 100 * (6 * forward + 6 * left)]
+    )
+    c.set_goal(PathGoal(points, radius=25.0))
+    track = np.array(run_until_reached(c, 40))
+    assert c.goal_reached()
+    gap = Path(points).distance(track[:, 0], track[:, 1])
+    assert gap.mean() <= 25.0
+    assert gap.max() <= 75.0
+
+
+def test_steer_turns_the_root_to_the_stick_and_zero_speed_stands(sample_graph):
+    c = walking(sample_graph, 2)
+    h = c.root_heading() + math.pi / 2  # a quarter turn from where it walks
+    c.steer((math.sin(h), math.cos(h)), 120.0)
+    start = np.array(c.root_position())
+    for _ in range(3 * FPS):
+        c.step()
+    assert abs((c.root_heading() - h + math.pi) % (2 * math.pi) - math.pi) < math.radians(20)
+    moved = np.array(c.root_position()) - start
+    assert moved @ np.array([math.sin(h), math.cos(h)]) > 0.5 * np.linalg.norm(moved)
+    c.steer((0.0, 0.0), 0.0)
+    run_until_reached(c, 10)
+    assert c.goal_reached()
+    assert sample_graph.clip_names[c.effective(0)[0]] not in WALKS
+
+
+def test_parts_keep_their_command_while_the_root_is_steered(sample_graph):
+    c = Controller(sample_graph, start="walk_normal", seed=0)
+    runner = ScriptRunner(c, record=False)
+    runner.submit("WALK with Upper-Body WAVE")
+    for _ in range(6 * FPS):
+        runner.step()
+    target = ahead(c, 6, 120)
+    c.set_goal(PointGoal(target, radius=25.0, stop=False))
+    waves = {sample_graph.clip_index(n) for n in ("bye_happy", "bye_normal", "bye_tired", "byebye_happy",
+                                                  "byebye_normal", "byebye_tired")}  # fmt: skip
+    upper = sample_graph.layer_index("Upper-Body")
+    for _ in range(20 * FPS):
+        if c.goal_reached():
+            break
+        runner.step()
+        assert c.effective(upper)[0] in waves
+    assert c.goal_reached()
+    x, z = c.root_position()
+    assert math.hypot(x - target[0], z - target[1]) <= 25.0
+
+
+def test_a_crowd_takes_a_goal_per_character(sample_graph):
+    crowd = Crowd(sample_graph)
+    members, targets = [], []
+    for i in range(3):
+        m = crowd.add(WALKS[i], seed=i)
+        m.request("Full-Body", WALKS)
+        members.append(m)
+    for _ in range(FPS):
+        crowd.step()
+    for i, m in enumerate(members):
+        targets.append(ahead(m, 4 + 2 * i, -90 + 90 * i))
+        m.set_goal(PointGoal(targets[-1], radius=25.0))
+    for _ in range(30 * FPS):
+        if all(m.goal_reached() for m in members):
+            break
+        crowd.step()
+    for m, target in zip(members, targets, strict=True):
+        assert m.goal_reached()
+        x, z = m.root_position()
+        assert math.hypot(x - target[0], z - target[1]) <= 50.0
