@@ -232,5 +232,5 @@ def test_a_built_graph_and_its_file_give_the_kernels_the_same_types(built_graph,
     from mlmg.runtime.controller.batch import Batch
 
     built, loaded = (Batch(g, Settings()) for g in (built_graph, sample_graph))
-    assert [typeof(a) for a in built.g] == [typeof(a) for a in loaded.g]
-    assert [typeof(a) for a in built.feet] == [typeof(a) for a in loaded.feet]
+    assert [typeof(a) for a in built.tables.kernel] == [typeof(a) for a in loaded.tables.kernel]
+    assert [typeof(a) for a in built.tables.foot] == [typeof(a) for a in loaded.tables.foot]

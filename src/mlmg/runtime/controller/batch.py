@@ -50,20 +50,7 @@ class Batch:
         self.settings = settings
         self.tables = t = GraphFeatures.of(graph).tables(graph)
         self.frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife, cache_size)
-        self.g = (
-            t.clip_start, t.clip_rot, t.clip_trans, t.heading, t.root_world, t.period, t.last_node,
-            t.src_clip, t.src_frame, t.dst_clip, t.dst_frame, t.theta, t.x0, t.z0,
-            t.layer_joints, t.layer_size, t.root_joint, t.moved, t.attach_chain, t.attach_size,
-            t.order, t.parents, t.source_weights, np.arange(t.n_joints, dtype=np.int64), t.slot_offset,
-            t.follow,
-        )  # fmt: skip
-        # the joints of each layer's blend frames that a row's slot keeps (tables.slot_offset)
-        self.slot_joints = [
-            np.arange(t.n_joints) if li == t.root else t.layer_joints[li, : t.layer_size[li]]
-            for li in range(t.n_layers)
-        ]
         lock = t.feet
-        self.feet = (t.contacts, lock.chains, lock.lengths, lock.slots, lock.knee_lo, lock.knee_hi, lock.release)
         self.flags = np.zeros(6, dtype=np.int64)
         self.flags[kernels.F_ROOT], self.flags[kernels.F_WINDOW] = t.root, t.window
         self.flags[kernels.F_SPLICE_TIMING] = settings.splice_timing
@@ -174,7 +161,7 @@ class Batch:
                 edges = self.graph.layers[li].graph.transitions
                 clips += [int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])]
             if blend is not None and blend is not shown[li]:
-                joints = self.slot_joints[li]
+                joints = self.tables.slot_joints[li]
                 at = slice(int(self.tables.slot_offset[li]), int(self.tables.slot_offset[li]) + joints.size)
                 self.slot_rot[row, : blend.frames, at] = blend.rotations[:, joints]
                 self.slot_trans[row, : blend.frames, at] = blend.translations[:, joints]
@@ -257,8 +244,8 @@ class Batch:
     def _kernel(self, rows: np.ndarray, n: int, advance: bool) -> int:
         """kernels.step_rows on this batch's arrays."""
         return kernels.step_rows(
-            rows, n, advance, self.tf, self.steps, self.played, self.stale, self.slow, self.work, self.g, self.feet,
-            self.flags, self.params, self.buffers,
+            rows, n, advance, self.tf, self.steps, self.played, self.stale, self.slow, self.work,
+            self.tables.kernel, self.tables.foot, self.flags, self.params, self.buffers,
         )
 
     def step_one(self, row: int) -> None:

@@ -46,9 +46,9 @@ def _effective_clip(work, parents, li):  # noqa: ANN001, ANN202
 def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.advance for the quiet cases
     """One frame of every active track of a row (in ``work``, in place); False as soon as a
     step needs the Python code (a decision, a search or a log line)."""
-    clip_start, period, last_node = g[0], g[5], g[6]
-    src_clip, src_frame, dst_clip, dst_frame, theta, x0, z0 = g[7], g[8], g[9], g[10], g[11], g[12], g[13]
-    order, parents = g[20], g[21]
+    clip_start, period, last_node, order, parents = g.clip_start, g.period, g.last_node, g.order, g.parents
+    src_clip, src_frame, dst_clip, dst_frame = g.src_clip, g.src_frame, g.dst_clip, g.dst_frame
+    theta, x0, z0 = g.theta, g.x0, g.z0
     root, window = flags[F_ROOT], flags[F_WINDOW]
     n_layers = work.shape[0]
     for li in range(n_layers):
@@ -225,33 +225,32 @@ def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,
         at, other = (src, dst) if share >= 0.5 else (dst, src)
         if min(share, 1.0 - share) < HOLD_SHARE:
             other = at
-    contacts = feet[0]
     for leg in range(contact.shape[1]):
-        contact[0, leg], contact[1, leg] = contacts[at, leg], contacts[other, leg]
-    lock_step(rot, trans, feet[1], feet[2], feet[3], contact, body[EDGE] >= 0.0, foot_state[row], feet[4], feet[5],
-              feet[6], wq, wp)
+        contact[0, leg], contact[1, leg] = feet.contacts[at, leg], feet.contacts[other, leg]
+    lock_step(rot, trans, feet.chains, feet.lengths, feet.slots, contact, body[EDGE] >= 0.0, foot_state[row],
+              feet.knee_lo, feet.knee_hi, feet.release, wq, wp)
 
 
 @njit(cache=True, inline="always")  # into step_rows, its one caller: compiled and optimized once, there
 def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
     slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
-    clip_start, clip_rot, clip_trans, heading, root_world = g[0], g[1], g[2], g[3], g[4]
-    src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
-    layer_joints, layer_size, root_joint, order, sw = g[14], g[15], g[16], g[20], g[22]
-    attach_chain, attach_size = g[18], g[19]
+    clip_start, clip_rot, clip_trans = g.clip_start, g.clip_rot, g.clip_trans
+    heading, root_world = g.heading, g.root_world
+    src_clip, src_frame, dst_clip, dst_frame = g.src_clip, g.src_frame, g.dst_clip, g.dst_frame
+    layer_joints, layer_size, root_joint, order = g.layer_joints, g.layer_size, g.root_joint, g.order
+    attach_chain, attach_size, slot_offset, all_joints = g.attach_chain, g.attach_size, g.slot_offset, g.all_joints
     root, window = flags[F_ROOT], flags[F_WINDOW]
     rot, trans = out_rot[row], out_trans[row]
     body = tf[row, root]
     n_joints = rot.shape[0]
-    slot_offset = g[24]
     if body[EDGE] >= 0.0:
         t = int(body[BT])
-        _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[root], g[23], n_joints, rot, trans)
+        _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[root], all_joints, n_joints, rot, trans)
     else:
-        _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
+        _sample(int(body[CLIP]), body[FRAME], all_joints, n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
-            align_root_pose(rot, trans, g[17], body[THETA], body[X0], body[Z0])
+            align_root_pose(rot, trans, g.moved, body[THETA], body[X0], body[Z0])
     heading_now = 0.0
     heading_known = False
     for k in range(order.size):
@@ -268,7 +267,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         if flags[F_SPLICE_POSTURE]:
             if not heading_known:
                 heading_now = _body_heading(body, clip_start, heading, src_clip[root], src_frame[root], dst_clip[root],
-                                            dst_frame[root], g[11][root], flags[F_INERTIALIZE])
+                                            dst_frame[root], g.theta[root], flags[F_INERTIALIZE])
                 heading_known = True
             rj = root_joint[li]
             tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(
@@ -276,7 +275,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 dst_frame[li], attach_chain[li], attach_size[li],
             )
         if tr[MODE] == FADE or tr[MODE] == FADE_IN:
-            w = sw[min(int(tr[FADE_T]), window - 1)]
+            w = g.source_weights[min(int(tr[FADE_T]), window - 1)]
             if tr[MODE] == FADE_IN:  # the part's own share: blend.source_weights' rise over FADE_LEN frames
                 p = (min(tr[FADE_T], tr[FADE_LEN] - 1.0) + 1.0) / (tr[FADE_LEN] + 1.0)
                 w = p * p * p * (p * (6.0 * p - 15.0) + 10.0)
@@ -293,7 +292,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
                 src_frame[root], dst_clip[root], dst_frame[root])
-    follow_helpers(rot, trans, g[25])
+    follow_helpers(rot, trans, g.follow)
 
 
 @njit(cache=True)

@@ -7,7 +7,7 @@ playing it (like ``GraphFeatures``, it keeps no reference to the graph)."""
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -46,9 +46,56 @@ def _owner(array: np.ndarray) -> object:
     return array
 
 
+class KernelTables(NamedTuple):
+    """What the stepping kernels read of a graph, by name (numba takes a NamedTuple as one
+    argument and resolves its fields when it compiles). ``heading``, ``root_world`` and
+    ``period`` are written per clip by :meth:`GraphTables.fill`; the transition columns are a
+    tuple of arrays, indexed by layer, then by the layer's transition."""
+
+    clip_start: np.ndarray  # (clips + 1,) int64: each clip's first row in the frame tables, then their length
+    clip_rot: np.ndarray  # (frames, J, 4): every clip's local rotations, end to end
+    clip_trans: np.ndarray  # (frames, J, 3)
+    heading: np.ndarray  # (frames,): the body's smoothed heading (ClipRhythm)
+    root_world: np.ndarray  # (frames, layers, 4): each layer's root joint's world rotation
+    period: np.ndarray  # (clips,): each clip's gait period in frames (nan: none)
+    last_node: np.ndarray  # (layers, clips) int64: the frame of each clip's last node in each layer's graph
+    src_clip: tuple[np.ndarray, ...]  # per layer, per transition (int32)
+    src_frame: tuple[np.ndarray, ...]
+    dst_clip: tuple[np.ndarray, ...]
+    dst_frame: tuple[np.ndarray, ...]
+    theta: tuple[np.ndarray, ...]  # per layer, per transition: its alignment (float64)
+    x0: tuple[np.ndarray, ...]
+    z0: tuple[np.ndarray, ...]
+    layer_joints: np.ndarray  # (layers, widest) int64: each layer's joints, the first layer_size[li] of a row
+    layer_size: np.ndarray  # (layers,) int64
+    root_joint: np.ndarray  # (layers,) int64: each layer's root joint
+    moved: np.ndarray  # the joints an alignment moves (pose_jit.moved_rows)
+    attach_chain: np.ndarray  # (layers, deepest) int64: the skeleton root down to the joint a layer hangs from
+    attach_size: np.ndarray  # (layers,) int64
+    order: np.ndarray  # (layers,) int64: the layers, parents before children
+    parents: np.ndarray  # (layers,) int64: each layer's parent layer
+    source_weights: np.ndarray  # (window,): blend.source_weights of one window
+    all_joints: np.ndarray  # (J,) int64: 0 .. J - 1, the whole body's joints
+    slot_offset: np.ndarray  # (layers,) int64: where each layer's joints begin in a row's blend slot
+    follow: np.ndarray  # the helpers kept on their joints (pose_jit.follow_rows)
+
+
+class FootTables(NamedTuple):
+    """What the foot lock of the kernels reads of a graph: the clips' contacts and the legs'
+    chains and limits (footlock.FootLock, whose per-character state lives in the batch's rows)."""
+
+    contacts: np.ndarray  # (frames, legs) bool: which feet each frame of the clips has planted
+    chains: np.ndarray  # (legs, depth) int64: the root down to each toe
+    lengths: np.ndarray  # (legs,) int64
+    slots: np.ndarray  # (legs, 3) int64: where hip, knee and ankle are in a chain
+    knee_lo: np.ndarray  # (legs,): the knee's range
+    knee_hi: np.ndarray
+    release: np.ndarray  # (4,): the release's constants (FootLock.release)
+
+
 class GraphTables:
     """Flat, contiguous arrays of one graph (see the module docstring); made by
-    ``GraphFeatures.tables`` and kept there."""
+    ``GraphFeatures.tables`` and kept there. ``kernel`` and ``foot`` are what the kernels read."""
 
     def __init__(self, graph: MultiLayerGraph, features: GraphFeatures):
         sk = graph.skeleton
@@ -104,6 +151,15 @@ class GraphTables:
         self.contacts = np.ascontiguousarray(feet.contacts, dtype=np.bool_)
         self.n_legs = int(self.contacts.shape[1])
         self.feet = FootLock(sk, feet.knee_range, graph.fps)  # its chains and limits; its state is unused
+        # the joints of each layer's blend frames that a row's slot keeps (slot_offset)
+        self.slot_joints = [
+            np.arange(self.n_joints) if li == self.root else self.layer_joints[li, : self.layer_size[li]]
+            for li in range(n_layers)
+        ]
+        self.all_joints = np.arange(self.n_joints, dtype=np.int64)
+        self.kernel = KernelTables(**{name: getattr(self, name) for name in KernelTables._fields})  # same names
+        lock = self.feet
+        self.foot = FootTables(contacts=self.contacts, **{name: getattr(lock, name) for name in FootTables._fields[1:]})
 
     def filled_clips(self) -> np.ndarray:
         """The clips whose rhythm rows are written."""
