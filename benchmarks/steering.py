@@ -13,7 +13,7 @@ cost per decision (p50, p99 ms of the thread's CPU time, so other programs on a 
 do not count, and the wall-clock p99 beside it; every third step, the whole steering step: the
 warp, the arrival check and the plan). Prints JSON and a table.
 
-    python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100]
+    python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100] [--max-turn 120]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from mlmg.runtime.metrics import evaluate, source_foot_skating
 from mlmg.runtime.steering.aim import Path as Polyline
 from mlmg.runtime.steering.goal import PathGoal, PointGoal
 from mlmg.runtime.steering.planner import SteerGraph
-from mlmg.runtime.steering.steerer import DECIDE_EVERY, Steerer
+from mlmg.runtime.steering.steerer import DECIDE_EVERY, MAX_TURN_DEGREES, Steerer
 
 WARMUP_STEPS = 30  # walking before the goal is set
 RADIUS_M = 0.2
@@ -52,10 +52,12 @@ def walking_speed(graph, walks: list[int]) -> float:  # noqa: ANN001
     return float(np.mean(np.concatenate([traj.speed[traj.clip_start[c] : traj.clip_start[c + 1]] for c in walks])))
 
 
-def character(graph, method: str, seed: int, walks: list[int]) -> Controller:  # noqa: ANN001
+def character(graph, method: str, seed: int, walks: list[int], turn: float) -> Controller:  # noqa: ANN001
     c = Controller(graph, start=graph.clip_names[walks[seed % len(walks)]], seed=seed)
     if method == "face":
         c.steering = Steerer(max_turn_degrees=1e6, turn_gain=graph.fps, plan=False)
+    elif turn != MAX_TURN_DEGREES:
+        c.steering = Steerer(max_turn_degrees=turn)
     c.request(graph.root_layer, walks)
     for _ in range(WARMUP_STEPS):
         c.step()
@@ -123,14 +125,14 @@ def quality(graph, runs: list[dict], played: np.ndarray) -> tuple[float, float, 
     return skating / max(low, 1), source, float(np.mean(rms)) if rms else 0.0
 
 
-def measure(graph, method: str, goals: int, paths: int, unit: float) -> dict:  # noqa: ANN001
+def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float = MAX_TURN_DEGREES) -> dict:  # noqa: ANN001
     walks = walking(graph)
     speed = walking_speed(graph, walks)
     arrival, ratio, deviation, runs, costs = [], [], [], [], []
     played = np.zeros(len(graph.clips), dtype=np.int64)
     for seed in range(goals):
         rng = np.random.default_rng(seed)
-        c = character(graph, method, seed, walks)
+        c = character(graph, method, seed, walks, turn)
         x, z = c.root_position()
         d, a = rng.uniform(3.0, 20.0) * unit, rng.uniform(-math.pi, math.pi)
         target = (x + d * math.sin(a), z + d * math.cos(a))
@@ -144,7 +146,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float) -> dict:  #
         runs.append(run)
     for seed in range(paths):
         rng = np.random.default_rng(1000 + seed)
-        c = character(graph, method, seed, walks)
+        c = character(graph, method, seed, walks, turn)
         points = smooth_path(rng, c.root_position(), c.root_heading(), unit)
         line = Polyline(points)
         run = play(
@@ -181,9 +183,10 @@ def main() -> None:
     parser.add_argument("--goals", type=int, default=20)
     parser.add_argument("--paths", type=int, default=10)
     parser.add_argument("--unit", type=float, default=100.0, help="graph units per metre (Bandai: cm)")
+    parser.add_argument("--max-turn", type=float, default=MAX_TURN_DEGREES, help="the heading warp's bound, deg/s")
     args = parser.parse_args()
     graph = sample_graph(args.graph)
-    result = {m: measure(graph, m, args.goals, args.paths, args.unit) for m in METHODS}
+    result = {m: measure(graph, m, args.goals, args.paths, args.unit, args.max_turn) for m in METHODS}
     plain_rms = result["plain"]["transition_rms_mean"]
     for r in result.values():
         r["rms_vs_plain"] = r["transition_rms_mean"] / max(plain_rms, 1e-9)

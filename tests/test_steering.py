@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from mlmg.runtime.controller import Controller
+from mlmg.runtime.controller.reference import ReferenceController
 from mlmg.runtime.crowd import Crowd
 from mlmg.runtime.steering.aim import Path
-from mlmg.runtime.steering.goal import PathGoal, PointGoal
+from mlmg.runtime.steering.goal import HeadingGoal, PathGoal, PointGoal
 from mlmg.runtime.steering.planner import SteerGraph
 from mlmg.script.runner import ScriptRunner
 
@@ -144,3 +145,47 @@ def test_a_crowd_takes_a_goal_per_character(sample_graph):
         assert m.goal_reached()
         x, z = m.root_position()
         assert math.hypot(x - target[0], z - target[1]) <= 50.0
+
+
+def test_a_heading_goal_turns_the_walk_and_is_reached(sample_graph):
+    c = walking(sample_graph, 0)
+    heading = c.root_heading() - math.radians(100)
+    c.set_goal(HeadingGoal(heading, tolerance=math.radians(10)))
+    run_until_reached(c, 5)
+    assert c.goal_reached()
+    assert abs((c.root_heading() - heading + math.pi) % (2 * math.pi) - math.pi) <= math.radians(10)
+    assert sample_graph.clip_names[c.effective(0)[0]] in WALKS  # no stop: what was asked plays on
+
+
+def test_a_new_goal_after_a_stop_walks_again_what_was_asked(sample_graph):
+    c = walking(sample_graph, 3)
+    c.set_goal(PointGoal(ahead(c, 3, 0), radius=25.0))
+    run_until_reached(c, 20)
+    assert c.goal_reached()
+    second = ahead(c, 4, 90)
+    c.set_goal(PointGoal(second, radius=25.0))
+    clips = set()
+    for _ in range(30 * FPS):
+        if c.goal_reached():
+            break
+        c.step()
+        clips.add(sample_graph.clip_names[c.effective(0)[0]])
+    assert c.goal_reached()
+    assert clips & set(WALKS)
+    x, z = c.root_position()
+    assert math.hypot(x - second[0], z - second[1]) <= 50.0
+
+
+def test_a_steered_character_plays_the_same_on_the_fast_path_and_the_reference(sample_graph):
+    fast, slow = walking(sample_graph, 1), ReferenceController(sample_graph, start=WALKS[1], seed=1)
+    slow.request("Full-Body", WALKS)
+    for _ in range(FPS):
+        slow.step()
+    target = ahead(fast, 5, 135)
+    for c in (fast, slow):
+        c.set_goal(PointGoal(target, radius=25.0))
+    for _ in range(15 * FPS):
+        a, b = fast.step(), slow.step()
+        np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], atol=1e-6)
+    assert fast.goal_reached() and slow.goal_reached()

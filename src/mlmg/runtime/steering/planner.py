@@ -24,6 +24,7 @@ HORIZON_SECONDS = 1.0  # transitions whose window starts this soon are candidate
 FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this share of a second's walk, squared
 COST_WEIGHT = 2.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
+STANDING_SHARE = 0.1  # untagged, a clip stands whose root is slower than this share of the fastest clip's
 APPROACH_WEIGHT = 0.5  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
 
 Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -75,15 +76,17 @@ class SteerGraph:
 
 
 def standing_clips(graph: MultiLayerGraph, traj: RootTrajectory, present: np.ndarray) -> np.ndarray:
-    """Where a stopped character goes: the Full-Body clips tagged IDLE or STAND, else the one
-    whose root moves slowest on average; only clips in the Full-Body graph."""
+    """Where a stopped character goes: the Full-Body clips tagged IDLE or STAND, else those whose
+    root moves on average slower than ``STANDING_SHARE`` of the fastest clip's (the gestures and
+    bows of a library of walks, runs and gestures), else the slowest; only clips in the graph."""
     tags = graph.layers[graph.root_layer].tags
     tagged = np.array([bool({"IDLE", "STAND"} & {x.upper() for x in tags[c]}) for c in range(len(graph.clips))])
     tagged &= present
     if tagged.any():
         return np.flatnonzero(tagged)
     speed = np.where(present, traj.clip_speed, np.inf)
-    return np.array([int(np.argmin(speed))])
+    slow = np.flatnonzero(speed < STANDING_SHARE * speed[present].max())
+    return slow if slow.size else np.array([int(np.argmin(speed))])
 
 
 @dataclass(frozen=True)

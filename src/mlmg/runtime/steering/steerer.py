@@ -37,8 +37,8 @@ if TYPE_CHECKING:
     from mlmg.runtime.controller.state import State
 
 DECIDE_EVERY = 3  # frames between decisions
-MAX_TURN_DEGREES = 90.0  # the heading warp's bound, degrees a second
-TURN_GAIN = 3.0  # per second: the warp closes this share of the facing error a second, up to the bound
+MAX_TURN_DEGREES = 120.0  # the heading warp's bound, degrees a second
+TURN_GAIN = 5.0  # per second: the warp closes this share of the facing error a second, up to the bound
 MOVING_SHARE = 0.3  # the warp acts while the root moves faster than this share of the asked speed
 LOOKAHEAD_SECONDS = 0.6  # a path is pursued toward the point this far ahead along it
 LATE_SHARE = 0.7  # a stop whose landing lies past this share of the horizon waits: a later one may rest nearer
