@@ -209,7 +209,7 @@ def break_on_next_step(monkeypatch, controller, message: str = "boom"):
     from mlmg.runtime.controller import playback
 
     original = playback.step
-    state = controller._current()
+    state = controller.state
 
     def step(s):
         if s is state:

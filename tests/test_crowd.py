@@ -93,3 +93,27 @@ def test_one_members_failure_leaves_the_others_stepped(sample_graph, monkeypatch
     crowd.remove(broken)
     np.testing.assert_array_equal(crowd.poses[0][1], alone.step()[0])  # the last member, moved up
     assert members[0].n_steps == members[2].n_steps == 1
+
+
+def _snapshot(controller: Controller) -> list[tuple]:
+    return [(t.mode, t.clip, t.frame, t.rate, t.align, t.plan, t.blend_t, t.home) for t in controller.tracks] + [
+        (controller.n_steps, controller.frames_played.tolist())
+    ]
+
+
+def test_a_member_that_leaves_keeps_its_state_and_the_one_moved_into_its_row_its_own(sample_graph):
+    """Rows are the characters' state: removing a member moves the last one into its row, and
+    neither reads the other's afterwards (the one that left keeps a copy of its own)."""
+    crowd = Crowd(sample_graph, capacity=4)
+    first, middle, last = (crowd.add(clip, seed=i) for i, clip in enumerate(("walk_normal", "bye_happy", "run_proud")))
+    first.request("Upper-Body", "call_normal")
+    for _ in range(60):
+        crowd.step()
+    kept_first, kept_last = _snapshot(first), _snapshot(last)
+    crowd.remove(first)
+    assert crowd.members == [last, middle]
+    assert _snapshot(first) == kept_first and _snapshot(last) == kept_last
+    for _ in range(30):
+        crowd.step()
+    assert _snapshot(first) == kept_first  # no longer stepped, and not an alias of the row it left
+    assert last.n_steps == kept_last[-1][0] + 30

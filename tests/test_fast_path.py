@@ -234,3 +234,23 @@ def test_a_built_graph_and_its_file_give_the_kernels_the_same_types(built_graph,
     built, loaded = (Batch(g, Settings()) for g in (built_graph, sample_graph))
     assert [typeof(a) for a in built.tables.kernel] == [typeof(a) for a in loaded.tables.kernel]
     assert [typeof(a) for a in built.tables.foot] == [typeof(a) for a in loaded.tables.foot]
+
+
+def test_a_track_is_a_view_of_its_characters_row(sample_graph):
+    """One copy of a character's state: what the kernel steps is what a track reads, with nothing
+    pulled in between, and what a track is given is what the kernel reads."""
+    from mlmg.runtime.controller import kernels
+
+    c = Controller(sample_graph, start="walk_normal", seed=1)
+    rows = c._batch.rows
+    body = c.tracks[0]
+    assert np.shares_memory(body.fields, rows.tracks)
+    for _ in range(5):
+        c.step()
+        assert body.frame == rows.tracks[0, 0, kernels.FRAME]
+        assert c.n_steps == rows.steps[0]
+    body.rate = 1.25
+    assert rows.tracks[0, 0, kernels.RATE] == 1.25
+    before = body.frame
+    c.step()
+    assert body.frame == before + 1.25

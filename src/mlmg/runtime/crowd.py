@@ -74,7 +74,7 @@ class Crowd:
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Every member's last pose, (n, J, 4) and (n, J, 3): views of the crowd's buffers."""
         n = len(self.members)
-        return self._batch.out_rot[:n], self._batch.out_trans[:n]
+        return self._batch.rows.out_rot[:n], self._batch.rows.out_trans[:n]
 
     def index(self, controller: Controller) -> int:
         """Where a member is in ``members`` and the pose buffers."""

@@ -3,8 +3,9 @@
 ``features`` (what is read every frame about a graph, made once), ``requests`` (rules 1 and 2),
 ``planning``, ``playback`` (one frame of a track), ``sync`` (the way back to the parent),
 ``blend_cache`` (transition frames), ``compose`` (the pose), ``outcome`` and ``status`` (what
-callers are told), over the shared ``state``. Steps run through ``batch`` (rows of characters)
-in the numba ``kernels`` on the flat ``tables`` of a graph whenever they only play on;
+callers are told), over the shared ``state``, whose tracks are views of the character's
+``rows``. Steps run through ``batch`` (the rows of many characters) in the numba ``kernels`` on
+the flat ``tables`` of a graph whenever they only play on;
 ``reference`` keeps the Python-and-numpy path every frame; ``basin`` says how early a
 transition may start."""
 

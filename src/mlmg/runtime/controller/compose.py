@@ -47,11 +47,11 @@ def foot_contacts(state: State) -> tuple[np.ndarray, np.ndarray]:
     if body.blend is None:
         shown = feet.contact(body.clip, int(body.frame))
         return shown, shown
-    t, e = body.blend.t + body.blend.offset, body.blend.edge
+    t, e = body.blend_t + body.blend.offset, body.blend.edge
     table = state.graph.layers[state.root].graph.transitions
     src = feet.contact(int(table.src_clip[e]), int(table.src_frame[e]) + t)
     dst = feet.contact(int(table.dst_clip[e]), int(table.dst_frame[e]) + t)
-    share = _source_share(state, body.blend.t, body.blend.frames)
+    share = _source_share(state, body.blend_t, body.blend.frames)
     shown, other = (src, dst) if share >= 0.5 else (dst, src)
     return shown, other if min(share, 1.0 - share) >= HOLD_SHARE else shown
 
@@ -75,7 +75,7 @@ def body_heading(state: State) -> float:
 
     if body.blend is None:
         return heading(body.clip, body.frame) + body.align[0]
-    t, e, at = body.blend.t, body.blend.edge, body.blend.t + body.blend.offset
+    t, e, at = body.blend_t, body.blend.edge, body.blend_t + body.blend.offset
     table = state.graph.layers[state.root].graph.transitions
     src = heading(int(table.src_clip[e]), table.src_frame[e] + at)
     dst = heading(int(table.dst_clip[e]), table.dst_frame[e] + at) + float(table.theta[e])
@@ -87,7 +87,7 @@ def body_heading(state: State) -> float:
 def track_pose(state: State, track: Track) -> tuple[np.ndarray, np.ndarray]:
     """What one track plays now: its blend's frame, or its clip at a fractional frame."""
     if track.blend is not None:
-        return track.blend.rotations[track.blend.t], track.blend.translations[track.blend.t]
+        return track.blend.rotations[track.blend_t], track.blend.translations[track.blend_t]
     clip = state.graph.clips[track.clip]
     f = min(track.frame, clip.n_frames - 1)
     lo = int(np.floor(f))
@@ -121,7 +121,7 @@ def splice_posture(state: State, track: Track, composed: np.ndarray, own: np.nda
     if track.blend is None:
         own[root_joint] = corrected(track.clip, track.frame)
     else:  # blend the corrected orientations, so the correction never jumps at a blend's ends
-        t, e, at = track.blend.t, track.blend.edge, track.blend.t + track.blend.offset
+        t, e, at = track.blend_t, track.blend.edge, track.blend_t + track.blend.offset
         table = state.graph.layers[track.layer].graph.transitions
         src = corrected(int(table.src_clip[e]), table.src_frame[e] + at)
         dst = corrected(int(table.dst_clip[e]), table.dst_frame[e] + at)

@@ -75,18 +75,18 @@ class Controller:
 
     @property
     def state(self) -> State:
-        """The shared state, current; the caller may change it (it is written back before the next step)."""
-        self._batch.touch(self._slot.row)
+        """The shared state: its tracks are views of the character's row, so what a caller
+        changes there is what the next step plays (and reading changes nothing)."""
         return self._state
 
     @property
     def tracks(self) -> list[Track]:
-        return self.state.tracks
+        return self._state.tracks
 
     @property
     def frames_played(self) -> np.ndarray:
-        """Whole-body frames shown per clip so far (a view of the batch's row)."""
-        return self._batch.played[self._slot.row]
+        """Whole-body frames shown per clip so far (a view of the character's row)."""
+        return self._state.row.played[0]
 
     @property
     def time(self) -> float:
@@ -94,7 +94,6 @@ class Controller:
 
     @property
     def n_steps(self) -> int:
-        self._batch.sync(self._slot.row)
         return self._state.n_steps
 
     # --- requests ---------------------------------------------------------------------------
@@ -109,7 +108,7 @@ class Controller:
         """Would a request of part ``layer`` for ``clips`` (as for :meth:`request`), sent now while
         its parent is still on its way, take a way no rougher than once the parent arrives
         (requests.early_fits)?"""
-        state = self._current()
+        state = self._state
         return requests.early_fits(state, state.layer_index(layer), _clip_indices(state, clips))
 
     def release(self, layer: str | int) -> RequestOutcome:
@@ -121,22 +120,22 @@ class Controller:
 
     def effective(self, li: int) -> tuple[int, float]:
         """The clip and frame a layer shows: its own if active, else its parent's."""
-        return self._current().effective(li)
+        return self._state.effective(li)
 
     def active(self, li: int) -> bool:
-        return self._current().tracks[li].mode is not Mode.FOLLOW
+        return self._state.tracks[li].mode is not Mode.FOLLOW
 
     def arrived(self, li: int) -> bool:
         """True once a layer's last request is answered: it plays the clip it was asked for (a
         loop's blend within what it was asked for counts)."""
-        track = self._current().tracks[li]
+        track = self._state.tracks[li]
         if track.pending is not None:
             return False
         return track.mode is Mode.FOLLOW or (track.mode is Mode.PLAY and track.arrived)
 
     def status(self) -> dict[str, LayerStatus]:
         """Each layer's status, by layer name."""
-        state = self._current()
+        state = self._state
         names = state.clip_names
         out = {}
         for li, track in enumerate(state.tracks):
@@ -178,13 +177,7 @@ class Controller:
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The pose shown now (the last ``step()``'s, feet locked; before any step, the start pose):
         each joint from the deepest active layer that owns it."""
-        row = self._slot.row
-        return self._batch.out_rot[row].copy(), self._batch.out_trans[row].copy()
-
-    def _current(self) -> State:
-        """The state, current, for reading."""
-        self._batch.sync(self._slot.row)
-        return self._state
+        return self._state.row.out_rot[0].copy(), self._state.row.out_trans[0].copy()
 
 
 def _clip_indices(state: State, clips: str | int | Sequence[str | int]) -> list[int]:

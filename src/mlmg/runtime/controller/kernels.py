@@ -1,5 +1,6 @@
 """The flat inner loop: one numba pass steps many characters (rows) a frame and composes their
-poses, on the flat tables of ``tables`` and the numeric track state of ``batch``.
+poses, on the flat tables of ``tables`` (``KernelTables``, ``FootTables``) and the characters'
+rows (``rows.Rows``: their tracks, in place).
 
 A row's step runs here when every track of it only plays on (a clip, a blend, a fade): no
 request waiting, no way back to find, no transition to start, no clip end to plan for, nothing
@@ -14,15 +15,21 @@ locking).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from mlmg.motion.quat_jit import about_y, qmul, slerp
-from mlmg.runtime.footlock import HOLD_SHARE, lock_step
+from mlmg.runtime.footlock import HOLD_SHARE, STATE_FIELDS, lock_step
 from mlmg.runtime.pose_jit import align_root_pose, follow_helpers
 
-# fields of a track's row (float64; integers are held exactly)
+if TYPE_CHECKING:
+    from mlmg.runtime.controller.tables import GraphTables
+
+# the columns of a track in its character's row of Rows.tracks (float64; integers are held
+# exactly); track.Track names them for the Python code. Here, not in track.py, because numba
+# checks only a kernel's own file for changes: a new column is a name here and a Column in Track
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
 BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
 FADE_LEN = 17  # how many frames a blend-in lasts
@@ -33,6 +40,98 @@ FOLLOW, PLAY, RETURN, SYNC, FADE, FADE_IN = range(6)
 # flags[] and params[] of a batch: its settings and the graph's constants
 F_ROOT, F_WINDOW, F_SPLICE_TIMING, F_SPLICE_POSTURE, F_INERTIALIZE, F_FOOT_LOCK = range(6)
 P_FPS, P_LOOKAHEAD, P_MIN_RATE, P_MAX_RATE = range(4)
+
+
+# --- the kernels' arguments, by name ---------------------------------------------------------
+# Here, not beside the code that fills them: numba checks only a kernel's own file for changes, and
+# a field moved in a NamedTuple defined elsewhere would leave its cached kernels reading the old
+# places. step_rows takes them as plain tuples and names them on entry: numba types a NamedTuple
+# argument at about twice a tuple's cost, every call (KernelTables: 7.6 against 3.9 us).
+
+
+class PerRow:
+    """The shape of one row of a ``Rows`` array: graph sizes (names of ``GraphTables``
+    attributes) or numbers, and its dtype."""
+
+    def __init__(self, *shape: int | str, dtype: type = np.float64):
+        self.shape, self.dtype = shape, dtype
+
+    def of(self, tables: GraphTables, rows: int) -> np.ndarray:
+        """Zeros for ``rows`` rows on ``tables``' graph."""
+        sizes = [size if isinstance(size, int) else int(getattr(tables, size)) for size in self.shape]
+        return np.zeros((rows, *sizes), dtype=self.dtype)
+
+
+class Rows(NamedTuple):
+    """The characters' arrays, row i being character i's. A field's default is not a value but the
+    shape of its row (``allocate`` reads them); every field is always given."""
+
+    tracks: np.ndarray = PerRow("n_layers", N_FIELDS)  # each layer's (kernels' columns)
+    steps: np.ndarray = PerRow(dtype=np.int64)  # frames stepped
+    played: np.ndarray = PerRow("n_clips", dtype=np.int64)  # whole-body frames per clip
+    foot_state: np.ndarray = PerRow("n_legs", STATE_FIELDS)  # the foot lock's
+    # the frames of the blend each layer is in, side by side (tables.slot_offset); Track.blend writes them
+    slot_rot: np.ndarray = PerRow("longest_blend", "slot_width", 4)
+    slot_trans: np.ndarray = PerRow("longest_blend", "slot_width", 3)
+    out_rot: np.ndarray = PerRow("n_joints", 4)  # the pose shown (feet locked)
+    out_trans: np.ndarray = PerRow("n_joints", 3)
+
+
+class Scratch(NamedTuple):
+    """The kernels' working space, shared by the rows of a batch (one is stepped at a time)."""
+
+    work: np.ndarray  # (layers, N_FIELDS): a row's tracks while their step is decided
+    rot: np.ndarray  # (J, 4), (J, 3): a part's own pose before it is laid over the body's
+    trans: np.ndarray
+    contact: np.ndarray  # (2, legs) bool: the feet the shown side, then the other side, has planted
+    wq: np.ndarray  # (depth, 4), (depth, 3): a leg's chain in world space (footlock.lock_step)
+    wp: np.ndarray
+
+
+class KernelTables(NamedTuple):
+    """What the stepping kernels read of a graph, by name. ``heading``, ``root_world`` and
+    ``period`` are written per clip by :meth:`GraphTables.fill`; the transition columns are a
+    tuple of arrays, indexed by layer, then by the layer's transition."""
+
+    clip_start: np.ndarray  # (clips + 1,) int64: each clip's first row in the frame tables, then their length
+    clip_rot: np.ndarray  # (frames, J, 4): every clip's local rotations, end to end
+    clip_trans: np.ndarray  # (frames, J, 3)
+    heading: np.ndarray  # (frames,): the body's smoothed heading (ClipRhythm)
+    root_world: np.ndarray  # (frames, layers, 4): each layer's root joint's world rotation
+    period: np.ndarray  # (clips,): each clip's gait period in frames (nan: none)
+    last_node: np.ndarray  # (layers, clips) int64: the frame of each clip's last node in each layer's graph
+    src_clip: tuple[np.ndarray, ...]  # per layer, per transition (int32)
+    src_frame: tuple[np.ndarray, ...]
+    dst_clip: tuple[np.ndarray, ...]
+    dst_frame: tuple[np.ndarray, ...]
+    theta: tuple[np.ndarray, ...]  # per layer, per transition: its alignment (float64)
+    x0: tuple[np.ndarray, ...]
+    z0: tuple[np.ndarray, ...]
+    layer_joints: np.ndarray  # (layers, widest) int64: each layer's joints, the first layer_size[li] of a row
+    layer_size: np.ndarray  # (layers,) int64
+    root_joint: np.ndarray  # (layers,) int64: each layer's root joint
+    moved: np.ndarray  # the joints an alignment moves (pose_jit.moved_rows)
+    attach_chain: np.ndarray  # (layers, deepest) int64: the skeleton root down to the joint a layer hangs from
+    attach_size: np.ndarray  # (layers,) int64
+    order: np.ndarray  # (layers,) int64: the layers, parents before children
+    parents: np.ndarray  # (layers,) int64: each layer's parent layer
+    source_weights: np.ndarray  # (window,): blend.source_weights of one window
+    all_joints: np.ndarray  # (J,) int64: 0 .. J - 1, the whole body's joints
+    slot_offset: np.ndarray  # (layers,) int64: where each layer's joints begin in a row's blend slot
+    follow: np.ndarray  # the helpers kept on their joints (pose_jit.follow_rows)
+
+
+class FootTables(NamedTuple):
+    """What the foot lock of the kernels reads of a graph: the clips' contacts and the legs'
+    chains and limits (footlock.FootLock, whose per-character state lives in the batch's rows)."""
+
+    contacts: np.ndarray  # (frames, legs) bool: which feet each frame of the clips has planted
+    chains: np.ndarray  # (legs, depth) int64: the root down to each toe
+    lengths: np.ndarray  # (legs,) int64
+    slots: np.ndarray  # (legs, 3) int64: where hip, knee and ankle are in a chain
+    knee_lo: np.ndarray  # (legs,): the knee's range
+    knee_hi: np.ndarray
+    release: np.ndarray  # (4,): the release's constants (FootLock.release)
 
 
 @njit(cache=True)
@@ -232,9 +331,11 @@ def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,
 
 
 @njit(cache=True, inline="always")  # into step_rows, its one caller: compiled and optimized once, there
-def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
+def _compose(row, r, g, feet, flags, scratch):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
-    slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
+    tf, slot_rot, slot_trans, out_rot, out_trans = r.tracks, r.slot_rot, r.slot_trans, r.out_rot, r.out_trans
+    foot_state, tmp_r, tmp_t = r.foot_state, scratch.rot, scratch.trans
+    contact, wq, wp = scratch.contact, scratch.wq, scratch.wp
     clip_start, clip_rot, clip_trans = g.clip_start, g.clip_rot, g.clip_trans
     heading, root_world = g.heading, g.root_world
     src_clip, src_frame, dst_clip, dst_frame = g.src_clip, g.src_frame, g.dst_clip, g.dst_frame
@@ -296,21 +397,21 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True)
-def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, flags, params,  # noqa: ANN001, ANN201
-              buffers):  # noqa: ANN001
-    """With ``advance``: step every row of ``rows[:n]`` whose step is quiet (advance, count the
-    step and the whole-body clip's frame in ``played``, compose; marked stale: its Python tracks
-    lag behind); the others go to ``slow``, untouched. Returns how many. Without ``advance``:
-    compose the poses of ``rows[:n]`` (steps the Python code made) and return 0. One kernel for
-    both: numba compiles and optimizes a kernel's callees (all of the composition) again into
-    every kernel that calls them, about 2 s of a fresh install's first run per kernel.
+def step_rows(which, n, advance, rows, slow, tables, foot, flags, params, scratch):  # noqa: ANN001, ANN201
+    """With ``advance``: step every row of ``which[:n]`` whose step is quiet (advance its tracks in
+    ``rows``, count the step and the whole-body clip's frame in ``played``, compose); the others go
+    to ``slow``, untouched. Returns how many. Without ``advance``: compose the poses of
+    ``which[:n]`` (steps the Python code made) and return 0. One kernel for both: numba compiles
+    and optimizes a kernel's callees (all of the composition) again into every kernel that calls
+    them, about 2 s of a fresh install's first run per kernel.
 
-    ``buffers`` = blend frames (rows, frames, slot joints, 4) and (..., 3) (tables.slot_offset),
-    poses (rows, J, 4) and (rows, J, 3), foot-lock state (rows, legs, footlock.STATE_FIELDS), then
-    scratch space."""
+    ``rows``, ``tables``, ``foot``, ``scratch``: the fields of Rows, KernelTables, FootTables and
+    Scratch as plain tuples (``tuple(named)``), named here."""
+    r, g, feet, scratch = Rows(*rows), KernelTables(*tables), FootTables(*foot), Scratch(*scratch)
+    tf, steps, played, work = r.tracks, r.steps, r.played, scratch.work
     n_slow = 0
     for i in range(n):
-        row = rows[i]
+        row = which[i]
         if advance:
             for li in range(work.shape[0]):
                 for f in range(work.shape[1]):
@@ -324,6 +425,5 @@ def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, f
                     tf[row, li, f] = work[li, f]
             steps[row] += 1
             played[row, int(work[flags[F_ROOT], CLIP])] += 1
-            stale[row] = 1
-        _compose(row, tf, g, feet, flags, buffers)
+        _compose(row, r, g, feet, flags, scratch)
     return n_slow

@@ -76,7 +76,8 @@ def advance(state: State, track: Track) -> None:
             track.frame = float(src + offset)
             # a blend's first frame is the frame it leaves from; a plan made on that very frame
             # finds it on screen already: skip it (showing it twice freezes the body a frame)
-            _start_blend(state, track, track.plan.pop(0), offset, skip=int(src + offset <= shown), early=early)
+            e, track.plan = track.plan[0], track.plan[1:]
+            _start_blend(state, track, e, offset, skip=int(src + offset <= shown), early=early)
 
 
 def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int = 0, early: bool = False) -> None:
@@ -90,7 +91,8 @@ def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int 
     rot, trans = state.transition_frames.get(li, e, offset, frames)
     if li == state.root and track.align != IDENTITY:
         rot, trans = align_root_frames(state.graph.skeleton, rot, trans, *track.align, state.graph.aligned_joints)
-    track.blend = Blend(rot, trans, e, t=skip, offset=offset, frames=frames)
+    track.blend = Blend(rot, trans, e, offset=offset, frames=frames)
+    track.blend_t = skip
     track.rate = 1.0
     state.taken.append((state.n_steps - skip, li, e))  # when its first frame showed
     state.taken_rms.append(rms)
@@ -104,8 +106,8 @@ def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int 
 def _advance_blend(state: State, track: Track) -> None:
     blend = track.blend
     assert blend is not None
-    blend.t += 1
-    if blend.t < blend.frames:
+    track.blend_t += 1
+    if track.blend_t < blend.frames:
         return
     li, e = track.layer, blend.edge
     t = state.graph.layers[li].graph.transitions

@@ -1,5 +1,6 @@
 """What the controller's parts share: the graph and its features, the settings, one track per
-layer, the motion clock and the run log."""
+layer, the motion clock and the run log. The tracks and the clock are views of the character's
+row (``rows``): its own until a batch takes it in (``bind``)."""
 
 from __future__ import annotations
 
@@ -10,11 +11,13 @@ import numpy as np
 
 from mlmg.errors import RequestError
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.runtime.controller import rows
 from mlmg.runtime.controller.blend_cache import TransitionFrames
 from mlmg.runtime.controller.events import Event, EventLog
 from mlmg.runtime.controller.features import GraphFeatures
+from mlmg.runtime.controller.kernels import Rows
 from mlmg.runtime.controller.settings import Settings
-from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.controller.track import Blend, Mode, Track
 
 
 class State:
@@ -40,7 +43,9 @@ class State:
         self.order = [int(i) for i in graph.tree.order]
         self.parents = [int(p) for p in graph.tree.parents]
         self.clip_names = graph.clip_names
-        self.tracks = [Track(layer=i) for i in range(len(graph.layers))]
+        self.tables = self.features.tables(graph)
+        self.row = rows.allocate(self.tables, 1)  # this character's row of every array of Rows
+        self.tracks = [Track(self, li, self.row.tracks[0, li]) for li in range(len(graph.layers))]
         self.events = EventLog(event_limit)
         if transition_frames is None:  # a batch's characters share theirs
             transition_frames = TransitionFrames(graph, settings.blending, settings.inertia_halflife)
@@ -50,11 +55,34 @@ class State:
         self.fades: list[tuple[int, int, int]] = []  # (output frame of a fade's first, layer, frames): in or out
         self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
         self.taken_frames: list[int] = []  # how many frames each blended (blend_length)
-        self.n_steps = 0
+
+    def bind(self, row: Rows) -> None:
+        """Make ``row`` (views of one row, rows.view), holding this character's values, its row."""
+        self.row = row
+        for li, track in enumerate(self.tracks):
+            track.fields = row.tracks[0, li]
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.row.steps[0])
+
+    @n_steps.setter
+    def n_steps(self, n: int) -> None:
+        self.row.steps[0] = n
 
     @property
     def time(self) -> float:
         return self.n_steps / self.fps
+
+    def show_blend(self, li: int, blend: Blend) -> None:
+        """Layer ``li``'s new blend's frames into the row's slot, where the kernels read them (only
+        the joints the layer's composition reads: tables.slot_joints), and its clips' rhythms."""
+        joints = self.tables.slot_joints[li]
+        at = slice(int(self.tables.slot_offset[li]), int(self.tables.slot_offset[li]) + joints.size)
+        self.row.slot_rot[0, : blend.frames, at] = blend.rotations[:, joints]
+        self.row.slot_trans[0, : blend.frames, at] = blend.translations[:, joints]
+        edges = self.graph.layers[li].graph.transitions
+        self.tables.fill((int(edges.src_clip[blend.edge]), int(edges.dst_clip[blend.edge])))
 
     def owner(self, li: int) -> Track:
         """The track that actually plays for layer ``li`` (itself, or the ancestor it follows)."""

@@ -7,12 +7,14 @@ playing it (like ``GraphFeatures``, it keeps no reference to the graph)."""
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.blend import source_weights
+from mlmg.runtime.controller.blend_length import MAX_WINDOWS
+from mlmg.runtime.controller.kernels import FootTables, KernelTables
 from mlmg.runtime.footlock import FootLock
 from mlmg.runtime.pose_jit import follow_rows, moved_rows
 
@@ -44,53 +46,6 @@ def _owner(array: np.ndarray) -> object:
     while isinstance(array, np.ndarray) and array.base is not None:
         array = array.base
     return array
-
-
-class KernelTables(NamedTuple):
-    """What the stepping kernels read of a graph, by name (numba takes a NamedTuple as one
-    argument and resolves its fields when it compiles). ``heading``, ``root_world`` and
-    ``period`` are written per clip by :meth:`GraphTables.fill`; the transition columns are a
-    tuple of arrays, indexed by layer, then by the layer's transition."""
-
-    clip_start: np.ndarray  # (clips + 1,) int64: each clip's first row in the frame tables, then their length
-    clip_rot: np.ndarray  # (frames, J, 4): every clip's local rotations, end to end
-    clip_trans: np.ndarray  # (frames, J, 3)
-    heading: np.ndarray  # (frames,): the body's smoothed heading (ClipRhythm)
-    root_world: np.ndarray  # (frames, layers, 4): each layer's root joint's world rotation
-    period: np.ndarray  # (clips,): each clip's gait period in frames (nan: none)
-    last_node: np.ndarray  # (layers, clips) int64: the frame of each clip's last node in each layer's graph
-    src_clip: tuple[np.ndarray, ...]  # per layer, per transition (int32)
-    src_frame: tuple[np.ndarray, ...]
-    dst_clip: tuple[np.ndarray, ...]
-    dst_frame: tuple[np.ndarray, ...]
-    theta: tuple[np.ndarray, ...]  # per layer, per transition: its alignment (float64)
-    x0: tuple[np.ndarray, ...]
-    z0: tuple[np.ndarray, ...]
-    layer_joints: np.ndarray  # (layers, widest) int64: each layer's joints, the first layer_size[li] of a row
-    layer_size: np.ndarray  # (layers,) int64
-    root_joint: np.ndarray  # (layers,) int64: each layer's root joint
-    moved: np.ndarray  # the joints an alignment moves (pose_jit.moved_rows)
-    attach_chain: np.ndarray  # (layers, deepest) int64: the skeleton root down to the joint a layer hangs from
-    attach_size: np.ndarray  # (layers,) int64
-    order: np.ndarray  # (layers,) int64: the layers, parents before children
-    parents: np.ndarray  # (layers,) int64: each layer's parent layer
-    source_weights: np.ndarray  # (window,): blend.source_weights of one window
-    all_joints: np.ndarray  # (J,) int64: 0 .. J - 1, the whole body's joints
-    slot_offset: np.ndarray  # (layers,) int64: where each layer's joints begin in a row's blend slot
-    follow: np.ndarray  # the helpers kept on their joints (pose_jit.follow_rows)
-
-
-class FootTables(NamedTuple):
-    """What the foot lock of the kernels reads of a graph: the clips' contacts and the legs'
-    chains and limits (footlock.FootLock, whose per-character state lives in the batch's rows)."""
-
-    contacts: np.ndarray  # (frames, legs) bool: which feet each frame of the clips has planted
-    chains: np.ndarray  # (legs, depth) int64: the root down to each toe
-    lengths: np.ndarray  # (legs,) int64
-    slots: np.ndarray  # (legs, 3) int64: where hip, knee and ankle are in a chain
-    knee_lo: np.ndarray  # (legs,): the knee's range
-    knee_hi: np.ndarray
-    release: np.ndarray  # (4,): the release's constants (FootLock.release)
 
 
 class GraphTables:
@@ -142,6 +97,7 @@ class GraphTables:
         sizes = np.where(np.arange(n_layers) == self.root, self.n_joints, self.layer_size)
         self.slot_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         self.slot_width = int(sizes.sum())
+        self.longest_blend = MAX_WINDOWS * self.window  # a blend's frames (blend_length)
         self.moved = moved_rows(sk, graph.aligned_joints)  # the joints an alignment moves
         self.follow = follow_rows(sk, graph.helper_targets)  # helpers kept on their joints
         self.order = np.asarray(graph.tree.order, dtype=np.int64)
@@ -168,7 +124,7 @@ class GraphTables:
     def fill(self, clips: Iterable[int]) -> None:
         """Write the heading, layer-root rotations and period of those of ``clips`` not written
         yet: the kernels read only clips a track plays or blends, which the Python side names
-        (``Batch.push``) before any kernel step, so start-up computes no clip it does not show."""
+        (``Track.clip``, ``Track.blend``) as it sets them, so start-up computes no clip it does not show."""
         for clip in clips:
             if self._filled[clip]:
                 continue
