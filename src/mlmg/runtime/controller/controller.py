@@ -197,9 +197,8 @@ class Controller:
         return self._root()[2]
 
     def _root(self) -> tuple[float, float, float]:
-        state = self._current()
-        traj = self.steering.graph(self.graph)
-        return world_root(traj.traj, state.tracks[self.root], traj.table, self.settings.blending == "inertialize")
+        sg = self.steering.graph(self.graph)
+        return world_root(sg.traj, self._state.tracks[self.root], sg.table, self.settings.blending == "inertialize")
 
     def _steer(self) -> None:
         """The steering's decisions for the step about to be made."""

@@ -16,7 +16,6 @@ from weakref import WeakKeyDictionary
 import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.alignment import Alignment
 from mlmg.runtime.steering.trajectory import FUTURE_SECONDS, RootTrajectory, rotate, wrap
 
@@ -25,6 +24,7 @@ FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this shar
 COST_WEIGHT = 2.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
 STANDING_SHARE = 0.1  # untagged, a clip stands whose root is slower than this share of the fastest clip's
+SECOND_STOP_SECONDS = 1.0  # a stop may take one more transition first, and then one this soon after it
 APPROACH_WEIGHT = 0.5  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
 
 Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -49,13 +49,16 @@ class SteerGraph:
         self.present = np.zeros(len(graph.clips), dtype=bool)
         self.present[lg.graph.clips_present()] = True
         self.standing = standing_clips(graph, self.traj, self.present)
-        self.stop_wait = self._stop_wait(t)
+        self.is_standing = np.zeros(len(graph.clips), dtype=bool)
+        self.is_standing[self.standing] = True
+        into = np.flatnonzero(self.is_standing[t.dst_clip])  # the transitions into a standing clip, by source
+        key = t.src_clip[into].astype(np.int64) * (1 << 32) + t.src_frame[into]
+        self.stop_order, self.stop_key = into[np.argsort(key, kind="stable")], np.sort(key)
+        self.stop_wait = self._stop_wait()
 
-    def _stop_wait(self, t: TransitionTable) -> np.ndarray:
+    def _stop_wait(self) -> np.ndarray:
         """Per frame row: seconds until its clip's next transition into a standing clip (inf: none)."""
-        into = np.isin(t.dst_clip, self.standing)
-        keys = np.sort(t.src_clip[into].astype(np.int64) * (1 << 32) + t.src_frame[into])
-        traj = self.traj
+        keys, traj = self.stop_key, self.traj
         here = traj.clip_of.astype(np.int64) * (1 << 32) + traj.frame_of
         at = np.searchsorted(keys, here)
         found = np.append(keys, np.iinfo(np.int64).max)[at]
@@ -99,8 +102,10 @@ class Choice:
     seconds: float  # until the landing
 
 
-def _landings(sg: SteerGraph, edges: np.ndarray, frame: float, align: Alignment) -> tuple[np.ndarray, ...]:
-    """Per candidate transition: seconds to its landing, and the landing's world (x, z, facing)."""
+def _landings(sg: SteerGraph, edges: np.ndarray, frame: float | np.ndarray, align: tuple) -> tuple[np.ndarray, ...]:
+    """Per candidate transition: seconds to its landing from ``frame`` of its source, the
+    landing's world (x, z, facing) and its row; ``frame`` and ``align`` (the track's alignment)
+    may be one per transition."""
     t, traj = sg.table, sg.traj
     theta, x0, z0 = align
     seconds = (t.src_frame[edges] + sg.window - frame) / sg.fps
@@ -161,12 +166,33 @@ def choose(
 
 
 def stops(
-    sg: SteerGraph, clip: int, frame: float, align: Alignment, target: tuple[float, float]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The transitions into a standing clip within the horizon: (edges, where each comes to rest
-    (the root 1 s after landing) from ``target``, seconds to each landing)."""
-    edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
-    edges = edges[np.isin(sg.table.dst_clip[edges], sg.standing)]
-    seconds, lx, lz, lf, row = _landings(sg, edges, frame, align)
+    sg: SteerGraph, clip: int, frame: float, align: Alignment, target: tuple[float, float], allowed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ways into a standing clip: a transition into one within the horizon, or one into an
+    ``allowed`` clip within the horizon and from its landing, within ``SECOND_STOP_SECONDS``, one
+    into a standing clip. (first transitions, second ones (-1: none), how far from ``target``
+    each comes to rest (the root 1 s after the standing clip's landing), seconds to that landing.)"""
+    t = sg.table
+    first = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
+    standing = sg.is_standing[t.dst_clip[first]]
+    seconds, lx, lz, lf, row = _landings(sg, first, frame, align)
+    via = allowed[t.dst_clip[first]] & ~standing
+    # second hops: the stop transitions out of each landing clip soon after the landing
+    e1, land = first[via], t.dst_frame[first[via]].astype(np.int64) + sg.window
+    base = t.dst_clip[e1].astype(np.int64) * (1 << 32) + land
+    lo = np.searchsorted(sg.stop_key, base + 1)
+    hi = np.searchsorted(sg.stop_key, base + round(SECOND_STOP_SECONDS * sg.fps), side="right")
+    counts = hi - lo
+    pick = np.repeat(np.arange(e1.size), counts)
+    e2 = sg.stop_order[np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + lo[pick]]
+    theta, x0, z0 = align
+    tx, tz = rotate(theta, t.x0[e1], t.z0[e1])  # the world alignment after each first transition
+    inner = (theta + t.theta[e1][pick], (tx + x0)[pick], (tz + z0)[pick])
+    s2, lx2, lz2, lf2, row2 = _landings(sg, e2, land[pick].astype(np.float64), inner)
+    firsts = np.concatenate([first[standing], e1[pick]])
+    seconds = np.concatenate([seconds[standing], seconds[via][pick] + s2])
+    lx, lz = np.concatenate([lx[standing], lx2]), np.concatenate([lz[standing], lz2])
+    lf, row = np.concatenate([lf[standing], lf2]), np.concatenate([row[standing], row2])
     fx, fz = rotate(lf, sg.traj.future[row, -1, 0], sg.traj.future[row, -1, 1])
-    return edges, np.hypot(lx + fx - target[0], lz + fz - target[1]), seconds
+    rest = np.hypot(lx + fx - target[0], lz + fz - target[1])
+    return firsts, np.concatenate([np.full(int(standing.sum()), -1), e2]), rest, seconds

@@ -39,11 +39,12 @@ def world_root(
     if track.blend is None:
         return aligned(track.align, *local_root(traj, track.clip, track.frame))
     blend = track.blend
-    e, at = blend.edge, blend.t + blend.offset
+    t = track.blend_t
+    e, at = blend.edge, t + blend.offset
     src = aligned(track.align, *local_root(traj, int(table.src_clip[e]), float(table.src_frame[e] + at)))
     into = compose(track.align, (float(table.theta[e]), float(table.x0[e]), float(table.z0[e])))
     dst = aligned(into, *local_root(traj, int(table.dst_clip[e]), float(table.dst_frame[e] + at)))
-    w = (1.0 if blend.t == 0 else 0.0) if inertialize else float(source_weights(blend.frames)[blend.t])
+    w = (1.0 if t == 0 else 0.0) if inertialize else float(source_weights(blend.frames)[t])
     facing = dst[2] + float(wrap(src[2] - dst[2])) * w
     return w * src[0] + (1 - w) * dst[0], w * src[1] + (1 - w) * dst[1], facing
 

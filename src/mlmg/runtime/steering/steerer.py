@@ -29,7 +29,7 @@ from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
 from mlmg.runtime.controller.track import Mode
 from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
-from mlmg.runtime.steering.planner import HORIZON_SECONDS, SteerGraph, choose, stops
+from mlmg.runtime.steering.planner import HORIZON_SECONDS, SECOND_STOP_SECONDS, SteerGraph, choose, stops
 from mlmg.runtime.steering.root import turned, world_root
 from mlmg.runtime.steering.trajectory import wrap
 
@@ -159,16 +159,20 @@ class Steerer:
         track = state.tracks[state.root]
         if track.pending is not None or not track.arrived:
             return False
-        edges, rest, seconds = stops(sg, track.clip, track.frame, track.align, target)
-        if edges.size and self.plan:
+        allowed = np.zeros(sg.present.size, dtype=bool)
+        allowed[list(track.homes or (track.home,))] = True
+        first, second, rest, seconds = stops(sg, track.clip, track.frame, track.align, target, allowed)
+        if first.size and self.plan:
             best = int(np.argmin(rest))
-            if rest[best] <= radius and not (late and seconds[best] > LATE_SHARE * HORIZON_SECONDS):
-                e = int(edges[best])
+            reach = HORIZON_SECONDS + (SECOND_STOP_SECONDS if second[best] >= 0 else 0.0)
+            if rest[best] <= radius and not (late and seconds[best] > LATE_SHARE * reach):
+                plan = [int(first[best])] + ([int(second[best])] if second[best] >= 0 else [])
                 self._asked = self._asked or tuple(track.homes or (track.home,))
-                track.plan, track.home = [e], int(sg.table.dst_clip[e])
+                track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
                 track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
                 self._stopping = True
-                state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target")
+                via = f" via {state.clip_names[int(sg.table.dst_clip[plan[0]])]}" if len(plan) > 1 else ""
+                state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target{via}")
                 return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
         if at <= radius and not late or radius == np.inf:
