@@ -3,15 +3,16 @@ no goal) and "turn the root to face the goal" (the heading snapped toward the go
 no planner; a standing clip requested once within the radius).
 
 Per method, from fixed seeds: for goals 3-20 m away in random directions, the distance left at
-the end (median, p90) and the time to arrive against the straight-line distance at the walking
-clips' speed (the mean root speed over the WALK clips' frames); on random smooth 15 m paths
-(a spline through points 3 m apart, each turning up to 50 degrees), the mean and p95 distance
-of the root from the path; over all those runs, foot skating against the clips' own (by the
-frames each clip gave), the mean Full-Body transition RMS (less the stop into a standing clip)
-against the plain walk's, and the steering's
-cost per decision (p50, p99 ms of the thread's CPU time, so other programs on a shared machine
-do not count, and the wall-clock p99 beside it; every third step, the whole steering step: the
-warp, the arrival check and the plan). Prints JSON and a table.
+the end (1 s after the goal is reached, or when the run's time is up; median, p90) and the time
+to arrive against the straight-line distance at the walking clips' speed (the mean root speed
+over the WALK clips' frames); on random smooth 15 m paths (a spline through points 3 m apart,
+each turning up to 50 degrees), the mean and p95 distance of the root from the path; over all
+those runs, foot skating against the clips' own (by the frames each clip gave), the mean
+Full-Body transition RMS (less the stops into a standing clip) against the plain walk's, and
+the steering's cost per decision: p50 and p99 ms of the thread's CPU time (other programs on a
+shared machine do not count; the wall-clock p99 is beside it in the JSON) of each step that
+planned (every third one) or searched the stops near a target (one in three between), the whole
+steering step with its warp and arrival check. Prints JSON and a table.
 
     python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100] [--max-turn 120]
 """
@@ -33,10 +34,11 @@ from mlmg.runtime.metrics import evaluate, source_foot_skating
 from mlmg.runtime.steering.aim import Path as Polyline
 from mlmg.runtime.steering.goal import PathGoal, PointGoal
 from mlmg.runtime.steering.planner import SteerGraph
-from mlmg.runtime.steering.steerer import DECIDE_EVERY, MAX_TURN_DEGREES, Steerer
+from mlmg.runtime.steering.steerer import MAX_TURN_DEGREES, Steerer
 
 WARMUP_STEPS = 30  # walking before the goal is set
 RADIUS_M = 0.2
+SETTLE_SECONDS = 1.0  # the distance left is measured this long after the goal is reached
 METHODS = ("steer", "face", "plain")
 
 
@@ -73,21 +75,25 @@ def play(c: Controller, goal, method: str, limit: int, costs: list[float]) -> di
     before = steer.before_step
 
     def timed(state) -> None:  # noqa: ANN001
-        t0, c0 = time.perf_counter(), time.thread_time()
+        t0, c0, made = time.perf_counter(), time.thread_time(), steer.decisions
         before(state)
-        if state.n_steps % DECIDE_EVERY == 0:
+        if steer.decisions != made:
             costs.append((time.thread_time() - c0, time.perf_counter() - t0))
 
     steer.before_step = timed  # type: ignore[method-assign]
-    steps = 0
+    steps, settle = 0, round(SETTLE_SECONDS * c.fps)
     while steps < limit and not (method != "plain" and c.goal_reached()):
         r, t = c.step()
         rot.append(r)
         trans.append(t)
         track.append(c.root_position())
         steps += 1
-    return {"steps": steps, "rot": np.array(rot), "trans": np.array(trans), "track": np.array(track),
-            "reached": c.goal_reached(), "turned": steer.turned}  # fmt: skip
+    played = c.frames_played.copy()  # of the frames measured (not of those settling)
+    if c.goal_reached():  # where it comes to rest
+        for _ in range(settle):
+            c.step()
+    return {"steps": steps, "rest": c.root_position(), "played": played, "rot": np.array(rot), "trans": np.array(trans),
+            "track": np.array(track), "reached": c.goal_reached(), "turned": steer.turned}  # fmt: skip
 
 
 def walking_rms(c: Controller) -> list[float]:
@@ -138,11 +144,11 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         target = (x + d * math.sin(a), z + d * math.cos(a))
         straight = d / speed
         run = play(c, PointGoal(target, RADIUS_M * unit), method, int((2.5 * straight + 10) * graph.fps), costs)
-        end = run["track"][-1]
+        end = run["rest"]
         arrival.append(math.hypot(end[0] - target[0], end[1] - target[1]) / unit)
         ratio.append(run["steps"] / graph.fps / straight if run["reached"] else math.inf)
         run["rms"] = walking_rms(c)
-        played += c.frames_played
+        played += run["played"]
         runs.append(run)
     for seed in range(paths):
         rng = np.random.default_rng(1000 + seed)
@@ -154,7 +160,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         )
         deviation.append(line.distance(run["track"][:, 0], run["track"][:, 1]) / unit)
         run["rms"] = walking_rms(c)
-        played += c.frames_played
+        played += run["played"]
         runs.append(run)
     skating, source, rms = quality(graph, runs, played)
     dev = np.concatenate(deviation) if deviation else np.zeros(1)

@@ -23,7 +23,7 @@ HORIZON_SECONDS = 1.0  # transitions whose window starts this soon are candidate
 FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this share of a second's walk, squared
 COST_WEIGHT = 2.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
-STANDING_SHARE = 0.1  # untagged, a clip stands whose root is slower than this share of the fastest clip's
+STANDING_SHARE = 0.2  # untagged, a clip stands whose root is slower than this share of the pelvis' height a second
 SECOND_STOP_SECONDS = 1.0  # a stop may take one more transition first, and then one this soon after it
 APPROACH_WEIGHT = 0.5  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
 
@@ -80,15 +80,16 @@ class SteerGraph:
 
 def standing_clips(graph: MultiLayerGraph, traj: RootTrajectory, present: np.ndarray) -> np.ndarray:
     """Where a stopped character goes: the Full-Body clips tagged IDLE or STAND, else those whose
-    root moves on average slower than ``STANDING_SHARE`` of the fastest clip's (the gestures and
-    bows of a library of walks, runs and gestures), else the slowest; only clips in the graph."""
+    root moves on average slower than ``STANDING_SHARE`` of the pelvis' height a second (the
+    gestures and bows of a library of walks, runs and gestures: on Bandai's they move 2-14 cm/s,
+    the slowest walks 30 and more), else the slowest; only clips in the graph."""
     tags = graph.layers[graph.root_layer].tags
     tagged = np.array([bool({"IDLE", "STAND"} & {x.upper() for x in tags[c]}) for c in range(len(graph.clips))])
     tagged &= present
     if tagged.any():
         return np.flatnonzero(tagged)
     speed = np.where(present, traj.clip_speed, np.inf)
-    slow = np.flatnonzero(speed < STANDING_SHARE * speed[present].max())
+    slow = np.flatnonzero(speed < STANDING_SHARE * traj.pelvis_height)
     return slow if slow.size else np.array([int(np.argmin(speed))])
 
 
@@ -138,7 +139,7 @@ def choose(
     edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
     edges = edges[allowed[sg.table.dst_clip[edges]]]
     seconds, lx, lz, lf, row = _landings(sg, edges, frame, align)
-    here = int(traj.row(clip, int(frame)))
+    here = traj.row_at(clip, int(frame))
     if can_stay:
         seconds = np.append(seconds, 0.0)
         lx, lz, lf = np.append(lx, now[0]), np.append(lz, now[1]), np.append(lf, now[2])
@@ -167,11 +168,12 @@ def choose(
 
 def stops(
     sg: SteerGraph, clip: int, frame: float, align: Alignment, target: tuple[float, float], allowed: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, ...]:
     """The ways into a standing clip: a transition into one within the horizon, or one into an
     ``allowed`` clip within the horizon and from its landing, within ``SECOND_STOP_SECONDS``, one
     into a standing clip. (first transitions, second ones (-1: none), how far from ``target``
-    each comes to rest (the root 1 s after the standing clip's landing), seconds to that landing.)"""
+    each comes to rest (the root 1 s after the standing clip's landing), seconds to that landing,
+    the sum of the way's transition costs.)"""
     t = sg.table
     first = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
     standing = sg.is_standing[t.dst_clip[first]]
@@ -195,4 +197,5 @@ def stops(
     lf, row = np.concatenate([lf[standing], lf2]), np.concatenate([row[standing], row2])
     fx, fz = rotate(lf, sg.traj.future[row, -1, 0], sg.traj.future[row, -1, 1])
     rest = np.hypot(lx + fx - target[0], lz + fz - target[1])
-    return firsts, np.concatenate([np.full(int(standing.sum()), -1), e2]), rest, seconds
+    costs = t.cost[firsts] + np.concatenate([np.zeros(int(standing.sum())), t.cost[e2]])
+    return firsts, np.concatenate([np.full(int(standing.sum()), -1), e2]), rest, seconds, costs

@@ -19,17 +19,17 @@ from mlmg.runtime.steering.trajectory import RootTrajectory, rotate, wrap
 def local_root(traj: RootTrajectory, clip: int, frame: float) -> tuple[float, float, float]:
     """(x, z, facing) of a clip at a fractional frame, in the clip's coordinates."""
     lo = math.floor(frame)
-    a, b = int(traj.row(clip, lo)), int(traj.row(clip, lo + 1))
+    a, b = traj.row_at(clip, lo), traj.row_at(clip, lo + 1)
     w = frame - lo
     x, z = traj.pos[a] * (1 - w) + traj.pos[b] * w
     return float(x), float(z), float(traj.facing[a] * (1 - w) + traj.facing[b] * w)
 
 
 def aligned(align: Alignment, x: float, z: float, facing: float) -> tuple[float, float, float]:
-    """A clip-local root moved by an alignment into the world."""
+    """A clip-local root moved by an alignment into the world (``trajectory.rotate``, for scalars)."""
     theta, x0, z0 = align
-    wx, wz = rotate(theta, x, z)
-    return float(wx + x0), float(wz + z0), facing + theta
+    c, s = math.cos(theta), math.sin(theta)
+    return c * x + s * z + x0, -s * x + c * z + z0, facing + theta
 
 
 def world_root(

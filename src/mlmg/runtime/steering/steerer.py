@@ -41,6 +41,7 @@ MAX_TURN_DEGREES = 120.0  # the heading warp's bound, degrees a second
 TURN_GAIN = 5.0  # per second: the warp closes this share of the facing error a second, up to the bound
 MOVING_SHARE = 0.3  # the warp acts while the root moves faster than this share of the asked speed
 LOOKAHEAD_SECONDS = 0.6  # a path is pursued toward the point this far ahead along it
+STOP_COST_WEIGHT = 1.0  # a stop's transition costs against how near it rests (a share of the radius)
 LATE_SHARE = 0.7  # a stop whose landing lies past this share of the horizon waits: a later one may rest nearer
 
 
@@ -60,6 +61,7 @@ class Steerer:
         self._asked: tuple[int, ...] = ()  # the Full-Body clips asked, kept while stopped in a standing one
         self._stopping = False
         self._speed = 0.0
+        self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
         self.warped_frames = 0
 
@@ -150,30 +152,35 @@ class Steerer:
             return False
         if distance > self._speed * (HORIZON_SECONDS + 1.0) + goal.radius or track.blend is not None:
             return False
+        if state.n_steps % DECIDE_EVERY != 1:  # between the plan's decisions, one frame in three
+            return False
         return self._stop(state, sg, now, target, goal.radius, late=distance > goal.radius)
 
     def _stop(self, state: State, sg: SteerGraph, now: tuple, target: tuple, radius: float, late: bool = False) -> bool:
-        """Take the transition into a standing clip that rests nearest ``target`` if it rests
-        within ``radius`` (and, with ``late``, no later one could rest nearer); within ``radius``
-        with none, request a standing clip. True once stopping."""
+        """Take the way into a standing clip (``planner.stops``) that rests within ``radius`` of
+        ``target``, nearness first, then the cleaner transitions (with ``late``, only if it lands
+        early enough that a later one is in sight too); within ``radius`` with none, request a
+        standing clip. True once stopping."""
         track = state.tracks[state.root]
         if track.pending is not None or not track.arrived:
             return False
         allowed = np.zeros(sg.present.size, dtype=bool)
         allowed[list(track.homes or (track.home,))] = True
-        first, second, rest, seconds = stops(sg, track.clip, track.frame, track.align, target, allowed)
-        if first.size and self.plan:
-            best = int(np.argmin(rest))
-            reach = HORIZON_SECONDS + (SECOND_STOP_SECONDS if second[best] >= 0 else 0.0)
-            if rest[best] <= radius and not (late and seconds[best] > LATE_SHARE * reach):
-                plan = [int(first[best])] + ([int(second[best])] if second[best] >= 0 else [])
-                self._asked = self._asked or tuple(track.homes or (track.home,))
-                track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
-                track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
-                self._stopping = True
-                via = f" via {state.clip_names[int(sg.table.dst_clip[plan[0]])]}" if len(plan) > 1 else ""
-                state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target{via}")
-                return True
+        first, second, rest, seconds, cost = stops(sg, track.clip, track.frame, track.align, target, allowed)
+        self.decisions += 1
+        reach = HORIZON_SECONDS + np.where(second >= 0, SECOND_STOP_SECONDS, 0.0)
+        ok = (rest <= radius) & (seconds <= LATE_SHARE * reach if late else True)
+        if self.plan and ok.any():
+            # nearness first, then the cleaner transitions, among those in time
+            best = int(np.argmin(np.where(ok, rest / radius + STOP_COST_WEIGHT * cost, np.inf)))
+            plan = [int(first[best])] + ([int(second[best])] if second[best] >= 0 else [])
+            self._asked = self._asked or tuple(track.homes or (track.home,))
+            track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
+            track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
+            self._stopping = True
+            via = f" via {state.clip_names[int(sg.table.dst_clip[plan[0]])]}" if len(plan) > 1 else ""
+            state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target{via}")
+            return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
         if at <= radius and not late or radius == np.inf:
             self._asked = self._asked or tuple(track.homes or (track.home,))
@@ -189,7 +196,7 @@ class Steerer:
     def _warp(self, state: State, sg: SteerGraph, now: tuple[float, float, float]) -> None:
         """Turn the root toward the desired facing, within the bound, while it moves."""
         track = state.tracks[state.root]
-        row = int(sg.traj.row(track.clip, int(track.frame)))
+        row = sg.traj.row_at(track.clip, int(track.frame))
         if sg.traj.speed[row] < MOVING_SHARE * self._speed:
             return
         want = self._facing(now)
@@ -241,6 +248,7 @@ class Steerer:
         target = self._target()
         near = target is not None and math.hypot(target[0] - now[0], target[1] - now[1]) < 3 * speed
         approach = near and isinstance(goal, PointGoal | PathGoal) and goal.stop
+        self.decisions += 1
         found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending,
                        approach)  # fmt: skip
         if found is None:

@@ -49,14 +49,18 @@ class RootTrajectory:
         self.fps = fps
         lengths = np.array([c.n_frames for c in graph.clips], dtype=np.int64)
         self.clip_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        starts = self.clip_start.tolist()
+        self._bounds = list(zip(starts[:-1], starts[1:], strict=True))
         chain = list(sk.pelvis_chain)
-        pos, yaw = [], []
+        pos, yaw, height = [], [], []
         for clip in graph.clips:  # a few joints' world transforms per clip, vectorized over frames
             rot, p = world_transforms(sk, clip.rotations, clip.translations, chain)
             pos.append(p[:, -1][:, [0, 2]])
+            height.append(p[:, -1, 1])
             raw = np.unwrap(quat.yaw(Rotation.from_matrix(rot[:, -1]).as_quat()))
             yaw.append(uniform_filter1d(raw, size=max(1, round(FACING_SMOOTHING_SECONDS * fps)), mode="nearest"))
         self.pos = np.ascontiguousarray(np.concatenate(pos))
+        self.pelvis_height = float(np.median(np.concatenate(height)))  # the figure's scale
         self.clip_of = np.repeat(np.arange(lengths.size), lengths)
         self.frame_of = np.arange(self.pos.shape[0]) - self.clip_start[self.clip_of]
         velocity = self._velocity(lengths)
@@ -77,6 +81,11 @@ class RootTrajectory:
         clip = np.asarray(clip, dtype=np.int64)
         last = self.clip_start[clip + 1] - self.clip_start[clip] - 1
         return self.clip_start[clip] + np.clip(np.asarray(frame, dtype=np.int64), 0, last)
+
+    def row_at(self, clip: int, frame: int) -> int:
+        """``row`` of one (clip, frame), in plain Python (the per-step callers' hot path)."""
+        start, stop = self._bounds[clip]
+        return min(max(start + frame, start), stop - 1)
 
     def _velocity(self, lengths: np.ndarray) -> np.ndarray:
         """(N, 2) ground velocity, units per second (central differences inside each clip)."""
