@@ -64,6 +64,8 @@ class Crowd:
         If some members' steps raise, the others are stepped all the same and then
         :class:`CrowdStepError` names the failed members (remove them; ``poses`` has the frame)."""
         rows = None if members is None else np.array([m._slot.row for m in members], dtype=np.int64)
+        for member in self.members if members is None else members:
+            member._steer()  # a goal per character (runtime/steering)
         try:
             self._batch.step(rows)
         except StepFailures as failed:
@@ -74,7 +76,7 @@ class Crowd:
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Every member's last pose, (n, J, 4) and (n, J, 3): views of the crowd's buffers."""
         n = len(self.members)
-        return self._batch.out_rot[:n], self._batch.out_trans[:n]
+        return self._batch.rows.out_rot[:n], self._batch.rows.out_trans[:n]
 
     def index(self, controller: Controller) -> int:
         """Where a member is in ``members`` and the pose buffers."""

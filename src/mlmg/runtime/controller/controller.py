@@ -28,6 +28,9 @@ from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.status import LayerStatus
 from mlmg.runtime.controller.track import Mode, Track
+from mlmg.runtime.steering.goal import Goal, Stick
+from mlmg.runtime.steering.root import world_root
+from mlmg.runtime.steering.steerer import Steerer
 
 
 class Controller:
@@ -72,21 +75,22 @@ class Controller:
             raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
         modes.start(self._state, self._state.tracks[self.root], clip, float(first))
         self._slot = self._batch.add(self._state)
+        self.steering = Steerer()  # where the root goes (runtime/steering), off until a goal is set
 
     @property
     def state(self) -> State:
-        """The shared state, current; the caller may change it (it is written back before the next step)."""
-        self._batch.touch(self._slot.row)
+        """The shared state: its tracks are views of the character's row, so what a caller
+        changes there is what the next step plays (and reading changes nothing)."""
         return self._state
 
     @property
     def tracks(self) -> list[Track]:
-        return self.state.tracks
+        return self._state.tracks
 
     @property
     def frames_played(self) -> np.ndarray:
-        """Whole-body frames shown per clip so far (a view of the batch's row)."""
-        return self._batch.played[self._slot.row]
+        """Whole-body frames shown per clip so far (a view of the character's row)."""
+        return self._state.row.played[0]
 
     @property
     def time(self) -> float:
@@ -94,7 +98,6 @@ class Controller:
 
     @property
     def n_steps(self) -> int:
-        self._batch.sync(self._slot.row)
         return self._state.n_steps
 
     # --- requests ---------------------------------------------------------------------------
@@ -109,7 +112,7 @@ class Controller:
         """Would a request of part ``layer`` for ``clips`` (as for :meth:`request`), sent now while
         its parent is still on its way, take a way no rougher than once the parent arrives
         (requests.early_fits)?"""
-        state = self._current()
+        state = self._state
         return requests.early_fits(state, state.layer_index(layer), _clip_indices(state, clips))
 
     def release(self, layer: str | int) -> RequestOutcome:
@@ -121,22 +124,22 @@ class Controller:
 
     def effective(self, li: int) -> tuple[int, float]:
         """The clip and frame a layer shows: its own if active, else its parent's."""
-        return self._current().effective(li)
+        return self._state.effective(li)
 
     def active(self, li: int) -> bool:
-        return self._current().tracks[li].mode is not Mode.FOLLOW
+        return self._state.tracks[li].mode is not Mode.FOLLOW
 
     def arrived(self, li: int) -> bool:
         """True once a layer's last request is answered: it plays the clip it was asked for (a
         loop's blend within what it was asked for counts)."""
-        track = self._current().tracks[li]
+        track = self._state.tracks[li]
         if track.pending is not None:
             return False
         return track.mode is Mode.FOLLOW or (track.mode is Mode.PLAY and track.arrived)
 
     def status(self) -> dict[str, LayerStatus]:
         """Each layer's status, by layer name."""
-        state = self._current()
+        state = self._state
         names = state.clip_names
         out = {}
         for li, track in enumerate(state.tracks):
@@ -168,23 +171,52 @@ class Controller:
         """Output frames where a blend started or ended."""
         return sorted({f for start, length in self._blends() for f in (start, start + length)})
 
+    # --- steering (runtime/steering: only the root layer's choices and its heading) ----------
+
+    def set_goal(self, goal: Goal | None) -> None:
+        """Steer the root toward ``goal`` (a PointGoal, PathGoal, HeadingGoal or Stick) from the
+        next step on, choosing among the Full-Body clips asked; None stops steering."""
+        self.steering.set_goal(self.state, goal)
+
+    def steer(self, direction: tuple[float, float], speed: float) -> None:
+        """A live stick: go along ``direction`` (x, z in the world) at ``speed`` (0 stands)."""
+        dx, dz = direction
+        norm = float(np.hypot(dx, dz))
+        self.set_goal(Stick((dx / norm, dz / norm) if norm > 0 else (0.0, 0.0), speed if norm > 0 else 0.0))
+
+    def goal_reached(self) -> bool:
+        """True once the last goal is reached (stopped in a standing clip, for a stop)."""
+        return self.steering.reached
+
+    def root_position(self) -> tuple[float, float]:
+        """The root's ground point (x, z) in the world, in the graph's units."""
+        return self._root()[:2]
+
+    def root_heading(self) -> float:
+        """Which way the root faces, radians about +Y (0 faces +Z)."""
+        return self._root()[2]
+
+    def _root(self) -> tuple[float, float, float]:
+        sg = self.steering.graph(self.graph)
+        return world_root(sg.traj, self._state.tracks[self.root], sg.table, self.settings.blending == "inertialize")
+
+    def _steer(self) -> None:
+        """The steering's decisions for the step about to be made."""
+        if self.steering.active:
+            self.steering.before_step(self.state)
+
     # --- stepping ---------------------------------------------------------------------------
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         """Advance one frame; the composed local rotations (J, 4) and translations (J, 3)."""
+        self._steer()
         self._batch.step_one(self._slot.row)
         return self.pose()
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The pose shown now (the last ``step()``'s, feet locked; before any step, the start pose):
         each joint from the deepest active layer that owns it."""
-        row = self._slot.row
-        return self._batch.out_rot[row].copy(), self._batch.out_trans[row].copy()
-
-    def _current(self) -> State:
-        """The state, current, for reading."""
-        self._batch.sync(self._slot.row)
-        return self._state
+        return self._state.row.out_rot[0].copy(), self._state.row.out_trans[0].copy()
 
 
 def _clip_indices(state: State, clips: str | int | Sequence[str | int]) -> list[int]:
