@@ -210,13 +210,22 @@ def test_save_errors_are_messages(sample_graph, tmp_path):
     [
         ("Upp", "Upp", ["Upper-Body"]),
         ("walk with upper-body ta", "ta", ["TALK"]),
-        ("WALK ", "", ["and", "for", "with"]),  # WALK is no graph: only keywords follow
+        ("WALK ", "", ["along", "and", "for", "to", "with"]),  # WALK is no graph: only keywords follow
         ("WALK for 3 ", "", ["min", "sec"]),
         ("Left-Arm WA", "WA", ["walk_happy", "walk_normal", "walk_proud", "walk_tired", "WAVE"]),
         ("Sub WAVE_", "WAVE_", ["WAVE_BOTH"]),
         (":st", ":st", [":status"]),
         (":explain WALK w", "w", ["with"]),
-        ("WALK wiht T", "T", []),  # the input is already wrong: offer nothing
+        ("WALK wiht T", "T", ["to"]),  # a graph WALK's motion wiht: a goal may follow
+        ("WALK wiht wiht T", "T", []),  # the input is already wrong: offer nothing
+        ("WALK t", "t", ["to"]),
+        ("WALK with Upper-Body TALK a", "a", ["and"]),  # no goal after `with`
+        ("WALK a", "a", ["along", "and"]),
+        ("TURN ", "", ["left", "right"]),
+        ("tu", "tu", ["TURN"]),
+        ("FA", "FA", ["FACE"]),
+        ("WALK to (6 ", "", ["cm", "ft", "in", "m", "mm"]),
+        ("TURN left 90 ", "", ["for", "with"]),
         ("WALK # a comment W", "W", []),
     ],
 )

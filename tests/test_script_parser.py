@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 
 import pytest
@@ -25,7 +26,13 @@ from mlmg.script import (
 
 RESERVED = {"and", "with", "for", "s", "sec", "secs", "second", "seconds"}
 RESERVED |= {"min", "mins", "minute", "minutes"}
-LARK_NAMES = re.compile(r"\b(WORD|NUMBER|SEC|MIN|AND|WITH|FOR|RULE|Token)\b|\$END")
+# soft keywords: words but where a goal takes them; a graph named `turn` or a motion named `to`
+# after a graph name at the end of a line are read as goals (test_soft_keywords_keep_names)
+SOFT = {"to", "along", "turn", "face"}
+LARK_NAMES = re.compile(
+    r"\b(WORD|NUMBER|SEC|MIN|AND|WITH|FOR|RULE|Token|TO|ALONG|TURN|FACE|LEFT|RIGHT|LENGTH|LPAR|RPAR|COMMA|STRING)\b"
+    r"|\$END"
+)
 LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 parse_command("IDLE")  # build the parser once, outside any hypothesis deadline
@@ -152,10 +159,11 @@ def test_positions_and_spelling_are_kept() -> None:
 def test_hybrid_needs_one_link_between_each_pair_of_terms() -> None:
     term = Term(None, "WALK", False, 1, 1, 1)
     with pytest.raises(ValueError):
-        Hybrid((), ())
+        Hybrid((), (Link("and", 6),))
     with pytest.raises(ValueError):
         Hybrid((term, term), ())
     assert Hybrid((term, term), (Link("and", 6),)).ops == ("and",)
+    assert Hybrid((), ()).terms == ()  # TURN left 90: a goal and no motion
 
 
 # --- scripts ------------------------------------------------------------------------------------
@@ -277,7 +285,7 @@ def test_script_with_one_bad_line_names_file_and_line() -> None:
             "expected a motion name or tag, 'and', 'with', 'for' or the end of the line after"
             " 'WALK', found the character ',' (names use letters, digits, '_', '-' and '.')",
         ),
-        ("WALK for -5 sec", 10, "expected a number after 'for', found the character '-'"),
+        ("WALK for -5 sec", 10, "duration must be positive, found -5"),
         (
             "WALK with -x",
             11,
@@ -334,16 +342,192 @@ def test_overlong_input_is_refused_fast() -> None:
         parse_script("IDLE\n" * (MAX_SCRIPT_CHARS // 5 + 1))
 
 
+# --- goals --------------------------------------------------------------------------------------
+
+
+def goal_shape(text: str) -> tuple:
+    """A command's goal as plain data: (kind, points as ((x, unit), (z, unit)), file, side,
+    degrees), then the terms' words and the seconds."""
+    command = parse_command(text)
+    goal = command.goal
+    assert goal is not None
+    points = tuple(((p.x.value, p.x.unit), (p.z.value, p.z.unit)) for p in goal.points)
+    words = tuple(str(t) for t in command.hybrid.terms)
+    return (goal.kind, points, goal.path_file, goal.side, goal.degrees), words, command.duration_s
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        # to: bare numbers (the files' unit), every length unit, mixed, negative and decimal
+        ("WALK to (600, 200)", (("to", (((600.0, None), (200.0, None)),), None, None, None), ("WALK",), None)),
+        ("WALK to (6 m, 2 m)", (("to", (((6.0, "m"), (2.0, "m")),), None, None, None), ("WALK",), None)),
+        ("WALK to (6m,2cm)", (("to", (((6.0, "m"), (2.0, "cm")),), None, None, None), ("WALK",), None)),
+        ("WALK to (-1.5 MM, .5 in)", (("to", (((-1.5, "mm"), (0.5, "in")),), None, None, None), ("WALK",), None)),
+        ("WALK to (3 ft, -.25)", (("to", (((3.0, "ft"), (-0.25, None)),), None, None, None), ("WALK",), None)),
+        ("WALK TO (0, 0)", (("to", (((0.0, None), (0.0, None)),), None, None, None), ("WALK",), None)),
+        # with parts and a duration, as commands take them
+        (
+            "RUN to (1000, 0) with Upper-Body TALK",
+            (("to", (((1000.0, None), (0.0, None)),), None, None, None), ("RUN", "Upper-Body TALK"), None),
+        ),
+        (
+            "WALK and HAPPY to (1, 2) with Upper-Body WAVE for 5 sec",
+            (("to", (((1.0, None), (2.0, None)),), None, None, None), ("WALK", "HAPPY", "Upper-Body WAVE"), 5.0),
+        ),
+        (
+            "Full-Body WALK to (1, 2)",
+            (("to", (((1.0, None), (2.0, None)),), None, None, None), ("Full-Body WALK",), None),
+        ),
+        # along: points, a bare file name or a quoted path
+        (
+            "WALK along (0,0) (4,1) (6,5) for 20 sec",
+            (
+                ("along", (((0.0, None), (0.0, None)), ((4.0, None), (1.0, None)), ((6.0, None), (5.0, None))), None,
+                 None, None),
+                ("WALK",),
+                20.0,
+            ),
+        ),
+        ("WALK along path.json", (("along", (), "path.json", None, None), ("WALK",), None)),
+        ("WALK ALONG my-path_2.CSV", (("along", (), "my-path_2.CSV", None, None), ("WALK",), None)),
+        ('WALK along "paths/a b.csv"', (("along", (), "paths/a b.csv", None, None), ("WALK",), None)),
+        # TURN and FACE: a command of their own, parts after `with`
+        ("TURN left 90", (("turn", (), None, "left", 90.0), (), None)),
+        ("turn RIGHT 45.5 for 2 s", (("turn", (), None, "right", 45.5), (), 2.0)),
+        ("TURN left 90 with Upper-Body TALK", (("turn", (), None, "left", 90.0), ("Upper-Body TALK",), None)),
+        ("FACE (1 m, -2 m)", (("face", (((1.0, "m"), (-2.0, "m")),), None, None, None), (), None)),
+        (
+            "FACE (0, 5) with WAVE and Left-Arm BYE for 3 sec",
+            (("face", (((0.0, None), (5.0, None)),), None, None, None), ("WAVE", "Left-Arm BYE"), 3.0),
+        ),
+    ],
+)
+def test_goal_shapes(text: str, expected: tuple) -> None:
+    assert goal_shape(text) == expected
+
+
+def test_a_turn_is_a_signed_change_of_heading() -> None:
+    assert parse_command("TURN left 90").goal.turn_radians == pytest.approx(math.pi / 2)
+    assert parse_command("TURN right 45").goal.turn_radians == pytest.approx(-math.pi / 4)
+    with pytest.raises(ValueError):
+        _ = parse_command("FACE (1, 2)").goal.turn_radians
+
+
+def test_goal_positions_and_spelling_are_kept() -> None:
+    text = "  Walk  TO ( 6 m ,  -2.5 )  with Upper-Body TALK  for 2 s  # go"
+    command = parse_command(text)
+    goal = command.goal
+    assert (goal.column, goal.text) == (9, "TO ( 6 m ,  -2.5 )")
+    (point,) = goal.points
+    assert (point.column, point.text) == (12, "( 6 m ,  -2.5 )")
+    assert (point.x.column, point.z.column) == (14, 21)
+    assert command.source_text == "Walk  TO ( 6 m ,  -2.5 )  with Upper-Body TALK  for 2 s"
+    assert command.hybrid.links == (Link("with", 29),)
+    along = parse_command('WALK along  "p.json"').goal
+    assert (along.column, along.path_column) == (6, 13)
+    assert parse_command("TURN left 90").hybrid == Hybrid((), ())
+
+
+def test_soft_keywords_keep_names() -> None:
+    """The goal words are keywords only where a goal can stand: clip names and tags spelled like
+    them (old scripts) still parse as names everywhere else."""
+    assert shape(parse_command("turn_left and walk-right")) == (
+        ((None, "turn_left", False), "and", (None, "walk-right", False)),
+        None,
+    )
+    assert shape(parse_command("TURN for 2 sec")) == (((None, "TURN", False),), 2.0)  # a tag TURN
+    assert shape(parse_command("TURN")) == (((None, "TURN", False),), None)
+    assert shape(parse_command("FACE with Upper-Body LEFT")) == (
+        ((None, "FACE", False), "with", ("Upper-Body", "LEFT", False)),
+        None,
+    )
+    assert shape(parse_command("WALK and left and right and m and in")) == (
+        ((None, "WALK", False), "and", (None, "left", False), "and", (None, "right", False), "and",
+         (None, "m", False), "and", (None, "in", False)),
+        None,
+    )
+    assert shape(parse_command("to with along")) == (((None, "to", False), "with", (None, "along", False)), None)
+    assert shape(parse_command("Upper-Body to with Left-Arm along for 1 s")) == (
+        (("Upper-Body", "to", False), "with", ("Left-Arm", "along", False)),
+        1.0,
+    )
+    assert shape(parse_command("Left-Arm left")) == ((("Left-Arm", "left", False),), None)
+    assert parse_command("TURN and WALK to (1, 2)").goal.kind == "to"
+    # what does change: a motion `to`/`along` after a graph name at the end, a graph named turn/face
+    assert syntax_error("Upper-Body to").problems[0].message == (
+        "expected a point '(x, z)' after 'to', found the end of the line"
+    )
+    assert syntax_error("turn WAVE").problems[0].message == (
+        "expected 'left' or 'right' after 'turn', found 'WAVE'"
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "column", "message"),
+    [
+        ("WALK to (1, )", 13, "expected a number after ',', found the character ')'"),
+        ("WALK to", 8, "expected a point '(x, z)' after 'to', found the end of the line"),
+        ("WALK to 1, 2", 9, "expected a point '(x, z)' after 'to', found the number 1"),
+        ("WALK to (1 2)", 12, "expected a length unit (m, cm, mm, in, ft) or ',' after 1, found the number 2"),
+        ("WALK to (6 km, 2)", 12, "expected a length unit (m, cm, mm, in, ft) or ',' after 6, found 'km'"),
+        (
+            "WALK to (6 s, 2)",
+            12,
+            "expected a length unit (m, cm, mm, in, ft) or ',' after 6, found the time unit 's'",
+        ),
+        ("WALK to (1, 2", 14, "expected a length unit (m, cm, mm, in, ft) or ')' after 2, found the end of the line"),
+        ("WALK to (1e3, 2)", 11, "expected a length unit (m, cm, mm, in, ft) or ',' after 1, found 'e3'"),
+        ("WALK to (" + "9" * 400 + ", 1)", 10, "number is too large"),
+        (
+            "WALK to (1, 2) m",
+            16,
+            "expected 'and', 'with', 'for' or the end of the line after ')', found 'm'",
+        ),
+        ("WALK along (1,2)", 6, "a path needs at least two points (for one, say 'to (x, z)')"),
+        (
+            "WALK along",
+            11,
+            "expected a point '(x, z)' or a path file (.json or .csv) after 'along', found the end of the line",
+        ),
+        ("WALK along path.txt", 12, "a path file is .json or .csv, found 'path.txt'"),
+        ('WALK along  ""', 13, "a path file is .json or .csv, found ''"),
+        ("WALK along (0, 0) p.json", 19, "expected a point '(x, z)', 'and', 'with', 'for' or the end of the line"
+         " after ')', found 'p.json'"),
+        ("TURN up 90", 6, "expected 'left' or 'right' after 'TURN', found 'up'"),
+        ("TURN 90", 6, "expected 'left' or 'right' after 'TURN', found the number 90"),
+        ("TURN left", 10, "expected a number after 'left', found the end of the line"),
+        ("TURN left 0", 11, "a turn is more than 0 and at most 360 degrees, found 0"),
+        ("TURN right  -90", 13, "a turn is more than 0 and at most 360 degrees, found -90"),
+        ("TURN left 400", 11, "a turn is more than 0 and at most 360 degrees, found 400"),
+        ("TURN left 90 and", 14, "expected 'with', 'for' or the end of the line after 90, found the keyword 'and'"),
+        ("FACE 1, 2", 6, "expected a point '(x, z)' after 'FACE', found the number 1"),
+        ("WALK to (1,2) with TALK to (3,4)", 25, "a command has one goal, and this is a second ('to' at column 6)"),
+        ("TURN left 90 with WALK to (1,2)", 24, "a command has one goal, and this is a second ('TURN' at column 1)"),
+        ("WALK with A to (3,4)", 13, "a goal moves the whole body: it goes with the first motion, before any 'with'"),
+        ("WALK to (1,2) to (3,4)", 15, "expected 'and', 'with', 'for' or the end of the line after ')', found 'to'"),
+        ("(1, 2)", 1, "expected a motion name or tag at the start of the command, found the character '('"
+         " (names use letters, digits, '_', '-' and '.')"),
+    ],
+)
+def test_goal_syntax_errors(text: str, column: int, message: str) -> None:
+    error = syntax_error(text)
+    (problem,) = error.problems
+    assert (problem.column, problem.message) == (column, message)
+    assert error.caret.split("\n")[1] == " " * (column - 1) + "^"
+    assert not LARK_NAMES.search(re.sub(r"'[^']*'", "", message))
+
+
 # --- completion ---------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
     ("text", "partial", "kinds"),
     [
-        ("", "", {"graph", "motion"}),
-        ("WA", "WA", {"graph", "motion"}),
-        ("WALK ", "", {"motion", "and", "with", "for", "end"}),
-        ("WALK with Upper-Body T", "T", {"motion", "and", "with", "for", "end"}),
+        ("", "", {"graph", "motion", "turn", "face"}),
+        ("WA", "WA", {"graph", "motion", "turn", "face"}),
+        ("WALK ", "", {"motion", "to", "along", "and", "with", "for", "end"}),
+        ("WALK with Upper-Body T", "T", {"motion", "and", "with", "for", "end"}),  # no goal after `with`
         ("WALK with Upper-Body TALK ", "", {"and", "with", "for", "end"}),
         ("WALK and ", "", {"graph", "motion"}),
         ("WALK for ", "", {"number"}),
@@ -352,6 +536,23 @@ def test_overlong_input_is_refused_fast() -> None:
         ("WALK and and ", "", set()),
         ("WALK # and ", "", set()),
         ("WALK ! ", "", set()),
+        # goals
+        ("Upper-Body TALK ", "", {"to", "along", "and", "with", "for", "end"}),
+        ("WALK to ", "", {"point"}),
+        ("WALK to (", "", {"number"}),
+        ("WALK to (6 ", "", {"length", "comma"}),
+        ("WALK to (6 c", "c", {"length", "comma"}),
+        ("WALK to (6 m, -2", "-2", {"number"}),  # the cursor in a number
+        ("WALK to (6 m, 2 m", "m", {"length", "close"}),
+        ("WALK to (6 m, 2 m) ", "", {"and", "with", "for", "end"}),
+        ("WALK along ", "", {"point", "file"}),
+        ("WALK along (0, 0) ", "", {"point", "and", "with", "for", "end"}),
+        ("TURN ", "", {"direction"}),
+        ("TURN r", "r", {"direction"}),
+        ("TURN left ", "", {"number"}),
+        ("TURN left 90 ", "", {"with", "for", "end"}),
+        ("FACE ", "", {"point"}),
+        ("TURN for ", "", {"number"}),  # a tag TURN
     ],
 )
 def test_completion_context(text: str, partial: str, kinds: set[str]) -> None:
@@ -361,7 +562,7 @@ def test_completion_context(text: str, partial: str, kinds: set[str]) -> None:
 # --- generated and fuzzed input -----------------------------------------------------------------
 
 ASCII_WORDS = st.from_regex(r"[A-Za-z_][A-Za-z0-9_.\-]{0,12}", fullmatch=True).filter(
-    lambda w: w.lower() not in RESERVED
+    lambda w: w.lower() not in RESERVED | SOFT
 )
 KEYWORD_CASES = st.sampled_from(sorted(RESERVED)).flatmap(
     lambda w: st.tuples(*(st.sampled_from((c.lower(), c.upper())) for c in w)).map("".join)
@@ -370,6 +571,8 @@ VOCABULARY = st.one_of(
     KEYWORD_CASES,
     ASCII_WORDS,
     st.sampled_from(["Sub", "Upper-Body", "WALK", "IDLE", "10", "2.5", "0", "-", ".", "#", "!"]),
+    st.sampled_from(["to", "along", "TURN", "FACE", "left", "right", "(", ")", ",", "-2.5", ".5", "m", "in"]),
+    st.sampled_from(['"p.json"', "p.csv", '"', "(1, 2)", "(-3 m,4cm)"]),
     st.from_regex(r"[0-9]{1,4}(\.[0-9]{1,3})?", fullmatch=True),
 )
 BLANKS = st.sampled_from([" ", "  ", "\t", " # note ", "\n", "\r\n", "\r", ""])
@@ -379,10 +582,11 @@ FUZZ = budget(25)
 
 
 @st.composite
-def valid_commands(draw: st.DrawFn) -> tuple[str, tuple]:
-    """A command drawn from the grammar itself, with the shape it must parse to."""
+def valid_commands(draw: st.DrawFn) -> tuple[str, tuple, tuple | None]:
+    """A command drawn from the grammar itself, with the shape it must parse to and its goal."""
     items: list = []
     parts: list[str] = []
+    first_end = 0
     for i in range(draw(st.integers(1, 4))):
         if i:
             op = draw(st.sampled_from(["and", "with"]))
@@ -392,6 +596,15 @@ def valid_commands(draw: st.DrawFn) -> tuple[str, tuple]:
         word = draw(ASCII_WORDS)
         items.append((graph, word, graph is not None and graph.lower() == "sub"))
         parts.extend([word] if graph is None else [graph, word])
+        first_end = first_end or len(parts)
+    goal = None
+    if draw(st.booleans()):  # `to (x, z)` after the first term, in any unit or none
+        x, z = draw(st.integers(-10_000, 10_000)) / 100, draw(st.integers(-10_000, 10_000)) / 100
+        unit = draw(st.sampled_from([None, "m", "cm", "MM", "in", "ft"]))
+        written = f"{x:g}" if unit is None else f"{x:g}{draw(st.sampled_from(['', ' ']))}{unit}"
+        keyword = draw(st.sampled_from(["to", "TO", "To"]))
+        parts[first_end:first_end] = [keyword, f"({written},", f"{z:g})"]
+        goal = (x, None if unit is None else unit.lower(), z)
     seconds = None
     if draw(st.booleans()):
         value = draw(st.integers(1, 10_000))
@@ -400,22 +613,27 @@ def valid_commands(draw: st.DrawFn) -> tuple[str, tuple]:
         parts.extend(["for", str(value), unit])
     gaps = draw(st.lists(st.sampled_from([" ", "  ", "\t"]), min_size=len(parts), max_size=len(parts)))
     text = "".join(g + p for g, p in zip(gaps, parts, strict=True))
-    return text, (tuple(items), seconds)
+    return text, (tuple(items), seconds), goal
 
 
 @PROPERTY
 @given(valid_commands())
-def test_generated_commands_parse_to_their_shape(case: tuple[str, tuple]) -> None:
-    text, expected = case
+def test_generated_commands_parse_to_their_shape(case: tuple[str, tuple, tuple | None]) -> None:
+    text, expected, goal = case
     command = parse_command(text)
     assert shape(command) == expected
     assert command.source_text == text.strip()
+    if goal is None:
+        assert command.goal is None
+    else:
+        (point,) = command.goal.points
+        assert (point.x.value, point.x.unit, point.z.value, point.z.unit) == (*goal, None)
 
 
 def check_positions(command: Command, line: str) -> None:
     """Every position the AST reports points at what it says is there."""
     hybrid = command.hybrid
-    assert len(hybrid.links) == len(hybrid.terms) - 1
+    assert len(hybrid.links) == max(len(hybrid.terms) - 1, 0)
     assert line[command.column - 1 :].startswith(command.source_text)
     for term in hybrid.terms:
         assert line[term.column - 1 :].startswith(term.graph or term.word)
@@ -424,6 +642,13 @@ def check_positions(command: Command, line: str) -> None:
         assert line[link.column - 1 : link.column - 1 + len(link.op)].lower() == link.op
     if command.duration_s is not None:
         assert 0 < command.duration_s < float("inf")
+    goal = command.goal
+    if goal is not None:
+        assert line[goal.column - 1 :].startswith(goal.text) and goal.text.split()[0].lower() == goal.kind
+        for point in goal.points:
+            assert line[point.column - 1 :].startswith(point.text)
+            for c in (point.x, point.z):
+                assert float(re.match(r"-?[0-9.]+", line[c.column - 1 :]).group()) == c.value
 
 
 def check_error(error: ScriptSyntaxError, lines: list[str]) -> None:

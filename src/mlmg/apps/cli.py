@@ -355,14 +355,18 @@ def run(
 def explain(
     graph_path: Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")],
     command: Annotated[str, typer.Argument(help="A Motion Script command, e.g. 'WALK and BYE'.")],
+    setting: SetOption = None,
 ) -> None:
-    """Show which graph and clips each term of a command goes to, and why."""
+    """Show which graph and clips each term of a command goes to, and why, and where its goal takes the root
+    (path files are read from the current folder; --set units=cm names the files' length unit)."""
     from mlmg.graph.store import load_graph
     from mlmg.script import parse_command
     from mlmg.script.resolver import Resolver
 
+    units = settings_from(setting).units or None
     graph = load_graph(graph_path)
-    console.print(Resolver(graph).resolve(parse_command(command)).explain(graph), highlight=False)
+    resolver = Resolver(graph, units=units, folder=Path("."))
+    console.print(resolver.resolve(parse_command(command)).explain(graph), highlight=False)
 
 
 @app.command()

@@ -27,7 +27,7 @@ from mlmg.motion.bvh import save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.names import did_you_mean
 from mlmg.runtime.controller import Controller, Settings
-from mlmg.script.parser import completion_context, parse_command
+from mlmg.script.parser import LENGTH_UNITS, completion_context, parse_command
 from mlmg.script.resolver import Resolution
 from mlmg.script.runner import ScriptRunner
 
@@ -49,7 +49,18 @@ META = {
     ":quit": "leave (so does Ctrl-D)",
 }
 _META_NAMES = tuple(key.split()[0] for key in META) + (":exit",)
-_KEYWORDS = {"and": ("and",), "with": ("with",), "for": ("for",), "unit": ("sec", "min")}
+_KEYWORDS = {
+    "and": ("and",),
+    "with": ("with",),
+    "for": ("for",),
+    "unit": ("sec", "min"),
+    "to": ("to",),
+    "along": ("along",),
+    "turn": ("TURN",),
+    "face": ("FACE",),
+    "direction": ("left", "right"),
+    "length": LENGTH_UNITS,
+}
 
 
 class Completer:
@@ -129,7 +140,8 @@ class Session:
     ):
         self.graph = graph
         self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit, settings=settings)
-        self.runner = ScriptRunner(self.controller, record=False)  # the session keeps a bounded recording
+        # the session keeps a bounded recording; path files (WALK along p.json) are the current folder's
+        self.runner = ScriptRunner(self.controller, record=False, folder=Path("."))
         capacity = max(1, int(round(record_seconds * graph.fps)))
         self.recorder = Recorder(graph.skeleton.n_joints, capacity, dtype=np.float64)
         self.out = out
@@ -248,6 +260,10 @@ class Session:
         self.say("  A with B                B on a graph below A's ('Sub MOTION': the next layer down)")
         self.say("  A and B                 one motion with both tags, else A and B on nested graphs")
         self.say("  ... for N sec|min       hold once reached (the REPL plays on afterwards)")
+        self.say("  WALK to (6 m, 2 m)      go there (x, z; bare numbers in the files' unit), then stand")
+        self.say("  WALK along (0,0) (4,1)  follow the points (or a .json/.csv path file), then stand")
+        self.say("  TURN left|right DEG     turn the body by that many degrees (parts after 'with')")
+        self.say("  FACE (x, z)             turn the body to face the point (parts after 'with')")
         for key, what in META.items():
             self.say(f"  {key:<22}  {what}")
         self.say("Tab completes graph names, clip names, tags and keywords.")

@@ -1,15 +1,19 @@
 """The Motion Script syntax tree: what was written and where, before any name means anything.
 
 Names are resolved later against a graph (the planner's job), so every node keeps the user's
-spelling and 1-based line/column: later errors and ``explain`` can point back at the text.
+spelling and 1-based line/column: later errors and ``explain`` can point back at the text. Goal
+clauses keep their numbers as written too: which length unit bare numbers are in is the graph's
+to say (``graph.units``), and a path file is read by the resolver, not the parser.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 Operator = Literal["and", "with"]
+GoalKind = Literal["to", "along", "turn", "face"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,14 +47,15 @@ class Link:
 class Hybrid:
     """A <hybrid-command>, flat: ``links[i]`` joins ``terms[i]`` and ``terms[i + 1]``.
 
-    The grammar is right-associative, so ``A with B and C`` reads ``A with (B and C)``.
+    The grammar is right-associative, so ``A with B and C`` reads ``A with (B and C)``. It is
+    empty only in a ``TURN``/``FACE`` command without parts: the goal is all it asks.
     """
 
     terms: tuple[Term, ...]
     links: tuple[Link, ...]
 
     def __post_init__(self) -> None:
-        if not self.terms or len(self.links) != len(self.terms) - 1:
+        if len(self.links) != max(len(self.terms) - 1, 0):
             raise ValueError("a hybrid command needs n terms and n - 1 links")
 
     @property
@@ -60,8 +65,50 @@ class Hybrid:
 
 
 @dataclass(frozen=True, slots=True)
+class Coordinate:
+    """One number of a point, with the length unit written after it (lower case), if any."""
+
+    value: float
+    unit: str | None  # "m", "cm", "mm", "in" or "ft"; None: the graph's own unit
+    column: int
+
+
+@dataclass(frozen=True, slots=True)
+class Point:
+    """Ground coordinates ``(x, z)`` as written."""
+
+    x: Coordinate
+    z: Coordinate
+    column: int  # the "("
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class GoalClause:
+    """Where a command sends the root: ``to`` a point, ``along`` points or a path file, a
+    ``turn`` to the ``side`` by ``degrees`` or to ``face`` a point."""
+
+    kind: GoalKind
+    column: int  # the keyword
+    text: str  # the clause as written
+    points: tuple[Point, ...] = ()
+    path_file: str | None = None  # ``along FILE``, without quotes
+    path_column: int = 0  # where FILE is written
+    side: Literal["left", "right"] | None = None  # ``turn``
+    degrees: float | None = None  # ``turn``, as written
+
+    @property
+    def turn_radians(self) -> float:
+        """A turn's change of heading: positive to the left (about +Y, as headings are)."""
+        if self.degrees is None:
+            raise ValueError("not a turn")
+        return math.radians(self.degrees) * (1.0 if self.side == "left" else -1.0)
+
+
+@dataclass(frozen=True, slots=True)
 class Command:
-    """One line of Motion Script: a hybrid command, held for ``duration_s`` seconds if given."""
+    """One line of Motion Script: a hybrid command, held for ``duration_s`` seconds if given,
+    with a goal for the root if it names one."""
 
     hybrid: Hybrid
     duration_s: float | None  # None: no ``for``, the command holds until the next one
@@ -69,6 +116,7 @@ class Command:
     column: int  # where ``source_text`` starts in its line
     source_text: str  # the command as written, without comment or surrounding blanks
     duration_text: str | None  # the time as written, e.g. "2.5 sec"
+    goal: GoalClause | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,7 +21,8 @@ from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedCharacters, UnexpectedToken
 
 from mlmg.errors import ScriptError
-from mlmg.script.ast import Command, Hybrid, Link, Operator, Script, Term
+from mlmg.motion.units import METRES
+from mlmg.script.ast import Command, Coordinate, GoalClause, GoalKind, Hybrid, Link, Operator, Point, Script, Term
 
 if TYPE_CHECKING:
     from lark.parsers.lalr_interactive_parser import InteractiveParser
@@ -31,13 +32,34 @@ MAX_SCRIPT_CHARS = 1_000_000  # a whole script
 
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 _UNIT_SECONDS = {"SEC": 1.0, "MIN": 60.0}
+LENGTH_UNITS = tuple(METRES)  # what may follow a coordinate: m, cm, mm, in, ft
+PATH_SUFFIXES = (".json", ".csv")  # what ``along FILE`` reads
+
+# Soft keywords: the lexer reads them as WORDs, _soft() makes one its keyword where the grammar
+# takes it (see grammar.lark). Where a motion word is taken too (a command's start, after a
+# word), a word followed by a stop token below stays a word, so `TURN for 2 sec` is a tag TURN.
+_SOFT = {"to": "TO", "along": "ALONG", "turn": "TURN", "face": "FACE", "left": "LEFT", "right": "RIGHT"}
+_SOFT.update(dict.fromkeys(LENGTH_UNITS, "LENGTH"))
+_STOPS = {"AND", "WITH", "FOR", "SEC", "MIN"}
+_STOPS_AT_START = _STOPS | {"$END"}  # `TURN` alone is a tag, `WALK to` alone a goal cut short
+_GOALS = {"TO", "ALONG", "TURN", "FACE"}  # optional: named in a message only if nothing else fits
 
 # How a message names what the grammar would have taken, in the order it lists them.
-# SEC and MIN are always acceptable together, so SEC speaks for both.
+# SEC and MIN are always acceptable together, so SEC speaks for both; LEFT for RIGHT.
 _EXPECTED_WORDS = (
     ("WORD", "a motion name or tag"),
+    ("LPAR", "a point '(x, z)'"),
+    ("STRING", "a path file (.json or .csv)"),
     ("NUMBER", "a number"),
+    ("LENGTH", "a length unit (" + ", ".join(LENGTH_UNITS) + ")"),
+    ("COMMA", "','"),
+    ("RPAR", "')'"),
+    ("LEFT", "'left' or 'right'"),
     ("SEC", "'sec' or 'min'"),
+    ("TURN", "'TURN'"),
+    ("FACE", "'FACE'"),
+    ("TO", "'to'"),
+    ("ALONG", "'along'"),
     ("AND", "'and'"),
     ("WITH", "'with'"),
     ("FOR", "'for'"),
@@ -50,8 +72,21 @@ _KINDS = {
     "NUMBER": "number",
     "SEC": "unit",
     "MIN": "unit",
+    "TO": "to",
+    "ALONG": "along",
+    "TURN": "turn",
+    "FACE": "face",
+    "LEFT": "direction",
+    "RIGHT": "direction",
+    "LENGTH": "length",
+    "LPAR": "point",
+    "COMMA": "comma",
+    "RPAR": "close",
+    "STRING": "file",
     "$END": "end",
 }
+_PUNCTUATION = ("LPAR", "RPAR", "COMMA")
+_KEYWORD_TOKENS = ("AND", "WITH", "FOR", "TO", "ALONG", "TURN", "FACE", "LEFT", "RIGHT")
 _EXCERPT_BEFORE = 50  # a long line is shown as a window this far left of the caret ...
 _EXCERPT_WIDTH = 100  # ... and this wide
 _QUOTE_MAX = 40  # longest word quoted whole in a message
@@ -155,7 +190,9 @@ def parse_script(text: str, source: str | Path | None = None) -> Script:
 def completion_context(text: str) -> tuple[str, frozenset[str]]:
     """Split REPL input before the cursor into the word being typed and what may stand there.
 
-    The kinds are "graph", "motion", "and", "with", "for", "number", "unit" and "end". They are
+    The kinds are "graph", "motion", "file" (a path file after ``along``), "and", "with", "for",
+    "to", "along", "turn", "face", "direction" (``left``/``right``), "point" (its "("), "comma",
+    "close" (its ")"), "number", "length" (a length unit), "unit" (a time unit) and "end". They are
     empty when the input before the word is already wrong or the cursor is in a comment, so the
     REPL offers nothing rather than something that cannot parse.
     """
@@ -165,16 +202,21 @@ def completion_context(text: str) -> tuple[str, frozenset[str]]:
     partial, before = text[start:], text[:start]
     if len(text) > MAX_LINE_CHARS or "#" in before or _LINE_BREAK.search(before):
         return partial, frozenset()
-    parser, tokens, stop = _read(before)
+    parser, tokens, stop = _read(before, complete=True)
     if stop is not None:
         return partial, frozenset()
     kinds: set[str] = set()
     for name in parser.accepts():
         if name == "WORD":
-            after_word = bool(tokens) and tokens[-1].type == "WORD"
-            kinds.update(("motion",) if after_word else ("graph", "motion"))
+            previous = tokens[-1].type if tokens else None
+            if previous == "ALONG":
+                kinds.add("file")
+            else:
+                kinds.update(("motion",) if previous == "WORD" else ("graph", "motion"))
         else:
             kinds.add(_KINDS[name])
+    if any(t.type in ("WITH", "TO", "ALONG", "TURN", "FACE") for t in tokens):
+        kinds -= {"to", "along"}  # one goal, before any `with`: the grammar alone would take more
     return partial, frozenset(kinds)
 
 
@@ -198,8 +240,9 @@ def _parse_line(text: str, number: int) -> Command | SyntaxProblem:
     parser, tokens, stop = _read(code)
     if isinstance(stop, UnexpectedToken):
         token = tokens.pop()
-        found = _found_token(token)
-        return _problem(text, number, tokens, token.type, found, token.start_pos + 1)
+        if token.type in _PUNCTUATION:  # as before points had them: a character names cannot hold
+            return _problem(text, number, tokens, "CHAR", _found_char(token.value), token.start_pos + 1)
+        return _problem(text, number, tokens, token.type, _found_token(token), token.start_pos + 1)
     if isinstance(stop, UnexpectedCharacters):
         found = _found_char(code[stop.pos_in_stream])
         return _problem(text, number, tokens, "CHAR", found, stop.pos_in_stream + 1)
@@ -213,21 +256,44 @@ def _parse_line(text: str, number: int) -> Command | SyntaxProblem:
 
 
 def _read(
-    code: str,
+    code: str, *, complete: bool = False
 ) -> tuple[InteractiveParser, list[Token], UnexpectedToken | UnexpectedCharacters | None]:
-    """Lex and parse ``code`` token by token, stopping at the first error (without ``$END``).
+    """Lex ``code``, then parse it token by token, stopping at the first error (without ``$END``).
 
-    Returns the parser, the tokens read (the last one is the rejected one if a token stopped
-    it) and what stopped it, if anything.
+    Returns the parser, the tokens fed (the last one is the rejected one if a token stopped it)
+    and what stopped it, if anything: a token the grammar did not take, or, once every token
+    before it was taken, a character no token starts with. ``complete``: the code ends where a
+    word is being typed, so a soft keyword at its end has something (unknown) after it.
     """
-    parser = _lark().parse_interactive(code)
-    tokens: list[Token] = []
+    lexed: list[Token] = []
+    bad: UnexpectedCharacters | None = None
     try:
-        for token in parser.iter_parse():
-            tokens.append(token)
-    except (UnexpectedToken, UnexpectedCharacters) as exc:
-        return parser, tokens, exc
-    return parser, tokens, None
+        lexed.extend(_lark().lex(code))
+    except UnexpectedCharacters as exc:
+        bad = exc
+    parser = _lark().parse_interactive()
+    tokens: list[Token] = []
+    for i, token in enumerate(lexed):
+        after = lexed[i + 1].type if i + 1 < len(lexed) else None if complete or bad else "$END"
+        token = _soft(token, parser.choices(), after)
+        tokens.append(token)
+        try:
+            parser.feed_token(token)
+        except UnexpectedToken as exc:
+            return parser, tokens, exc
+    return parser, tokens, bad
+
+
+def _soft(token: Token, choices: dict, after: str | None) -> Token:
+    """A WORD spelled like a soft keyword becomes that keyword where the grammar takes it, unless
+    a motion word fits there too and the token ``after`` it (None: not known yet) says it is one."""
+    kind = _SOFT.get(token.value.casefold()) if token.type == "WORD" else None
+    if kind is None or kind not in choices:
+        return token
+    stops = _STOPS_AT_START if kind in ("TURN", "FACE") else _STOPS
+    if "WORD" in choices and after in stops:
+        return token
+    return Token.new_borrow_pos(kind, token.value, token)
 
 
 def _problem(
@@ -248,14 +314,19 @@ def _problem(
     for token in tokens:
         parser.feed_token(token)
     expected = parser.accepts()
+    if expected - _GOALS:
+        expected -= _GOALS
+    if "STRING" in expected:  # after `along` a word is a path file
+        expected.discard("WORD")
     prev = tokens[-1] if tokens else None
     wanted = [words for name, words in _EXPECTED_WORDS if name in expected]
     where = "at the start of the command" if prev is None else f"after {_said(prev)}"
-    message = f"expected {_or(wanted)} {where}, found {found}{_hint(expected, kind)}"
+    after_word = prev is not None and prev.type == "WORD"
+    message = f"expected {_or(wanted)} {where}, found {found}{_hint(expected, kind, after_word)}"
     return SyntaxProblem(number, column, message, text)
 
 
-def _hint(expected: set[str], kind: str) -> str:
+def _hint(expected: set[str], kind: str, after_word: bool) -> str:
     """A reason to add to the message when the plain 'expected X, found Y' may puzzle."""
     if "WORD" in expected:
         return {
@@ -266,22 +337,35 @@ def _hint(expected: set[str], kind: str) -> str:
         }.get(kind, "")
     if expected == {"$END"}:
         return " (the time ends the command)"
-    if "AND" in expected and kind == "WORD":
+    if "AND" in expected and kind == "WORD" and after_word:
         return " (a term is at most a graph name and a motion name)"
     return ""
 
 
 def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Command | SyntaxProblem:
-    """Build the AST from the parse tree; the duration's value is checked here."""
-    hybrid_tree, *timed = tree.children
+    """Build the AST from the parse tree; numbers, paths and the goal's place are checked here."""
+    command_tree, *timed = tree.children
+    head, *rest = command_tree.children
+    goals: list[tuple[GoalClause, bool]] = []  # each goal, and whether it comes before any `with`
+    if head.data == "heading":
+        goals.append((_heading(head, text), True))
+        hybrid_tree = rest[-1] if rest else None
+    else:
+        hybrid_tree = head
     terms: list[Term] = []
     links: list[Link] = []
-    for child in hybrid_tree.children:
+    for child in hybrid_tree.children if hybrid_tree is not None else ():
         if isinstance(child, Tree):
-            terms.append(_term(child.children, number))
+            simple, *goal = child.children
+            terms.append(_term(simple.children, number))
+            if goal:
+                goals.append((_goal(goal[0], text), not any(link.op == "with" for link in links)))
         else:
             op: Operator = "and" if child.type == "AND" else "with"
             links.append(Link(op, child.start_pos + 1))
+    problem = _goal_problem(goals, number, text)
+    if problem is not None:
+        return problem
     duration_s: float | None = None
     duration_text: str | None = None
     if timed:
@@ -303,7 +387,86 @@ def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Com
         start + 1,
         text[start:end],
         duration_text,
+        goals[0][0] if goals else None,
     )
+
+
+def _goal_problem(goals: Sequence[tuple[GoalClause, bool]], number: int, text: str) -> SyntaxProblem | None:
+    """What is wrong with a command's goals as written: a number or path that cannot be one, a
+    second goal, or a goal after a ``with`` (the root moves the whole body, parts go along)."""
+    for goal, _ in goals:
+        problem = _goal_values(goal)
+        if problem is not None:
+            return SyntaxProblem(number, problem[0], problem[1], text)
+    if len(goals) > 1:
+        first, second = goals[0][0], goals[1][0]
+        message = f"a command has one goal, and this is a second ('{_keyword(first)}' at column {first.column})"
+        return SyntaxProblem(number, second.column, message, text)
+    if goals and not goals[0][1]:
+        message = "a goal moves the whole body: it goes with the first motion, before any 'with'"
+        return SyntaxProblem(number, goals[0][0].column, message, text)
+    return None
+
+
+def _goal_values(goal: GoalClause) -> tuple[int, str] | None:
+    """(column, message) of a goal's first bad value, if any."""
+    for point in goal.points:
+        for c in (point.x, point.z):
+            if not math.isfinite(c.value):
+                return c.column, "number is too large"
+    if goal.kind == "along" and goal.path_file is None and len(goal.points) < 2:
+        return goal.column, "a path needs at least two points (for one, say 'to (x, z)')"
+    if goal.path_file is not None and not goal.path_file.lower().endswith(PATH_SUFFIXES):
+        return goal.path_column, f"a path file is .json or .csv, found {_quote(goal.path_file)}"
+    if goal.degrees is not None and not 0 < goal.degrees <= 360:
+        column = goal.column + len(goal.text) - len(goal.text.split()[-1])
+        return column, f"a turn is more than 0 and at most 360 degrees, found {goal.degrees:g}"
+    return None
+
+
+def _keyword(goal: GoalClause) -> str:
+    return goal.text.split(None, 1)[0]
+
+
+def _heading(tree: Tree, text: str) -> GoalClause:
+    """``TURN left|right DEGREES`` or ``FACE (x, z)``."""
+    keyword = tree.children[0]
+    if keyword.type == "FACE":
+        return _clause("face", tree, text, points=(_point(tree.children[1], text),))
+    _, side, degrees = tree.children
+    return _clause("turn", tree, text, side=side.type.lower(), degrees=float(degrees))
+
+
+def _goal(tree: Tree, text: str) -> GoalClause:
+    """``to (x, z)``, ``along (x, z) (x, z) ...`` or ``along FILE``."""
+    keyword, *rest = tree.children
+    kind = "to" if keyword.type == "TO" else "along"
+    if rest and isinstance(rest[0], Token):  # a file: a bare name or a quoted path
+        name = rest[0].value[1:-1] if rest[0].type == "STRING" else rest[0].value
+        return _clause(kind, tree, text, path_file=name, path_column=rest[0].start_pos + 1)
+    return _clause(kind, tree, text, points=tuple(_point(p, text) for p in rest))
+
+
+def _clause(kind: GoalKind, tree: Tree, text: str, **values: object) -> GoalClause:
+    first, last = _span(tree)
+    return GoalClause(kind, first.start_pos + 1, text[first.start_pos : last.end_pos], **values)  # type: ignore[arg-type]
+
+
+def _point(tree: Tree, text: str) -> Point:
+    _, x, _, z, _ = tree.children
+    first, last = _span(tree)
+    return Point(_coordinate(x), _coordinate(z), first.start_pos + 1, text[first.start_pos : last.end_pos])
+
+
+def _coordinate(tree: Tree) -> Coordinate:
+    value, *unit = tree.children
+    return Coordinate(float(value), unit[0].value.lower() if unit else None, value.start_pos + 1)
+
+
+def _span(tree: Tree) -> tuple[Token, Token]:
+    """The first and last token of a subtree."""
+    tokens = list(tree.scan_values(lambda v: isinstance(v, Token)))
+    return tokens[0], tokens[-1]
 
 
 def _term(words: Sequence[Token], number: int) -> Term:
@@ -323,10 +486,12 @@ def _said(token: Token) -> str:
 
 def _found_token(token: Token) -> str:
     """What stood where the grammar expected something else."""
-    if token.type in ("AND", "WITH", "FOR"):
+    if token.type in _KEYWORD_TOKENS:
         return f"the keyword {_quote(token.value)}"
     if token.type in ("SEC", "MIN"):
         return f"the time unit {_quote(token.value)}"
+    if token.type == "LENGTH":
+        return f"the length unit {_quote(token.value)}"
     if token.type == "NUMBER":
         return f"the number {_clip(token.value)}"
     return _quote(token.value)

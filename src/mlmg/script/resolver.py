@@ -6,7 +6,9 @@ Semantics (thesis ch. 5; docs/architecture.md, "Motion Script meaning"):
 - ``A with B``: B goes on a graph below A's (``Sub`` names the next layer down);
 - ``A and B``: one motion that has both if a graph has one, else A and B split over two
   nested graphs that can run at once;
-- a command on layer L hands back every active layer below L that it does not name.
+- a command on layer L hands back every active layer below L that it does not name;
+- a goal (``to``, ``along``, ``TURN``, ``FACE``) steers the root (``goals.py``); ``TURN`` and
+  ``FACE`` name no motion, so the terms after their ``with`` go below the root.
 Errors point at the word with a caret and list close matches.
 """
 
@@ -14,11 +16,13 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from pathlib import Path
 
 from mlmg.errors import ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.names import did_you_mean
 from mlmg.script.ast import Command, Term
+from mlmg.script.goals import GoalProblem, Lengths, ScriptGoal, resolve_goal
 from mlmg.script.parser import SyntaxProblem
 
 
@@ -40,9 +44,14 @@ class Resolution:
     assignments: tuple[Assignment, ...]
     releases: tuple[int, ...]
     notes: tuple[str, ...]
+    goal: ScriptGoal | None = None  # in the files' units; TURN and FACE made absolute at the start
+    goal_said: tuple[str, ...] = ()  # what explain says of the goal
 
     def explain(self, graph: MultiLayerGraph) -> str:
         lines = [f"{self.command.source_text}"]
+        if self.goal_said:
+            lines.append(f"  goal: {self.goal_said[0]}")
+            lines += [f"  {said}" for said in self.goal_said[1:]]
         for a in self.assignments:
             names = ", ".join(graph.clip_names[c] for c in a.clips)
             words = " and ".join(str(t) for t in a.terms)
@@ -67,10 +76,16 @@ class _Problem(Exception):
 
 
 class Resolver:
-    """Resolves commands against one graph; built once, used for every command."""
+    """Resolves commands against one graph; built once, used for every command.
 
-    def __init__(self, graph: MultiLayerGraph):
+    ``units`` is the files' length unit for goals (None: guessed from the figure's height);
+    ``folder`` is where ``along FILE`` reads path files from (None: they are refused, as for the
+    commands a browser sends)."""
+
+    def __init__(self, graph: MultiLayerGraph, *, units: str | None = None, folder: Path | None = None):
         self.graph = graph
+        self.lengths = Lengths.of(graph, units)
+        self.folder = folder
         self.order = [int(i) for i in graph.tree.order]
         self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
         # what a motion word may be on each layer: the names and layer tags of its graph's clips
@@ -198,22 +213,34 @@ class Resolver:
 
     # --- commands --------------------------------------------------------------------------
 
-    def resolve(self, command: Command) -> Resolution:
-        """Place every term of a command, or raise a ScriptError pointing at the first bad one."""
+    def resolve(self, command: Command, *, folder: Path | None = None) -> Resolution:
+        """Place every term of a command and resolve its goal (path files read from ``folder``,
+        else the resolver's), or raise a ScriptError pointing at the first bad term."""
         try:
-            return self._resolve(command)
+            resolution = self._resolve(command)
         except _Problem as problem:
             raise term_error(command, problem.term, problem.message, problem.column) from None
+        if command.goal is None:
+            return resolution
+        try:
+            goal, said = resolve_goal(command.goal, command, self.lengths, folder or self.folder)
+        except GoalProblem as problem:
+            raise term_error(command, None, problem.message, problem.column) from None
+        return Resolution(command, resolution.assignments, resolution.releases, resolution.notes, goal, tuple(said))
 
     def _resolve(self, command: Command) -> Resolution:
-        groups: list[list[Term]] = [[command.hybrid.terms[0]]]
-        for link, term in zip(command.hybrid.links, command.hybrid.terms[1:], strict=True):
+        terms = command.hybrid.terms
+        groups: list[list[Term]] = [[terms[0]]] if terms else []
+        for link, term in zip(command.hybrid.links, terms[1:], strict=True):
             if link.op == "and":
                 groups[-1].append(term)
             else:
                 groups.append([term])
         assignments: list[Assignment] = []
         scope, above = list(self.order), None
+        if command.goal is not None and command.goal.kind in ("turn", "face"):  # the root's, without a motion
+            root = self.graph.root_layer
+            scope, above = list(self.graph.tree.descendants[root]), root
         for group in groups:
             if not scope:
                 raise _Problem(group[0], f"there is no graph below {self.graph.layers[above].name} for it")

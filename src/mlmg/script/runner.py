@@ -6,6 +6,7 @@ every frame that played."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -41,13 +42,14 @@ class _Active:
 class ScriptRunner:
     """Applies commands to a controller and steps it; with ``record`` (the default),
     ``rotations``/``translations`` keep every frame that played (a live server keeps its own,
-    bounded recording and passes ``record=False``)."""
+    bounded recording and passes ``record=False``). ``folder``: where a command's path files
+    are read from (None: refused; a script's own are read from its folder)."""
 
-    def __init__(self, controller: Controller, *, record: bool = True):
+    def __init__(self, controller: Controller, *, record: bool = True, folder: Path | None = None):
         self.controller = controller
         self.record = record
         self.graph = controller.graph
-        self.resolver = Resolver(self.graph)
+        self.resolver = Resolver(self.graph, units=controller.settings.units or None, folder=folder)
         self.current: _Active | None = None
         self.queue: list[Resolution] = []
         self.rotations: list[np.ndarray] = []
@@ -63,14 +65,16 @@ class ScriptRunner:
     def resolve_script(self, script: Script) -> list[Resolution]:
         """Resolve every line first, so a script with bad lines plays nothing and lists them all.
 
-        Rule 1 is checked across lines too: a line that names only a child layer takes over from
+        Path files are read from the script's folder (the current one for a script without a
+        file). Rule 1 is checked across lines too: a line that names only a child layer takes over from
         whatever the lines before leave its parent showing, and that is known before playing.
         """
         out, errors = [], []
         showing = self._showing_now()
+        folder = Path(script.source).parent if script.source else Path(".")
         for command in script.commands:
             try:
-                resolution = self.resolver.resolve(command)
+                resolution = self.resolver.resolve(command, folder=folder)
                 showing = self._showing_after(resolution, showing)
                 out.append(resolution)
             except ScriptError as exc:

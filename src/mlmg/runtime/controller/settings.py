@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from mlmg.errors import RequestError
+from mlmg.motion.units import METRES
 from mlmg.names import did_you_mean
 
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
@@ -48,6 +49,10 @@ class Settings:
     ``early_start`` (off) lets a request's last transition start early, within its basin: 0.98 /
     0.93 / 1.38 s for 1 / 2 / 3 layers, the 1- and 3-layer mean RMS 0.6 and 0.9 % higher
     (benchmarks/runtime.py).
+
+    ``units`` is not the controller's: it names the length unit of the graph's files for Motion
+    Script's goals (``WALK to (6 m, 2 m)``), where the figure's height does not tell it
+    (``mlmg.motion.units``); ``--set units=cm`` reaches run, repl, serve and explain alike.
     """
 
     min_rate: float = 0.8
@@ -56,6 +61,7 @@ class Settings:
     keep_compatible: bool = True  # keep a child's motion across a parent change when it fits (measured better)
     keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x to the current one
     request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+    units: str = ""  # the files' length unit for Motion Script goals (m, cm, mm, in, ft); "": guessed (graph.units)
     fade_in_seconds: float = 3.0  # a part whose graph has no way to its target this soon blends in (inf: off)
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
@@ -79,6 +85,8 @@ class Settings:
             raise RequestError(f"fade_in_seconds must be a positive number of seconds, not {self.fade_in_seconds}")
         if not 0 < self.inertia_halflife < float("inf"):
             raise RequestError(f"inertia_halflife must be a positive number of seconds, not {self.inertia_halflife}")
+        if self.units and self.units not in METRES:
+            raise RequestError(f"units must be one of {', '.join(METRES)} (or empty: guessed), not {self.units!r}")
         if not 0 < self.min_rate <= 1 <= self.max_rate:
             raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
 
