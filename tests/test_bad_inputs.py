@@ -112,6 +112,10 @@ def workspace(sample: Path, folder: Path) -> Path:
         (folder / "mlmg" / stored.name).symlink_to(stored)
     make_graphs(sample, folder / "mlmg")
     (folder / "sample.mlmg").symlink_to(sample)
+    (folder / "paths").mkdir()  # path files git cannot hold: a FIFO no one writes, a 2 MiB file
+    os.mkfifo(folder / "paths" / "fifo.json")
+    with open(folder / "paths" / "huge.csv", "wb") as fh:
+        fh.truncate(2 << 20)
     return folder
 
 

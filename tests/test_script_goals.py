@@ -207,12 +207,12 @@ def test_path_files_that_are_not_files_or_too_big_are_refused_at_once(resolver, 
     assert "path file fifo.json: not a regular file" in error(resolver, "WALK along fifo.json", folder=tmp_path)
     (tmp_path / "dir.csv").mkdir()
     assert "path file dir.csv: not a regular file" in error(resolver, "WALK along dir.csv", folder=tmp_path)
-    assert "path file nope.csv: cannot read the path file: No such file or directory" in error(
+    assert "path file nope.csv: cannot read it: No such file or directory" in error(
         resolver, "WALK along nope.csv", folder=tmp_path
     )
     with open(tmp_path / "huge.csv", "wb") as fh:
         fh.truncate(pathfile.MAX_BYTES + 1)
-    assert "path file huge.csv: the path file is over the 1 MiB limit" in error(
+    assert "path file huge.csv: over the 1 MiB limit" in error(
         resolver, "WALK along huge.csv", folder=tmp_path
     )
     many = pathfile.MAX_POINTS + 1
@@ -239,7 +239,7 @@ def test_a_scripts_path_files_are_read_from_its_folder(sample_graph, tmp_path, m
     (resolution,) = runner.resolve_script(script)
     np.testing.assert_allclose(resolution.goal.points, [[0, 0], [100, 0]])
     monkeypatch.chdir(tmp_path)  # a script without a file (run -c): the current folder's
-    with pytest.raises(ScriptError, match="line 1: column 12: path file p.csv: cannot read"):
+    with pytest.raises(ScriptError, match="line 1: column 12: path file p.csv: cannot read it"):
         runner.resolve_script(parse_script("WALK along p.csv\n"))
 
 

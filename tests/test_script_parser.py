@@ -491,6 +491,12 @@ def test_soft_keywords_keep_names() -> None:
             "expected a point '(x, z)' or a path file (.json or .csv) after 'along', found the end of the line",
         ),
         ("WALK along path.txt", 12, "a path file is .json or .csv, found 'path.txt'"),
+        (
+            "WALK along paths/p.csv",
+            17,
+            "expected 'and', 'with', 'for' or the end of the line after 'paths', found the character '/'"
+            " (a path holding folders goes in double quotes: along \"paths/...\")",
+        ),
         ('WALK along  ""', 13, "a path file is .json or .csv, found ''"),
         ("WALK along (0, 0) p.json", 19, "expected a point '(x, z)', 'and', 'with', 'for' or the end of the line"
          " after ')', found 'p.json'"),

@@ -321,13 +321,15 @@ def _problem(
     prev = tokens[-1] if tokens else None
     wanted = [words for name, words in _EXPECTED_WORDS if name in expected]
     where = "at the start of the command" if prev is None else f"after {_said(prev)}"
-    after_word = prev is not None and prev.type == "WORD"
-    message = f"expected {_or(wanted)} {where}, found {found}{_hint(expected, kind, after_word)}"
+    message = f"expected {_or(wanted)} {where}, found {found}{_hint(expected, kind, tokens, found)}"
     return SyntaxProblem(number, column, message, text)
 
 
-def _hint(expected: set[str], kind: str, after_word: bool) -> str:
+def _hint(expected: set[str], kind: str, tokens: Sequence[Token], found: str) -> str:
     """A reason to add to the message when the plain 'expected X, found Y' may puzzle."""
+    types = [t.type for t in tokens[-2:]]
+    if types == ["ALONG", "WORD"] and found in ("the character '/'", "the character '\\'"):
+        return f" (a path holding folders goes in double quotes: along \"{tokens[-1].value}/...\")"
     if "WORD" in expected:
         return {
             "NUMBER": " (names cannot start with a digit)",
@@ -337,7 +339,7 @@ def _hint(expected: set[str], kind: str, after_word: bool) -> str:
         }.get(kind, "")
     if expected == {"$END"}:
         return " (the time ends the command)"
-    if "AND" in expected and kind == "WORD" and after_word:
+    if "AND" in expected and kind == "WORD" and types[-1:] == ["WORD"]:
         return " (a term is at most a graph name and a motion name)"
     return ""
 

@@ -70,17 +70,17 @@ def _read_bytes(path: Path, shown: str) -> bytes:
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
-        raise PathFileError(shown, f"cannot read the path file: {exc.strerror}") from None
+        raise PathFileError(shown, f"cannot read it: {exc.strerror}") from None
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise PathFileError(shown, "not a regular file (a path file must be a file on disk)")
+            raise PathFileError(shown, "not a regular file (a path must be a file on disk)")
         data = _read_all(fd, MAX_BYTES + 1)
     except OSError as exc:
-        raise PathFileError(shown, f"cannot read the path file: {exc.strerror}") from None
+        raise PathFileError(shown, f"cannot read it: {exc.strerror}") from None
     finally:
         os.close(fd)
     if len(data) > MAX_BYTES:
-        raise PathFileError(shown, f"the path file is over the {MAX_BYTES >> 20} MiB limit")
+        raise PathFileError(shown, f"over the {MAX_BYTES >> 20} MiB limit")
     return data
 
 

@@ -1,0 +1,2 @@
+# a path file next to the script
+WALK along bad-path.csv
