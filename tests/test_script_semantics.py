@@ -394,7 +394,9 @@ def fuzz_vocabulary(graph) -> list[str]:
             words += tags
     keywords = ["and", "with", "for", "sec", "min", "s", "Sub", "AND", "With", "FOR", "2", "0", "1.5", "-3", "1e9"]
     junk = ["#", "\n", "\t", "(", ")", ",", "..", "-", "_", "é", "\u200b", "日本", "", "x" * 200, "Upper-", "Body"]
-    return sorted(set(words)) + keywords + junk
+    goals = ["to", "along", "TURN", "FACE", "left", "right", "m", "cm", "in", "(1, 2)", "(-3 m, .5 in)", "p.json",
+             '"a/b.csv"', "90", "-90", "1e400", "9" * 400]
+    return sorted(set(words)) + keywords + junk + goals
 
 
 @pytest.fixture(scope="module")

@@ -258,29 +258,41 @@ def _parse_line(text: str, number: int) -> Command | SyntaxProblem:
 def _read(
     code: str, *, complete: bool = False
 ) -> tuple[InteractiveParser, list[Token], UnexpectedToken | UnexpectedCharacters | None]:
-    """Lex ``code``, then parse it token by token, stopping at the first error (without ``$END``).
+    """Lex and parse ``code`` token by token, stopping at the first error (without ``$END``).
 
     Returns the parser, the tokens fed (the last one is the rejected one if a token stopped it)
     and what stopped it, if anything: a token the grammar did not take, or, once every token
     before it was taken, a character no token starts with. ``complete``: the code ends where a
     word is being typed, so a soft keyword at its end has something (unknown) after it.
     """
-    lexed: list[Token] = []
+    stream = _lark().lex(code)
     bad: UnexpectedCharacters | None = None
-    try:
-        lexed.extend(_lark().lex(code))
-    except UnexpectedCharacters as exc:
-        bad = exc
+
+    def pull() -> Token | None:  # the next token, lexed only when needed (a bad line stops early)
+        nonlocal bad
+        if bad is not None:
+            return None
+        try:
+            return next(stream)
+        except StopIteration:
+            return None
+        except UnexpectedCharacters as exc:
+            bad = exc
+            return None
+
     parser = _lark().parse_interactive()
     tokens: list[Token] = []
-    for i, token in enumerate(lexed):
-        after = lexed[i + 1].type if i + 1 < len(lexed) else None if complete or bad else "$END"
+    token = pull()
+    while token is not None:
+        following = pull()
+        after = following.type if following is not None else None if complete or bad else "$END"
         token = _soft(token, parser.choices(), after)
         tokens.append(token)
         try:
             parser.feed_token(token)
         except UnexpectedToken as exc:
             return parser, tokens, exc
+        token = following
     return parser, tokens, bad
 
 
