@@ -135,6 +135,8 @@ def test_the_controller_plays_on_with_the_wall_clock_capped(sample_graph):
         (":explain", "error: usage: :explain CMD"),
         (":sav x.bvh", "error: unknown meta-command ':sav'; did you mean :save"),
         ("WALKK", "error: column 1: unknown motion 'WALKK'"),
+        ("WALK along (1, 2)", "error: column 6: a path needs at least two points"),
+        ("WALK along nowhere.csv", "error: column 12: path file nowhere.csv: cannot read it"),
     ],
 )
 def test_a_bad_line_says_why_and_changes_nothing(sample_graph, bad, message):
@@ -148,6 +150,15 @@ def test_a_bad_line_says_why_and_changes_nothing(sample_graph, bad, message):
     assert message in out.getvalue()[shown:]
     assert session.controller.n_steps == steps and session.recorder.count == steps
     assert session.controller.events.end == logged  # no request, no release
+
+
+def test_path_files_are_read_from_the_current_folder(sample_graph, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.csv").write_text("0, 0\n300, 400\n")
+    out = io.StringIO()
+    session = Session(sample_graph, start="walk_normal", out=out, clock=Clock())
+    session.handle(":explain WALK along p.csv")
+    assert "goal: the root follows the path in p.csv, 2 points, (0, 0) to (300, 400) cm" in out.getvalue()
 
 
 def test_refusals_are_printed(sample_graph):

@@ -215,7 +215,7 @@ class Session:
     def describe(self, resolution: Resolution, was_active: list[bool]) -> list[str]:
         """One short line per layer the command asks something of or hands back, then notes."""
         layers, names = self.graph.layers, self.graph.clip_names
-        rows = []
+        rows = [f"  goal: {resolution.goal_said[0]}"] if resolution.goal_said else []
         for a in resolution.assignments:
             clips = [names[c] for c in a.clips]
             shown = ", ".join(clips[:SHOWN_CLIPS])
