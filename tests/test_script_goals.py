@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import replace
@@ -10,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fuzzing import budget
+from hypothesis import given
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -151,6 +155,18 @@ def test_turn_and_face_put_their_parts_below_the_root(sample_graph, resolver):
 
 # --- path files ---------------------------------------------------------------------------------
 
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=True) | st.sampled_from(["m", "km", ""]),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.sampled_from(["points", "units", "x"]), inner,
+                                                                max_size=3),
+    max_leaves=12,
+)
+JSONISH = st.one_of(
+    st.tuples(_JSON_VALUES, st.sampled_from([None, 1])).map(lambda vi: json.dumps(vi[0], indent=vi[1])),
+    st.sampled_from(['{"points": 1, "points": [[0, 0], ["a"]]}', '{"units": "m", "points": [[0, 0], [1, "x"]]}',
+                     '{"x": [1, {"points": 2}], "points": [[0, 0], 7]}', "[[0, 0], [1e999, 1]]"]),
+)
+
 
 GOOD_FILES = {
     "list.json": "[[0, 0], [400, 100.5], [-600, 500]]",
@@ -191,6 +207,7 @@ BAD_FILES = [
     ("units.json", '{"units": "km", "points": [[0, 0], [1, 1]]}', "units.json: 'units' is one of m, cm, mm, in, ft,"
      " not '\"km\"'"),
     ("deep.json", "[" * 100_000 + "]" * 100_000, "deep.json: JSON nested too deep"),
+    ("twice.json", '{"points": 1,\n "points": [[0, 0],\n ["a"]]}', "twice.json:3: point 2: expected [x, z]"),
 ]
 
 
@@ -288,3 +305,19 @@ def test_a_resolution_without_a_goal_explains_as_before(sample_graph, resolver):
     assert isinstance(resolution, Resolution) and resolution.goal_said == ()
     assert "goal" not in resolution.explain(sample_graph)
     assert replace(resolution, goal_said=("x",)).explain(sample_graph).splitlines()[1] == "  goal: x"
+
+
+@pytest.mark.fuzz
+@budget(10)
+@given(data=st.one_of(st.binary(max_size=200), st.text(max_size=200).map(str.encode), JSONISH.map(str.encode)),
+       suffix=st.sampled_from([".csv", ".json"]))
+def test_fuzz_path_files_load_or_say_why(tmp_path_factory, data, suffix):
+    path = tmp_path_factory.mktemp("fuzz") / f"p{suffix}"
+    path.write_bytes(data)
+    try:
+        found = pathfile.read_path_file(path, path.name)
+    except pathfile.PathFileError as exc:
+        assert str(exc).startswith(path.name)
+    else:
+        assert found.points.ndim == 2 and found.points.shape[1] == 2 and len(found.points) >= 2
+        assert np.isfinite(found.points).all()

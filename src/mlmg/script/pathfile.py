@@ -155,9 +155,8 @@ def _json_points(text: str, shown: str) -> PathPoints:
         ok = isinstance(point, list) and len(point) == 2 and all(_is_number(v) for v in point)
         if not ok:
             line = _line_of_item(text, i)
-            raise PathFileError(
-                f"{shown}:{line}", f"point {i + 1}: expected [x, z], two numbers, found {_short(json.dumps(point))}"
-            )
+            where = shown if line is None else f"{shown}:{line}"
+            raise PathFileError(where, f"point {i + 1}: expected [x, z], two numbers, found {_short(json.dumps(point))}")
         rows.append((float(point[0]), float(point[1])))
     return PathPoints(np.array(rows, dtype=np.float64).reshape(-1, 2), unit)
 
@@ -166,25 +165,31 @@ def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _line_of_item(text: str, index: int) -> int:
-    """The line of item ``index`` of the points list (the top list, or the one under "points"),
-    found by decoding the text one value at a time (json gives no positions of its own)."""
+def _line_of_item(text: str, index: int) -> int | None:
+    """The line of item ``index`` of the points list (the top list, or the one under the last
+    "points" key, as json reads it), found by decoding the text one value at a time (json gives
+    no positions of its own); None if the text is laid out in a way this walk does not follow."""
     decoder = json.JSONDecoder()
-    at = _skip(text, 0)
-    if text.startswith("{", at):
+    try:
+        at = _skip(text, 0)
+        if text.startswith("{", at):
+            at, points_at = _skip(text, at + 1), -1
+            while not text.startswith("}", at):
+                key, at = decoder.raw_decode(text, at)
+                at = _skip(text, _skip(text, at) + 1)  # past ':'
+                points_at = at if key == "points" else points_at
+                _, at = decoder.raw_decode(text, at)
+                at = _skip(text, at)
+                at = _skip(text, at + 1) if text.startswith(",", at) else at
+            at = points_at
+        if not text.startswith("[", at):
+            return None
         at = _skip(text, at + 1)
-        while not text.startswith("}", at):
-            key, at = decoder.raw_decode(text, at)
-            at = _skip(text, _skip(text, at) + 1)  # past ':'
-            if key == "points":
-                break
+        for _ in range(index):
             _, at = decoder.raw_decode(text, at)
-            at = _skip(text, at)
-            at = _skip(text, at + 1) if text.startswith(",", at) else at
-    at = _skip(text, at + 1)  # past '['
-    for _ in range(index):
-        _, at = decoder.raw_decode(text, at)
-        at = _skip(text, _skip(text, at) + 1)  # past ','
+            at = _skip(text, _skip(text, at) + 1)  # past ','
+    except (ValueError, IndexError):
+        return None
     return text.count("\n", 0, at) + 1
 
 
