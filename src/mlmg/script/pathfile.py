@@ -156,7 +156,8 @@ def _json_points(text: str, shown: str) -> PathPoints:
         if not ok:
             line = _line_of_item(text, i)
             where = shown if line is None else f"{shown}:{line}"
-            raise PathFileError(where, f"point {i + 1}: expected [x, z], two numbers, found {_short(json.dumps(point))}")
+            found = _short(json.dumps(point))
+            raise PathFileError(where, f"point {i + 1}: expected [x, z], two numbers, found {found}")
         rows.append((float(point[0]), float(point[1])))
     return PathPoints(np.array(rows, dtype=np.float64).reshape(-1, 2), unit)
 
