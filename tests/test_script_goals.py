@@ -297,7 +297,8 @@ def test_explain_cli_takes_the_unit_and_reads_path_files_here(sample_graph_path,
     assert result.exit_code == 0 and "goal: the root goes to (6, 2) m\n" in result.output
     assert "units: m, as set" in result.output
     result = CliRunner().invoke(app, ["explain", graph, "WALK to (6, 2)", "--set", "units=yd"], env=env)
-    assert result.exit_code == 2 and "error: units must be one of m, cm, mm, in, ft" in result.output
+    assert result.exit_code == 2
+    assert "error: setting 'units=yd': units must be one of m, cm, mm, in, ft" in result.output
 
 
 def test_a_resolution_without_a_goal_explains_as_before(sample_graph, resolver):

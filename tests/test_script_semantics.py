@@ -517,7 +517,8 @@ def test_a_line_written_again_is_resolved_once_and_bad_ones_are_counted_past_twe
     words list 20 lines, then how many more."""
     calls = []
     real = Resolver.resolve
-    monkeypatch.setattr(Resolver, "resolve", lambda self, command: calls.append(command.line) or real(self, command))
+    monkeypatch.setattr(Resolver, "resolve",
+                        lambda self, command, **kw: calls.append(command.line) or real(self, command, **kw))
     runner = ScriptRunner(Controller(sample_graph, seed=0))
     resolutions = runner.resolve_script(parse_script("WALK\n" * 1000 + "IDLE\n" * 1000))
     assert calls == [1, 1001]
