@@ -222,3 +222,12 @@ def test_toml_nested_100k_deep(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_config(path)
     assert str(info.value) == f"{path}: not a config: tables or arrays nested too deep"
+
+
+def test_a_cut_list_past_the_clip_limit_is_refused_in_one_line():
+    from mlmg.project.config import MAX_CLIPS
+
+    clips = "".join(f'[[clips]]\nfile = "a.bvh"\nname = "c{i}"\n' for i in range(MAX_CLIPS + 1))
+    with pytest.raises(ConfigError) as info:
+        parse_config('[[layers]]\nname = "Full-Body"\nroot = "Hips"\n' + clips, "many.toml")
+    assert str(info.value) == "many.toml: clips: 10,001 entries, at most 10,000 allowed"

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -196,3 +197,15 @@ def test_orphan_clean_up_matches_names_literally_and_removes_only_regular_files(
     atomic_write_bytes(tmp_path / "[ab].bvh", b"motion")
     assert other.exists() and folder.is_dir() and link.is_symlink() and kept.read_bytes() == b"kept"
     assert not orphan.exists() and (tmp_path / "[ab].bvh").read_bytes() == b"motion"
+
+
+def test_init_refuses_a_folder_name_and_one_of_its_clips_as_output(tmp_path: Path):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    clip = clips / "walk.bvh"
+    clip.write_bytes((REPO / "data" / "bandai-namco-1" / "dataset-1_walk_normal_001.bvh").read_bytes())
+    folder = CliRunner().invoke(app, ["init", str(clips), "-o", f"{tmp_path}/newdir/"])
+    assert folder.exit_code == 2 and "names a folder" in folder.output and not (tmp_path / "newdir").exists()
+    own = CliRunner().invoke(app, ["init", str(clips), "-o", str(clip), "--force"])
+    assert own.exit_code == 2 and "is an input of this command" in own.output
+    assert clip.read_bytes().startswith(b"HIERARCHY")

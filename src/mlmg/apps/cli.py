@@ -142,7 +142,7 @@ def figure_notes(sk: Skeleton) -> list[str]:
 @user_errors
 def init(
     folder: Annotated[Path | None, typer.Argument(help="Folder of .bvh files.")] = None,
-    output: Annotated[Path, typer.Option("-o", "--output", help="Config file to write.")] = Path("project.toml"),
+    output: Annotated[str, typer.Option("-o", "--output", help="Config file to write.")] = "project.toml",
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
     example: Annotated[
         Path | None, typer.Option("--example", metavar="DIR", help="Copy the sample project here to edit instead.")
@@ -162,7 +162,8 @@ def init(
         console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
         return
 
-    written = write_default_config(folder, output, overwrite=force)
+    target = check_writable(output, force=force, inputs=sorted(folder.glob("*.bvh")) if folder.is_dir() else [])
+    written = write_default_config(folder, target, overwrite=force)
     if len(written) > 1:
         console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")
     for path, config, group in written:
@@ -432,7 +433,7 @@ def demo(
 ) -> None:
     """The main job: build the graph, run a Motion Script, write BVH, serve the viewer."""
     from mlmg.apps.report import print_project_summary
-    from mlmg.apps.synthesis import run_script, write_run
+    from mlmg.apps.synthesis import events_path_of, run_script, write_run
     from mlmg.project import load_project
     from mlmg.project.sample import sample_config, sample_script
     from mlmg.script import parse_script
@@ -443,13 +444,15 @@ def demo(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot make the output folder: {exc.strerror}", out) from None
+    bvh = out / f"{script.stem}.bvh"
+    for path in (bvh, events_path_of(bvh)):  # before the build: the graph's own name is checked in it
+        check_writable(path, inputs=[config, script])
     print_project_summary(load_project(config), console)
     graph_path = out / f"{config.stem}.mlmg"
     graph = build_graph_file(config, graph_path, use_cache=False)  # the sample builds in seconds: no tile cache
     text = read_script(script)
     with console.status(f"running {script}"):
         result = run_script(graph, parse_script(text, source=str(script)), seed=0)
-    bvh = out / f"{script.stem}.bvh"
     events = write_run(result, bvh)
     print_run_summary(result, bvh, events, graph.fps)
     if serve_viewer:
