@@ -169,6 +169,13 @@ def test_a_journal_that_is_not_mlmgs_is_refused_and_never_acted_on(record: str, 
     assert journal.read_text() == record and not (tmp_path / "out.bvh").exists()
 
 
+def test_a_folder_named_as_a_journal_is_refused_not_followed(tmp_path: Path):
+    (tmp_path / ".out.events.json.pair").mkdir()
+    with pytest.raises(OutputError, match="not a small regular file"):
+        atomic_write_files({tmp_path / "out.bvh": b"new", tmp_path / "out.events.json": b"{}"})
+    assert (tmp_path / ".out.events.json.pair").is_dir() and not (tmp_path / "out.bvh").exists()
+
+
 def test_a_journals_temporary_made_by_another_user_is_refused(tmp_path: Path, monkeypatch):
     target = tmp_path / "out.bvh"
     tmp = tmp_path / f".out.bvh.{_dead_pid()}.abcdefgh.tmp"
@@ -194,8 +201,11 @@ def test_orphan_clean_up_matches_names_literally_and_removes_only_regular_files(
     link.symlink_to(kept)
     orphan = tmp_path / f".[ab].bvh.{pid}.v.tmp"
     orphan.write_bytes(b"half")
+    no_pid = tmp_path / f".[ab].bvh.{'9' * 20}.u.tmp"  # no process has such a PID (os.kill overflowed)
+    no_pid.write_bytes(b"not ours")
     atomic_write_bytes(tmp_path / "[ab].bvh", b"motion")
     assert other.exists() and folder.is_dir() and link.is_symlink() and kept.read_bytes() == b"kept"
+    assert no_pid.exists()
     assert not orphan.exists() and (tmp_path / "[ab].bvh").read_bytes() == b"motion"
 
 

@@ -4,7 +4,9 @@ files written together lands as a unit, and targets are checked before long work
 Temporary files are named ``.NAME.PID.RANDOM.tmp`` beside their target, so the next write to a
 target can tell the leftovers of a killed process (its PID is gone) from a live writer's. A set
 of files is committed through a journal (``.NAME.pair``) that lists the finished temporaries:
-if a kill comes between the renames, the next write to the same target rolls them forward.
+if a kill comes between the renames, the next write to the same target rolls them forward. Both
+are matched by name letter for letter and acted on only when they are this user's regular files
+in the target's folder, so a file planted there cannot make a write move or delete another.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from pathlib import Path
 from typing import BinaryIO
 
 from mlmg.errors import OutputError
+from mlmg.names import plain
 
 # what a temporary's name adds to its target's: ".", ".PID" (up to 7 digits: Linux' pid_max is 2**22),
 # ".RANDOM" (mkstemp's 8 letters) and ".tmp"
 _TEMP_EXTRA = len(".") + len(".1234567") + len(".abcdefgh") + len(".tmp")
-_TEMP_MIDDLE = re.compile(r"(\d+)\.[a-z0-9_]+")  # PID.RANDOM of a temporary's name
+_TEMP_MIDDLE = re.compile(r"(\d{1,7})\.[a-z0-9_]+")  # PID.RANDOM of a temporary's name
 _MAX_JOURNAL_BYTES = 1 << 16  # a journal lists a few names
 
 
@@ -247,9 +250,8 @@ def _journal_moves(journal: Path, info: os.stat_result, targets: list[Path]) -> 
 
 
 def _shown(text: str) -> str:
-    """A name from a file, short and with nothing a terminal would act on."""
-    short = text if len(text) <= 60 else text[:57] + "..."
-    return short.encode("unicode_escape", errors="backslashreplace").decode("ascii")
+    """A name from a journal, short and with nothing a terminal would act on."""
+    return plain(text if len(text) <= 60 else text[:57] + "...")
 
 
 def _ours(info: os.stat_result) -> bool:
