@@ -493,12 +493,12 @@ MAX_EXPLAINED = 12  # distinct commands explained before a run; a long script's 
 
 
 def print_explanations(explanations: list[str]) -> None:
-    """How each distinct command of a run was resolved: the first ``MAX_EXPLAINED``, then how many more."""
-    distinct = list(dict.fromkeys(explanations))
-    for text in distinct[:MAX_EXPLAINED]:
+    """How each distinct command of a run was resolved (one text each): the first ``MAX_EXPLAINED``,
+    then how many more."""
+    for text in explanations[:MAX_EXPLAINED]:
         console.print(text, highlight=False)
-    if len(distinct) > MAX_EXPLAINED:
-        console.print(f"and {len(distinct) - MAX_EXPLAINED:,} more distinct commands (`mlmg explain GRAPH COMMAND` "
+    if len(explanations) > MAX_EXPLAINED:
+        console.print(f"and {len(explanations) - MAX_EXPLAINED:,} more distinct commands (`mlmg explain GRAPH COMMAND` "
                       "explains one)", highlight=False)  # fmt: skip
 
 

@@ -63,7 +63,8 @@ class ScriptRunner:
         return [str(r) for r in self.refusals] + ([self.cut_short] if self.cut_short else [])
 
     def resolve_script(self, script: Script) -> list[Resolution]:
-        """Resolve every line first, so a script with bad lines plays nothing and lists them all.
+        """Resolve every line first, so a script with bad lines plays nothing and lists them (the
+        first ``MAX_LISTED_LINES``, then how many more); a command written again is resolved once.
 
         Rule 1 is checked across lines too: a line that names only a child layer takes over from
         whatever the lines before leave its parent showing, and that is known before playing.

@@ -14,7 +14,7 @@ _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
 MAX_SECONDS = 3600.0  # an hour: any time setting (fade_in_seconds may also be inf: never blend in)
-# every number's range, as the config's: low < value <= high (low <= value for _FROM_ZERO)
+# every number's range, as the config's: low < value <= high (low <= value for the keys in _LOW_ALLOWED)
 _RANGES: dict[str, tuple[float, float]] = {
     "min_rate": (0.1, 1.0),  # slower than a tenth of the speed, a part would all but stop
     "max_rate": (1.0, 10.0),
@@ -26,11 +26,11 @@ _RANGES: dict[str, tuple[float, float]] = {
     "min_loop_seconds": (0.0, MAX_SECONDS),
     "loop_margin": (0.0, MAX_SECONDS),
 }
-_FROM_ZERO = frozenset({"min_rate", "max_rate", "min_loop_seconds", "loop_margin"})
+_LOW_ALLOWED = frozenset({"min_rate", "max_rate", "min_loop_seconds", "loop_margin"})
 
 
 def _allowed(key: str, low: float, high: float) -> str:
-    return f"{low:g} {'<=' if key in _FROM_ZERO else '<'} {key} <= {high:g}"
+    return f"{low:g} {'<=' if key in _LOW_ALLOWED else '<'} {key} <= {high:g}"
 
 
 @dataclass
@@ -97,7 +97,7 @@ class Settings:
             raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
         for key, (low, high) in _RANGES.items():
             value = getattr(self, key)
-            floor = low < value if key not in _FROM_ZERO else low <= value
+            floor = low < value if key not in _LOW_ALLOWED else low <= value
             if not (floor and value <= high):  # NaN fails both
                 raise RequestError(f"{key} is {value}, outside the allowed range {_allowed(key, low, high)}")
 
