@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -168,6 +169,13 @@ def test_a_journal_that_is_not_mlmgs_is_refused_and_never_acted_on(record: str, 
     assert journal.read_text() == record and not (tmp_path / "out.bvh").exists()
 
 
+def test_a_folder_named_as_a_journal_is_refused_not_followed(tmp_path: Path):
+    (tmp_path / ".out.events.json.pair").mkdir()
+    with pytest.raises(OutputError, match="not a small regular file"):
+        atomic_write_files({tmp_path / "out.bvh": b"new", tmp_path / "out.events.json": b"{}"})
+    assert (tmp_path / ".out.events.json.pair").is_dir() and not (tmp_path / "out.bvh").exists()
+
+
 def test_a_journals_temporary_made_by_another_user_is_refused(tmp_path: Path, monkeypatch):
     target = tmp_path / "out.bvh"
     tmp = tmp_path / f".out.bvh.{_dead_pid()}.abcdefgh.tmp"
@@ -193,6 +201,21 @@ def test_orphan_clean_up_matches_names_literally_and_removes_only_regular_files(
     link.symlink_to(kept)
     orphan = tmp_path / f".[ab].bvh.{pid}.v.tmp"
     orphan.write_bytes(b"half")
+    no_pid = tmp_path / f".[ab].bvh.{'9' * 20}.u.tmp"  # no process has such a PID (os.kill overflowed)
+    no_pid.write_bytes(b"not ours")
     atomic_write_bytes(tmp_path / "[ab].bvh", b"motion")
     assert other.exists() and folder.is_dir() and link.is_symlink() and kept.read_bytes() == b"kept"
+    assert no_pid.exists()
     assert not orphan.exists() and (tmp_path / "[ab].bvh").read_bytes() == b"motion"
+
+
+def test_init_refuses_a_folder_name_and_one_of_its_clips_as_output(tmp_path: Path):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    clip = clips / "walk.bvh"
+    clip.write_bytes((REPO / "data" / "bandai-namco-1" / "dataset-1_walk_normal_001.bvh").read_bytes())
+    folder = CliRunner().invoke(app, ["init", str(clips), "-o", f"{tmp_path}/newdir/"])
+    assert folder.exit_code == 2 and "names a folder" in folder.output and not (tmp_path / "newdir").exists()
+    own = CliRunner().invoke(app, ["init", str(clips), "-o", str(clip), "--force"])
+    assert own.exit_code == 2 and "is an input of this command" in own.output
+    assert clip.read_bytes().startswith(b"HIERARCHY")
