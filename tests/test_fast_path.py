@@ -254,3 +254,27 @@ def test_a_track_is_a_view_of_its_characters_row(sample_graph):
     before = body.frame
     c.step()
     assert body.frame == before + 1.25
+
+
+def test_the_jitted_quaternions_equal_the_numpy_ones():
+    """quat_jit (one quaternion at a time, in the kernels) against quat (arrays, in the numpy
+    reference): products, rotations, turns about +Y and slerp, the short way round and between
+    nearly equal quaternions as well."""
+    from mlmg.motion import quat, quat_jit
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(64, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = rng.normal(size=(64, 4))
+    b[:16] = -b[:16]  # some across the hemisphere
+    b[16:32] = a[16:32] + 1e-4 * b[16:32]  # some nearly equal (slerp's linear case)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    t, v, theta = rng.random(64), rng.normal(size=(64, 3)), rng.uniform(-4, 4, size=64)
+    matrices = quat.to_matrix(a)
+    for i in range(64):
+        np.testing.assert_allclose(quat_jit.qmul(*a[i], *b[i]), quat.multiply(a[i], b[i]), atol=1e-12)
+        np.testing.assert_allclose(quat_jit.slerp(*a[i], *b[i], t[i]), quat.slerp(a[i], b[i], t[i]), atol=1e-12)
+        np.testing.assert_allclose(quat_jit.qrot(*a[i], *v[i]), matrices[i] @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.matrix_rotate(*a[i], *v[i], False), matrices[i] @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.matrix_rotate(*a[i], *v[i], True), matrices[i].T @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.about_y(theta[i]), quat.about_y(theta[i]), atol=1e-12)

@@ -46,7 +46,7 @@ P_FPS, P_LOOKAHEAD, P_MIN_RATE, P_MAX_RATE = range(4)
 # Here, not beside the code that fills them: numba checks only a kernel's own file for changes, and
 # a field moved in a NamedTuple defined elsewhere would leave its cached kernels reading the old
 # places. step_rows takes them as plain tuples and names them on entry: numba types a NamedTuple
-# argument at about twice a tuple's cost, every call (KernelTables: 7.6 against 3.9 us).
+# argument at about twice a tuple's cost, every call.
 
 
 class PerRow:
