@@ -154,6 +154,9 @@ def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
     text.append(f" ({how}; ceiling {c.ceiling:.1f}, figure height {c.height:.1f})")
     if c.bridges:
         text.append(f"; {len(c.bridges)} bridge{'s' * (len(c.bridges) > 1)} up to {max(b.rms for b in c.bridges):.2f}")
+    if c.rough:
+        text.append(f", {len(c.rough)} of them rough (above the ceiling: no bridge under it joins what they join; "
+                    "blended longer)")
     return text
 
 
@@ -165,7 +168,8 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
         return []
     names = [plain(n) for n in graph.clip_names]
     lines = [
-        Text(f"  bridge {_at(graph, b.clip_a, b.frame_a)} <-> {_at(graph, b.clip_b, b.frame_b)}, RMS {b.rms:.2f}")
+        Text(f"  {'rough bridge' if b.rms > c.ceiling else 'bridge'} {_at(graph, b.clip_a, b.frame_a)} <-> "
+             f"{_at(graph, b.clip_b, b.frame_b)}, RMS {b.rms:.2f}")
         for b in c.bridges
     ]
     for lost in c.lost:

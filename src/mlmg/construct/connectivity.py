@@ -199,18 +199,20 @@ def _cheapest(mask: np.ndarray, rms: np.ndarray) -> int | None:
     return int(idx[np.argmin(rms[idx])]) if idx.size else None
 
 
-def find_bridges(conn: Connector, mask: np.ndarray, threshold: float, ceiling: float) -> np.ndarray:
-    """Pairs above the threshold (at most ``ceiling``, never one a rule bounds) that join the groups
+def find_bridges(conn: Connector, mask: np.ndarray, threshold: float, bound: float) -> np.ndarray:
+    """Pairs above the threshold (at most ``bound``, never one a rule bounds) that join the groups
     the threshold leaves out to the main component, by their cheapest way in and out.
 
     Like Prim's tree, one group joins per round, the one whose worse bridge is cheapest, and the
     main component grows by it before the next is chosen, so a far group can come in through a
     nearer one. A group is the strong part holding an outside clip (the one with the most clips);
-    a clip in none joins on its own by a way in and a later way out.
+    a clip in none joins on its own by a way in and a later way out. With ``bound`` above the
+    ceiling (:mod:`.threshold`'s rough bound), a group any bridge under the ceiling can join still
+    joins by it, as the cheapest way is chosen; only the groups none can join take rough ones.
     """
     c, lay = conn.cands, conn.layout
     n_clips = lay.lengths.size
-    eligible = c.free & (c.rms > threshold) & (c.rms <= ceiling) & (c.forward | c.backward)
+    eligible = c.free & (c.rms > threshold) & (c.rms <= bound) & (c.forward | c.backward)
     mask = mask.copy()
     chosen: list[int] = []
     for _ in range(lay.members.size):

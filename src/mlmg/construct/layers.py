@@ -97,7 +97,7 @@ def _build_layer(
     clock.lap("threshold")
 
     bridged = np.zeros(cands.size, dtype=bool)
-    picks = find_bridges(conn, kept, threshold, rule.ceiling) if rule.mode == "auto" else np.zeros(0, np.int64)
+    picks = find_bridges(conn, kept, threshold, rule.rough) if rule.mode == "auto" else np.zeros(0, np.int64)
     bridged[picks] = True
     table = layer_transitions(cands, kept, bridged, threshold)
     clock.lap("bridges")

@@ -7,7 +7,9 @@
   component keeps ``coverage`` of the layer's clips and of the frames the ceiling's component
   plays; bridges (:mod:`.connectivity`) then join what it leaves out;
 - **ceiling**: ``build.ceiling``, else ``ceiling_fraction`` of the figure's height; a chosen
-  threshold and every bridge stay under it;
+  threshold and every ordinary bridge stay under it; a group no bridge under it can join (a
+  library's runs and its walks, with no clip between the speeds) may join by a rough bridge, up to
+  ``ROUGH`` times the ceiling, which the run time blends for longer;
 - **manual marks**: a ``threshold`` rule between two groups of clips bounds their pairs
   whichever of the above holds (the rules win), and the scan keeps minima up to it.
 
@@ -32,6 +34,12 @@ from mlmg.motion.clip import cloud_mask
 from mlmg.project import Project
 
 DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kept to explain lost clips
+# Rough bridges stay under this x the ceiling (30 % of the figure's height by default): what joins
+# the slow walks (0.6-0.7 m/s) of ../shared to its runs (2.6-3.3 m/s, at 1.2x) and to its dashes
+# (3.6-4.3 m/s, at 1.4-1.7x). Measured (benchmarks/speeds.py): at 1.2x the longer blend leaves a
+# velocity jump and skating like an ordinary transition's; at 1.4-1.7x, pairs at the dashes' first
+# frames whose blend cannot grow, the jump is 1.44x the motion's beside it, flagged in `mlmg info`.
+ROUGH = 2.0
 
 
 def figure_height(project: Project, positions: list[np.ndarray]) -> float:
@@ -67,13 +75,18 @@ class ThresholdRule:
         return cls(mode, given, quantile, params.coverage, ceiling, project.pair_thresholds(layer, np.nan))
 
     @property
+    def rough(self) -> float:
+        """The bound of every bridge (a rough one is above the ceiling)."""
+        return ROUGH * self.ceiling
+
+    @property
     def keep_below(self) -> float | None:
-        """The scan's bound: the minima up to every bound in force, the ceiling when choosing, else
+        """The scan's bound: the minima up to every bound in force, the rough bridges' when choosing, else
         the given threshold with room for the diagnostics to say what would keep a lost clip; a
         quantile needs the scan's histogram first, so it keeps them all (None)."""
         marks = float(np.nanmax(self.marks, initial=0.0))
         if self.mode == "auto":
-            return max(self.ceiling, marks)
+            return max(self.rough, marks)
         if self.mode == "fixed":
             return max(self.given, marks, min(self.ceiling, DIAGNOSTIC_REACH * self.given))
         return None

@@ -7,11 +7,14 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from mlmg.graph.transitions import TransitionTable
+
 
 @dataclass(frozen=True)
 class Bridge:
     """A window pair above the layer's threshold added to join a group the threshold left out;
-    it gives a transition each way (where the rules allow), costed so searches avoid it."""
+    it gives a transition each way (where the rules allow), costed so searches avoid it. One above
+    the layer's ceiling is *rough* (:attr:`Connectivity.rough`): the run time blends it longer."""
 
     clip_a: int
     frame_a: int
@@ -51,6 +54,21 @@ class Connectivity:
     curve: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     bridges: list[Bridge] = field(default_factory=list)
     lost: list[LostClip] = field(default_factory=list)
+
+    @property
+    def rough(self) -> list[Bridge]:
+        """The bridges above the ceiling: only they join a group no bridge under it could (a
+        library's runs to its walks, with no clip between the two speeds)."""
+        return [b for b in self.bridges if b.rms > self.ceiling]
+
+    def rough_mask(self, t: TransitionTable) -> np.ndarray:
+        """Which of the layer's transitions ``t`` a rough bridge gives (either way)."""
+        out = np.zeros(t.size, dtype=bool)
+        ends = (t.src_clip, t.src_frame, t.dst_clip, t.dst_frame)
+        for b in self.rough:
+            for way in ((b.clip_a, b.frame_a, b.clip_b, b.frame_b), (b.clip_b, b.frame_b, b.clip_a, b.frame_a)):
+                out |= np.logical_and.reduce([e == v for e, v in zip(ends, way, strict=True)])
+        return out
 
     def to_meta(self) -> dict:
         """JSON-ready metadata; the curve travels as an array."""

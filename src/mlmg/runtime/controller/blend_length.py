@@ -12,6 +12,14 @@ one for longer slides the foot (measured: a 29-frame walk-to-stand blend took it
 skating from 0.78 to 1.33 times the clips' own). A blend grows backwards: it starts earlier and
 ends where the window ends, so a plan's arrival times hold and no clip is read past the window;
 a destination without frames before its window holds its first (blend_cache).
+
+A rough bridge (a bridge above the layer's ceiling, :attr:`Connectivity.rough`: a run joined to
+a walk) has no frames where both motions plant the same feet, so that rule would leave it the
+shortest blend, where its speed change shows most. It grows by the smoothness test alone, and
+the foot lock holds the planted feet through it (benchmarks/speeds.py: on walks and runs joined
+only by rough bridges their blends grow from 10 to 25 frames, the velocity jump inside them from
+1.36 to 0.99 times the motion's beside them, the ordinary transitions' 1.00, and the skating
+around them from 0.17 to 0.22, the ordinary transitions' 0.21 and the clips' own 0.23).
 """
 
 from __future__ import annotations
@@ -33,11 +41,13 @@ class BlendLengths:
     """How early each of a graph's transitions starts its blend, found on first use; ``clouds(li, clip)`` gives a
     layer's point cloud (F, P, 3) over a clip (GraphFeatures.cloud), ``weights[li]`` its points'
     weights, ``root`` the whole-body layer (its destination clouds take the transition's alignment,
-    ``feet`` its contacts)."""
+    ``feet`` its contacts); ``rough[li]`` marks the layer's rough bridges (none if not given)."""
 
     def __init__(self, clouds: Callable[[int, int], np.ndarray], weights: list[np.ndarray],  # fmt: skip
-                 tables: list[TransitionTable], feet: FootData, fps: float, window: int, root: int):
+                 tables: list[TransitionTable], feet: FootData, fps: float, window: int, root: int,
+                 rough: list[np.ndarray] | None = None):
         self.clouds = clouds
+        self.rough = rough or [np.zeros(t.size, dtype=bool) for t in tables]
         self.feet = feet
         self.weights = [w / w.sum() for w in weights]
         self.tables = tables
@@ -60,7 +70,7 @@ class BlendLengths:
         t, k = self.tables[li], self.window
         i, j = int(t.src_frame[e]), int(t.dst_frame[e])
         most = min(self.longest - k, i - 1)  # a frame before the blend, to measure its first jump
-        if li == self.root:
+        if li == self.root and not self.rough[li][e]:
             most = min(most, self._same_feet(int(t.src_clip[e]), i, int(t.dst_clip[e]), j, most))
         if most <= 0:
             return 0

@@ -72,8 +72,12 @@ class GraphFeatures:
         transitions = [lg.graph.transitions for lg in graph.layers]
         thresholds = [lg.threshold for lg in graph.layers]
         self.basins = Basins(self.cloud, weights, transitions, thresholds, graph.window, graph.root_layer)
+        rough = [
+            lg.connectivity.rough_mask(t) if lg.connectivity else np.zeros(t.size, dtype=bool)
+            for lg, t in zip(layers, transitions, strict=True)
+        ]
         self.blend_lengths = BlendLengths(
-            self.cloud, weights, transitions, graph.feet, fps, graph.window, graph.root_layer
+            self.cloud, weights, transitions, graph.feet, fps, graph.window, graph.root_layer, rough
         )
 
     @classmethod
