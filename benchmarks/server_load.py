@@ -5,9 +5,15 @@ downloads of its recording, 10 at a time.
 Prints JSON and a table: for the 32 tabs, frames per second (the slowest tab and the mean) and
 the p99 and largest gap between frames, as the tabs' clock saw them arrive ("client") and as the
 server's play loop stamped them ("server": header float 3, the loop time each frame was made
-at, which a busy client process cannot blur), without and with the flooding client; with
-``--baseline REV`` the same runs on the server of an older commit (from ``git archive``) beside
-it, measured by the client only (an old server stamps nothing).
+at, which a busy client process cannot blur), without and with the flooding client, and how
+long the server's loop waited for a CPU meanwhile ("cpu wait"); with ``--baseline REV`` the
+same runs on the server of an older commit (from ``git archive``) beside it, measured by the
+client only (an old server stamps nothing).
+
+The server plays at a real-time priority where this process may give one (root), the tabs at a
+lower one, the flood at the normal one: the machine's other jobs, however many, then take
+nothing from the server (its cpu wait is ~0 ms/s with load average 14 here), and what is
+measured is what the server itself does with the flood.
 
     python benchmarks/server_load.py [--graph bandai.mlmg] [--clients 32] [--seconds 4] [--baseline REV]
 
@@ -23,6 +29,7 @@ import json
 import multiprocessing
 import os
 import re
+import resource
 import subprocess
 import sys
 import tarfile
@@ -46,7 +53,10 @@ FLOOD_DOWNLOADS = 10  # downloads in flight at once
 REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
 FIRST_FRAME_TIMEOUT = 180.0  # an older tree's server compiles its numba kernels for its first frame
 FLOODS = ("", "steps", "downloads", "steps+downloads")
-SERVER_NICE = -10  # the server's priority where it may be raised (shared machines run builds at -10)
+SERVER_PRIORITY = 20  # the server's real-time priority (SCHED_RR) where it may be given one
+TABS_PRIORITY = 10  # the tabs', below it
+FALLBACK_NICE = -10  # the priority of both where no real-time one may be given
+RT_LIMIT_SECONDS = 2.0  # CPU a real-time thread may use without waiting before it is killed (RLIMIT_RTTIME)
 
 
 @dataclass
@@ -67,14 +77,20 @@ class Flood:
     bytes_downloaded: int = 0
 
 
+@dataclass(frozen=True)
+class Server:
+    """A server running for a measurement: its address, its process, and the priority it got."""
+
+    url: str
+    pid: int
+    priority: str
+
+
 @contextlib.contextmanager
-def running_server(
-    graph: Path, sessions: int, source: Path | None = None, nice: int = SERVER_NICE
-) -> Iterator[str]:
+def running_server(graph: Path, sessions: int, source: Path | None = None) -> Iterator[Server]:
     """What ``mlmg serve GRAPH --port 0`` runs, in a child process (from ``source``, a src/ tree,
-    if given), with room for ``sessions`` tabs, at priority ``nice`` if this process may set it
-    (root): on a shared machine other jobs then take less of its time, which is not what is
-    measured; yields its address once it is up and stops it afterwards."""
+    if given), with room for ``sessions`` tabs; once it plays, at a real-time priority where this
+    process may give one (``prioritize``); yields it and stops it afterwards."""
     env = dict(os.environ)
     if source is not None:
         env["PYTHONPATH"] = str(source)
@@ -85,16 +101,14 @@ def running_server(
     )
     command = [sys.executable, "-c", child, str(graph), str(sessions)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    with contextlib.suppress(PermissionError):
-        os.setpriority(os.PRIO_PROCESS, process.pid, nice)
     try:
         assert process.stdout is not None
         line = process.stdout.readline()  # the address, printed once the port is bound
         found = re.search(r"http://\S+/", line)
         if found is None:
             raise RuntimeError(f"the server did not start: {line}{process.stdout.read()}")
-        asyncio.run(_first_frame(found.group(0)))
-        yield found.group(0)
+        asyncio.run(_warm_up(found.group(0)))  # its kernels compiled and its worker up, at the normal priority
+        yield Server(found.group(0), process.pid, prioritize(process.pid, SERVER_PRIORITY))
     finally:
         process.terminate()
         try:
@@ -104,13 +118,53 @@ def running_server(
             process.wait()
 
 
-async def _first_frame(url: str) -> None:
-    """Wait for the server's first frame (an older tree's compiles its kernels for it)."""
+def prioritize(pid: int, priority: int) -> str:
+    """Give each thread of process ``pid`` the real-time priority ``priority`` where this process
+    may (root), else the process the highest nice it may set; what it got. At a real-time
+    priority no other job on the machine takes its CPU when it wants it, however busy the
+    machine is (normal jobs, niced or not, share it by groups that nice does not cross), so what
+    is measured is what it does. The processes it starts go back to the normal policy
+    (SCHED_RESET_ON_FORK: the download worker's seconds of formatting are not the server's), and
+    so do the threads it starts from now (at most one for scripts and one for the worker's
+    results). A real-time thread that runs RT_LIMIT_SECONDS without waiting for anything is
+    killed: a bug cannot take a core for good."""
+    try:
+        limit = int(RT_LIMIT_SECONDS * 1e6)
+        resource.prlimit(pid, resource.RLIMIT_RTTIME, (limit, limit))
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_RR | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+        return f"real-time {priority}"
+    except OSError:
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, FALLBACK_NICE)
+        return f"nice {FALLBACK_NICE}"
+    except OSError:
+        return "normal"
+
+
+def run_queue_seconds(pid: int) -> float:
+    """How long the main thread of process ``pid`` has waited for a CPU while it could run
+    (Linux's schedstat; 0 where there is none)."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/schedstat") as stats:
+            return int(stats.read().split()[1]) / 1e9
+    except OSError:
+        return 0.0
+
+
+async def _warm_up(url: str) -> None:
+    """Wait for the server's first frame (an older tree's compiles its kernels for it), then
+    download what it played: the download worker starts now, not in the measured seconds."""
     ws_url = url.replace("http", "ws", 1) + "ws"
     async with connect(ws_url, open_timeout=FIRST_FRAME_TIMEOUT, ping_interval=None, max_size=None) as ws:
+        hello = json.loads(await ws.recv())
         async with asyncio.timeout(FIRST_FRAME_TIMEOUT):
             while not isinstance(await ws.recv(), bytes):
                 pass
+            if "download" in hello:  # (an old server may have none)
+                async with httpx.AsyncClient(base_url=url, timeout=FIRST_FRAME_TIMEOUT) as http:
+                    await http.get(hello["download"])
 
 
 async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) -> None:
@@ -214,11 +268,6 @@ def summarize(tabs: list[Tab], start: float, end: float) -> dict:
     }
 
 
-def _raise_priority(nice: int) -> None:
-    with contextlib.suppress(PermissionError):
-        os.setpriority(os.PRIO_PROCESS, 0, nice)
-
-
 async def _watch_all(url: str, clients: int, seconds: float, warmup: float, ready: EventType) -> dict:
     stop = asyncio.Event()
     tabs = [Tab() for _ in range(clients)]
@@ -234,15 +283,12 @@ async def _watch_all(url: str, clients: int, seconds: float, warmup: float, read
     return summarize(tabs, start, end)
 
 
-def _watch_process(
-    url: str, clients: int, seconds: float, warmup: float, nice: int, ready: EventType, results: Queue
-) -> None:
-    _raise_priority(nice)
+def _watch_process(url: str, clients: int, seconds: float, warmup: float, ready: EventType, results: Queue) -> None:
+    prioritize(os.getpid(), TABS_PRIORITY)
     results.put(asyncio.run(_watch_all(url, clients, seconds, warmup, ready)))
 
 
-def _flood_process(url: str, parts: str, seconds: float, nice: int, results: Queue) -> None:
-    _raise_priority(nice)
+def _flood_process(url: str, parts: str, seconds: float, results: Queue) -> None:
     flood = asyncio.run(_flood(url, parts, seconds))
     results.put(
         {
@@ -254,57 +300,44 @@ def _flood_process(url: str, parts: str, seconds: float, nice: int, results: Que
 
 
 def measure(
-    url: str,
+    server: Server,
     clients: int = 32,
     seconds: float = 4.0,
     flood: str = "steps+downloads",
     warmup: float = 1.0,
-    nice: int = SERVER_NICE,
 ) -> dict:
-    """Drive ``clients`` tabs against the server at ``url`` (and the flooding client, doing what
-    ``flood`` names: "steps", "downloads", both, or "" for none); once every tab has its first
-    frame, ``warmup`` seconds and then ``seconds`` measured. The tabs and the flooding client
-    are processes of their own (so its downloads do not slow their reading), at ``nice`` where
-    that may be set, as the server is. Beside them a probe at the same priority sleeps a frame
-    at a time: ``machine_lag_ms``, how late it woke (p99), is what other jobs on the machine
-    cost a server then, whatever its code."""
+    """Drive ``clients`` tabs against ``server`` (and the flooding client, doing what ``flood``
+    names: "steps", "downloads", both, or "" for none); once every tab has its first frame,
+    ``warmup`` seconds and then ``seconds`` measured. The tabs and the flooding client are
+    processes of their own (so its downloads do not slow their reading); the tabs, the
+    instrument, at a real-time priority below the server's where that may be set, the flood at
+    the normal one, like any other job. ``server_wait_ms_per_s``: how long the server's loop
+    waited for a CPU, per second, meanwhile (what the machine's other jobs cost it)."""
     context = multiprocessing.get_context("spawn")
-    ready, tab_results, flood_results, lag_results = context.Event(), context.Queue(), context.Queue(), context.Queue()
-    tabs = context.Process(target=_watch_process, args=(url, clients, seconds, warmup, nice, ready, tab_results))
+    ready, tab_results, flood_results = context.Event(), context.Queue(), context.Queue()
+    tabs = context.Process(target=_watch_process, args=(server.url, clients, seconds, warmup, ready, tab_results))
     tabs.start()
-    flooder = probe = None
+    flooder = None
     try:
         if not ready.wait(90):
             raise RuntimeError("the tabs had no frames after 90 s")
-        probe = context.Process(target=_oversleeps, args=(warmup + seconds, nice, lag_results))
-        probe.start()
+        waited, started = run_queue_seconds(server.pid), time.perf_counter()
         if flood:
-            args = (url, flood, warmup + seconds + 0.5, nice, flood_results)
-            flooder = context.Process(target=_flood_process, args=args)
+            flooder = context.Process(target=_flood_process, args=(server.url, flood, warmup + seconds + 0.5,
+                                                                   flood_results))
             flooder.start()
         result = tab_results.get(timeout=warmup + seconds + 60)
-        result["machine_lag_ms"] = round(float(np.percentile(lag_results.get(timeout=60), 99)) * 1e3, 1)
+        wait = (run_queue_seconds(server.pid) - waited) / (time.perf_counter() - started)
+        result.update(priority=server.priority, server_wait_ms_per_s=round(wait * 1e3, 1))
         if flooder is not None:
             result["flood"] = flood_results.get(timeout=60)
         return result
     finally:
-        for process in (tabs, flooder, probe):
+        for process in (tabs, flooder):
             if process is not None:
                 process.join(10)
                 if process.is_alive():
                     process.kill()
-
-
-def _oversleeps(seconds: float, nice: int, results: Queue) -> None:
-    """How late each of a run of frame-long sleeps ended (s)."""
-    _raise_priority(nice)
-    late = []
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        start = time.perf_counter()
-        time.sleep(1 / NOMINAL_FPS)
-        late.append(time.perf_counter() - start - 1 / NOMINAL_FPS)
-    results.put(late)
 
 
 def _old_source(rev: str, into: Path) -> Path:
@@ -319,7 +352,7 @@ def _old_source(rev: str, into: Path) -> Path:
 
 def _table(rows: list[tuple[str, dict]]) -> str:
     head = f"{'server':<10} {'flood':<16} {'fps min':>8} {'fps mean':>9} {'p99 gap':>8} {'max gap':>8}" \
-           f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8} {'lag p99':>8}"
+           f" {'srv fps min':>12} {'srv p99':>8} {'srv max':>8} {'cpu wait':>9}"
     lines = [head, "-" * len(head)]
     for name, r in rows:
         def ms(v: float | None) -> str:
@@ -329,7 +362,8 @@ def _table(rows: list[tuple[str, dict]]) -> str:
             f"{name.split(':')[0]:<10} {name.split(':')[1]:<16} {r['client_fps_min']:>8.1f}"
             f" {r['client_fps_mean']:>9.1f} {ms(r['client_p99_gap_ms']):>8} {ms(r['client_max_gap_ms']):>8}"
             f" {'-' if r['server_fps_min'] is None else format(r['server_fps_min'], '.1f'):>12}"
-            f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8} {ms(r['machine_lag_ms']):>8}"
+            f" {ms(r['server_p99_gap_ms']):>8} {ms(r['server_max_gap_ms']):>8}"
+            f" {r['server_wait_ms_per_s']:>5.0f} ms/s"
         )
     return "\n".join(lines)
 
@@ -357,8 +391,8 @@ def main() -> None:
         rows = []
         for name, source in servers:
             for flood in FLOODS if source is None else (FLOODS[0], FLOODS[-1]):
-                with running_server(graph, args.clients + 1, source) as url:
-                    rows.append((f"{name}:{flood or 'none'}", measure(url, args.clients, args.seconds, flood)))
+                with running_server(graph, args.clients + 1, source) as server:
+                    rows.append((f"{name}:{flood or 'none'}", measure(server, args.clients, args.seconds, flood)))
                 print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)  # as each run ends
     print(json.dumps({"clients": args.clients, "seconds": args.seconds, "runs": dict(rows)}, indent=2))
     print(_table(rows))
