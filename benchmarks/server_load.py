@@ -49,10 +49,13 @@ REPO = Path(__file__).resolve().parents[1]
 NOMINAL_FPS = 30.0
 STAMP_WRAP = 1024.0  # the server stamps its loop time modulo this (float32 keeps ~0.1 ms of it)
 FLOOD_STEPS = 100  # step messages per burst, each of 300 frames
+FLOOD_SCRIPTS = 5  # script messages per burst (50 a second, what the server reads of a tab)
+FLOOD_SCRIPT = " and ".join(["WALK"] * 800)  # 7 KB, resolved in ~15 ms on the sample graph
 FLOOD_DOWNLOADS = 10  # downloads in flight at once
 REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
 FIRST_FRAME_TIMEOUT = 180.0  # an older tree's server compiles its numba kernels for its first frame
-FLOODS = ("", "steps", "downloads", "steps+downloads")
+FLOODS = ("", "steps", "downloads", "scripts", "steps+downloads+scripts")
+ANSWERS = ("reply", "error")  # the types of message that answer one
 SERVER_PRIORITY = 20  # the server's real-time priority (SCHED_RR) where it may be given one
 TABS_PRIORITY = 10  # the tabs', below it
 FALLBACK_NICE = -10  # the priority of both where no real-time one may be given
@@ -73,6 +76,7 @@ class Flood:
     """What the flooding client did."""
 
     steps_sent: int = 0
+    scripts_sent: int = 0
     downloads: dict[int, int] = field(default_factory=dict)  # HTTP status -> count
     bytes_downloaded: int = 0
 
@@ -125,8 +129,9 @@ def prioritize(pid: int, priority: int) -> str:
     machine is (normal jobs, niced or not, share it by groups that nice does not cross), so what
     is measured is what it does. The processes it starts go back to the normal policy
     (SCHED_RESET_ON_FORK: the download worker's seconds of formatting are not the server's), and
-    so do the threads it starts from now (at most one for scripts and one for the worker's
-    results). A real-time thread that runs RT_LIMIT_SECONDS without waiting for anything is
+    so do the threads it starts from now, which is why ``_warm_up`` has the server start its
+    threads first (one holding the GIL at the normal priority would hold up the loop behind
+    the machine's other jobs). A real-time thread that runs RT_LIMIT_SECONDS without waiting for anything is
     killed: a bug cannot take a core for good."""
     try:
         limit = int(RT_LIMIT_SECONDS * 1e6)
@@ -155,12 +160,16 @@ def run_queue_seconds(pid: int) -> float:
 
 async def _warm_up(url: str) -> None:
     """Wait for the server's first frame (an older tree's compiles its kernels for it), then
-    download what it played: the download worker starts now, not in the measured seconds."""
+    have it check a script and download what it played: its threads for both and its download
+    worker start now, before ``prioritize``, not in the measured seconds."""
     ws_url = url.replace("http", "ws", 1) + "ws"
     async with connect(ws_url, open_timeout=FIRST_FRAME_TIMEOUT, ping_interval=None, max_size=None) as ws:
         hello = json.loads(await ws.recv())
         async with asyncio.timeout(FIRST_FRAME_TIMEOUT):
             while not isinstance(await ws.recv(), bytes):
+                pass
+            await ws.send(json.dumps({"type": "script", "text": "WALK"}))
+            while not isinstance(answer := await ws.recv(), str) or json.loads(answer)["type"] not in ANSWERS:
                 pass
             if "download" in hello:  # (an old server may have none)
                 async with httpx.AsyncClient(base_url=url, timeout=FIRST_FRAME_TIMEOUT) as http:
@@ -222,9 +231,20 @@ async def _flood(url: str, parts: str, seconds: float) -> Flood:
                         flood.steps_sent += 1
                     await asyncio.sleep(0.1)
 
+        async def scripts() -> None:
+            script = json.dumps({"type": "script", "text": FLOOD_SCRIPT})
+            with contextlib.suppress(Exception):
+                while not stop.is_set():
+                    for _ in range(FLOOD_SCRIPTS):
+                        await ws.send(script)
+                        flood.scripts_sent += 1
+                    await asyncio.sleep(0.1)
+
         tasks = [asyncio.create_task(drain())]
         if "steps" in parts:
             tasks.append(asyncio.create_task(steps()))
+        if "scripts" in parts:
+            tasks.append(asyncio.create_task(scripts()))
         if "downloads" in parts:
             tasks += [asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS)]
         await asyncio.sleep(seconds)
@@ -293,6 +313,7 @@ def _flood_process(url: str, parts: str, seconds: float, results: Queue) -> None
     results.put(
         {
             "steps_sent": flood.steps_sent,
+            "scripts_sent": flood.scripts_sent,
             "downloads": flood.downloads,
             "mb_downloaded": round(flood.bytes_downloaded / 1e6, 1),
         }

@@ -37,6 +37,7 @@ from mlmg.errors import MlmgError, ScriptError
 from mlmg.motion.bvh import load_bvh, parse_bvh
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.crowd import Crowd
+from mlmg.script.resolver import Resolver
 
 WALK_BVH = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
@@ -467,6 +468,27 @@ def test_graph_player_runs_commands_through_the_runner(sample_graph):
     assert rotations.shape == (sample_graph.skeleton.n_joints, 4) and player.runner.rotations == []
     with pytest.raises(ScriptError, match="Upper-Bdy"):
         player.run_script(f"Upper-Bdy {clip}")
+
+
+def test_a_checked_script_is_not_resolved_again_on_the_play_loop(sample_graph, monkeypatch):
+    """A script checked on the worker thread keeps its resolution: running it (on the loop's
+    thread) resolves nothing again, which took the loop ~13 ms for a 7 KB command; text that
+    was not checked, or another command, is resolved as before."""
+    resolved = []
+    resolve = Resolver.resolve
+    monkeypatch.setattr(Resolver, "resolve", lambda self, command: resolved.append(command) or resolve(self, command))
+    player = GraphPlayer(Controller(sample_graph))
+    root = sample_graph.layers[sample_graph.root_layer]
+    clip = sample_graph.clip_names[int(root.graph.clips_present()[-1])]
+    command = player.check_script(f"{root.name} {clip}")
+    assert resolved == [command]
+    assert f"-> {root.name}: {clip}" in player.run_script(command)
+    assert resolved == [command]  # the check's resolution, played
+    player.run_script(f"{root.name} {clip}")
+    assert len(resolved) == 2  # text, parsed and resolved now
+    player.check_script(f"{root.name} {clip}")
+    player.run_script(command)  # not the command checked last
+    assert len(resolved) == 4
 
 
 # --- limits and safety ---------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """The load test of issue 14: 32 well-behaved tabs on a real server (``mlmg serve``'s code in its
 own process, on loopback) keep >= 29 fps with a p99 frame gap <= 66 ms (2 x nominal) while one
-more client floods it with step messages of 300 frames and downloads of its recording.
+more client floods it with step messages of 300 frames, 7 KB scripts and downloads of its
+recording.
 
 What is measured is what the server controls: the frames as its play loop made them (each
 frame's header stamps the loop time it was made at), with the server at a real-time priority
@@ -36,10 +37,10 @@ def bar_missed(result: dict) -> str | None:
 
 def test_32_tabs_keep_their_frame_rate_while_another_client_floods(sample_graph_path):
     with running_server(sample_graph_path, sessions=TABS + 1) as server:
-        result = measure(server, TABS, seconds=4.0, flood="steps+downloads", warmup=1.0)
+        result = measure(server, TABS, seconds=4.0, flood="steps+downloads+scripts", warmup=1.0)
     print("with the flood:", result)
     flood = result["flood"]
-    assert flood["steps_sent"] >= 100 and flood["downloads"].get(200, 0) >= 1  # it did flood, downloads and all
+    assert flood["steps_sent"] >= 100 and flood["scripts_sent"] >= 100 and flood["downloads"].get(200, 0) >= 1
     assert result["refused"] == 0
     assert bar_missed(result) is None, bar_missed(result)
     assert result["client_fps_min"] >= MIN_CLIENT_FPS

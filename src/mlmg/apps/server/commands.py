@@ -29,6 +29,11 @@ DEFAULT_PORT = 8000
 WS_MAX_BYTES = 4 * MAX_MESSAGE_BYTES  # larger messages close the connection (1009) before they are read
 PING_INTERVAL = 2.0  # seconds between websocket pings to each client
 PING_TIMEOUT = 3.0  # a client that has not answered a ping by then is cut off: it does not read
+# How long a thread holds the GIL while another waits for it (Python's default is 5 ms). The play
+# loop gives it up at each socket write and waits that long to get it back while a script is
+# checked on the worker thread: with 5 ms a client sending long scripts made the other tabs'
+# frames 77 ms late (p99), with 0.5 ms 48 ms (python benchmarks/server_load.py).
+GIL_SWITCH_SECONDS = 0.0005
 
 
 def serve(
@@ -73,6 +78,7 @@ def _serve(app: FastAPI, host: str, port: int, open_browser: bool, what: str) ->
             flush=True,
         )
     server = uvicorn.Server(server_config(app))
+    sys.setswitchinterval(GIL_SWITCH_SECONDS)
     gc.freeze()  # the graph's objects live as long as the server: a full collection (~0.1 s) skips them
     if open_browser:
         threading.Thread(target=_open_when_up, args=(server, url), daemon=True).start()

@@ -20,11 +20,13 @@ import numpy as np
 
 from mlmg.apps.recording import Recorder
 from mlmg.errors import MlmgError
+from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Answer, Controller, Event, EventLog, LayerStatus, Mode, RequestOutcome
 from mlmg.script.ast import Command
 from mlmg.script.parser import parse_command
+from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
 
 MAX_MESSAGE_BYTES = 16_384  # a Motion Script line is at most 10,000 characters
@@ -386,6 +388,7 @@ class GraphPlayer:
     def __init__(self, controller: Controller):
         self.controller = controller
         self.runner = ScriptRunner(controller, record=False)  # the session keeps its own, bounded recording
+        self.runner.resolver = self.resolver = CheckedResolver(controller.graph)
 
     @property
     def events(self) -> EventLog:
@@ -415,7 +418,7 @@ class GraphPlayer:
         """Parse and resolve a command (raising ScriptError as :meth:`run_script` would) without
         touching the controller: safe on a worker thread while the play loop steps it."""
         command = parse_command(text)
-        self.runner.resolver.resolve(command)
+        self.resolver.check(command)
         return command
 
     def run_script(self, command: str | Command) -> str:
@@ -426,7 +429,28 @@ def run_script_command(runner: ScriptRunner, command: str | Command) -> str:
     """Start one Motion Script command now; the planner's account of what goes to which layer.
 
     Syntax and name errors raise ScriptError (with the caret); requests the controller refuses
-    later show up as "refused" events. (A checked command is resolved again here: ~10 ms for a
-    10,000-character one, against ~30 ms to parse and resolve it on the worker thread.)
+    later show up as "refused" events.
     """
     return runner.submit(command).explain(runner.graph)
+
+
+class CheckedResolver(Resolver):
+    """A session's resolver, which keeps the resolution of the command last checked on the
+    worker thread (:meth:`check`), so that the runner, given that command on the play loop's
+    thread, does not resolve it again: ~13 ms of the loop for a 7 KB command, and a client
+    sending such commands made other tabs' frames 100 ms late (p99). A resolution depends
+    only on the graph and the command, never on the controller's state."""
+
+    def __init__(self, graph: MultiLayerGraph):
+        super().__init__(graph)
+        self._checked: tuple[Command, Resolution] | None = None
+
+    def check(self, command: Command) -> None:
+        """Resolve ``command`` (raising ScriptError) and keep its resolution for :meth:`resolve`."""
+        self._checked = (command, super().resolve(command))
+
+    def resolve(self, command: Command) -> Resolution:
+        checked = self._checked
+        if checked is not None and checked[0] is command:
+            return checked[1]
+        return super().resolve(command)
