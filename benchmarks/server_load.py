@@ -75,8 +75,7 @@ class Tab:
 class Flood:
     """What the flooding client did."""
 
-    steps_sent: int = 0
-    scripts_sent: int = 0
+    sent: dict[str, int] = field(default_factory=lambda: {"steps": 0, "scripts": 0})  # messages of each kind
     downloads: dict[int, int] = field(default_factory=dict)  # HTTP status -> count
     bytes_downloaded: int = 0
 
@@ -195,9 +194,10 @@ async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) 
 
 
 async def _flood(url: str, parts: str, seconds: float) -> Flood:
-    """For ``seconds``: step messages of 300 frames in bursts of 100 ("steps" in ``parts``) and
-    downloads 10 at a time ("downloads"; each asked for again as soon as it ends, or
-    REFUSED_RETRY after a refusal), reading all it is sent."""
+    """For ``seconds``: step messages of 300 frames in bursts of 100 ("steps" in ``parts``), 7 KB
+    script commands in bursts of 5 ("scripts") and downloads 10 at a time ("downloads"; each
+    asked for again as soon as it ends, or REFUSED_RETRY after a refusal), reading all it is
+    sent."""
     flood, stop = Flood(), asyncio.Event()
     async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws, httpx.AsyncClient(
         base_url=url, timeout=60
@@ -222,29 +222,20 @@ async def _flood(url: str, parts: str, seconds: float) -> Flood:
                     refused = True
                 await asyncio.sleep(REFUSED_RETRY if refused else 0.0)
 
-        async def steps() -> None:
-            step = json.dumps({"type": "step", "frames": 300})
+        async def bursts(kind: str, message: dict, burst: int) -> None:
+            """``burst`` copies of ``message`` every 0.1 s, counted in ``flood.sent[kind]``."""
+            text = json.dumps(message)
             with contextlib.suppress(Exception):
                 while not stop.is_set():
-                    for _ in range(FLOOD_STEPS):
-                        await ws.send(step)
-                        flood.steps_sent += 1
+                    for _ in range(burst):
+                        await ws.send(text)
+                        flood.sent[kind] += 1
                     await asyncio.sleep(0.1)
 
-        async def scripts() -> None:
-            script = json.dumps({"type": "script", "text": FLOOD_SCRIPT})
-            with contextlib.suppress(Exception):
-                while not stop.is_set():
-                    for _ in range(FLOOD_SCRIPTS):
-                        await ws.send(script)
-                        flood.scripts_sent += 1
-                    await asyncio.sleep(0.1)
-
+        messages = {"steps": ({"type": "step", "frames": 300}, FLOOD_STEPS),
+                    "scripts": ({"type": "script", "text": FLOOD_SCRIPT}, FLOOD_SCRIPTS)}
         tasks = [asyncio.create_task(drain())]
-        if "steps" in parts:
-            tasks.append(asyncio.create_task(steps()))
-        if "scripts" in parts:
-            tasks.append(asyncio.create_task(scripts()))
+        tasks += [asyncio.create_task(bursts(kind, *messages[kind])) for kind in messages if kind in parts]
         if "downloads" in parts:
             tasks += [asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS)]
         await asyncio.sleep(seconds)
@@ -312,8 +303,8 @@ def _flood_process(url: str, parts: str, seconds: float, results: Queue) -> None
     flood = asyncio.run(_flood(url, parts, seconds))
     results.put(
         {
-            "steps_sent": flood.steps_sent,
-            "scripts_sent": flood.scripts_sent,
+            "steps_sent": flood.sent["steps"],
+            "scripts_sent": flood.sent["scripts"],
             "downloads": flood.downloads,
             "mb_downloaded": round(flood.bytes_downloaded / 1e6, 1),
         }
