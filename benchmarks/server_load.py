@@ -43,18 +43,20 @@ from pathlib import Path
 
 import httpx2 as httpx
 import numpy as np
-from websockets.asyncio.client import connect
+from websockets.asyncio.client import ClientConnection, connect
 
 REPO = Path(__file__).resolve().parents[1]
 NOMINAL_FPS = 30.0
 STAMP_WRAP = 1024.0  # the server stamps its loop time modulo this (float32 keeps ~0.1 ms of it)
 FLOOD_STEPS = 100  # step messages per burst, each of 300 frames
-FLOOD_SCRIPTS = 5  # script messages per burst (50 a second, what the server reads of a tab)
+FLOOD_SCRIPTS = 5  # script (or hostile) messages per burst (50 a second, what the server reads of a tab)
 FLOOD_SCRIPT = " and ".join(["WALK"] * 800)  # 7 KB, resolved in ~15 ms on the sample graph
+FLOOD_HOSTILE = '"' + '\\"' * 7999  # 16 KB of escaped quotes: a regex took 2 s to check it
 FLOOD_DOWNLOADS = 10  # downloads in flight at once
+FLOOD_SESSIONS = 4  # the flooding client's sessions: one downloading, one for each kind of message
 REFUSED_RETRY = 0.5  # seconds before a refused download is asked for again (the server says 2)
 FIRST_FRAME_TIMEOUT = 180.0  # an older tree's server compiles its numba kernels for its first frame
-FLOODS = ("", "steps", "downloads", "scripts", "steps+downloads+scripts")
+FLOODS = ("", "steps", "downloads", "scripts", "hostile", "steps+downloads+scripts+hostile")
 ANSWERS = ("reply", "error")  # the types of message that answer one
 SERVER_PRIORITY = 20  # the server's real-time priority (SCHED_RR) where it may be given one
 TABS_PRIORITY = 10  # the tabs', below it
@@ -75,7 +77,7 @@ class Tab:
 class Flood:
     """What the flooding client did."""
 
-    sent: dict[str, int] = field(default_factory=lambda: {"steps": 0, "scripts": 0})  # messages of each kind
+    sent: dict[str, int] = field(default_factory=lambda: dict.fromkeys(("steps", "scripts", "hostile"), 0))
     downloads: dict[int, int] = field(default_factory=dict)  # HTTP status -> count
     bytes_downloaded: int = 0
 
@@ -194,19 +196,19 @@ async def _watch(url: str, tab: Tab, first: asyncio.Event, stop: asyncio.Event) 
 
 
 async def _flood(url: str, parts: str, seconds: float) -> Flood:
-    """For ``seconds``: step messages of 300 frames in bursts of 100 ("steps" in ``parts``), 7 KB
-    script commands in bursts of 5 ("scripts") and downloads 10 at a time ("downloads"; each
+    """For ``seconds``, each on a session of its own: step messages of 300 frames in bursts of
+    100 ("steps" in ``parts``), 7 KB script commands in bursts of 5 ("scripts"), 16 KB frames
+    of escaped quotes in bursts of 5 ("hostile"), and downloads 10 at a time ("downloads"; each
     asked for again as soon as it ends, or REFUSED_RETRY after a refusal), reading all it is
     sent."""
     flood, stop = Flood(), asyncio.Event()
-    async with connect(url.replace("http", "ws", 1) + "ws", max_size=None) as ws, httpx.AsyncClient(
-        base_url=url, timeout=60
-    ) as http:
+    ws_url = url.replace("http", "ws", 1) + "ws"
+    async with connect(ws_url, max_size=None) as ws, httpx.AsyncClient(base_url=url, timeout=60) as http:
         hello = json.loads(await ws.recv())
 
-        async def drain() -> None:
+        async def drain(socket: ClientConnection) -> None:
             with contextlib.suppress(Exception):
-                async for _ in ws:
+                async for _ in socket:
                     pass
 
         async def download() -> None:
@@ -222,19 +224,24 @@ async def _flood(url: str, parts: str, seconds: float) -> Flood:
                     refused = True
                 await asyncio.sleep(REFUSED_RETRY if refused else 0.0)
 
-        async def bursts(kind: str, message: dict, burst: int) -> None:
-            """``burst`` copies of ``message`` every 0.1 s, counted in ``flood.sent[kind]``."""
-            text = json.dumps(message)
+        async def bursts(kind: str, text: str, burst: int) -> None:
+            """``burst`` messages ``text`` every 0.1 s, counted in ``flood.sent[kind]``."""
             with contextlib.suppress(Exception):
-                while not stop.is_set():
-                    for _ in range(burst):
-                        await ws.send(text)
-                        flood.sent[kind] += 1
-                    await asyncio.sleep(0.1)
+                async with connect(ws_url, max_size=None) as own:
+                    reader = asyncio.create_task(drain(own))
+                    while not stop.is_set():
+                        for _ in range(burst):
+                            await own.send(text)
+                            flood.sent[kind] += 1
+                        await asyncio.sleep(0.1)
+                    reader.cancel()
 
-        messages = {"steps": ({"type": "step", "frames": 300}, FLOOD_STEPS),
-                    "scripts": ({"type": "script", "text": FLOOD_SCRIPT}, FLOOD_SCRIPTS)}
-        tasks = [asyncio.create_task(drain())]
+        messages = {
+            "steps": (json.dumps({"type": "step", "frames": 300}), FLOOD_STEPS),
+            "scripts": (json.dumps({"type": "script", "text": FLOOD_SCRIPT}), FLOOD_SCRIPTS),
+            "hostile": (FLOOD_HOSTILE, FLOOD_SCRIPTS),
+        }
+        tasks = [asyncio.create_task(drain(ws))]
         tasks += [asyncio.create_task(bursts(kind, *messages[kind])) for kind in messages if kind in parts]
         if "downloads" in parts:
             tasks += [asyncio.create_task(download()) for _ in range(FLOOD_DOWNLOADS)]
@@ -303,8 +310,7 @@ def _flood_process(url: str, parts: str, seconds: float, results: Queue) -> None
     flood = asyncio.run(_flood(url, parts, seconds))
     results.put(
         {
-            "steps_sent": flood.sent["steps"],
-            "scripts_sent": flood.sent["scripts"],
+            "sent": flood.sent,
             "downloads": flood.downloads,
             "mb_downloaded": round(flood.bytes_downloaded / 1e6, 1),
         }
@@ -403,7 +409,7 @@ def main() -> None:
         rows = []
         for name, source in servers:
             for flood in FLOODS if source is None else (FLOODS[0], FLOODS[-1]):
-                with running_server(graph, args.clients + 1, source) as server:
+                with running_server(graph, args.clients + FLOOD_SESSIONS, source) as server:
                     rows.append((f"{name}:{flood or 'none'}", measure(server, args.clients, args.seconds, flood)))
                 print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)  # as each run ends
     print(json.dumps({"clients": args.clients, "seconds": args.seconds, "runs": dict(rows)}, indent=2))

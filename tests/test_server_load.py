@@ -1,7 +1,7 @@
 """The load test of issue 14: 32 well-behaved tabs on a real server (``mlmg serve``'s code in its
 own process, on loopback) keep >= 29 fps with a p99 frame gap <= 66 ms (2 x nominal) while one
-more client floods it with step messages of 300 frames, 7 KB scripts and downloads of its
-recording.
+more client floods it with step messages of 300 frames and 16 KB frames of escaped quotes (each
+on a session of its own) and downloads of its recording.
 
 What is measured is what the server controls: the frames as its play loop made them (each
 frame's header stamps the loop time it was made at), with the server at a real-time priority
@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from server_load import measure, running_server  # noqa: E402
+from server_load import FLOOD_SESSIONS, measure, running_server  # noqa: E402
 
 TABS = 32
 MIN_FPS = 29.0
@@ -36,11 +36,12 @@ def bar_missed(result: dict) -> str | None:
 
 
 def test_32_tabs_keep_their_frame_rate_while_another_client_floods(sample_graph_path):
-    with running_server(sample_graph_path, sessions=TABS + 1) as server:
-        result = measure(server, TABS, seconds=4.0, flood="steps+downloads+scripts", warmup=1.0)
+    with running_server(sample_graph_path, sessions=TABS + FLOOD_SESSIONS) as server:
+        result = measure(server, TABS, seconds=4.0, flood="steps+downloads+hostile", warmup=1.0)
     print("with the flood:", result)
     flood = result["flood"]
-    assert flood["steps_sent"] >= 100 and flood["scripts_sent"] >= 100 and flood["downloads"].get(200, 0) >= 1
+    sent = flood["sent"]
+    assert sent["steps"] >= 100 and sent["hostile"] >= 100 and flood["downloads"].get(200, 0) >= 1  # it did flood
     assert result["refused"] == 0
     assert bar_missed(result) is None, bar_missed(result)
     assert result["client_fps_min"] >= MIN_CLIENT_FPS
