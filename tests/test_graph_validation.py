@@ -4,6 +4,7 @@ and fuzzing the graph's structure, or flipping bits of the real file, never give
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
 import json
@@ -181,7 +182,92 @@ def test_a_missing_array(parts, tmp_path):
     refused(damaged(parts, tmp_path, edit), "array layers/1/oms is missing")
 
 
+# --- field ranges: each of these loaded, then failed or misled at run time (issue 23) ---------------
+
+@pytest.mark.parametrize(
+    ("edit", "pattern"),
+    [
+        (lambda m, a: m["build_info"].update(resampled=[30]), "meta.build_info.resampled is [30], not an object"),
+        (lambda m, a: m["build_info"].update(up_detected="yes"), "meta.build_info.up_detected is 'yes'"),
+        (lambda m, a: a.update({"layers/2/members": np.zeros(0, np.int64)}), "layers/2/members is empty"),
+        (lambda m, a: set_item(a, "clips/rotations", (7, 2), [0.0, 0.0, 0.0, 1e300]),
+         "array clips/rotations[(7, 2)] is [0.0, 0.0, 0.0, 1e+300], not a unit quaternion"),
+        (lambda m, a: set_item(a, "clips/rotations", (7, 2), 0.0), "is [0.0, 0.0, 0.0, 0.0], not a unit quaternion"),
+        (lambda m, a: set_item(a, "clips/rotations", (7, 2), 0.6), "(length 1.2)"),
+        (lambda m, a: m["clips"][3].update(fps=1e300), "clip 3.fps is 1e+300, outside 1 to 10000 frames a second"),
+        (lambda m, a: m["clips"][3].update(fps=1e-300), "clip 3.fps is 1e-300, outside 1 to 10000"),
+        (lambda m, a: m["clips"][3].update(fps=30.1), "clip 3.fps is 30.1, but clip 0 plays at 30"),
+        (lambda m, a: set_item(a, "layers/1/connectivity_curve", (2, 0), np.inf), "connectivity_curve[(2, 0)] is inf"),
+        (lambda m, a: m["layers"][0]["connectivity"].update(mode="guess"), "connectivity.mode is 'guess', not one of"),
+        (lambda m, a: m["clips"][5].update(name=m["clips"][2]["name"]), "clip 5 is named"),
+        (lambda m, a: m["layers"][3].update(name=m["layers"][1]["name"].lower()), "layer 3 is named 'upper-body'"),
+        (lambda m, a: set_item(a, "clips/translations", (9, 0, 1), -2e7), "is -20000000.0, beyond the 1e+07"),
+        (lambda m, a: set_item(a, "skeleton/offsets", (4, 0), 1e200), "skeleton/offsets[(4, 0)] is 1e+200, beyond"),
+        (lambda m, a: set_item(a, "clips/offsets", (0, 4, 0), np.nan), "clips/offsets[(0, 4, 0)] is nan, not finite"),
+    ],
+    ids=["resampled", "up-detected", "members", "rotation-1e300", "rotation-zero", "rotation-long", "fps-1e300",
+         "fps-1e-300", "fps-mixed", "curve-inf", "mode", "clip-name", "layer-name", "translation", "offset",
+         "offset-nan"],
+)
+def test_a_field_out_of_its_range(parts, tmp_path, edit, pattern):
+    refused(damaged(parts, tmp_path, edit), pattern)
+
+
+def test_rotations_stored_as_float32_are_unit_quaternions_still(parts, tmp_path):
+    """The length is checked within UNIT_TOLERANCE: float32 rounding is far inside it."""
+    graph = load_graph(damaged(parts, tmp_path, lambda m, a: a.update(
+        {"clips/rotations": a["clips/rotations"].astype(np.float32)})))
+    assert graph.clips[0].rotations.dtype == np.float32
+
+
 # --- the container: sizes from the zip directory, .npy headers, codecs -------------------------------
+
+def test_an_array_larger_than_meta_json_allows_is_refused_before_it_is_inflated(parts, tmp_path, monkeypatch):
+    """A deflated oms.npy of 200 MB of zeros (right header, right checksum) packs into 200 kB: its
+    header is checked against the 21 x 21 values meta.json's clips give the table before any of it
+    is inflated (the checksum pass after it is never reached)."""
+    header = _header((5000, 5000))
+    path = damaged(parts, tmp_path, lambda m, a: a.pop("layers/0/oms"),
+                   zeros={"arrays/layers/0/oms.npy": (header, 8 * 5000 * 5000)})
+    monkeypatch.setattr(store, "_inflated_array", lambda *args: pytest.fail("an array was inflated"))
+    monkeypatch.setattr(store, "_verify_all", lambda *args: pytest.fail("the arrays were hashed"))
+    refused(path, "entry arrays/layers/0/oms.npy claims shape (5000, 5000): more than the 441 values")
+
+
+def test_compressed_arrays_inflate_to_the_stored_arrays(parts, tmp_path):
+    stored = load_graph(damaged(parts, tmp_path))
+    (tmp_path / "bad.mlmg").rename(tmp_path / "stored.mlmg")
+    deflated = load_graph(damaged(parts, tmp_path, compress=zipfile.ZIP_DEFLATED))
+    for a, b in zip(stored.clips, deflated.clips, strict=True):
+        np.testing.assert_array_equal(a.rotations, b.rotations)
+    np.testing.assert_array_equal(stored.layers[2].oms, deflated.layers[2].oms)
+
+
+def test_an_array_mlmg_does_not_know_is_not_read(parts, tmp_path, monkeypatch):
+    path = damaged(parts, tmp_path, zeros={"arrays/extra.npy": (_header((1000,)), 8000)})
+    read = []
+    real = store._mapped_array
+    monkeypatch.setattr(store, "_mapped_array", lambda view, header: read.append(header.shape) or real(view, header))
+    assert len(load_graph(path).clips) == 21
+    assert (1000,) not in read and (21,) in read
+
+
+def test_meta_json_of_millions_of_empty_lists_is_refused_before_it_is_parsed(parts, tmp_path, monkeypatch):
+    """3 MB of ``[],`` deflate to a few kB and parse into 64 bytes each: counted first."""
+    text = json.dumps({**parts[0], "build_info": {"notes": "LISTS"}}).encode()
+    path = write_parts(tmp_path / "lists.mlmg", text.replace(b'"LISTS"', b"[" + b"[]," * (1 << 20) + b"[]]"), parts[1])
+    monkeypatch.setattr(store, "MAX_JSON_CONTAINERS", 1 << 20)
+    loads = json.loads  # the manifest is parsed as before
+    monkeypatch.setattr(store.json, "loads", lambda data: pytest.fail("meta.json was parsed") if len(data) > 1 << 20
+                        else loads(data))
+    refused(path, f"entry meta.json holds {(1 << 20) + 2 + text.count(b'[') + text.count(b'{'):,} lists and objects")
+
+
+def _header(shape: tuple[int, ...]) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": shape})
+    return buf.getvalue()
+
 
 def test_an_npy_header_claiming_a_trillion_elements(parts, tmp_path):
     """The header's shape is checked against the entry's size before anything is allocated."""
@@ -358,3 +444,72 @@ def test_bit_flips_in_the_real_file(flip_target, flips):
             for at, byte in original.items():
                 fh.seek(at)
                 fh.write(bytes([byte]))
+
+
+EXTREMES = [0.0, -0.0, 5e-324, 1e-300, 1e-9, 0.5, 1.0, 29.99, 60.0, 1e6, 1e200, 1e300, -1e300, np.inf, -np.inf,
+            np.nan]
+FIELD_VALUES = [*EXTREMES, None, "x", "", "\u001b[2J", [], {}, [[]], True, 0, -1, 2**63, {"clip": 1e300}, "auto"]
+
+
+def field_paths(meta: dict) -> list[tuple]:
+    """The JSON fields a reader of the graph uses, by path (list items by index)."""
+    paths: list[tuple] = [("window",), ("oms_segment",), ("name",), ("skeleton", "up"), ("build_info", "resampled"),
+                          ("build_info", "up_detected")]
+    for i, _ in enumerate(meta["clips"]):
+        paths += [("clips", i, key) for key in ("fps", "name", "tags", "source")]
+    for i, lm in enumerate(meta["layers"]):
+        paths += [("layers", i, key) for key in ("name", "threshold", "root", "parent")]
+        paths += [("layers", i, "connectivity", key) for key in lm.get("connectivity", {})]
+    return paths
+
+
+def set_field(meta: dict, path: tuple, value: object) -> None:
+    node = meta
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+
+
+@pytest.mark.fuzz
+@budget(12)
+@given(data=st.data())
+def test_fuzzed_field_values_load_and_play_or_are_refused(parts, data):
+    """Random values in the fields and arrays the run time reads (rates, thresholds, names,
+    positions, quaternions, curves), checksums recomputed: a GraphFileError, or a graph that
+    `info` describes and that plays a second of WALK (a RequestError there is an answer too),
+    never another exception."""
+    from rich.console import Console
+
+    from mlmg.apps.report import print_graph_info
+    from mlmg.apps.synthesis import run_script
+    from mlmg.errors import MlmgError
+    from mlmg.script import parse_script
+
+    meta, arrays = copy.deepcopy(parts[0]), dict(parts[1])
+    floats = sorted(k for k, a in arrays.items() if a.dtype.kind == "f" and a.size)
+    for _ in range(data.draw(st.integers(1, 3))):
+        if data.draw(st.booleans()):
+            path = data.draw(st.sampled_from(field_paths(meta)))
+            value = data.draw(st.sampled_from([*FIELD_VALUES, meta["clips"][0]["name"], meta["layers"][0]["name"]]))
+            set_field(meta, path, value)
+        else:
+            key = data.draw(st.sampled_from(floats))
+            a = arrays[key].copy()
+            at = data.draw(st.integers(0, a.size - 1))
+            value = data.draw(st.sampled_from(EXTREMES))
+            with np.errstate(over="ignore"):  # 1e300 in a float32 array is inf, as a damaged file would hold
+                if data.draw(st.booleans()) and a.shape[-1] in (3, 4):
+                    a.reshape(-1, a.shape[-1])[at // a.shape[-1]] = value  # a whole quaternion or point
+                else:
+                    a.flat[at] = value
+            arrays[key] = a
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_parts(Path(tmp) / "fuzz.mlmg", meta, arrays)
+        try:
+            graph = load_graph(path)
+        except GraphFileError as exc:
+            assert str(exc).startswith(str(path)), str(exc)
+            return
+    print_graph_info(graph, Console(file=io.StringIO(), width=100))
+    with contextlib.suppress(MlmgError):  # an answer about the request (no WALK in a renamed library)
+        run_script(graph, parse_script("WALK"), seconds=1.0)
