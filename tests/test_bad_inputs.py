@@ -146,6 +146,8 @@ def make_inputs(folder: Path) -> None:
     (folder / "slow.bvh").write_bytes(data.replace(b"Frame Time:\t0.0333333", b"Frame Time: 100"))
     (folder / "slow.toml").write_text('[[layers]]\nname = "Full-Body"\nroot = "joint_Root"\n\n'
                                       '[[clips]]\nfile = "walk.bvh"\n\n[[clips]]\nfile = "slow.bvh"\n')
+    (folder / "fifo-clip.toml").write_text('[[layers]]\nname = "Full-Body"\nroot = "joint_Root"\n\n'
+                                           '[[clips]]\nfile = "fifo.bvh"\n')
 
 
 def workspace(sample: Path, folder: Path) -> Path:

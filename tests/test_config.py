@@ -175,7 +175,7 @@ def test_example_config_parses_on_its_own():
         ("[build]\nwindow = 1000000000\n",
          "build.window: 1000000000 is outside the allowed range 2 <= window <= 1000000"),
         ("[build]\ntile = 1000000\n", "build.tile: 1000000 is outside the allowed range 64 <= tile <= 8192"),
-        ("[build]\nfps = 1e9\n", "build.fps: 1000000000.0 is outside the allowed range 0 < fps <= 10000"),
+        ("[build]\nfps = 1e9\n", "build.fps: 1000000000.0 is outside the allowed range 1 <= fps <= 10000"),
         ("[build]\nceiling = -inf\n", "build.ceiling: -inf is outside the allowed range 0 < ceiling <= 1000000"),
         ("[build]\nwindow_seconds = 1e300\n",
          "build.window_seconds: 1e+300 is outside the allowed range 0 < window_seconds <= 3600"),

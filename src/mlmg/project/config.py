@@ -20,10 +20,11 @@ from pydantic.fields import FieldInfo
 
 from mlmg.errors import ConfigError
 from mlmg.fileio import read_input
+from mlmg.motion import resample
 
 DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
 # upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
-MAX_FPS = 10_000
+MIN_FPS, MAX_FPS = int(resample.MIN_FPS), int(resample.MAX_FPS)  # the rates mlmg reads a clip at
 MAX_SECONDS = 3600  # an hour: any time key
 MAX_TAKE_SECONDS = 86_400  # a day: where a clip starts or ends in its file
 MAX_FRAMES = 1_000_000  # any frames key
@@ -51,7 +52,7 @@ class BuildParams(_Strict):
     """
 
     fps: float | None = Field(
-        None, gt=0, le=MAX_FPS, description="project frame rate; default: the rate of most clip time"
+        None, ge=MIN_FPS, le=MAX_FPS, description="project frame rate; default: the rate of most clip time"
     )
     window_seconds: float = Field(1 / 3, gt=0, le=MAX_SECONDS, description="time compared and blended at a transition")
     window: int | None = Field(None, ge=2, le=MAX_FRAMES, description="the same in frames; wins over window_seconds")

@@ -196,7 +196,7 @@ def load_project(path: str | Path) -> Project:
     config = load_config(path)
     files = clip_paths(config, path)
     for cfg, file in zip(config.clips, files, strict=True):
-        if not file.is_file():
+        if not file.exists():  # a FIFO or a device exists: load_bvh says what it is
             raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
     uses = Counter(files)
     read = dict(zip(uses, load_bvhs(list(uses)), strict=True))  # each file once, however many clips cut it

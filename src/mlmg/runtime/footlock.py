@@ -22,6 +22,7 @@ from numba import njit
 from mlmg.motion.feet import LIFT_SPEED, Leg, find_legs, knee_angles, leg_length
 from mlmg.motion.quat_jit import qmul as _qmul
 from mlmg.motion.quat_jit import qrot as _qrot
+from mlmg.motion.resample import MAX_FPS, MIN_FPS
 from mlmg.motion.skeleton import Skeleton
 
 # per leg: anchor (3), pull at release (3), pull now (3), locked, frames since release, frames the
@@ -218,6 +219,8 @@ class FootLock:
         self, skeleton: Skeleton, knee_range: np.ndarray, fps: float, release_seconds: float = 0.1,
         release_accel: float = RELEASE_ACCEL,
     ):
+        if not MIN_FPS <= fps <= MAX_FPS:  # graph files and BVH are held to this; 1e300 overflowed below
+            raise ValueError(f"a foot lock at {fps!r} fps: the rate must be {MIN_FPS:g} to {MAX_FPS:g}")
         self.legs: list[Leg] = find_legs(skeleton)
         n = len(self.legs)
         depth = max((len(skeleton.ancestors(leg.toe)) for leg in self.legs), default=1)
