@@ -10,6 +10,7 @@ import io
 import json
 import shutil
 import tempfile
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -204,10 +205,12 @@ def test_a_missing_array(parts, tmp_path):
         (lambda m, a: set_item(a, "clips/translations", (9, 0, 1), -2e7), "is -20000000.0, beyond the 1e+07"),
         (lambda m, a: set_item(a, "skeleton/offsets", (4, 0), 1e200), "skeleton/offsets[(4, 0)] is 1e+200, beyond"),
         (lambda m, a: set_item(a, "clips/offsets", (0, 4, 0), np.nan), "clips/offsets[(0, 4, 0)] is nan, not finite"),
+        (lambda m, a: set_item(a, "layers/3/weights", slice(None), 0.0), "layers/3/weights is [0.0, 0.0, 0.0, 0.0]"),
+        (lambda m, a: set_item(a, "layers/3/weights", 1, 1e300), "each 0 to 1e+06, not all 0"),
     ],
     ids=["resampled", "up-detected", "members", "rotation-1e300", "rotation-zero", "rotation-long", "fps-1e300",
          "fps-1e-300", "fps-mixed", "curve-inf", "mode", "clip-name", "layer-name", "translation", "offset",
-         "offset-nan"],
+         "offset-nan", "weights-zero", "weight-1e300"],
 )
 def test_a_field_out_of_its_range(parts, tmp_path, edit, pattern):
     refused(damaged(parts, tmp_path, edit), pattern)
@@ -503,13 +506,15 @@ def test_fuzzed_field_values_load_and_play_or_are_refused(parts, data):
                 else:
                     a.flat[at] = value
             arrays[key] = a
-    with tempfile.TemporaryDirectory() as tmp:
-        path = write_parts(Path(tmp) / "fuzz.mlmg", meta, arrays)
-        try:
-            graph = load_graph(path)
-        except GraphFileError as exc:
-            assert str(exc).startswith(str(path)), str(exc)
-            return
-    print_graph_info(graph, Console(file=io.StringIO(), width=100))
-    with contextlib.suppress(MlmgError):  # an answer about the request (no WALK in a renamed library)
-        run_script(graph, parse_script("WALK"), seconds=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # an overflow or 0/0 is a value let through
+        with tempfile.TemporaryDirectory() as tmp:
+            path = write_parts(Path(tmp) / "fuzz.mlmg", meta, arrays)
+            try:
+                graph = load_graph(path)
+            except GraphFileError as exc:
+                assert str(exc).startswith(str(path)), str(exc)
+                return
+        print_graph_info(graph, Console(file=io.StringIO(), width=100))
+        with contextlib.suppress(MlmgError):  # an answer about the request (no WALK in a renamed library)
+            run_script(graph, parse_script("WALK"), seconds=1.0)

@@ -25,6 +25,7 @@ from mlmg.motion.skeleton import CHANNEL_NAMES, Skeleton
 STATS = ("nodes", "playback_edges", "transition_edges", "clips")
 FLOAT_COLUMNS = ("rms", "theta", "x0", "z0", "cost")
 INDEX_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")  # in schema 1 files only
+MAX_WEIGHT = 1e6  # of a joint in a layer's distance, as the config allows
 UNIT_TOLERANCE = 1e-3  # of a rotation quaternion's length: float32 files and slerp stay far inside it
 CONNECTIVITY_MODES = ("auto", "fixed", "quantile")  # how a layer's threshold was chosen (Connectivity.mode)
 MAX_SEGMENT = 1 << 20  # frames in an OMS segment: far above any clip, far below an absurd number
@@ -406,7 +407,10 @@ def _check_layer(
     _in_range(joints, 0, n_joints, p + "joints", "joints")
     if joints.size == 0 or np.unique(joints).size != joints.size:
         raise PartsError(f"array {p}joints is empty or repeats a joint")
-    _finite(_array(arrays, p + "weights", "f", joints.shape), p + "weights", least=0.0)
+    weights = _array(arrays, p + "weights", "f", joints.shape)
+    _finite(weights, p + "weights", least=0.0)
+    if not (weights.sum() > 0 and weights.max() <= MAX_WEIGHT):  # distances divide by the sum
+        raise PartsError(f"array {p}weights is {_show(weights.tolist())}: each 0 to {MAX_WEIGHT:g}, not all 0")
     members = _array(arrays, p + "members", "i", (None,))
     if members.size == 0:
         raise PartsError(f"array {p}members is empty: the layer has no clips")
