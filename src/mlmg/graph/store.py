@@ -272,7 +272,7 @@ def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
             if inflated > MAX_INFLATED_BYTES:
                 raise GraphFileError(
                     f"entry {name} brings the compressed entries to {inflated:,} bytes unpacked, above the "
-                    f"{MAX_INFLATED_BYTES:,} allowed",
+                    f"{MAX_INFLATED_BYTES:,} allowed (`mlmg build` writes them uncompressed: rebuild the graph)",
                     path,
                 )
 
