@@ -4,6 +4,7 @@ clean BVHError (or are read), never a RecursionError, a hang or an unbounded rea
 from __future__ import annotations
 
 import os
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -104,3 +105,33 @@ def test_the_command_line_flag_sets_the_limit(tmp_path: Path, monkeypatch: pytes
     assert "over the limit of 1 MiB" in result.output
     result = CliRunner().invoke(app, ["--max-input-mb", "100", "info", str(path)])
     assert result.exit_code == 0, result.output
+
+
+def _peak_mb(call) -> float:
+    """The most memory Python and numpy held at once during ``call`` (tracemalloc), in MB, after a
+    small parse has loaded the scanner (what numba allocates then is not the file's)."""
+    parse_bvh(_chain_bvh(2), "warm.bvh")
+    tracemalloc.start()
+    try:
+        call()
+    except BVHError:
+        pass  # the error is the expected end; the memory on the way to it is what is measured
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def test_blank_lines_cost_no_memory_per_line():
+    """10 M blank lines after the frame header (a file of 10 MB): the scanner kept 8 bytes a line
+    (80 MB, doubled while it grew); now nothing per line."""
+    data = _chain_bvh(2) + b"\n" * 10_000_000
+    assert _peak_mb(lambda: parse_bvh(data, "blank.bvh")) < 5
+
+
+def test_a_header_of_junk_is_not_held_as_tokens():
+    """5 M junk tokens where the ROOT should be (10 MB): a list of (token, line) pairs took about
+    100 bytes each; now the tokens are read one at a time and the first one is the error."""
+    data = b"HIERARCHY\n" + b"x " * 5_000_000 + b"\n" + _chain_bvh(2)[_chain_bvh(2).index(b"MOTION"):]
+    with pytest.raises(BVHError, match="expected 'ROOT', found 'x'"):
+        parse_bvh(data, "junk.bvh")
+    assert _peak_mb(lambda: parse_bvh(data, "junk.bvh")) < 40
