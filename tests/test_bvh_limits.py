@@ -3,6 +3,7 @@ clean BVHError (or are read), never a RecursionError, a hang or an unbounded rea
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tracemalloc
 from pathlib import Path
@@ -112,10 +113,8 @@ def _peak_mb(call) -> float:
     small parse has loaded the scanner (what numba allocates then is not the file's)."""
     parse_bvh(_chain_bvh(2), "warm.bvh")
     tracemalloc.start()
-    try:
+    with contextlib.suppress(BVHError):  # the error is the expected end; the memory on the way is measured
         call()
-    except BVHError:
-        pass  # the error is the expected end; the memory on the way to it is what is measured
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak / 2**20
