@@ -207,10 +207,14 @@ def test_a_missing_array(parts, tmp_path):
         (lambda m, a: set_item(a, "clips/offsets", (0, 4, 0), np.nan), "clips/offsets[(0, 4, 0)] is nan, not finite"),
         (lambda m, a: set_item(a, "layers/3/weights", slice(None), 0.0), "layers/3/weights is [0.0, 0.0, 0.0, 0.0]"),
         (lambda m, a: set_item(a, "layers/3/weights", 1, 1e300), "each 0 to 1e+06, not all 0"),
+        (lambda m, a: set_item(a, "layers/0/transitions/x0", 3, 2e7), "transitions/x0[3] is 20000000.0, beyond"),
+        (lambda m, a: m["skeleton"]["end_sites"][5].__setitem__(0, [0.0, 1e300, 0.0]),
+         "meta.skeleton.end_sites[5] is [[0.0, 1e+300, 0.0]], not a list of [x, y, z] points within 1e+07"),
+        (lambda m, a: set_item(a, "layers/1/coverage_after", 2, -0.5), "coverage_after[2] is -0.5, not finite >= 0"),
     ],
     ids=["resampled", "up-detected", "members", "rotation-1e300", "rotation-zero", "rotation-long", "fps-1e300",
          "fps-1e-300", "fps-mixed", "curve-inf", "mode", "clip-name", "layer-name", "translation", "offset",
-         "offset-nan", "weights-zero", "weight-1e300"],
+         "offset-nan", "weights-zero", "weight-1e300", "x0", "end-site", "coverage"],
 )
 def test_a_field_out_of_its_range(parts, tmp_path, edit, pattern):
     refused(damaged(parts, tmp_path, edit), pattern)

@@ -102,10 +102,12 @@ def _end_sites(sites: object, n_joints: int, where: str) -> None:
         raise PartsError(f"{where} is not one list of end sites per joint ({n_joints})")
     for j, points in enumerate(sites):
         ok = isinstance(points, list) and all(
-            isinstance(p, list) and len(p) == 3 and all(_is_number(x) and math.isfinite(x) for x in p) for p in points
+            isinstance(p, list) and len(p) == 3 and all(_is_number(x) and abs(x) <= MAX_COORDINATE for x in p)
+            for p in points
         )
         if not ok:
-            raise PartsError(f"{where}[{j}] is {_show(points)}, not a list of [x, y, z] points")
+            need = f"a list of [x, y, z] points within {MAX_COORDINATE:g}"
+            raise PartsError(f"{where}[{j}] is {_show(points)}, not {need}")
 
 
 # --- arrays -------------------------------------------------------------------------------------------
@@ -402,7 +404,7 @@ def _check_layer(
     p = f"layers/{i}/"
     n_clips = lengths.size
     for stats in ("before", "after"):
-        _finite(_array(arrays, p + f"coverage_{stats}", "f", (n_clips,)), p + f"coverage_{stats}")
+        _finite(_array(arrays, p + f"coverage_{stats}", "f", (n_clips,)), p + f"coverage_{stats}", least=0.0)
     joints = _array(arrays, p + "joints", "i", (None,))
     _in_range(joints, 0, n_joints, p + "joints", "joints")
     if joints.size == 0 or np.unique(joints).size != joints.size:
@@ -440,8 +442,11 @@ def _check_nodes(arrays: dict[str, np.ndarray], p: str, lengths: np.ndarray, win
     _in_range(dst, 0, n_nodes, p + "trans_dst", "nodes")
     t = p + "transitions/"
     for name in FLOAT_COLUMNS:
-        least = 0.0 if name in ("rms", "cost") else None
-        _finite(_array(arrays, t + name, "f", src.shape), t + name, least=least)
+        column = _array(arrays, t + name, "f", src.shape)
+        if name in ("x0", "z0"):  # where the blend puts the figure: a position
+            _coordinates(column, t + name)
+        else:
+            _finite(column, t + name, least=0.0 if name in ("rms", "cost") else None)
     for name in INDEX_COLUMNS:
         if t + name in arrays:
             _array(arrays, t + name, "i", src.shape)
