@@ -260,14 +260,14 @@ def test_an_array_mlmg_does_not_know_is_not_read(parts, tmp_path, monkeypatch):
 
 
 def test_meta_json_of_millions_of_empty_lists_is_refused_before_it_is_parsed(parts, tmp_path, monkeypatch):
-    """3 MB of ``[],`` deflate to a few kB and parse into 64 bytes each: counted first."""
+    """3 MB of ``[],`` deflate to a few kB and parse into 64 bytes each: counted as they inflate."""
     text = json.dumps({**parts[0], "build_info": {"notes": "LISTS"}}).encode()
     path = write_parts(tmp_path / "lists.mlmg", text.replace(b'"LISTS"', b"[" + b"[]," * (1 << 20) + b"[]]"), parts[1])
     monkeypatch.setattr(store, "MAX_JSON_CONTAINERS", 1 << 20)
     loads = json.loads  # the manifest is parsed as before
     monkeypatch.setattr(store.json, "loads", lambda data: pytest.fail("meta.json was parsed") if len(data) > 1 << 20
                         else loads(data))
-    refused(path, f"entry meta.json holds {(1 << 20) + 2 + text.count(b'[') + text.count(b'{'):,} lists and objects")
+    refused(path, "entry meta.json holds over 1,048,576 lists and objects, more than mlmg reads")
 
 
 def _header(shape: tuple[int, ...]) -> bytes:

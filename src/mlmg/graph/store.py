@@ -278,19 +278,21 @@ def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
 
 
 def _json(zf: zipfile.ZipFile, name: str, path: Path) -> object:
-    """A JSON entry (its size already bounded by the directory), its lists, objects and values
-    counted before it is parsed: an over-count (brackets and commas inside strings count too)
-    that bounds what the parser builds."""
-    data = zf.read(name)
-    containers = data.count(b"[") + data.count(b"{")
-    values = data.count(b",") + 1
-    if containers > MAX_JSON_CONTAINERS or values > MAX_JSON_VALUES:
-        raise GraphFileError(
-            f"entry {name} holds {containers:,} lists and objects and {values:,} values, above the "
-            f"{MAX_JSON_CONTAINERS:,} and {MAX_JSON_VALUES:,} allowed",
-            path,
-        )
-    return json.loads(data)
+    """A JSON entry (its size already bounded by the directory), inflated in steps with its lists,
+    objects and values counted as it comes, so one of too many is refused before it is held or
+    parsed (an over-count: brackets and commas inside strings count too)."""
+    parts: list[bytes] = []
+    containers, values = 0, 1
+    with _entry_reader(zf, name, path) as entry:
+        while chunk := entry.read(1 << 20):
+            containers += chunk.count(b"[") + chunk.count(b"{")
+            values += chunk.count(b",")
+            if containers > MAX_JSON_CONTAINERS or values > MAX_JSON_VALUES:
+                what = (f"{MAX_JSON_CONTAINERS:,} lists and objects" if containers > MAX_JSON_CONTAINERS
+                        else f"{MAX_JSON_VALUES:,} values")
+                raise GraphFileError(f"entry {name} holds over {what}, more than mlmg reads", path)
+            parts.append(chunk)
+    return json.loads(b"".join(parts))
 
 
 def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:

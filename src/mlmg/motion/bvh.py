@@ -211,13 +211,14 @@ def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
     )
 
 
-def _decode_header(raw: bytes, path: str) -> str:
+def _decode_header(data: bytes, end: int, path: str) -> str:
+    """``data[:end]`` as text, decoded in place (a 40 MB header is not copied first)."""
     try:
-        return raw.decode("utf-8")
+        return str(memoryview(data)[:end], "utf-8")
     except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        start = max(raw.rfind(c, 0, exc.start) for c in b" \t\n") + 1
-        token = raw[start:].split(None, 1)[0][:40]
+        line = data.count(b"\n", 0, exc.start) + 1
+        start = max(data.rfind(c, 0, exc.start) for c in b" \t\n") + 1
+        token = data[start : start + 4 * _QUOTE_CHARS].split(None, 1)[0][:_QUOTE_CHARS]
         raise BVHError(f"{token!r} is not UTF-8 text (the HIERARCHY must be UTF-8)", path, line) from None
 
 
@@ -250,12 +251,13 @@ def parse_bvh(data: bytes, path: str = "<bvh>", name: str | None = None) -> Clip
         data = data[3:]
     motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?$", data, re.MULTILINE)
     header_end = motion.start() if motion else len(data)
-    motion_line = data[:header_end].count(b"\n") + 1
+    motion_line = data.count(b"\n", 0, header_end) + 1
     if motion:
-        tokens = _Tokens(_decode_header(data[:header_end], path), path,
+        tokens = _Tokens(_decode_header(data, header_end, path), path,
                          "'MOTION' comes before the HIERARCHY is complete", motion_line)
     else:
-        tokens = _Tokens(_decode_header(data, path), path, "file ends inside the HIERARCHY", _last_line(data))
+        tokens = _Tokens(_decode_header(data, len(data), path), path, "file ends inside the HIERARCHY",
+                         _last_line(data))
     if tokens.peek() is None:
         raise BVHError("empty file: expected 'HIERARCHY'", path, 1)
     skeleton = _parse_hierarchy(tokens)
