@@ -114,7 +114,7 @@ def _build_layer(
         ceiling=rule.ceiling,
         height=height,
         target=rule.coverage,
-        reach=float(rule.keep_below if rule.keep_below is not None else cands.rms.max(initial=threshold)),
+        reach=rule.reach(conn, threshold),
         curve=coverage_curve(conn, max(rule.ceiling, threshold), (threshold,)),
         bridges=bridges_of(cands, picks),
         lost=explain_lost(conn, accepted, conn.components(kept | bridged), conn.at(accepted)),

@@ -78,6 +78,10 @@ class ThresholdRule:
             return max(self.given, marks, min(self.ceiling, DIAGNOSTIC_REACH * self.given))
         return None
 
+    def reach(self, conn: Connector, threshold: float) -> float:
+        """The largest threshold the build looked at: the scan kept no minimum above it."""
+        return float(self.keep_below if self.keep_below is not None else conn.cands.rms.max(initial=threshold))
+
     def choose(self, conn: Connector, minima_quantile: Callable[[float], float], layer: str) -> tuple[float, int]:
         """The layer's threshold and how many free pairs (no mark bounds them) it accepts; a
         BuildError, with the minima's quantiles as a hint, when it leaves no transition."""
