@@ -8,7 +8,8 @@ to arrive against the straight-line distance at the walking clips' speed (the me
 over the WALK clips' frames); on random smooth 15 m paths (a spline through points 3 m apart,
 each turning up to 50 degrees), the mean and p95 distance of the root from the path; over all
 those runs, foot skating against the clips' own (by the frames each clip gave), the mean
-Full-Body transition RMS (less the stops into a standing clip) against the plain walk's, and
+Full-Body transition RMS before the stop began (the plain walk never stops; with the stops'
+transitions too in the JSON) against the plain walk's, and
 the steering's cost per decision: p50 and p99 ms of the thread's CPU time (other programs on a
 shared machine do not count; the wall-clock p99 is beside it in the JSON) of each step that
 planned (every third one) or searched the stops near a target (one in three between), the whole
@@ -79,7 +80,10 @@ def play(c: Controller, goal, method: str, limit: int, costs: list[float]) -> di
         before(state)
         if steer.decisions != made:
             costs.append((time.thread_time() - c0, time.perf_counter() - t0))
+        if steer.stopping and not stop_at:
+            stop_at.append(state.n_steps)
 
+    stop_at: list[int] = []  # the step the stop began (its transitions are the arrival's)
     steer.before_step = timed  # type: ignore[method-assign]
     steps, settle = 0, round(SETTLE_SECONDS * c.fps)
     while steps < limit and not (method != "plain" and c.goal_reached()):
@@ -92,17 +96,16 @@ def play(c: Controller, goal, method: str, limit: int, costs: list[float]) -> di
     if c.goal_reached():  # where it comes to rest
         for _ in range(settle):
             c.step()
-    return {"steps": steps, "rest": c.root_position(), "played": played, "rot": np.array(rot), "trans": np.array(trans),
+    return {"steps": steps, "rest": c.root_position(), "played": played, "stop_at": stop_at[0] if stop_at else None,
+            "rot": np.array(rot), "trans": np.array(trans),
             "track": np.array(track), "reached": c.goal_reached(), "turned": steer.turned}  # fmt: skip
 
 
-def walking_rms(c: Controller) -> list[float]:
-    """The RMS of the Full-Body transitions taken, less those into a standing clip (the stop on
-    arrival, which the plain walk never makes)."""
-    sg = SteerGraph.of(c.graph)
-    into = sg.table.dst_clip
-    return [r for (_, li, e), r in zip(c.taken, c.transition_rms(), strict=True)
-            if li == c.root and int(into[e]) not in sg.standing]  # fmt: skip
+def walking_rms(c: Controller, stop_at: int | None) -> tuple[list[float], list[float]]:
+    """The RMS of the Full-Body transitions taken before the stop began (the plain walk never
+    stops), and of every one since, the stop's too."""
+    taken = [(start, r) for (start, li, _), r in zip(c.taken, c.transition_rms(), strict=True) if li == c.root]
+    return [r for start, r in taken if stop_at is None or start < stop_at], [r for _, r in taken]
 
 
 def smooth_path(rng: np.random.Generator, start: tuple[float, float], heading: float, unit: float) -> np.ndarray:
@@ -119,8 +122,9 @@ def smooth_path(rng: np.random.Generator, start: tuple[float, float], heading: f
     return dense[arc <= 15.0 * unit][::5]
 
 
-def quality(graph, runs: list[dict], played: np.ndarray) -> tuple[float, float, float]:  # noqa: ANN001
-    """Foot skating of the runs, the clips' own over the frames they gave, the mean transition RMS."""
+def quality(graph, runs: list[dict], played: np.ndarray) -> tuple[float, ...]:  # noqa: ANN001
+    """Foot skating of the runs, the clips' own over the frames they gave, the mean transition
+    RMS before the stops and with them."""
     skating, low = 0.0, 0
     for run in runs:
         m = evaluate(graph.skeleton, run["rot"], run["trans"], graph.fps, [], [])
@@ -128,7 +132,8 @@ def quality(graph, runs: list[dict], played: np.ndarray) -> tuple[float, float, 
         low += run["steps"]
     source = source_foot_skating(graph.skeleton, list(graph.clips), played)
     rms = [r for run in runs for r in run["rms"]]
-    return skating / max(low, 1), source, float(np.mean(rms)) if rms else 0.0
+    every = [r for run in runs for r in run["rms_all"]]
+    return skating / max(low, 1), source, float(np.mean(rms)) if rms else 0.0, float(np.mean(every)) if every else 0.0
 
 
 def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float = MAX_TURN_DEGREES) -> dict:  # noqa: ANN001
@@ -147,7 +152,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         end = run["rest"]
         arrival.append(math.hypot(end[0] - target[0], end[1] - target[1]) / unit)
         ratio.append(run["steps"] / graph.fps / straight if run["reached"] else math.inf)
-        run["rms"] = walking_rms(c)
+        run["rms"], run["rms_all"] = walking_rms(c, run["stop_at"])
         played += run["played"]
         runs.append(run)
     for seed in range(paths):
@@ -159,10 +164,10 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
             c, PathGoal(points, RADIUS_M * unit), method, int((2.5 * line.total / speed + 10) * graph.fps), costs
         )
         deviation.append(line.distance(run["track"][:, 0], run["track"][:, 1]) / unit)
-        run["rms"] = walking_rms(c)
+        run["rms"], run["rms_all"] = walking_rms(c, run["stop_at"])
         played += run["played"]
         runs.append(run)
-    skating, source, rms = quality(graph, runs, played)
+    skating, source, rms, rms_all = quality(graph, runs, played)
     dev = np.concatenate(deviation) if deviation else np.zeros(1)
     finite = np.array(ratio)[np.isfinite(ratio)]
     ms = np.array(costs) * 1e3 if costs else np.zeros((1, 2))
@@ -175,7 +180,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         "path_deviation_m_mean": float(np.mean([d.mean() for d in deviation])) if deviation else 0.0,
         "path_deviation_m_p95": float(np.percentile(dev, 95)),
         "skating": skating, "skating_source": source, "skating_ratio": skating / max(source, 1e-9),
-        "transition_rms_mean": rms,
+        "transition_rms_mean": rms, "transition_rms_mean_with_stops": rms_all,
         "plan_ms_p50": float(np.percentile(ms[:, 0], 50)), "plan_ms_p99": float(np.percentile(ms[:, 0], 99)),
         "plan_wall_ms_p99": float(np.percentile(ms[:, 1], 99)),
         "walking_speed_m_s": speed / unit,

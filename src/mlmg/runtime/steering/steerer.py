@@ -9,11 +9,13 @@ The warp turns the Full-Body track's alignment about the root's ground point by 
 asked clips' speed) and outside the track's blends (a blend's frames were aligned when it
 started). The foot lock holds the planted feet where they are meanwhile.
 
-Arrival (a point, or a path's end): within reach, the transitions into a standing clip
-(``planner.stops``) are weighed by where the root comes to rest; the one that rests nearest the
-target is taken once it rests within ``radius`` and a later one could not rest nearer. A
-character with no such transition (a run that only leads to walks) is sent to a standing clip by
-an ordinary request once within ``radius``. The goal is reached when the standing clip plays.
+Arrival (a point, or a path's end): within reach, the ways into a standing clip
+(``planner.stops``: one transition, or one more into an asked clip first) are weighed by where
+the root comes to rest; once some rest within ``radius`` and land early enough that later ones
+are in sight too, the nearest (then the cleanest) is taken as the track's plan. A character with
+none (a run that only leads to walks) is sent to a standing clip by an ordinary request once
+within ``radius``. The goal is reached when the standing clip plays; a new goal sends the track
+back to the clips asked before the stop.
 """
 
 from __future__ import annotations
@@ -29,7 +31,13 @@ from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
 from mlmg.runtime.controller.track import Mode
 from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
-from mlmg.runtime.steering.planner import HORIZON_SECONDS, SECOND_STOP_SECONDS, SteerGraph, choose, stops
+from mlmg.runtime.steering.planner import (
+    HORIZON_SECONDS,
+    SECOND_STOP_SECONDS,
+    SteerGraph,
+    choose,
+    stops,
+)
 from mlmg.runtime.steering.root import turned, world_root
 from mlmg.runtime.steering.trajectory import wrap
 
@@ -69,6 +77,11 @@ class Steerer:
     def graph(graph: MultiLayerGraph) -> SteerGraph:
         """The planner's tables of ``graph`` (made once per graph)."""
         return SteerGraph.of(graph)
+
+    @property
+    def stopping(self) -> bool:
+        """On the way into a standing clip (arrival), not yet there."""
+        return self._stopping
 
     @property
     def active(self) -> bool:
@@ -150,7 +163,7 @@ class Steerer:
                 self._arrive(state)
                 return True
             return False
-        if distance > self._speed * (HORIZON_SECONDS + 1.0) + goal.radius or track.blend is not None:
+        if distance > self._speed * (HORIZON_SECONDS + SECOND_STOP_SECONDS) + goal.radius or track.blend is not None:
             return False
         if state.n_steps % DECIDE_EVERY != 1:  # between the plan's decisions, one frame in three
             return False
@@ -174,20 +187,26 @@ class Steerer:
             # nearness first, then the cleaner transitions, among those in time
             best = int(np.argmin(np.where(ok, rest / radius + STOP_COST_WEIGHT * cost, np.inf)))
             plan = [int(first[best])] + ([int(second[best])] if second[best] >= 0 else [])
-            self._asked = self._asked or tuple(track.homes or (track.home,))
-            track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
-            track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
-            self._stopping = True
-            via = f" via {state.clip_names[int(sg.table.dst_clip[plan[0]])]}" if len(plan) > 1 else ""
-            state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target{via}")
+            self._commit_stop(state, sg, plan, float(rest[best]))
             return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
-        if at <= radius and not late or radius == np.inf:
+        if at <= radius or radius == np.inf:
             self._asked = self._asked or tuple(track.homes or (track.home,))
             requests.request(state, state.root, [int(c) for c in sg.standing])
             self._stopping = True
             return True
         return False
+
+    def _commit_stop(self, state: State, sg: SteerGraph, plan: list[int], rest: float) -> None:
+        """Take ``plan`` (ending in a standing clip) as the track's way, as a request's would be."""
+        track = state.tracks[state.root]
+        self._asked = self._asked or tuple(track.homes or (track.home,))
+        track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
+        track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
+        self._stopping = True
+        via = ", ".join(state.clip_names[int(sg.table.dst_clip[e])] for e in plan[:-1])
+        via = f" via {via}" if via else ""
+        state.log(state.root, "steer-stop", f"rests {rest:.1f} from the target{via}")
 
     def _arrive(self, state: State) -> None:
         self.reached, self._stopping = True, False
