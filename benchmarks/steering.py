@@ -16,6 +16,8 @@ planned (every third one) or searched the stops near a target (one in three betw
 steering step with its warp and arrival check. Prints JSON and a table.
 
     python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100] [--max-turn 120]
+    python benchmarks/steering.py --variant 120fps   # the sample's clips as libraries.py turns them
+                                                     # (120fps, mirrored, z-up, ...), through mlmg init
 """
 
 from __future__ import annotations
@@ -23,13 +25,19 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from sample import sample_graph
+from libraries import VARIANTS, write_variant
+from sample import REPO, sample_graph
 from scipy.interpolate import CubicSpline
 
+from mlmg.construct.layers import build_multilayer
+from mlmg.graph.store import load_graph, save_graph
+from mlmg.project import load_project
+from mlmg.project.init import write_default_config
 from mlmg.runtime.controller import Controller
 from mlmg.runtime.metrics import evaluate, source_foot_skating
 from mlmg.runtime.steering.aim import Path as Polyline
@@ -188,6 +196,19 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
     }  # fmt: skip
 
 
+def variant_graph(name: str, workdir: Path):  # noqa: ANN201 - MultiLayerGraph
+    """The sample's clips turned as libraries.py's variant ``name``, through ``mlmg init``'s
+    config (tags from the file names, no IDLE: the steering stops in its slowest clips)."""
+    folder = workdir / name
+    write_variant(sorted((REPO / "data" / "bandai-namco-1").glob("*.bvh")), VARIANTS[name], folder)
+    config, path = folder / "project.toml", folder / "graph.mlmg"
+    if not config.is_file():
+        write_default_config(folder, config)
+    if not path.is_file():
+        save_graph(build_multilayer(load_project(config)), path)
+    return load_graph(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--graph", type=Path, default=None)
@@ -195,8 +216,10 @@ def main() -> None:
     parser.add_argument("--paths", type=int, default=10)
     parser.add_argument("--unit", type=float, default=100.0, help="graph units per metre (Bandai: cm)")
     parser.add_argument("--max-turn", type=float, default=MAX_TURN_DEGREES, help="the heading warp's bound, deg/s")
+    parser.add_argument("--variant", choices=sorted(VARIANTS), default=None, help="the sample's clips turned so")
+    parser.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "mlmg-steering-variants")
     args = parser.parse_args()
-    graph = sample_graph(args.graph)
+    graph = variant_graph(args.variant, args.workdir) if args.variant else sample_graph(args.graph)
     result = {m: measure(graph, m, args.goals, args.paths, args.unit, args.max_turn) for m in METHODS}
     plain_rms = result["plain"]["transition_rms_mean"]
     for r in result.values():
