@@ -66,9 +66,9 @@ def walking_speed(graph, walks: list[int]) -> float:  # noqa: ANN001
 def character(graph, method: str, seed: int, walks: list[int], turn: float) -> Controller:  # noqa: ANN001
     c = Controller(graph, start=graph.clip_names[walks[seed % len(walks)]], seed=seed)
     if method == "face":
-        c.steering = Steerer(max_turn_degrees=1e6, turn_gain=graph.fps, plan=False)
+        c.state.steering = Steerer(max_turn_degrees=1e6, turn_gain=graph.fps, plan=False)
     elif turn != MAX_TURN_DEGREES:
-        c.steering = Steerer(max_turn_degrees=turn)
+        c.state.steering = Steerer(max_turn_degrees=turn)
     c.request(graph.root_layer, walks)
     for _ in range(WARMUP_STEPS):
         c.step()

@@ -75,7 +75,7 @@ class Controller:
             raise RequestError(f"start frame {first} is outside the graph's frames {nodes[0]}..{nodes[-1]}")
         modes.start(self._state, self._state.tracks[self.root], clip, float(first))
         self._slot = self._batch.add(self._state)
-        self.steering = Steerer()  # where the root goes (runtime/steering), off until a goal is set
+        self._state.steering = Steerer()  # where the root goes (runtime/steering), off until a goal is set
 
     @property
     def state(self) -> State:
@@ -172,6 +172,13 @@ class Controller:
         return sorted({f for start, length in self._blends() for f in (start, start + length)})
 
     # --- steering (runtime/steering: only the root layer's choices and its heading) ----------
+
+    @property
+    def steering(self) -> Steerer:
+        """This character's steering (its goal, its heading warp), held on its state."""
+        steering = self._state.steering
+        assert steering is not None  # made with the controller
+        return steering
 
     def set_goal(self, goal: Goal | None) -> None:
         """Steer the root toward ``goal`` (a PointGoal, PathGoal, HeadingGoal or Stick) from the

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from mlmg.runtime.controller.features import GraphFeatures
 from mlmg.runtime.controller.kernels import Rows
 from mlmg.runtime.controller.settings import Settings
 from mlmg.runtime.controller.track import Blend, Mode, Track
+
+if TYPE_CHECKING:
+    from mlmg.runtime.steering.steerer import Steerer
 
 
 class State:
@@ -55,6 +59,7 @@ class State:
         self.fades: list[tuple[int, int, int]] = []  # (output frame of a fade's first, layer, frames): in or out
         self.taken_rms: list[float] = []  # the RMS of each, as taken (a transition started early has its own)
         self.taken_frames: list[int] = []  # how many frames each blended (blend_length)
+        self.steering: Steerer | None = None  # where the root goes (runtime/steering; the controller's)
 
     def bind(self, row: Rows) -> None:
         """Make ``row`` (views of one row, rows.view), holding this character's values, its row."""
