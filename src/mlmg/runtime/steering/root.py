@@ -1,18 +1,22 @@
 """Where a character's root is now, in the world: the Full-Body track's clip frame moved by its
 alignment, and inside a blend the source's and the aligned destination's roots mixed as the blend
 mixes the poses (as ``compose.body_heading`` mixes the headings). Also the one heading warp: a
-turn of the track's alignment about the root's ground point, so the root does not move."""
+turn of the track's alignment (and of a blend's frames still to come) about the root's ground
+point, so the root does not move."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
+from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.alignment import Alignment, compose
 from mlmg.runtime.blend import source_weights
-from mlmg.runtime.controller.track import Track
+from mlmg.runtime.controller.track import Blend, Track
+from mlmg.runtime.pose_jit import align_root_frames
 from mlmg.runtime.steering.trajectory import RootTrajectory, rotate, wrap
 
 
@@ -49,8 +53,24 @@ def world_root(
     return w * src[0] + (1 - w) * dst[0], w * src[1] + (1 - w) * dst[1], facing
 
 
+def turn_about(angle: float, x: float, z: float) -> Alignment:
+    """The alignment that turns the world by ``angle`` about the ground point (x, z)."""
+    rx, rz = rotate(angle, np.float64(x), np.float64(z))
+    return angle, float(x - rx), float(z - rz)
+
+
 def turned(align: Alignment, angle: float, x: float, z: float) -> Alignment:
     """``align`` followed by a turn of ``angle`` about the world point (x, z): the root there
     stays put and everything after it is turned."""
-    rx, rz = rotate(angle, np.float64(x), np.float64(z))
-    return compose((angle, float(x - rx), float(z - rz)), align)
+    return compose(turn_about(angle, x, z), align)
+
+
+def turned_blend(graph: MultiLayerGraph, blend: Blend, shown: int, angle: float, x: float, z: float) -> Blend:
+    """A Full-Body blend whose frames after ``shown`` (those still to come) are turned as
+    :func:`turned` turns the track, so a turn inside a blend goes on from it without a jump."""
+    rot, trans = blend.rotations.copy(), blend.translations.copy()  # the frames may be a cache's
+    later = slice(shown + 1, blend.frames)
+    rot[later], trans[later] = align_root_frames(
+        graph.skeleton, rot[later], trans[later], *turn_about(angle, x, z), graph.aligned_joints
+    )
+    return replace(blend, rotations=rot, translations=trans)

@@ -6,8 +6,8 @@ commands.
 
 The warp turns the Full-Body track's alignment about the root's ground point by at most
 ``max_turn_degrees`` a second, only while the root moves (faster than ``MOVING_SHARE`` of the
-asked clips' speed) and outside the track's blends (a blend's frames were aligned when it
-started). The foot lock holds the planted feet where they are meanwhile.
+asked clips' speed); inside a blend, its frames still to come turn too (they were aligned when
+it started). The foot lock holds the planted feet where they are meanwhile.
 
 Arrival (a point, or a path's end): within reach, the ways into a standing clip
 (``planner.stops``: one transition, or one more into an asked clip first) are weighed by where
@@ -38,7 +38,7 @@ from mlmg.runtime.steering.planner import (
     choose,
     stops,
 )
-from mlmg.runtime.steering.root import turned, world_root
+from mlmg.runtime.steering.root import turned, turned_blend, world_root
 from mlmg.runtime.steering.trajectory import wrap
 
 if TYPE_CHECKING:
@@ -127,8 +127,7 @@ class Steerer:
             self._progress = float(here[0][0])
         if self._arrival(state, sg, now):
             return
-        if track.blend is None:
-            self._warp(state, sg, now)
+        self._warp(state, sg, now)
         if self.plan and track.blend is None and track.pending is None and track.arrived:
             self._decide(state, sg, now, homes)
 
@@ -225,6 +224,10 @@ class Steerer:
         step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
         if step == 0.0:
             return
+        if track.blend is not None:  # its frames still to come turn with the track
+            shown = track.blend_t
+            track.blend = turned_blend(state.graph, track.blend, shown, step, now[0], now[1])
+            track.blend_t = shown
         track.align = turned(track.align, step, now[0], now[1])
         self.turned += abs(step)
         self.warped_frames += 1
