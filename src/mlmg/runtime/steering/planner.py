@@ -21,11 +21,11 @@ from mlmg.runtime.steering.trajectory import FUTURE_SECONDS, RootTrajectory, rot
 
 HORIZON_SECONDS = 1.0  # transitions whose window starts this soon are candidates
 FACING_WEIGHT = 0.25  # a radian of facing off the desired weighs like this share of a second's walk, squared
-COST_WEIGHT = 2.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
+COST_WEIGHT = 6.0  # a transition's cost t in [0, 1) weighs like this (in the same squared units)
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
 STANDING_SHARE = 0.2  # untagged, a clip stands whose root is slower than this share of the pelvis' height a second
 SECOND_STOP_SECONDS = 1.0  # a stop may take one more transition first, and then one this soon after it
-APPROACH_WEIGHT = 0.5  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
+APPROACH_WEIGHT = 3.0  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
 
 Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
