@@ -71,7 +71,6 @@ class Steerer:
         self._speed = 0.0
         self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
-        self.warped_frames = 0
 
     @staticmethod
     def graph(graph: MultiLayerGraph) -> SteerGraph:
@@ -105,8 +104,8 @@ class Steerer:
     # --- every step ------------------------------------------------------------------------
 
     def before_step(self, state: State) -> None:
-        """Decide and warp for the step about to be made (the state must be current and will be
-        written back: ``Controller.state``)."""
+        """Decide and warp for the step about to be made: what it sets on the root track (its
+        plan, home, alignment, blend) is what the step plays."""
         goal = self.goal
         if goal is None or self.reached:
             return
@@ -230,7 +229,6 @@ class Steerer:
             track.blend_t = shown
         track.align = turned(track.align, step, now[0], now[1])
         self.turned += abs(step)
-        self.warped_frames += 1
 
     def _facing(self, now: tuple[float, float, float]) -> float | None:
         """Which way the root should face now (None: no preference)."""
