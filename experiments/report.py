@@ -212,6 +212,55 @@ source clips skate too ({r['source_foot_skating']:.1%} over all clips).
 """
 
 
+def path_section(r: dict) -> str:
+    rows = ["| run | asked (m) | deviation mean / p95 (m) | at rest from the end (m) | time / asked at walking speed "
+            "| Full-Body transitions | heading warp, mean (deg/s) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, s in [*r["paths"].items(), *(("to " + n, s) for n, s in r["points"].items())]:
+        deviation = "–" if name.startswith("to ") else f"{s['deviation_m_mean']:.2f} / {s['deviation_m_p95']:.2f}"
+        ratio = "not reached" if s["time_ratio"] is None else f"{s['time_ratio']:.2f}x"
+        rows.append(f"| {name} | {s['length_m']:.1f} | {deviation} | {s['arrival_m']:.2f} | {ratio} "
+                    f"| {s['transitions']} | {s['warp_deg_per_s']:.0f} |")  # fmt: skip
+    paths = [s for n, s in r["paths"].items()]
+    worst_mean = max(s["deviation_m_mean"] for s in paths)
+    worst_p95 = max(s["deviation_m_p95"] for s in paths)
+    wave = next(s for s in paths if "upper_wave_share" in s)
+    slowest_name, slowest = max(r["points"].items(), key=lambda x: x[1]["time_ratio"] or float("inf"))
+    return f"""## Path following (Kovar 2002, section 5)
+
+Kovar, Gleicher and Pighin's first use of a motion graph is path synthesis: given a path on the
+ground, search the graph walks (branch and bound, scored by the squared distance of the motion's
+path from the asked one over a horizon), keep the start of the best walk and search again from
+its end; the character follows by the choice of clips alone. mlmg steers instead
+(`runtime/steering`): at the Full-Body transitions within 1 s, among the clips asked, it takes
+the one whose trajectory (the root's place and facing 1/3, 2/3 and 1 s on, stored per clip frame)
+best matches the desired one from the path, re-planning every 3 frames, and turns the root toward
+the path with a heading warp bounded to 120 deg/s; at the end it stops through a transition into a
+standing clip. The character starts on `{r['start_clip']}` (seed {r['seed']}), walks 1 s, then gets
+each goal; the walking clips' mean speed is {r['walking_speed_m_s']:.2f} m/s, the arrival radius
+{r['radius_m']:.2f} m. The random path is `benchmarks/steering.py`'s (seed {r['random_path_seed']}),
+which measures 20 goals and 10 such paths against two baselines. `experiments/path_following.py`
+
+{chr(10).join(rows)}
+
+"At rest" is the distance from the path's end (or the point) 1 s after arriving; the time is to
+arrival, against the asked length (for a point, the straight line) at the walking clips' mean
+speed, so it falls below 1 where the start clip walks faster than that mean.
+
+![Path following](experiments/path_following.png)
+
+**What it shows.** The root keeps within {worst_mean:.2f} m of the asked paths on average and
+{worst_p95:.2f} m at the 95th percentile on every one (the issue asks for 0.25 and 0.5 m), the
+sharp corner of the L included, which it rounds. The sample's walks all go straight ahead, so the
+turning is the warp's (the last column; well under its bound); the transitions keep the walk
+going and take the stop at the end. Along the S curve with `WALK with Upper-Body WAVE` the upper
+body is on a WAVE clip {wave['upper_wave_share']:.0%} of the time while the root's track stays within
+{wave['root_vs_without_wave_m_max']:.2f} m of the S curve's without it: steering plans the Full-Body
+layer only, and the parts play what they were told. The slowest arrival is the point
+{slowest_name} ({slowest['time_ratio']:.2f}x): the character walks on while it turns round (the walks
+go straight and the warp turns at most 120 deg/s), a detour the straight line does not count.
+"""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=REPO / "docs" / "experiments")
@@ -231,7 +280,8 @@ four layers: Full-Body, Upper-Body, Left-Arm, Right-Arm); each experiment is a s
 {oms_section(load("oms_validation"))}
 {latency_section(load("latency"))}
 {combinations_section(load("combinations"))}
-{transition_section(load("transition_quality"))}"""
+{transition_section(load("transition_quality"))}
+{path_section(load("path_following"))}"""
     atomic_write_bytes(args.page, page.encode("utf-8"))
     print(f"wrote {args.page}")
 
