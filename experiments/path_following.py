@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -289,8 +290,23 @@ def _ratio(s: dict) -> str:
     return "not reached" if s["time_ratio"] is None else f"{s['time_ratio']:.2f}x"
 
 
+def check(graph) -> None:  # noqa: ANN001
+    """The runs need WALK clips on the body and WAVE clips on an Upper-Body layer (the sample's
+    tags): say so in one line (exit 2) on a graph without them."""
+    names = [layer.name for layer in graph.layers]
+    problem = None
+    if not walking(graph):
+        problem = f"no clip tagged WALK on {names[graph.root_layer]}: nothing to steer"
+    elif "Upper-Body" not in names or not wave_clips(graph):
+        problem = f"no clip tagged WAVE on an Upper-Body layer (layers: {', '.join(names)})"
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
+
+
 def main() -> None:
     args, graph = arguments(__doc__, unit=100)
+    check(graph)
     panels, data = measure(graph, float(args.unit))
     save_figure(draw(panels, data, list(graph.clip_names)), args.out / "path_following.png")
     save_json(data, args.out / "path_following.json")
