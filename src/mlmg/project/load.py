@@ -222,7 +222,7 @@ def load_project(path: str | Path) -> Project:
     config = load_config(path)
     files = clip_paths(config, path)
     for cfg, file in zip(config.clips, files, strict=True):
-        if not file.is_file():
+        if not file.exists():  # a FIFO or a device exists: load_bvh says what it is
             raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
     spelled: dict[Path, Path] = {}  # one file however its clips spell its path, named as first spelled
     files = [spelled.setdefault(file.resolve(), file) for file in files]

@@ -6,14 +6,16 @@ commands.
 
 The warp turns the Full-Body track's alignment about the root's ground point by at most
 ``max_turn_degrees`` a second, only while the root moves (faster than ``MOVING_SHARE`` of the
-asked clips' speed) and outside the track's blends (a blend's frames were aligned when it
-started). The foot lock holds the planted feet where they are meanwhile.
+asked clips' speed); inside a blend, its frames still to come turn too (they were aligned when
+it started). The foot lock holds the planted feet where they are meanwhile.
 
-Arrival (a point, or a path's end): within reach, the transitions into a standing clip
-(``planner.stops``) are weighed by where the root comes to rest; the one that rests nearest the
-target is taken once it rests within ``radius`` and a later one could not rest nearer. A
-character with no such transition (a run that only leads to walks) is sent to a standing clip by
-an ordinary request once within ``radius``. The goal is reached when the standing clip plays.
+Arrival (a point, or a path's end): within reach, the ways into a standing clip
+(``planner.stops``: one transition, or one more into an asked clip first) are weighed by where
+the root comes to rest; once some rest within ``radius`` and land early enough that later ones
+are in sight too, the nearest (then the cleanest) is taken as the track's plan. A character with
+none (a run that only leads to walks) is sent to a standing clip by an ordinary request once
+within ``radius``. The goal is reached when the standing clip plays; a new goal sends the track
+back to the clips asked before the stop.
 """
 
 from __future__ import annotations
@@ -29,8 +31,14 @@ from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
 from mlmg.runtime.controller.track import Mode
 from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
-from mlmg.runtime.steering.planner import HORIZON_SECONDS, SECOND_STOP_SECONDS, SteerGraph, choose, stops
-from mlmg.runtime.steering.root import turned, world_root
+from mlmg.runtime.steering.planner import (
+    HORIZON_SECONDS,
+    SECOND_STOP_SECONDS,
+    SteerGraph,
+    choose,
+    stops,
+)
+from mlmg.runtime.steering.root import turned, turned_blend, world_root
 from mlmg.runtime.steering.trajectory import wrap
 
 if TYPE_CHECKING:
@@ -63,12 +71,16 @@ class Steerer:
         self._speed = 0.0
         self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
-        self.warped_frames = 0
 
     @staticmethod
     def graph(graph: MultiLayerGraph) -> SteerGraph:
         """The planner's tables of ``graph`` (made once per graph)."""
         return SteerGraph.of(graph)
+
+    @property
+    def stopping(self) -> bool:
+        """On the way into a standing clip (arrival), not yet there."""
+        return self._stopping
 
     @property
     def active(self) -> bool:
@@ -92,8 +104,8 @@ class Steerer:
     # --- every step ------------------------------------------------------------------------
 
     def before_step(self, state: State) -> None:
-        """Decide and warp for the step about to be made (the state must be current and will be
-        written back: ``Controller.state``)."""
+        """Decide and warp for the step about to be made: what it sets on the root track (its
+        plan, home, alignment, blend) is what the step plays."""
         goal = self.goal
         if goal is None or self.reached:
             return
@@ -114,8 +126,7 @@ class Steerer:
             self._progress = float(here[0][0])
         if self._arrival(state, sg, now):
             return
-        if track.blend is None:
-            self._warp(state, sg, now)
+        self._warp(state, sg, now)
         if self.plan and track.blend is None and track.pending is None and track.arrived:
             self._decide(state, sg, now, homes)
 
@@ -150,7 +161,7 @@ class Steerer:
                 self._arrive(state)
                 return True
             return False
-        if distance > self._speed * (HORIZON_SECONDS + 1.0) + goal.radius or track.blend is not None:
+        if distance > self._speed * (HORIZON_SECONDS + SECOND_STOP_SECONDS) + goal.radius or track.blend is not None:
             return False
         if state.n_steps % DECIDE_EVERY != 1:  # between the plan's decisions, one frame in three
             return False
@@ -174,20 +185,26 @@ class Steerer:
             # nearness first, then the cleaner transitions, among those in time
             best = int(np.argmin(np.where(ok, rest / radius + STOP_COST_WEIGHT * cost, np.inf)))
             plan = [int(first[best])] + ([int(second[best])] if second[best] >= 0 else [])
-            self._asked = self._asked or tuple(track.homes or (track.home,))
-            track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
-            track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
-            self._stopping = True
-            via = f" via {state.clip_names[int(sg.table.dst_clip[plan[0]])]}" if len(plan) > 1 else ""
-            state.log(state.root, "steer-stop", f"rests {rest[best]:.1f} from the target{via}")
+            self._commit_stop(state, sg, plan, float(rest[best]))
             return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
-        if at <= radius and not late or radius == np.inf:
+        if at <= radius or radius == np.inf:
             self._asked = self._asked or tuple(track.homes or (track.home,))
             requests.request(state, state.root, [int(c) for c in sg.standing])
             self._stopping = True
             return True
         return False
+
+    def _commit_stop(self, state: State, sg: SteerGraph, plan: list[int], rest: float) -> None:
+        """Take ``plan`` (ending in a standing clip) as the track's way, as a request's would be."""
+        track = state.tracks[state.root]
+        self._asked = self._asked or tuple(track.homes or (track.home,))
+        track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
+        track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
+        self._stopping = True
+        via = ", ".join(state.clip_names[int(sg.table.dst_clip[e])] for e in plan[:-1])
+        via = f" via {via}" if via else ""
+        state.log(state.root, "steer-stop", f"rests {rest:.1f} from the target{via}")
 
     def _arrive(self, state: State) -> None:
         self.reached, self._stopping = True, False
@@ -206,9 +223,12 @@ class Steerer:
         step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
         if step == 0.0:
             return
+        if track.blend is not None:  # its frames still to come turn with the track
+            shown = track.blend_t
+            track.blend = turned_blend(state.graph, track.blend, shown, step, now[0], now[1])
+            track.blend_t = shown
         track.align = turned(track.align, step, now[0], now[1])
         self.turned += abs(step)
-        self.warped_frames += 1
 
     def _facing(self, now: tuple[float, float, float]) -> float | None:
         """Which way the root should face now (None: no preference)."""
