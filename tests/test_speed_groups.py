@@ -114,7 +114,9 @@ def test_a_steered_character_runs_20_m_then_walks(library):
 def test_run_then_walk_from_the_command_line_plays_both(library, tmp_path):
     _, path, graph, _ = library
     out = tmp_path / "out.bvh"
-    result = runner.invoke(app, ["run", str(path), "-c", "RUN to (20 m, 0 m)", "-c", "WALK for 5 sec", "-o", str(out)])
+    result = runner.invoke(
+        app, ["run", str(path), "-c", "RUN to (20 m, 0 m)", "-c", "WALK for 5 sec", "--seconds", "30", "-o", str(out)]
+    )
     assert result.exit_code == 0, result.output
     events = json.loads(out.with_suffix(".events.json").read_text())["events"]
     arrivals = [e["clip"] for e in events if e["event"] == "arrive" and e["layer"] == "Full-Body"]
