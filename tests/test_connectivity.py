@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from mlmg.apps.cli import app
 from mlmg.apps.report import hard_to_reach
 from mlmg.apps.viz import PlotError, plot_connectivity
+from mlmg.construct import threshold
 from mlmg.construct.connectivity import Connector, Layout
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
@@ -148,6 +149,20 @@ def test_bridges_join_what_the_threshold_leaves_out_and_searches_avoid_them(brid
             for b in held:
                 path = lg.level.path(int(a), int(b))
                 assert all(lg.level.cost[x, y] < BRIDGE_PENALTY for x, y in zip(path[:-1], path[1:], strict=True))
+
+
+def test_a_graph_that_needs_no_rough_bridge_is_built_as_without_them(bridged, tmp_path, monkeypatch):
+    """Rough bridges (up to threshold.ROUGH x the ceiling) join only what no bridge under the
+    ceiling can: where every group joins under it, the bridges and transitions are the same as
+    with bridges held under the ceiling."""
+    monkeypatch.setattr(threshold, "ROUGH", 1.0)
+    under = build_multilayer(load_project(sample_project(tmp_path, coverage=0.8)))
+    for a, b in zip(bridged.layers, under.layers, strict=True):
+        assert not a.connectivity.rough
+        assert a.connectivity.bridges == b.connectivity.bridges
+        ta, tb = a.graph.transitions, b.graph.transitions
+        for name in ("src_clip", "src_frame", "dst_clip", "dst_frame", "rms", "cost"):
+            assert np.array_equal(getattr(ta, name), getattr(tb, name)), (a.name, name)
 
 
 def test_hand_written_rules_win_over_the_automatic_threshold(tmp_path):

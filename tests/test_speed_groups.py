@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -121,3 +122,12 @@ def test_run_then_walk_from_the_command_line_plays_both(library, tmp_path):
     events = json.loads(out.with_suffix(".events.json").read_text())["events"]
     arrivals = [e["clip"] for e in events if e["event"] == "arrive" and e["layer"] == "Full-Body"]
     assert arrivals[0] in RUNS and arrivals[-1] in WALKS
+    # the rough bridges it took (RMS above the ceiling) blended longer than a window
+    ceiling = graph.layers[graph.root_layer].connectivity.ceiling
+    taken = [e["detail"] for e in events if e["event"] == "transition" and e["layer"] == "Full-Body"]
+    rough = [d for d in taken if float(re.search(r"rms ([0-9.]+)", d)[1]) > ceiling]
+    assert rough
+    for detail in rough:
+        blend = re.search(r"blended over (\d+) frames", detail)
+        assert blend is not None, detail  # an event names a blend only when it is longer than the window
+        assert int(blend[1]) > graph.window
