@@ -11,7 +11,10 @@ beside them (runtime.metrics.blend_jumps, per transition). The rough bridges are
 blended as the run time does (longer, the feet's rule aside) and as an ordinary transition would
 be (the variant "rough as ordinary"). The source clips' own skating is the scale.
 
-    python benchmarks/speeds.py [--data DIR] [--seeds 8] [--workdir DIR]
+    python benchmarks/speeds.py [--data DIR] [--seeds 8] [--workdir DIR] [--walks A,B,C] [--runs X,Y,Z]
+
+(``--runs dash_masculinity_001,dash_chimpira_001,dash_musical_001 --walks
+walk_old_001,walk_sad_001,walk_not-confident_001``: the slow walks and dashes, rougher bridges.)
 """
 
 from __future__ import annotations
@@ -41,24 +44,24 @@ RUN_SECONDS, WALK_SECONDS = 20.0, 5.0
 SPAN = (30, 15)  # frames measured before and after the end of each transition's blend (1 s, 0.5 s)
 
 
-def build(data: Path, workdir: Path):  # noqa: ANN201 - the MultiLayerGraph
+def build(data: Path, workdir: Path, walks: tuple[str, ...], runs: tuple[str, ...]):  # noqa: ANN201 - the graph
     folder = workdir / "clips"
-    write_speed_library(data, folder)
+    write_speed_library(data, folder, names=walks + runs)
     [(config, _, _)] = write_default_config(folder, workdir / "speeds.toml", overwrite=True)
     return build_multilayer(load_project(config))
 
 
-def play(graph, seed: int) -> tuple[Controller, np.ndarray, list[str], bool]:  # noqa: ANN001 - the graph
+def play(graph, seed: int, walks: tuple[str, ...], runs: tuple[str, ...]):  # noqa: ANN001, ANN201 - the graph
     """One seed's run: RUN to the goal, then WALK; the output's world positions, its clips and
     whether the goal was reached."""
-    c = Controller(graph, start=WALKS[seed % len(WALKS)], seed=seed)
+    c = Controller(graph, start=walks[seed % len(walks)], seed=seed)
     poses, clips = [], []
 
     def step() -> None:
         poses.append(c.step())
         clips.append(graph.clip_names[c.effective(graph.root_layer)[0]])
 
-    c.request("Full-Body", list(RUNS))
+    c.request("Full-Body", list(runs))
     c.set_goal(PointGoal(GOAL, radius=RADIUS, stop=False))
     for _ in range(int(RUN_SECONDS * graph.fps)):
         if c.goal_reached():
@@ -66,7 +69,7 @@ def play(graph, seed: int) -> tuple[Controller, np.ndarray, list[str], bool]:  #
         step()
     reached = c.goal_reached()
     c.set_goal(None)
-    c.request("Full-Body", list(WALKS))
+    c.request("Full-Body", list(walks))
     for _ in range(int(WALK_SECONDS * graph.fps)):
         step()
     rot, trans = np.stack([p[0] for p in poses]), np.stack([p[1] for p in poses])
@@ -86,14 +89,14 @@ def classes(graph, c: Controller) -> list[str]:  # noqa: ANN001 - the graph
     return out
 
 
-def measure(graph, seeds: int) -> dict:  # noqa: ANN001 - the graph
+def measure(graph, seeds: int, walks: tuple[str, ...], runs: tuple[str, ...]) -> dict:  # noqa: ANN001 - the graph
     rows: dict[str, dict[str, list]] = {}
     arrived, ran, walked = 0, 0, 0
     for seed in range(seeds):
-        c, positions, clips, reached = play(graph, seed)
+        c, positions, clips, reached = play(graph, seed, walks, runs)
         arrived += int(reached)
-        ran += int(any(n in RUNS for n in clips))
-        walked += int(clips[-1] in WALKS)
+        ran += int(any(n in runs for n in clips))
+        walked += int(clips[-1] in walks)
         feet = foot_joints(graph.skeleton, positions[0])
         low, skating = skating_frames(positions, feet, graph.fps)
         jumps = velocity_jumps(positions, graph.fps)
@@ -131,9 +134,12 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--workdir", type=Path, default=None)
+    ap.add_argument("--walks", default=",".join(WALKS))
+    ap.add_argument("--runs", default=",".join(RUNS))
     args = ap.parse_args()
+    walks, runs = tuple(args.walks.split(",")), tuple(args.runs.split(","))
     with tempfile.TemporaryDirectory() as tmp:
-        graph = build(args.data, args.workdir or Path(tmp))
+        graph = build(args.data, args.workdir or Path(tmp), walks, runs)
     lg = graph.layers[graph.root_layer]
     c = lg.connectivity
     kept = int(np.count_nonzero(lg.graph.after.coverage[lg.members] > 0))
@@ -144,12 +150,14 @@ def main() -> None:
         "threshold": lg.threshold,
         "rough_bridges": [b.rms for b in c.rough],
         "source_skating": source_foot_skating(graph.skeleton, list(graph.clips)),
-        "as built": measure(graph, args.seeds),
+        "walks": walks,
+        "runs": runs,
+        "as built": measure(graph, args.seeds, walks, runs),
     }
     blend = GraphFeatures.of(graph).blend_lengths
     blend.rough = [np.zeros_like(r) for r in blend.rough]  # rough bridges blended as ordinary ones
     blend._leads.clear()
-    out["rough as ordinary"] = measure(graph, args.seeds)
+    out["rough as ordinary"] = measure(graph, args.seeds, walks, runs)
     print(json.dumps(out, indent=1))
     print(
         f"\nFull-Body keeps {kept} of {len(graph.clips)} clips; ceiling {c.ceiling:.1f}, rough bridges "

@@ -38,7 +38,7 @@ DIAGNOSTIC_REACH = 1.5  # with a threshold given, minima up to this x it are kep
 # the slow walks (0.6-0.7 m/s) of ../shared to its runs (2.6-3.3 m/s, at 1.2x) and to its dashes
 # (3.6-4.3 m/s, at 1.4-1.7x). Measured (benchmarks/speeds.py): at 1.2x the longer blend leaves a
 # velocity jump and skating like an ordinary transition's; at 1.4-1.7x, pairs at the dashes' first
-# frames whose blend cannot grow, the jump is 1.44x the motion's beside it, flagged in `mlmg info`.
+# frames whose blend cannot grow, the jump is 1.45x the motion's beside it, flagged in `mlmg info`.
 ROUGH = 2.0
 
 

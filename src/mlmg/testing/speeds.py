@@ -14,12 +14,15 @@ RUNS = ("run_masculinity_001", "run_chimpira_001", "run_active_001")
 FRAMES = 60  # each take cut to its first 2 s (every one moves from its first frame)
 
 
-def write_speed_library(data: Path, folder: Path, frames: int = FRAMES) -> list[Path]:
-    """The takes of ``data`` (../shared's Bandai folder) cut to ``frames``, written into ``folder``
-    as ``walk_*.bvh`` and ``run_*.bvh`` (the names `mlmg init` reads the WALK and RUN tags from)."""
+def write_speed_library(
+    data: Path, folder: Path, frames: int = FRAMES, names: tuple[str, ...] = WALKS + RUNS
+) -> list[Path]:
+    """The takes ``names`` of ``data`` (../shared's Bandai folder) cut to ``frames``, written into
+    ``folder`` as ``walk_*.bvh`` and ``run_*.bvh`` (the names `mlmg init` reads the WALK and RUN
+    tags from)."""
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in WALKS + RUNS:
+    for name in names:
         clip = load_bvh(data / f"dataset-1_{name}.bvh")
         path = folder / f"{name}.bvh"
         save_bvh(clip.frames(0, min(frames, clip.n_frames)), path)

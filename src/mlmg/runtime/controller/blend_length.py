@@ -18,7 +18,7 @@ a walk) has no frames where both motions plant the same feet, so that rule would
 shortest blend, where its speed change shows most. It grows by the smoothness test alone, and
 the foot lock holds the planted feet through it (benchmarks/speeds.py: on walks and runs joined
 only by rough bridges their blends grow from 10 to 25 frames, the velocity jump inside them from
-1.36 to 0.99 times the motion's beside them, the ordinary transitions' 1.00, and the skating
+1.36 to 0.99 times the motion's beside them, the ordinary transitions' 0.95, and the skating
 around them from 0.17 to 0.22, the ordinary transitions' 0.21 and the clips' own 0.23).
 """
 
