@@ -13,9 +13,12 @@ import re
 import numpy as np
 import pytest
 from conftest import SHARED
+from matplotlib.colors import to_rgba
+from matplotlib.patches import FancyArrowPatch
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
+from mlmg.apps.viz import plot_motion_graph, plots
 from mlmg.construct import threshold
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import load_graph
@@ -74,6 +77,23 @@ def test_rough_bridges_join_a_run_to_a_walk_and_are_flagged(library):
     info = runner.invoke(app, ["info", str(path)], env={"COLUMNS": "200"})
     assert info.exit_code == 0, info.output
     assert flag in " ".join(info.output.split())
+
+
+def test_the_motion_graph_plot_draws_the_rough_bridges_apart(library, tmp_path, monkeypatch):
+    """A dotted black arrow each way between the walk and the run a rough bridge joins."""
+    _, _, graph, _ = library
+    figures = []
+    save = plots.save_figure
+    monkeypatch.setattr(plots, "save_figure", lambda fig, out: (figures.append(fig), save(fig, out))[1])
+    plot_motion_graph(graph, "Full-Body", tmp_path / "g.png")
+    ax = figures[-1].axes[0]
+    dotted = [
+        p for p in ax.patches if isinstance(p, FancyArrowPatch) and np.allclose(p.get_edgecolor(), to_rgba("black"))
+    ]
+    c = graph.layers[graph.root_layer].connectivity
+    assert len(dotted) == 2 * len({(b.clip_a, b.clip_b) for b in c.rough})
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "rough bridge (above the ceiling)" in labels
 
 
 def test_a_rough_bridge_is_blended_longer_than_the_feet_rule_allows(library):

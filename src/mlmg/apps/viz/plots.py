@@ -283,6 +283,20 @@ def _group(tags: tuple[str, ...]) -> str:
     return tags[0] if tags else "(no tag)"
 
 
+def _rough_pairs(lg: LayerGraph) -> set[tuple[int, int]]:
+    """The (source, destination) clips whose cheapest transition is a rough bridge."""
+    c = lg.connectivity
+    if c is None or not c.rough:
+        return set()
+    t = lg.graph.transitions
+    out = set()
+    for e in np.flatnonzero(c.rough_mask(t)):
+        a, b = int(t.src_clip[e]), int(t.dst_clip[e])
+        if t.cost[e] <= lg.level.cost[a, b]:
+            out.add((a, b))
+    return out
+
+
 def plot_motion_graph(
     graph: MultiLayerGraph,
     layer: str | None = None,
@@ -339,13 +353,15 @@ def plot_motion_graph(
                 zorder=1,
             )
         )
+    rough = _rough_pairs(lg)
     for a, b, _ in bridges:
         start, end = np.array(pos[a]), np.array(pos[b])
         rim = radius * (end - start) / np.linalg.norm(end - start)
         ax.add_patch(
             FancyArrowPatch(
                 start + rim, end - rim, connectionstyle="arc3,rad=0.12", arrowstyle="-|>", mutation_scale=10,
-                lw=1.2, ls="--", color="C3", shrinkA=0, shrinkB=1, zorder=2,
+                lw=1.2, ls=":" if (a, b) in rough else "--", color="black" if (a, b) in rough else "C3",
+                shrinkA=0, shrinkB=1, zorder=2,
             )
         )  # fmt: skip
     font = 9 if n <= 24 else 7 if n <= 48 else 6
@@ -388,8 +404,10 @@ def plot_motion_graph(
     handles.append(
         Line2D([], [], ls="--", marker="o", ms=9, mfc="#dddddd", mec="#999999", color="#999999", label="pruned by SCC")
     )
-    if bridges:
+    if any((a, b) not in rough for a, b, _ in bridges):
         handles.append(Line2D([], [], ls="--", color="C3", label="bridge (joins a group the threshold left out)"))
+    if any((a, b) in rough for a, b, _ in bridges):
+        handles.append(Line2D([], [], ls=":", color="black", label="rough bridge (above the ceiling)"))
     ax.legend(
         handles=handles, title="first tag", loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False
     )
