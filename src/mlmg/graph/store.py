@@ -270,9 +270,12 @@ def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
         if info.compress_type == zipfile.ZIP_DEFLATED:
             inflated += size
             if inflated > MAX_INFLATED_BYTES:
+                # the entry's own size when it alone is too large: the sum also counts the others
+                what = f"unpacks to {size:,} bytes" if size > MAX_INFLATED_BYTES else (
+                    f"brings the compressed entries to {inflated:,} bytes unpacked")
                 raise GraphFileError(
-                    f"entry {name} brings the compressed entries to {inflated:,} bytes unpacked, above the "
-                    f"{MAX_INFLATED_BYTES:,} allowed (`mlmg build` writes them uncompressed: rebuild the graph)",
+                    f"entry {name} {what}, above the {MAX_INFLATED_BYTES:,} allowed (`mlmg build` writes them "
+                    "uncompressed: rebuild the graph)",
                     path,
                 )
 
