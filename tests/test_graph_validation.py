@@ -311,7 +311,7 @@ def test_an_oversize_json_entry_is_refused_before_it_is_read(parts, tmp_path):
 def test_compressed_entries_past_the_inflate_limit(parts, tmp_path, monkeypatch):
     monkeypatch.setattr(store, "MAX_INFLATED_BYTES", 1 << 20)
     path = damaged(parts, tmp_path, compress=zipfile.ZIP_DEFLATED)
-    refused(path, "bytes unpacked, above the 1,048,576 allowed")
+    refused(path, "bytes, above the 1,048,576 allowed")  # one entry alone (its own size) or the sum
 
 
 @pytest.mark.parametrize("method", [zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA])
