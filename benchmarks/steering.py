@@ -2,18 +2,21 @@
 no goal) and "turn the root to face the goal" (the heading snapped toward the goal every frame,
 no planner; a standing clip requested once within the radius).
 
-Per method, from fixed seeds: for goals 3-20 m away in random directions, the distance left at
-the end (1 s after the goal is reached, or when the run's time is up; median, p90) and the time
-to arrive against the straight-line distance at the walking clips' speed (the mean root speed
-over the WALK clips' frames); on random smooth 15 m paths (a spline through points 3 m apart,
-each turning up to 50 degrees), the mean and p95 distance of the root from the path; over all
-those runs, foot skating against the clips' own (by the frames each clip gave), the mean
-Full-Body transition RMS before the stop began (the plain walk never stops; with the stops'
-transitions too in the JSON) against the plain walk's, and
-the steering's cost per decision: p50 and p99 ms of the thread's CPU time (other programs on a
-shared machine do not count; the wall-clock p99 is beside it in the JSON) of each step that
-planned (every third one) or searched the stops near a target (one in three between), the whole
-steering step with its warp and arrival check. Prints JSON and a table.
+With ``wave`` (when the graph's Upper-Body has WAVE clips) the steered character plays
+``WALK with Upper-Body WAVE`` through a script runner, and the share of its frames whose upper
+body shows a WAVE clip is reported too.
+
+Per method, from fixed seeds: for goals 3-20 m away in random directions, the distance left at the
+end (1 s after the goal is reached, or when the run's time is up; median, p90) and the time to
+arrive against the straight-line distance at the walking clips' speed (the mean root speed over
+the WALK clips' frames); on random smooth 15 m paths (a spline through points 3 m apart, each
+turning up to 50 degrees), the mean and p95 distance of the root from the path; over all those
+runs, foot skating against the clips' own (by the frames each clip gave), the mean Full-Body
+transition RMS before the stop began (the plain walk never stops; with the stops' transitions
+too in the JSON) against the plain walk's, and the steering's cost per decision: p50 and p99 ms
+of the thread's CPU time (other programs on a shared machine do not count; the wall-clock p99 is
+beside it in the JSON) of each step that planned (every third one) or searched the stops near a
+target (one in three between), the whole steering step with its warp and arrival check. Prints JSON and a table.
 
     python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100] [--max-turn 120]
     python benchmarks/steering.py --variant 120fps   # the sample's clips as libraries.py turns them
@@ -27,6 +30,7 @@ import json
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,11 +48,14 @@ from mlmg.runtime.steering.aim import Path as Polyline
 from mlmg.runtime.steering.goal import PathGoal, PointGoal
 from mlmg.runtime.steering.planner import SteerGraph
 from mlmg.runtime.steering.steerer import MAX_TURN_DEGREES, Steerer
+from mlmg.script.runner import ScriptRunner
 
 WARMUP_STEPS = 30  # walking before the goal is set
 RADIUS_M = 0.2
 SETTLE_SECONDS = 1.0  # the distance left is measured this long after the goal is reached
-METHODS = ("steer", "face", "plain")
+METHODS = ("steer", "face", "plain", "wave")  # wave: steer with the upper body waving (if the graph has WAVE)
+WAVE_COMMAND = "WALK with Upper-Body WAVE"
+WAVE_WARMUP_SECONDS = 4.0  # the runner's command has every part there before the goal is set
 
 
 def walking(graph) -> list[int]:  # noqa: ANN001 - MultiLayerGraph
@@ -63,23 +70,46 @@ def walking_speed(graph, walks: list[int]) -> float:  # noqa: ANN001
     return float(np.mean(np.concatenate([traj.speed[traj.clip_start[c] : traj.clip_start[c + 1]] for c in walks])))
 
 
-def character(graph, method: str, seed: int, walks: list[int], turn: float) -> Controller:  # noqa: ANN001
+def character(graph, method: str, seed: int, walks: list[int], turn: float) -> tuple[Controller, Callable]:  # noqa: ANN001
+    """A walking character and what steps it: the controller, or (``wave``) a script runner
+    playing ``WALK with Upper-Body WAVE``, whose part has arrived before the goal is set."""
     c = Controller(graph, start=graph.clip_names[walks[seed % len(walks)]], seed=seed)
     if method == "face":
         c.state.steering = Steerer(max_turn_degrees=1e6, turn_gain=graph.fps, plan=False)
     elif turn != MAX_TURN_DEGREES:
         c.state.steering = Steerer(max_turn_degrees=turn)
-    c.request(graph.root_layer, walks)
+    step = c.step
+    if method == "wave":
+        runner = ScriptRunner(c, record=False)
+        runner.submit(WAVE_COMMAND)
+        step = runner.step
+        for _ in range(round(WAVE_WARMUP_SECONDS * c.fps)):
+            step()
+    else:
+        c.request(graph.root_layer, walks)
     for _ in range(WARMUP_STEPS):
-        c.step()
-    return c
+        step()
+    return c, step
 
 
-def play(c: Controller, goal, method: str, limit: int, costs: list[float]) -> dict:  # noqa: ANN001
-    """Step until the goal is reached (or ``limit`` steps); the root track, poses and timings."""
+def waving(graph) -> np.ndarray | None:  # noqa: ANN001
+    """The clips tagged WAVE on the Upper-Body layer (None: the graph has no such layer or tag)."""
+    names = [lg.name.lower() for lg in graph.layers]
+    if "upper-body" not in names:
+        return None
+    tags = graph.layers[names.index("upper-body")].tags
+    clips = [c for c in range(len(graph.clips)) if "WAVE" in {t.upper() for t in tags[c]}]
+    return np.array(clips) if clips else None
+
+
+def play(c: Controller, step, goal, method: str, limit: int, costs: list[float]) -> dict:  # noqa: ANN001
+    """Step until the goal is reached (or ``limit`` steps); the root track, poses, timings and the
+    Upper-Body's clip per frame (-1 without that layer)."""
     if method != "plain":
         c.set_goal(goal)
-    rot, trans, track = [], [], []
+    rot, trans, track, upper = [], [], [], []
+    layers = [lg.name.lower() for lg in c.graph.layers]
+    body = layers.index("upper-body") if "upper-body" in layers else -1
     steer = c.steering
     before = steer.before_step
 
@@ -95,18 +125,20 @@ def play(c: Controller, goal, method: str, limit: int, costs: list[float]) -> di
     steer.before_step = timed  # type: ignore[method-assign]
     steps, settle = 0, round(SETTLE_SECONDS * c.fps)
     while steps < limit and not (method != "plain" and c.goal_reached()):
-        r, t = c.step()
+        r, t = step()
         rot.append(r)
         trans.append(t)
         track.append(c.root_position())
+        upper.append(c.effective(body)[0] if body >= 0 else -1)
         steps += 1
     played = c.frames_played.copy()  # of the frames measured (not of those settling)
     if c.goal_reached():  # where it comes to rest
         for _ in range(settle):
-            c.step()
+            step()
     return {"steps": steps, "rest": c.root_position(), "played": played, "stop_at": stop_at[0] if stop_at else None,
             "rot": np.array(rot), "trans": np.array(trans),
-            "track": np.array(track), "reached": c.goal_reached(), "turned": steer.turned}  # fmt: skip
+            "track": np.array(track), "reached": c.goal_reached(), "turned": steer.turned,
+            "upper": np.array(upper)}  # fmt: skip
 
 
 def walking_rms(c: Controller, stop_at: int | None) -> tuple[list[float], list[float]]:
@@ -151,12 +183,12 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
     played = np.zeros(len(graph.clips), dtype=np.int64)
     for seed in range(goals):
         rng = np.random.default_rng(seed)
-        c = character(graph, method, seed, walks, turn)
+        c, step = character(graph, method, seed, walks, turn)
         x, z = c.root_position()
         d, a = rng.uniform(3.0, 20.0) * unit, rng.uniform(-math.pi, math.pi)
         target = (x + d * math.sin(a), z + d * math.cos(a))
         straight = d / speed
-        run = play(c, PointGoal(target, RADIUS_M * unit), method, int((2.5 * straight + 10) * graph.fps), costs)
+        run = play(c, step, PointGoal(target, RADIUS_M * unit), method, int((2.5 * straight + 10) * graph.fps), costs)
         end = run["rest"]
         arrival.append(math.hypot(end[0] - target[0], end[1] - target[1]) / unit)
         ratio.append(run["steps"] / graph.fps / straight if run["reached"] else math.inf)
@@ -165,17 +197,18 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         runs.append(run)
     for seed in range(paths):
         rng = np.random.default_rng(1000 + seed)
-        c = character(graph, method, seed, walks, turn)
+        c, step = character(graph, method, seed, walks, turn)
         points = smooth_path(rng, c.root_position(), c.root_heading(), unit)
         line = Polyline(points)
-        run = play(
-            c, PathGoal(points, RADIUS_M * unit), method, int((2.5 * line.total / speed + 10) * graph.fps), costs
-        )
+        limit = int((2.5 * line.total / speed + 10) * graph.fps)
+        run = play(c, step, PathGoal(points, RADIUS_M * unit), method, limit, costs)
         deviation.append(line.distance(run["track"][:, 0], run["track"][:, 1]) / unit)
         run["rms"], run["rms_all"] = walking_rms(c, run["stop_at"])
         played += run["played"]
         runs.append(run)
     skating, source, rms, rms_all = quality(graph, runs, played)
+    waves = waving(graph)
+    upper = np.concatenate([run["upper"] for run in runs])
     dev = np.concatenate(deviation) if deviation else np.zeros(1)
     finite = np.array(ratio)[np.isfinite(ratio)]
     ms = np.array(costs) * 1e3 if costs else np.zeros((1, 2))
@@ -192,6 +225,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         "plan_ms_p50": float(np.percentile(ms[:, 0], 50)), "plan_ms_p99": float(np.percentile(ms[:, 0], 99)),
         "plan_wall_ms_p99": float(np.percentile(ms[:, 1], 99)),
         "walking_speed_m_s": speed / unit,
+        "upper_body_wave_share": float(np.isin(upper, waves).mean()) if waves is not None else None,
         "warp_deg_per_s_mean": float(np.degrees(sum(r["turned"] for r in runs)) / seconds),
     }  # fmt: skip
 
@@ -220,20 +254,23 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "mlmg-steering-variants")
     args = parser.parse_args()
     graph = variant_graph(args.variant, args.workdir) if args.variant else sample_graph(args.graph)
-    result = {m: measure(graph, m, args.goals, args.paths, args.unit, args.max_turn) for m in METHODS}
+    methods = [m for m in METHODS if m != "wave" or waving(graph) is not None]
+    result = {m: measure(graph, m, args.goals, args.paths, args.unit, args.max_turn) for m in methods}
     plain_rms = result["plain"]["transition_rms_mean"]
     for r in result.values():
         r["rms_vs_plain"] = r["transition_rms_mean"] / max(plain_rms, 1e-9)
     print(json.dumps(result, indent=1))
     print()
     print(f"{'method':>6} {'arrive m med':>12} {'p90':>6} {'time x med':>10} {'p90':>6} {'path m mean':>11} "
-          f"{'p95':>6} {'skate/src':>9} {'rms/plain':>9} {'plan ms p50':>11} {'p99':>6}")  # fmt: skip
-    for m in METHODS:
+          f"{'p95':>6} {'skate/src':>9} {'rms/plain':>9} {'plan ms p50':>11} {'p99':>6} {'waving':>6}")  # fmt: skip
+    for m in methods:
         r = result[m]
+        share = r["upper_body_wave_share"]
+        wave = "-" if m != "wave" or share is None else f"{share:.2f}"
         print(f"{m:>6} {r['arrival_m_median']:>12.2f} {r['arrival_m_p90']:>6.2f} {r['time_ratio_median']:>10.2f} "
               f"{r['time_ratio_p90']:>6.2f} {r['path_deviation_m_mean']:>11.2f} {r['path_deviation_m_p95']:>6.2f} "
               f"{r['skating_ratio']:>9.2f} {r['rms_vs_plain']:>9.2f} {r['plan_ms_p50']:>11.3f} "
-              f"{r['plan_ms_p99']:>6.3f}")  # fmt: skip
+              f"{r['plan_ms_p99']:>6.3f} {wave:>6}")  # fmt: skip
 
 
 if __name__ == "__main__":
