@@ -6,8 +6,9 @@ Loads every BVH in DIR (default ../shared/data/bandai-namco-1/data), full-body w
 uniform weights, and reports: the scan's seconds (BVH loading and numba compile excluded; the
 compile is timed on its own, with a fresh numba cache unless --warm-cache), window pairs per
 second, GEMM GFLOP/s against a plain numpy float64 matmul of the same shape (the scan's GEMMs
-are exact float64) timed in this run, peak RSS, minima found, the reference's pairs per second on a random sample of minima (so the
-speed-up is a ratio from one run) and the largest difference between the two on that sample.
+are exact float64) timed in this run, peak RSS, minima found, the reference's pairs per second
+on a random sample of minima (so the speed-up is a ratio from one run) and the largest
+difference between the two on that sample.
 Prints a table, then the same numbers as JSON.
 """
 
@@ -93,13 +94,13 @@ def main() -> int:
     pick = rng.choice(res.size, size=min(args.sample, res.size), replace=False)
     t0 = time.perf_counter()
     ref = np.array([
-        distance.reference_window_distance(points[res.clip_a[n]], points[res.clip_b[n]],
-                                           res.frame_a[n], res.frame_b[n], w, args.k)
+        distance.reference_window_distance(points[res.pairs.clip_a[n]], points[res.pairs.clip_b[n]],
+                                           res.pairs.frame_a[n], res.pairs.frame_b[n], w, args.k)
         for n in pick
     ])
     ref_pairs_per_s = pick.size / (time.perf_counter() - t0)
-    rel_err = np.abs(res.rms[pick] - ref[:, 0]) / np.maximum(ref[:, 0], 1e-12)
-    theta_err = np.abs(np.angle(np.exp(1j * (res.theta[pick] - ref[:, 1]))))
+    rel_err = np.abs(res.pairs.rms[pick] - ref[:, 0]) / np.maximum(ref[:, 0], 1e-12)
+    theta_err = np.abs(np.angle(np.exp(1j * (res.pairs.theta[pick] - ref[:, 1]))))
     pairs_per_s = res.stats["pairs"] / seconds
 
     report = {
