@@ -4,6 +4,7 @@ character or a crowd, while the Full-Body request still says what is played."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from mlmg.runtime.controller.reference import ReferenceController
 from mlmg.runtime.crowd import Crowd
 from mlmg.runtime.steering.aim import Path
 from mlmg.runtime.steering.goal import HeadingGoal, PathGoal, PointGoal
-from mlmg.runtime.steering.planner import SteerGraph
+from mlmg.runtime.steering.planner import SteerGraph, standing_clips
 from mlmg.script.runner import ScriptRunner
 
 WALKS = ["walk_happy", "walk_normal", "walk_proud", "walk_tired"]
@@ -189,3 +190,14 @@ def test_a_steered_character_plays_the_same_on_the_fast_path_and_the_reference(s
         np.testing.assert_allclose(a[0], b[0], atol=1e-9)
         np.testing.assert_allclose(a[1], b[1], atol=1e-6)
     assert fast.goal_reached() and slow.goal_reached()
+
+
+def test_a_library_without_idle_tags_stops_in_its_slowest_clips():
+    # three clips: a walk (120 cm/s), a gesture (8 cm/s) and a bow (15 cm/s), for a pelvis 90 cm up
+    layer = SimpleNamespace(tags=[("WALK",), ("WAVE",), ("BOW",)])
+    graph = SimpleNamespace(layers=[layer], root_layer=0, clips=[None] * 3)
+    traj = SimpleNamespace(clip_speed=np.array([120.0, 8.0, 15.0]), pelvis_height=90.0)
+    present = np.ones(3, dtype=bool)
+    assert standing_clips(graph, traj, present).tolist() == [1, 2]
+    layer.tags[2] = ("BOW", "IDLE")  # a tag says it: only the tagged clip
+    assert standing_clips(graph, traj, present).tolist() == [2]
