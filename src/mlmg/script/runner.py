@@ -1,7 +1,12 @@
 """Runs Motion Script on a live controller: stages each command's layer requests parent first
 (a child takes over only once its parent has arrived, rule 1), holds ``for`` durations once
 every part has arrived, keeps every refusal (at once, or of a queued request later) and records
-every frame that played."""
+every frame that played.
+
+A command's goal goes to the controller as the command starts (``Controller.set_goal``; a TURN
+or FACE made absolute from where the root is then). A goal command without ``for`` is done once
+the controller says the goal is reached; a command that asks the body for a motion without a
+goal ends the goal the runner set before, one for parts alone leaves it."""
 
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import numpy as np
 from mlmg.errors import ScriptError
 from mlmg.runtime.controller import Answer, Controller, RequestOutcome
 from mlmg.script.ast import Command, Script
+from mlmg.script.goals import goal_at_start
 from mlmg.script.parser import MAX_LISTED_LINES, parse_command
 from mlmg.script.resolver import Assignment, Resolution, Resolver, term_error
 
@@ -59,6 +65,7 @@ class ScriptRunner:
         self.refusals: list[Refusal] = []
         self._queued: list[tuple[str, int, RequestOutcome]] = []  # issued, not yet settled
         self.cut_short: str | None = None  # what a run's time limit left unplayed
+        self._steering = False  # the controller's goal is one a command of this runner gave
 
     @property
     def problems(self) -> list[str]:
@@ -160,11 +167,24 @@ class ScriptRunner:
 
     def _start(self, resolution: Resolution) -> None:
         self.current = _Active(resolution)
+        self._set_goal(resolution)
         for li in resolution.releases:
             if self.controller.active(li):
                 self.controller.release(li)
         self._issue()
         self._note_refusals()
+
+    def _set_goal(self, resolution: Resolution) -> None:
+        """Give the controller the command's goal as it starts, before its requests (a body
+        stopped by an earlier goal walks again), or end the runner's goal if the command asks the
+        body for a motion without one."""
+        c = self.controller
+        if resolution.goal is not None:
+            c.set_goal(goal_at_start(resolution.goal, c.root_position(), c.root_heading()))
+            self._steering = True
+        elif self._steering and any(a.layer == self.graph.root_layer for a in resolution.assignments):
+            c.set_goal(None)
+            self._steering = False
 
     def _issue(self) -> None:
         """Send each request whose nearest named ancestor has arrived (or, with the setting
@@ -220,14 +240,25 @@ class ScriptRunner:
         layers = [a.layer for a in active.resolution.assignments]
         if len(active.outcomes) < len(layers):
             return False
-        if not all(self.controller.arrived(li) or active.outcomes[li].refused for li in layers):
+        root = self.graph.root_layer
+        steered = self._goal_waits(active)  # the root's arrival is the goal's, not its clips'
+        if not all(
+            self.controller.arrived(li) or active.outcomes[li].refused for li in layers if not (steered and li == root)
+        ):
             return False
         if any(self.controller.active(li) for li in active.resolution.releases):
             return False
+        if steered:
+            return self.controller.goal_reached() or (root in active.outcomes and active.outcomes[root].refused)
         if active.arrived_at is None:
             active.arrived_at = self.controller.time
         hold = active.resolution.command.duration_s or 0.0
         return self.controller.time - active.arrived_at >= hold
+
+    @staticmethod
+    def _goal_waits(active: _Active) -> bool:
+        """A goal without ``for``: the command lasts until the goal is reached."""
+        return active.resolution.goal is not None and active.resolution.command.duration_s is None
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
         """Advance one frame, starting the next queued command when this one is done."""
@@ -262,7 +293,8 @@ class ScriptRunner:
         """What a run stopped at its time limit did not play: the command it was in, and how many after it."""
         n = len(self.queue)
         rest = f"; the {n:,} command{'s' * (n != 1)} after it did not play" if n else ""
-        where = "" if self.current is None else (
-            f": line {self.current.resolution.command.line} ({self.current.resolution.command.source_text}) "
-            "did not finish")  # fmt: skip
+        active = self.current
+        how = "did not reach its goal" if active is not None and self._goal_waits(active) else "did not finish"
+        where = "" if active is None else (
+            f": line {active.resolution.command.line} ({active.resolution.command.source_text}) {how}")  # fmt: skip
         return f"stopped at the run's {limit_seconds:g} s limit{where}{rest}"
