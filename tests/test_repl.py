@@ -161,6 +161,17 @@ def test_path_files_are_read_from_the_current_folder(sample_graph, tmp_path, mon
     assert "goal: the root follows the path in p.csv, 2 points, (0, 0) to (300, 400) cm" in out.getvalue()
 
 
+def test_a_goal_is_shown_and_followed(sample_graph):
+    out = io.StringIO()
+    session = Session(sample_graph, start="walk_normal", out=out, clock=Clock())
+    session.handle("WALK to (50 m, 0 m) with Upper-Body WAVE")
+    assert "  goal: the root goes to (5000, 0) cm, (50, 0) m\n" in out.getvalue()
+    session.handle(":play 1")
+    session.handle(":status")
+    assert "playing: WALK to (50 m, 0 m) with Upper-Body WAVE (" in out.getvalue()
+    assert ", heading for its goal)" in out.getvalue()
+
+
 def test_refusals_are_printed(sample_graph):
     out = io.StringIO()
     session = Session(sample_graph, start="respond_normal", out=out, clock=Clock())

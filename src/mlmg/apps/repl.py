@@ -276,6 +276,8 @@ class Session:
             layers = [a.layer for a in active.resolution.assignments]
             arrived = all(self.controller.arrived(li) for li in layers)
             state = "arrived" if arrived else "on its way"
+            if active.resolution.goal is not None:
+                state += ", goal reached" if self.controller.goal_reached() else ", heading for its goal"
             self.say(f"playing: {active.resolution.command.source_text} ({state})")
         for li in self.order:
             lg = self.graph.layers[li]
