@@ -19,10 +19,12 @@ from typing import Protocol
 import numpy as np
 
 from mlmg.apps.recording import Recorder
+from mlmg.apps.server import steer
 from mlmg.errors import MlmgError
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Answer, Controller, Event, EventLog, LayerStatus, Mode, RequestOutcome
+from mlmg.runtime.steering.goal import PathGoal, PointGoal
 from mlmg.script.ast import Command
 from mlmg.script.parser import parse_command
 from mlmg.script.runner import ScriptRunner
@@ -38,6 +40,8 @@ HEADER_FLOATS = 4  # frame count, motion time, paused flag, when the play loop m
 STAMP_WRAP = 1024.0  # the loop time (s) in the header is modulo this, so float32 keeps it to ~0.1 ms
 MAX_NAME_CHARS = 200
 MAX_CLIPS_PER_REQUEST = 1000
+MAX_COORDINATE = 1e7  # a goal's ground coordinates, in the graph's units, are at most this in size
+MAX_PATH_POINTS = 256  # points a path goal may have
 CLIP_LAYER = "Clip"  # the one layer of a BVH file shown on its own
 
 
@@ -175,12 +179,16 @@ class Session:
         return np.concatenate(parts).astype("<f4").tobytes()
 
     def status_message(self) -> dict:
+        """Each layer's status; the root layer's says how it is steered, when it is."""
+        layers = {name: status.as_dict() for name, status in self.source.status().items()}
+        if isinstance(self.source, GraphPlayer):
+            layers[self.source.root_layer]["steering"] = steer.status(self.source.controller)
         return {
             "type": "status",
             "time": round(self.source.time, 4),
             "paused": self.paused,
             "speed": self.speed,
-            "layers": {name: status.as_dict() for name, status in self.source.status().items()},
+            "layers": layers,
         }
 
     def new_events(self) -> dict | None:
@@ -294,15 +302,45 @@ class Session:
 
     def _on_speed(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
         value = message.get("value")
-        if (
-            not isinstance(value, int | float)
-            or isinstance(value, bool)
-            or not math.isfinite(value)
-            or not MIN_SPEED <= value <= MAX_SPEED
-        ):
+        if not _is_number(value) or not MIN_SPEED <= value <= MAX_SPEED:
             raise _BadMessage(f"'value' must be a number from {MIN_SPEED} to {MAX_SPEED}")
         self.speed = float(value)
         return self._answer("speed", msg_id, True, f"speed x{self.speed:g}")
+
+    def _on_goal(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        """Send the root to a ground point (``x``, ``z``) or along ``points`` ([[x, z], ...])."""
+        player = self._steered()
+        points = message.get("points")
+        if points is None:
+            target = (_coordinate(message, "x"), _coordinate(message, "z"))
+            text = player.go_to(target)
+        else:
+            if not isinstance(points, list) or not 1 <= len(points) <= MAX_PATH_POINTS:
+                raise _BadMessage(f"'points' must be a list of 1 to {MAX_PATH_POINTS} ground points [x, z]")
+            path = [_point(p) for p in points]
+            text = player.go_along(path)
+        return self._answer("goal", msg_id, True, text)
+
+    def _on_stick(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        """A live stick: a ground direction (``x``, ``z``, any length) and ``speed``, the share of
+        a walk from 0 (stand) to 1."""
+        player = self._steered()
+        direction = (_coordinate(message, "x"), _coordinate(message, "z"))
+        speed = message.get("speed")
+        if not _is_number(speed) or not 0.0 <= speed <= 1.0:
+            raise _BadMessage("'speed' must be a number from 0 (stand) to 1 (walk)")
+        if speed > 0 and math.hypot(*direction) == 0.0:
+            raise _BadMessage("'x' and 'z' must give a direction (not both 0) when 'speed' is above 0")
+        return self._answer("stick", msg_id, True, player.stick(direction, float(speed)))
+
+    def _on_stop(self, message: dict, msg_id: int | str | None) -> list[bytes | dict]:
+        """Stop steering: what plays plays on."""
+        return self._answer("stop", msg_id, True, self._steered().stop())
+
+    def _steered(self) -> GraphPlayer:
+        if not isinstance(self.source, GraphPlayer):
+            raise MlmgError("steering needs a motion graph: this viewer plays one BVH file (mlmg view)")
+        return self.source
 
     def _answer(self, kind: str, msg_id: int | str | None, ok: bool, text: str, **extra: str) -> list:
         out: list[bytes | dict] = [_reply(kind, msg_id, ok, text, **extra), self.status_message()]
@@ -321,7 +359,28 @@ _HANDLERS: dict[str, Callable[[Session, dict, int | str | None], list]] = {
     "pause": Session._on_pause,
     "step": Session._on_step,
     "speed": Session._on_speed,
+    "goal": Session._on_goal,
+    "stick": Session._on_stick,
+    "stop": Session._on_stop,
 }
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _coordinate(message: dict, key: str) -> float:
+    value = message.get(key)
+    if not _is_number(value) or abs(value) > MAX_COORDINATE:
+        raise _BadMessage(f"'{key}' must be a finite number of at most {MAX_COORDINATE:g} in size")
+    return float(value)
+
+
+def _point(value: object) -> tuple[float, float]:
+    if not isinstance(value, list) or len(value) != 2 or not all(_is_number(v) and abs(v) <= MAX_COORDINATE
+                                                                   for v in value):  # fmt: skip
+        raise _BadMessage(f"a point of 'points' must be [x, z]: two finite numbers of at most {MAX_COORDINATE:g}")
+    return float(value[0]), float(value[1])
 
 
 def _name(message: dict, key: str) -> str:
@@ -386,6 +445,47 @@ class GraphPlayer:
     def __init__(self, controller: Controller):
         self.controller = controller
         self.runner = ScriptRunner(controller, record=False)  # the session keeps its own, bounded recording
+        self.root_layer = controller.graph.layers[controller.root].name
+        self._walk: tuple[list[str], float] | None = None  # the clips a click or a key walks, their speed
+
+    # --- steering (a click on the ground, the keys and a gamepad) ---------------------------
+
+    def go_to(self, target: tuple[float, float]) -> str:
+        walk_speed = self._walk_first()
+        self.controller.set_goal(PointGoal(target, radius=steer.goal_radius(walk_speed)))
+        return f"{self.root_layer}: to ({target[0]:.1f}, {target[1]:.1f})"
+
+    def go_along(self, points: list[tuple[float, float]]) -> str:
+        """Along a path from where the root is now through ``points``."""
+        walk_speed = self._walk_first()
+        path = np.array([self.controller.root_position(), *points], dtype=np.float64)
+        if not np.any(np.hypot(*np.diff(path, axis=0).T) > 0):
+            raise MlmgError(f"{self.root_layer}: a path needs a point away from where the root is")
+        self.controller.set_goal(PathGoal(path, radius=steer.goal_radius(walk_speed)))
+        return f"{self.root_layer}: along {len(points)} point{'s' * (len(points) > 1)}"
+
+    def stick(self, direction: tuple[float, float], share: float) -> str:
+        """Along ``direction`` at ``share`` of the walk's speed; 0 stands (stops in a standing clip)."""
+        walk_speed = self._walk_first() if share > 0 else self._locomotion()[1]
+        self.controller.steer(direction, share * walk_speed)
+        return f"{self.root_layer}: stick" if share > 0 else f"{self.root_layer}: stand"
+
+    def stop(self) -> str:
+        self.controller.set_goal(None)
+        return f"{self.root_layer}: not steered"
+
+    def _locomotion(self) -> tuple[list[str], float]:
+        if self._walk is None:
+            self._walk = steer.locomotion(self.controller)
+        return self._walk
+
+    def _walk_first(self) -> float:
+        """The walk's speed; a root asked to play a clip that stands is asked to walk first
+        (steering chooses among the clips asked)."""
+        clips, speed = self._locomotion()
+        if steer.stands(self.controller, speed) and not self.controller.goal_reached():
+            self.controller.request(self.root_layer, clips)
+        return speed
 
     @property
     def events(self) -> EventLog:

@@ -14,6 +14,14 @@ const MODE_HELP = {
   "fade-in": "blending in from the parent's motion (its graph has no quick way to the target)",
 };
 const MAX_EVENTS = 80;
+const FOLLOW_SECONDS = 0.35; // the camera's lag behind the character while it follows
+const STICK_DEADZONE = 0.2; // a gamepad stick pushed less than this stands
+const STICK_RESEND_DEGREES = 4; // a held stick is sent again when its world direction turns this much...
+const STICK_RESEND_MS = 100; // ...at most this often
+const CLICK_PIXELS = 5; // a press that moves less than this is a click on the ground, not an orbit
+const STICK_KEYS = {
+  w: [1, 0], arrowup: [1, 0], s: [-1, 0], arrowdown: [-1, 0], d: [0, 1], arrowright: [0, 1], a: [0, -1], arrowleft: [0, -1],
+};
 const UP = new THREE.Vector3(0, 1, 0);
 
 function h(tag, props = {}, ...children) {
@@ -195,6 +203,7 @@ class Stage {
     this.sun.shadow.mapSize.set(1024, 1024);
     this.scene.add(this.sun, this.sun.target);
     this.framed = false;
+    this.following = true;
     this.stale = true;
     this.last = new THREE.Vector3();
     new ResizeObserver(() => this.resize()).observe(container);
@@ -244,20 +253,47 @@ class Stage {
     this.framed = true;
   }
 
-  /** Keep the character in view: the camera moves with the pelvis over the ground, orbit kept. */
-  follow(figure) {
+  /** Keep the ground, its shadow and the light under the character, and, with ``following``, the
+   * camera after it: the orbit's target chases the pelvis over the ground (a time constant of
+   * FOLLOW_SECONDS, so a blend's jolt is smoothed), the orbit kept. Says whether the camera moved. */
+  follow(figure, seconds) {
     if (!this.framed) this.frame(figure);
     const now = figure.pos[figure.pelvis];
-    const delta = new THREE.Vector3(now.x - this.last.x, 0, now.z - this.last.z);
-    this.last.copy(now);
-    this.camera.position.add(delta);
-    this.controls.target.add(delta);
     this.grid.position.x = Math.round(now.x / this.cell) * this.cell;
     this.grid.position.z = Math.round(now.z / this.cell) * this.cell;
     this.shadowFloor.position.x = now.x;
     this.shadowFloor.position.z = now.z;
     this.sun.target.position.set(now.x, this.grid.position.y, now.z);
     this.sun.position.set(now.x + this.height * 1.5, this.grid.position.y + this.height * 3, now.z + this.height);
+    if (!this.following) {
+      this.last.copy(now);
+      return false;
+    }
+    const share = 1 - Math.exp(-Math.min(seconds, 0.5) / FOLLOW_SECONDS);
+    const delta = new THREE.Vector3(now.x - this.last.x, 0, now.z - this.last.z).multiplyScalar(share);
+    if (delta.lengthSq() < (this.height * 1e-4) ** 2) return false;
+    this.last.add(delta);
+    this.camera.position.add(delta);
+    this.controls.target.add(delta);
+    return true;
+  }
+
+  /** The ground point (x, z) under a pointer at client coordinates, or null off the ground. */
+  groundAt(clientX, clientY) {
+    if (!this.framed) return null;
+    const box = this.renderer.domElement.getBoundingClientRect();
+    const ndc = new THREE.Vector2(((clientX - box.left) / box.width) * 2 - 1, -((clientY - box.top) / box.height) * 2 + 1);
+    const ray = new THREE.Raycaster();
+    ray.setFromCamera(ndc, this.camera);
+    const hit = ray.ray.intersectPlane(new THREE.Plane(UP, -this.grid.position.y), new THREE.Vector3());
+    return hit && hit.distanceTo(this.camera.position) < this.camera.far ? [hit.x, hit.z] : null;
+  }
+
+  /** The camera's view direction on the ground (unit x, z): a stick's "forward". */
+  forward() {
+    const v = new THREE.Vector3().subVectors(this.controls.target, this.camera.position);
+    const n = Math.hypot(v.x, v.z);
+    return n > 1e-9 ? [v.x / n, v.z / n] : [0, -1];
   }
 
   /** Draw only when something changed: software WebGL spends most of a frame's time here. */
@@ -266,6 +302,117 @@ class Stage {
     if (!(changed || moved || this.stale)) return;
     this.renderer.render(this.scene, this.camera);
     this.stale = false;
+  }
+}
+
+// --- steering: click to go, the keys and a gamepad, the paths drawn ------------------------------
+
+/** A ground polyline (drawn a hair above the floor) whose points are replaced as the status says. */
+function groundLine(scene, color) {
+  const line = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color, fog: false }));
+  line.frustumCulled = false;
+  line.visible = false;
+  scene.add(line);
+  return line;
+}
+
+class Steering {
+  constructor(stage, send) {
+    this.stage = stage;
+    this.send = send;
+    this.keys = new Set();
+    this.sent = null; // the stick last sent: {dir: [x, z], speed, at}, or null when standing
+    this.waypoints = []; // the points of a path being laid (shift-click)
+    this.asked = groundLine(stage.scene, "#38bdf8");
+    this.planned = groundLine(stage.scene, "#f5a524");
+    this.marker = new THREE.Mesh(new THREE.RingGeometry(0.8, 1, 32), new THREE.MeshBasicMaterial({ color: "#38bdf8", side: THREE.DoubleSide }));
+    this.marker.rotation.x = -Math.PI / 2;
+    this.marker.visible = false;
+    stage.scene.add(this.marker);
+    const canvas = stage.renderer.domElement;
+    let down = null;
+    canvas.addEventListener("pointerdown", (ev) => { down = ev.button === 0 ? [ev.clientX, ev.clientY] : null; });
+    canvas.addEventListener("pointerup", (ev) => {
+      if (!down || Math.hypot(ev.clientX - down[0], ev.clientY - down[1]) > CLICK_PIXELS) return;
+      down = null;
+      const at = stage.groundAt(ev.clientX, ev.clientY);
+      if (at) this.goTo(at, ev.shiftKey);
+    });
+    window.addEventListener("blur", () => { this.keys.clear(); this.update(); });
+  }
+
+  /** Go to a ground point; with ``along``, add it to the path being laid and go along that. */
+  goTo(at, along) {
+    this.waypoints = along ? [...this.waypoints, at] : [at];
+    this.send(along ? { type: "goal", points: this.waypoints } : { type: "goal", x: at[0], z: at[1] });
+  }
+
+  /** A key of the stick went down or up (true if it is one: the page does not scroll for it). */
+  key(ev, down) {
+    const name = ev.key.toLowerCase();
+    if (!(name in STICK_KEYS)) return false;
+    if (down) this.keys.add(name);
+    else this.keys.delete(name);
+    this.update();
+    return true;
+  }
+
+  /** The stick now, as [forward, right] from the camera's view, each in [-1, 1]: the keys held,
+   * else the first gamepad's left stick beyond its dead zone. */
+  axes() {
+    let [f, r] = [0, 0];
+    for (const k of this.keys) { f += STICK_KEYS[k][0]; r += STICK_KEYS[k][1]; }
+    const n = Math.hypot(f, r);
+    if (n > 0) return [f / n, r / n];
+    for (const pad of navigator.getGamepads?.() ?? []) {
+      if (!pad || pad.axes.length < 2) continue;
+      const [x, y] = pad.axes;
+      const m = Math.hypot(x, y);
+      if (m > STICK_DEADZONE) return [(-y / m) * Math.min(1, m), (x / m) * Math.min(1, m)];
+    }
+    return [0, 0];
+  }
+
+  /** Send the stick when it changed: pushed, turned (in the world: the camera may have turned)
+   * by STICK_RESEND_DEGREES at most every STICK_RESEND_MS, or let go (then the character stands). */
+  update() {
+    const [f, r] = this.axes();
+    const speed = Math.min(1, Math.hypot(f, r));
+    if (speed === 0) {
+      if (this.sent) this.send({ type: "stick", x: 0, z: 0, speed: 0 });
+      this.sent = null;
+      return;
+    }
+    const [fx, fz] = this.stage.forward();
+    const dir = [f * fx - r * fz, f * fz + r * fx]; // right of the view is (-fz, fx)
+    const now = performance.now();
+    if (this.sent) {
+      const turn = Math.abs(Math.atan2(dir[0] * this.sent.dir[1] - dir[1] * this.sent.dir[0], dir[0] * this.sent.dir[0] + dir[1] * this.sent.dir[1]));
+      const changed = turn > (STICK_RESEND_DEGREES * Math.PI) / 180 || Math.abs(speed - this.sent.speed) > 0.1;
+      if (!changed || now - this.sent.at < STICK_RESEND_MS) return;
+    }
+    this.waypoints = [];
+    this.sent = { dir, speed, at: now };
+    this.send({ type: "stick", x: dir[0], z: dir[1], speed });
+  }
+
+  /** Draw what the root layer's status says of its steering (null: not steered). */
+  show(steering, root) {
+    const y = this.stage.framed ? this.stage.grid.position.y + this.stage.height * 0.003 : 0;
+    const asked = [];
+    if (steering?.path) asked.push(...steering.path);
+    else if (steering?.target) asked.push(root, steering.target);
+    else if (steering?.direction) asked.push(root, [root[0] + steering.direction[0] * this.stage.height, root[1] + steering.direction[1] * this.stage.height]);
+    const planned = steering && !steering.reached ? steering.planned : [];
+    for (const [line, points] of [[this.asked, asked], [this.planned, planned]]) {
+      line.visible = points.length > 1;
+      if (line.visible) line.geometry.setFromPoints(points.map(([x, z]) => new THREE.Vector3(x, y, z)));
+    }
+    this.marker.visible = Boolean(steering?.target);
+    if (this.marker.visible) {
+      this.marker.position.set(steering.target[0], y, steering.target[1]);
+      this.marker.scale.setScalar(this.stage.height * 0.08);
+    }
   }
 }
 
@@ -340,6 +487,7 @@ class Panel {
       if (st.blending) parts.push(h("span", { class: "flag" }, "blending"));
       if (st.pending?.length) parts.push(h("span", { class: "pending" }, `→ ${st.pending.join(" | ")} pending`));
       if (st.planned_transitions) parts.push(`${st.planned_transitions} transition${st.planned_transitions > 1 ? "s" : ""} planned`);
+      if (st.steering) parts.push(h("span", { class: "steer" }, steeringText(st.steering)));
       row.status.replaceChildren(...parts.flatMap((p, i) => (i ? [" · ", p] : [p])));
       row.element.classList.toggle("active", own);
       for (const [clip, button] of row.buttons) {
@@ -356,6 +504,16 @@ class Panel {
     row.note.textContent = message;
     row.note.classList.toggle("refused", !ok);
   }
+}
+
+/** "steered to (300, 100) · 342 away", "steered by the stick", "arrived at (300, 100)": how the
+ * root is steered, in the graph's units. */
+function steeringText(st) {
+  const at = st.target ? `(${st.target.map((v) => v.toFixed(0)).join(", ")})` : "";
+  if (st.reached) return st.kind === "stick" ? "steered: standing" : `steered: arrived${at ? ` at ${at}` : ""}`;
+  const what = { point: `to ${at}`, path: `along ${st.path?.length ?? 0} points to ${at}`, stick: "by the stick", heading: "to a heading" };
+  const away = st.distance !== undefined ? ` · ${st.distance.toFixed(0)} away` : "";
+  return `steered ${what[st.kind] ?? st.kind}${away}`;
 }
 
 function showEvents(events) {
@@ -427,6 +585,17 @@ async function main() {
   let paused = false;
   let conn = null;
   const panel = new Panel(info, (message) => conn.send(message));
+  const steering = info.mode === "graph" ? new Steering(stage, (message) => conn.send(message)) : null;
+  const rootName = info.layers[rootIndex].name;
+  const followButton = document.getElementById("follow");
+  const setFollow = (on) => {
+    stage.following = on;
+    followButton.classList.toggle("on", on);
+    followButton.setAttribute("aria-pressed", String(on));
+  };
+  setFollow(true);
+  followButton.addEventListener("click", () => setFollow(!stage.following));
+  document.getElementById("steer-help").hidden = !steering;
   const showClock = () => { clock.textContent = `${motionTime.toFixed(2)} s${paused ? " · paused" : ""}`; };
 
   const onText = (msg) => {
@@ -437,6 +606,11 @@ async function main() {
         break;
       case "status": {
         panel.showStatus(msg.layers);
+        if (steering) {
+          const p = figure.pos[figure.pelvis];
+          steering.show(msg.layers[rootName]?.steering ?? null, [p.x, p.z]);
+          stage.stale = true;
+        }
         const active = new Set([rootIndex]);
         info.layers.forEach((l, i) => { if (msg.layers[l.name]?.mode !== "follow") active.add(i); });
         if (figure.setActive(active)) stage.stale = true;
@@ -472,8 +646,14 @@ async function main() {
         break;
     }
   };
+  let trace = null; // {left, poses}: the poses of the next frames received, kept for mlmgViewer.traced()
   const onFrame = (data) => {
     latest = data;
+    if (trace?.left > 0) {
+      figure.setPose(data);
+      trace.poses.push({ frame: data[0], time: data[1], joints: figure.pos.map((p) => p.toArray()) });
+      trace.left -= 1;
+    }
     download.classList.remove("disabled");
     download.removeAttribute("aria-disabled");
   };
@@ -491,25 +671,36 @@ async function main() {
     conn.send({ type: "script", text: document.getElementById("script-input").value });
   });
   document.addEventListener("keydown", (ev) => {
-    if (ev.target.closest("input, textarea, button")) return;
+    if (ev.target.closest("input, textarea")) return;
+    if (!ev.repeat && !ev.ctrlKey && !ev.metaKey && !ev.altKey && steering?.key(ev, true)) {
+      ev.preventDefault();
+      return;
+    }
+    if (ev.target.closest("button") || ev.repeat) return;
     if (ev.key === " ") {
       ev.preventDefault();
       togglePause();
     } else if (ev.key === ".") {
       step();
+    } else if (ev.key === "f") {
+      setFollow(!stage.following);
     }
   });
+  document.addEventListener("keyup", (ev) => { if (steering?.key(ev, false)) ev.preventDefault(); });
 
-  const tick = () => {
-    const changed = latest !== null;
+  let before = performance.now();
+  const tick = (now) => {
+    let changed = latest !== null;
     if (changed) {
       figure.setPose(latest);
-      stage.follow(figure);
       shown = latest[0];
       motionTime = latest[1];
       showClock();
       latest = null;
     }
+    if (changed || stage.framed) changed = stage.follow(figure, (now - before) / 1000) || changed;
+    before = now;
+    steering?.update();
     stage.render(changed);
     requestAnimationFrame(tick);
   };
@@ -517,9 +708,15 @@ async function main() {
 
   // Read-only views of what is on screen, for tests and the browser console: the frame count of
   // the pose drawn and its joints' world positions (the page's own forward kinematics), and the
-  // joints drawn as a sphere or as the end of a bone.
+  // joints drawn as a sphere or as the end of a bone; the poses of every frame received (not only
+  // those drawn) from trace(n) on, n at most; the stick last sent, and the ground point under a
+  // pointer.
   window.mlmgViewer = Object.freeze({
-    shown: () => ({ frame: shown, joints: figure.pos.map((p) => p.toArray()) }),
+    trace: (n) => { trace = { left: Math.min(n, 3000), poses: [] }; },
+    traced: () => trace?.poses ?? [],
+    shown: () => ({ frame: shown, time: motionTime, joints: figure.pos.map((p) => p.toArray()) }),
+    stick: () => (steering?.sent ? [...steering.sent.dir] : null),
+    ground: (clientX, clientY) => stage.groundAt(clientX, clientY),
     drawn: () => [...new Set([...figure.joints, ...figure.bones].map((part) => part.mesh.userData.joint))],
   });
 }

@@ -1,0 +1,250 @@
+"""Steering from the viewer: goal, stick and stop messages reach the session's controller (and bad
+ones are refused with a reply, never a traceback), and in a real headless Chromium a held key
+turns the figure toward the asked direction and a click on the ground sends it there.
+
+Times in the browser tests are the server's motion time (the pose header's clock, and the time of
+the "goal" event the stick's arrival logs), so a loaded machine, which plays the frames late,
+does not change what is measured; only the waits for them take longer.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from test_viewer_browser import CHROMIUM, CHROMIUM_ARGS, Server, Tab, expect, sync_api
+from test_viewer_browser import pytestmark as browser_marks
+
+from mlmg.apps.server import create_app
+from mlmg.apps.server.session import MAX_PATH_POINTS, GraphPlayer, Session
+from mlmg.runtime.controller import Controller
+from mlmg.runtime.steering.goal import PathGoal, PointGoal, Stick
+
+
+def browser_only(test):  # noqa: ANN001, ANN201 - the marks of test_viewer_browser's tests
+    for mark in browser_marks:
+        test = mark(test)
+    return test
+
+
+def next_text(ws, want: str, limit: int = 600) -> dict:
+    """The next text message of type ``want``, skipping pose frames and other messages."""
+    for _ in range(limit):
+        message = ws.receive()
+        if message.get("text") is not None and json.loads(message["text"])["type"] == want:
+            return json.loads(message["text"])
+    raise AssertionError(f"no {want!r} message within {limit} messages")
+
+
+@pytest.fixture(scope="module")
+def graph_app(sample_graph_path):
+    return create_app(graph_path=sample_graph_path, max_sessions=2)
+
+
+def controller_of(app, session_id: str) -> Controller:
+    source = app.state.sessions[session_id].source
+    assert isinstance(source, GraphPlayer)
+    return source.controller
+
+
+def test_goal_stick_and_stop_messages_reach_the_controller(graph_app):
+    with TestClient(graph_app) as client, client.websocket_connect("/ws") as ws:
+        c = controller_of(graph_app, next_text(ws, "hello")["session"])
+        ws.send_text(json.dumps({"type": "goal", "x": 300.0, "z": -120, "id": 1}))
+        reply = next_text(ws, "reply")
+        assert (reply["re"], reply["id"], reply["ok"]) == ("goal", 1, True)
+        assert isinstance(c.steering.goal, PointGoal) and c.steering.goal.target == (300.0, -120.0)
+        steering = next_text(ws, "status")["layers"]["Full-Body"]["steering"]
+        assert (steering["kind"], steering["target"], steering["reached"]) == ("point", [300.0, -120.0], False)
+        assert len(steering["planned"]) >= 4  # from the root, at least the 1/3, 2/3 and 1 s ahead of it
+
+        ws.send_text(json.dumps({"type": "goal", "points": [[100, 0], [200, 300]]}))
+        assert next_text(ws, "reply")["ok"]
+        assert isinstance(c.steering.goal, PathGoal)
+        np.testing.assert_array_equal(c.steering.goal.points[1:], [[100, 0], [200, 300]])  # after the root's point
+
+        ws.send_text(json.dumps({"type": "stick", "x": 0, "z": -2, "speed": 0.5}))
+        assert next_text(ws, "reply")["ok"]
+        goal = c.steering.goal
+        assert isinstance(goal, Stick) and goal.direction == (0.0, -1.0) and goal.speed > 0
+
+        ws.send_text(json.dumps({"type": "stop"}))
+        assert next_text(ws, "reply")["message"] == "Full-Body: not steered"
+        assert c.steering.goal is None
+        assert next_text(ws, "status")["layers"]["Full-Body"]["steering"] is None
+
+
+BAD = [
+    ('{"type": "goal", "x": NaN, "z": 0}', "'x' must be a finite number"),
+    ('{"type": "goal", "x": 0, "z": Infinity}', "'z' must be a finite number"),
+    ('{"type": "goal", "x": 1e400, "z": 0}', "'x' must be a finite number"),
+    ('{"type": "goal", "x": 1e30, "z": 0}', "at most 1e+07"),
+    ('{"type": "goal", "x": "3", "z": 0}', "'x' must be a finite number"),
+    ('{"type": "goal", "x": true, "z": 0}', "'x' must be a finite number"),
+    ('{"type": "goal", "x": 3}', "'z' must be a finite number"),
+    ('{"type": "goal", "x": [1, 2], "z": {"a": 1}}', "'x' must be a finite number"),
+    ('{"type": "goal", "points": []}', f"1 to {MAX_PATH_POINTS} ground points"),
+    ('{"type": "goal", "points": "0,0"}', "ground points"),
+    (json.dumps({"type": "goal", "points": [[1, 2]] * (MAX_PATH_POINTS + 1)}), "ground points"),
+    ('{"type": "goal", "points": [[1, 2, 3]]}', "must be [x, z]"),
+    ('{"type": "goal", "points": [[1, NaN]]}', "must be [x, z]"),
+    ('{"type": "stick", "x": 1, "z": 0, "speed": 2}', "'speed' must be a number from 0"),
+    ('{"type": "stick", "x": 1, "z": 0, "speed": -0.5}', "'speed' must be a number from 0"),
+    ('{"type": "stick", "x": 1, "z": 0, "speed": NaN}', "'speed' must be a number from 0"),
+    ('{"type": "stick", "x": 1, "z": 0}', "'speed' must be a number from 0"),
+    ('{"type": "stick", "x": 0, "z": 0, "speed": 1}', "not both 0"),
+    ('{"type": "stick", "x": -1e300, "z": 1, "speed": 1}', "at most 1e+07"),
+]
+
+
+def test_bad_steering_messages_are_refused_without_a_traceback(graph_app, caplog):
+    caplog.set_level(logging.WARNING)
+    with TestClient(graph_app) as client, client.websocket_connect("/ws") as ws:
+        c = controller_of(graph_app, next_text(ws, "hello")["session"])
+        for text, why in BAD:
+            ws.send_text(text)
+            error = next_text(ws, "error")
+            assert error["re"] == json.loads(text.replace("NaN", "0").replace("Infinity", "0"))["type"], text
+            assert why in error["message"], (text, error["message"])
+            assert c.steering.goal is None, text  # nothing reached the controller
+        ws.send_text(json.dumps({"type": "goal", "x": 10, "z": 10}))  # and the session lives on
+        assert next_text(ws, "reply")["ok"]
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR or r.exc_info]
+
+
+def test_a_goal_has_a_root_that_stands_walk_first(sample_graph):
+    """Steering chooses among the clips asked: a root asked to bow is asked to walk by a click."""
+    player = GraphPlayer(Controller(sample_graph, start="bow_normal"))
+    session = Session(player, sample_graph.skeleton, sample_graph.fps)
+    player.controller.request("Full-Body", "bow_normal")
+    session.handle({"type": "goal", "x": 500.0, "z": 0.0})
+    pending = player.controller.status()["Full-Body"].pending
+    tags = sample_graph.layers[sample_graph.root_layer].tags
+    assert pending and all("WALK" in tags[sample_graph.clip_index(name)] for name in pending)
+
+
+def test_a_bvh_viewer_refuses_steering_with_a_reply(walk_clip):
+    from mlmg.apps.server.session import ClipPlayer
+
+    session = Session(ClipPlayer(walk_clip), walk_clip.skeleton, walk_clip.fps)
+    reply = session.handle({"type": "stick", "x": 1, "z": 0, "speed": 1})[0]
+    assert (reply["type"], reply["ok"]) == ("reply", False)
+    assert "steering needs a motion graph" in reply["message"]
+
+
+# --- in Chromium ----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def chromium(sample_graph_path) -> Iterator[tuple[object, str]]:
+    """One ``serve`` of the sample graph and one Chromium for the module: (browser, the page's address)."""
+    server = Server("serve", sample_graph_path)
+    try:
+        url = server.url
+        with sync_api.sync_playwright() as p:
+            launched = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            yield launched, url
+            launched.close()
+    finally:
+        server.stop()
+
+
+@pytest.fixture()
+def tab(chromium) -> Iterator[Tab]:
+    launched, url = chromium
+    ctx = launched.new_context(viewport={"width": 1000, "height": 640})
+    yield Tab(ctx, url)
+    ctx.close()
+
+
+def wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def traced(tab: Tab, until: float, wall_seconds: float = 120.0) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(motion times, joints) of every frame the page received since ``mlmgViewer.trace``, once
+    one at motion time ``until`` is in; fails after ``wall_seconds``."""
+    tab.page.wait_for_function(
+        f"() => mlmgViewer.traced().some((p) => p.time >= {until})", timeout=wall_seconds * 1000, polling=250
+    )
+    poses = tab.page.evaluate("() => mlmgViewer.traced()")
+    return np.array([p["time"] for p in poses]), [np.array(p["joints"]) for p in poses]
+
+
+def figure_heading(joints: np.ndarray, names: list[str]) -> float:
+    """Which way the drawn figure faces (radians about +Y, 0 facing +Z): across its hips, left to
+    right, turned a quarter about +Y."""
+    across = joints[names.index("UpperLeg_L")] - joints[names.index("UpperLeg_R")]
+    return math.atan2(-across[2], across[0])
+
+
+def event_time(tab: Tab, event: str) -> float:
+    """The server's time of the newest event of that kind, as the page lists it."""
+    item = tab.page.locator(f"#events li.ev-{event}").first
+    expect(item).to_be_visible(timeout=30_000)
+    return float(item.inner_text().split()[0])
+
+
+@browser_only
+def test_holding_a_key_turns_the_figure_toward_the_asked_direction(tab):
+    names = tab.page.evaluate("() => fetch('/api/info').then(r => r.json()).then(i => i.skeleton.names)")
+    tab.page.evaluate("() => { document.activeElement?.blur(); mlmgViewer.trace(3000); }")
+    start = tab.page.evaluate("() => mlmgViewer.shown().time")
+    tab.page.wait_for_function(f"() => mlmgViewer.traced().some((p) => p.time >= {start + 0.5})", timeout=60_000)
+    tab.page.keyboard.down("d")
+    try:
+        tab.page.wait_for_function("() => mlmgViewer.stick() !== null", timeout=10_000)
+        asked = tab.page.evaluate("() => mlmgViewer.stick()")
+        pressed = event_time(tab, "goal")  # when the stick reached the server, on its clock
+        times, joints = traced(tab, pressed + 1.5)
+    finally:
+        tab.page.keyboard.up("d")
+    want = math.atan2(asked[0], asked[1])
+    error = np.degrees([abs(wrap(figure_heading(j, names) - want)) for j in joints])
+    at_press = error[(times > pressed - 0.2) & (times <= pressed)]
+    assert at_press.size and at_press.mean() > 60.0, f"the key asks for a real turn: {at_press.mean():.0f} degrees"
+    # the hips sway some 10 degrees either way in a walk: the margins are wider than that
+    turning = error[(times >= pressed + 0.3) & (times <= pressed + 0.4)]
+    assert turning.size and turning.mean() < at_press.mean() - 15.0, (
+        f"0.35 s after the key the figure was {turning.mean():.0f} degrees off, {at_press.mean():.0f} at the key"
+    )
+    turned = error[(times >= pressed + 1.0) & (times <= pressed + 1.5)]
+    assert turned.size and turned.mean() < 20.0 and turned.max() < 30.0, (
+        f"1-1.5 s after the key the figure was {turned.mean():.0f} degrees off (up to {turned.max():.0f})"
+    )
+    expect(tab.layer("Full-Body").locator(".status")).to_contain_text("steered: standing", timeout=60_000)
+    assert tab.errors == []
+
+
+@browser_only
+def test_a_click_on_the_ground_sends_the_figure_there(tab):
+    pelvis = tab.page.evaluate("() => fetch('/api/info').then(r => r.json()).then(i => i.skeleton.pelvis)")
+    box = tab.page.locator("canvas").bounding_box()
+    root = tab.shown()[1][pelvis]
+    # a pixel on the left half whose ground point lies 2.5 to 4 m from the figure
+    pixels = [(box["x"] + box["width"] * u, box["y"] + box["height"] * v) for v in (0.5, 0.6, 0.7) for u in (0.1, 0.25)]
+    for x, y in pixels:
+        target = tab.page.evaluate(f"() => mlmgViewer.ground({x}, {y})")
+        if target is not None and 250.0 <= math.hypot(root[0] - target[0], root[2] - target[1]) <= 400.0:
+            break
+    else:
+        raise AssertionError("no pixel of the view shows the ground 2.5-4 m from the figure")
+    tab.page.mouse.click(x, y)
+    status = tab.layer("Full-Body").locator(".status")
+    expect(status).to_contain_text("steered to", timeout=10_000)
+
+    def distance() -> float:
+        root = tab.shown()[1][pelvis]
+        return math.hypot(root[0] - target[0], root[2] - target[1])
+
+    start = distance()
+    expect(status).to_contain_text("steered: arrived", timeout=90_000)
+    assert start > 200.0, f"it was {start:.0f} cm from the click when the click was taken"
+    # the server's root stops within 50 cm (test_steering); the pelvis drawn sways in the standing clip
+    assert distance() < 80.0, f"it stopped {distance():.0f} cm from the click, {start:.0f} away at first"
+    assert tab.errors == []
