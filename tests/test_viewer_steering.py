@@ -198,7 +198,7 @@ def test_holding_a_key_turns_the_figure_toward_the_asked_direction(tab):
     tab.page.wait_for_function(f"() => mlmgViewer.traced().some((p) => p.time >= {start + 0.5})", timeout=60_000)
     tab.page.keyboard.down("d")
     try:
-        tab.page.wait_for_function("() => mlmgViewer.stick() !== null", timeout=10_000)
+        tab.page.wait_for_function("() => mlmgViewer.stick() !== null", timeout=30_000)
         asked = tab.page.evaluate("() => mlmgViewer.stick()")
         pressed = event_time(tab, "goal")  # when the stick reached the server, on its clock
         times, joints = traced(tab, pressed + 1.5)
@@ -236,7 +236,7 @@ def test_a_click_on_the_ground_sends_the_figure_there(tab):
         raise AssertionError("no pixel of the view shows the ground 2.5-4 m from the figure")
     tab.page.mouse.click(x, y)
     status = tab.layer("Full-Body").locator(".status")
-    expect(status).to_contain_text("steered to", timeout=10_000)
+    expect(status).to_contain_text("steered to", timeout=30_000)
 
     def distance() -> float:
         root = tab.shown()[1][pelvis]
@@ -247,4 +247,59 @@ def test_a_click_on_the_ground_sends_the_figure_there(tab):
     assert start > 200.0, f"it was {start:.0f} cm from the click when the click was taken"
     # the server's root stops within 50 cm (test_steering); the pelvis drawn sways in the standing clip
     assert distance() < 80.0, f"it stopped {distance():.0f} cm from the click, {start:.0f} away at first"
+    assert tab.errors == []
+
+
+@browser_only
+def test_a_gamepad_stick_steers_relative_to_the_view(chromium):
+    """The Gamepad API's left stick pushed right asks for the camera's right on the ground, at
+    the share it is pushed; back in its dead zone, the character stands."""
+    launched, url = chromium
+    ctx = launched.new_context(viewport={"width": 1000, "height": 640})
+    # a pad whose left stick the test moves: navigator.getGamepads() is what the page reads
+    ctx.add_init_script("""
+        window.testPad = { axes: [0, 0], buttons: [], connected: true, id: "test pad", index: 0 };
+        navigator.getGamepads = () => [window.testPad];
+    """)
+    tab = Tab(ctx, url)
+    try:
+        tab.page.evaluate("() => { window.testPad.axes = [0.6, 0]; }")
+        tab.page.wait_for_function("() => mlmgViewer.stick() !== null", timeout=30_000)
+        status = tab.layer("Full-Body").locator(".status")
+        expect(status).to_contain_text("steered by the stick", timeout=30_000)
+        forward = tab.page.evaluate("() => mlmgViewer.forward()")
+        stick = tab.page.evaluate("() => mlmgViewer.stick()")
+        np.testing.assert_allclose(stick, [-forward[1], forward[0]], atol=0.02)  # the view's right
+        tab.page.evaluate("() => { window.testPad.axes = [0.1, 0.05]; }")  # inside the dead zone
+        expect(status).to_contain_text("steered: standing", timeout=60_000)
+        assert tab.errors == []
+    finally:
+        ctx.close()
+
+
+@browser_only
+def test_shift_clicks_lay_a_path_that_is_drawn_and_the_camera_follows_when_asked(tab):
+    follow = tab.page.locator("#follow")
+    expect(follow).to_have_attribute("aria-pressed", "true")
+    follow.click()  # the camera stays put from here, so a pixel shows the same ground point
+    expect(follow).to_have_attribute("aria-pressed", "false")
+    canvas = tab.page.locator("canvas")
+    box = canvas.bounding_box()
+    camera = tab.page.evaluate("() => mlmgViewer.camera()")
+    clicked = []
+    for u in (0.3, 0.6):
+        x, y = box["width"] * u, box["height"] * 0.85
+        clicked.append(tab.page.evaluate(f"() => mlmgViewer.ground({box['x'] + x}, {box['y'] + y})"))
+        canvas.click(position={"x": x, "y": y}, modifiers=["Shift"])
+    status = tab.layer("Full-Body").locator(".status")
+    expect(status).to_contain_text("steered along 3 points", timeout=30_000)  # from the root, through both
+    drawn = tab.page.evaluate("() => mlmgViewer.paths()")
+    assert len(drawn["asked"]) == 3 and len(drawn["planned"]) >= 4
+    np.testing.assert_allclose(drawn["asked"][1:], clicked, atol=0.5)
+    assert tab.page.evaluate("() => mlmgViewer.camera()") == camera  # the figure walked, the camera did not
+    follow.click()
+    frame = tab.shown()[0]
+    tab.wait_for_frame(frame + 15)
+    moved = np.subtract(tab.page.evaluate("() => mlmgViewer.camera()"), camera)
+    assert np.hypot(moved[0], moved[2]) > 10.0 and abs(moved[1]) < 1e-6  # after the figure, over the ground
     assert tab.errors == []

@@ -384,7 +384,7 @@ class Steering {
       return;
     }
     const [fx, fz] = this.stage.forward();
-    const dir = [f * fx - r * fz, f * fz + r * fx]; // right of the view is (-fz, fx)
+    const dir = [(f * fx - r * fz) / speed, (f * fz + r * fx) / speed]; // unit; right of the view is (-fz, fx)
     const now = performance.now();
     if (this.sent) {
       const turn = Math.abs(Math.atan2(dir[0] * this.sent.dir[1] - dir[1] * this.sent.dir[0], dir[0] * this.sent.dir[0] + dir[1] * this.sent.dir[1]));
@@ -394,6 +394,15 @@ class Steering {
     this.waypoints = [];
     this.sent = { dir, speed, at: now };
     this.send({ type: "stick", x: dir[0], z: dir[1], speed });
+  }
+
+  /** The ground points of the asked and the planned path drawn now ([] for one not drawn). */
+  drawn() {
+    const points = (line) => {
+      const at = line.geometry.getAttribute("position");
+      return line.visible && at ? Array.from({ length: at.count }, (_, i) => [at.getX(i), at.getZ(i)]) : [];
+    };
+    return { asked: points(this.asked), planned: points(this.planned) };
   }
 
   /** Draw what the root layer's status says of its steering (null: not steered). */
@@ -406,7 +415,9 @@ class Steering {
     const planned = steering && !steering.reached ? steering.planned : [];
     for (const [line, points] of [[this.asked, asked], [this.planned, planned]]) {
       line.visible = points.length > 1;
-      if (line.visible) line.geometry.setFromPoints(points.map(([x, z]) => new THREE.Vector3(x, y, z)));
+      if (!line.visible) continue;
+      line.geometry.dispose(); // a geometry keeps the number of points it was made with: a new one
+      line.geometry = new THREE.BufferGeometry().setFromPoints(points.map(([x, z]) => new THREE.Vector3(x, y, z)));
     }
     this.marker.visible = Boolean(steering?.target);
     if (this.marker.visible) {
@@ -709,14 +720,17 @@ async function main() {
   // Read-only views of what is on screen, for tests and the browser console: the frame count of
   // the pose drawn and its joints' world positions (the page's own forward kinematics), and the
   // joints drawn as a sphere or as the end of a bone; the poses of every frame received (not only
-  // those drawn) from trace(n) on, n at most; the stick last sent, and the ground point under a
-  // pointer.
+  // those drawn) from trace(n) on, n at most; the stick last sent, the ground point under a
+  // pointer, the camera's position and view direction on the ground, and the paths drawn on it.
   window.mlmgViewer = Object.freeze({
     trace: (n) => { trace = { left: Math.min(n, 3000), poses: [] }; },
     traced: () => trace?.poses ?? [],
     shown: () => ({ frame: shown, time: motionTime, joints: figure.pos.map((p) => p.toArray()) }),
     stick: () => (steering?.sent ? [...steering.sent.dir] : null),
     ground: (clientX, clientY) => stage.groundAt(clientX, clientY),
+    forward: () => stage.forward(),
+    camera: () => stage.camera.position.toArray(),
+    paths: () => steering?.drawn() ?? null,
     drawn: () => [...new Set([...figure.joints, ...figure.bones].map((part) => part.mesh.userData.joint))],
   });
 }
