@@ -217,6 +217,13 @@ def test_holding_a_key_turns_the_figure_toward_the_asked_direction(tab):
     assert turned.size and turned.mean() < 20.0 and turned.max() < 30.0, (
         f"1-1.5 s after the key the figure was {turned.mean():.0f} degrees off (up to {turned.max():.0f})"
     )
+    later = times > pressed
+    began = times[later][error[later] < at_press.mean() - 10.0]  # beyond the sway
+    close = times[later][error[later] < 20.0]
+    print(  # pytest -s shows them: the guide's figures
+        f"a {at_press.mean():.0f} degree turn: began {began[0] - pressed:.2f} s and within 20 degrees "
+        f"{close[0] - pressed:.2f} s after the stick reached the server"
+    )
     expect(tab.layer("Full-Body").locator(".status")).to_contain_text("steered: standing", timeout=60_000)
     assert tab.errors == []
 
