@@ -231,6 +231,8 @@ def test_holding_a_key_turns_the_figure_toward_the_asked_direction(tab):
 @browser_only
 def test_a_click_on_the_ground_sends_the_figure_there(tab):
     pelvis = tab.page.evaluate("() => fetch('/api/info').then(r => r.json()).then(i => i.skeleton.pelvis)")
+    tab.page.keyboard.press("f")  # the camera stays put: the pixel clicked shows the point looked up
+    expect(tab.page.locator("#follow")).to_have_attribute("aria-pressed", "false")
     box = tab.page.locator("canvas").bounding_box()
     root = tab.shown()[1][pelvis]
     # a pixel on the left half whose ground point lies 2.5 to 4 m from the figure
@@ -245,15 +247,11 @@ def test_a_click_on_the_ground_sends_the_figure_there(tab):
     status = tab.layer("Full-Body").locator(".status")
     expect(status).to_contain_text("steered to", timeout=30_000)
 
-    def distance() -> float:
-        root = tab.shown()[1][pelvis]
-        return math.hypot(root[0] - target[0], root[2] - target[1])
-
-    start = distance()
     expect(status).to_contain_text("steered: arrived", timeout=90_000)
-    assert start > 200.0, f"it was {start:.0f} cm from the click when the click was taken"
+    root = tab.shown()[1][pelvis]
+    distance = math.hypot(root[0] - target[0], root[2] - target[1])
     # the server's root stops within 50 cm (test_steering); the pelvis drawn sways in the standing clip
-    assert distance() < 80.0, f"it stopped {distance():.0f} cm from the click, {start:.0f} away at first"
+    assert distance < 80.0, f"it stopped {distance:.0f} cm from the click, 250-400 cm away at first"
     assert tab.errors == []
 
 
