@@ -3,6 +3,7 @@ continuity, BVH output and reproducibility."""
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -164,15 +165,19 @@ def assert_same_rotation(a: np.ndarray, b: np.ndarray, atol: float) -> None:
 
 
 def test_same_seed_same_motion(sample_graph):
-    a = Controller(sample_graph, seed=11)
-    b = Controller(sample_graph, seed=11)
-    for c in (a, b):
+    """Two controllers with one seed play the same frames and log the same events; one with
+    another seed does not (the seed, not something shared between controllers, decides)."""
+    a, b, other = (Controller(sample_graph, seed=seed) for seed in (11, 11, 12))
+    for c in (a, b, other):
         c.request("Upper-Body", "bye_happy")
     ra, ta = run(a, 200)
     rb, tb = run(b, 200)
+    ro, to = run(other, 200)
     np.testing.assert_array_equal(ra, rb)
     np.testing.assert_array_equal(ta, tb)
     assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
+    assert not np.array_equal(ra, ro) and not np.array_equal(ta, to)
+    assert [e.as_dict() for e in a.events] != [e.as_dict() for e in other.events]
 
 
 def test_blend_is_continuous_on_real_clips(sample_graph):
@@ -253,7 +258,7 @@ def test_posture_splice_changes_nothing_when_the_part_plays_its_own_body(sample_
 def test_bad_settings_are_refused():
     with pytest.raises(mlmg.errors.MlmgError, match="blending"):
         Settings(blending="morph")
-    with pytest.raises(mlmg.errors.MlmgError, match="rates"):
+    with pytest.raises(mlmg.errors.MlmgError, match="min_rate is 1.2, outside the allowed range"):
         Settings(min_rate=1.2)
     with pytest.raises(mlmg.errors.MlmgError, match="child_choice"):
         Settings(child_choice="random")
@@ -547,3 +552,17 @@ def test_a_layer_that_arrived_stays_arrived_through_its_loops(sample_graph):
         arrived.append(c.arrived(upper))
         loops += c.status()["Upper-Body"].blending
     assert loops > 0 and all(arrived)
+
+
+@pytest.mark.parametrize(
+    "pair",
+    ["return_seconds=nan", "return_seconds=-1", "request_timeout=-5", "keep_oms_bound=-inf", "loop_margin=nan",
+     "min_loop_seconds=-1", "min_rate=1e-300", "max_rate=inf", "inertia_halflife=0", "fade_in_seconds=-inf"],
+)
+def test_every_number_setting_is_range_checked_like_the_config(pair: str):
+    key = pair.split("=")[0]
+    with pytest.raises(mlmg.errors.MlmgError, match=rf"setting '{re.escape(pair)}': {key} is .*, outside the allowed "
+                                                    rf"range .*{key} <="):  # fmt: skip
+        Settings().with_pairs([pair])
+    edges = Settings().with_pairs(["fade_in_seconds=inf", "min_loop_seconds=0", "loop_margin=0", "min_rate=1"])
+    assert (edges.fade_in_seconds, edges.min_loop_seconds, edges.min_rate) == (float("inf"), 0.0, 1.0)

@@ -8,9 +8,30 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from mlmg.errors import RequestError
+from mlmg.motion.units import METRES
 from mlmg.names import did_you_mean
 
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
+
+
+MAX_SECONDS = 3600.0  # an hour: any time setting (fade_in_seconds may also be inf: never blend in)
+# every number's range, as the config's: low < value <= high (low <= value for the keys in _LOW_ALLOWED)
+_RANGES: dict[str, tuple[float, float]] = {
+    "min_rate": (0.1, 1.0),  # slower than a tenth of the speed, a part would all but stop
+    "max_rate": (1.0, 10.0),
+    "return_seconds": (0.0, MAX_SECONDS),
+    "keep_oms_bound": (0.0, 1000.0),  # a ratio of OMS values
+    "request_timeout": (0.0, MAX_SECONDS),
+    "fade_in_seconds": (0.0, float("inf")),
+    "inertia_halflife": (0.0, MAX_SECONDS),
+    "min_loop_seconds": (0.0, MAX_SECONDS),
+    "loop_margin": (0.0, MAX_SECONDS),
+}
+_LOW_ALLOWED = frozenset({"min_rate", "max_rate", "min_loop_seconds", "loop_margin"})
+
+
+def _allowed(key: str, low: float, high: float) -> str:
+    return f"{low:g} {'<=' if key in _LOW_ALLOWED else '<'} {key} <= {high:g}"
 
 
 @dataclass
@@ -48,6 +69,10 @@ class Settings:
     ``early_start`` (off) lets a request's last transition start early, within its basin: 0.98 /
     0.93 / 1.38 s for 1 / 2 / 3 layers, the 1- and 3-layer mean RMS 0.6 and 0.9 % higher
     (benchmarks/runtime.py).
+
+    ``units`` is not the controller's: it names the length unit of the graph's files for Motion
+    Script's goals (``WALK to (6 m, 2 m)``), where the figure's height does not tell it
+    (``mlmg.motion.units``); ``--set units=cm`` reaches run, repl, serve and explain alike.
     """
 
     min_rate: float = 0.8
@@ -56,6 +81,7 @@ class Settings:
     keep_compatible: bool = True  # keep a child's motion across a parent change when it fits (measured better)
     keep_oms_bound: float = 1.25  # ... if its OMS to the new parent clip <= bound x to the current one
     request_timeout: float = 10.0  # seconds a request may wait for a path before it is refused
+    units: str = ""  # the files' length unit for Motion Script goals (m, cm, mm, in, ft); "": guessed (graph.units)
     fade_in_seconds: float = 3.0  # a part whose graph has no way to its target this soon blends in (inf: off)
     splice_posture: bool = True  # a part keeps its posture relative to the body's heading (Heck 2006)
     splice_timing: bool = True  # a periodic part follows the parent's rhythm (Heck 2006)
@@ -75,12 +101,13 @@ class Settings:
             raise RequestError(f"child_choice must be 'oms' or 'path', not {self.child_choice!r}")
         if self.blending not in ("crossfade", "inertialize"):
             raise RequestError(f"blending must be 'crossfade' or 'inertialize', not {self.blending!r}")
-        if not self.fade_in_seconds > 0:
-            raise RequestError(f"fade_in_seconds must be a positive number of seconds, not {self.fade_in_seconds}")
-        if not 0 < self.inertia_halflife < float("inf"):
-            raise RequestError(f"inertia_halflife must be a positive number of seconds, not {self.inertia_halflife}")
-        if not 0 < self.min_rate <= 1 <= self.max_rate:
-            raise RequestError("time-warp rates must satisfy 0 < min_rate <= 1 <= max_rate")
+        for key, (low, high) in _RANGES.items():
+            value = getattr(self, key)
+            floor = low < value if key not in _LOW_ALLOWED else low <= value
+            if not (floor and value <= high):  # NaN fails both
+                raise RequestError(f"{key} is {value}, outside the allowed range {_allowed(key, low, high)}")
+        if self.units and self.units not in METRES:
+            raise RequestError(f"units must be one of {', '.join(METRES)} (or empty: guessed), not {self.units!r}")
 
     def with_pairs(self, pairs: Iterable[str]) -> Settings:
         """These settings with ``KEY=VALUE`` pairs applied (as ``mlmg run --set`` gives them): the
@@ -109,6 +136,10 @@ class Settings:
                     raise RequestError(f"setting {pair!r}: {key} is a number, not {text!r}") from None
             else:
                 changes[key] = text
+            try:
+                replace(self, **{key: changes[key]})
+            except RequestError as exc:
+                raise RequestError(f"setting {pair!r}: {exc}") from None
         return replace(self, **changes)
 
     def warp_frames(self, gap: np.ndarray | float) -> np.ndarray:
