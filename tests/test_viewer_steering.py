@@ -201,28 +201,26 @@ def test_holding_a_key_turns_the_figure_toward_the_asked_direction(tab):
         tab.page.wait_for_function("() => mlmgViewer.stick() !== null", timeout=30_000)
         asked = tab.page.evaluate("() => mlmgViewer.stick()")
         pressed = event_time(tab, "goal")  # when the stick reached the server, on its clock
-        times, joints = traced(tab, pressed + 1.5)
+        times, joints = traced(tab, pressed + 2.0)
     finally:
         tab.page.keyboard.up("d")
     want = math.atan2(asked[0], asked[1])
     error = np.degrees([abs(wrap(figure_heading(j, names) - want)) for j in joints])
     at_press = error[(times > pressed - 0.2) & (times <= pressed)]
     assert at_press.size and at_press.mean() > 60.0, f"the key asks for a real turn: {at_press.mean():.0f} degrees"
-    # the hips sway some 10 degrees either way in a walk: the margins are wider than that
-    turning = error[(times >= pressed + 0.3) & (times <= pressed + 0.4)]
-    assert turning.size and turning.mean() < at_press.mean() - 15.0, (
-        f"0.35 s after the key the figure was {turning.mean():.0f} degrees off, {at_press.mean():.0f} at the key"
-    )
-    turned = error[(times >= pressed + 1.0) & (times <= pressed + 1.5)]
-    assert turned.size and turned.mean() < 20.0 and turned.max() < 30.0, (
-        f"1-1.5 s after the key the figure was {turned.mean():.0f} degrees off (up to {turned.max():.0f})"
-    )
+    # the hips sway some 10 degrees either way in a walk: the margins are wider than that. The
+    # issue asks for the turn to begin within 0.35 s and come within 20 degrees within 1.0 s
+    # (medians; p90 1.5 s); one press is held to the p90 and a margin for the sway
     later = times > pressed
-    began = times[later][error[later] < at_press.mean() - 10.0]  # beyond the sway
-    close = times[later][error[later] < 20.0]
+    began = np.append(times[later][error[later] < at_press.mean() - 15.0], np.inf)[0] - pressed
+    close = np.append(times[later][error[later] < 20.0], np.inf)[0] - pressed
+    assert began <= 0.35, f"the turn began {began:.2f} s after the key"
+    assert close <= 1.5, f"the figure came within 20 degrees {close:.2f} s after the key"
+    kept = error[(times >= pressed + 1.5) & (times <= pressed + 2.0)]
+    assert kept.size and kept.max() < 25.0, f"1.5-2 s after the key the figure was up to {kept.max():.0f} degrees off"
     print(  # pytest -s shows them: the guide's figures
-        f"a {at_press.mean():.0f} degree turn: began {began[0] - pressed:.2f} s and within 20 degrees "
-        f"{close[0] - pressed:.2f} s after the stick reached the server"
+        f"a {at_press.mean():.0f} degree turn: began {began:.2f} s and within 20 degrees {close:.2f} s "
+        "after the stick reached the server"
     )
     expect(tab.layer("Full-Body").locator(".status")).to_contain_text("steered: standing", timeout=60_000)
     assert tab.errors == []
