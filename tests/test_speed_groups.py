@@ -139,12 +139,18 @@ def test_run_then_walk_from_the_command_line_plays_both(library, tmp_path):
         app, ["run", str(path), "-c", "RUN to (20 m, 0 m)", "-c", "WALK for 5 sec", "--seconds", "30", "-o", str(out)]
     )
     assert result.exit_code == 0, result.output
-    events = json.loads(out.with_suffix(".events.json").read_text())["events"]
-    arrivals = [e["clip"] for e in events if e["event"] == "arrive" and e["layer"] == "Full-Body"]
-    assert arrivals[0] in RUNS and arrivals[-1] in WALKS
+    events = [e for e in json.loads(out.with_suffix(".events.json").read_text())["events"] if e["layer"] == "Full-Body"]
+    # RUN's goal is steered to and reached, and only then does WALK's request come
+    reached = [i for i, e in enumerate(events) if e["event"] == "goal-reached"]
+    assert len(reached) == 1 and events[reached[0]]["detail"] == "to (2000.0, 0.0)"
+    before, after = events[: reached[0]], events[reached[0] :]
+    assert [e["clip"] for e in before if e["event"] == "arrive"][0] in RUNS
+    walk = next(e for e in after if e["event"] == "request")
+    assert set(walk["detail"].split(", ")) == set(WALKS)
+    assert [e["clip"] for e in after if e["event"] == "arrive"][-1] in WALKS
     # the rough bridges it took (RMS above the ceiling) blended longer than a window
     ceiling = graph.layers[graph.root_layer].connectivity.ceiling
-    taken = [e["detail"] for e in events if e["event"] == "transition" and e["layer"] == "Full-Body"]
+    taken = [e["detail"] for e in events if e["event"] == "transition"]
     rough = [d for d in taken if float(re.search(r"rms ([0-9.]+)", d)[1]) > ceiling]
     assert rough
     for detail in rough:
