@@ -228,5 +228,49 @@ def test_a_built_graph_and_its_file_give_the_kernels_the_same_types(built_graph,
     from mlmg.runtime.controller.batch import Batch
 
     built, loaded = (Batch(g, Settings()) for g in (built_graph, sample_graph))
-    assert [typeof(a) for a in built.g] == [typeof(a) for a in loaded.g]
-    assert [typeof(a) for a in built.feet] == [typeof(a) for a in loaded.feet]
+    assert [typeof(a) for a in built.tables.kernel] == [typeof(a) for a in loaded.tables.kernel]
+    assert [typeof(a) for a in built.tables.foot] == [typeof(a) for a in loaded.tables.foot]
+
+
+def test_a_track_is_a_view_of_its_characters_row(sample_graph):
+    """One copy of a character's state: what the kernel steps is what a track reads, with nothing
+    pulled in between, and what a track is given is what the kernel reads."""
+    from mlmg.runtime.controller import kernels
+
+    c = Controller(sample_graph, start="walk_normal", seed=1)
+    rows = c._batch.rows
+    body = c.tracks[0]
+    assert np.shares_memory(body.fields, rows.tracks)
+    for _ in range(5):
+        c.step()
+        assert body.frame == rows.tracks[0, 0, kernels.FRAME]
+        assert c.n_steps == rows.steps[0]
+    body.rate = 1.25
+    assert rows.tracks[0, 0, kernels.RATE] == 1.25
+    before = body.frame
+    c.step()
+    assert body.frame == before + 1.25
+
+
+def test_the_jitted_quaternions_equal_the_numpy_ones():
+    """quat_jit (one quaternion at a time, in the kernels) against quat (arrays, in the numpy
+    reference): products, rotations, turns about +Y and slerp, the short way round and between
+    nearly equal quaternions as well."""
+    from mlmg.motion import quat, quat_jit
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(64, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = rng.normal(size=(64, 4))
+    b[:16] = -b[:16]  # some across the hemisphere
+    b[16:32] = a[16:32] + 1e-4 * b[16:32]  # some nearly equal (slerp's linear case)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    t, v, theta = rng.random(64), rng.normal(size=(64, 3)), rng.uniform(-4, 4, size=64)
+    matrices = quat.to_matrix(a)
+    for i in range(64):
+        np.testing.assert_allclose(quat_jit.qmul(*a[i], *b[i]), quat.multiply(a[i], b[i]), atol=1e-12)
+        np.testing.assert_allclose(quat_jit.slerp(*a[i], *b[i], t[i]), quat.slerp(a[i], b[i], t[i]), atol=1e-12)
+        np.testing.assert_allclose(quat_jit.qrot(*a[i], *v[i]), matrices[i] @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.matrix_rotate(*a[i], *v[i], False), matrices[i] @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.matrix_rotate(*a[i], *v[i], True), matrices[i].T @ v[i], atol=1e-12)
+        np.testing.assert_allclose(quat_jit.about_y(theta[i]), quat.about_y(theta[i]), atol=1e-12)

@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pydantic.fields import FieldInfo
 
 from mlmg.errors import ConfigError
+from mlmg.fileio import read_input
 
 DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
 # upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
@@ -30,6 +31,19 @@ MAX_DISTANCE = 1_000_000  # thresholds and ceilings, in the skeleton's units (cm
 MAX_TILE = 8192  # windows per side: a tile of float64 distances is then 512 MiB
 MAX_KEPT = 1_000_000
 MAX_WEIGHT = 1_000_000
+MAX_CONFIG_BYTES = 8 << 20  # a 10,000-clip library's config is about 2 MB
+MAX_CLIPS = 10_000  # a layer keeps clips x clips tables (OMS, the motion level): 800 MB each at this count
+MAX_CUT_SHARE = 2  # the clips cut from one file hold at most this many times its frames
+_SCHEDULER = re.compile(r"(?:(?:tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.\-_]*):([0-9]{1,5})")
+
+
+def scheduler_problem(address: str) -> str | None:
+    """Why ``address`` is not a dask.distributed scheduler's address (``tcp://HOST:PORT``), or None."""
+    match = _SCHEDULER.fullmatch(address)
+    if match is not None and 1 <= int(match[2]) <= 65535:
+        return None
+    shown = address if len(address) <= 60 else address[:57] + "..."
+    return f"a scheduler address is tcp://HOST:PORT (or tls://, ws://, wss://), the port 1 to 65535, not {shown!r}"
 
 
 class _Strict(BaseModel):
@@ -84,6 +98,14 @@ class BuildParams(_Strict):
     transitions_per_span: int = Field(24, ge=0, le=MAX_KEPT, description="best transitions kept per span (0: all)")
     scheduler: str | None = Field(None, description="a dask.distributed scheduler, tcp://HOST:PORT; default: here")
     cache: str | None = Field(None, description="tile cache folder, relative to this file; default: by the output")
+
+    @field_validator("scheduler")
+    @classmethod
+    def _scheduler_address(cls, v: str | None) -> str | None:
+        problem = None if v is None else scheduler_problem(v)
+        if problem is not None:
+            raise ValueError(problem)
+        return v
 
     @model_validator(mode="after")
     def _one_threshold(self) -> BuildParams:
@@ -210,14 +232,15 @@ class ProjectConfig(_Strict):
     )
     build: BuildParams = BuildParams()
     layers: tuple[LayerConfig, ...] = Field(min_length=1)
-    clips: tuple[ClipConfig, ...] = Field(min_length=1)
+    clips: tuple[ClipConfig, ...] = Field(min_length=1, max_length=MAX_CLIPS)
     transitions: tuple[TransitionRule, ...] = ()
     tag_groups: tuple[TagGroup, ...] = ()
 
     @model_validator(mode="after")
     def _names_known(self) -> ProjectConfig:
         layer_names = [layer.name for layer in self.layers]
-        for dup in {n for n in layer_names if layer_names.count(n) > 1}:
+        lowered = [n.lower() for n in layer_names]  # names are looked up without case (mlmg.names)
+        for dup in {n for n, low in zip(layer_names, lowered, strict=True) if lowered.count(low) > 1}:
             raise ValueError(f"layer {dup!r} is defined twice")
         known = {n.lower() for n in layer_names}
         first_named: dict[str, int] = {}
@@ -294,6 +317,9 @@ def _describe(error: dict) -> str:
         value = str(error["input"])
         value = value if len(value) <= 40 else value[:37] + "..."
         message = f"{value} is outside the allowed range {_allowed_range(str(error['loc'][-1]), info)}"
+    elif error["type"] == "too_long":
+        ctx = error.get("ctx", {})
+        message = f"{ctx.get('actual_length', 0):,} entries, at most {ctx.get('max_length', 0):,} allowed"
     elif error["type"] == "extra_forbidden":
         message = "unknown key (check its spelling)"
     elif error["type"] == "missing":
@@ -323,7 +349,7 @@ def load_config(path: str | Path) -> ProjectConfig:
     """Read and validate a project config file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_input(path, limit=MAX_CONFIG_BYTES, error=ConfigError, what="a config").decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read the config: {exc.strerror}", path) from None
     except UnicodeDecodeError:

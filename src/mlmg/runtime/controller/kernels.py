@@ -1,5 +1,6 @@
 """The flat inner loop: one numba pass steps many characters (rows) a frame and composes their
-poses, on the flat tables of ``tables`` and the numeric track state of ``batch``.
+poses, on the flat tables of ``tables`` (``KernelTables``, ``FootTables``) and the characters'
+rows (``rows.Rows``: their tracks, in place).
 
 A row's step runs here when every track of it only plays on (a clip, a blend, a fade): no
 request waiting, no way back to find, no transition to start, no clip end to plan for, nothing
@@ -14,15 +15,21 @@ locking).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from mlmg.motion.quat_jit import about_y, qmul, slerp
-from mlmg.runtime.footlock import HOLD_SHARE, lock_step
+from mlmg.runtime.footlock import HOLD_SHARE, STATE_FIELDS, lock_step
 from mlmg.runtime.pose_jit import align_root_pose, follow_helpers
 
-# fields of a track's row (float64; integers are held exactly)
+if TYPE_CHECKING:
+    from mlmg.runtime.controller.tables import GraphTables
+
+# the columns of a track in its character's row of Rows.tracks (float64; integers are held
+# exactly); track.Track names them for the Python code. Here, not in track.py, because numba
+# checks only a kernel's own file for changes: a new column is a name here and a Column in Track
 MODE, CLIP, FRAME, RATE, THETA, X0, Z0, EDGE, BT, FADE_T, HOME, ARRIVED, PLAN_LEN, PLAN_HEAD, PENDING = range(15)
 BOFF, HOFF = 15, 16  # the blend's offset from its stored frames; how early the next transition may start
 FADE_LEN = 17  # how many frames a blend-in lasts
@@ -33,6 +40,98 @@ FOLLOW, PLAY, RETURN, SYNC, FADE, FADE_IN = range(6)
 # flags[] and params[] of a batch: its settings and the graph's constants
 F_ROOT, F_WINDOW, F_SPLICE_TIMING, F_SPLICE_POSTURE, F_INERTIALIZE, F_FOOT_LOCK = range(6)
 P_FPS, P_LOOKAHEAD, P_MIN_RATE, P_MAX_RATE = range(4)
+
+
+# --- the kernels' arguments, by name ---------------------------------------------------------
+# Here, not beside the code that fills them: numba checks only a kernel's own file for changes, and
+# a field moved in a NamedTuple defined elsewhere would leave its cached kernels reading the old
+# places. step_rows takes them as plain tuples and names them on entry: numba types a NamedTuple
+# argument at about twice a tuple's cost, every call.
+
+
+class PerRow:
+    """The shape of one row of a ``Rows`` array: graph sizes (names of ``GraphTables``
+    attributes) or numbers, and its dtype."""
+
+    def __init__(self, *shape: int | str, dtype: type = np.float64):
+        self.shape, self.dtype = shape, dtype
+
+    def of(self, tables: GraphTables, rows: int) -> np.ndarray:
+        """Zeros for ``rows`` rows on ``tables``' graph."""
+        sizes = [size if isinstance(size, int) else int(getattr(tables, size)) for size in self.shape]
+        return np.zeros((rows, *sizes), dtype=self.dtype)
+
+
+class Rows(NamedTuple):
+    """The characters' arrays, row i being character i's. A field's default is not a value but the
+    shape of its row (``allocate`` reads them); every field is always given."""
+
+    tracks: np.ndarray = PerRow("n_layers", N_FIELDS)  # each layer's (kernels' columns)
+    steps: np.ndarray = PerRow(dtype=np.int64)  # frames stepped
+    played: np.ndarray = PerRow("n_clips", dtype=np.int64)  # whole-body frames per clip
+    foot_state: np.ndarray = PerRow("n_legs", STATE_FIELDS)  # the foot lock's
+    # the frames of the blend each layer is in, side by side (tables.slot_offset); Track.blend writes them
+    slot_rot: np.ndarray = PerRow("longest_blend", "slot_width", 4)
+    slot_trans: np.ndarray = PerRow("longest_blend", "slot_width", 3)
+    out_rot: np.ndarray = PerRow("n_joints", 4)  # the pose shown (feet locked)
+    out_trans: np.ndarray = PerRow("n_joints", 3)
+
+
+class Scratch(NamedTuple):
+    """The kernels' working space, shared by the rows of a batch (one is stepped at a time)."""
+
+    work: np.ndarray  # (layers, N_FIELDS): a row's tracks while their step is decided
+    rot: np.ndarray  # (J, 4), (J, 3): a part's own pose before it is laid over the body's
+    trans: np.ndarray
+    contact: np.ndarray  # (2, legs) bool: the feet the shown side, then the other side, has planted
+    wq: np.ndarray  # (depth, 4), (depth, 3): a leg's chain in world space (footlock.lock_step)
+    wp: np.ndarray
+
+
+class KernelTables(NamedTuple):
+    """What the stepping kernels read of a graph, by name. ``heading``, ``root_world`` and
+    ``period`` are written per clip by :meth:`GraphTables.fill`; the transition columns are a
+    tuple of arrays, indexed by layer, then by the layer's transition."""
+
+    clip_start: np.ndarray  # (clips + 1,) int64: each clip's first row in the frame tables, then their length
+    clip_rot: np.ndarray  # (frames, J, 4): every clip's local rotations, end to end
+    clip_trans: np.ndarray  # (frames, J, 3)
+    heading: np.ndarray  # (frames,): the body's smoothed heading (ClipRhythm)
+    root_world: np.ndarray  # (frames, layers, 4): each layer's root joint's world rotation
+    period: np.ndarray  # (clips,): each clip's gait period in frames (nan: none)
+    last_node: np.ndarray  # (layers, clips) int64: the frame of each clip's last node in each layer's graph
+    src_clip: tuple[np.ndarray, ...]  # per layer, per transition (int32)
+    src_frame: tuple[np.ndarray, ...]
+    dst_clip: tuple[np.ndarray, ...]
+    dst_frame: tuple[np.ndarray, ...]
+    theta: tuple[np.ndarray, ...]  # per layer, per transition: its alignment (float64)
+    x0: tuple[np.ndarray, ...]
+    z0: tuple[np.ndarray, ...]
+    layer_joints: np.ndarray  # (layers, widest) int64: each layer's joints, the first layer_size[li] of a row
+    layer_size: np.ndarray  # (layers,) int64
+    root_joint: np.ndarray  # (layers,) int64: each layer's root joint
+    moved: np.ndarray  # the joints an alignment moves (pose_jit.moved_rows)
+    attach_chain: np.ndarray  # (layers, deepest) int64: the skeleton root down to the joint a layer hangs from
+    attach_size: np.ndarray  # (layers,) int64
+    order: np.ndarray  # (layers,) int64: the layers, parents before children
+    parents: np.ndarray  # (layers,) int64: each layer's parent layer
+    source_weights: np.ndarray  # (window,): blend.source_weights of one window
+    all_joints: np.ndarray  # (J,) int64: 0 .. J - 1, the whole body's joints
+    slot_offset: np.ndarray  # (layers,) int64: where each layer's joints begin in a row's blend slot
+    follow: np.ndarray  # the helpers kept on their joints (pose_jit.follow_rows)
+
+
+class FootTables(NamedTuple):
+    """What the foot lock of the kernels reads of a graph: the clips' contacts and the legs'
+    chains and limits (footlock.FootLock, whose per-character state lives in the batch's rows)."""
+
+    contacts: np.ndarray  # (frames, legs) bool: which feet each frame of the clips has planted
+    chains: np.ndarray  # (legs, depth) int64: the root down to each toe
+    lengths: np.ndarray  # (legs,) int64
+    slots: np.ndarray  # (legs, 3) int64: where hip, knee and ankle are in a chain
+    knee_lo: np.ndarray  # (legs,): the knee's range
+    knee_hi: np.ndarray
+    release: np.ndarray  # (4,): the release's constants (FootLock.release)
 
 
 @njit(cache=True)
@@ -46,9 +145,9 @@ def _effective_clip(work, parents, li):  # noqa: ANN001, ANN202
 def _advance(work, g, flags, params):  # noqa: ANN001, ANN202, C901 - playback.advance for the quiet cases
     """One frame of every active track of a row (in ``work``, in place); False as soon as a
     step needs the Python code (a decision, a search or a log line)."""
-    clip_start, period, last_node = g[0], g[5], g[6]
-    src_clip, src_frame, dst_clip, dst_frame, theta, x0, z0 = g[7], g[8], g[9], g[10], g[11], g[12], g[13]
-    order, parents = g[20], g[21]
+    clip_start, period, last_node, order, parents = g.clip_start, g.period, g.last_node, g.order, g.parents
+    src_clip, src_frame, dst_clip, dst_frame = g.src_clip, g.src_frame, g.dst_clip, g.dst_frame
+    theta, x0, z0 = g.theta, g.x0, g.z0
     root, window = flags[F_ROOT], flags[F_WINDOW]
     n_layers = work.shape[0]
     for li in range(n_layers):
@@ -225,33 +324,34 @@ def finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp,
         at, other = (src, dst) if share >= 0.5 else (dst, src)
         if min(share, 1.0 - share) < HOLD_SHARE:
             other = at
-    contacts = feet[0]
     for leg in range(contact.shape[1]):
-        contact[0, leg], contact[1, leg] = contacts[at, leg], contacts[other, leg]
-    lock_step(rot, trans, feet[1], feet[2], feet[3], contact, body[EDGE] >= 0.0, foot_state[row], feet[4], feet[5],
-              feet[6], wq, wp)
+        contact[0, leg], contact[1, leg] = feet.contacts[at, leg], feet.contacts[other, leg]
+    lock_step(rot, trans, feet.chains, feet.lengths, feet.slots, contact, body[EDGE] >= 0.0, foot_state[row],
+              feet.knee_lo, feet.knee_hi, feet.release, wq, wp)
 
 
 @njit(cache=True, inline="always")  # into step_rows, its one caller: compiled and optimized once, there
-def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
+def _compose(row, r, g, feet, flags, scratch):  # noqa: ANN001, ANN202
     """compose.pose of one row into its pose buffers, then finish_pose."""
-    slot_rot, slot_trans, out_rot, out_trans, foot_state, tmp_r, tmp_t, contact, wq, wp = buffers
-    clip_start, clip_rot, clip_trans, heading, root_world = g[0], g[1], g[2], g[3], g[4]
-    src_clip, src_frame, dst_clip, dst_frame = g[7], g[8], g[9], g[10]
-    layer_joints, layer_size, root_joint, order, sw = g[14], g[15], g[16], g[20], g[22]
-    attach_chain, attach_size = g[18], g[19]
+    tf, slot_rot, slot_trans, out_rot, out_trans = r.tracks, r.slot_rot, r.slot_trans, r.out_rot, r.out_trans
+    foot_state, tmp_r, tmp_t = r.foot_state, scratch.rot, scratch.trans
+    contact, wq, wp = scratch.contact, scratch.wq, scratch.wp
+    clip_start, clip_rot, clip_trans = g.clip_start, g.clip_rot, g.clip_trans
+    heading, root_world = g.heading, g.root_world
+    src_clip, src_frame, dst_clip, dst_frame = g.src_clip, g.src_frame, g.dst_clip, g.dst_frame
+    layer_joints, layer_size, root_joint, order = g.layer_joints, g.layer_size, g.root_joint, g.order
+    attach_chain, attach_size, slot_offset, all_joints = g.attach_chain, g.attach_size, g.slot_offset, g.all_joints
     root, window = flags[F_ROOT], flags[F_WINDOW]
     rot, trans = out_rot[row], out_trans[row]
     body = tf[row, root]
     n_joints = rot.shape[0]
-    slot_offset = g[24]
     if body[EDGE] >= 0.0:
         t = int(body[BT])
-        _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[root], g[23], n_joints, rot, trans)
+        _copy_slot(slot_rot[row, t], slot_trans[row, t], slot_offset[root], all_joints, n_joints, rot, trans)
     else:
-        _sample(int(body[CLIP]), body[FRAME], g[23], n_joints, clip_start, clip_rot, clip_trans, rot, trans)
+        _sample(int(body[CLIP]), body[FRAME], all_joints, n_joints, clip_start, clip_rot, clip_trans, rot, trans)
         if body[THETA] != 0.0 or body[X0] != 0.0 or body[Z0] != 0.0:
-            align_root_pose(rot, trans, g[17], body[THETA], body[X0], body[Z0])
+            align_root_pose(rot, trans, g.moved, body[THETA], body[X0], body[Z0])
     heading_now = 0.0
     heading_known = False
     for k in range(order.size):
@@ -268,7 +368,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
         if flags[F_SPLICE_POSTURE]:
             if not heading_known:
                 heading_now = _body_heading(body, clip_start, heading, src_clip[root], src_frame[root], dst_clip[root],
-                                            dst_frame[root], g[11][root], flags[F_INERTIALIZE])
+                                            dst_frame[root], g.theta[root], flags[F_INERTIALIZE])
                 heading_known = True
             rj = root_joint[li]
             tmp_r[rj, 0], tmp_r[rj, 1], tmp_r[rj, 2], tmp_r[rj, 3] = _splice(
@@ -276,7 +376,7 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 dst_frame[li], attach_chain[li], attach_size[li],
             )
         if tr[MODE] == FADE or tr[MODE] == FADE_IN:
-            w = sw[min(int(tr[FADE_T]), window - 1)]
+            w = g.source_weights[min(int(tr[FADE_T]), window - 1)]
             if tr[MODE] == FADE_IN:  # the part's own share: blend.source_weights' rise over FADE_LEN frames
                 p = (min(tr[FADE_T], tr[FADE_LEN] - 1.0) + 1.0) / (tr[FADE_LEN] + 1.0)
                 w = p * p * p * (p * (6.0 * p - 15.0) + 10.0)
@@ -293,25 +393,25 @@ def _compose(row, tf, g, feet, flags, buffers):  # noqa: ANN001, ANN202
                 _copy_joint(tmp_r, tmp_t, j, rot, trans)
     finish_pose(row, body, rot, trans, feet, flags, foot_state, contact, wq, wp, clip_start, src_clip[root],
                 src_frame[root], dst_clip[root], dst_frame[root])
-    follow_helpers(rot, trans, g[25])
+    follow_helpers(rot, trans, g.follow)
 
 
 @njit(cache=True)
-def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, flags, params,  # noqa: ANN001, ANN201
-              buffers):  # noqa: ANN001
-    """With ``advance``: step every row of ``rows[:n]`` whose step is quiet (advance, count the
-    step and the whole-body clip's frame in ``played``, compose; marked stale: its Python tracks
-    lag behind); the others go to ``slow``, untouched. Returns how many. Without ``advance``:
-    compose the poses of ``rows[:n]`` (steps the Python code made) and return 0. One kernel for
-    both: numba compiles and optimizes a kernel's callees (all of the composition) again into
-    every kernel that calls them, about 2 s of a fresh install's first run per kernel.
+def step_rows(which, n, advance, rows, slow, tables, foot, flags, params, scratch):  # noqa: ANN001, ANN201
+    """With ``advance``: step every row of ``which[:n]`` whose step is quiet (advance its tracks in
+    ``rows``, count the step and the whole-body clip's frame in ``played``, compose); the others go
+    to ``slow``, untouched. Returns how many. Without ``advance``: compose the poses of
+    ``which[:n]`` (steps the Python code made) and return 0. One kernel for both: numba compiles
+    and optimizes a kernel's callees (all of the composition) again into every kernel that calls
+    them, about 2 s of a fresh install's first run per kernel.
 
-    ``buffers`` = blend frames (rows, frames, slot joints, 4) and (..., 3) (tables.slot_offset),
-    poses (rows, J, 4) and (rows, J, 3), foot-lock state (rows, legs, footlock.STATE_FIELDS), then
-    scratch space."""
+    ``rows``, ``tables``, ``foot``, ``scratch``: the fields of Rows, KernelTables, FootTables and
+    Scratch as plain tuples (``tuple(named)``), named here."""
+    r, g, feet, scratch = Rows(*rows), KernelTables(*tables), FootTables(*foot), Scratch(*scratch)
+    tf, steps, played, work = r.tracks, r.steps, r.played, scratch.work
     n_slow = 0
     for i in range(n):
-        row = rows[i]
+        row = which[i]
         if advance:
             for li in range(work.shape[0]):
                 for f in range(work.shape[1]):
@@ -325,6 +425,5 @@ def step_rows(rows, n, advance, tf, steps, played, stale, slow, work, g, feet, f
                     tf[row, li, f] = work[li, f]
             steps[row] += 1
             played[row, int(work[flags[F_ROOT], CLIP])] += 1
-            stale[row] = 1
-        _compose(row, tf, g, feet, flags, buffers)
+        _compose(row, r, g, feet, flags, scratch)
     return n_slow

@@ -13,6 +13,8 @@ import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.blend import source_weights
+from mlmg.runtime.controller.blend_length import MAX_WINDOWS
+from mlmg.runtime.controller.kernels import FootTables, KernelTables
 from mlmg.runtime.footlock import FootLock
 from mlmg.runtime.pose_jit import follow_rows, moved_rows
 
@@ -48,7 +50,7 @@ def _owner(array: np.ndarray) -> object:
 
 class GraphTables:
     """Flat, contiguous arrays of one graph (see the module docstring); made by
-    ``GraphFeatures.tables`` and kept there."""
+    ``GraphFeatures.tables`` and kept there. ``kernel`` and ``foot`` are what the kernels read."""
 
     def __init__(self, graph: MultiLayerGraph, features: GraphFeatures):
         sk = graph.skeleton
@@ -95,6 +97,7 @@ class GraphTables:
         sizes = np.where(np.arange(n_layers) == self.root, self.n_joints, self.layer_size)
         self.slot_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         self.slot_width = int(sizes.sum())
+        self.longest_blend = MAX_WINDOWS * self.window  # a blend's frames (blend_length)
         self.moved = moved_rows(sk, graph.aligned_joints)  # the joints an alignment moves
         self.follow = follow_rows(sk, graph.helper_targets)  # helpers kept on their joints
         self.order = np.asarray(graph.tree.order, dtype=np.int64)
@@ -104,6 +107,15 @@ class GraphTables:
         self.contacts = np.ascontiguousarray(feet.contacts, dtype=np.bool_)
         self.n_legs = int(self.contacts.shape[1])
         self.feet = FootLock(sk, feet.knee_range, graph.fps)  # its chains and limits; its state is unused
+        # the joints of each layer's blend frames that a row's slot keeps (slot_offset)
+        self.slot_joints = [
+            np.arange(self.n_joints) if li == self.root else self.layer_joints[li, : self.layer_size[li]]
+            for li in range(n_layers)
+        ]
+        self.all_joints = np.arange(self.n_joints, dtype=np.int64)
+        self.kernel = KernelTables(**{name: getattr(self, name) for name in KernelTables._fields})  # same names
+        lock = self.feet
+        self.foot = FootTables(contacts=self.contacts, **{name: getattr(lock, name) for name in FootTables._fields[1:]})
 
     def filled_clips(self) -> np.ndarray:
         """The clips whose rhythm rows are written."""
@@ -112,7 +124,7 @@ class GraphTables:
     def fill(self, clips: Iterable[int]) -> None:
         """Write the heading, layer-root rotations and period of those of ``clips`` not written
         yet: the kernels read only clips a track plays or blends, which the Python side names
-        (``Batch.push``) before any kernel step, so start-up computes no clip it does not show."""
+        (``Track.clip``, ``Track.blend``) as it sets them, so start-up computes no clip it does not show."""
         for clip in clips:
             if self._filled[clip]:
                 continue
