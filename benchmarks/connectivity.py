@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from mlmg.construct.connectivity import Connector, Layout
+from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.threshold import choose_threshold, covering

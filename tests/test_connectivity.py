@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from mlmg.apps.cli import app
 from mlmg.apps.report import hard_to_reach
 from mlmg.apps.viz import PlotError, plot_connectivity
-from mlmg.construct.connectivity import Connector, Layout
+from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.prune import strong_components

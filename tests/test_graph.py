@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mlmg.construct.connectivity import Connector, Layout
+from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mlmg.construct.connectivity import Connector, Layout, bridges_of, coverage_curve, explain_lost, find_bridges
+from mlmg.construct.coverage import Connector, Layout, bridges_of, coverage_curve, explain_lost, find_bridges
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.motion_level import motion_level

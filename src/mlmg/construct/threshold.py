@@ -5,7 +5,7 @@
   threshold wins over it);
 - **coverage** (neither given): the smallest candidate RMS whose largest strongly connected
   component keeps ``coverage`` of the layer's clips and of the frames the ceiling's component
-  plays; bridges (:mod:`.connectivity`) then join what it leaves out;
+  plays; bridges (:mod:`.coverage`) then join what it leaves out;
 - **ceiling**: ``build.ceiling``, else ``ceiling_fraction`` of the figure's height; a chosen
   threshold and every bridge stay under it;
 - **manual marks**: a ``threshold`` rule between two groups of clips bounds their pairs
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mlmg.construct.connectivity import Connector
+from mlmg.construct.coverage import Connector
 from mlmg.construct.prune import Components
 from mlmg.errors import BuildError
 from mlmg.motion.clip import cloud_mask

@@ -1,6 +1,7 @@
-"""Connectivity on any library (docs/architecture.md, Connectivity): a layer's strongly connected
-components at any threshold (what :mod:`.threshold` bisects over), bridges for the groups the
-threshold still leaves out, and why a clip is lost. Pairs a hand-written ``threshold`` rule bounds
+"""What a threshold covers, on any library (docs/architecture.md, Connectivity): a layer's strongly
+connected components at any threshold (what :mod:`.threshold` bisects over), the coverage curve,
+bridges for the groups the threshold still leaves out, and why a clip is lost (the record kept in
+the graph is :mod:`mlmg.graph.connectivity`). Pairs a hand-written ``threshold`` rule bounds
 keep the rule's bound throughout (the rules win); forbidden directions never appear.
 """
 
