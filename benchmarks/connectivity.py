@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from mlmg.construct.candidates import Candidates
 from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.threshold import choose_threshold, covering
-from mlmg.construct.transitions import Candidates
 from mlmg.graph.compare import blend_times, share_matched
 from mlmg.motion.bvh import load_bvhs, save_bvh
 from mlmg.motion.clip import cloud_mask, layer_points

@@ -15,12 +15,12 @@ from typer.testing import CliRunner
 from mlmg.apps.cli import app
 from mlmg.apps.report import hard_to_reach
 from mlmg.apps.viz import PlotError, plot_connectivity
+from mlmg.construct.candidates import BRIDGE_PENALTY, Candidates
 from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance import scan
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.prune import strong_components
 from mlmg.construct.threshold import choose_threshold, covering
-from mlmg.construct.transitions import BRIDGE_PENALTY, Candidates
 from mlmg.graph.store import load_graph, save_graph
 from mlmg.motion.clip import cloud_mask, layer_points
 from mlmg.project import load_project

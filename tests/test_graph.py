@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mlmg.construct.candidates import BRIDGE_PENALTY, Candidates, layer_transitions
 from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance.pairs import WindowPairs
 from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule
-from mlmg.construct.transitions import BRIDGE_PENALTY, Candidates, layer_transitions
 from mlmg.errors import BuildError
 from mlmg.graph.transitions import TransitionTable
 from mlmg.motion.alignment import inverse_alignment

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mlmg.construct.candidates import Candidates
 from mlmg.construct.prune import Components, components_of
-from mlmg.construct.transitions import Candidates
 from mlmg.graph.connectivity import Bridge, LostClip
 
 CURVE_POINTS = 8  # thresholds probed for `mlmg plot connectivity`, evenly in value and again in rank

@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 
+from mlmg.construct.candidates import BRIDGE_PENALTY as BRIDGE_COST
 from mlmg.construct.distance import distance_block, find_local_minima
-from mlmg.construct.transitions import BRIDGE_PENALTY as BRIDGE_COST
 from mlmg.errors import MlmgError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph

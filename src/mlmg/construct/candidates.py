@@ -1,6 +1,7 @@
-"""Transitions from a layer's window pairs: both directions (thesis eq. 3.3), the cost
-t = 1 - exp(-s / sigma) (thesis eq. 3.5), bridges at a penalty, and the config's allowed and
-forbidden groups. The threshold they are accepted under is :mod:`mlmg.construct.threshold`'s.
+"""A layer's candidate window pairs with what the config's rules allow of each, and the
+transitions they give (the table itself is :mod:`mlmg.graph.transitions`): both directions
+(thesis eq. 3.3), the cost t = 1 - exp(-s / sigma) (thesis eq. 3.5), bridges at a penalty. The
+threshold they are accepted under is :mod:`mlmg.construct.threshold`'s.
 
 Alignments follow :mod:`mlmg.motion.alignment`: a transition's maps its destination onto its source.
 """
