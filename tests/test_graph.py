@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from mlmg.construct.candidates import BRIDGE_PENALTY, Candidates, layer_transitions
+from mlmg.construct.clip_paths import motion_level
 from mlmg.construct.coverage import Connector, Layout
 from mlmg.construct.distance.pairs import WindowPairs
-from mlmg.construct.motion_level import motion_level
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule
 from mlmg.errors import BuildError

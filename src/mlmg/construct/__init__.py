@@ -2,7 +2,7 @@
 scan (``distance``, its tiles run by ``executors`` as ``plan`` asks), each layer's threshold
 (``threshold``), bridges and the connectivity record (``coverage``), transitions
 (``candidates``), pruning to the largest SCC (``prune``), the motion-level paths
-(``motion_level``); OMS comes from the scan."""
+(``clip_paths``); OMS comes from the scan."""
 
 from mlmg.construct.layers import build_multilayer
 

@@ -10,10 +10,10 @@ from collections.abc import Callable
 import numpy as np
 
 from mlmg.construct.candidates import Candidates, layer_transitions
+from mlmg.construct.clip_paths import motion_level
 from mlmg.construct.coverage import Connector, Layout, bridges_of, coverage_curve, explain_lost, find_bridges
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
-from mlmg.construct.motion_level import motion_level
 from mlmg.construct.plan import scan_options
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule, figure_height

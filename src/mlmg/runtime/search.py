@@ -6,7 +6,7 @@ are stored sorted by source. A numba Dijkstra answers a request; it touches only
 reaches and resets only those, so a request costs what it explores, not the graph's size.
 
 On a large graph the thesis' two-level search bounds what it explores: the global search (the
-all-pairs clip paths stored with the graph, :mod:`mlmg.construct.motion_level`) names the clips
+all-pairs clip paths stored with the graph, :mod:`mlmg.construct.clip_paths`) names the clips
 on the cheapest clip paths to the nearest targets, and the local search runs over those clips'
 frames only.
 """

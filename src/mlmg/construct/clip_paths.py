@@ -1,5 +1,6 @@
-"""The motion-level graph of a layer (clip -> clip when any transition joins them, weighted by
-the cheapest) and its all-pairs shortest paths, precomputed for the run-time global search."""
+"""A layer's clip-to-clip paths: the motion-level graph (clip -> clip when any transition joins
+them, weighted by the cheapest) and its all-pairs shortest paths, precomputed for the run-time
+global search (the model that holds them is :mod:`mlmg.graph.motion_level`)."""
 
 from __future__ import annotations
 
