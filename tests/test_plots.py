@@ -15,7 +15,7 @@ from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 from typer.testing import CliRunner
 
 from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms, plots
-from mlmg.apps.viz.cli import plot_app
+from mlmg.apps.viz.plot_app import plot_app
 from mlmg.construct.distance import reference_window_distance
 from mlmg.errors import MlmgError
 from mlmg.motion.clip import cloud_mask, layer_points

@@ -14,7 +14,7 @@ from rich.tree import Tree
 
 from mlmg._version import __version__
 from mlmg.apps.errors import OneLineTyper, err_console, user_errors
-from mlmg.apps.viz.cli import plot_app
+from mlmg.apps.viz.plot_app import plot_app
 from mlmg.errors import MlmgError, OutputError, ScriptError
 from mlmg.fileio import check_writable, read_input
 from mlmg.names import plain

@@ -1,6 +1,6 @@
 """Plots (PNG, no display): of a built graph, distance heatmaps, OMS tables, motion-level graphs
 and coverage against threshold (``plots``); of a BVH file, its feet (``feet``); ``mlmg plot``
-(``cli``).
+(``plot_app``).
 
 The names load :mod:`mlmg.apps.viz.plots` (and matplotlib) on first use, so that mounting the
 `mlmg plot` commands does not slow down every other command.

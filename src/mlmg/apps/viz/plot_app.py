@@ -1,4 +1,5 @@
-"""`mlmg plot ...`: pictures of a built graph. Mounted by mlmg.apps.cli as ``app.add_typer(plot_app, name="plot")``.
+"""`mlmg plot ...`, the command line's plot commands (``plot_app``): pictures of a built graph.
+Mounted by mlmg.apps.cli as ``app.add_typer(plot_app, name="plot")``.
 
 matplotlib and the graph are imported inside the commands so that `mlmg --help` stays fast.
 """
