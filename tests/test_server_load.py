@@ -6,18 +6,14 @@ on a session of its own) and downloads of its recording.
 What is measured is what the server controls: the frames as its play loop made them (each
 frame's header stamps the loop time it was made at), with the server at a real-time priority
 where the test may give one (root), so that no other job on the machine, however busy, takes the
-CPU from it when it wants it (benchmarks/server_load.py). The flood runs at the normal priority,
+CPU from it when it wants it (mlmg.testing.server_load). The flood runs at the normal priority,
 like any other job. The tabs' own arrival times are printed beside the stamps, and the tabs must
 see at least 25 fps too. The test never skips: where no real-time priority may be given, a miss
 says how long the server waited for a CPU meanwhile."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from server_load import FLOOD_SESSIONS, measure, running_server  # noqa: E402
+from mlmg.testing.server_load import FLOOD_SESSIONS, measure, running_server
 
 TABS = 32
 MIN_FPS = 29.0
