@@ -19,8 +19,8 @@ from starlette.websockets import WebSocketDisconnect
 
 from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
-from mlmg.apps.server.commands import _listen
 from mlmg.apps.server.hosts import is_loopback
+from mlmg.apps.server.launch import _listen
 from mlmg.apps.server.session import (
     HEADER_FLOATS,
     MAX_JSON_DEPTH,

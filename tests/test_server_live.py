@@ -30,7 +30,7 @@ from websockets.sync.client import connect
 from mlmg.apps.server import app as app_module
 from mlmg.apps.server import create_app
 from mlmg.apps.server.app import DOWNLOAD_SLOTS
-from mlmg.apps.server.commands import PING_INTERVAL, PING_TIMEOUT, WS_MAX_BYTES, _listen, server_config
+from mlmg.apps.server.launch import PING_INTERVAL, PING_TIMEOUT, WS_MAX_BYTES, _listen, server_config
 from mlmg.apps.server.protocols import HEAD_TIMEOUT
 from mlmg.motion.bvh import format_bvh
 from mlmg.motion.clip import Clip

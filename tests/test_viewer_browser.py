@@ -49,11 +49,11 @@ expect = sync_api.expect
 
 
 class Server:
-    """``mlmg.apps.server.commands.<command>(path, port=0)`` in a subprocess; it starts at once and
+    """``mlmg.apps.server.launch.<command>(path, port=0)`` in a subprocess; it starts at once and
     ``url`` waits for the address it prints."""
 
     def __init__(self, command: str, path: Path):
-        code = f"import sys; from mlmg.apps.server.commands import {command}; {command}(sys.argv[1], port=0)"
+        code = f"import sys; from mlmg.apps.server.launch import {command}; {command}(sys.argv[1], port=0)"
         self.proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
         self._url: str | None = None
 

@@ -406,7 +406,7 @@ def serve(
     setting: SetOption = None,
 ) -> None:
     """The interactive viewer: one live controller per browser tab, a button row per layer."""
-    from mlmg.apps.server.commands import serve as serve_graph
+    from mlmg.apps.server.launch import serve as serve_graph
 
     serve_graph(graph_path, host=host, port=port, open_browser=open_browser, settings=settings_from(setting))
 
@@ -420,7 +420,7 @@ def view(
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
 ) -> None:
     """Any BVH file in the same viewer, played in a loop."""
-    from mlmg.apps.server.commands import view as view_bvh
+    from mlmg.apps.server.launch import view as view_bvh
 
     view_bvh(bvh_path, host=host, port=port, open_browser=open_browser)
 
@@ -460,7 +460,7 @@ def demo(
     events = write_run(result, bvh)
     print_run_summary(result, bvh, events, graph.fps)
     if serve_viewer:
-        from mlmg.apps.server.commands import serve
+        from mlmg.apps.server.launch import serve
 
         serve(graph_path, host=host, port=port, open_browser=False)
 

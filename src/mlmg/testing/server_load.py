@@ -83,7 +83,9 @@ def running_server(graph: Path, sessions: int, source: Path | None = None) -> It
     if source is not None:
         env["PYTHONPATH"] = str(source)
     child = (
-        "import functools, sys; from pathlib import Path; import mlmg.apps.server.commands as c; "
+        "import functools, importlib, importlib.util, sys; from pathlib import Path; "
+        "name = 'mlmg.apps.server.launch'; "  # a tree from before its rename (a --baseline) has it as commands
+        "c = importlib.import_module(name if importlib.util.find_spec(name) else 'mlmg.apps.server.commands'); "
         "c.create_app = functools.partial(c.create_app, max_sessions=int(sys.argv[2])); "
         "c.serve(Path(sys.argv[1]), port=0)"
     )

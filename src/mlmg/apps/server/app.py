@@ -10,7 +10,7 @@ that the server stops reading them, which slows only that client), its step fram
 the loop at a bounded rate (``stepper``), a script is checked on a worker thread, a download is
 formatted by a worker process and streamed in pieces (``downloads``), one per session and
 ``DOWNLOAD_SLOTS`` server-wide, and a client that takes more than ``SEND_TIMEOUT`` seconds to
-take a message is closed (``commands`` also has uvicorn drop a client that stops answering pings).
+take a message is closed (``launch`` also has uvicorn drop a client that stops answering pings).
 """
 
 from __future__ import annotations
