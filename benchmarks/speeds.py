@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 from scale_library import DEFAULT_DATA
 
+from mlmg.construct.candidates import BRIDGE_PENALTY
 from mlmg.construct.layers import build_multilayer
-from mlmg.construct.transitions import BRIDGE_PENALTY
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.project import load_project
 from mlmg.project.init import write_default_config

@@ -1,6 +1,7 @@
-"""Connectivity on any library (docs/architecture.md, Connectivity): a layer's strongly connected
-components at any threshold (what :mod:`.threshold` bisects over), bridges for the groups the
-threshold still leaves out, and why a clip is lost. Pairs a hand-written ``threshold`` rule bounds
+"""What a threshold covers, on any library (docs/architecture.md, Connectivity): a layer's strongly
+connected components at any threshold (what :mod:`.threshold` bisects over), the coverage curve,
+bridges for the groups the threshold still leaves out, and why a clip is lost (the record kept in
+the graph is :mod:`mlmg.graph.connectivity`). Pairs a hand-written ``threshold`` rule bounds
 keep the rule's bound throughout (the rules win); forbidden directions never appear.
 """
 
@@ -10,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mlmg.construct.candidates import Candidates
 from mlmg.construct.prune import Components, components_of
-from mlmg.construct.transitions import Candidates
 from mlmg.graph.connectivity import Bridge, LostClip
 
 CURVE_POINTS = 8  # thresholds probed for `mlmg plot connectivity`, evenly in value and again in rank
