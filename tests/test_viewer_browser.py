@@ -111,9 +111,10 @@ class Tab:
             self.wait_live()
 
     def wait_live(self) -> None:
-        """Until the page is connected and has its first pose (as long as a frame may take on a loaded machine)."""
-        expect(self.page.locator("#conn")).to_have_text("live", timeout=30_000)
-        expect(self.page.locator("#download")).not_to_have_class(re.compile(r"\bdisabled\b"), timeout=30_000)
+        """Until the page is connected and has its first pose. Waits here are for what a page shows
+        eventually (a loaded machine may take long), never a bar on how soon."""
+        expect(self.page.locator("#conn")).to_have_text("live", timeout=90_000)
+        expect(self.page.locator("#download")).not_to_have_class(re.compile(r"\bdisabled\b"), timeout=90_000)
 
     def layer(self, name: str):
         return self.page.locator(f".layer[data-layer='{name}']")
@@ -131,19 +132,19 @@ class Tab:
 
     def wait_for_frame(self, frame: int) -> None:
         """Until the page has drawn the pose with this frame count or a later one."""
-        self.page.wait_for_function(f"() => mlmgViewer.shown().frame >= {frame}", timeout=30_000)
+        self.page.wait_for_function(f"() => mlmgViewer.shown().frame >= {frame}", timeout=90_000)
 
     def toggle_pause(self, paused: bool) -> None:
         """The space key (no button to wait for), then the clock says so."""
         self.page.evaluate("() => document.activeElement?.blur()")  # a focused button takes the key itself
         self.page.keyboard.press(" ")
         clock = expect(self.page.locator("#clock"))
-        (clock.to_contain_text if paused else clock.not_to_contain_text)("paused", timeout=5000)
+        (clock.to_contain_text if paused else clock.not_to_contain_text)("paused", timeout=20_000)
 
     def click_clip(self, layer: str, clip: str) -> None:
         self.layer(layer).locator(f"button.clip[data-clip='{clip}']").click()
 
-    def wait_until_playing(self, layer: str, clip: str, timeout: float = 30_000) -> None:
+    def wait_until_playing(self, layer: str, clip: str, timeout: float = 90_000) -> None:
         """Until the layer plays ``clip`` on its own with nothing pending (motion time is real time)."""
         self.page.wait_for_function(
             """([row, clip]) => {
@@ -243,7 +244,7 @@ def test_clicking_a_clip_plays_it_and_children_follow_rule_1(context, graph_url,
     root = root_layer(info)
     target = other_clip(root, tab.status(root["name"]))
     tab.click_clip(root["name"], target)
-    expect(tab.layer(root["name"]).locator(".note")).to_have_text(f"{root['name']}: {target} requested", timeout=3000)
+    expect(tab.layer(root["name"]).locator(".note")).to_have_text(f"{root['name']}: {target} requested", timeout=20_000)
     tab.wait_until_playing(root["name"], target)
     tab.toggle_pause(True)  # from here nothing moves: each outcome follows from what is shown
     names = [layer["name"] for layer in info["layers"]]
@@ -257,11 +258,11 @@ def test_clicking_a_clip_plays_it_and_children_follow_rule_1(context, graph_url,
         row = tab.layer(layer["name"])
         if parent_clip in {c["name"] for c in layer["clips"]}:
             expected = f"{layer['name']}: {clip} requested"
-            expect(row.locator(".status")).to_contain_text(f"→ {clip} pending", timeout=3000)
+            expect(row.locator(".status")).to_contain_text(f"→ {clip} pending", timeout=20_000)
         else:
             why = f"rule 1: the {parent} motion '{parent_clip}' is not in the {layer['name']} graph"
             expected = f"{layer['name']}: {why}"
-        expect(row.locator(".note")).to_have_text(expected, timeout=3000)
+        expect(row.locator(".note")).to_have_text(expected, timeout=20_000)
     assert tab.errors == []
 
 
@@ -271,17 +272,17 @@ def test_bad_script_shows_its_error_inline(context, graph_url, info):
     error = tab.page.locator("#script-error")
     tab.page.fill("#script-input", "walk with with")
     tab.page.click("#script-run")
-    expect(error).to_be_visible(timeout=3000)
+    expect(error).to_be_visible(timeout=20_000)
     expect(error).to_contain_text("column 11: expected a motion name or tag after 'with'")
     expect(error).to_contain_text("^")
     clip = root_layer(info)["clips"][0]["name"]
     tab.page.fill("#script-input", clip + "zz")
     tab.page.press("#script-input", "Enter")
-    expect(error).to_contain_text("did you mean", timeout=3000)
+    expect(error).to_contain_text("did you mean", timeout=20_000)
     expect(error).to_contain_text(clip)
     tab.page.fill("#script-input", clip)
     tab.page.press("#script-input", "Enter")
-    expect(tab.page.locator("#script-result")).to_contain_text(clip, timeout=3000)
+    expect(tab.page.locator("#script-result")).to_contain_text(clip, timeout=20_000)
     expect(error).to_be_hidden()
     assert tab.errors == []
 
@@ -289,7 +290,7 @@ def test_bad_script_shows_its_error_inline(context, graph_url, info):
 def test_pause_step_and_download(context, graph_url, info):
     tab = Tab(context, graph_url)
     tab.toggle_pause(True)  # the space key pauses; the button below plays again
-    expect(tab.page.locator("#pause")).to_have_text("Play", timeout=3000)
+    expect(tab.page.locator("#pause")).to_have_text("Play", timeout=20_000)
     frame, _ = tab.shown()
     before = tab.clock()
     tab.page.click("#step")
@@ -300,7 +301,7 @@ def test_pause_step_and_download(context, graph_url, info):
     clip = played(tab)
     assert clip.n_frames == frame + 1  # the download holds every frame this tab was sent
     tab.page.click("#pause")
-    expect(tab.page.locator("#pause")).to_have_text("Pause", timeout=3000)
+    expect(tab.page.locator("#pause")).to_have_text("Pause", timeout=20_000)
     tab.wait_for_frame(frame + 2)  # playing again
     assert tab.errors == []
 
@@ -316,7 +317,7 @@ def test_a_second_tab_has_its_own_state(context, graph_url, info):
     root = root_layer(info)
     target = other_clip(root, first.status(root["name"]))
     first.click_clip(root["name"], target)
-    expect(first.layer(root["name"]).locator(".status")).to_contain_text(f"→ {target}", timeout=3000)
+    expect(first.layer(root["name"]).locator(".status")).to_contain_text(f"→ {target}", timeout=20_000)
     t0 = second.clock()
     second.page.wait_for_function(f"() => parseFloat(document.querySelector('#clock').textContent) > {t0}")
     assert "paused" not in second.page.locator("#clock").inner_text()

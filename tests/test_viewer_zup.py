@@ -131,7 +131,7 @@ def step(tab: Tab, frames: int) -> tuple[int, np.ndarray]:
     once the page has the status line that came with the step's reply."""
     before = tab.page.evaluate("() => testSteps")
     tab.page.evaluate("n => testSocket.send(JSON.stringify({type: 'step', frames: n}))", frames)
-    tab.page.wait_for_function(f"() => testSteps > {before}", timeout=30_000)
+    tab.page.wait_for_function(f"() => testSteps > {before}", timeout=90_000)
     return settled(tab)
 
 
@@ -213,7 +213,7 @@ def test_a_z_up_graph_shows_and_plays_what_its_y_up_build_does(pages, servers):
 
     for tab in tabs.values():  # the same clip asked for at the same frame in both
         tab.click_clip(root, RUN)
-        expect(tab.layer(root).locator(".note")).to_have_text(f"{root}: {RUN} requested", timeout=3000)
+        expect(tab.layer(root).locator(".note")).to_have_text(f"{root}: {RUN} requested", timeout=20_000)
     stepped = 0
     while not (status := z.status(root)).startswith(f"play · {RUN} ·") or "pending" in status or "blending" in status:
         assert stepped < 300, f"{RUN} not reached in {stepped} frames: {status}"
