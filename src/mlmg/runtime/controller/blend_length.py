@@ -8,18 +8,15 @@ point cloud, at every length from one window to ``MAX_WINDOWS`` windows: the fir
 velocity jump (the run metrics' statistic) stays within ``SMOOTH`` times the two motions' own
 over the same frames is taken, or else the smoothest. A whole-body blend grows only over frames
 where both motions have the same feet planted: one that mixes a swinging foot with a planted
-one for longer slides the foot (measured: a 29-frame walk-to-stand blend took its run's foot
-skating from 0.78 to 1.33 times the clips' own). A blend grows backwards: it starts earlier and
-ends where the window ends, so a plan's arrival times hold and no clip is read past the window;
-a destination without frames before its window holds its first (blend_cache).
+one for longer slides the foot (docs/benchmarks.md, "The controller's choices"). A blend grows
+backwards: it starts earlier and ends where the window ends, so a plan's arrival times hold and
+no clip is read past the window; a destination without frames before its window holds its first
+(blend_cache).
 
 A rough bridge (a bridge above the layer's ceiling, :attr:`Connectivity.rough`: a run joined to
 a walk) has no frames where both motions plant the same feet, so that rule would leave it the
 shortest blend, where its speed change shows most. It grows by the smoothness test alone, and
-the foot lock holds the planted feet through it (benchmarks/speeds.py: on walks and runs joined
-only by rough bridges their blends grow from 10 to 25 frames, the velocity jump inside them from
-1.36 to 0.99 times the motion's beside them, the ordinary transitions' 0.95, and the skating
-around them from 0.17 to 0.22, the ordinary transitions' 0.21 and the clips' own 0.23).
+the foot lock holds the planted feet through it (docs/benchmarks.md, "The controller's choices").
 """
 
 from __future__ import annotations

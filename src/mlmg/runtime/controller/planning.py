@@ -79,7 +79,7 @@ def plan_loop(state: State, track: Track) -> None:
     no loop that long, the way on may lead to any clip that answers the track's request (a
     request for a tag: a short clip of it does not stutter while others could play), unless a
     part of the body plays its own motion: its way back needs the parent to keep to its clip
-    (measured: returns to one layer 0.3 s slower in the 3-layer latency benchmark otherwise)."""
+    (otherwise returns are slower: docs/benchmarks.md, "The controller's choices")."""
     li = track.layer
     search = state.searches[li]
 

@@ -38,7 +38,8 @@ def _allowed(key: str, low: float, high: float) -> str:
 class Settings:
     """Tunable behaviour: the thesis' rules with bounded synchronization, plus options beyond it.
 
-    Each option beyond the thesis is on by default because it measured better (benchmarks/):
+    Each option beyond the thesis is on by default because it measured better (the figures are in
+    docs/benchmarks.md, "Run-time settings"):
     ``keep_compatible`` shortens a parent change under an active child and lowers hand and head
     jitter; ``sync_blend`` lets a returning part blend into its parent's motion the moment the two
     are as close as a transition of the graph must be, rather than only after time-warping to the
@@ -49,12 +50,10 @@ class Settings:
     ``fade_in_seconds`` bounds a part's wait as ``return_seconds`` bounds its way back: a part
     whose graph has no way to its target within it plays the target at once, blended in from its
     parent's motion over one to three windows, as gently as a transition at the layer's threshold
-    (on a 29-clip library of 17 motion types, 2-layer commands' median 2.87 -> 2.40 s, p90 8.69 ->
-    3.50 s; on the sample it never comes into play by default); ``adaptive_blends`` lets a
+    (on the sample it never comes into play by default); ``adaptive_blends`` lets a
     cross-fade start up to two windows early where the two motions are still and their gap would
-    show, never mixing a planted foot with a swinging one (blend_length; on the sample's quality
-    runs the worst velocity jump inside blends against beside them 2.41 -> 1.85, arrivals
-    unchanged). ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False,
+    show, never mixing a planted foot with a swinging one (blend_length).
+    ``Settings(keep_compatible=False, sync_blend=False, splice_posture=False,
     splice_timing=False, fade_in_seconds=inf, adaptive_blends=False, early_children=False)`` is
     the thesis' plain behaviour. ``min_rate=1`` or ``max_rate=1`` turns time-warp off in that direction.
 

@@ -106,7 +106,7 @@ class State:
         early (:meth:`early_shift`), or else with the lead of a cross-fade longer than a window
         (``adaptive_blends``, blend_length; inertialization's pace is its half-life). A returning
         part takes none: until its transition's window it may still blend into its parent at
-        once (sync_blend), which a lead would forgo (2-layer returns 1.23 -> 1.40 s median)."""
+        once (sync_blend), which a lead would forgo (slower returns: docs/benchmarks.md)."""
         if not track.plan:
             return 0
         early = self.early_shift(track)
