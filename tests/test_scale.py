@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -191,6 +192,11 @@ print(out.hexdigest(), size, hashlib.sha256(plain.tobytes()).hexdigest())
 """
 
 
+@pytest.mark.skipif(
+    platform.machine().lower() not in ("x86_64", "amd64")
+    or "openblas" not in np.__config__.CONFIG["Build Dependencies"]["blas"]["name"],
+    reason="the kernels are forced by OPENBLAS_CORETYPE, whose names are OpenBLAS' x86 ones",
+)
 def test_every_blas_kernel_gives_the_same_bits():
     """OpenBLAS picks its GEMM kernel by CPU (OPENBLAS_CORETYPE forces one): a scan must not
     see which. Four kernel families (AVX2, AVX-512, AVX, SSE3), one or two threads."""
