@@ -16,6 +16,7 @@ import numpy as np
 from mlmg.motion.alignment import Alignment, compose
 from mlmg.runtime.controller import Controller
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
+from mlmg.runtime.steering.goal import target as goal_target
 from mlmg.runtime.steering.planner import SteerGraph
 from mlmg.runtime.steering.root import aligned, local_root, world_root
 from mlmg.runtime.steering.trajectory import rotate
@@ -60,7 +61,7 @@ def status(controller: Controller) -> dict | None:
         return None
     x, z = controller.root_position()
     out: dict = {"kind": _kind(goal), "reached": controller.goal_reached(), "target": None, "path": None}
-    target = _target(goal)
+    target = goal_target(goal)
     if target is not None:
         out["target"] = [round(target[0], 2), round(target[1], 2)]
         out["distance"] = round(math.hypot(target[0] - x, target[1] - z), 1)
@@ -116,11 +117,3 @@ def _kind(goal: Goal) -> str:
     if isinstance(goal, HeadingGoal):
         return "heading"
     return "stick"
-
-
-def _target(goal: Goal) -> tuple[float, float] | None:
-    if isinstance(goal, PointGoal):
-        return float(goal.target[0]), float(goal.target[1])
-    if isinstance(goal, PathGoal):
-        return float(goal.points[-1][0]), float(goal.points[-1][1])
-    return None

@@ -48,3 +48,12 @@ class Stick:
 
 
 Goal = PointGoal | PathGoal | HeadingGoal | Stick
+
+
+def target(goal: Goal | None) -> tuple[float, float] | None:
+    """Where a point or a path goal ends (None: a heading, a stick, no goal)."""
+    if isinstance(goal, PointGoal):
+        return float(goal.target[0]), float(goal.target[1])
+    if isinstance(goal, PathGoal):
+        return float(goal.points[-1][0]), float(goal.points[-1][1])
+    return None

@@ -31,6 +31,7 @@ from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
 from mlmg.runtime.controller.track import Mode
 from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
+from mlmg.runtime.steering.goal import target as goal_target
 from mlmg.runtime.steering.planner import (
     HORIZON_SECONDS,
     SECOND_STOP_SECONDS,
@@ -130,14 +131,6 @@ class Steerer:
         if self.plan and track.blend is None and track.pending is None and track.arrived:
             self._decide(state, sg, now, homes)
 
-    def _target(self) -> tuple[float, float] | None:
-        goal = self.goal
-        if isinstance(goal, PointGoal):
-            return goal.target
-        if isinstance(goal, PathGoal):
-            return float(goal.points[-1][0]), float(goal.points[-1][1])
-        return None
-
     def _arrival(self, state: State, sg: SteerGraph, now: tuple[float, float, float]) -> bool:
         """Reached, or stopping toward the target now?"""
         goal, track = self.goal, state.tracks[state.root]
@@ -151,7 +144,7 @@ class Steerer:
                 return self._stop(state, sg, now, (now[0], now[1]), np.inf)
             return False
         assert isinstance(goal, PointGoal | PathGoal)
-        target = self._target()
+        target = goal_target(self.goal)
         assert target is not None
         if self._path is not None and self._progress < self._path.total - self._speed * (HORIZON_SECONDS + 1.0):
             return False
@@ -241,7 +234,7 @@ class Steerer:
             x, z = self._path.at(np.array(self._progress + LOOKAHEAD_SECONDS * self._speed))
             tx, tz = float(x), float(z)
         else:
-            target = self._target()
+            target = goal_target(self.goal)
             assert target is not None
             tx, tz = target
         if math.hypot(tx - now[0], tz - now[1]) < 1e-6:
@@ -265,7 +258,7 @@ class Steerer:
         def desired(x: np.ndarray, z: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return aim(goal, path, progress, speed_aim, x, z, tau, reach)
 
-        target = self._target()
+        target = goal_target(self.goal)
         near = target is not None and math.hypot(target[0] - now[0], target[1] - now[1]) < 3 * speed
         approach = near and isinstance(goal, PointGoal | PathGoal) and goal.stop
         self.decisions += 1
