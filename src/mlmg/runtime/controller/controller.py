@@ -29,6 +29,7 @@ from mlmg.runtime.controller.state import State
 from mlmg.runtime.controller.status import LayerStatus
 from mlmg.runtime.controller.track import Mode, Track
 from mlmg.runtime.steering.goal import Goal, Stick
+from mlmg.runtime.steering.planner import SteerGraph
 from mlmg.runtime.steering.root import world_root
 from mlmg.runtime.steering.steerer import Steerer
 
@@ -204,7 +205,7 @@ class Controller:
         return self._root()[2]
 
     def _root(self) -> tuple[float, float, float]:
-        sg = self.steering.graph(self.graph)
+        sg = SteerGraph.of(self.graph)
         return world_root(sg.traj, self._state.tracks[self.root], sg.table, self.settings.blending == "inertialize")
 
     def _steer(self) -> None:

@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import requests
 from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
 from mlmg.runtime.controller.track import Mode
@@ -73,11 +72,6 @@ class Steerer:
         self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
 
-    @staticmethod
-    def graph(graph: MultiLayerGraph) -> SteerGraph:
-        """The planner's tables of ``graph`` (made once per graph)."""
-        return SteerGraph.of(graph)
-
     @property
     def stopping(self) -> bool:
         """On the way into a standing clip (arrival), not yet there."""
@@ -115,7 +109,7 @@ class Steerer:
         if track.mode is not Mode.PLAY:
             return
         if self._stopping:
-            if track.pending is None and track.blend is None and not track.plan and track.clip in sg.standing:
+            if track.pending is None and track.blend is None and not track.plan and sg.is_standing[track.clip]:
                 self._arrive(state)
             return
         now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
@@ -140,7 +134,7 @@ class Steerer:
                 return True
             return False
         if isinstance(goal, Stick):
-            if goal.speed <= 0 and track.clip not in sg.standing:
+            if goal.speed <= 0 and not sg.is_standing[track.clip]:
                 return self._stop(state, sg, now, (now[0], now[1]), np.inf)
             return False
         assert isinstance(goal, PointGoal | PathGoal)
