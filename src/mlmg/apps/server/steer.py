@@ -19,6 +19,7 @@ from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, S
 from mlmg.runtime.steering.goal import target as goal_target
 from mlmg.runtime.steering.planner import SteerGraph
 from mlmg.runtime.steering.root import aligned, local_root, world_root
+from mlmg.runtime.steering.steerer import asked
 from mlmg.runtime.steering.trajectory import rotate
 
 LOCOMOTION_TAGS = ("WALK",)  # a click or a key walks the Full-Body clips tagged so, when there are any
@@ -45,7 +46,7 @@ def stands(controller: Controller, walk_speed: float) -> bool:
     """Whether what the root was asked to play does not move (a bow, a gesture, a standing clip):
     then a goal has it walk first, since steering chooses only among the clips asked."""
     track = controller.tracks[controller.root]
-    homes = list(track.homes or (track.home,))
+    homes = list(asked(track))
     return bool(SteerGraph.of(controller.graph).traj.clip_speed[homes].max() < STANDS_SHARE * walk_speed)
 
 

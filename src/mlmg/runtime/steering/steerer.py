@@ -27,7 +27,7 @@ import numpy as np
 
 from mlmg.runtime.controller import requests
 from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD
-from mlmg.runtime.controller.track import Mode
+from mlmg.runtime.controller.track import Mode, Track
 from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
 from mlmg.runtime.steering.goal import target as goal_target
@@ -113,7 +113,7 @@ class Steerer:
                 self._arrive(state)
             return
         now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
-        homes = track.homes or (track.home,)
+        homes = asked(track)
         self._speed = float(np.mean(sg.traj.clip_speed[list(homes)])) or 1.0
         if self._path is not None:
             ahead = self._speed * (HORIZON_SECONDS + 1.0)  # the farthest a step's projection may move on
@@ -162,8 +162,7 @@ class Steerer:
         track = state.tracks[state.root]
         if track.pending is not None or not track.arrived:
             return False
-        allowed = np.zeros(sg.present.size, dtype=bool)
-        allowed[list(track.homes or (track.home,))] = True
+        allowed = _mask(sg, asked(track))
         first, second, rest, seconds, cost = stops(sg, track.clip, track.frame, track.align, target, allowed)
         self.decisions += 1
         reach = HORIZON_SECONDS + np.where(second >= 0, SECOND_STOP_SECONDS, 0.0)
@@ -176,7 +175,7 @@ class Steerer:
             return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
         if at <= radius or radius == np.inf:
-            self._asked = self._asked or tuple(track.homes or (track.home,))
+            self._asked = self._asked or asked(track)
             requests.request(state, state.root, [int(c) for c in sg.standing])
             self._stopping = True
             return True
@@ -185,7 +184,7 @@ class Steerer:
     def _commit_stop(self, state: State, sg: SteerGraph, plan: list[int], rest: float) -> None:
         """Take ``plan`` (ending in a standing clip) as the track's way, as a request's would be."""
         track = state.tracks[state.root]
-        self._asked = self._asked or tuple(track.homes or (track.home,))
+        self._asked = self._asked or asked(track)
         track.plan, track.home = plan, int(sg.table.dst_clip[plan[-1]])
         track.homes, track.arrived = tuple(int(c) for c in sg.standing), False
         self._stopping = True
@@ -242,8 +241,7 @@ class Steerer:
         ending = track.frame + DECIDE_EVERY + 2 >= last
         if state.n_steps % DECIDE_EVERY and not (ending and not track.plan):
             return
-        allowed = np.zeros(sg.present.size, dtype=bool)
-        allowed[list(homes)] = True
+        allowed = _mask(sg, homes)
         goal, path, progress, speed = self.goal, self._path, self._progress, self._speed
         assert goal is not None
         speed_aim = goal.speed if isinstance(goal, Stick) else speed
@@ -264,6 +262,18 @@ class Steerer:
             track.plan = []
         else:
             track.plan, track.home = [found.edge], int(sg.table.dst_clip[found.edge])
+
+
+def asked(track: Track) -> tuple[int, ...]:
+    """The clips a track was asked for: those that answer its request, else its home."""
+    return tuple(track.homes or (track.home,))
+
+
+def _mask(sg: SteerGraph, clips: tuple[int, ...]) -> np.ndarray:
+    """``clips`` as a mask over the graph's clips."""
+    mask = np.zeros(sg.present.size, dtype=bool)
+    mask[list(clips)] = True
+    return mask
 
 
 def _stands(goal: Goal) -> bool:
