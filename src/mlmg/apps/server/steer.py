@@ -13,12 +13,12 @@ import math
 
 import numpy as np
 
-from mlmg.motion.alignment import Alignment, compose
+from mlmg.motion.alignment import Alignment
 from mlmg.runtime.controller import Controller
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
 from mlmg.runtime.steering.goal import target as goal_target
 from mlmg.runtime.steering.planner import SteerGraph
-from mlmg.runtime.steering.root import aligned, local_root, world_root
+from mlmg.runtime.steering.root import aligned, local_root, through, world_root
 from mlmg.runtime.steering.steerer import asked
 from mlmg.runtime.steering.trajectory import rotate
 
@@ -101,8 +101,7 @@ def planned_path(controller: Controller) -> list[list[float]]:
 def _land(sg: SteerGraph, edge: int, align: Alignment, frames: int) -> tuple[int, float, Alignment]:
     """(clip, frame, alignment) of the root after transition ``edge``, ``frames`` into its destination."""
     t = sg.table
-    into = compose(align, (float(t.theta[edge]), float(t.x0[edge]), float(t.z0[edge])))
-    return int(t.dst_clip[edge]), float(t.dst_frame[edge] + frames), into
+    return int(t.dst_clip[edge]), float(t.dst_frame[edge] + frames), through(align, t, edge)
 
 
 def _at(sg: SteerGraph, clip: int, frame: float, align: Alignment) -> tuple[float, float]:

@@ -36,6 +36,11 @@ def aligned(align: Alignment, x: float, z: float, facing: float) -> tuple[float,
     return c * x + s * z + x0, -s * x + c * z + z0, facing + theta
 
 
+def through(align: Alignment, table: TransitionTable, e: int) -> Alignment:
+    """The alignment ``align`` becomes past transition ``e`` of ``table`` (its destination's)."""
+    return compose(align, (float(table.theta[e]), float(table.x0[e]), float(table.z0[e])))
+
+
 def world_root(
     traj: RootTrajectory, track: Track, table: TransitionTable, inertialize: bool
 ) -> tuple[float, float, float]:
@@ -46,7 +51,7 @@ def world_root(
     t = track.blend_t
     e, at = blend.edge, t + blend.offset
     src = aligned(track.align, *local_root(traj, int(table.src_clip[e]), float(table.src_frame[e] + at)))
-    into = compose(track.align, (float(table.theta[e]), float(table.x0[e]), float(table.z0[e])))
+    into = through(track.align, table, e)
     dst = aligned(into, *local_root(traj, int(table.dst_clip[e]), float(table.dst_frame[e] + at)))
     w = (1.0 if t == 0 else 0.0) if inertialize else float(source_weights(blend.frames)[t])
     facing = dst[2] + float(wrap(src[2] - dst[2])) * w
