@@ -92,7 +92,7 @@ def planned_path(controller: Controller) -> list[list[float]]:
         clip, frame, align = _land(sg, edge, align, window)
         points.append(_at(sg, clip, frame, align))
     x, z, facing = aligned(align, *local_root(traj, clip, frame))
-    row = int(traj.row(clip, int(frame)))
+    row = traj.row_at(clip, int(frame))
     fx, fz = rotate(facing, traj.future[row, :, 0], traj.future[row, :, 1])
     points += list(zip((x + fx).tolist(), (z + fz).tolist(), strict=True))
     return [[round(float(px), 2), round(float(pz), 2)] for px, pz in points]
