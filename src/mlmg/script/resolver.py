@@ -90,18 +90,19 @@ class Resolver:
         self.folder = folder
         self.order = [int(i) for i in graph.tree.order]
         self.present = [set(lg.graph.clips_present().tolist()) for lg in graph.layers]
-        # what a motion word may be on each layer: the names and layer tags of its graph's clips
-        self.motion_words = [
-            {graph.clip_names[c] for c in present} | {t for c in present for t in lg.tags[c]}
-            for lg, present in zip(graph.layers, self.present, strict=True)
-        ]
-        # each layer's clips by lower-cased name or tag: a look-up a term, whatever the library's size
+        # what a motion word may be on each layer (the names and layer tags of its graph's clips),
+        # and each layer's clips by that word lower-cased: a look-up a term, whatever the library's size
+        self.motion_words: list[set[str]] = []
         self._by_word: list[dict[str, list[int]]] = []
         for lg, present in zip(graph.layers, self.present, strict=True):
+            words: set[str] = set()
             index: dict[str, list[int]] = {}
             for c in sorted(present):
-                for w in dict.fromkeys([graph.clip_names[c].lower(), *(t.lower() for t in lg.tags[c])]):
+                spelled = [graph.clip_names[c], *lg.tags[c]]
+                words.update(spelled)
+                for w in dict.fromkeys(w.lower() for w in spelled):
                     index.setdefault(w, []).append(c)
+            self.motion_words.append(words)
             self._by_word.append(index)
 
     # --- words -----------------------------------------------------------------------------
