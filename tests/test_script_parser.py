@@ -728,6 +728,13 @@ def test_a_line_written_again_is_parsed_once_at_its_own_line(monkeypatch):
     assert {t.line for t in script.commands[299].hybrid.terms} == {300}
 
 
+def test_a_goal_line_written_again_keeps_its_goal():
+    first, again = parse_script("WALK to (1, 2)\nWALK to (1, 2)\n").commands
+    assert first.goal is not None
+    assert again.goal == first.goal
+    assert again.line == 2
+
+
 def test_many_bad_lines_list_twenty_then_count_the_rest():
     """20,000 bad lines printed 60,001 lines of errors; now 20 with their carets, and a count."""
     with pytest.raises(ScriptSyntaxError) as info:

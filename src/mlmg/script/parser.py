@@ -208,7 +208,8 @@ def _on_line(result: Command | SyntaxProblem, number: int) -> Command | SyntaxPr
         return SyntaxProblem(number, result.column, result.message, result.text)
     terms = tuple(Term(t.graph, t.word, t.sub, number, t.column, t.word_column) for t in result.hybrid.terms)
     r = result  # the constructors, not dataclasses.replace: this runs once a line, replace is 15x slower
-    return Command(Hybrid(terms, r.hybrid.links), r.duration_s, number, r.column, r.source_text, r.duration_text)
+    return Command(Hybrid(terms, r.hybrid.links), r.duration_s, number, r.column, r.source_text, r.duration_text,
+                   r.goal)  # fmt: skip
 
 
 def completion_context(text: str) -> tuple[str, frozenset[str]]:
