@@ -15,7 +15,7 @@ Errors point at the word with a caret and list close matches.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from mlmg.errors import ScriptError
@@ -231,7 +231,7 @@ class Resolver:
             goal, said = resolve_goal(command.goal, command, self.lengths, folder or self.folder)
         except GoalProblem as problem:
             raise term_error(command, None, problem.message, problem.column) from None
-        return Resolution(command, resolution.assignments, resolution.releases, resolution.notes, goal, tuple(said))
+        return replace(resolution, goal=goal, goal_said=tuple(said))
 
     def _resolve(self, command: Command) -> Resolution:
         terms = command.hybrid.terms
