@@ -226,7 +226,11 @@ def _verify(zf: zipfile.ZipFile, name: str, digest: str, path: Path) -> None:
     with _entry_reader(zf, name, path) as entry:
         while chunk := entry.read(1 << 24):
             h.update(chunk)
-    if h.hexdigest() != digest:
+    _check_digest(h.hexdigest(), digest, name, path)
+
+
+def _check_digest(found: str, digest: str, name: str, path: Path) -> None:
+    if found != digest:
         raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
 
 
@@ -247,8 +251,7 @@ def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: P
                 start = _data_offset(fh, info, path)
                 if start + info.file_size > len(view):
                     raise GraphFileError(f"entry {name} runs past the end of the file", path)
-                if hashlib.sha256(data[start : start + info.file_size]).hexdigest() != sums[name]:
-                    raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
+                _check_digest(hashlib.sha256(data[start : start + info.file_size]).hexdigest(), sums[name], name, path)
         finally:
             data.release()
 
@@ -280,21 +283,33 @@ def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
                 )
 
 
-def _json(zf: zipfile.ZipFile, name: str, path: Path) -> object:
+def _json(zf: zipfile.ZipFile, name: str, path: Path, digest: str | None = None) -> object:
     """A JSON entry (its size already bounded by the directory), inflated in steps with its lists,
     objects and values counted as it comes, so one of too many is refused before it is held or
-    parsed (an over-count: brackets and commas inside strings count too)."""
+    parsed (an over-count: brackets and commas inside strings count too). With ``digest`` the
+    same pass checks its SHA-256 first (the entry is inflated once, not once more to verify it)."""
     parts: list[bytes] = []
     containers, values = 0, 1
+    h, over = hashlib.sha256(), ""
     with _entry_reader(zf, name, path) as entry:
         while chunk := entry.read(1 << 20):
+            h.update(chunk)
+            if over:
+                continue  # read on only for the checksum, which is reported first
             containers += chunk.count(b"[") + chunk.count(b"{")
             values += chunk.count(b",")
             if containers > MAX_JSON_CONTAINERS or values > MAX_JSON_VALUES:
-                what = (f"{MAX_JSON_CONTAINERS:,} lists and objects" if containers > MAX_JSON_CONTAINERS
+                over = (f"{MAX_JSON_CONTAINERS:,} lists and objects" if containers > MAX_JSON_CONTAINERS
                         else f"{MAX_JSON_VALUES:,} values")
-                raise GraphFileError(f"entry {name} holds over {what}, more than mlmg reads", path)
-            parts.append(chunk)
+                parts.clear()
+                if digest is None:
+                    break
+            else:
+                parts.append(chunk)
+    if digest is not None:
+        _check_digest(h.hexdigest(), digest, name, path)
+    if over:
+        raise GraphFileError(f"entry {name} holds over {over}, more than mlmg reads", path)
     return json.loads(b"".join(parts))
 
 
@@ -375,9 +390,7 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
 def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiLayerGraph:
     _check_entries(zf, os.fstat(fh.fileno()).st_size, path)
     sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
-    if verify:
-        _verify(zf, META, sums[META], path)
-    meta = _json(zf, META, path)
+    meta = _json(zf, META, path, sums[META] if verify else None)
     check_meta(meta)  # what the arrays' sizes are checked against, before any of them is read
     headers = {n: _header(zf, fh, n, path) for n in sums if n != META}
     limits = array_limits(meta, _frames(zf, fh, headers, len(meta["clips"]), path))
