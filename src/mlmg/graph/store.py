@@ -234,11 +234,13 @@ def _check_digest(found: str, digest: str, name: str, path: Path) -> None:
         raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
 
 
-def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: Path) -> None:
+def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], headers: dict[str, _Header],
+                path: Path) -> None:
     """Every entry's SHA-256: a stored one hashed where the file maps it (no read through the
     zip module, whose copies and CRC took half the time of a large graph's load), a
-    compressed one streamed."""
-    stored = {n for n in sums if zf.getinfo(n).compress_type == zipfile.ZIP_STORED}
+    compressed one streamed. ``headers`` (``_header``) place the stored ones, checked to be
+    inside the file already."""
+    stored = {n: h.file_offset - h.data_start for n, h in headers.items() if n in sums and h.file_offset is not None}
     for name in sums.keys() - stored:
         _verify(zf, name, sums[name], path)
     if not stored:
@@ -246,12 +248,9 @@ def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: P
     with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
         data = memoryview(view)
         try:
-            for name in sorted(stored):
-                info = zf.getinfo(name)
-                start = _data_offset(fh, info, path)
-                if start + info.file_size > len(view):
-                    raise GraphFileError(f"entry {name} runs past the end of the file", path)
-                _check_digest(hashlib.sha256(data[start : start + info.file_size]).hexdigest(), sums[name], name, path)
+            for name, begin in sorted(stored.items()):
+                size = zf.getinfo(name).file_size
+                _check_digest(hashlib.sha256(data[begin : begin + size]).hexdigest(), sums[name], name, path)
         finally:
             data.release()
 
@@ -403,7 +402,7 @@ def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiL
                 path,
             )
     if verify:
-        _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, path)
+        _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, headers, path)
     # an entry mlmg does not know is checked (above) but not read: it could be any size
     arrays = _read_arrays(zf, fh, {n: h for n, h in headers.items() if _key(n) in limits}, path)
     return MultiLayerGraph.from_parts(meta, arrays)
