@@ -308,10 +308,16 @@ def test_an_oversize_json_entry_is_refused_before_it_is_read(parts, tmp_path):
             f"entry meta.json claims {len(big):,} bytes, above the {store.MAX_JSON_BYTES:,} allowed")
 
 
-def test_compressed_entries_past_the_inflate_limit(parts, tmp_path, monkeypatch):
-    monkeypatch.setattr(store, "MAX_INFLATED_BYTES", 1 << 20)
+@pytest.mark.parametrize(
+    ("limit", "pattern"),
+    [(1 << 20, "unpacks to 2,519,744 bytes, above the 1,048,576 allowed"),  # clips/rotations alone
+     (3 << 20, "bytes unpacked, above the 3,145,728 allowed")],  # no entry alone: the sum
+    ids=["entry", "sum"],
+)
+def test_compressed_entries_past_the_inflate_limit(parts, tmp_path, monkeypatch, limit, pattern):
+    monkeypatch.setattr(store, "MAX_INFLATED_BYTES", limit)
     path = damaged(parts, tmp_path, compress=zipfile.ZIP_DEFLATED)
-    refused(path, "bytes, above the 1,048,576 allowed")  # one entry alone (its own size) or the sum
+    refused(path, pattern)
 
 
 @pytest.mark.parametrize("method", [zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA])

@@ -22,13 +22,15 @@ WALK = SAMPLES / "dataset-1_walk_normal_001.bvh"
 
 
 @pytest.mark.parametrize(
-    "reader", [lambda p: load_bvh(p), lambda p: load_config(p), lambda p: load_graph(p)], ids=["bvh", "config", "graph"]
+    ("reader", "kind"),
+    [(load_bvh, BVHError), (load_config, ConfigError), (load_graph, GraphFileError)],
+    ids=["bvh", "config", "graph"],
 )
-def test_a_fifo_is_refused_without_blocking(tmp_path, reader):
+def test_a_fifo_is_refused_without_blocking(tmp_path, reader, kind):
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
     error = raised_within(lambda: reader(fifo))
-    assert isinstance(error, BVHError | ConfigError | GraphFileError), repr(error)
+    assert isinstance(error, kind), repr(error)
     assert str(error).startswith(f"{fifo}: a FIFO (named pipe), not a regular file ("), str(error)
 
 
