@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from mlmg.errors import LocatedError, OutputError
-from mlmg.names import plain
+from mlmg.names import plain, shortened
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
@@ -301,7 +301,7 @@ def _journal_moves(journal: Path, info: os.stat_result, targets: list[Path]) -> 
 
 def _shown(text: str) -> str:
     """A name from a journal, short and with nothing a terminal would act on."""
-    return plain(text if len(text) <= 60 else text[:57] + "...")
+    return plain(shortened(text, 60))
 
 
 def _ours(info: os.stat_result) -> bool:

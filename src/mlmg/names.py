@@ -24,6 +24,11 @@ def plain(text: str, keep: str = "") -> str:
     return "".join(ch if ch.isprintable() or ch in keep else _escape(ch) for ch in text)
 
 
+def shortened(text: str, limit: int = 40) -> str:
+    """``text`` cut to ``limit`` characters, ``...`` marking the cut: a quoted value stays one short line."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _escape(ch: str) -> str:
     code = ord(ch)
     if ch in _ESCAPES:

@@ -36,6 +36,7 @@ from mlmg.errors import GraphFileError, MlmgError
 from mlmg.fileio import atomic_writer, open_input
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.validate import PartsError, array_limits, check_meta
+from mlmg.names import shortened
 
 FORMAT = "mlmg-graph"
 SCHEMA = 3
@@ -321,11 +322,11 @@ def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:
         raise GraphFileError("not a .mlmg graph file (foreign manifest)", path)
     schema = manifest.get("schema")
     if not isinstance(schema, int) or isinstance(schema, bool) or schema < 1:
-        raise GraphFileError(f"the manifest's schema is {_clip(repr(schema))}, not a schema number", path)
+        raise GraphFileError(f"the manifest's schema is {shortened(repr(schema))}, not a schema number", path)
     if schema > SCHEMA:
         version = manifest.get("mlmg_version", "?")
         raise GraphFileError(
-            f"written by a newer mlmg ({_clip(version)}, schema {_clip(schema)}); this is "
+            f"written by a newer mlmg ({shortened(str(version))}, schema {shortened(str(schema))}); this is "
             f"mlmg {__version__} reading schema {SCHEMA}: upgrade mlmg or rebuild the graph",
             path,
         )
@@ -340,11 +341,6 @@ def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:
     if missing or META not in sums:
         raise GraphFileError(f"the file is incomplete: {', '.join(missing[:3]) or META} missing", path)
     return manifest
-
-
-def _clip(value: object, limit: int = 40) -> str:
-    text = str(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 # what a damaged or hostile file can make the zip, zlib, json and numpy readers raise
@@ -382,7 +378,7 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
         except PartsError as exc:
             raise GraphFileError(str(exc), path) from None
         except (MlmgError, *DAMAGE) as exc:
-            damage = f"{type(exc).__name__}: {_clip(exc, 200)}"
+            damage = f"{type(exc).__name__}: {shortened(str(exc), 200)}"
             raise GraphFileError(f"the file's contents are damaged ({damage})", path) from None
 
 

@@ -21,6 +21,7 @@ from mlmg.motion.bvh import MAX_COORDINATE
 from mlmg.motion.feet import find_legs
 from mlmg.motion.resample import MAX_FPS, MIN_FPS, same_rate
 from mlmg.motion.skeleton import CHANNEL_NAMES, Skeleton
+from mlmg.names import shortened
 
 STATS = ("nodes", "playback_edges", "transition_edges", "clips")
 FLOAT_COLUMNS = ("rms", "theta", "x0", "z0", "cost")
@@ -38,8 +39,7 @@ class PartsError(ValueError):
 # --- JSON metadata ----------------------------------------------------------------------------------
 
 def _show(value: object) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
+    return shortened(repr(value))
 
 
 def _is_int(v: object) -> bool:

@@ -21,6 +21,7 @@ from pydantic.fields import FieldInfo
 from mlmg.errors import ConfigError
 from mlmg.fileio import read_input
 from mlmg.motion import resample
+from mlmg.names import shortened
 
 DEFAULT_CEILING_FRACTION = 0.15  # of the figure's height: no automatic transition is worse than this
 # upper bounds: far above any real capture, far below what overflows an int64 or a tile's memory
@@ -43,7 +44,7 @@ def scheduler_problem(address: str) -> str | None:
     match = _SCHEDULER.fullmatch(address)
     if match is not None and 1 <= int(match[2]) <= 65535:
         return None
-    shown = address if len(address) <= 60 else address[:57] + "..."
+    shown = shortened(address, 60)
     return f"a scheduler address is tcp://HOST:PORT (or tls://, ws://, wss://), the port 1 to 65535, not {shown!r}"
 
 
@@ -315,8 +316,7 @@ def _describe(error: dict) -> str:
     message = error["msg"].removeprefix("Value error, ")
     info = _field_info(error["loc"]) if error["type"] in _BOUND_ERRORS else None
     if info is not None:
-        value = str(error["input"])
-        value = value if len(value) <= 40 else value[:37] + "..."
+        value = shortened(str(error["input"]))
         message = f"{value} is outside the allowed range {_allowed_range(str(error['loc'][-1]), info)}"
     elif error["type"] == "too_long":
         ctx = error.get("ctx", {})
