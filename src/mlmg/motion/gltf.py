@@ -127,9 +127,9 @@ def check_scale(scale: float) -> float:
 
 
 def _scaled(lengths: np.ndarray, scale: float) -> np.ndarray:
-    """``lengths * scale``, or an error if a length leaves glTF's 32-bit floats."""
+    """``lengths * scale`` (a scale check_scale passed), or an error if a length leaves glTF's 32-bit floats."""
     with np.errstate(over="ignore"):  # an overflow is what is checked next
-        out = lengths * check_scale(scale)
+        out = lengths * scale
     if out.size and not np.abs(out).max() < np.finfo(np.float32).max:
         largest = float(np.abs(lengths).max())
         raise MlmgError(f"a glTF scale of {scale:g} makes lengths up to {largest:.3g} too large for 32-bit floats")
@@ -141,6 +141,7 @@ def gltf_document(clip: Clip, *, scale: float = 1.0, figure: bool = True) -> tup
     sk = clip.skeleton
     if clip.n_frames == 0:
         raise MlmgError(f"{clip.name}: a clip with no frames cannot be exported")
+    check_scale(scale)
     buf = _Buffer()
     rotations = continuous(clip.rotations)
     translations = _scaled(clip.translations, scale)
