@@ -169,12 +169,13 @@ def _read_npy_header(fh: IO[bytes], name: str, size: int, path: Path) -> tuple[t
     return shape, fortran, dtype
 
 
-def _header(zf: zipfile.ZipFile, fh: BinaryIO, name: str, path: Path) -> _Header:
-    """An entry's .npy header: read where the file stores it, or from the first bytes inflated."""
+def _header(zf: zipfile.ZipFile, fh: BinaryIO, file_size: int, name: str, path: Path) -> _Header:
+    """An entry's .npy header: read where the file (of ``file_size`` bytes) stores it, or from the
+    first bytes inflated."""
     info = zf.getinfo(name)
     if info.compress_type == zipfile.ZIP_STORED:
         offset = _data_offset(fh, info, path)
-        if offset + info.file_size > os.fstat(fh.fileno()).st_size:
+        if offset + info.file_size > file_size:
             raise GraphFileError(f"entry {name} runs past the end of the file", path)
         fh.seek(offset)
         shape, fortran, dtype = _read_npy_header(fh, name, info.file_size, path)
@@ -383,11 +384,12 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
 
 
 def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiLayerGraph:
-    _check_entries(zf, os.fstat(fh.fileno()).st_size, path)
+    file_size = os.fstat(fh.fileno()).st_size
+    _check_entries(zf, file_size, path)
     sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
     meta = _json(zf, META, path, sums[META] if verify else None)
     check_meta(meta)  # what the arrays' sizes are checked against, before any of them is read
-    headers = {n: _header(zf, fh, n, path) for n in sums if n != META}
+    headers = {n: _header(zf, fh, file_size, n, path) for n in sums if n != META}
     limits = array_limits(meta, _frames(zf, fh, headers, len(meta["clips"]), path))
     for name, header in headers.items():
         key = _key(name)
