@@ -36,6 +36,7 @@ from mlmg.errors import GraphFileError, MlmgError
 from mlmg.fileio import atomic_writer, open_input
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.validate import PartsError, array_limits, check_meta
+from mlmg.names import shortened
 
 FORMAT = "mlmg-graph"
 SCHEMA = 3
@@ -168,12 +169,13 @@ def _read_npy_header(fh: IO[bytes], name: str, size: int, path: Path) -> tuple[t
     return shape, fortran, dtype
 
 
-def _header(zf: zipfile.ZipFile, fh: BinaryIO, name: str, path: Path) -> _Header:
-    """An entry's .npy header: read where the file stores it, or from the first bytes inflated."""
+def _header(zf: zipfile.ZipFile, fh: BinaryIO, file_size: int, name: str, path: Path) -> _Header:
+    """An entry's .npy header: read where the file (of ``file_size`` bytes) stores it, or from the
+    first bytes inflated."""
     info = zf.getinfo(name)
     if info.compress_type == zipfile.ZIP_STORED:
         offset = _data_offset(fh, info, path)
-        if offset + info.file_size > os.fstat(fh.fileno()).st_size:
+        if offset + info.file_size > file_size:
             raise GraphFileError(f"entry {name} runs past the end of the file", path)
         fh.seek(offset)
         shape, fortran, dtype = _read_npy_header(fh, name, info.file_size, path)
@@ -226,15 +228,21 @@ def _verify(zf: zipfile.ZipFile, name: str, digest: str, path: Path) -> None:
     with _entry_reader(zf, name, path) as entry:
         while chunk := entry.read(1 << 24):
             h.update(chunk)
-    if h.hexdigest() != digest:
+    _check_digest(h.hexdigest(), digest, name, path)
+
+
+def _check_digest(found: str, digest: str, name: str, path: Path) -> None:
+    if found != digest:
         raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
 
 
-def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: Path) -> None:
+def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], headers: dict[str, _Header],
+                path: Path) -> None:
     """Every entry's SHA-256: a stored one hashed where the file maps it (no read through the
     zip module, whose copies and CRC took half the time of a large graph's load), a
-    compressed one streamed."""
-    stored = {n for n in sums if zf.getinfo(n).compress_type == zipfile.ZIP_STORED}
+    compressed one streamed. ``headers`` (``_header``) place the stored ones, checked to be
+    inside the file already."""
+    stored = {n: h.file_offset - h.data_start for n, h in headers.items() if n in sums and h.file_offset is not None}
     for name in sums.keys() - stored:
         _verify(zf, name, sums[name], path)
     if not stored:
@@ -242,13 +250,9 @@ def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], path: P
     with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
         data = memoryview(view)
         try:
-            for name in sorted(stored):
-                info = zf.getinfo(name)
-                start = _data_offset(fh, info, path)
-                if start + info.file_size > len(view):
-                    raise GraphFileError(f"entry {name} runs past the end of the file", path)
-                if hashlib.sha256(data[start : start + info.file_size]).hexdigest() != sums[name]:
-                    raise GraphFileError(f"checksum mismatch in {name}: the file is corrupted", path)
+            for name, begin in sorted(stored.items()):
+                size = zf.getinfo(name).file_size
+                _check_digest(hashlib.sha256(data[begin : begin + size]).hexdigest(), sums[name], name, path)
         finally:
             data.release()
 
@@ -280,21 +284,33 @@ def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
                 )
 
 
-def _json(zf: zipfile.ZipFile, name: str, path: Path) -> object:
+def _json(zf: zipfile.ZipFile, name: str, path: Path, digest: str | None = None) -> object:
     """A JSON entry (its size already bounded by the directory), inflated in steps with its lists,
     objects and values counted as it comes, so one of too many is refused before it is held or
-    parsed (an over-count: brackets and commas inside strings count too)."""
+    parsed (an over-count: brackets and commas inside strings count too). With ``digest`` the
+    same pass checks its SHA-256 first (the entry is inflated once, not once more to verify it)."""
     parts: list[bytes] = []
     containers, values = 0, 1
+    h, over = hashlib.sha256(), ""
     with _entry_reader(zf, name, path) as entry:
         while chunk := entry.read(1 << 20):
+            h.update(chunk)
+            if over:
+                continue  # read on only for the checksum, which is reported first
             containers += chunk.count(b"[") + chunk.count(b"{")
             values += chunk.count(b",")
             if containers > MAX_JSON_CONTAINERS or values > MAX_JSON_VALUES:
-                what = (f"{MAX_JSON_CONTAINERS:,} lists and objects" if containers > MAX_JSON_CONTAINERS
+                over = (f"{MAX_JSON_CONTAINERS:,} lists and objects" if containers > MAX_JSON_CONTAINERS
                         else f"{MAX_JSON_VALUES:,} values")
-                raise GraphFileError(f"entry {name} holds over {what}, more than mlmg reads", path)
-            parts.append(chunk)
+                parts.clear()
+                if digest is None:
+                    break
+            else:
+                parts.append(chunk)
+    if digest is not None:
+        _check_digest(h.hexdigest(), digest, name, path)
+    if over:
+        raise GraphFileError(f"entry {name} holds over {over}, more than mlmg reads", path)
     return json.loads(b"".join(parts))
 
 
@@ -307,11 +323,11 @@ def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:
         raise GraphFileError("not a .mlmg graph file (foreign manifest)", path)
     schema = manifest.get("schema")
     if not isinstance(schema, int) or isinstance(schema, bool) or schema < 1:
-        raise GraphFileError(f"the manifest's schema is {_clip(repr(schema))}, not a schema number", path)
+        raise GraphFileError(f"the manifest's schema is {shortened(repr(schema))}, not a schema number", path)
     if schema > SCHEMA:
         version = manifest.get("mlmg_version", "?")
         raise GraphFileError(
-            f"written by a newer mlmg ({_clip(version)}, schema {_clip(schema)}); this is "
+            f"written by a newer mlmg ({shortened(str(version))}, schema {shortened(str(schema))}); this is "
             f"mlmg {__version__} reading schema {SCHEMA}: upgrade mlmg or rebuild the graph",
             path,
         )
@@ -326,11 +342,6 @@ def _manifest(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict:
     if missing or META not in sums:
         raise GraphFileError(f"the file is incomplete: {', '.join(missing[:3]) or META} missing", path)
     return manifest
-
-
-def _clip(value: object, limit: int = 40) -> str:
-    text = str(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 # what a damaged or hostile file can make the zip, zlib, json and numpy readers raise
@@ -368,18 +379,17 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
         except PartsError as exc:
             raise GraphFileError(str(exc), path) from None
         except (MlmgError, *DAMAGE) as exc:
-            damage = f"{type(exc).__name__}: {_clip(exc, 200)}"
+            damage = f"{type(exc).__name__}: {shortened(str(exc), 200)}"
             raise GraphFileError(f"the file's contents are damaged ({damage})", path) from None
 
 
 def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiLayerGraph:
-    _check_entries(zf, os.fstat(fh.fileno()).st_size, path)
+    file_size = os.fstat(fh.fileno()).st_size
+    _check_entries(zf, file_size, path)
     sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
-    if verify:
-        _verify(zf, META, sums[META], path)
-    meta = _json(zf, META, path)
+    meta = _json(zf, META, path, sums[META] if verify else None)
     check_meta(meta)  # what the arrays' sizes are checked against, before any of them is read
-    headers = {n: _header(zf, fh, n, path) for n in sums if n != META}
+    headers = {n: _header(zf, fh, file_size, n, path) for n in sums if n != META}
     limits = array_limits(meta, _frames(zf, fh, headers, len(meta["clips"]), path))
     for name, header in headers.items():
         key = _key(name)
@@ -390,7 +400,7 @@ def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiL
                 path,
             )
     if verify:
-        _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, path)
+        _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, headers, path)
     # an entry mlmg does not know is checked (above) but not read: it could be any size
     arrays = _read_arrays(zf, fh, {n: h for n, h in headers.items() if _key(n) in limits}, path)
     return MultiLayerGraph.from_parts(meta, arrays)
