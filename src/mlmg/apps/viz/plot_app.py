@@ -23,6 +23,7 @@ plot_app = typer.Typer(
 console = Console(markup=False, emoji=False, highlight=False)
 
 GraphArg = Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")]
+LayerOpt = Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")]
 
 
 @plot_app.command()
@@ -32,7 +33,7 @@ def distance(
     clip_a: Annotated[str, typer.Argument(metavar="A", help="Clip on the rows (any case).")],
     clip_b: Annotated[str, typer.Argument(metavar="B", help="Clip on the columns (any case).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("distance.png"),
-    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+    layer: LayerOpt = None,
 ) -> None:
     """Heatmap of the windowed distance between two clips, with the graph's transitions marked."""
     from mlmg.apps.viz.plots import plot_distance
@@ -63,7 +64,7 @@ def oms(
 @user_errors
 def motion_graph(
     graph_path: GraphArg,
-    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+    layer: LayerOpt = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("graph.png"),
 ) -> None:
     """A layer's motion-level graph: clips, clip-to-clip transitions, clips pruned by SCC."""
@@ -77,7 +78,7 @@ def motion_graph(
 @user_errors
 def connectivity(
     graph_path: GraphArg,
-    layer: Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")] = None,
+    layer: LayerOpt = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("connectivity.png"),
 ) -> None:
     """A layer's coverage against threshold: the chosen threshold, the target, the ceiling, the bridges."""
