@@ -25,7 +25,7 @@ import numpy as np
 from common import arguments, save_json
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from steering import smooth_path, walking, walking_speed
+from steering import smooth_path, walking, walking_speed, waving
 
 from mlmg.apps.viz.plots import save_figure
 from mlmg.runtime.controller import Controller
@@ -122,11 +122,6 @@ def play(graph, goal, c: Controller, runner: ScriptRunner | None, asked: np.ndar
     return run
 
 
-def wave_clips(graph) -> set[int]:  # noqa: ANN001
-    layer = graph.layers[graph.layer_index("Upper-Body")]
-    return {i for i, tags in enumerate(layer.tags) if "WAVE" in {t.upper() for t in tags}}
-
-
 def summary(run: Run, fps: float, speed: float, unit: float, waves: set[int]) -> dict:
     """Deviation from the asked path, distance left at rest, time against the asked length at
     walking speed (for a point: the straight line to it); for a waving run, the share of its
@@ -184,7 +179,7 @@ def measure(graph, unit: float) -> tuple[dict[str, tuple[Frame, list[Run]]], dic
         runs.append(play(graph, PointGoal(tuple(there), radius), c, None, np.array([here, there]),
                          limit(float(np.linalg.norm(there - here)))))  # fmt: skip
     panels[POINTS_PANEL] = (frame, runs)
-    waves = wave_clips(graph)
+    waves = set(waving(graph).tolist())
     data = {
         "walking_speed_m_s": speed / unit,
         "radius_m": ARRIVAL_RADIUS_M,
@@ -194,10 +189,10 @@ def measure(graph, unit: float) -> tuple[dict[str, tuple[Frame, list[Run]]], dic
         "paths": {n: summary(r[0], graph.fps, speed, unit, waves) for n, (_, r) in panels.items() if n != POINTS_PANEL},
         "points": {n: summary(r, graph.fps, speed, unit, waves) for n, r in zip(POINTS, runs, strict=True)},
     }
-    plain, waving = (np.array(panels[n][1][0].track) for n in ("S curve", f"S curve, {WAVE}"))
-    n = min(len(plain), len(waving))
+    plain, waved = (np.array(panels[n][1][0].track) for n in ("S curve", f"S curve, {WAVE}"))
+    n = min(len(plain), len(waved))
     data["paths"][f"S curve, {WAVE}"]["root_vs_without_wave_m_max"] = float(
-        np.linalg.norm(plain[:n] - waving[:n], axis=1).max() / unit
+        np.linalg.norm(plain[:n] - waved[:n], axis=1).max() / unit
     )
     return panels, data
 
@@ -297,7 +292,7 @@ def check(graph) -> None:  # noqa: ANN001
     problem = None
     if not walking(graph):
         problem = f"no clip tagged WALK on {names[graph.root_layer]}: nothing to steer"
-    elif "Upper-Body" not in names or not wave_clips(graph):
+    elif waving(graph) is None:
         problem = f"no clip tagged WAVE on an Upper-Body layer (layers: {', '.join(names)})"
     if problem:
         print(f"error: {problem}", file=sys.stderr)
