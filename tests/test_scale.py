@@ -20,7 +20,7 @@ import tomli_w
 from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 
 import mlmg
-from mlmg.construct.distance import scan
+from mlmg.construct.distance import WindowPairs, scan
 from mlmg.construct.distance.budget import _span_order, kept_by_budget, select
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.executors import DaskExecutor, LocalExecutor
@@ -231,13 +231,20 @@ def test_an_edited_clip_recomputes_only_its_tiles(clips, tmp_path):
     assert same_scan(again, fresh) and not same_scan(again, first)
 
 
+def directed(p: WindowPairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs' transitions a -> b then b -> a, as the budget sees them: (source clip << 32 |
+    frame, destination clip, destination frame)."""
+    a, b = (c.astype(np.int64) << 32 for c in (p.clip_a, p.clip_b))
+    src = np.concatenate([a | p.frame_a, b | p.frame_b])
+    dst_clip = np.concatenate([p.clip_b, p.clip_a]).astype(np.int64)
+    dst_frame = np.concatenate([p.frame_b, p.frame_a]).astype(np.int64)
+    return src, dst_clip, dst_frame
+
+
 def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
     w = np.ones(clips[0].shape[1])
     full = scan(clips, w, 10, keep_below=10.0)
-    a, b = (c.astype(np.int64) << 32 for c in (full.pairs.clip_a, full.pairs.clip_b))
-    src = np.concatenate([a | full.pairs.frame_a, b | full.pairs.frame_b])
-    dst_clip = np.concatenate([full.pairs.clip_b, full.pairs.clip_a]).astype(np.int64)
-    dst_frame = np.concatenate([full.pairs.frame_b, full.pairs.frame_a]).astype(np.int64)
+    src, dst_clip, dst_frame = directed(full.pairs)
     kept = select(src, dst_clip, dst_frame, np.concatenate([full.pairs.rms, full.pairs.rms]), 2, 5, span=3)
     expected = np.zeros(full.size, dtype=np.uint8)
     np.bitwise_or.at(expected, kept % full.size, np.where(kept < full.size, 1, 2).astype(np.uint8))
@@ -266,10 +273,7 @@ def test_the_budget_keeps_exactly_the_best_per_span_and_target_clip(clips):
 def test_the_tile_budget_mask_is_the_set_select_keeps(clips, per_clip, per_span, span):
     """A tile asks only which candidates stay; uncrowded spans skip the sort, the set is the same."""
     full = scan(clips, np.ones(clips[0].shape[1]), 10, keep_below=10.0)
-    a, b = (c.astype(np.int64) << 32 for c in (full.pairs.clip_a, full.pairs.clip_b))
-    src = np.concatenate([a | full.pairs.frame_a, b | full.pairs.frame_b])
-    dst_clip = np.concatenate([full.pairs.clip_b, full.pairs.clip_a]).astype(np.int64)
-    dst_frame = np.concatenate([full.pairs.frame_b, full.pairs.frame_a]).astype(np.int64)
+    src, dst_clip, dst_frame = directed(full.pairs)
     rms = np.concatenate([full.pairs.rms, full.pairs.rms])
     rms[::7] = rms[0]  # ties, broken by the same total order
     expected = np.zeros(src.size, dtype=bool)
