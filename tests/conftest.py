@@ -75,6 +75,22 @@ def sample_graph(sample_graph_path):
     return load_graph(sample_graph_path)
 
 
+@pytest.fixture
+def drawn(monkeypatch) -> list:
+    """The figures the plot functions draw, kept as they are saved (each is still written)."""
+    from mlmg.apps.viz import plots
+
+    figures = []
+    save = plots.save_figure
+
+    def keep(fig, out):  # noqa: ANN001 - a matplotlib Figure and a path
+        figures.append(fig)
+        return save(fig, out)
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figures
+
+
 def break_on_next_step(monkeypatch, controller, message: str = "boom"):
     """Make ``controller``'s next Python step raise RuntimeError(message): a queued request makes
     that step a Python one, and ``playback.step`` raises for this controller only."""

@@ -10,11 +10,10 @@ import pytest
 import typer
 from matplotlib.collections import PathCollection
 from matplotlib.colors import to_rgba
-from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 from typer.testing import CliRunner
 
-from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms, plots
+from mlmg.apps.viz import PlotError, distance_matrix, plot_distance, plot_motion_graph, plot_oms
 from mlmg.apps.viz.plot_app import plot_app
 from mlmg.construct.distance import reference_window_distance
 from mlmg.errors import MlmgError
@@ -30,20 +29,6 @@ def _check_png(path, min_h: int = 500, min_w: int = 700) -> None:
     assert min_h <= image.shape[0] <= 3000 and min_w <= image.shape[1] <= 3000
     assert image[..., :3].std() > 0.05  # not a blank canvas
     assert not list(path.parent.glob(f".{path.name}.*"))  # no temp file left by the atomic write
-
-
-@pytest.fixture
-def drawn(monkeypatch) -> list[Figure]:
-    """The figures the plot functions draw, kept as they are saved (each is still written)."""
-    figures: list[Figure] = []
-    save = plots.save_figure
-
-    def keep(fig: Figure, out):  # noqa: ANN001 - a path
-        figures.append(fig)
-        return save(fig, out)
-
-    monkeypatch.setattr(plots, "save_figure", keep)
-    return figures
 
 
 def _markers(ax, colour: str) -> set[tuple[float, float]]:  # noqa: ANN001 - matplotlib Axes

@@ -18,7 +18,7 @@ from matplotlib.patches import FancyArrowPatch
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
-from mlmg.apps.viz import plot_motion_graph, plots
+from mlmg.apps.viz import plot_motion_graph
 from mlmg.construct import threshold
 from mlmg.construct.layers import build_multilayer
 from mlmg.graph.store import load_graph
@@ -79,14 +79,11 @@ def test_rough_bridges_join_a_run_to_a_walk_and_are_flagged(library):
     assert flag in " ".join(info.output.split())
 
 
-def test_the_motion_graph_plot_draws_the_rough_bridges_apart(library, tmp_path, monkeypatch):
+def test_the_motion_graph_plot_draws_the_rough_bridges_apart(library, tmp_path, drawn):
     """A dotted black arrow each way between the walk and the run a rough bridge joins."""
     _, _, graph, _ = library
-    figures = []
-    save = plots.save_figure
-    monkeypatch.setattr(plots, "save_figure", lambda fig, out: (figures.append(fig), save(fig, out))[1])
     plot_motion_graph(graph, "Full-Body", tmp_path / "g.png")
-    ax = figures[-1].axes[0]
+    ax = drawn[-1].axes[0]
     dotted = [
         p for p in ax.patches if isinstance(p, FancyArrowPatch) and np.allclose(p.get_edgecolor(), to_rgba("black"))
     ]
