@@ -136,6 +136,7 @@ def test_bridges_are_above_the_threshold_and_cost_more_than_four_transitions(bri
 def test_bridges_join_what_the_threshold_leaves_out_and_searches_avoid_them(bridged):
     """Without its bridges a layer holds fewer clips; between the clips its ordinary transitions
     already join, no cheapest clip-to-clip path takes a bridge."""
+    assert any(lg.connectivity.bridges for lg in bridged.layers)  # the check below runs
     for lg in bridged.layers:
         t = lg.graph.transitions
         plain = t.cost < BRIDGE_PENALTY
@@ -157,6 +158,7 @@ def test_a_graph_that_needs_no_rough_bridge_is_built_as_without_them(bridged, tm
     with bridges held under the ceiling."""
     monkeypatch.setattr(threshold, "ROUGH", 1.0)
     under = build_multilayer(load_project(sample_project(tmp_path, coverage=0.8)))
+    assert any(lg.connectivity.bridges for lg in bridged.layers)  # bridges to compare
     for a, b in zip(bridged.layers, under.layers, strict=True):
         assert not a.connectivity.rough
         assert a.connectivity.bridges == b.connectivity.bridges
