@@ -146,3 +146,28 @@ def test_the_repl_plays_with_the_settings_given(sample_graph):
     settings = Settings().with_pairs(["blending=inertialize", "early_children=yes"])
     assert settings.blending == "inertialize" and settings.early_children is True
     assert Session(sample_graph, settings=settings).controller.settings == settings
+
+
+def test_output_to_a_pipe_is_not_wrapped_even_with_a_narrow_terminal_on_stdin():
+    """``mlmg info clip.bvh | cat`` from a 40-column terminal: each line comes whole (rich would take
+    the width of stdin's terminal and break ``Y up (detected)`` mid-phrase)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 25, 40, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    try:
+        command = [sys.executable, "-m", "mlmg", "info", str(SAMPLES / "dataset-1_walk_normal_001.bvh")]
+        proc = subprocess.run(command, stdin=follower, capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    finally:
+        os.close(follower)
+        os.close(leader)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert "joints 22, channels 132, frames 195, fps 30.000, duration 6.50 s, Y up (detected)" in lines
+    guess = "Full-Body (joint_Root), Upper-Body (Spine), Left-Arm (Shoulder_L), Right-Arm (Shoulder_R)"
+    assert f"layers mlmg init would guess: {guess}" in lines

@@ -8,12 +8,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
 from rich.text import Text
 from rich.tree import Tree
 
 from mlmg._version import __version__
-from mlmg.apps.errors import OneLineTyper, err_console, user_errors
+from mlmg.apps.console import console, err_console
+from mlmg.apps.errors import OneLineTyper, user_errors
 from mlmg.apps.viz.plot_app import plot_app
 from mlmg.errors import MlmgError, OutputError, ScriptError
 from mlmg.fileio import check_writable, read_input
@@ -32,7 +32,6 @@ app = OneLineTyper(
 app.add_typer(plot_app, name="plot", help="Pictures: distances, OMS tables, motion-level graphs, connectivity, feet.")
 tags_app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 app.add_typer(tags_app, name="tags", help="Tags found from the motion: groups of clips by OMS.")
-console = Console(markup=False, emoji=False, highlight=False)  # names from files are printed as they are
 
 
 MAX_RUN_SECONDS = 3600.0  # an hour of motion: longer runs are a typo more often than a wish

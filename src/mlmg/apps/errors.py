@@ -8,14 +8,13 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 import typer
-from rich.console import Console
 from rich.text import Text
 from typer import rich_utils
 
+from mlmg.apps.console import err_console
 from mlmg.errors import MlmgError
 from mlmg.names import plain
 
-err_console = Console(stderr=True, markup=False, emoji=False, highlight=False)
 F = TypeVar("F", bound=Callable[..., object])
 
 

@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
+from mlmg.apps.console import console
 from mlmg.apps.errors import user_errors
 
 plot_app = typer.Typer(
@@ -20,7 +20,6 @@ plot_app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console(markup=False, emoji=False, highlight=False)
 
 GraphArg = Annotated[Path, typer.Argument(metavar="GRAPH", help="A .mlmg graph.")]
 LayerOpt = Annotated[str | None, typer.Option("--layer", "-l", help="Layer; default: the root layer.")]
