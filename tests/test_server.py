@@ -133,6 +133,7 @@ def test_page_and_vendored_three_are_served(client):
 def test_info_lists_every_layer_with_its_clips_and_tags(client, sample_graph):
     info = client.get("/api/info").json()
     assert info["mode"] == "graph" and info["script"] is True
+    assert repr(info["fps"]) == repr(round(info["fps"], 6)) and abs(info["fps"] - sample_graph.fps) < 1e-6
     assert info["skeleton"]["names"] == list(sample_graph.skeleton.names)
     assert [layer["name"] for layer in info["layers"]] == [lg.name for lg in sample_graph.layers]
     for layer, lg in zip(info["layers"], sample_graph.layers, strict=True):

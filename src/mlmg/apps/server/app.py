@@ -322,6 +322,12 @@ def _skeleton_info(skeleton: Skeleton) -> dict:
     }
 
 
+def shown_fps(fps: float) -> float:
+    """A rate as a page shows it: to 1e-6, so a file's 0.033333 s frame time reads ``30.00003``,
+    not the float ``30.000030000029998`` its reciprocal is."""
+    return round(fps, 6)
+
+
 def graph_info(graph: MultiLayerGraph) -> dict:
     """Skeleton and layers (tree, joints, the clips in each layer's graph with that layer's tags)."""
     layers, names = [], graph.clip_names
@@ -331,7 +337,7 @@ def graph_info(graph: MultiLayerGraph) -> dict:
     return {
         "mode": "graph",
         "name": graph.name,
-        "fps": graph.fps,
+        "fps": shown_fps(graph.fps),
         "skeleton": _skeleton_info(graph.skeleton),
         "layers": layers,
         "script": True,
@@ -344,7 +350,7 @@ def clip_info(clip: Clip) -> dict:
     return {
         "mode": "bvh",
         "name": clip.name,
-        "fps": clip.fps,
+        "fps": shown_fps(clip.fps),
         "skeleton": _skeleton_info(clip.skeleton),
         "layers": [
             {
