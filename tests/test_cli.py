@@ -31,6 +31,17 @@ def test_version_and_help():
     assert {"info", "init", "build", "run", "explain", "repl", "serve", "view", "demo", "plot"} <= set(listed)
 
 
+def test_help_shows_no_type_after_a_flag_and_no_line_break_inside_a_sentence():
+    shown = runner.invoke(app, ["build", "--help"], env={"COLUMNS": "200"}).output
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^│ (--[\w-]+)\s+(?:-\w\s+)?(.*?)\s*│$", shown, re.M)}
+    assert rows["--force"] == "Replace an output file even if it is read-only."
+    assert rows["--no-cache"] == "Keep no tiles (a stopped build starts over)."
+    assert rows["--help"] == "Show this message and exit."
+    assert rows["--output"].startswith("<str> ")
+    lines = [line.strip() for line in shown.splitlines()]
+    assert "Finished tiles are cached: a stopped build resumes, an edited clip recomputes only its tiles." in lines
+
+
 def test_info_on_a_clip_and_a_graph(sample_graph_path):
     result = runner.invoke(app, ["info", str(SAMPLES / "dataset-1_walk_normal_001.bvh")])
     assert result.exit_code == 0

@@ -207,8 +207,7 @@ def build(
 ) -> None:
     """Build the multi-layered motion graph of a project and save it as one .mlmg file.
 
-    Finished distance tiles are kept in a cache folder, so a stopped build (Ctrl-C, a kill, a
-    lost worker) resumes where it stopped and an edited clip recomputes only its tiles."""
+    Finished tiles are cached: a stopped build resumes, an edited clip recomputes only its tiles."""
     from mlmg.construct.executors import check_executor
 
     check_executor(scheduler, workers)

@@ -10,12 +10,23 @@ from typing import Any, TypeVar
 import typer
 from rich.text import Text
 from typer import rich_utils
+from typer.core import TyperOption
 
 from mlmg.apps.console import err_console
 from mlmg.errors import MlmgError
 from mlmg.names import plain
 
 F = TypeVar("F", bound=Callable[..., object])
+_option_type = TyperOption.display_type_rich
+
+
+def _flag_shows_no_type(self: TyperOption, ctx: object) -> str | None:
+    """A flag takes no value, so --help shows no ``<bool>`` after it (typer shows one for every
+    option; this is the only place the help's type column is decided, so it is replaced here)."""
+    return None if self.is_flag and self.metavar is None else _option_type(self, ctx)
+
+
+TyperOption.display_type_rich = _flag_shows_no_type  # type: ignore[method-assign]
 
 
 def print_error(message: str) -> None:
