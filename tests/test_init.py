@@ -106,3 +106,30 @@ def test_clips_too_short_for_a_transition_are_left_out_and_named(tmp_path):
     project = load_project(out)
     assert sorted(c.name for c in project.clips) == ["bye_normal_001", "walk_happy_001"]
     assert len(build_multilayer(project).clips) == 2
+
+
+def test_init_on_a_folder_whose_clips_are_in_subfolders_names_them(tmp_path, monkeypatch):
+    """Only the folder itself is read (one config names one folder's clips); a folder whose BVH files
+    are all below it says so and names the subfolders that hold them, with the command for one."""
+    monkeypatch.chdir(tmp_path)
+    for sub in ("clips/walks", "clips/gestures/waves"):
+        (tmp_path / sub).mkdir(parents=True)
+    shutil.copy(SAMPLES / "dataset-1_walk_happy_001.bvh", tmp_path / "clips/walks")
+    shutil.copy(SAMPLES / "dataset-1_walk_normal_001.bvh", tmp_path / "clips/walks")
+    shutil.copy(SAMPLES / "dataset-1_bye_normal_001.bvh", tmp_path / "clips/gestures/waves")
+    result = runner.invoke(app, ["init", "clips"])
+    assert result.exit_code == 2
+    assert result.output == (
+        "error: no .bvh files in clips (subfolders are not searched; .bvh files below it: clips/gestures/waves: 1, "
+        "clips/walks: 2): run `mlmg init clips/gestures/waves`, or put one project's clips in one folder\n"
+    )
+    assert not (tmp_path / "project.toml").exists()
+
+
+def test_build_on_a_folder_says_to_init_it_first(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "clips").mkdir()
+    result = runner.invoke(app, ["build", "clips/"])
+    assert result.exit_code == 2
+    assert result.output == ("error: clips is a folder, and a build reads a project config: write one with "
+                             "`mlmg init clips -o project.toml`, then `mlmg build project.toml`\n")  # fmt: skip

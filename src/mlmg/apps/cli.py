@@ -210,6 +210,9 @@ def build(
     Finished tiles are cached: a stopped build resumes, an edited clip recomputes only its tiles."""
     from mlmg.construct.executors import check_executor
 
+    if config.is_dir():
+        raise MlmgError(f"{config} is a folder, and a build reads a project config: write one with "
+                        f"`mlmg init {config} -o project.toml`, then `mlmg build project.toml`")  # fmt: skip
     check_executor(scheduler, workers)
     target = check_writable(output, force=force, inputs=[config])
     graph = build_graph_file(config, target, scheduler=scheduler, workers=workers, cache=cache,

@@ -12,8 +12,10 @@ for connectivity.
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -132,6 +134,22 @@ def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str |
     }
 
 
+SUBFOLDERS_NAMED = 3  # subfolders holding BVH files that a folder without any names
+SUBFOLDER_FILES_SEEN = 10_000  # BVH files counted below such a folder (the hint needs no more)
+
+
+def _in_subfolders(folder: Path) -> str:
+    """For a folder with no BVH files of its own: the subfolders below it that hold some (only the
+    folder itself is read, so that one config names the clips of one folder), as a hint."""
+    found = Counter(p.parent for p in itertools.islice(folder.rglob("*.bvh"), SUBFOLDER_FILES_SEEN))
+    if not found:
+        return ""
+    named = ", ".join(f"{sub}: {n}" for sub, n in sorted(found.items())[:SUBFOLDERS_NAMED])
+    more = f" and {len(found) - SUBFOLDERS_NAMED} more" if len(found) > SUBFOLDERS_NAMED else ""
+    return (f" (subfolders are not searched; .bvh files below it: {named}{more}): run `mlmg init {min(found)}`, "
+            "or put one project's clips in one folder")
+
+
 def write_default_config(
     folder: str | Path, out: str | Path, overwrite: bool = False
 ) -> list[tuple[Path, dict, SkeletonGroup]]:
@@ -140,7 +158,7 @@ def write_default_config(
     folder, out = Path(folder), Path(out)
     files = sorted(folder.glob("*.bvh"))
     if not files:
-        raise ConfigError(f"no .bvh files in {folder}")
+        raise ConfigError(f"no .bvh files in {folder}{_in_subfolders(folder)}")
     groups = group_by_skeleton(files)
     single = len(groups) == 1
     outs = [out] if single else [out.with_name(f"{out.stem}-{i + 1}{out.suffix}") for i in range(len(groups))]
