@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 import os
 import sys
 
@@ -222,9 +223,33 @@ def test_save_errors_are_messages(sample_graph, tmp_path):
     session.handle(f":save {tmp_path / 'early.bvh'}")
     assert "nothing has played yet" in out.getvalue()
     session.handle(":play 0.5")
-    session.handle(f":save {tmp_path / 'no' / 'such' / 'dir.bvh'}")
-    assert f"error: {tmp_path / 'no' / 'such' / 'dir.bvh'}: cannot write: No such file or directory" in out.getvalue()
-    assert not list(tmp_path.iterdir())
+    missing = tmp_path / "no" / "such"
+    session.handle(f":save {missing / 'dir.bvh'}")
+    assert f"error: {missing / 'dir.bvh'}: the folder {missing} does not exist" in out.getvalue()
+    (tmp_path / "kept.events.json").write_text("{}")
+    (tmp_path / "kept.events.json").chmod(0o444)
+    session.handle(f":save {tmp_path / 'kept.bvh'}")  # the pair's second file is read-only: neither is written
+    assert f"error: {tmp_path / 'kept.events.json'}: the file is read-only" in out.getvalue()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.events.json"]
+
+
+def test_save_writes_the_events_file_beside_the_motion_as_run_does(sample_graph, tmp_path):
+    """:save writes NAME.events.json with the motion, as `mlmg run` does: the metrics of what was
+    saved, and the events in it (a tail's timed from its first frame)."""
+    out = io.StringIO()
+    session = Session(sample_graph, start="walk_normal", out=out, clock=Clock(), record_seconds=2.0)
+    for line in ("WALK with Upper-Body TALK", ":play 3", "IDLE", ":play 2"):
+        session.handle(line)
+    path = tmp_path / "tail.bvh"
+    session.handle(f":save {path}")
+    events_path = tmp_path / "tail.events.json"
+    assert f"wrote {path}: 60 frames (2.0 s, the last of 5.0 s played) and {events_path}" in out.getvalue()
+    saved = json.loads(events_path.read_text())
+    assert set(saved) == {"metrics", "source_foot_skating_ratio", "problems", "events"}
+    assert saved["metrics"]["frames"] == mlmg.load_bvh(path).n_frames == 60
+    start = 90 / sample_graph.fps  # the first frame saved
+    logged = [e.as_dict() for e in session.controller.events if e.time >= start - 1e-9]
+    assert logged and [e["time"] for e in saved["events"]] == [round(e["time"] - start, 4) for e in logged]
 
 
 @pytest.mark.parametrize(

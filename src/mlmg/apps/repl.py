@@ -4,8 +4,9 @@ A live controller plays on between commands: before each input is handled it is 
 wall-clock time spent at the prompt (capped, so a long pause does not record minutes of motion),
 or explicitly with ``:play SECONDS``. Everything the user can get wrong prints one message and
 the prompt comes back; what has played (its last ``RECORD_SECONDS``, 10 minutes) can be written
-out with ``:save out.bvh``. The recording and the event log are bounded, so a session left open
-for a day uses no more memory than one left open for ten minutes.
+out with ``:save out.bvh``, with ``out.events.json`` beside it as ``mlmg run`` writes. The
+recording and the event log are bounded, so a session left open for a day uses no more memory
+than one left open for ten minutes.
 """
 
 from __future__ import annotations
@@ -21,10 +22,10 @@ from typing import TextIO
 import numpy as np
 
 from mlmg.apps.recording import Recorder
+from mlmg.apps.synthesis import events_path_of, played, write_run
 from mlmg.errors import MlmgError, ScriptError
+from mlmg.fileio import check_writable
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.motion.bvh import save_bvh
-from mlmg.motion.clip import Clip
 from mlmg.names import did_you_mean
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.parser import LENGTH_UNITS, completion_context, parse_command
@@ -45,7 +46,8 @@ META = {
     ":status": "each layer's mode, clip and frame, and the command playing",
     ":explain CMD": "which graph and clips each term of CMD would go to, and why (plays nothing)",
     ":play SECONDS": "play on for that long",
-    ":save FILE.bvh": f"write what has played (at most its last {RECORD_SECONDS / 60:g} minutes) as BVH",
+    ":save FILE.bvh": f"write what has played (at most its last {RECORD_SECONDS / 60:g} minutes) as BVH (or .glb), "
+    "and FILE.events.json",
     ":quit": "leave (so does Ctrl-D)",
 }
 _META_NAMES = tuple(key.split()[0] for key in META) + (":exit",)
@@ -137,8 +139,10 @@ class Session:
         record_seconds: float = RECORD_SECONDS,
         event_limit: int = EVENT_LIMIT,
         settings: Settings | None = None,
+        inputs: tuple[Path, ...] = (),
     ):
         self.graph = graph
+        self.inputs = inputs  # files :save may not write over (the graph file)
         self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit, settings=settings)
         # the session keeps a bounded recording; path files (WALK along p.json) are the current folder's
         self.runner = ScriptRunner(self.controller, record=False, folder=Path("."))
@@ -299,19 +303,21 @@ class Session:
         self.say(f"played {seconds:g} s; t = {self.controller.time:.2f} s")
 
     def save(self, rest: str) -> None:
-        """Write what has played (its recorded end) as BVH (atomically: the old file or the whole new one)."""
+        """Write what has played (its recorded end) as BVH or glTF and its events file beside it, as
+        ``mlmg run`` does: both checked before either is written, then written as a pair."""
         if not rest:
             raise MlmgError("usage: :save FILE.bvh")
         if not self.recorder.count:
             raise MlmgError("nothing has played yet; :play SECONDS first")
-        path = Path(rest).expanduser()
+        path = check_writable(Path(rest).expanduser(), inputs=self.inputs)  # an OutputError names the file
+        check_writable(events_path_of(path), inputs=self.inputs)
         rotations, translations = self.recorder.poses()
-        clip = Clip(self.graph.skeleton, rotations, translations, fps=self.graph.fps, name="repl")
-        save_bvh(clip, path)  # an OutputError names the file
+        frames = rotations.shape[0]
+        result = played(self.graph, self.runner, rotations, translations, [], first_frame=self.recorder.count - frames)
+        events = write_run(result, path)
         fps = self.graph.fps
-        dropped = self.recorder.count - clip.n_frames
-        note = f", the last of {self.recorder.count / fps:.1f} s played" if dropped else ""
-        self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / fps:.1f} s{note})")
+        note = f", the last of {self.recorder.count / fps:.1f} s played" if frames < self.recorder.count else ""
+        self.say(f"wrote {path}: {frames} frames ({frames / fps:.1f} s{note}) and {events}")
 
 
 def _meta_hint(line: str) -> str:
@@ -338,7 +344,7 @@ def run_repl(
     from mlmg.graph.store import load_graph
 
     graph = load_graph(graph_path)
-    session = Session(graph, seed=seed, start=start, settings=settings)
+    session = Session(graph, seed=seed, start=start, settings=settings, inputs=(Path(graph_path),))
     interactive = sys.stdin.isatty()
     history = Path(history_file if history_file is not None else DEFAULT_HISTORY).expanduser()
     restore = _setup_readline(Completer(graph), history) if interactive else None

@@ -62,24 +62,45 @@ def run_script(
             runner.step()
     rotations = np.stack(runner.rotations)
     translations = np.stack(runner.translations)
-    clip = Clip(graph.skeleton, rotations, translations, fps=graph.fps, name="synthesized")
+    return played(graph, runner, rotations, translations, _explanations(graph, resolutions))
+
+
+def played(
+    graph: MultiLayerGraph,
+    runner: ScriptRunner,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    explanations: list[str],
+    *,
+    first_frame: int = 0,
+) -> RunResult:
+    """What ``runner``'s controller played, measured: the output frames from ``first_frame`` on
+    (``rotations``, ``translations``; a REPL's recording keeps only its newest), with the
+    transitions, blends and events that fall in them, their times from the first of them."""
+    controller = runner.controller
+    n = rotations.shape[0]
+    kept = [start >= first_frame for start, _, _ in controller.taken]
+    start_time = first_frame / graph.fps
+    events = [e.as_dict() for e in controller.events if e.time >= start_time - 1e-9]
+    for e in events:
+        e["time"] = round(e["time"] - start_time, 4)  # as the log rounds them
     metrics = evaluate(
         graph.skeleton,
         rotations,
         translations,
         graph.fps,
-        controller.transition_rms(),
-        controller.blend_boundaries(),
-        controller.blend_mask(rotations.shape[0]),
-        [(li, e) for _, li, e in controller.taken],
+        [rms for rms, keep in zip(controller.transition_rms(), kept, strict=True) if keep],
+        [f - first_frame for f in controller.blend_boundaries() if f >= first_frame],
+        controller.blend_mask(first_frame + n)[first_frame:],
+        [(li, e) for (_, li, e), keep in zip(controller.taken, kept, strict=True) if keep],
     )
     return RunResult(
-        clip=clip,
-        events=[e.as_dict() for e in controller.events],
+        clip=Clip(graph.skeleton, rotations, translations, fps=graph.fps, name="synthesized"),
+        events=events,
         metrics=metrics,
         refusals=[str(r) for r in runner.refusals],
         cut_short=runner.cut_short,
-        explanations=_explanations(graph, resolutions),
+        explanations=explanations,
         source_foot_skating=source_foot_skating(graph.skeleton, graph.clips, controller.frames_played),
     )
 
