@@ -170,3 +170,20 @@ def test_cli_plots_and_errors(sample_graph_path, tmp_path):
     assert result.exit_code == 2
     assert result.output.strip().startswith("error: no layer named 'Torso'")
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_titles_lie_inside_the_picture_and_say_the_threshold_as_the_report_does(sample_graph, tmp_path, drawn):
+    """Each plot's title, however long its clip names, is wrapped to lie inside the figure (a line wider
+    than the picture is cut at both edges), and the threshold reads as `mlmg info` prints it (12.67)."""
+    g = sample_graph
+    plot_distance(g, "respond_normal", "byebye_normal", "Upper-Body", tmp_path / "d.png")
+    plot_motion_graph(g, "Upper-Body", tmp_path / "g.png")
+    plot_oms(g, "Upper-Body", tmp_path / "o.png")
+    threshold = g.layers[g.layer_index("Upper-Body")].threshold
+    assert len(drawn) == 3
+    for fig in drawn:
+        title = fig.axes[0].title
+        extent = title.get_window_extent(fig.canvas.get_renderer())
+        assert fig.bbox.x0 <= extent.x0 and extent.x1 <= fig.bbox.x1 and extent.y1 <= fig.bbox.y1, title.get_text()
+    distance_title, graph_title = (fig.axes[0].title.get_text().replace("\n", " ") for fig in drawn[:2])
+    assert f"threshold {threshold:.2f} cm" in distance_title and f"threshold {threshold:.2f} cm" in graph_title

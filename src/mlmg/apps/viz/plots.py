@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -79,12 +80,39 @@ def _member_clip(graph: MultiLayerGraph, lg: LayerGraph, name: str) -> int:
 # --------------------------------------------------------------------------------------------
 
 
+TITLE_MARGIN_PX = 4  # room a title keeps from the figure's edges
+TITLE_REFITS = 6  # wrapping rounds at most (one or two suffice: each narrows by the measured overflow)
+
+
+def fit_titles(fig: Figure) -> None:
+    """Wrap each axes title at spaces until it lies inside the figure: the layout makes room for a
+    title's height but not its width, so a line wider than the picture is cut at both edges."""
+    renderer = fig.canvas.get_renderer()
+    texts = {ax.title: ax.title.get_text() for ax in fig.axes if ax.title.get_text()}
+    widths = {title: max(map(len, text.splitlines())) for title, text in texts.items()}
+    for _ in range(TITLE_REFITS):
+        fig.draw_without_rendering()
+        fits = True
+        for title, text in texts.items():
+            extent = title.get_window_extent(renderer)
+            centre = (extent.x0 + extent.x1) / 2
+            room = 2 * (min(centre - fig.bbox.x0, fig.bbox.x1 - centre) - TITLE_MARGIN_PX)
+            if extent.width <= room:
+                continue
+            fits = False
+            widths[title] = max(1, min(widths[title] - 1, int(widths[title] * room / extent.width)))
+            title.set_text("\n".join(w for line in text.splitlines() for w in textwrap.wrap(line, widths[title])))
+        if fits:
+            return
+
+
 def save_figure(fig: Figure, out: str | os.PathLike[str]) -> Path:
-    """Render to PNG bytes, then write atomically: a viewer never sees half a picture."""
+    """Render to PNG bytes (its titles fitted), then write atomically: a viewer never sees half a picture."""
     path = Path(out)
     if not path.parent.is_dir():
         raise PlotError(f"cannot write {path}: folder {path.parent} does not exist")
     FigureCanvasAgg(fig)
+    fit_titles(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
     try:
@@ -176,7 +204,7 @@ def plot_distance(
     ax.set_xlabel(f"{name_b}: first frame of the window")
     ax.set_ylabel(f"{name_a}: first frame of the window")
     lines = [
-        f"{lg.name}: {name_a} vs {name_b}, window {graph.window}, threshold {lg.threshold:g} {units}",
+        f"{lg.name}: {name_a} vs {name_b}, window {graph.window}, threshold {lg.threshold:.2f} {units}",
         f"{int(fwd.sum())} transitions {name_a} \u2192 {name_b}"
         + (f", {int(back.sum())} {name_b} \u2192 {name_a}" if a != b else "")
         + f"; smallest distance {d.min():.2f} {units}",
@@ -191,7 +219,7 @@ def plot_distance(
     handles = [
         Line2D([], [], ls="none", marker="o", mfc="none", mec="#00e5ff", label=f"transition {name_a} \u2192 {name_b}"),
         Line2D([], [], ls="none", marker="s", mfc="none", mec="#999999", label="local minimum below threshold, unused"),
-        Line2D([], [], color="black", lw=1.0, label=f"threshold {lg.threshold:g} {units} (white on the map)"),
+        Line2D([], [], color="black", lw=1.0, label=f"threshold {lg.threshold:.2f} {units} (white on the map)"),
     ]
     if a != b:
         handles.insert(
@@ -413,7 +441,7 @@ def plot_motion_graph(
     )
     ax.set_title(
         f"{lg.name}: motion-level graph, {len(present & set(order))} of {n} clips kept, "
-        f"{len(edges) + len(bridges)} clip-to-clip edges (threshold {lg.threshold:.3g} {units})",
+        f"{len(edges) + len(bridges)} clip-to-clip edges (threshold {lg.threshold:.2f} {units})",
         fontsize=11,
     )
     return save_figure(fig, out)
