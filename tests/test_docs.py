@@ -1,14 +1,17 @@
 """The user docs stay true: the Python API page's examples run, every command shown in the Motion
 Script reference prints what the page says it prints, the .mlmg format page names every entry
-a saved graph holds, and the architecture page places every module in its stage. (`make docs`
-builds the site with mkdocs --strict; CI runs it.)"""
+a saved graph holds, the architecture page places every module in its stage, and the site `make
+docs` builds (mkdocs --strict; CI runs it) opens from disk with no network."""
 
 from __future__ import annotations
 
 import re
 import shlex
 import shutil
+import subprocess
+import sys
 import zipfile
+from html.parser import HTMLParser
 
 import pytest
 from conftest import REPO, sample_files
@@ -99,3 +102,43 @@ def test_the_architecture_page_places_every_module_in_its_stage():
     assert len(modules) > 90 and len(entries) == 9
     unplaced = [str(m) for m in modules if f"`{m.stem}`" not in entries.get(m.parts[0] if len(m.parts) > 1 else "", "")]
     assert unplaced == []
+
+
+class _Refs(HTMLParser):
+    """The resources a page loads (link href, script and img src) and the links it has (a href)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loads: list[str] = []
+        self.links: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        found = dict(attrs)
+        if tag == "a" and found.get("href"):
+            self.links.append(found["href"] or "")
+        elif tag in ("link", "script", "img") and (found.get("href") or found.get("src")):
+            self.loads.append(found.get("href") or found.get("src") or "")
+
+
+def test_the_site_opens_from_disk_with_no_network(tmp_path):
+    """The built site loads nothing from the network (no web fonts, no CDN: fonts.googleapis.com
+    failed offline) and every link between its pages names an .html file that is there (a folder
+    URL, guide/, opened from disk shows a directory listing)."""
+    pytest.importorskip("material", reason="the docs extra (make docs installs it)")
+    site = tmp_path / "site"
+    command = [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)]
+    env = {"NO_MKDOCS_2_WARNING": "1", "PATH": ""}
+    build = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=300)
+    assert build.returncode == 0, build.stderr
+    pages = sorted(p for p in site.rglob("*.html") if p.name != "404.html")  # a server's page, site-absolute
+    assert len(pages) >= 10
+    remote = re.compile(r"^(https?:)?//")
+    for page in pages:
+        refs = _Refs()
+        refs.feed(page.read_text(encoding="utf-8"))
+        assert [u for u in refs.loads if remote.match(u)] == [], page.name
+        local = [u.split("#")[0] for u in refs.links if not remote.match(u) and not u.startswith(("#", "mailto:"))]
+        assert local and [u for u in local if not u.endswith(".html")] == [], page.name
+        assert all((page.parent / u).is_file() for u in local), page.name
+    styles = "".join(p.read_text(encoding="utf-8") for p in site.rglob("*.css"))
+    assert not re.search(r"@import|url\((['\"]?)(https?:)?//", styles)
