@@ -245,7 +245,7 @@ def scan(
     tasks, task_tiles, keys = [], [], []
     per_frame = -(-params.per_span // params.span) if params.per_span else 8
     held = max(1 << 20, int(n_w.sum()) * per_frame)  # compact past the budget's most
-    store = BudgetStore(params.per_clip, params.per_span, params.span, limit=held, spans=-(-n_w // params.span))
+    store = BudgetStore(params.per_clip, params.per_span, params.span, limit=held)
     acc = _Accumulator(n_clips, store)
     done = 0
     t_prep = time.perf_counter()
