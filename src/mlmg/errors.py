@@ -32,6 +32,10 @@ class BVHError(LocatedError):
     """A BVH file that cannot be read as written, or clips that cannot be used together."""
 
 
+class GLTFError(LocatedError):
+    """A glTF file whose skeleton or animations cannot be read."""
+
+
 class ConfigError(LocatedError):
     """A project config (TOML) with a missing, unknown or ill-typed key."""
 

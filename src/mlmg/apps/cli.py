@@ -79,8 +79,9 @@ def main(
 
 @app.command()
 @user_errors
-def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph.")]) -> None:
-    """Describe a BVH clip (joints, channels, frames, guessed layers) or a built graph."""
+def info(path: Annotated[Path, typer.Argument(help="A .bvh or .glb/.gltf clip, or a .mlmg graph.")]) -> None:
+    """Describe a BVH or glTF clip (joints, channels, frames, guessed layers; a glTF file's animations) or a
+    built graph."""
     if path.suffix.lower() == ".mlmg":
         from mlmg.apps.report import print_graph_info
         from mlmg.graph.store import load_graph
@@ -88,10 +89,11 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
         print_graph_info(load_graph(path), console)
         return
     from mlmg.motion.axes import upright
-    from mlmg.motion.bvh import load_bvh
+    from mlmg.motion.clipfiles import is_gltf, load_clip_file
     from mlmg.motion.skeleton import guess_layers
 
-    clip = upright(load_bvh(path))
+    clips = load_clip_file(path)
+    clip = clips[0] if is_gltf(path) else upright(clips[0])  # glTF is +Y up
     sk = clip.skeleton
     nodes = {}
     tree = Tree(Text(plain(path.name), style="bold"))
@@ -99,11 +101,15 @@ def info(path: Annotated[Path, typer.Argument(help="A .bvh clip or a .mlmg graph
         parent = tree if sk.parents[j] < 0 else nodes[int(sk.parents[j])]
         nodes[j] = parent.add(Text.assemble(plain(name), "  ", (describe_channels(sk.channels[j]), "dim")))
     console.print(tree)
+    how_up = "glTF" if is_gltf(path) else "detected" if clip.n_frames > 1 else "assumed: one frame cannot tell"
     console.print(
         f"joints {sk.n_joints}, channels {sk.n_channels}, frames {clip.n_frames}, "
         f"fps {clip.fps:.3f}, duration {clip.duration:.2f} s, "
-        f"{sk.up.upper()} up ({'detected' if clip.n_frames > 1 else 'assumed: one frame cannot tell'})"
+        f"{sk.up.upper()} up ({how_up})"
     )
+    if is_gltf(path):
+        console.print(f"{len(clips)} animations (each a clip): " + ", ".join(
+            f"{plain(c.name)} ({c.n_frames} frames at {c.fps:g} fps)" for c in clips), highlight=False)
     layers = guess_layers(sk, clip.positions()[0])
     console.print("layers mlmg init would guess: " + ", ".join(f"{n} ({plain(r)})" for n, r in layers))
     for line in figure_notes(sk):
@@ -141,20 +147,20 @@ def figure_notes(sk: Skeleton) -> list[str]:
 @app.command()
 @user_errors
 def init(
-    folder: Annotated[Path | None, typer.Argument(help="Folder of .bvh files.")] = None,
+    folder: Annotated[Path | None, typer.Argument(help="Folder of .bvh, .glb or .gltf files.")] = None,
     output: Annotated[str, typer.Option("-o", "--output", help="Config file to write.")] = "project.toml",
     force: Annotated[bool, typer.Option(help="Replace an existing config.")] = False,
     example: Annotated[
         Path | None, typer.Option("--example", metavar="DIR", help="Copy the sample project here to edit instead.")
     ] = None,
 ) -> None:
-    """Write a starting project config from a folder of BVH files (one per skeleton found), or copy out
-    the sample project."""
+    """Write a starting project config from a folder of BVH or glTF files (one per skeleton found), or copy
+    out the sample project."""
     from mlmg.motion.resample import same_rate
     from mlmg.project.init import write_default_config
 
     if (folder is None) == (example is None):
-        raise MlmgError("give a folder of .bvh files, or --example DIR to copy the sample project")
+        raise MlmgError("give a folder of .bvh, .glb or .gltf files, or --example DIR to copy the sample project")
     if example is not None:
         from mlmg.project.sample import copy_sample
 
@@ -162,7 +168,9 @@ def init(
         console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
         return
 
-    target = check_writable(output, force=force, inputs=sorted(folder.glob("*.bvh")) if folder.is_dir() else [])
+    from mlmg.motion.clipfiles import clip_files
+
+    target = check_writable(output, force=force, inputs=clip_files(folder))
     written = write_default_config(folder, target, overwrite=force)
     if len(written) > 1:
         console.print(f"{folder} holds clips of {len(written)} skeletons; one graph needs one, so one config each:")

@@ -176,11 +176,12 @@ class LayerConfig(_Strict):
 
 
 class ClipConfig(_Strict):
-    """One BVH file, or the part of it from ``start`` to ``end`` seconds (a long take cut into
-    named, tagged clips: several entries may share a file); its tags hold for the root layer,
-    ``layer_tags`` for named layers."""
+    """One BVH file (or one ``animation`` of a glTF file), or the part of it from ``start`` to
+    ``end`` seconds (a long take cut into named, tagged clips: several entries may share a file);
+    its tags hold for the root layer, ``layer_tags`` for named layers."""
 
     file: str
+    animation: str | None = None
     name: str | None = None
     start: float | None = Field(None, ge=0, le=MAX_TAKE_SECONDS, description="seconds into the file the clip starts")
     end: float | None = Field(None, gt=0, le=MAX_TAKE_SECONDS, description="seconds into the file the clip ends")
@@ -267,8 +268,8 @@ class ProjectConfig(_Strict):
         return self
 
     def clip_names(self) -> list[str]:
-        """Each clip's name: given, or the file's stem."""
-        return [c.name or Path(c.file).stem for c in self.clips]
+        """Each clip's name: given, else its glTF animation's, else the file's stem."""
+        return [c.name or c.animation or Path(c.file).stem for c in self.clips]
 
 
 _BOUND_ERRORS = frozenset({"greater_than", "greater_than_equal", "less_than", "less_than_equal", "finite_number"})

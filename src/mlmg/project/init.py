@@ -1,13 +1,14 @@
-"""`mlmg init`: a starting project config from a folder of BVH files.
+"""`mlmg init`: a starting project config from a folder of BVH or glTF files.
 
-Clip names come from the file names less their common prefix; tags from the words of the name
-(``dataset-1_walk_happy_001`` gives clip ``walk_happy_001`` with tags WALK and HAPPY), kept to
-words Motion Script can say; layers are guessed from the skeleton's topology (full body, upper
-body, each arm). Clips are grouped by skeleton, since one graph needs one: a folder of several
-skeletons gets one config per skeleton. The axis that is up in the files is detected from the
-motion and written down (``up``), so a Z-up library builds like a Y-up one. The project rate is
-the rate of most of the clips' time; thresholds are left to the build, which picks each layer's
-for connectivity.
+Clip names come from the file names (a glTF file's from its animations') less their common
+prefix; tags from the words of the name (``dataset-1_walk_happy_001`` gives clip
+``walk_happy_001`` with tags WALK and HAPPY), kept to words Motion Script can say; layers are
+guessed from the skeleton's topology (full body, upper body, each arm). Clips are grouped by
+skeleton, since one graph needs one: a folder of several skeletons gets one config per
+skeleton. The axis that is up in the files is detected from the motion and written down
+(``up``), so a Z-up library builds like a Y-up one (glTF files are +Y up by the format). The
+project rate is the rate of most of the clips' time; thresholds are left to the build, which
+picks each layer's for connectivity.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ import tomli_w
 from mlmg.errors import ConfigError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.motion.axes import detect_up, to_y_up
-from mlmg.motion.bvh import load_bvhs
 from mlmg.motion.clip import Clip
+from mlmg.motion.clipfiles import CONVERTIBLE_SUFFIXES, clip_files, is_gltf, load_clip_files
 from mlmg.motion.resample import frames_at
 from mlmg.motion.skeleton import Skeleton, guess_layers
 from mlmg.names import is_script_word
@@ -44,7 +45,8 @@ WINDOW_SECONDS = round(1 / 3, 4)  # the window init writes (the build's default,
 
 @dataclass
 class SkeletonGroup:
-    """Clips of one skeleton; ``differs`` says how it differs from the first group's."""
+    """Clips of one skeleton, each with its file (a glTF file's animations share one);
+    ``differs`` says how it differs from the first group's."""
 
     skeleton: Skeleton
     files: list[Path]
@@ -55,14 +57,16 @@ class SkeletonGroup:
     def describe(self) -> str:
         sk = self.skeleton
         how = f"; differs from the first: {self.differs}" if self.differs else ""
-        names = ", ".join(f.name for f in self.files[:3]) + (" ..." if len(self.files) > 3 else "")
+        unique = list(dict.fromkeys(self.files))
+        names = ", ".join(f.name for f in unique[:3]) + (" ..." if len(unique) > 3 else "")
         return f"{len(self.files)} clips of a {sk.n_joints}-joint skeleton rooted at {sk.names[0]!r} ({names}){how}"
 
 
 def group_by_skeleton(files: list[Path]) -> list[SkeletonGroup]:
     """The files' clips by skeleton, the group with the most clips first."""
     groups: list[SkeletonGroup] = []
-    for file, clip in zip(files, load_bvhs(files, same_skeleton=False), strict=True):
+    pairs = [(file, clip) for file, clips in zip(files, load_clip_files(files), strict=True) for clip in clips]
+    for file, clip in pairs:
         for group in groups:
             if group.skeleton.difference(clip.skeleton) is None:
                 group.files.append(file)
@@ -102,19 +106,22 @@ def config_for(group: SkeletonGroup, name: str, folder: Path, relative_to: str |
         raise ConfigError(f"every clip of {group.describe()} is shorter than the {window}-frame window and a frame")
     group.files = [f for f, ok in zip(group.files, fits, strict=True) if ok]
     group.clips = [c for c, ok in zip(group.clips, fits, strict=True) if ok]
-    prefix = _common_prefix([f.stem for f in group.files])
-    up = detect_up(group.clips)
+    prefix = _common_prefix([c.name for c in group.clips])  # a BVH clip's name is its file's stem
+    up = "y" if all(is_gltf(f) for f in group.files) else detect_up(group.clips)  # glTF is +Y up
     first = to_y_up(group.clips[0], up)
     layers = guess_layers(first.skeleton, first.positions()[0])
     clips, taken = [], set()
-    for f in group.files:
-        clip_name, tags = _name_and_tags(f.stem, prefix)
+    for f, c in zip(group.files, group.clips, strict=True):
+        clip_name, tags = _name_and_tags(c.name, prefix)
         base, n = clip_name, 1
         while clip_name.lower() in taken:  # two file names that clean up alike ("walk 1", "walk_1")
             n += 1
             clip_name = f"{base}_{n}"
         taken.add(clip_name.lower())
-        clips.append({"file": f.name, "name": clip_name, "tags": tags})
+        entry = {"file": f.name, "name": clip_name, "tags": tags}
+        if is_gltf(f):
+            entry = {"file": f.name, "animation": c.name, "name": clip_name, "tags": tags}
+        clips.append(entry)
     clip_dir = os.path.relpath(folder.resolve(), Path(relative_to).resolve().parent)
     return {
         "name": name,
@@ -138,9 +145,16 @@ def write_default_config(
     """Write one config per skeleton found in ``folder``: ``out`` itself when there is one,
     else ``out`` numbered (``project-1.toml``, ...), the most clips first. Returns what was written."""
     folder, out = Path(folder), Path(out)
-    files = sorted(folder.glob("*.bvh"))
+    files = clip_files(folder)
     if not files:
-        raise ConfigError(f"no .bvh files in {folder}")
+        others = sorted(f.name for f in folder.iterdir() if f.suffix.lower() in CONVERTIBLE_SUFFIXES) if (
+            folder.is_dir()) else []
+        if others:
+            listed = ", ".join(others[:3]) + (" ..." if len(others) > 3 else "")
+            raise ConfigError(f"no .bvh, .glb or .gltf files in {folder}, but {len(others)} that Blender reads "
+                              f"({listed}): turn them into BVH with mlmg convert {folder}/*{Path(others[0]).suffix} "
+                              "-o FOLDER, then run mlmg init on FOLDER")
+        raise ConfigError(f"no .bvh, .glb or .gltf files in {folder}")
     groups = group_by_skeleton(files)
     single = len(groups) == 1
     outs = [out] if single else [out.with_name(f"{out.stem}-{i + 1}{out.suffix}") for i in range(len(groups))]

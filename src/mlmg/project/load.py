@@ -15,11 +15,11 @@ import numpy as np
 
 from mlmg.errors import ConfigError, MlmgError
 from mlmg.motion.axes import detect_up, to_y_up
-from mlmg.motion.bvh import load_bvhs
-from mlmg.motion.clip import Clip
+from mlmg.motion.clip import Clip, check_same_skeleton
+from mlmg.motion.clipfiles import is_gltf, load_clip_files
 from mlmg.motion.resample import MAX_UPSAMPLE, nominal_rate, resample, same_rate
 from mlmg.motion.skeleton import Layer, Skeleton
-from mlmg.names import NameIndex
+from mlmg.names import NameIndex, did_you_mean
 from mlmg.project.config import (
     MAX_CUT_SHARE,
     ClipConfig,
@@ -183,21 +183,39 @@ def _bounds(clip: Clip, cfg: ClipConfig) -> tuple[int, int]:
     return first, max(stop, first + 1)
 
 
-def _check_cut_share(config: ProjectConfig, files: list[Path], read: dict[Path, Clip], path: Path) -> None:
-    """Refuse, before any frame is copied, cuts of one file that hold more than ``MAX_CUT_SHARE``
+def _animation(clips: list[Clip], cfg: ClipConfig, where: str, path: Path) -> Clip:
+    """The clip of a file that ``cfg`` names: a BVH file's one, or a glTF file's ``animation``."""
+    if cfg.animation is None:
+        if len(clips) > 1:
+            names = ", ".join(repr(c.name) for c in clips[:5]) + (" ..." if len(clips) > 5 else "")
+            raise ConfigError(f"{where}: {cfg.file} holds {len(clips)} animations ({names}); say which with "
+                              "animation = NAME", path)
+        return clips[0]
+    if not is_gltf(cfg.file):
+        raise ConfigError(f"{where}: animation = {cfg.animation!r}, but {cfg.file} is a BVH file (one clip)", path)
+    for clip in clips:
+        if clip.name == cfg.animation:
+            return clip
+    names = [c.name for c in clips]
+    raise ConfigError(f"{where}: {cfg.file} has no animation named {cfg.animation!r}"
+                      f"{did_you_mean(cfg.animation, names)}", path)
+
+
+def _check_cut_share(config: ProjectConfig, sources: list[Clip], path: Path) -> None:
+    """Refuse, before any frame is copied, cuts of one clip that hold more than ``MAX_CUT_SHARE``
     times its frames: cuts may overlap a little, but many copies of the same motion only make the
     build compare it with itself (3,000 cuts of one take made 1.4 GB of copies)."""
-    held = Counter[Path]()
-    for cfg, file in zip(config.clips, files, strict=True):
-        first, stop = _bounds(read[file], cfg)
-        held[file] += min(stop, read[file].n_frames) - min(first, read[file].n_frames)
-    for file, frames in held.items():
-        n = read[file].n_frames
+    held = Counter[int]()
+    for cfg, source in zip(config.clips, sources, strict=True):
+        first, stop = _bounds(source, cfg)
+        held[id(source)] += min(stop, source.n_frames) - min(first, source.n_frames)
+    for cfg, source in zip(config.clips, sources, strict=True):
+        n, frames = source.n_frames, held.pop(id(source), 0)
         if frames > MAX_CUT_SHARE * n:
-            count = sum(f == file for f in files)
+            count = sum(s is source for s in sources)
             raise ConfigError(
-                f"{count:,} clips cut {frames:,} frames from {file.name}, which has {n:,}: the clips of one file may "
-                f"hold at most {MAX_CUT_SHARE} times its frames (overlapping cuts repeat the same motion)",
+                f"{count:,} clips cut {frames:,} frames from {Path(cfg.file).name}, which has {n:,}: the clips of one "
+                f"file may hold at most {MAX_CUT_SHARE} times its frames (overlapping cuts repeat the same motion)",
                 path,
             )
 
@@ -226,13 +244,17 @@ def load_project(path: str | Path) -> Project:
             raise ConfigError(f"clip file {cfg.file!r} not found (looked for {file})", path)
     spelled: dict[Path, Path] = {}  # one file however its clips spell its path, named as first spelled
     files = [spelled.setdefault(file.resolve(), file) for file in files]
-    uses = Counter(files)
-    read = dict(zip(uses, load_bvhs(list(uses)), strict=True))  # each file once, however many clips cut it
-    _check_cut_share(config, files, read, path)
+    unique = list(dict.fromkeys(files))
+    read = dict(zip(unique, load_clip_files(unique), strict=True))  # each file once, however many clips cut it
+    sources = [_animation(read[file], cfg, f"clips[{i}]", path)
+               for i, (cfg, file) in enumerate(zip(config.clips, files, strict=True))]
+    check_same_skeleton(list({id(s): s for s in sources}.values()))
+    _check_cut_share(config, sources, path)
+    uses = Counter(id(s) for s in sources)
     clips = []
-    for i, (cfg, file, name) in enumerate(zip(config.clips, files, config.clip_names(), strict=True)):
-        shared = uses[file] > 1 or cfg.start is not None or cfg.end is not None
-        clip = _part(read[file], cfg, f"clips[{i}]", path) if shared else read[file]
+    for i, (cfg, source, name) in enumerate(zip(config.clips, sources, config.clip_names(), strict=True)):
+        shared = uses[id(source)] > 1 or cfg.start is not None or cfg.end is not None
+        clip = _part(source, cfg, f"clips[{i}]", path) if shared else source
         clip.name = name
         clip.tags = cfg.tags
         clips.append(clip)
