@@ -199,6 +199,34 @@ def init(
 
 @app.command()
 @user_errors
+def convert(
+    files: Annotated[list[Path], typer.Argument(help="FBX files (or .dae, .glb, .gltf, .abc, .usd).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder to write the BVH files to.")],
+    blender: Annotated[
+        str | None, typer.Option(help="The Blender to run (default: $MLMG_BLENDER, else blender on the PATH).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace BVH files already in the folder.")] = False,
+    fps: Annotated[
+        float, typer.Option(help="Frame rate for files that carry none (glTF, Collada); FBX says its own.")
+    ] = 30.0,
+) -> None:
+    """Turn FBX (and anything Blender imports) into BVH clips, by running Blender in the background:
+    one BVH per file, or per take of a file that holds several."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mlmg.apps.convert import convert as run_convert
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task("Blender converting", total=len(files))
+        written = run_convert(files, output, blender=blender, force=force, fps=fps,
+                              done=lambda _: bar.advance(task))
+    console.print(f"wrote {len(written)} BVH files to {plain(str(output))}: make a project of them with "
+                  f"`mlmg init {plain(str(output))} -o project.toml`", highlight=False)
+
+
+@app.command()
+@user_errors
 def build(
     config: Annotated[Path, typer.Argument(help="Project config (TOML).")],
     output: Annotated[str, typer.Option("-o", "--output", help="Graph file to write.")] = "graph.mlmg",

@@ -2,8 +2,8 @@
 
 The container (the GLB chunks, the JSON into typed objects, data URIs) is read by pygltflib; this
 module turns what it holds into mlmg's skeleton and clips. The joints are the skin's (the first
-skin with the most joints, and the nodes between them), or without a skin the tree under the
-deepest node that holds every animated node. The rest pose is the nodes' TRS (or matrix); an
+skin with the most joints, and the nodes between them), or without a skin the node tree that
+holds the animated nodes. The rest pose is the nodes' TRS (or matrix); an
 animation's translation and rotation channels move them, LINEAR, STEP or CUBICSPLINE (of which
 the key values are taken, the tangents dropped), sampled at the rate of its closest keys. Scale
 is static only: uniform node scales multiply the lengths below them, scale channels are ignored,
@@ -43,6 +43,7 @@ ROTATION_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")  # what a BVH writte
 KEYED_FPS = 30.0  # the rate of an animation keyed sparser than MIN_KEY_FPS (hand-keyed poses)
 MIN_KEY_FPS = 10.0
 MAX_FRAMES = 1_000_000  # per clip: a day at 12 fps; more is a file's mistake, not a take
+KEY_SNAP = 1e-6  # relative to the time (and at least 1e-6 s): float32 keys are 6e-8 of theirs apart
 SCALE_TOLERANCE = 1e-4  # relative: a node scale with axes this close is uniform
 
 
@@ -209,7 +210,7 @@ def _common_root(reader: _Reader, parents: np.ndarray, nodes: list[int], what: s
 
 def _joint_nodes(reader: _Reader, parents: np.ndarray) -> list[int]:
     """The skeleton's nodes, depth first: the skin's joints and the nodes between them, or the
-    tree under the animated nodes' deepest common ancestor (less childless meshes and cameras)."""
+    node tree that holds the animated nodes (less childless meshes and cameras nothing moves)."""
     doc = reader.doc
     skins = doc.skins or []
     if skins:
@@ -231,7 +232,7 @@ def _joint_nodes(reader: _Reader, parents: np.ndarray) -> list[int]:
             reader.item("nodes", n)
         if not animated:
             raise reader.error("no skin, and no animation moves a node: nothing says which nodes are the skeleton")
-        root = _common_root(reader, parents, animated, "animated nodes")
+        root = _chain(parents, _common_root(reader, parents, animated, "animated nodes"))[0]
         keep = set(_subtree(doc, root))
         moved = set(animated)
         for n in sorted(keep, reverse=True):  # drop childless meshes and cameras nothing moves
@@ -306,11 +307,15 @@ def _frame_times(samplers: list[_Sampler], label: str, reader: _Reader) -> tuple
 
 
 def _sample(s: _Sampler, times: np.ndarray) -> np.ndarray:
-    """The channel's values at ``times``: held before its first key and after its last."""
-    hi = np.clip(np.searchsorted(s.times, times, side="right"), 1, max(len(s.times) - 1, 1))
+    """The channel's values at ``times``: held before its first key and after its last. A frame
+    within KEY_SNAP of a key is on it (keys are float32: 0.2 s is 0.2000000029)."""
+    if len(s.times) == 1:
+        return np.broadcast_to(s.values[0], (len(times), s.values.shape[1]))
+    snap = KEY_SNAP * np.maximum(np.abs(times), 1.0)
+    hi = np.clip(np.searchsorted(s.times, times + snap, side="right"), 1, len(s.times) - 1)
     lo = hi - 1
-    if len(s.times) == 1 or s.step:
-        return s.values[np.where(times >= s.times[hi], hi, lo)] if len(s.times) > 1 else s.values[lo]
+    if s.step:
+        return s.values[np.where(times + snap >= s.times[hi], hi, lo)]
     t = np.clip((times - s.times[lo]) / (s.times[hi] - s.times[lo]), 0.0, 1.0)[:, None]
     if s.values.shape[1] == 4:
         return quat.slerp(s.values[lo], s.values[hi], t)
