@@ -120,7 +120,8 @@ def test_init_on_a_folder_whose_clips_are_in_subfolders_names_them(tmp_path, mon
     result = runner.invoke(app, ["init", "clips"])
     assert result.exit_code == 2
     assert result.output == (
-        "error: no .bvh files in clips (subfolders are not searched; .bvh files below it: clips/gestures/waves: 1, "
+        "error: no .bvh, .glb or .gltf files in clips (subfolders are not searched; .bvh files below it: "
+        "clips/gestures/waves: 1, "
         "clips/walks: 2): run `mlmg init clips/gestures/waves`, or put one project's clips in one folder\n"
     )
     assert not (tmp_path / "project.toml").exists()
