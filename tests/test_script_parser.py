@@ -100,6 +100,27 @@ def syntax_error(text: str) -> ScriptSyntaxError:
             "A with B and Left-Arm C for 1.5 min",
             (((None, "A", False), "with", (None, "B", False), "and", ("Left-Arm", "C", False)), 90.0),
         ),
+        # siblings: ',' binds looser than 'and', ends the chain, needs no blank
+        (
+            "WALK with Left-Arm WAVE, Right-Arm CALL for 5 sec",
+            (((None, "WALK", False), "with", ("Left-Arm", "WAVE", False), ",", ("Right-Arm", "CALL", False)), 5.0),
+        ),
+        (
+            "Left-Arm WAVE and HAPPY,Right-Arm CALL, Head NOD",
+            (
+                (
+                    ("Left-Arm", "WAVE", False),
+                    "and",
+                    (None, "HAPPY", False),
+                    ",",
+                    ("Right-Arm", "CALL", False),
+                    ",",
+                    ("Head", "NOD", False),
+                ),
+                None,
+            ),
+        ),
+        ("Upper-Body to, left", ((("Upper-Body", "to", False), ",", (None, "left", False)), None)),  # soft words
         # durations: decimals, every unit spelling, no blank needed before the unit
         ("WALK for 2.5 sec", (((None, "WALK", False),), 2.5)),
         ("WALK for 0.25 min", (((None, "WALK", False),), 15.0)),
@@ -280,10 +301,21 @@ def test_script_with_one_bad_line_names_file_and_line() -> None:
             " (names cannot start with a digit)",
         ),
         (
-            "WALK, TALK",
-            5,
-            "expected a motion name or tag, 'and', 'with', 'for' or the end of the line after"
-            " 'WALK', found the character ',' (names use letters, digits, '_', '-' and '.')",
+            "WALK, TALK with WAVE",
+            12,
+            "expected a motion name or tag, 'and', 'for' or the end of the line after 'TALK', found the keyword"
+            " 'with'"
+            " (siblings end the command: a 'with' after a ',' could hang below any of them)",
+        ),
+        (
+            "WALK with Left-Arm WAVE,",
+            25,
+            "expected a motion name or tag after ',', found the end of the line",
+        ),
+        (
+            "Left-Arm WAVE, Right-Arm CALL to (1, 2)",
+            31,
+            "a goal moves the whole body: it goes with the first motion, before any ','",
         ),
         ("WALK for -5 sec", 10, "duration must be positive, found -5"),
         (
@@ -532,9 +564,9 @@ def test_goal_syntax_errors(text: str, column: int, message: str) -> None:
     [
         ("", "", {"graph", "motion", "turn", "face"}),
         ("WA", "WA", {"graph", "motion", "turn", "face"}),
-        ("WALK ", "", {"motion", "to", "along", "and", "with", "for", "end"}),
-        ("WALK with Upper-Body T", "T", {"motion", "and", "with", "for", "end"}),  # no goal after `with`
-        ("WALK with Upper-Body TALK ", "", {"and", "with", "for", "end"}),
+        ("WALK ", "", {"motion", "to", "along", "and", "with", "sibling", "for", "end"}),
+        ("WALK with Upper-Body T", "T", {"motion", "and", "with", "sibling", "for", "end"}),  # no goal after `with`
+        ("WALK with Upper-Body TALK ", "", {"and", "with", "sibling", "for", "end"}),
         ("WALK and ", "", {"graph", "motion"}),
         ("WALK for ", "", {"number"}),
         ("WALK for 10 s", "s", {"unit"}),
@@ -543,22 +575,27 @@ def test_goal_syntax_errors(text: str, column: int, message: str) -> None:
         ("WALK # and ", "", set()),
         ("WALK ! ", "", set()),
         # goals
-        ("Upper-Body TALK ", "", {"to", "along", "and", "with", "for", "end"}),
+        ("Upper-Body TALK ", "", {"to", "along", "and", "with", "sibling", "for", "end"}),
         ("WALK to ", "", {"point"}),
         ("WALK to (", "", {"number"}),
         ("WALK to (6 ", "", {"length", "comma"}),
         ("WALK to (6 c", "c", {"length", "comma"}),
         ("WALK to (6 m, -2", "-2", {"number"}),  # the cursor in a number
         ("WALK to (6 m, 2 m", "m", {"length", "close"}),
-        ("WALK to (6 m, 2 m) ", "", {"and", "with", "for", "end"}),
+        ("WALK to (6 m, 2 m) ", "", {"and", "with", "sibling", "for", "end"}),
         ("WALK along ", "", {"point", "file"}),
-        ("WALK along (0, 0) ", "", {"point", "and", "with", "for", "end"}),
+        ("WALK along (0, 0) ", "", {"point", "and", "with", "sibling", "for", "end"}),
         ("TURN ", "", {"direction"}),
         ("TURN r", "r", {"direction"}),
         ("TURN left ", "", {"number"}),
         ("TURN left 90 ", "", {"with", "for", "end"}),
         ("FACE ", "", {"point"}),
         ("TURN for ", "", {"number"}),  # a tag TURN
+        # siblings: no goal after a ',', no 'with' after a sibling
+        ("WALK with Left-Arm WAVE, ", "", {"graph", "motion"}),
+        ("WALK with Left-Arm WAVE, Right-Arm CALL ", "", {"and", "sibling", "for", "end"}),
+        ("Left-Arm WAVE, CALL ", "", {"motion", "and", "sibling", "for", "end"}),
+        ("WALK to (6 m, 2 m), ", "", {"graph", "motion"}),
     ],
 )
 def test_completion_context(text: str, partial: str, kinds: set[str]) -> None:
@@ -595,7 +632,7 @@ def valid_commands(draw: st.DrawFn) -> tuple[str, tuple, tuple | None]:
     first_end = 0
     for i in range(draw(st.integers(1, 4))):
         if i:
-            op = draw(st.sampled_from(["and", "with"]))
+            op = draw(st.sampled_from(["and", ","] if "," in items else ["and", "with", ","]))  # siblings end it
             items.append(op)
             parts.append(draw(st.sampled_from([op, op.upper(), op.title()])))
         graph = draw(st.one_of(st.none(), ASCII_WORDS, st.sampled_from(["Sub", "sub"])))

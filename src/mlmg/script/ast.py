@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-Operator = Literal["and", "with"]
+Operator = Literal["and", "with", ","]  # "," sets siblings side by side
 GoalKind = Literal["to", "along", "turn", "face"]
 
 
@@ -47,8 +47,10 @@ class Link:
 class Hybrid:
     """A <hybrid-command>, flat: ``links[i]`` joins ``terms[i]`` and ``terms[i + 1]``.
 
-    The grammar is right-associative, so ``A with B and C`` reads ``A with (B and C)``. It is
-    empty only in a ``TURN``/``FACE`` command without parts: the goal is all it asks.
+    The grammar is right-associative, so ``A with B and C`` reads ``A with (B and C)``; a ``,``
+    binds looser than ``and``: ``A with B and C, D`` sets (B and C) and D side by side below A.
+    Siblings end the chain (no ``with`` after a ``,``: it could hang below either). It is empty
+    only in a ``TURN``/``FACE`` command without parts: the goal is all it asks.
     """
 
     terms: tuple[Term, ...]
@@ -57,6 +59,9 @@ class Hybrid:
     def __post_init__(self) -> None:
         if len(self.links) != max(len(self.terms) - 1, 0):
             raise ValueError("a hybrid command needs n terms and n - 1 links")
+        ops = self.ops
+        if "," in ops and "with" in ops[ops.index(",") :]:
+            raise ValueError("a hybrid command has no 'with' after a ','")
 
     @property
     def ops(self) -> tuple[Operator, ...]:

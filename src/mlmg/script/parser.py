@@ -41,7 +41,7 @@ PATH_SUFFIXES = (".json", ".csv")  # what ``along FILE`` reads
 # word), a word followed by a stop token below stays a word, so `TURN for 2 sec` is a tag TURN.
 _SOFT = {"to": "TO", "along": "ALONG", "turn": "TURN", "face": "FACE", "left": "LEFT", "right": "RIGHT"}
 _SOFT.update(dict.fromkeys(LENGTH_UNITS, "LENGTH"))
-_STOPS = {"AND", "WITH", "FOR", "SEC", "MIN"}
+_STOPS = {"AND", "WITH", "FOR", "SEC", "MIN", "COMMA"}
 _STOPS_AT_START = _STOPS | {"$END"}  # `TURN` alone is a tag, `WALK to` alone a goal cut short
 _GOALS = {"TO", "ALONG", "TURN", "FACE"}  # optional: named in a message only if nothing else fits
 
@@ -81,12 +81,13 @@ _KINDS = {
     "RIGHT": "direction",
     "LENGTH": "length",
     "LPAR": "point",
-    "COMMA": "comma",
+    "COMMA": "comma",  # a point's; a sibling's is "sibling" (completion_context)
     "RPAR": "close",
     "STRING": "file",
     "$END": "end",
 }
 _PUNCTUATION = ("LPAR", "RPAR", "COMMA")
+_OPERATORS: dict[str, Operator] = {"AND": "and", "WITH": "with", "COMMA": ","}
 _KEYWORD_TOKENS = ("AND", "WITH", "FOR", "TO", "ALONG", "TURN", "FACE", "LEFT", "RIGHT")
 _EXCERPT_BEFORE = 50  # a long line is shown as a window this far left of the caret ...
 _EXCERPT_WIDTH = 100  # ... and this wide
@@ -216,8 +217,9 @@ def completion_context(text: str) -> tuple[str, frozenset[str]]:
     """Split REPL input before the cursor into the word being typed and what may stand there.
 
     The kinds are "graph", "motion", "file" (a path file after ``along``), "and", "with", "for",
-    "to", "along", "turn", "face", "direction" (``left``/``right``), "point" (its "("), "comma",
-    "close" (its ")"), "number", "length" (a length unit), "unit" (a time unit) and "end". They are
+    "to", "along", "turn", "face", "direction" (``left``/``right``), "point" (its "("), "comma"
+    (a point's), "close" (its ")"), "number", "length" (a length unit), "unit" (a time unit),
+    "sibling" (the "," that sets a sibling beside the term before) and "end". They are
     empty when the input before the word is already wrong or the cursor is in a comment, so the
     REPL offers nothing rather than something that cannot parse.
     """
@@ -238,11 +240,31 @@ def completion_context(text: str) -> tuple[str, frozenset[str]]:
                 kinds.add("file")
             else:
                 kinds.update(("motion",) if previous == "WORD" else ("graph", "motion"))
+        elif name == "COMMA" and not _in_point(tokens):
+            kinds.add("sibling")
         else:
             kinds.add(_KINDS[name])
-    if any(t.type in ("WITH", "TO", "ALONG", "TURN", "FACE") for t in tokens):
-        kinds -= {"to", "along"}  # one goal, before any `with`: the grammar alone would take more
+    if _sibling_commas(tokens) or any(t.type in ("WITH", "TO", "ALONG", "TURN", "FACE") for t in tokens):
+        kinds -= {"to", "along"}  # one goal, before any `with` or `,`: the grammar alone would take more
     return partial, frozenset(kinds)
+
+
+def _in_point(tokens: Sequence[Token]) -> bool:
+    """Whether the tokens end inside a point's parentheses (a comma there is the point's)."""
+    depth = 0
+    for t in tokens:
+        depth += (t.type == "LPAR") - (t.type == "RPAR")
+    return depth > 0
+
+
+def _sibling_commas(tokens: Sequence[Token]) -> list[Token]:
+    """The commas outside points: each sets a sibling beside the terms before it."""
+    out, depth = [], 0
+    for t in tokens:
+        depth += (t.type == "LPAR") - (t.type == "RPAR")
+        if t.type == "COMMA" and depth == 0:
+            out.append(t)
+    return out
 
 
 @cache
@@ -353,6 +375,8 @@ def _problem(
     expected = parser.accepts()
     if expected - _GOALS:
         expected -= _GOALS
+    if "AND" in expected:  # a sibling's ',' is named, as goals are, only where nothing else fits
+        expected.discard("COMMA")
     if "STRING" in expected:  # after `along` a word is a path file
         expected.discard("WORD")
     prev = tokens[-1] if tokens else None
@@ -367,6 +391,8 @@ def _hint(expected: set[str], kind: str, tokens: Sequence[Token], found: str) ->
     types = [t.type for t in tokens[-2:]]
     if types == ["ALONG", "WORD"] and found in ("the character '/'", "the character '\\'"):
         return f" (a path holding folders goes in double quotes: along \"{tokens[-1].value}/...\")"
+    if kind == "WITH" and _sibling_commas(tokens):
+        return " (siblings end the command: a 'with' after a ',' could hang below any of them)"
     if "WORD" in expected:
         return {
             "NUMBER": " (names cannot start with a digit)",
@@ -385,9 +411,9 @@ def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Com
     """Build the AST from the parse tree; numbers, paths and the goal's place are checked here."""
     command_tree, *timed = tree.children
     head, *rest = command_tree.children
-    goals: list[tuple[GoalClause, bool]] = []  # each goal, and whether it comes before any `with`
+    goals: list[tuple[GoalClause, str | None]] = []  # each goal, and the first `with` or `,` before it
     if head.data == "heading":
-        goals.append((_heading(head, text), True))
+        goals.append((_heading(head, text), None))
         hybrid_tree = rest[-1] if rest else None
     else:
         hybrid_tree = head
@@ -398,9 +424,10 @@ def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Com
             simple, *goal = child.children
             terms.append(_term(simple.children, number))
             if goal:
-                goals.append((_goal(goal[0], text), not any(link.op == "with" for link in links)))
+                before = next((link.op for link in links if link.op != "and"), None)
+                goals.append((_goal(goal[0], text), before))
         else:
-            op: Operator = "and" if child.type == "AND" else "with"
+            op: Operator = _OPERATORS[child.type]
             links.append(Link(op, child.start_pos + 1))
     problem = _goal_problem(goals, number, text)
     if problem is not None:
@@ -430,9 +457,9 @@ def _command(tree: Tree, text: str, number: int, tokens: Sequence[Token]) -> Com
     )
 
 
-def _goal_problem(goals: Sequence[tuple[GoalClause, bool]], number: int, text: str) -> SyntaxProblem | None:
+def _goal_problem(goals: Sequence[tuple[GoalClause, str | None]], number: int, text: str) -> SyntaxProblem | None:
     """What is wrong with a command's goals as written: a number or path that cannot be one, a
-    second goal, or a goal after a ``with`` (the root moves the whole body, parts go along)."""
+    second goal, or a goal after a ``with`` or ``,`` (the root moves the whole body, parts go along)."""
     for goal, _ in goals:
         problem = _goal_values(goal)
         if problem is not None:
@@ -441,8 +468,8 @@ def _goal_problem(goals: Sequence[tuple[GoalClause, bool]], number: int, text: s
         first, second = goals[0][0], goals[1][0]
         message = f"a command has one goal, and this is a second ('{_keyword(first)}' at column {first.column})"
         return SyntaxProblem(number, second.column, message, text)
-    if goals and not goals[0][1]:
-        message = "a goal moves the whole body: it goes with the first motion, before any 'with'"
+    if goals and goals[0][1] is not None:
+        message = f"a goal moves the whole body: it goes with the first motion, before any '{goals[0][1]}'"
         return SyntaxProblem(number, goals[0][0].column, message, text)
     return None
 
