@@ -440,22 +440,40 @@ def test_script_names_are_checked_with_close_matches(client, sample_graph):
         assert reply["ok"] is True and f"{root.name}: {clip}" in reply["message"]
 
 
-def test_script_layers_motions_like_the_thesis(client, sample_graph):
-    """`walk_normal with Upper-Body WAVE`: the full body walks while the upper body waves."""
-    upper = sample_graph.layers[sample_graph.layer_index("Upper-Body")]
-    wave = {sample_graph.clip_names[c] for c in upper.graph.clips_present() if "WAVE" in upper.tags[c]}
+def played_from_the_script_box(client, text: str, wanted: dict[str, set[str]]) -> tuple[dict, dict]:
+    """Send ``text`` from the viewer's script box: the reply, and the first status (within 10 s)
+    in which each layer of ``wanted`` plays one of its clips on its own."""
     with client.websocket_connect("/ws") as ws:
         hello(ws)
-        ws.send_json({"type": "script", "text": "walk_normal with Upper-Body WAVE"})
+        ws.send_json({"type": "script", "text": text})
         reply = next_text(ws, "reply")
-        assert reply["ok"] is True and "Upper-Body WAVE -> Upper-Body" in reply["message"]
+        assert reply["ok"] is True, reply
         for _ in range(100):  # 10 s of status lines at most
             layers = next_text(ws, "status")["layers"]
-            if layers["Upper-Body"]["mode"] == "play" and layers["Upper-Body"]["clip"] in wave:
-                break
-        else:
-            raise AssertionError(f"the upper body never waved: {layers}")
-        assert layers["Full-Body"]["clip"] == "walk_normal"
+            if all(layers[li]["mode"] == "play" and layers[li]["clip"] in clips for li, clips in wanted.items()):
+                return reply, layers
+    raise AssertionError(f"{text}: {sorted(wanted)} never played what was asked: {layers}")
+
+
+def tagged(graph, layer: str, tag: str) -> set[str]:
+    lg = graph.layers[graph.layer_index(layer)]
+    return {graph.clip_names[c] for c in lg.graph.clips_present() if tag in lg.tags[c]}
+
+
+def test_script_layers_motions_like_the_thesis(client, sample_graph):
+    """`walk_normal with Upper-Body WAVE`: the full body walks while the upper body waves."""
+    wave = {"Upper-Body": tagged(sample_graph, "Upper-Body", "WAVE")}
+    reply, layers = played_from_the_script_box(client, "walk_normal with Upper-Body WAVE", wave)
+    assert "Upper-Body WAVE -> Upper-Body" in reply["message"]
+    assert layers["Full-Body"]["clip"] == "walk_normal"
+
+
+def test_the_script_box_takes_siblings(client, sample_graph):
+    """`WALK with Left-Arm WAVE, Right-Arm CALL` from the viewer: both arms play their own motion."""
+    wanted = {"Left-Arm": tagged(sample_graph, "Left-Arm", "WAVE"), "Right-Arm": {"call_normal"}}
+    reply, layers = played_from_the_script_box(client, "WALK with Left-Arm WAVE, Right-Arm CALL", wanted)
+    assert "siblings Left-Arm and Right-Arm" in reply["message"]
+    assert layers["Full-Body"]["clip"].startswith("walk_")
 
 
 def test_graph_player_runs_commands_through_the_runner(sample_graph):

@@ -28,7 +28,7 @@ from mlmg.motion.clip import Clip
 from mlmg.names import did_you_mean
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.parser import LENGTH_UNITS, completion_context, parse_command
-from mlmg.script.resolver import Resolution
+from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
 
 PROMPT = "Motion Script>>> "
@@ -67,6 +67,8 @@ class Completer:
     """Tab completion from the graph's vocabulary, offering only what the grammar takes there."""
 
     def __init__(self, graph: MultiLayerGraph):
+        self.graph = graph
+        self.resolver = Resolver(graph)  # where a sibling after ',' may go
         self.graphs = [lg.name for lg in graph.layers] + ["Sub"]
         self.by_graph: dict[str, list[str]] = {}
         for lg in graph.layers:
@@ -89,6 +91,9 @@ class Completer:
             before = rest
         partial, kinds = completion_context(before)
         words: list[str] = []
+        head = before[: len(before) - len(partial)].rstrip()
+        if "graph" in kinds and head.endswith(","):  # a sibling: the parts still free beside the others
+            return partial, self._starting(partial, self._siblings(head[:-1]))
         if "graph" in kinds:
             words += self.graphs + self.motions
         elif "motion" in kinds:
@@ -103,6 +108,15 @@ class Completer:
             if kind in kinds:
                 words += keywords
         return partial, self._starting(partial, words)
+
+    def _siblings(self, command: str) -> list[str]:
+        """The graphs a sibling after ``command`` may name (a bare motion there is searched from
+        the top of the level, where it would land on a layer holding the others: not offered)."""
+        try:
+            layers = self.resolver.sibling_layers(parse_command(command))
+        except ScriptError:
+            return []
+        return [self.graph.layers[li].name for li in layers]
 
     @staticmethod
     def _starting(partial: str, words: list[str]) -> list[str]:
@@ -223,6 +237,9 @@ class Session:
                 shown += f" +{len(clips) - SHOWN_CLIPS} more"
             words = " and ".join(t.word for t in a.terms)
             rows.append(f"  {layers[a.layer].name:<{self.width}}  {words}: {shown}")
+        for group in resolution.siblings:
+            together = " and ".join(layers[li].name for li in group)
+            rows.append(f"  siblings {together}: asked in one frame, their clips chosen together")
         for li in resolution.releases:
             if was_active[li]:
                 rows.append(f"  {layers[li].name:<{self.width}}  handed back to {layers[layers[li].parent].name}")
@@ -259,6 +276,7 @@ class Session:
         self.say("  GRAPH MOTION            only that graph, e.g. Upper-Body TALK")
         self.say("  A with B                B on a graph below A's ('Sub MOTION': the next layer down)")
         self.say("  A and B                 one motion with both tags, else A and B on nested graphs")
+        self.say("  A with B, C             B and C side by side below A (Left-Arm WAVE, Right-Arm CALL)")
         self.say("  ... for N sec|min       hold once reached (the REPL plays on afterwards)")
         self.say("  WALK to (6 m, 2 m)      go there (x, z; bare numbers in the files' unit), then stand")
         self.say("  WALK along (0,0) (4,1)  follow the points (or a .json/.csv path file), then stand")

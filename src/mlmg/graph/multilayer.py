@@ -134,6 +134,11 @@ class MultiLayerGraph:
     def clip_index(self, name: str) -> int:
         return self.clip_lookup.find(name)
 
+    def shared_joints(self, one: int, other: int) -> np.ndarray:
+        """The joints two layers both hold: all of the smaller where they nest, none for parts side
+        by side (a file's layers that do not nest may still share some)."""
+        return np.intersect1d(self.layers[one].layer.joints, self.layers[other].layer.joints)
+
     # --- (de)serialization into JSON metadata + named arrays, used by mlmg.graph.store -----------
 
     def to_parts(self) -> tuple[dict, dict[str, np.ndarray | list[np.ndarray]]]:

@@ -6,6 +6,8 @@ Semantics (thesis ch. 5; docs/architecture.md, "Motion Script meaning"):
 - ``A with B``: B goes on a graph below A's (``Sub`` names the next layer down);
 - ``A and B``: one motion that has both if a graph has one, else A and B split over two
   nested graphs that can run at once;
+- ``A with B, C``: B and C side by side below A, on parts neither of which holds the other,
+  asked in one frame with their clips chosen together (``Resolution.siblings``);
 - a command on layer L hands back every active layer below L that it does not name;
 - a goal (``to``, ``along``, ``TURN``, ``FACE``) steers the root (``goals.py``); ``TURN`` and
   ``FACE`` name no motion, so the terms after their ``with`` go below the root.
@@ -46,6 +48,7 @@ class Resolution:
     notes: tuple[str, ...]
     goal: ScriptGoal | None = None  # in the files' units; TURN and FACE made absolute at the start
     goal_said: tuple[str, ...] = ()  # what explain says of the goal
+    siblings: tuple[tuple[int, ...], ...] = ()  # layers asked together, one group per ',' list
 
     def explain(self, graph: MultiLayerGraph) -> str:
         """The command, then each layer's clips and why, what it hands back and how long it holds;
@@ -59,6 +62,12 @@ class Resolution:
             words = " and ".join(str(t) for t in a.terms)
             lines.append(f"  {words!s} -> {graph.layers[a.layer].name}: {names}")
             lines.append(f"      why: {a.why}")
+        for group in self.siblings:
+            names = _listed([graph.layers[li].name for li in group])
+            lines.append(
+                f"  siblings {names}: asked in the same frame, one clip each, chosen together: "
+                "the clips that fit their parent's and each other's best (OMS)"
+            )
         for li in self.releases:
             lines.append(f"  {graph.layers[li].name}: handed back to its parent (not named by the command)")
         lines += [f"  note: {n}" for n in self.notes]
@@ -233,32 +242,22 @@ class Resolver:
             raise term_error(command, None, problem.message, problem.column) from None
         return replace(resolution, goal=goal, goal_said=tuple(said))
 
+    def sibling_layers(self, command: Command) -> list[int]:
+        """The layers a sibling written after ``command`` (``command, ...``) could go on: those
+        its last level may use that are not given a motion and neither hold nor lie inside one of
+        that level's parts (what completion offers after a ','); empty if ``command`` does not
+        resolve."""
+        try:
+            placed = self._levels(command)
+        except _Problem:
+            return []
+        taken = {a.layer for a in placed.assignments}
+        parts = [t.layer for t in placed.tops]
+        return [li for li in placed.scope if li not in taken and not any(self._overlap(li, t) for t in parts)]
+
     def _resolve(self, command: Command) -> Resolution:
-        terms = command.hybrid.terms
-        groups: list[list[Term]] = [[terms[0]]] if terms else []
-        for link, term in zip(command.hybrid.links, terms[1:], strict=True):
-            if link.op == "and":
-                groups[-1].append(term)
-            else:
-                groups.append([term])
-        assignments: list[Assignment] = []
-        scope, above = list(self.order), None
-        if command.goal is not None and command.goal.kind in ("turn", "face"):  # the root's, without a motion
-            root = self.graph.root_layer
-            scope, above = list(self.graph.tree.descendants[root]), root
-        for group in groups:
-            if not scope:
-                raise _Problem(group[0], f"there is no graph below {self.graph.layers[above].name} for it")
-            placed = self._group(group, scope, above)
-            taken = {a.layer for a in assignments}
-            for a in placed:
-                if a.layer in taken:
-                    raise _Problem(a.terms[0], f"{self.graph.layers[a.layer].name} is already given a motion")
-                taken.add(a.layer)
-            assignments += placed
-            deepest = max(placed, key=lambda a: int(self.graph.tree.depth[a.layer]))
-            scope, above = list(self.graph.tree.descendants[deepest.layer]), deepest.layer
-        assignments.sort(key=lambda a: int(self.graph.tree.depth[a.layer]))
+        placed = self._levels(command)
+        assignments = sorted(placed.assignments, key=lambda a: int(self.graph.tree.depth[a.layer]))
         notes: list[str] = []
         assignments = self._rule_one(assignments, notes)
         named = {a.layer for a in assignments}
@@ -267,7 +266,77 @@ class Resolver:
             for li in self.order
             if li not in named and any(self.graph.tree.is_below(li, a.layer) for a in assignments)
         )
-        return Resolution(command, tuple(assignments), releases, tuple(notes))
+        return Resolution(command, tuple(assignments), releases, tuple(notes), siblings=placed.siblings)
+
+    def _levels(self, command: Command) -> _Placed:
+        """Place a command's terms level by level (a level is what one ``with`` hangs below the
+        one before; its ``,`` items are siblings, each an ``and`` group) and check the siblings."""
+        levels: list[list[list[Term]]] = []
+        for i, term in enumerate(command.hybrid.terms):
+            op = command.hybrid.links[i - 1].op if i else "with"
+            if op == "with":
+                levels.append([[term]])
+            elif op == ",":
+                levels[-1].append([term])
+            else:
+                levels[-1][-1].append(term)
+        assignments: list[Assignment] = []
+        siblings: list[tuple[int, ...]] = []
+        tops: list[Assignment] = []
+        scope, above = list(self.order), None
+        if command.goal is not None and command.goal.kind in ("turn", "face"):  # the root's, without a motion
+            root = self.graph.root_layer
+            scope, above = list(self.graph.tree.descendants[root]), root
+        for n, level in enumerate(levels):
+            if n:
+                deepest = max(assignments, key=lambda a: int(self.graph.tree.depth[a.layer]))
+                scope, above = list(self.graph.tree.descendants[deepest.layer]), deepest.layer
+            if not scope:
+                raise _Problem(level[0][0], f"there is no graph below {self.graph.layers[above].name} for it")
+            tops = []
+            taken = {a.layer for a in assignments}
+            for group in level:
+                placed = self._group(group, scope, above)
+                for a in placed:
+                    if a.layer in taken:
+                        raise _Problem(a.terms[0], self._taken(a, len(level) > 1))
+                    taken.add(a.layer)
+                top = min(placed, key=lambda a: int(self.graph.tree.depth[a.layer]))
+                for other in tops:
+                    self._check_apart(top, other)
+                tops.append(top)
+                assignments += placed
+            if len(tops) > 1:
+                siblings.append(tuple(a.layer for a in tops))
+        return _Placed(assignments, tuple(siblings), scope, tops)
+
+    def _taken(self, a: Assignment, side_by_side: bool) -> str:
+        message = f"{self.graph.layers[a.layer].name} is already given a motion"
+        if side_by_side and a.terms[0].graph is None:
+            message += " (name each sibling's graph: 'Left-Arm WAVE, Right-Arm CALL')"
+        return message
+
+    def _overlap(self, one: int, other: int) -> bool:
+        """Whether two layers hold a joint in common (one holds the other, or a file's layers that
+        do not nest share joints)."""
+        tree = self.graph.tree
+        if one == other or tree.is_below(one, other) or tree.is_below(other, one):
+            return True
+        return bool(self.graph.shared_joints(one, other).size)
+
+    def _check_apart(self, a: Assignment, sibling: Assignment) -> None:
+        """Siblings are parts side by side: neither holds the other, and they share no joint."""
+        tree, layers = self.graph.tree, self.graph.layers
+        name, other = layers[a.layer].name, layers[sibling.layer].name
+        why = "siblings after ',' are parts side by side"
+        if tree.is_below(a.layer, sibling.layer):
+            raise _Problem(a.terms[0], f"{name} is inside {other}, its sibling: {why}, neither inside the other")
+        if tree.is_below(sibling.layer, a.layer):
+            raise _Problem(a.terms[0], f"{name} holds {other}, its sibling: {why}, neither inside the other")
+        shared = self.graph.shared_joints(a.layer, sibling.layer)
+        if shared.size:
+            joints = _listed([self.graph.skeleton.names[j] for j in shared[:3]]) + (" ..." if shared.size > 3 else "")
+            raise _Problem(a.terms[0], f"{name} and {other}, its sibling, share joints ({joints}): {why}, apart")
 
     def _rule_one(self, assignments: list[Assignment], notes: list[str]) -> list[Assignment]:
         """Rule 1 ahead of time: a child needs its parent's clip in its graph; narrow the
@@ -296,6 +365,22 @@ class Resolver:
                 notes.append(f"{pname} will not use {', '.join(dropped)}: not in the {lname} graph (rule 1)")
                 out[by_layer[p]] = Assignment(parent.layer, fits, parent.terms, parent.why)
         return out
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """A command's terms placed: every assignment, the sibling groups, and its last level's scope
+    (the layers it could use) and parts (one a ',' item)."""
+
+    assignments: list[Assignment]
+    siblings: tuple[tuple[int, ...], ...]
+    scope: list[int]
+    tops: list[Assignment]
+
+
+def _listed(names: list[str]) -> str:
+    """'A', 'A and B', 'A, B and C'."""
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
 def term_error(command: Command, term: Term | None, message: str, column: int | None = None) -> ScriptError:

@@ -189,24 +189,33 @@ class ScriptRunner:
     def _issue(self) -> None:
         """Send each request whose nearest named ancestor has arrived (or, with the setting
         ``early_children``, has its path and shows a clip the child's graph has: rule 1 holds
-        now, and the child's candidate is chosen for the clip the parent is heading for)."""
+        now, and the child's candidate is chosen for the clip the parent is heading for).
+        Siblings go together, in the frame where every one of them may go."""
         active = self.current
         if active is None:
             return
         named = {a.layer: a for a in active.resolution.assignments}
-        parents = self.graph.tree.parents
+        together = {li: group for group in active.resolution.siblings for li in group}
         text = active.resolution.command.source_text
         for a in active.resolution.assignments:
-            if a.layer in active.outcomes:
+            group = together.get(a.layer, (a.layer,))
+            if a.layer in active.outcomes or not all(self._may_go(named[li], named, active) for li in group):
                 continue
-            p = int(parents[a.layer])
-            while p >= 0 and p not in named:
-                p = int(parents[p])
-            if p >= 0 and (p not in active.outcomes or not self._parent_ready(p, a, active.outcomes[p])):
-                continue
-            outcome = self.controller.request(a.layer, list(a.clips))
-            active.outcomes[a.layer] = outcome
-            self._queued.append((text, a.layer, outcome))
+            if len(group) == 1:
+                outcomes = {a.layer: self.controller.request(a.layer, list(a.clips))}
+            else:
+                outcomes = self.controller.request_together({li: list(named[li].clips) for li in group})
+            for li, outcome in outcomes.items():
+                active.outcomes[li] = outcome
+                self._queued.append((text, li, outcome))
+
+    def _may_go(self, a: Assignment, named: dict[int, Assignment], active: _Active) -> bool:
+        """Whether ``a``'s request may be sent: its nearest named ancestor is ready for it."""
+        parents = self.graph.tree.parents
+        p = int(parents[a.layer])
+        while p >= 0 and p not in named:
+            p = int(parents[p])
+        return p < 0 or (p in active.outcomes and self._parent_ready(p, a, active.outcomes[p]))
 
     def _parent_ready(self, parent: int, child: Assignment, outcome: RequestOutcome) -> bool:
         if self.controller.arrived(parent):

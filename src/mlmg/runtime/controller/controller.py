@@ -14,7 +14,7 @@ through a ``Batch`` (the flat kernel).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -108,6 +108,18 @@ class Controller:
         REFUSED with the reason; a queued one is updated in place when it is settled."""
         state = self.state
         return requests.request(state, state.layer_index(layer), _clip_indices(state, clips))
+
+    def request_together(
+        self, asks: Mapping[str | int, str | int | Sequence[str | int]]
+    ) -> dict[int, RequestOutcome]:
+        """Ask parts side by side (``{"Left-Arm": "WAVE clips", "Right-Arm": ...}``, names or
+        indices) in this one frame, their clips chosen together (``siblings``): each outcome as
+        :meth:`request` gives it, by layer index. A RequestError if two of them nest or share joints."""
+        state = self.state
+        indices = {state.layer_index(layer): _clip_indices(state, clips) for layer, clips in asks.items()}
+        if len(indices) < len(asks):
+            raise RequestError("layers asked together must be different layers")
+        return requests.request_together(state, indices)
 
     def early_fits(self, layer: str | int, clips: str | int | Sequence[str | int]) -> bool:
         """Would a request of part ``layer`` for ``clips`` (as for :meth:`request`), sent now while

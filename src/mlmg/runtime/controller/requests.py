@@ -1,15 +1,17 @@
 """Requests and releases: rule 1 when a request comes, rule 2 (children unwind, deepest first,
-unless their motion fits the new parent clip) before a queued request is planned, and a part's
-wait for its graph's way bounded by a blend-in."""
+unless their motion fits the new parent clip) before a queued request is planned, a part's
+wait for its graph's way bounded by a blend-in, and siblings asked together (``siblings``)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from mlmg.errors import RequestError
 from mlmg.runtime.blend import source_weights
-from mlmg.runtime.controller import modes
+from mlmg.runtime.controller import modes, siblings
 from mlmg.runtime.controller.outcome import Answer, RequestOutcome
 from mlmg.runtime.controller.planning import LOOP_LOOKAHEAD, adopt
 from mlmg.runtime.controller.state import State
@@ -21,6 +23,48 @@ MAX_FADE_IN_WINDOWS = 3.0  # the longest blend-in, in windows
 
 def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
     """Queue ``clips`` (indices) for layer ``li``, or refuse them with the reason."""
+    usable = _usable(state, li, clips)
+    if isinstance(usable, RequestOutcome):
+        return usable
+    return _queue(state, li, _fitting(state, li, usable))
+
+
+def request_together(state: State, asks: Mapping[int, Sequence[int]]) -> dict[int, RequestOutcome]:
+    """Queue each layer's clips in this frame, as :func:`request` would, but with the clips of the
+    layers that are not refused chosen together (``siblings.choose``; with ``child_choice`` "path"
+    each keeps its own). The layers must be parts side by side: a RequestError if one holds
+    another or two share joints."""
+    layers = list(asks)
+    for one, other in itertools.combinations(layers, 2):
+        _apart(state, one, other)
+    out: dict[int, RequestOutcome] = {}
+    usable: dict[int, np.ndarray] = {}
+    for li in layers:
+        found = _usable(state, li, asks[li])
+        if isinstance(found, RequestOutcome):
+            out[li] = found
+        else:
+            usable[li] = found
+    if len(usable) > 1 and state.settings.child_choice == "oms":
+        chosen = siblings.choose(state, usable)
+    else:
+        chosen = {li: _fitting(state, li, u) for li, u in usable.items()}
+    for li, clips in chosen.items():
+        out[li] = _queue(state, li, clips)
+    return {li: out[li] for li in layers}
+
+
+def _apart(state: State, one: int, other: int) -> None:
+    graph = state.graph
+    a, b = graph.layers[one], graph.layers[other]
+    if graph.tree.is_below(one, other) or graph.tree.is_below(other, one):
+        raise RequestError(f"layers asked together must be parts side by side: {a.name} and {b.name} nest")
+    if graph.shared_joints(one, other).size:
+        raise RequestError(f"layers asked together must be parts side by side: {a.name} and {b.name} share joints")
+
+
+def _usable(state: State, li: int, clips: Sequence[int]) -> np.ndarray | RequestOutcome:
+    """The clips of a request that layer ``li``'s graph has, or its refusal (none of them; rule 1)."""
     graph = state.graph
     targets = np.array(sorted(set(clips)), dtype=np.int64)
     lg = graph.layers[li]
@@ -38,7 +82,11 @@ def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
                 f"rule 1: the {graph.layers[lg.parent].name} motion "
                 f"{state.clip_names[parent_clip]!r} is not in the {lg.name} graph",
             )
-        usable = _fitting(state, li, usable)
+    return usable
+
+
+def _queue(state: State, li: int, usable: np.ndarray) -> RequestOutcome:
+    """Make ``usable`` layer ``li``'s waiting request (replacing one that waits)."""
     track = state.tracks[li]
     _settle(track, Answer.WITHDRAWN, "replaced by a later request")
     outcome = RequestOutcome(Answer.QUEUED)
@@ -49,8 +97,9 @@ def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
 
 def _fitting(state: State, li: int, usable: np.ndarray) -> np.ndarray:
     """A part's candidates for a request: with ``child_choice`` "oms" (thesis 5.2) the one that
-    fits the parent's motion (where it is heading) best, ties broken by the global path from here."""
-    if usable.size <= 1 or state.settings.child_choice != "oms":
+    fits the parent's motion (where it is heading) best, ties broken by the global path from here;
+    the root's are all its candidates."""
+    if li == state.root or usable.size <= 1 or state.settings.child_choice != "oms":
         return usable
     lg = state.graph.layers[li]
     fit = lg.oms[state.destination(lg.parent), usable]
