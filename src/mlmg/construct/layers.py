@@ -1,6 +1,6 @@
 """Build every layer's graph from one loaded project: forward kinematics once, then per layer the
 steps :func:`_build_layer` names in order: scan, threshold, bridges, transitions, pruning, paths,
-diagnostics, OMS."""
+diagnostics, OMS; then the plausibility of every child layer's pairs (its own phase)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from mlmg.construct.coverage import Connector, Layout, bridges_of, coverage_curv
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.plan import scan_options
+from mlmg.construct.plausibility import measure_plausibility
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule, figure_height
 from mlmg.errors import BuildError
@@ -44,7 +45,7 @@ def build_multilayer(
         clock = _Clock()
         layers.append(_build_layer(project, li, clouds, height, clock, progress, executor, cache))
         timings[layer.name] = clock.seconds
-    return MultiLayerGraph(
+    graph = MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,
         clips=project.clips,
@@ -61,6 +62,10 @@ def build_multilayer(
         },
         feet=FootData.from_clips(project.skeleton, project.clips, positions),
     )
+    t0 = time.perf_counter()
+    measure_plausibility(graph, positions, height)
+    graph.build_info["plausibility_seconds"] = time.perf_counter() - t0
+    return graph
 
 
 def _build_layer(

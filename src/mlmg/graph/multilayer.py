@@ -15,6 +15,7 @@ from mlmg.graph.feet import FootData
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
+from mlmg.graph.plausibility import Plausibility
 from mlmg.graph.transitions import TransitionTable
 from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
@@ -24,7 +25,7 @@ from mlmg.names import NameIndex
 
 # build_info entries that are wall-clock times: kept in memory for the build's report, never in
 # the file, so the same build gives the same bytes
-TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
+TIMINGS = frozenset({"fk_seconds", "layers", "seconds", "plausibility_seconds"})
 # transition columns the file leaves out: a transition's nodes (trans_src, trans_dst) give them
 NODE_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")
 
@@ -67,6 +68,7 @@ class LayerGraph:
     level: MotionLevel
     oms: np.ndarray
     connectivity: Connectivity | None = None  # None in files from before it was recorded
+    plausibility: Plausibility | None = None  # child layers; None in files before schema 4 and for the root
 
     @property
     def name(self) -> str:
@@ -188,6 +190,9 @@ class MultiLayerGraph:
             if lg.connectivity is not None:
                 layer_meta["connectivity"] = lg.connectivity.to_meta()
                 arrays[prefix + "connectivity_curve"] = lg.connectivity.curve
+            if lg.plausibility is not None:
+                layer_meta["plausibility"] = lg.plausibility.to_meta()
+                arrays.update(lg.plausibility.arrays(prefix))
             layers_meta.append(layer_meta)
         meta = {
             "name": self.name,
@@ -290,6 +295,11 @@ class MultiLayerGraph:
                     connectivity=(
                         Connectivity.from_meta(lm["connectivity"], arrays[prefix + "connectivity_curve"])
                         if "connectivity" in lm
+                        else None
+                    ),
+                    plausibility=(
+                        Plausibility.from_parts(lm["plausibility"], arrays, prefix, len(clips))
+                        if "plausibility" in lm
                         else None
                     ),
                 )

@@ -9,8 +9,9 @@ uncompressed, each entry padded (an extra field in its local header) so the arra
 on a 64-byte boundary: a loaded graph's arrays are read-only views of one memory map of the file,
 so opening a large graph reads no more than the checksums need and holds only the pages the run
 time touches. The bytes are a function of the graph only (fixed entry dates and order, no
-timings), so the same build gives the same file. Schema 1 and 2 files still load (their
-compressed arrays are read; schema 1 clips have no source or channel table).
+timings), so the same build gives the same file. Schema 4 adds each child layer's plausibility
+table (``graph/plausibility.py``). Schema 1 to 3 files still load (their compressed arrays are
+read; schema 1 clips have no source or channel table; before schema 4 no pair is flagged).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from mlmg.graph.validate import PartsError, array_limits, check_meta
 from mlmg.names import shortened
 
 FORMAT = "mlmg-graph"
-SCHEMA = 3
+SCHEMA = 4
 MANIFEST = "manifest.json"
 META = "meta.json"
 ALIGN = 64

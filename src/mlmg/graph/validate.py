@@ -16,6 +16,7 @@ import numpy as np
 
 from mlmg.errors import MlmgError
 from mlmg.graph.layer_tree import LayerTree
+from mlmg.graph.plausibility import MEASURES
 from mlmg.motion.axes import UP_AXES
 from mlmg.motion.bvh import MAX_COORDINATE
 from mlmg.motion.feet import find_legs
@@ -255,6 +256,7 @@ def array_limits(meta: dict, frames: int) -> dict[str, int]:
         "trans_src": transitions, "trans_dst": transitions, "level_cost": square, "level_cost_pairs": 2 * square,
         "level_cost_values": square, "level_dist": square, "level_pred": square, "oms": square,
         "coverage_before": clips, "coverage_after": clips, "connectivity_curve": 3 * (transitions + 1),
+        "plausibility_pairs": 2 * square, "plausibility_depths": len(MEASURES) * square,
         **{f"transitions/{c}": transitions for c in (*FLOAT_COLUMNS, *INDEX_COLUMNS)},
     }
     for i in range(len(meta["layers"])):
@@ -395,6 +397,8 @@ def _check_layer_meta(meta: dict, i: int, n_clips: int) -> None:
             _int(block, key, f"{where}.{stats}", 0, 1 << 62)
     if "connectivity" in lm:
         _check_connectivity(lm["connectivity"], where, n_clips)
+    if "plausibility" in lm:
+        _check_plausibility_meta(lm["plausibility"], where)
 
 
 def _check_layer(
@@ -422,6 +426,11 @@ def _check_layer(
     _finite(_array(arrays, p + "oms", "f", (n_clips, n_clips)), p + "oms", allow_inf=True)
     if "connectivity" in meta["layers"][i]:
         _finite(_array(arrays, p + "connectivity_curve", "f", (None, 3)), p + "connectivity_curve", least=0.0)
+    if "plausibility" in meta["layers"][i]:
+        pairs = _array(arrays, p + "plausibility_pairs", "i", (2, None))
+        _in_range(pairs, 0, n_clips, p + "plausibility_pairs", "clips")
+        depths = _array(arrays, p + "plausibility_depths", "f", (pairs.shape[1], len(MEASURES)))
+        _finite(depths, p + "plausibility_depths", least=0.0)
     return joints
 
 
@@ -485,6 +494,16 @@ def _check_level(arrays: dict[str, np.ndarray], p: str, n_clips: int) -> None:
     if (step != rows).any():
         a, b = np.argwhere(step != rows)[0]
         raise PartsError(f"array {p}level_pred: the path from clip {a} to clip {b} never gets back to clip {a}")
+
+
+def _check_plausibility_meta(block: object, where: str) -> None:
+    """A child layer's plausibility bounds (one per measure, each above 0) and its samples per clip."""
+    where += ".plausibility"
+    bounds = _list(block, "bounds", where, size=len(MEASURES))
+    if not all(_is_number(b) and math.isfinite(b) and b > 0 for b in bounds):
+        raise PartsError(f"{where}.bounds is {_show(bounds)}, not {len(MEASURES)} finite numbers above 0 "
+                         f"({', '.join(MEASURES)})")
+    _int(block, "samples", where, 1, MAX_SEGMENT)
 
 
 def _check_connectivity(conn: object, where: str, n_clips: int) -> None:

@@ -16,9 +16,19 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.ndimage import uniform_filter1d
 
 Alignment = tuple[float, float, float]
 IDENTITY: Alignment = (0.0, 0.0, 0.0)
+HEADING_SMOOTHING_SECONDS = 1.0
+
+
+def smoothed_heading(yaw: np.ndarray, fps: float) -> np.ndarray:
+    """Where a clip's body is heading per frame: the pelvis' yaw (radians) unwrapped and averaged
+    over about a second, so a walking pelvis' twist every step does not count. The splice turns a
+    part by it at run time, the build's plausibility phase alike."""
+    size = max(1, int(round(HEADING_SMOOTHING_SECONDS * fps)))
+    return uniform_filter1d(np.unwrap(yaw), size=size, mode="nearest")
 
 
 def rotate_y(points: np.ndarray, theta: float) -> np.ndarray:

@@ -14,14 +14,13 @@ from collections.abc import Sequence
 from functools import cached_property
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 from scipy.spatial.transform import Rotation
 
 from mlmg.motion import quat
+from mlmg.motion.alignment import smoothed_heading
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import with_ancestors, world_transforms
 
-HEADING_SMOOTHING_SECONDS = 1.0
 MIN_PERIOD_SECONDS, MAX_PERIOD_SECONDS = 0.3, 3.0
 PERIODIC_CORRELATION = 0.5
 
@@ -50,9 +49,7 @@ class ClipRhythm:
     @cached_property
     def heading(self) -> np.ndarray:
         """Smoothed yaw (radians) of the pelvis per frame."""
-        yaw = np.unwrap(quat.yaw(self.world_quats(self.pelvis)))
-        size = max(1, int(round(HEADING_SMOOTHING_SECONDS * self.clip.fps)))
-        return uniform_filter1d(yaw, size=size, mode="nearest")
+        return smoothed_heading(quat.yaw(self.world_quats(self.pelvis)), self.clip.fps)
 
     @cached_property
     def period(self) -> float | None:
