@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mlmg.graph.plausibility import MEASURE_WORDS
 from mlmg.runtime.blend import source_weights
 from mlmg.runtime.controller import modes
 from mlmg.runtime.controller.outcome import Answer, RequestOutcome
@@ -38,13 +39,32 @@ def request(state: State, li: int, clips: Sequence[int]) -> RequestOutcome:
                 f"rule 1: the {graph.layers[lg.parent].name} motion "
                 f"{state.clip_names[parent_clip]!r} is not in the {lg.name} graph",
             )
-        usable = _fitting(state, li, usable)
+        usable = _fitting(state, li, plausible(state, li, usable, log=True))
     track = state.tracks[li]
     _settle(track, Answer.WITHDRAWN, "replaced by a later request")
     outcome = RequestOutcome(Answer.QUEUED)
     track.pending = Pending(usable, state.time, outcome)
     state.log(li, "request", ", ".join(state.clip_names[c] for c in usable))
     return outcome
+
+
+def plausible(state: State, li: int, usable: np.ndarray, *, log: bool = False) -> np.ndarray:
+    """A part's candidates less those the build flagged over the clip its parent is heading for
+    (``graph/plausibility.py``); when every one is flagged, the least bad, with an "implausible"
+    event saying so (``log``)."""
+    table = state.graph.layers[li].plausibility
+    if table is None or not state.settings.avoid_implausible or usable.size == 0:
+        return usable
+    parent = state.destination(state.graph.layers[li].parent)
+    badness = table.badness[parent, usable]
+    if (badness <= 1.0).any():
+        return usable[badness <= 1.0]
+    least = int(usable[np.argmin(badness)])
+    if log:
+        measure, depth = table.worst_measure(parent, least)
+        state.log(li, "implausible", f"every candidate is flagged over {state.clip_names[parent]}; "
+                  f"{state.clip_names[least]} the least ({MEASURE_WORDS[measure]}, {depth:.1f} deep)")
+    return np.array([least])
 
 
 def _fitting(state: State, li: int, usable: np.ndarray) -> np.ndarray:
@@ -84,7 +104,7 @@ def early_fits(state: State, li: int, clips: Sequence[int]) -> bool:
     usable = usable[np.isin(usable, present)]
     if landing not in present or usable.size == 0:
         return True
-    targets = _fitting(state, li, usable)
+    targets = _fitting(state, li, plausible(state, li, usable))
     search = state.searches[li]
     now = search.plan(*state.effective(li), targets)
     if now is None:
@@ -202,6 +222,8 @@ def _unwind(state: State, busy: list[int], targets: np.ndarray) -> None:
             parent_now = state.effective(lg.parent)[0]
             fit_now = lg.oms[own, parent_now]
             fits = lg.oms[own, targets] <= state.settings.keep_oms_bound * fit_now
+            if lg.plausibility is not None and state.settings.avoid_implausible:  # and looks right over them
+                fits &= lg.plausibility.badness[targets, own] <= 1.0
             if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(fits):
                 kept.add(c)
     state.kept = frozenset(kept)

@@ -92,6 +92,7 @@ class Settings:
     foot_lock: bool = True  # planted feet stay put through transitions, blends and layers (two-bone IK)
     sync_blend: bool = True  # a returning part blends into its parent as soon as a transition would be good
     child_choice: str = "oms"  # or "path": a child takes the nearest candidate, ignoring OMS (thesis baseline)
+    avoid_implausible: bool = True  # a child avoids clips the build flagged over its parent's (plausibility)
     early_children: bool = True  # a script's child request goes out once its parent has a path (if no rougher)
     early_start: bool = False  # a request's last transition may start early, within its basin (basin.py)
 

@@ -1,0 +1,132 @@
+"""The build's plausibility of a part's clip over a parent's clip: a pair made to look wrong is
+flagged and the run time avoids it; the table survives the file."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mlmg.construct.plausibility import Capsules, measure_plausibility, segment_distance
+from mlmg.graph.store import load_graph, save_graph
+from mlmg.motion.clip import Clip
+from mlmg.motion.skeleton import forward_kinematics
+from mlmg.runtime.controller import Controller, Settings
+
+BODY = "walk_normal"
+
+
+def _turn_onto(rot: np.ndarray, bone: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """World rotations (F, 3, 3) turned the least way that takes their ``bone`` (F, 3, local)
+    onto the world direction ``want`` (F, 3)."""
+    have = np.einsum("fab,fb->fa", rot, bone)
+    have /= np.linalg.norm(have, axis=1, keepdims=True)
+    want = want / np.linalg.norm(want, axis=1, keepdims=True)
+    axis = np.cross(have, want)
+    angle = np.arctan2(np.linalg.norm(axis, axis=1), np.einsum("fa,fa->f", have, want))
+    axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+    return Rotation.from_rotvec(axis * angle[:, None]).as_matrix() @ rot
+
+
+def hand_into_chest(clip: Clip) -> Clip:
+    """``clip`` with its left arm bent so that the wrist sits on the chest's axis, halfway up from
+    the chest joint to the neck, every frame (the elbow below the line from shoulder to there)."""
+    sk = clip.skeleton
+    sh, el, wr, chest, neck = (sk.index(n) for n in ("UpperArm_L", "LowerArm_L", "Hand_L", "Chest", "Neck"))
+    rot, pos = forward_kinematics(sk, clip.rotations, clip.translations)
+    target = 0.5 * (pos[:, chest] + pos[:, neck])
+    upper, fore = (np.linalg.norm(clip.translations[0, j]) for j in (el, wr))
+    d = target - pos[:, sh]
+    dist = np.linalg.norm(d, axis=1, keepdims=True)
+    along = (upper**2 - fore**2 + dist**2) / (2 * dist)
+    down = np.array([0.0, -1.0, 0.0]) - (d @ np.array([0.0, -1.0, 0.0]))[:, None] * d / dist**2
+    down /= np.linalg.norm(down, axis=1, keepdims=True)
+    elbow = pos[:, sh] + along * d / dist + np.sqrt(np.maximum(upper**2 - along**2, 0.0)) * down
+    upper_rot = _turn_onto(rot[:, sh], clip.translations[:, el], elbow - pos[:, sh])
+    fore_rot = _turn_onto(upper_rot @ Rotation.from_quat(clip.rotations[:, el]).as_matrix(),
+                          clip.translations[:, wr], target - elbow)
+    local = clip.rotations.copy()
+    local[:, sh] = Rotation.from_matrix(np.swapaxes(rot[:, int(sk.parents[sh])], 1, 2) @ upper_rot).as_quat()
+    local[:, el] = Rotation.from_matrix(np.swapaxes(upper_rot, 1, 2) @ fore_rot).as_quat()
+    return replace(clip, rotations=local, channel_values=None)
+
+
+@pytest.fixture(scope="module")
+def edited(sample_graph):
+    """The sample graph with the Left-Arm candidate that fits walk_normal best by OMS given a hand
+    through the chest, measured again; returns the graph, that clip and the runner-up."""
+    graph = replace(sample_graph, clips=list(sample_graph.clips), layers=[replace(lg) for lg in sample_graph.layers])
+    lg = graph.layers[graph.layer_index("Left-Arm")]
+    body = graph.clip_index(BODY)
+    candidates = [int(c) for c in lg.graph.clips_present() if c != body and lg.plausibility.badness[body, c] <= 1]
+    bad, good = sorted(candidates, key=lambda c: lg.oms[body, c])[:2]
+    graph.clips[bad] = hand_into_chest(graph.clips[bad])
+    measure_plausibility(graph, [c.positions() for c in graph.clips], graph.layers[0].connectivity.height)
+    return graph, bad, good
+
+
+def test_the_edit_puts_the_wrist_on_the_chest(edited):
+    graph, bad, _ = edited
+    clip = graph.clips[bad]
+    sk = clip.skeleton
+    _, pos = forward_kinematics(sk, clip.rotations, clip.translations)
+    target = 0.5 * (pos[:, sk.index("Chest")] + pos[:, sk.index("Neck")])
+    assert np.abs(pos[:, sk.index("Hand_L")] - target).max() < 0.5
+
+
+def test_a_hand_through_the_chest_is_flagged_as_a_hand_in_the_torso(edited):
+    graph, bad, good = edited
+    table = graph.layers[graph.layer_index("Left-Arm")].plausibility
+    body = graph.clip_index(BODY)
+    measure, depth = table.worst_measure(body, bad)
+    assert table.badness[body, bad] > 1.0
+    assert measure == "hand"
+    capsules = Capsules.of(graph.skeleton, graph.clips[0].positions(), graph.layers[0].connectivity.height)
+    assert depth > 0.9 * capsules.radii[capsules.trunk].max()  # the wrist on the torso's axis
+    assert table.badness[body, good] <= 1.0
+
+
+def test_the_run_time_avoids_the_flagged_clip_the_oms_would_choose(edited):
+    graph, bad, good = edited
+    chosen = {}
+    for avoid in (True, False):
+        controller = Controller(graph, start=BODY, settings=Settings(avoid_implausible=avoid))
+        controller.request("Left-Arm", [bad, good])
+        chosen[avoid] = controller.tracks[graph.layer_index("Left-Arm")].pending.targets.tolist()
+    assert chosen == {True: [good], False: [bad]}
+
+
+def test_with_only_flagged_clips_the_least_bad_plays_and_an_event_says_so(edited):
+    graph, bad, _ = edited
+    controller = Controller(graph, start=BODY)
+    controller.request("Left-Arm", [bad])
+    events = [e for e in controller.state.events if e.event == "implausible"]
+    assert controller.tracks[graph.layer_index("Left-Arm")].pending.targets.tolist() == [bad]
+    assert len(events) == 1
+    assert f"{graph.clip_names[bad]} the least (a hand into the torso or head" in events[0].detail
+
+
+def test_the_table_round_trips_through_the_file(sample_graph_path, tmp_path):
+    graph = load_graph(sample_graph_path)
+    save_graph(graph, tmp_path / "again.mlmg")
+    again = load_graph(tmp_path / "again.mlmg")
+    for a, b in zip(graph.layers, again.layers, strict=True):
+        assert (a.plausibility is None) == (b.plausibility is None) == (a.parent < 0)
+        if a.parent >= 0:
+            np.testing.assert_array_equal(a.plausibility.pairs, b.plausibility.pairs)
+            np.testing.assert_array_equal(a.plausibility.depths, b.plausibility.depths)
+            np.testing.assert_array_equal(a.plausibility.bounds, b.plausibility.bounds)
+
+
+def test_segment_distance_matches_a_dense_search():
+    rng = np.random.default_rng(3)
+    p1, q1, p2, q2 = rng.normal(size=(4, 200, 3))
+    got = segment_distance(*(tuple(x.T) for x in (p1, q1, p2, q2)))
+    t = np.linspace(0.0, 1.0, 401)
+    a = p1[:, None] + (q1 - p1)[:, None] * t[None, :, None]
+    b = p2[:, None] + (q2 - p2)[:, None] * t[None, :, None]
+    dense = np.linalg.norm(a[:, :, None] - b[:, None], axis=-1).min(axis=(1, 2))
+    assert np.all(got <= dense + 1e-9)
+    assert np.all(dense - got < 0.02)
