@@ -78,6 +78,9 @@ EDITS: dict[str, Callable[[dict, dict], None]] = {
     "clip-name-twice": _meta(lambda m: m["clips"][1].update(name=m["clips"][0]["name"].upper())),
     "layer-name-twice": _meta(lambda m: m["layers"][1].update(name=m["layers"][0]["name"])),
     "position-1e200": _set("clips/translations", (0, 0, 0), 1e200),
+    "plausibility-nan": _set("layers/2/plausibility_depths", (0, 1), np.nan),
+    "plausibility-clip": _set("layers/2/plausibility_pairs", (1, 0), 21),
+    "plausibility-bound-zero": _meta(lambda m: m["layers"][2]["plausibility"].update(bounds=[1.0, 0.0, 1.0])),
 }
 # generated .mlmg cases of a size measured in hundreds of MB once unpacked (entry, its .npy header's
 # shape and the array it replaces): deflated zeros, checksums right

@@ -9,11 +9,19 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mlmg.construct.plausibility import Capsules, measure_plausibility, segment_distance
+from mlmg.construct.plausibility import (
+    Capsules,
+    ClipSamples,
+    LayerPoses,
+    measure_plausibility,
+    segment_distance,
+)
 from mlmg.graph.store import load_graph, save_graph
+from mlmg.motion.alignment import rotate_y
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller, Settings
+from mlmg.runtime.splice import ClipRhythm, posture_rotation
 
 BODY = "walk_normal"
 
@@ -130,3 +138,34 @@ def test_segment_distance_matches_a_dense_search():
     dense = np.linalg.norm(a[:, :, None] - b[:, None], axis=-1).min(axis=(1, 2))
     assert np.all(got <= dense + 1e-9)
     assert np.all(dense - got < 0.02)
+
+
+def test_a_composed_pose_is_the_run_times_splice(sample_graph):
+    """The build composes a pair as the run time's posture splice does: the part's joints from
+    the part clip, its root turned by the two clips' headings under the parent's attachment."""
+    graph = sample_graph
+    sk = graph.skeleton
+    li = graph.layer_index("Left-Arm")
+    height = graph.layers[0].connectivity.height
+    positions = [c.positions() for c in graph.clips]
+    capsules = Capsules.of(sk, positions[0], height)
+    samples = ClipSamples.of(graph, positions, capsules, height)
+    poses = LayerPoses(graph, li, samples, capsules)
+    parent, part = graph.clip_index(BODY), graph.clip_index("bye_normal")
+    f, g = 3, 5
+    mine = poses.compose(np.array([parent]), np.array([part]))[0, f, g, : sk.n_joints]
+
+    pf, pg = int(samples.frames[parent][f]), int(samples.frames[part][g])
+    joints = list(graph.layers[li].layer.joints)
+    root = joints[0]
+    body, arm = graph.clips[parent], graph.clips[part]
+    rot, trans = body.rotations[pf].copy(), body.translations[pf].copy()
+    rot[joints], trans[joints] = arm.rotations[pg][joints], arm.translations[pg][joints]
+    world_rot, _ = forward_kinematics(sk, rot[None], trans[None])
+    attach = Rotation.from_matrix(world_rot[0, int(sk.parents[root])]).as_quat()
+    rhythm_body, rhythm_arm = ClipRhythm(body, [root]), ClipRhythm(arm, [root])
+    rot[root] = posture_rotation(rhythm_arm, pg, root, attach, float(rhythm_body.heading[pf]))
+    _, runtime = forward_kinematics(sk, rot[None], trans[None])
+    at = runtime[0, root] * np.array([1.0, 0.0, 1.0])
+    theirs = rotate_y(runtime[0] - at, -float(rhythm_body.heading[pf]))
+    np.testing.assert_allclose(mine, theirs, atol=1e-6 * height)

@@ -12,6 +12,7 @@ from rich.tree import Tree
 
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.graph.plausibility import MEASURE_WORDS, MEASURES
 from mlmg.names import plain
 from mlmg.project import Project
 from mlmg.runtime.controller import Settings
@@ -122,7 +123,33 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
                 rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
         more = " ..." if len(rows) > 8 else ""
         console.print(Text.assemble((plain(lg.name), "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))
+    print_plausibility(graph, console)
     print_connectivity(graph, console)
+
+
+def print_plausibility(graph: MultiLayerGraph, console: Console, worst: int = 5) -> None:
+    """Per child layer, how many of the (parent clip, part clip) pairs it can play the build
+    flagged as implausible, by measure, and the worst of them (the run time avoids them)."""
+    names = [plain(n) for n in graph.clip_names]
+    for lg in graph.layers:
+        if lg.parent < 0:
+            continue
+        table = lg.plausibility
+        head = Text.assemble((plain(lg.name), "bold"), " plausibility:")
+        if table is None:
+            console.print(head, "not measured (a file from before schema 4: rebuild it to have it)")
+            continue
+        ratios, flagged = table.ratios, table.flagged
+        counts = ", ".join(f"{m} {int(n)}" for m, n in zip(MEASURES, (ratios > 1.0).sum(axis=0), strict=True))
+        bounds = " / ".join(f"{b:.1f}" for b in table.bounds)
+        order = np.argsort(-ratios.max(axis=1), kind="stable")[: min(worst, int(flagged.sum()))]
+        shown = []
+        for i in order.tolist():
+            m = int(np.argmax(ratios[i]))
+            parent, part = (int(x) for x in table.pairs[:, i])
+            shown.append(f"{names[parent]} + {names[part]} ({MEASURE_WORDS[MEASURES[m]]}, {table.depths[i, m]:.1f})")
+        console.print(head, f"{int(flagged.sum())} of {flagged.size} (parent clip + part clip) pairs flagged "
+                      f"({counts}; bounds {bounds})" + (": worst " + "; ".join(shown) if shown else ""))
 
 
 def _at(graph: MultiLayerGraph, clip: int, frame: int) -> str:

@@ -264,14 +264,26 @@ def plot_oms(
         if np.isfinite(off[r]).any():
             c = int(np.argmin(off[r]))
             ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, edgecolor="#00e5ff", lw=1.8))
+    flagged = _flagged_cells(lg, members)
+    rows, cols = np.nonzero(flagged)
+    ax.plot(cols, rows, linestyle="none", marker="x", color="#ff2d55", markersize=max(3.0, 0.55 * 72 * cell),
+            markeredgewidth=1.4)
     ax.set_title(
         f"{lg.name}: Overall Motion Similarity, {graph.oms_segment}-frame segments, {n} clips\n"
         "lower = more similar; cyan box = best match per row (diagonal"
         + (", in italics," if n <= _MAX_ANNOTATED else "")
-        + " left out)",
+        + " left out)"
+        + ("" if lg.plausibility is None else f"; red x = looks implausible ({rows.size} pairs, avoided at run time)"),
         fontsize=10,
     )
     return save_figure(fig, out)
+
+
+def _flagged_cells(lg: LayerGraph, members: np.ndarray) -> np.ndarray:
+    """The OMS table's cells (parent's clip, candidate) whose pair the build flagged as implausible."""
+    if lg.plausibility is None:
+        return np.zeros((members.size, members.size), dtype=bool)
+    return lg.plausibility.badness[np.ix_(members, members)] > 1.0
 
 
 # --------------------------------------------------------------------------------------------
