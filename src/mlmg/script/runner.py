@@ -167,6 +167,7 @@ class ScriptRunner:
 
     def _start(self, resolution: Resolution) -> None:
         self.current = _Active(resolution)
+        self.controller.state.log(self.graph.root_layer, "command", resolution.command.source_text)  # a timeline flag
         self._set_goal(resolution)
         for li in resolution.releases:
             if self.controller.active(li):

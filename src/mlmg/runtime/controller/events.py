@@ -9,10 +9,15 @@ from dataclasses import dataclass
 from itertools import islice
 from typing import overload
 
+_OPTIONAL = {"detail": "", "to": "", "blend": 0.0}  # left out of an event's dict when they are this
+
 
 @dataclass
 class Event:
-    """One line of the run log: motion time, layer, clip, frame and what happened."""
+    """One line of the run log: motion time, layer, clip, frame and what happened. A blend's
+    start also says how many seconds it lasts from here (``blend``), and a transition's the clip
+    it goes to (``to``), which the layer shows from the blend's end on: the timeline's lanes
+    (mlmg.apps.timeline) are made from these alone."""
 
     time: float
     layer: str
@@ -20,9 +25,11 @@ class Event:
     frame: int
     event: str
     detail: str = ""
+    to: str = ""
+    blend: float = 0.0
 
     def as_dict(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if v != "" or k != "detail"}
+        return {k: v for k, v in self.__dict__.items() if k not in _OPTIONAL or v != _OPTIONAL[k]}
 
 
 class EventLog:

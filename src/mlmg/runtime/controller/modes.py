@@ -51,7 +51,7 @@ def start_fade(state: State, track: Track, why: str, event: str = "forced-blend"
     track.fade_t = 0
     state.fades.append((state.n_steps, track.layer, state.window))  # shown from this step's frame on
     track.plan = []
-    state.log(track.layer, event, why)
+    state.log(track.layer, event, why, blend_frames=state.window)
 
 
 def start_fade_in(state: State, track: Track, clip: int, frame: int, frames: int, why: str) -> None:
@@ -60,7 +60,7 @@ def start_fade_in(state: State, track: Track, clip: int, frame: int, frames: int
     track.mode, track.clip, track.frame, track.rate = Mode.FADE_IN, clip, float(frame), 1.0
     track.plan, track.home, track.arrived, track.fade_frames = [], clip, False, frames
     state.fades.append((state.n_steps, track.layer, frames))
-    state.log(track.layer, "fade-in", why)
+    state.log(track.layer, "fade-in", why, blend_frames=frames)
     # requests are handled before the tracks advance: this step's advance brings the blend to its
     # first frame (0), and ``frame`` is the first the layer shows
     track.frame, track.fade_t = float(frame - 1), -1

@@ -97,10 +97,11 @@ def _start_blend(state: State, track: Track, e: int, offset: int = 0, skip: int 
     state.taken.append((state.n_steps - skip, li, e))  # when its first frame showed
     state.taken_rms.append(rms)
     state.taken_frames.append(frames)
-    dst = state.clip_names[int(t.dst_clip[e])]
+    to = int(t.dst_clip[e])
     ahead = f", {-offset} frames early" if early and offset else ""
     longer = f", blended over {frames} frames" if frames > state.window else ""
-    state.log(li, "transition", f"to {dst} frame {int(t.dst_frame[e]) + offset + frames}, rms {rms:.2f}{ahead}{longer}")
+    detail = f"to {state.clip_names[to]} frame {int(t.dst_frame[e]) + offset + frames}, rms {rms:.2f}{ahead}{longer}"
+    state.log(li, "transition", detail, to=to, blend_frames=frames - skip)
 
 
 def _advance_blend(state: State, track: Track) -> None:

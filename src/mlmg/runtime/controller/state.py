@@ -129,11 +129,13 @@ class State:
         track = self.owner(li)
         return track.home if track.mode is Mode.PLAY and track.home >= 0 else track.clip
 
-    def log(self, li: int, event: str, detail: str = "") -> None:
+    def log(self, li: int, event: str, detail: str = "", *, to: int = -1, blend_frames: int = 0) -> None:
+        """Log ``event`` of layer ``li`` now; a blend's start gives its length from this frame on
+        (``blend_frames``) and a transition the clip it goes to (``to``)."""
         clip, frame = self.effective(li)
-        self.events.append(
-            Event(round(self.time, 4), self.graph.layers[li].name, self.clip_names[clip], int(frame), event, detail)
-        )
+        name, blend = self.clip_names[to] if to >= 0 else "", round(blend_frames / self.fps, 4)
+        self.events.append(Event(round(self.time, 4), self.graph.layers[li].name, self.clip_names[clip], int(frame),
+                                 event, detail, name, blend))  # fmt: skip
 
     def layer_index(self, layer: str | int) -> int:
         """A layer by name (any case) or index; a RequestError for an index out of range."""
