@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mlmg.apps.timeline import events_document
 from mlmg.fileio import atomic_write_files
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.bvh import format_bvh
@@ -29,6 +30,7 @@ class RunResult:
     cut_short: str | None  # what the run's time limit left unplayed, if anything
     explanations: list[str]  # one per distinct command
     source_foot_skating: float
+    layers: list[tuple[str, int]]  # (name, parent index): the timeline's lanes
 
     @property
     def problems(self) -> list[str]:
@@ -81,6 +83,7 @@ def run_script(
         cut_short=runner.cut_short,
         explanations=_explanations(graph, resolutions),
         source_foot_skating=source_foot_skating(graph.skeleton, graph.clips, controller.frames_played),
+        layers=[(lg.name, lg.parent) for lg in graph.layers],
     )
 
 
@@ -104,12 +107,13 @@ def write_run(result: RunResult, path: str | Path, *, gltf_scale: float = 1.0) -
     and, beside it, ``NAME.events.json``, as a pair (both or neither); returns the events path."""
     path = Path(path)
     events_path = events_path_of(path)
-    payload = {
-        "metrics": result.metrics.as_dict(),
-        "source_foot_skating_ratio": round(result.source_foot_skating, 4),
-        "problems": result.problems,
-        "events": result.events,
-    }
+    clip = result.clip
+    payload = events_document(
+        result.layers, clip.fps, clip.n_frames / clip.fps, result.events,
+        metrics=result.metrics.as_dict(),
+        source_foot_skating_ratio=round(result.source_foot_skating, 4),
+        problems=result.problems,
+    )  # fmt: skip
     events = json.dumps(payload, indent=1).encode("utf-8")
     suffix = path.suffix.lower()
     if suffix in GLTF_SUFFIXES:

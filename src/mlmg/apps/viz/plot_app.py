@@ -15,7 +15,8 @@ from rich.console import Console
 from mlmg.apps.errors import user_errors
 
 plot_app = typer.Typer(
-    help="Pictures of a built graph: distance heatmaps, OMS tables, motion-level graphs, connectivity (PNG).",
+    help="Pictures of a built graph (distance heatmaps, OMS tables, motion-level graphs, connectivity), of a BVH "
+    "file's feet and of a run's timeline (PNG).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -100,3 +101,16 @@ def feet(
     from mlmg.motion.bvh import load_bvh
 
     console.print(f"wrote {plot_feet(upright(load_bvh(bvh_path)), output)}")
+
+
+@plot_app.command()
+@user_errors
+def timeline(
+    events_path: Annotated[Path, typer.Argument(metavar="EVENTS", help="A run's NAME.events.json (from mlmg run).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("timeline.png"),
+) -> None:
+    """One lane per layer: the clip it played over time, its blends, the commands as flags."""
+    from mlmg.apps.timeline import read_timeline
+    from mlmg.apps.viz.timeline import plot_timeline
+
+    console.print(f"wrote {plot_timeline(read_timeline(events_path), output, title=events_path.name)}")
