@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import re
 import shlex
-import shutil
 import subprocess
 import sys
 import zipfile
 from html.parser import HTMLParser
 
+import guide_check
 import pytest
-from conftest import REPO, sample_files
+from conftest import REPO
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -69,23 +69,19 @@ def test_the_format_page_names_every_entry_of_a_saved_graph(sample_graph_path):
     assert not missing, f"docs/format.md does not describe {sorted(set(missing))}"
 
 
-def test_the_own_clips_guide_shows_what_init_build_and_info_print(tmp_path, monkeypatch):
-    """The guide's walkthrough on the sample clips copied as one's own: the lines it shows for
-    `mlmg info` of a clip and `mlmg init`, and `mlmg info` of the built graph's layer summary."""
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "clips").mkdir()
-    for f in sample_files():
-        shutil.copy(f, tmp_path / "clips" / f.name)
-    env = {"COLUMNS": "300"}
-    (_, console), (_, info_block) = blocks("guide.md", "console")[0], blocks("guide.md", "text")[0]
-    shown = [line for line in console.splitlines() if not line.startswith(("$", "..."))]
-    clip_info = CliRunner().invoke(app, ["info", "clips/dataset-1_walk_normal_001.bvh"], env=env)
-    init = CliRunner().invoke(app, ["init", "clips", "-o", "my.toml"], env=env)
-    assert clip_info.exit_code == 0 and init.exit_code == 0
-    assert shown == clip_info.output.splitlines()[-3:] + init.output.splitlines()
-    assert CliRunner().invoke(app, ["build", "my.toml", "-o", "my.mlmg"], env=env).exit_code == 0
-    graph_info = CliRunner().invoke(app, ["info", "my.mlmg"], env=env).output.splitlines()
-    assert info_block.splitlines() == graph_info[: len(info_block.splitlines())]
+@pytest.mark.long
+def test_the_guide_followed_word_for_word_prints_what_it_shows(tmp_path):
+    """Every command of docs/guide.md, run in order in an empty folder (tests/guide_check.py), prints
+    what the guide shows, and the prose names no command the check does not run."""
+    assert guide_check.check(tmp_path) == []
+
+
+def test_the_guide_check_finds_a_difference_and_a_command_it_does_not_run(tmp_path):
+    page = "Run `mlmg explain x.mlmg WALK`.\n\n```console\n$ mlmg --version\nmlmg 0.0.0-never\n...\n```\n"
+    problems = guide_check.check(tmp_path, page)
+    assert len(problems) == 2
+    assert problems[0].startswith("docs/guide.md:4: $ mlmg --version (exit 0)\n") and "+mlmg " in problems[0]
+    assert problems[1] == "docs/guide.md: `mlmg explain x.mlmg WALK` is in the prose but no console block runs it"
 
 
 def test_the_architecture_page_places_every_module_in_its_stage():
