@@ -4,6 +4,7 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 
+const STEERS = ["goal", "stick"]; // the messages that steer the root, asking it something else
 const LAYER_COLORS = ["#c3cede", "#f5a524", "#34d399", "#a78bfa", "#f472b6", "#38bdf8", "#facc15"];
 const MODE_HELP = {
   play: "playing its own motion",
@@ -485,7 +486,7 @@ class Panel {
       ...(tags.length ? [h("div", { class: "tags" }, ...tags)] : []),
       h("div", { class: "clips" }, ...buttons.values()),
       note);
-    return { element, status, note, buttons, parent };
+    return { element, status, note, buttons, parent, current: null };
   }
 
   showStatus(layers) {
@@ -500,6 +501,7 @@ class Panel {
       if (st.planned_transitions) parts.push(`${st.planned_transitions} transition${st.planned_transitions > 1 ? "s" : ""} planned`);
       if (st.steering) parts.push(h("span", { class: "steer" }, steeringText(st.steering)));
       row.status.replaceChildren(...parts.flatMap((p, i) => (i ? [" · ", p] : [p])));
+      if (row.current && !row.current(st)) this.clearNote(row);
       row.element.classList.toggle("active", own);
       for (const [clip, button] of row.buttons) {
         button.classList.toggle("current", clip === st.clip);
@@ -509,11 +511,26 @@ class Panel {
     }
   }
 
-  showReply(layer, ok, message) {
+  /** A request's or a release's answer in its layer's card, kept while it is current: a request's
+   * (taken or refused) until the layer is asked something else (another request, a script, for the
+   * root a click or a key that steers it), a release's until the layer follows its parent. */
+  showReply(layer, ok, message, re) {
     const row = this.rows.get(layer);
     if (!row) return;
     row.note.textContent = message;
     row.note.classList.toggle("refused", !ok);
+    row.current = ok && re === "release" ? (st) => st.mode !== "follow" : null;
+  }
+
+  clearNote(row) {
+    row.note.textContent = "";
+    row.note.classList.remove("refused");
+    row.current = null;
+  }
+
+  /** A script asks every layer afresh (steering, the root): the cards' answers to what was asked before go. */
+  clearNotes(layers = this.rows.keys()) {
+    for (const name of layers) this.clearNote(this.rows.get(name));
   }
 }
 
@@ -641,8 +658,11 @@ async function main() {
           scriptError.hidden = ok;
           scriptResult.hidden = !ok;
           (ok ? scriptResult : scriptError).textContent = msg.message;
+          if (ok) panel.clearNotes();
         } else if (msg.layer) {
-          panel.showReply(msg.layer, msg.type === "reply" && msg.ok, msg.message);
+          panel.showReply(msg.layer, msg.type === "reply" && msg.ok, msg.message, msg.re);
+        } else if (STEERS.includes(msg.re) && msg.type === "reply" && msg.ok) {
+          panel.clearNotes([rootName]);
         } else if (msg.type === "error") {
           showBanner(msg.message);
         }
