@@ -20,6 +20,7 @@ from __future__ import annotations
 import difflib
 import os
 import re
+import select
 import shlex
 import subprocess
 import sys
@@ -113,8 +114,9 @@ def _run(argv: list[str], folder: Path, env: dict[str, str]) -> tuple[int, list[
     if argv[3:4] and argv[3] in SERVING:
         with subprocess.Popen([*argv, "--port", "0"], cwd=folder, env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True) as server:  # fmt: skip
-            try:
-                first = server.stdout.readline() if server.stdout else ""
+            try:  # the address line, if it comes within COMMAND_SECONDS (a server that says nothing fails)
+                ready = select.select([server.stdout], [], [], COMMAND_SECONDS)[0] if server.stdout else []
+                first = server.stdout.readline() if ready and server.stdout else ""
             finally:
                 server.terminate()
                 server.wait(timeout=30)
