@@ -250,13 +250,16 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
     from mlmg.construct.executors import make_executor
     from mlmg.construct.layers import build_multilayer
     from mlmg.construct.plan import tile_counts
+    from mlmg.construct.profile import Profile
     from mlmg.graph.store import save_graph
     from mlmg.project import load_project
     from mlmg.project.config import clip_paths
 
     t0 = time.perf_counter()
+    profile = Profile.started()
     with console.status(f"loading {config}"):
         project = load_project(config)
+    profile.lap("load clips")
     check_writable(output, force=force, inputs=[config, *clip_paths(project.config, config)])
     params = project.config.build
     tiles = None
@@ -286,7 +289,7 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
             bar.update(whole, completed=finished, rate=f"{rate:.1f} tiles/s")
 
         try:
-            graph = build_multilayer(project, progress, executor=executor, cache=tiles)
+            graph = build_multilayer(project, progress, executor=executor, cache=tiles, profile=profile)
         except KeyboardInterrupt:
             done = (
                 f"{tiles.writes + tiles.hits} finished tiles are in {tiles.folder}: the same command resumes"
@@ -295,7 +298,12 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
             err_console.print(f"build stopped; {done}", highlight=False)
             raise typer.Exit(130) from None
     t1 = time.perf_counter()
-    size = save_graph(graph, output)
+
+    def saved() -> dict:
+        profile.lap("save")
+        return profile.to_json()
+
+    size = save_graph(graph, output, profile=saved)
     graph.build_info["seconds"] = t1 - t0
     reused = f", {tiles.hits} of {sum(totals.values())} tiles from the cache" if tiles and tiles.hits else ""
     console.print(f"wrote {output} ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s{reused}")

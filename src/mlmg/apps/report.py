@@ -10,6 +10,7 @@ from rich.table import Table
 from rich.text import Text
 from rich.tree import Tree
 
+from mlmg.construct.profile import Profile
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.names import plain
@@ -123,6 +124,31 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         more = " ..." if len(rows) > 8 else ""
         console.print(Text.assemble((plain(lg.name), "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))
     print_connectivity(graph, console)
+    profile = graph.build_info.get("profile")  # a build's Profile, or the JSON a file keeps of it
+    profile = profile if isinstance(profile, Profile) else Profile.from_json(profile)
+    if profile is not None:
+        console.print(profile_table(profile, f"where the build's {profile.seconds:.0f} s and memory went"))
+
+
+def profile_table(profile: Profile, title: str) -> Table:
+    """A build's phases: seconds per layer and in all, and each phase's peak resident memory."""
+    layers = list(dict.fromkeys(p.layer for p in profile.phases if p.layer is not None))
+    table = Table(title=title)
+    table.add_column("phase")
+    for name in layers:
+        table.add_column(f"{plain(name)} s", justify="right")
+    table.add_column("all s", justify="right")
+    table.add_column("share", justify="right")
+    table.add_column("peak RSS GB", justify="right")
+    total = max(profile.seconds, 1e-9)
+    for phase, (seconds, peak) in profile.totals().items():
+        per = {p.layer: p.seconds for p in profile.phases if p.phase == phase}
+        cells = [f"{per[name]:.1f}" if name in per else "" for name in layers]
+        table.add_row(plain(phase), *cells, f"{seconds:.1f}", f"{seconds / total:.0%}", f"{peak / 1e9:.2f}")
+    how = "" if profile.per_phase_peak else " (peaks since the build started)"
+    table.add_row(Text("build", style="bold"), *[""] * len(layers), f"{profile.seconds:.1f}", "100%",
+                  f"{profile.peak_bytes / 1e9:.2f}{how}")  # fmt: skip
+    return table
 
 
 def _at(graph: MultiLayerGraph, clip: int, frame: int) -> str:

@@ -1,10 +1,9 @@
 """Build every layer's graph from one loaded project: forward kinematics once, then per layer the
-steps :func:`_build_layer` names in order: scan, threshold, bridges, transitions, pruning, paths,
-diagnostics, OMS."""
+phases :func:`_build_layer` names in order: scan, candidates, threshold, bridges, pruning, paths,
+diagnostics, OMS; each one's seconds and peak memory go into the build's profile."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -15,6 +14,7 @@ from mlmg.construct.coverage import Connector, Layout, bridges_of, coverage_curv
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.plan import scan_options
+from mlmg.construct.profile import Profile
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule, figure_height
 from mlmg.errors import BuildError
@@ -28,22 +28,28 @@ Progress = Callable[[str, int, int], None]
 
 
 def build_multilayer(
-    project: Project, progress: Progress | None = None, *, executor=None, cache: TileCache | None = None
+    project: Project,
+    progress: Progress | None = None,
+    *,
+    executor=None,
+    cache: TileCache | None = None,
+    profile: Profile | None = None,
 ) -> MultiLayerGraph:
     """The multi-layered graph of a project; ``progress(layer, done, total)`` reports tiles.
 
     ``executor`` runs the distance tiles (default: threads here; see
-    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build."""
+    :mod:`mlmg.construct.executors`), ``cache`` keeps finished ones for a resumed build. The
+    phases are lapped on ``profile`` (default: one started here), which the graph's
+    ``build_info["profile"]`` holds; the caller may lap more on it, such as the save."""
     _check_windows(project)
-    t0 = time.perf_counter()
+    profile = profile or Profile.started()
     clouds, positions = _layer_clouds(project)
-    fk_seconds = time.perf_counter() - t0
     height = figure_height(project, positions)
-    layers, timings = [], {}
-    for li, layer in enumerate(project.layers):
-        clock = _Clock()
-        layers.append(_build_layer(project, li, clouds, height, clock, progress, executor, cache))
-        timings[layer.name] = clock.seconds
+    profile.lap("forward kinematics")
+    layers = [_build_layer(project, li, clouds, height, profile, progress, executor, cache)
+              for li in range(len(project.layers))]  # fmt: skip
+    feet = FootData.from_clips(project.skeleton, project.clips, positions)
+    profile.lap("feet")
     return MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,
@@ -52,14 +58,13 @@ def build_multilayer(
         window=project.frames.window,
         oms_segment=project.frames.oms_segment,
         build_info={
-            "fk_seconds": fk_seconds,
-            "layers": timings,
+            "profile": profile,
             "frames": int(sum(c.n_frames for c in project.clips)),
             "fps": project.frames.fps,
             "resampled": project.resampled,
             "up_detected": project.up_detected,  # the axis itself is the skeleton's (Skeleton.up)
         },
-        feet=FootData.from_clips(project.skeleton, project.clips, positions),
+        feet=feet,
     )
 
 
@@ -68,12 +73,12 @@ def _build_layer(
     li: int,
     clouds: list[list[np.ndarray]],
     height: float,
-    clock: _Clock,
+    profile: Profile,
     progress: Progress | None,
     executor,
     cache: TileCache | None,
 ) -> LayerGraph:
-    """One layer's graph, step by step; ``clock`` records each step's seconds under its name."""
+    """One layer's graph, phase by phase, each lapped on ``profile``."""
     layer, k, n_clips = project.layers[li], project.frames.window, len(project.clips)
     members = project.members(li)
     if members.size == 0:
@@ -81,10 +86,12 @@ def _build_layer(
     points = [clouds[li][c] for c in members]
     clouds[li] = []  # the scan's list is the last reference: freed with it
     rule = ThresholdRule.of_layer(project, li, height)
-    clock.lap("points")
+
+    def lap(phase: str) -> None:
+        profile.lap(phase, layer.name)
 
     result = _scan_layer(project, li, members, points, rule.keep_below, progress, executor, cache)
-    clock.lap("distance")
+    lap("scan")
 
     cands = Candidates.from_pairs(
         result.pairs.in_clips(members),
@@ -92,21 +99,23 @@ def _build_layer(
     )  # fmt: skip
     lengths = np.array([c.n_frames for c in project.clips])
     conn = Connector(cands, Layout(members, lengths, k))
+    lap("candidates")
     threshold, accepted = rule.choose(conn, result.minima_quantile, layer.name)
     kept = cands.accepted(threshold)
-    clock.lap("threshold")
+    lap("threshold")
 
     bridged = np.zeros(cands.size, dtype=bool)
     picks = find_bridges(conn, kept, threshold, rule.rough) if rule.mode == "auto" else np.zeros(0, np.int64)
     bridged[picks] = True
     table = layer_transitions(cands, kept, bridged, threshold)
-    clock.lap("bridges")
+    lap("bridges")
 
     graph = build_graph(layer.name, table, lengths, k)
     if graph.n_nodes == 0 or graph.transitions.size == 0:
         raise BuildError(f"layer {layer.name!r}: no strongly connected part remains; raise the threshold")
+    lap("pruning")
     level = motion_level(graph, n_clips)
-    clock.lap("scc_and_paths")
+    lap("paths")
 
     connectivity = Connectivity(
         mode=rule.mode,
@@ -119,10 +128,11 @@ def _build_layer(
         bridges=bridges_of(cands, picks),
         lost=explain_lost(conn, accepted, conn.components(kept | bridged), conn.at(accepted)),
     )
-    clock.lap("diagnostics")
+    lap("diagnostics")
 
     oms = np.full((n_clips, n_clips), np.inf)
     oms[np.ix_(members, members)] = result.oms
+    lap("oms")
     return LayerGraph(
         layer=layer,
         parent=project.parents[li],
@@ -192,16 +202,3 @@ def _scan_layer(
         progress=report,
         **scan_options(project, li, members, executor, cache),
     )
-
-
-class _Clock:
-    """Wall seconds of consecutive named steps: each :meth:`lap` ends one."""
-
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-        self._last = time.perf_counter()
-
-    def lap(self, step: str) -> None:
-        now = time.perf_counter()
-        self.seconds[step] = now - self._last
-        self._last = now

@@ -23,8 +23,9 @@ from mlmg.motion.skeleton import Layer, Skeleton
 from mlmg.names import NameIndex
 
 # build_info entries that are wall-clock times: kept in memory for the build's report, never in
-# the file, so the same build gives the same bytes
-TIMINGS = frozenset({"fk_seconds", "layers", "seconds"})
+# meta.json, so the same build gives the same graph (`mlmg build` keeps the profile in the
+# manifest: mlmg.graph.store)
+TIMINGS = frozenset({"profile", "seconds"})
 # transition columns the file leaves out: a transition's nodes (trans_src, trans_dst) give them
 NODE_COLUMNS = ("src_clip", "src_frame", "dst_clip", "dst_frame")
 

@@ -9,8 +9,10 @@ uncompressed, each entry padded (an extra field in its local header) so the arra
 on a 64-byte boundary: a loaded graph's arrays are read-only views of one memory map of the file,
 so opening a large graph reads no more than the checksums need and holds only the pages the run
 time touches. The bytes are a function of the graph only (fixed entry dates and order, no
-timings), so the same build gives the same file. Schema 1 and 2 files still load (their
-compressed arrays are read; schema 1 clips have no source or channel table).
+timings), so the same build gives the same file. `mlmg build` adds its profile (each phase's
+seconds and peak memory) to the manifest, outside the checksummed entries: two builds of one graph
+differ there only, and :func:`content_digest` is the same for both. Schema 1 and 2 files still
+load (their compressed arrays are read; schema 1 clips have no source or channel table).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import os
 import struct
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, BinaryIO, NamedTuple
 
@@ -105,8 +107,12 @@ def _write_aligned(zf: zipfile.ZipFile, name: str, array: np.ndarray | list[np.n
     return sha.hexdigest()
 
 
-def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
-    """Write the graph to ``path`` atomically; returns the file size in bytes."""
+def save_graph(
+    graph: MultiLayerGraph, path: str | os.PathLike[str], profile: Callable[[], dict] | None = None
+) -> int:
+    """Write the graph to ``path`` atomically; returns the file size in bytes. ``profile`` (the
+    build's, as JSON) is called once the arrays are written, so it can time the save too, and
+    kept in the manifest as ``build_profile``."""
     meta, arrays = graph.to_parts()
     sums: dict[str, str] = {}
     with atomic_writer(path) as fh:
@@ -118,6 +124,8 @@ def save_graph(graph: MultiLayerGraph, path: str | os.PathLike[str]) -> int:
                 name = f"arrays/{key}.npy"
                 sums[name] = _write_aligned(zf, name, array)
             manifest = {"format": FORMAT, "schema": SCHEMA, "mlmg_version": __version__, "sha256": sums}
+            if profile is not None:
+                manifest["build_profile"] = profile()
             zf.writestr(_entry(MANIFEST, zipfile.ZIP_DEFLATED), json.dumps(manifest, indent=1))
         size = fh.tell()
     return size
@@ -386,7 +394,8 @@ def load_graph(path: str | os.PathLike[str], *, verify: bool = True) -> MultiLay
 def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiLayerGraph:
     file_size = os.fstat(fh.fileno()).st_size
     _check_entries(zf, file_size, path)
-    sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
+    manifest = _manifest(zf, set(zf.namelist()), path)
+    sums = manifest["sha256"]
     meta = _json(zf, META, path, sums[META] if verify else None)
     check_meta(meta)  # what the arrays' sizes are checked against, before any of them is read
     headers = {n: _header(zf, fh, file_size, n, path) for n in sums if n != META}
@@ -403,7 +412,19 @@ def _load(zf: zipfile.ZipFile, fh: BinaryIO, path: Path, verify: bool) -> MultiL
         _verify_all(zf, fh, {n: d for n, d in sums.items() if n != META}, headers, path)
     # an entry mlmg does not know is checked (above) but not read: it could be any size
     arrays = _read_arrays(zf, fh, {n: h for n, h in headers.items() if _key(n) in limits}, path)
-    return MultiLayerGraph.from_parts(meta, arrays)
+    graph = MultiLayerGraph.from_parts(meta, arrays)
+    if "build_profile" in manifest:  # as the file says: mlmg.construct.profile reads it, or skips it
+        graph.build_info["profile"] = manifest["build_profile"]
+    return graph
+
+
+def content_digest(path: str | os.PathLike[str]) -> str:
+    """A SHA-256 of the graph a file holds (of its entries' checksums, which the manifest lists):
+    the same for two builds of one graph, whose files differ in their build profiles."""
+    path = Path(path)
+    with open_input(path, error=GraphFileError, what="a graph") as fh, zipfile.ZipFile(fh) as zf:
+        sums = _manifest(zf, set(zf.namelist()), path)["sha256"]
+    return hashlib.sha256(json.dumps(sums, sort_keys=True).encode("utf-8")).hexdigest()
 
 
 def _key(name: str) -> str:
