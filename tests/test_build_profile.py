@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import mmap
 import re
+import resource
+import time
 import tomllib
 import zipfile
 from pathlib import Path
@@ -18,7 +20,7 @@ from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
 from mlmg.construct.layers import build_multilayer
-from mlmg.construct.profile import Profile
+from mlmg.construct.profile import SAMPLE_SECONDS, Profile
 from mlmg.graph.store import MANIFEST, content_digest, save_graph
 from mlmg.project import load_project
 
@@ -72,14 +74,17 @@ def test_the_profile_leaves_the_graph_as_it_is(tmp_path):
     assert content_digest(tmp_path / "cli.mlmg") == content_digest(tmp_path / "api.mlmg")
 
 
-@pytest.mark.skipif(not Path("/proc/self/clear_refs").exists(), reason="Linux resets the high-water mark")
-def test_each_phase_peak_is_its_own():
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="the sampler reads /proc")
+def test_each_phase_peak_is_its_own_and_the_process_high_water_mark_stays():
     profile = Profile.started()
     held = mmap.mmap(-1, 50_000_000)  # pages of its own (freed heap may hold an array's), touched
     np.frombuffer(held, dtype=np.uint8)[:] = 1
+    time.sleep(5 * SAMPLE_SECONDS)  # seen by the sampler even where the process once held more
     held.close()
     profile.lap("big")  # the 50 MB were held in this phase only
     profile.lap("small")
+    profile.close()
     big, small = profile.phases
     assert profile.per_phase_peak
     assert big.peak_bytes - small.peak_bytes > 40e6
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 >= big.peak_bytes  # not reset

@@ -301,6 +301,7 @@ def build_graph_file(  # noqa: ANN201 - MultiLayerGraph, imported lazily
 
     def saved() -> dict:
         profile.lap("save")
+        profile.close()
         return profile.to_json()
 
     size = save_graph(graph, output, profile=saved)

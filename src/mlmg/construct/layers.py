@@ -42,7 +42,8 @@ def build_multilayer(
     phases are lapped on ``profile`` (default: one started here), which the graph's
     ``build_info["profile"]`` holds; the caller may lap more on it, such as the save."""
     _check_windows(project)
-    profile = profile or Profile.started()
+    own = profile is None
+    profile = Profile.started() if own else profile
     clouds, positions = _layer_clouds(project)
     height = figure_height(project, positions)
     profile.lap("forward kinematics")
@@ -50,6 +51,8 @@ def build_multilayer(
               for li in range(len(project.layers))]  # fmt: skip
     feet = FootData.from_clips(project.skeleton, project.clips, positions)
     profile.lap("feet")
+    if own:
+        profile.close()
     return MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,

@@ -2,11 +2,12 @@
 so a user sees where a build's time and memory go (`mlmg build` prints it, the graph file keeps it
 beside the graph, `mlmg info` shows it).
 
-The peak is the process's resident high-water mark over the phase: Linux resets it when "5" is
-written to /proc/self/clear_refs, so each phase's peak is its own, not the build's so far. Where
-that file cannot be written (another system) the peak is the process's since it started
-(``resource.getrusage``), still an upper bound. Distance tiles run on Dask workers are other
-processes, not counted.
+A phase's peak is the process's resident high-water mark (VmHWM) where the phase raised it (the
+build's largest so far happened in it: exact), else the largest resident size a sampler thread
+saw during the phase, every SAMPLE_SECONDS. The mark itself is never reset, so `/usr/bin/time`
+and ``getrusage`` still report the build's peak. Without /proc (another system) the peaks are
+the process's since it started (``resource.getrusage``), an upper bound. Distance tiles run on
+Dask workers are other processes, not counted.
 """
 
 from __future__ import annotations
@@ -14,17 +15,20 @@ from __future__ import annotations
 import re
 import resource
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+SAMPLE_SECONDS = 0.02
 _STATUS = Path("/proc/self/status")
-_CLEAR_REFS = Path("/proc/self/clear_refs")
+_STATM = Path("/proc/self/statm")
 _HWM = re.compile(rb"VmHWM:\s+(\d+) kB")
+_PAGE = resource.getpagesize()
 
 
 def _high_water() -> int:
-    """The process's peak resident bytes since the last reset (or its start)."""
+    """The process's peak resident bytes since it started."""
     try:
         found = _HWM.search(_STATUS.read_bytes())
     except OSError:
@@ -35,13 +39,36 @@ def _high_water() -> int:
     return peak if sys.platform == "darwin" else peak * 1024  # bytes on macOS, kB elsewhere
 
 
-def _reset_high_water() -> bool:
-    """Start a new high-water mark at the current resident size; False where the system cannot."""
+def _resident() -> int | None:
+    """The process's resident bytes now; None without /proc."""
     try:
-        _CLEAR_REFS.write_bytes(b"5")
-    except OSError:
-        return False
-    return True
+        return int(_STATM.read_bytes().split()[1]) * _PAGE
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+class _Sampler:
+    """The largest resident size seen since the last :meth:`take`, sampled on a daemon thread."""
+
+    def __init__(self) -> None:
+        self.peak = _resident() or 0
+        self.works = _resident() is not None
+        self._stop = threading.Event()
+        if self.works:
+            threading.Thread(target=self._run, name="mlmg-profile", daemon=True).start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(SAMPLE_SECONDS):
+            self.peak = max(self.peak, _resident() or 0)
+
+    def take(self) -> int:
+        """The peak since the last take (and now), and a new one from now."""
+        now = _resident() or 0
+        peak, self.peak = max(self.peak, now), now
+        return peak
+
+    def stop(self) -> None:
+        self._stop.set()
 
 
 @dataclass
@@ -56,22 +83,30 @@ class Phase:
 
 @dataclass
 class Profile:
-    """Phases in the order they ran; :meth:`lap` ends one and starts the next."""
+    """Phases in the order they ran; :meth:`lap` ends one and starts the next, :meth:`close` ends
+    the sampling (a lap after it takes the resident size at the lap)."""
 
     phases: list[Phase] = field(default_factory=list)
     per_phase_peak: bool = True  # False: each peak is the process's since it started
     _last: float = field(default_factory=time.perf_counter, repr=False)
+    _mark: int = field(default_factory=_high_water, repr=False)
+    _sampler: _Sampler | None = field(default=None, repr=False)
 
     @classmethod
     def started(cls) -> Profile:
-        """A profile whose first phase starts now (and its high-water mark with it)."""
-        return cls(per_phase_peak=_reset_high_water())
+        """A profile whose first phase starts now."""
+        sampler = _Sampler()
+        return cls(per_phase_peak=sampler.works, _sampler=sampler)
 
     def lap(self, phase: str, layer: str | None = None) -> None:
-        now = time.perf_counter()
-        self.phases.append(Phase(phase, layer, now - self._last, _high_water()))
-        _reset_high_water()
-        self._last = time.perf_counter()
+        now, mark = time.perf_counter(), _high_water()
+        sampled = self._sampler.take() if self._sampler and self.per_phase_peak else mark
+        self.phases.append(Phase(phase, layer, now - self._last, mark if mark > self._mark else sampled))
+        self._mark, self._last = mark, now
+
+    def close(self) -> None:
+        if self._sampler is not None:
+            self._sampler.stop()
 
     @property
     def seconds(self) -> float:
