@@ -166,8 +166,9 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
     k = project.frames.window
     info = graph.build_info
     layers = {}
+    profile = info["profile"]
     for li, lg in enumerate(graph.layers):
-        stages = info["layers"][lg.name]
+        stages = {p.phase: p.seconds for p in profile.phases if p.layer == lg.name}
         windows = sum(project.clips[c].n_frames - k + 1 for c in lg.members)
         frames = sum(project.clips[c].n_frames for c in lg.members)
         joints = int(cloud_mask(project.skeleton, project.layers[li]).sum())
@@ -179,8 +180,8 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
             "seconds": round(sum(stages.values()), 3),
             "stages_s": {key: round(v, 3) for key, v in stages.items()},
             "window_pairs": int(pairs),
-            "pairs_per_s": round(pairs / stages["distance"]),
-            "nominal_gflops": round(3.0 * frames**2 * joints / stages["distance"] / 1e9, 1),
+            "pairs_per_s": round(pairs / stages["scan"]),
+            "nominal_gflops": round(3.0 * frames**2 * joints / stages["scan"] / 1e9, 1),
             "nodes": [b.nodes, a.nodes],
             "transitions": [b.transition_edges, a.transition_edges],
             "clips": [b.clips, a.clips],
@@ -201,7 +202,7 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
         "cpus": os.cpu_count(),
         "numba_warmup_s": round(warm_s, 3),
         "load_s": round(t_load, 3),
-        "fk_s": round(info["fk_seconds"], 3),
+        "fk_s": round(sum(p.seconds for p in profile.phases if p.phase == "forward kinematics"), 3),
         "build_s": round(t_build, 3),
         "save_s": round(t_save, 3),
         "total_s": round(total, 3),
