@@ -2,8 +2,12 @@ site_name: mlmg
 site_description: Multi-layered motion graphs from BVH clips, driven by Motion Script
 docs_dir: docs
 strict: true
+# The site opens from disk (site/index.html) with no network: pages are NAME.html files, not
+# folders a browser lists, and the theme uses the system's fonts rather than Google's.
+use_directory_urls: false
 theme:
   name: material
+  font: false
   features:
     - content.code.copy
     - navigation.sections
