@@ -87,15 +87,28 @@ def _recur(h, h_prev, head, tail):
         h[c] = h_prev[c] + head[c] - tail[c]
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _centred(h1, h2, xr, zr, cbx, cbz, tw):
+    """The centred cross sums (a, b) of one window pair, theta = atan2(b, a): the one place
+    their formula lives, so D's and a recorded candidate's are the same bits."""
+    return h1 - tw * (xr * cbx + zr * cbz), h2 - tw * (xr * cbz - zr * cbx)
+
+
 @njit(nogil=True, cache=True)
-def _d_aligned(drow, arow, brow, h1, h2, h3, er, xr, zr, e, cbx, cbz, tw):
-    """D, a, b of one row (1-D views); a and b are the centred cross sums, theta = atan2(b, a)."""
+def _d_aligned(drow, h1, h2, h3, er, xr, zr, e, cbx, cbz, tw):
+    """D of one row (1-D views). a and b are not kept: the few minima recorded take theirs
+    from the row's H again (:func:`_record_centred`)."""
     for c in range(drow.size):
-        a = h1[c] - tw * (xr * cbx[c] + zr * cbz[c])
-        b = h2[c] - tw * (xr * cbz[c] - zr * cbx[c])
+        a, b = _centred(h1[c], h2[c], xr, zr, cbx[c], cbz[c], tw)
         drow[c] = er + e[c] - 2.0 * h3[c] - 2.0 * np.sqrt(a * a + b * b)
-        arow[c] = a
-        brow[c] = b
+
+
+@njit(nogil=True, cache=True)
+def _record_centred(out_i, out_c, n0, n1, h1, h2, xr, zr, cbx, cbz, tw):
+    """a, b of the candidates recorded in [n0, n1) of one row, from that row's H."""
+    for u in range(n0, n1):
+        c = out_i[u, 1]
+        out_c[u, 1], out_c[u, 2] = _centred(h1[c], h2[c], xr, zr, cbx[c], cbz[c], tw)
 
 
 @njit(nogil=True, cache=True)
@@ -171,7 +184,7 @@ def _detect(dr, ar, br, flags, rm, c_lo, c_hi, p_off, ids_r, ids_c, gap, thr, tw
 @njit(nogil=True, cache=True)
 def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cxr, czr, er, cbxr, cbzr,
                  ids_r, seg_r, restart_r, cxc, czc, ec, cbxc, cbzc, ids_c, restart_c, thr, gap,
-                 rings, h, dr, ar, br, flags, hist, out_i, out_c, runs, mloc, seg_acc, seg_state):
+                 rings, h, dr, ab, flags, hist, out_i, out_c, runs, mloc, seg_acc, seg_state):
     """Window rows [sr0, sr1) of one tile; returns how many minima it recorded in out_i / out_c.
 
     ``g1``/``g2``/``g3`` hold G for frame rows [g_f0, g_f1) and frame columns from g_c0 (only g1
@@ -188,8 +201,9 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
     every column of the sorted list ``restart_c``. The marks are clip frames (see
     :mod:`mlmg.construct.distance.tile`), so each H is the same sum from the same start in any
     tiling. State carried from strip to strip: the rings, the last two rows of H (``h``, by row
-    parity), the last three rows of D, a, b (``dr``, ``ar``, ``br``, indexed by column + 1) and
-    the open row segment's column minima (``seg_acc``, its table row in ``seg_state[0]``).
+    parity), the last three rows of D (``dr``, indexed by column + 1; ``ab`` is zeros of its
+    shape, the detector's a and b, which the recorded minima take from H instead) and the open
+    row segment's column minima (``seg_acc``, its table row in ``seg_state[0]``).
     """
     nr, ri0, ri1, nc, ci0, ci1, diag, oms = geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7]
     wj, tw = fpar[0], fpar[1]
@@ -234,8 +248,8 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
                 _restart_columns(rings, slots, restart_c[np.searchsorted(restart_c, lo) :], hc)
             drow = dr[slot, lo + 1 : nc + 1]
             if align:
-                _d_aligned(drow, ar[slot, lo + 1 : nc + 1], br[slot, lo + 1 : nc + 1], hc[0, lo:nc], hc[1, lo:nc],
-                           hc[2, lo:nc], er[r], cbxr[r], cbzr[r], ec[lo:nc], cbxc[lo:nc], cbzc[lo:nc], tw)
+                _d_aligned(drow, hc[0, lo:nc], hc[1, lo:nc], hc[2, lo:nc], er[r], cbxr[r], cbzr[r], ec[lo:nc],
+                           cbxc[lo:nc], cbzc[lo:nc], tw)
             else:
                 _d_plain(drow, hc[0, lo:nc], er[r], ec[lo:nc])
         # OMS: the rows of one segment fold into column minima, reduced over the column segments
@@ -256,12 +270,20 @@ def strip_kernel(align, g1, g2, g3, g_f0, g_f1, g_c0, sr0, sr1, geo, k, fpar, cx
         # minima of row r - 1 now that its lower neighbours are known; the last interior
         # row, when no halo row follows it (bottom of the tile), against a row of inf
         if ri0 <= r - 1 < ri1:  # (np.int64(1): a literal 1 would compile _detect apart from _matrix_minima's)
-            count = _detect(dr, ar, br, flags, r - 1, max(ci0, r) if diag else ci0, ci1, np.int64(1),
+            n0 = count
+            count = _detect(dr, ab, ab, flags, r - 1, max(ci0, r) if diag else ci0, ci1, np.int64(1),
                             ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
+            if align and count > n0:
+                hm = h[(r - 1) % 2]
+                _record_centred(out_i, out_c, n0, count, hm[0], hm[1], cbxr[r - 1], cbzr[r - 1], cbxc, cbzc, tw)
         if r == ri1 - 1 and nr == ri1:
             dr[(r + 1) % 3, :] = np.inf
-            count = _detect(dr, ar, br, flags, r, max(ci0, r + 1) if diag else ci0, ci1, np.int64(1),
+            n0 = count
+            count = _detect(dr, ab, ab, flags, r, max(ci0, r + 1) if diag else ci0, ci1, np.int64(1),
                             ids_r, ids_c, gap, thr, tw, hist, out_i, out_c, count)
+            if align and count > n0:
+                hm = h[r % 2]
+                _record_centred(out_i, out_c, n0, count, hm[0], hm[1], cbxr[r], cbzr[r], cbxc, cbzc, tw)
     return count
 
 

@@ -234,8 +234,7 @@ def run_tile(
     restart_r = _restarts(fr)
     restart_c = np.flatnonzero(_restarts(fc)).astype(np.int64)
     dr = np.full((3, nc + 2), np.inf)
-    ar = np.zeros((3, nc + 2))  # a, b of the last rows (zero without alignment: the detector reads them)
-    br = np.zeros_like(ar)
+    ab = np.zeros((3, nc + 2))  # the detector's a and b: the kernel fills a recorded minimum's from H
     flags_buf = np.zeros(-(-(nc + 2) // 8) * 8, dtype=np.uint8)
     hist = np.zeros(HIST_BINS, dtype=np.int64)
     geo = np.array([nr, ri0, ri1, nc, ci0, ci1, int(diag), int(oms)])
@@ -274,7 +273,7 @@ def run_tile(
         n_out = strip_kernel(
             params.align, g[0], g[min(1, n_comp - 1)], g[n_comp - 1], gf0, gf1, gc0, sr0, sr1, geo, k, fpar,
             fr.cx, fr.cz, fr.e, fr.cbx, fr.cbz, win_ids_r, seg_r, restart_r, fc.cx, fc.cz, fc.e, fc.cbx, fc.cbz,
-            win_ids_c, restart_c, d_thr, params.gap, rings, h, dr, ar, br, flags_buf, hist, out_i, out_c, runs, mloc,
+            win_ids_c, restart_c, d_thr, params.gap, rings, h, dr, ab, flags_buf, hist, out_i, out_c, runs, mloc,
             seg_acc, seg_state,
         )
         t_kernel += time.thread_time() - t1
