@@ -21,7 +21,7 @@ from conftest import EXAMPLE_CONFIG, REPO, SAMPLES
 
 import mlmg
 from mlmg.construct.distance import WindowPairs, scan
-from mlmg.construct.distance.budget import _span_order, kept_by_budget, select
+from mlmg.construct.distance.budget import BudgetStore, _span_order, kept_by_budget, select
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.executors import DaskExecutor, LocalExecutor
 from mlmg.construct.layers import build_multilayer
@@ -283,6 +283,26 @@ def test_the_tile_budget_mask_is_the_set_select_keeps(clips, per_clip, per_span,
     assert spans.min() <= 2 and spans.max() > 5  # both kinds of span are there
     assert np.array_equal(mask, expected)
     assert (per_clip is None and per_span is None) == bool(mask.all())
+
+
+@pytest.mark.parametrize(("per_clip", "per_span"), [(None, 5), (2, 5)])
+def test_the_store_drops_on_arrival_only_what_the_budget_never_keeps(clips, per_clip, per_span):
+    """Entries worse than a full span's worst are dropped as they arrive (a share of them here, in
+    many small batches with ties); what the store keeps is still exactly select() of all of them."""
+    full = scan(clips, np.ones(clips[0].shape[1]), 10, keep_below=None)
+    src, dst_clip, dst_frame = directed(full.pairs)
+    rms = np.concatenate([full.pairs.rms, full.pairs.rms])
+    rms[::7] = rms[0]  # ties, broken by the same total order
+    order = np.random.default_rng(3).permutation(src.size)
+    n_w = np.array([c.shape[0] - 10 + 1 for c in clips])
+    store = BudgetStore(per_clip, per_span, 20, limit=200, spans=-(-n_w // 20))
+    dst = dst_clip << 32 | dst_frame
+    for part in np.array_split(order, 60):
+        store.add(src[part], dst[part], rms[part], part)
+    kept = store.compact()
+    expected = select(src, dst_clip, dst_frame, rms, per_clip, per_span, 20)
+    assert store.dropped > src.size // 10
+    assert np.array_equal(np.sort(kept[3]), np.sort(expected))
 
 
 def test_the_span_order_is_the_lexsort_of_its_five_keys():

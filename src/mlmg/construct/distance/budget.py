@@ -7,6 +7,11 @@ The selection S is exact when applied piecewise: S(A | B) = S(S(A) | B) (a candi
 set keeps has fewer better rivals in any part, so each part keeps it too). So every tile applies
 it to its own candidates and a running store applies it again whenever it grows, and the full
 candidate list never exists.
+
+A span whose ``per_span`` places are all taken also bounds what can still join it: a candidate
+worse than the worst it holds has ``per_span`` better rivals whatever comes later (a rival a later
+per-clip cut drops is replaced by a better one into the same clip), so the store drops it on
+arrival (:class:`BudgetStore`). The result is the same; only the sorting is saved.
 """
 
 from __future__ import annotations
@@ -113,14 +118,31 @@ class BudgetStore:
     Each entry is a row of columns: ``src``/``dst`` (clip << 32 | frame), ``rms``, then any
     columns of the caller's (the alignment, ...). Whenever the held entries exceed ``limit``
     the budget is applied to all of them, so memory stays within about twice the budget's total.
+    With ``spans`` (each source clip's number of spans), an entry worse than the worst of a full
+    span is dropped on arrival (see the module docstring): on a large library nearly all of them
+    once the spans fill, so the store rarely sorts.
     """
 
-    def __init__(self, per_clip: int | None, per_span: int | None, span: int, limit: int):
+    def __init__(self, per_clip: int | None, per_span: int | None, span: int, limit: int,
+                 spans: np.ndarray | None = None):
         self.per_clip, self.per_span, self.span, self.limit = per_clip, per_span, int(span), max(int(limit), 1)
         self.parts: list[tuple[np.ndarray, ...]] = []
         self.held = 0
+        early = spans is not None and per_span is not None
+        self.first = np.concatenate([[0], np.cumsum(spans)]).astype(np.int64) if early else None
+        self.cut = np.full(int(self.first[-1]), np.inf) if early else None
+        self.dropped = 0  # entries the early cut dropped on arrival
+
+    def _slot(self, src: np.ndarray) -> np.ndarray:
+        """Each entry's source span as an index into ``cut``."""
+        return self.first[src >> 32] + (src & 0xFFFFFFFF) // self.span
 
     def add(self, *columns: np.ndarray) -> None:
+        if self.cut is not None and columns[0].size:
+            keep = columns[2] <= self.cut[self._slot(columns[0])]
+            if not keep.all():
+                self.dropped += int(keep.size - keep.sum())
+                columns = tuple(c[keep] for c in columns)
         if columns[0].size:
             self.parts.append(columns)
             self.held += columns[0].size
@@ -137,6 +159,11 @@ class BudgetStore:
         keep = select(src, dst >> 32, dst & 0xFFFFFFFF, rms, self.per_clip, self.per_span, self.span)
         out = tuple(c[keep] for c in columns)
         self.parts, self.held = [out], int(keep.size)
+        if self.cut is not None:  # a full span's worst kept rms bounds what may still join it
+            slot = self._slot(out[0])
+            worst = np.full(self.cut.size, -np.inf)
+            np.maximum.at(worst, slot, out[2])
+            self.cut = np.where(np.bincount(slot, minlength=self.cut.size) >= self.per_span, worst, np.inf)
         if self.held > self.limit // 2:  # the budget itself is large: let the store grow
             self.limit = 2 * self.held
         return out

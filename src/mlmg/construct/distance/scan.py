@@ -74,7 +74,7 @@ class ScanResult:
     ``timings``: wall seconds of "prepare", "tiles", "finish", "total", and thread-seconds
     (summed over the workers) of "gemm" and "kernel". ``stats``: "pairs" (window pairs covered,
     a <= b, diagonal included), "gemm_flops", "tiles", "cached" (tiles read from the cache),
-    "strips", "threads".
+    "strips", "threads", "dropped" (directed candidates the budget store dropped on arrival).
     """
 
     pairs: WindowPairs
@@ -245,7 +245,7 @@ def scan(
     tasks, task_tiles, keys = [], [], []
     per_frame = -(-params.per_span // params.span) if params.per_span else 8
     held = max(1 << 20, int(n_w.sum()) * per_frame)  # compact past the budget's most
-    store = BudgetStore(params.per_clip, params.per_span, params.span, limit=held)
+    store = BudgetStore(params.per_clip, params.per_span, params.span, limit=held, spans=-(-n_w // params.span))
     acc = _Accumulator(n_clips, store)
     done = 0
     t_prep = time.perf_counter()
@@ -295,6 +295,7 @@ def scan(
         "cached": float(len(tiles) - len(tasks)),
         "strips": acc.stats[3],
         "threads": float(getattr(executor, "threads", 1)),
+        "dropped": float(store.dropped),
     }
     return result
 
