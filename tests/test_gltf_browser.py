@@ -2,10 +2,13 @@
 
 After loading and playing the animation to a frame's time, every joint's world position and the
 two ends of every stick-figure bone (skinned by three.js) must be where our forward kinematics
-puts them, to 1e-4 of the figure's height.
+puts them, to 1e-4 of the figure's height. The other way: what three.js's GLTFExporter writes of
+a loaded file, mlmg reads back to the BVH's world positions.
 """
 
 from __future__ import annotations
+
+import base64
 
 import numpy as np
 import pytest
@@ -14,8 +17,10 @@ from test_gltf import SCALE, classic_clip, figure_height, synthesized  # noqa: F
 from test_viewer_browser import CHROMIUM, CHROMIUM_ARGS, pytestmark, sync_api  # noqa: F401 - the browser marks
 
 from mlmg.motion.gltf import save_gltf, stick_figure
+from mlmg.motion.gltf_read import load_gltf
 
 STATIC = REPO / "src" / "mlmg" / "apps" / "server" / "static"
+EXPORTER = REPO / "tests" / "vendor" / "three" / "GLTFExporter.js"  # not shipped: the tests' only
 ORIGIN = "http://mlmg.test"
 PAGE = """<!doctype html><html><head><script type="importmap">
 {"imports": {"three": "/static/vendor/three/three.module.js", "three/addons/": "/static/vendor/three/addons/"}}
@@ -60,6 +65,8 @@ def page():
         path = route.request.url.removeprefix(ORIGIN)
         if path == "/":
             return route.fulfill(body=PAGE, content_type="text/html")
+        if path == "/static/vendor/three/addons/exporters/GLTFExporter.js":
+            return route.fulfill(path=EXPORTER, content_type="text/javascript")
         if path in files:
             return route.fulfill(body=files[path], content_type="model/gltf-binary")
         return route.fulfill(path=STATIC / path.removeprefix("/static/"))
@@ -98,3 +105,32 @@ def test_threejs_puts_every_joint_and_bone_where_our_fk_does(which, request, pag
     bones_err = np.abs(np.array(got["vertices"]) - skinned[frames]).max()
     assert joints_err <= tolerance, joints_err / figure_height(clip, SCALE)
     assert bones_err <= tolerance, bones_err / figure_height(clip, SCALE)
+
+
+# Load a file and write it again with GLTFExporter (its scene, skin and animation), as base64
+EXPORT = """async ({url}) => {
+  const { GLTFLoader } = await import('three/addons/loaders/GLTFLoader.js');
+  const { GLTFExporter } = await import('three/addons/exporters/GLTFExporter.js');
+  const gltf = await new GLTFLoader().loadAsync(url);
+  const options = {binary: true, animations: gltf.animations};
+  const glb = new Uint8Array(await new GLTFExporter().parseAsync(gltf.scene, options));
+  let text = '';
+  for (let i = 0; i < glb.length; i += 32768) text += String.fromCharCode(...glb.subarray(i, i + 32768));
+  return btoa(text);
+}"""
+
+
+@pytest.mark.parametrize("which", ["synthesized", "classic"])
+def test_mlmg_reads_what_threejs_exports_to_the_bvh_world_positions(which, request, page, tmp_path):
+    clip = request.getfixturevalue("synthesized").clip if which == "synthesized" else request.getfixturevalue(
+        "classic_clip")
+    path = tmp_path / "clip.glb"
+    save_gltf(clip, path, scale=SCALE)
+    page.files[f"/{which}-out.glb"] = path.read_bytes()
+    exported = tmp_path / "three.glb"
+    exported.write_bytes(base64.b64decode(page.evaluate(EXPORT, {"url": f"{ORIGIN}/{which}-out.glb"})))
+    (back,) = load_gltf(exported)
+    assert back.n_frames == clip.n_frames and back.fps == pytest.approx(clip.fps, rel=1e-4)
+    index = [back.skeleton.index(name) for name in clip.skeleton.names]
+    err = np.abs(back.positions()[:, index] - clip.positions() * SCALE).max()
+    assert err <= 1e-4 * figure_height(clip, SCALE), err / figure_height(clip, SCALE)
