@@ -16,6 +16,7 @@ from conftest import REPO
 from test_gltf import SCALE, classic_clip, figure_height, synthesized  # noqa: F401 - fixtures
 from test_viewer_browser import CHROMIUM, CHROMIUM_ARGS, pytestmark, sync_api  # noqa: F401 - the browser marks
 
+from mlmg.motion.clip import Clip
 from mlmg.motion.gltf import save_gltf, stick_figure
 from mlmg.motion.gltf_read import load_gltf
 
@@ -81,13 +82,19 @@ def page():
         browser.close()
 
 
-@pytest.mark.parametrize("which", ["synthesized", "classic"])
-def test_threejs_puts_every_joint_and_bone_where_our_fk_does(which, request, page, tmp_path):
+def served(which: str, request, page, tmp_path) -> Clip:
+    """The clip ``which`` names, saved as GLB and served at /{which}.glb."""
     clip = request.getfixturevalue("synthesized").clip if which == "synthesized" else request.getfixturevalue(
         "classic_clip")
     path = tmp_path / "clip.glb"
     save_gltf(clip, path, scale=SCALE)
     page.files[f"/{which}.glb"] = path.read_bytes()
+    return clip
+
+
+@pytest.mark.parametrize("which", ["synthesized", "classic"])
+def test_threejs_puts_every_joint_and_bone_where_our_fk_does(which, request, page, tmp_path):
+    clip = served(which, request, page, tmp_path)
     frames = sorted({0, 1, clip.n_frames // 3, 2 * clip.n_frames // 3, clip.n_frames - 1})
     times = [f / clip.fps for f in frames]
     got = page.evaluate(SAMPLE, {"url": f"{ORIGIN}/{which}.glb", "times": times, "joints": clip.skeleton.n_joints})
@@ -122,13 +129,9 @@ EXPORT = """async ({url}) => {
 
 @pytest.mark.parametrize("which", ["synthesized", "classic"])
 def test_mlmg_reads_what_threejs_exports_to_the_bvh_world_positions(which, request, page, tmp_path):
-    clip = request.getfixturevalue("synthesized").clip if which == "synthesized" else request.getfixturevalue(
-        "classic_clip")
-    path = tmp_path / "clip.glb"
-    save_gltf(clip, path, scale=SCALE)
-    page.files[f"/{which}-out.glb"] = path.read_bytes()
+    clip = served(which, request, page, tmp_path)
     exported = tmp_path / "three.glb"
-    exported.write_bytes(base64.b64decode(page.evaluate(EXPORT, {"url": f"{ORIGIN}/{which}-out.glb"})))
+    exported.write_bytes(base64.b64decode(page.evaluate(EXPORT, {"url": f"{ORIGIN}/{which}.glb"})))
     (back,) = load_gltf(exported)
     assert back.n_frames == clip.n_frames and back.fps == pytest.approx(clip.fps, rel=1e-4)
     index = [back.skeleton.index(name) for name in clip.skeleton.names]
