@@ -151,7 +151,7 @@ def make_inputs(folder: Path) -> None:
 def workspace(sample: Path, folder: Path) -> Path:
     """A folder to run the cases in: the stored cases linked in, the generated ones made, and the
     good sample graph as sample.mlmg, so every path in a message is relative and the same each run."""
-    for area in ("bvh", "config", "script"):
+    for area in ("bvh", "config", "script", "gltf"):
         (folder / area).symlink_to(BAD / area, target_is_directory=True)
     (folder / "mlmg").mkdir()
     for stored in (BAD / "mlmg").iterdir():

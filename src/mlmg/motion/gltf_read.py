@@ -74,10 +74,10 @@ class _Reader:
     def error(self, message: str) -> GLTFError:
         return GLTFError(message, self.path)
 
-    def item(self, kind: str, index: object) -> object:
+    def item(self, kind: str, index: object, where: str = "") -> object:
         items = getattr(self.doc, kind) or []
         if not isinstance(index, int) or not 0 <= index < len(items):
-            raise self.error(f"{kind[:-1]} {index!r} does not exist (the file has {len(items)} {kind})")
+            raise self.error(f"{where}{kind[:-1]} {index!r} does not exist (the file has {len(items)} {kind})")
         return items[index]
 
     def buffer(self, index: int) -> bytes:
@@ -175,8 +175,10 @@ def _parents(reader: _Reader) -> np.ndarray:
     parents = np.full(len(nodes), -1)
     for i, node in enumerate(nodes):
         for c in node.children or []:
-            reader.item("nodes", c)
-            if parents[c] >= 0 or c == i:
+            reader.item("nodes", c, f"node {i}'s children: ")
+            if c == i:
+                raise reader.error(f"node {i} is its own child: nodes form a tree")
+            if parents[c] >= 0:
                 raise reader.error(f"node {c} has two parents (nodes {parents[c]} and {i}): nodes form a tree")
             parents[c] = i
     for i in range(len(nodes)):  # a cycle has no root: climbing from it never ends
@@ -260,7 +262,7 @@ def _samplers(reader: _Reader, anim: pygltflib.Animation, label: str) -> dict[tu
         if target is None or target.path not in ("translation", "rotation"):
             continue
         what = f"{label}, channel {c} ({target.path})"
-        reader.item("nodes", target.node)
+        reader.item("nodes", target.node, f"{what}: ")
         sampler = anim.samplers[channel.sampler] if isinstance(channel.sampler, int) and 0 <= channel.sampler < len(
             anim.samplers or []) else None
         if sampler is None:
@@ -273,8 +275,8 @@ def _samplers(reader: _Reader, anim: pygltflib.Animation, label: str) -> dict[tu
             raise reader.error(f"{what}: unknown interpolation {interpolation!r}; expected LINEAR, STEP or CUBICSPLINE")
         keys = 3 * len(times) if interpolation == "CUBICSPLINE" else len(times)
         if values.shape != (keys, width) or not len(times):
-            raise reader.error(f"{what}: {len(times)} key times but {values.shape[0]} values of {values.shape[1]}, "
-                               f"expected {keys} of {width}")
+            raise reader.error(f"{what}: {len(times)} key times but {values.shape[0]} values of {values.shape[1]} "
+                               f"numbers (expected {keys} of {width})")
         if interpolation == "CUBICSPLINE":  # in-tangent, value, out-tangent per key: the values
             values = values[1::3]
         if np.any(np.diff(times) <= 0):
@@ -367,6 +369,15 @@ def _names(reader: _Reader, nodes: list[int]) -> tuple[str, ...]:
 def parse_gltf(data: bytes, path: str = "<gltf>") -> list[Clip]:
     """Every animation of a glTF file as a clip on the file's skeleton, in file order."""
     reader = _Reader(data, path)
+    try:
+        return _clips(reader)
+    except (TypeError, ValueError, AttributeError, KeyError, IndexError) as exc:
+        # pygltflib checks no field's type: a "children": "x" meets the code that reads it
+        raise GLTFError(f"a field of the wrong type or shape ({type(exc).__name__}: {exc})"[:200], path) from None
+
+
+def _clips(reader: _Reader) -> list[Clip]:
+    path = reader.path
     doc = reader.doc
     if not doc.animations:
         raise reader.error("it holds no animation (mlmg reads each animation as a clip)")
