@@ -10,6 +10,7 @@ theme:
 nav:
   - Home: index.md
   - Guide (your clips in ten minutes): guide.md
+  - Importing clips (glTF, FBX): importing.md
   - Motion Script: motion-script.md
   - Export to engines (glTF): export.md
   - The .mlmg file: format.md

@@ -6,9 +6,11 @@ project loader take glTF clips; a folder of FBX is sent to `mlmg convert`."""
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SAMPLES
 from gltf_docs import animate, chain, gltf_bytes, nodes_world, swing
 from scipy.spatial.transform import Rotation
 from test_gltf import SCALE, classic_clip, figure_height  # noqa: F401 - fixture
@@ -16,23 +18,32 @@ from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
 from mlmg.errors import ConfigError, GLTFError
+from mlmg.motion.bvh import load_bvh
+from mlmg.motion.clip import Clip
 from mlmg.motion.gltf import save_gltf
 from mlmg.motion.gltf_read import load_gltf, parse_gltf
 from mlmg.project.init import write_default_config
 from mlmg.project.load import load_project
 
 
-@pytest.mark.parametrize("which", ["walk", "classic"])
-@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
-def test_a_file_mlmg_writes_reads_back_to_the_bvh_world_positions(which, suffix, walk_clip, request, tmp_path):
-    clip = walk_clip if which == "walk" else request.getfixturevalue("classic_clip")
-    path = tmp_path / f"{which}{suffix}"
-    save_gltf(clip, path, scale=SCALE, figure=suffix == ".glb")
+def _read_back_error(clip: Clip, path: Path) -> float:
+    """Save ``clip`` to ``path`` (with the stick figure for .glb), read it, return the largest joint
+    error over the figure's height."""
+    save_gltf(clip, path, scale=SCALE, figure=path.suffix == ".glb")
     (back,) = load_gltf(path)
     assert back.name == clip.name and back.n_frames == clip.n_frames and back.fps == pytest.approx(clip.fps, rel=1e-4)
     assert back.skeleton.names == clip.skeleton.names and back.skeleton.up == "y"
-    err = np.abs(back.positions() - clip.positions() * SCALE).max()
-    assert err <= 1e-4 * figure_height(clip, SCALE), err / figure_height(clip, SCALE)
+    return float(np.abs(back.positions() - clip.positions() * SCALE).max()) / figure_height(clip, SCALE)
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_a_hand_made_bvh_through_mlmgs_gltf_reads_back_to_its_world_positions(suffix, request, tmp_path):
+    assert _read_back_error(request.getfixturevalue("classic_clip"), tmp_path / f"classic{suffix}") <= 1e-4
+
+
+def test_every_sample_clip_through_mlmgs_glb_reads_back_to_its_world_positions(tmp_path):
+    worst = max(_read_back_error(load_bvh(bvh), tmp_path / f"{bvh.stem}.glb") for bvh in sorted(SAMPLES.glob("*.bvh")))
+    assert worst <= 1e-4, worst  # 1.7e-5 here: float32 positions metres from the origin
 
 
 def test_each_animation_is_a_clip_named_after_it_at_the_rate_of_its_keys():

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
-from mlmg.motion.gltf_read import GLTF_SUFFIXES, load_gltf
+from mlmg.motion.gltf import GLTF_SUFFIXES
+from mlmg.motion.gltf_read import load_gltf
 
 CLIP_SUFFIXES = (".bvh", *GLTF_SUFFIXES)
 # what Blender imports and `mlmg convert` turns into BVH (a folder of only these needs it first)

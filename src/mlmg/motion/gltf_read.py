@@ -35,7 +35,6 @@ from mlmg.motion.clip import Clip
 from mlmg.motion.resample import MAX_FPS, nominal_rate
 from mlmg.motion.skeleton import BONE_TOLERANCE, POSITION_CHANNELS, Skeleton
 
-GLTF_SUFFIXES = (".glb", ".gltf")
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _NORMALIZED = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
@@ -428,7 +427,7 @@ def _clips(reader: _Reader) -> list[Clip]:
 
 
 def load_gltf(path: str | os.PathLike[str]) -> list[Clip]:
-    """Read a ``.glb`` or ``.gltf`` file: one clip per animation, named after it."""
+    """Read a ``.glb`` or ``.gltf`` file (GLTF_SUFFIXES): one clip per animation, named after it."""
     path = os.fspath(path)
     try:
         data = read_input(path, limit=bvh_limits.MAX_BYTES, error=GLTFError, what="a glTF clip",
