@@ -169,3 +169,11 @@ def test_info_lists_a_gltf_files_animations(legs_folder):
     assert result.exit_code == 0, result.output
     assert "2 animations (each a clip): kick_left (31 frames at 30 fps), kick_right (31 frames at 30 fps)" in " ".join(
         result.output.split())
+
+
+def test_init_names_the_fbx_files_it_leaves_out_beside_clips_it_reads(legs_folder):
+    (legs_folder / "clips" / "walk.fbx").write_bytes(b"Kaydara FBX Binary")
+    result = CliRunner().invoke(app, ["init", str(legs_folder / "clips"), "-o", str(legs_folder / "p.toml")])
+    assert result.exit_code == 0, result.output
+    assert "left out what mlmg does not read (walk.fbx): `mlmg convert` turns it into BVH" in " ".join(
+        result.output.split())

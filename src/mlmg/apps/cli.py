@@ -67,7 +67,7 @@ def main(
     ] = False,
     max_input_mb: Annotated[
         float | None,
-        typer.Option("--max-input-mb", min=1.0, max=1e7, help="Largest BVH file read, in MiB (default 1024)."),
+        typer.Option("--max-input-mb", min=1.0, max=1e7, help="Largest BVH or glTF file read, in MiB (default 1024)."),
     ] = None,
 ) -> None:
     """mlmg command line."""
@@ -168,7 +168,7 @@ def init(
         console.print(f"copied the sample project to {example}: build it with `mlmg build {config_path}`")
         return
 
-    from mlmg.motion.clipfiles import clip_files
+    from mlmg.motion.clipfiles import clip_files, convertible_files
 
     target = check_writable(output, force=force, inputs=clip_files(folder))
     written = write_default_config(folder, target, overwrite=force)
@@ -195,6 +195,11 @@ def init(
             names = plain(", ".join(f.name for f in group.too_short))
             console.print(f"  left out {len(group.too_short)} clips shorter than a window and a frame: {names}",
                           highlight=False)  # fmt: skip
+    others = convertible_files(folder)
+    if others:
+        names = plain(", ".join(f.name for f in others[:3]) + (" ..." if len(others) > 3 else ""))
+        console.print(f"left out what mlmg does not read ({names}): `mlmg convert` turns it into BVH",
+                      highlight=False)  # fmt: skip
 
 
 @app.command()

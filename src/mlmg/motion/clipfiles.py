@@ -26,6 +26,11 @@ def clip_files(folder: Path) -> list[Path]:
     return sorted(f for f in folder.iterdir() if f.suffix.lower() in CLIP_SUFFIXES) if folder.is_dir() else []
 
 
+def convertible_files(folder: Path) -> list[Path]:
+    """The folder's files that Blender reads and mlmg does not (``mlmg convert`` them first)."""
+    return sorted(f for f in folder.iterdir() if f.suffix.lower() in CONVERTIBLE_SUFFIXES) if folder.is_dir() else []
+
+
 def load_clip_file(path: str | os.PathLike[str]) -> list[Clip]:
     """The clips of one file: ``[clip]`` for BVH, each animation for glTF."""
     return load_gltf(path) if is_gltf(path) else [load_bvh(path)]

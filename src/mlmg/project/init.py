@@ -24,7 +24,7 @@ from mlmg.errors import ConfigError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.clip import Clip
-from mlmg.motion.clipfiles import CONVERTIBLE_SUFFIXES, clip_files, is_gltf, load_clip_files
+from mlmg.motion.clipfiles import clip_files, convertible_files, is_gltf, load_clip_files
 from mlmg.motion.resample import frames_at
 from mlmg.motion.skeleton import Skeleton, guess_layers
 from mlmg.names import is_script_word
@@ -147,8 +147,7 @@ def write_default_config(
     folder, out = Path(folder), Path(out)
     files = clip_files(folder)
     if not files:
-        others = sorted(f.name for f in folder.iterdir() if f.suffix.lower() in CONVERTIBLE_SUFFIXES) if (
-            folder.is_dir()) else []
+        others = [f.name for f in convertible_files(folder)]
         if others:
             listed = ", ".join(others[:3]) + (" ..." if len(others) > 3 else "")
             raise ConfigError(f"no .bvh, .glb or .gltf files in {folder}, but {len(others)} that Blender reads "
