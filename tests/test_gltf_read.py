@@ -51,9 +51,11 @@ def test_each_animation_is_a_clip_named_after_it_at_the_rate_of_its_keys():
     times, knee = swing(31)
     animate(doc, buf, "kick", [(1, "rotation", times, knee, "LINEAR")])
     animate(doc, buf, None, [(1, "rotation", np.arange(13) / 60, knee[:13], "LINEAR")])
-    kick, second = parse_gltf(gltf_bytes(doc, buf), "legs.gltf")
+    animate(doc, buf, "kick", [(1, "rotation", times, knee, "LINEAR")])
+    kick, second, third = parse_gltf(gltf_bytes(doc, buf), "legs.gltf")
+    assert third.name == "kick_2"  # clip names are unique
     assert (kick.name, kick.fps, kick.n_frames) == ("kick", 30.0, 31)
-    assert (second.name, second.fps, second.n_frames) == ("legs_2", 60.0, 13)
+    assert (second.name, second.fps, second.n_frames) == ("legs_2", 60.0, 13)  # unnamed: the file's, numbered
     assert kick.skeleton is second.skeleton  # one file, one skeleton
     assert np.allclose(kick.rotations[:, 1], knee, atol=1e-6)
 

@@ -31,6 +31,7 @@ from mlmg.errors import GLTFError
 from mlmg.fileio import read_input
 from mlmg.motion import bvh as bvh_limits
 from mlmg.motion import quat
+from mlmg.motion.bvh import MAX_COORDINATE
 from mlmg.motion.clip import Clip
 from mlmg.motion.resample import MAX_FPS, nominal_rate
 from mlmg.motion.skeleton import BONE_TOLERANCE, POSITION_CHANNELS, Skeleton
@@ -42,6 +43,7 @@ ROTATION_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")  # what a BVH writte
 KEYED_FPS = 30.0  # the rate of an animation keyed sparser than MIN_KEY_FPS (hand-keyed poses)
 MIN_KEY_FPS = 10.0
 MAX_FRAMES = 1_000_000  # per clip: a day at 12 fps; more is a file's mistake, not a take
+MAX_SAMPLES = 10_000_000  # frames x joints of one clip: 560 MB of pose, 10 min at 60 fps of 280 joints
 KEY_SNAP = 1e-6  # relative to the time (and at least 1e-6 s): float32 keys are 6e-8 of theirs apart
 SCALE_TOLERANCE = 1e-4  # relative: a node scale with axes this close is uniform
 
@@ -350,19 +352,41 @@ def _moved(offsets: np.ndarray, translations: list[np.ndarray]) -> np.ndarray:
     return np.any([np.ptp(t, axis=0).max(axis=1) > tolerance for t in translations], axis=0)
 
 
-def _names(reader: _Reader, nodes: list[int]) -> tuple[str, ...]:
-    """Node names, made unique (a second 'Bone' becomes 'Bone_2'); unnamed nodes as node_N."""
-    names, taken = [], set()
-    for n in nodes:
-        base = (reader.doc.nodes[n].name or f"node_{n}").strip() or f"node_{n}"
-        base = re.sub(r"\s+", "_", base)
+def _lengths(reader: _Reader, nodes: list[int], parents: np.ndarray, scales: list[np.ndarray], outer: float
+             ) -> np.ndarray:
+    """What each joint's translation is multiplied by: every uniform scale above it (the nodes
+    above the skeleton's as ``outer``; the root's own translation is scaled by the fold)."""
+    world = np.ones(len(nodes))
+    lengths = np.ones(len(nodes))
+    for j, n in enumerate(nodes):
+        inherited = outer if parents[j] < 0 else world[parents[j]]
+        lengths[j] = 1.0 if parents[j] < 0 else inherited
+        world[j] = inherited * _uniform(reader, n, scales[j])
+    return lengths
+
+
+def _unique(names: list[str]) -> tuple[str, ...]:
+    """The names made unique, case-insensitively: a second 'Bone' becomes 'Bone_2'."""
+    out, taken = [], set()
+    for base in names:
         name, k = base, 1
         while name.lower() in taken:
             k += 1
             name = f"{base}_{k}"
         taken.add(name.lower())
-        names.append(name)
-    return tuple(names)
+        out.append(name)
+    return tuple(out)
+
+
+def _names(reader: _Reader, nodes: list[int]) -> tuple[str, ...]:
+    """Joint names: the nodes' (spaces as _), unnamed ones node_N, made unique."""
+    return _unique([re.sub(r"\s+", "_", (reader.doc.nodes[n].name or "").strip()) or f"node_{n}" for n in nodes])
+
+
+def _animation_names(doc: pygltflib.GLTF2, stem: str) -> tuple[str, ...]:
+    """Clip names: the animations', unnamed ones the file's stem (numbered if there are several), made unique."""
+    several = len(doc.animations) > 1
+    return _unique([a.name or (f"{stem}_{i + 1}" if several else stem) for i, a in enumerate(doc.animations)])
 
 
 def parse_gltf(data: bytes, path: str = "<gltf>") -> list[Clip]:
@@ -387,24 +411,18 @@ def _clips(reader: _Reader) -> list[Clip]:
     above = _chain(parents, nodes[0])[:-1]  # folded into the root
     above_rest = [_node_trs(reader, n) for n in above]
     above_scales = [_uniform(reader, n, trs[2]) for n, trs in zip(above, above_rest, strict=True)]
-    # each joint's translation is multiplied by every uniform scale above it (the root's by the fold)
-    world_scale = np.ones(len(nodes))
-    lengths = np.ones(len(nodes))
-    for j, n in enumerate(nodes):
-        parent = index.get(int(parents[n]))
-        inherited = float(np.prod(above_scales)) if parent is None else world_scale[parent]
-        lengths[j] = 1.0 if parent is None else inherited
-        world_scale[j] = inherited * _uniform(reader, n, rest[j][2])
-    names = _names(reader, nodes)
     joint_parents = np.array([index.get(int(parents[n]), -1) for n in nodes])
+    names = _names(reader, nodes)
+    lengths = _lengths(reader, nodes, joint_parents, [trs[2] for trs in rest], float(np.prod(above_scales)))
     clips = []
-    stem = Path(path).stem
-    for a, anim in enumerate(doc.animations):
+    for a, (anim, name) in enumerate(zip(doc.animations, _animation_names(doc, Path(path).stem), strict=True)):
         label = f"animation {a} ({anim.name!r})" if anim.name else f"animation {a}"
         samplers = _samplers(reader, anim, label)
         if not any(n in index or n in above for n, _ in samplers):
             raise reader.error(f"{label}: none of its channels moves a joint of the skeleton")
         times, fps = _frame_times(list(samplers.values()), label, reader)
+        if len(times) * len(nodes) > MAX_SAMPLES:
+            raise reader.error(f"{label}: {len(times):,} frames of {len(nodes)} joints is over {MAX_SAMPLES:,} poses")
         rot = np.empty((len(times), len(nodes), 4))
         trans = np.empty((len(times), len(nodes), 3))
         for j, n in enumerate(nodes):
@@ -414,7 +432,11 @@ def _clips(reader: _Reader) -> list[Clip]:
         fold = [(samplers.get((n, "rotation")), samplers.get((n, "translation")), trs, scale)
                 for n, trs, scale in zip(above, above_rest, above_scales, strict=True)]
         rot[:, 0], trans[:, 0] = _folded(fold, times, rot[:, 0], trans[:, 0])
-        name = anim.name or (stem if len(doc.animations) == 1 else f"{stem}_{a + 1}")
+        far = np.abs(trans) > MAX_COORDINATE
+        if far.any():
+            frame, joint, _ = np.unravel_index(int(np.argmax(far)), far.shape)
+            raise reader.error(f"{label}: frame {frame} puts joint {names[joint]!r} {np.abs(trans).max():g} from its "
+                               f"parent, beyond the {MAX_COORDINATE:g} a position may reach")
         clips.append((name, rot, trans, fps))
     offsets = np.array([trs[0] for trs in rest]) * lengths[:, None]
     fold = [(None, None, trs, scale) for trs, scale in zip(above_rest, above_scales, strict=True)]
