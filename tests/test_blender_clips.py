@@ -158,3 +158,13 @@ def test_convert_refuses_a_file_blender_does_not_import(tmp_path):
     assert result.exit_code == 2
     assert "walk.txt: mlmg convert reads .fbx, .glb, .gltf, .dae" in " ".join(result.output.split())
 
+
+
+@needs_blender
+def test_convert_names_a_file_blenders_importer_refuses_and_writes_nothing(tmp_path):
+    (tmp_path / "walk.fbx").write_text("; FBX 7.4.0 project file\n")  # ASCII FBX: Blender reads binary only
+    result = CliRunner().invoke(app, ["convert", str(tmp_path / "walk.fbx"), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert f"{tmp_path}/walk.fbx: Blender could not convert it: Blender's importer failed: Error: ASCII FBX files " \
+           "are not supported" in " ".join(result.output.split())
+    assert not (tmp_path / "out").exists()

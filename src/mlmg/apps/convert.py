@@ -49,7 +49,12 @@ src, out, manifest, fps = sys.argv[sys.argv.index("--") + 1:]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 scene = bpy.context.scene
 scene.render.fps, scene.render.fps_base = round(float(fps)), round(float(fps)) / float(fps)  # FBX sets its own
-IMPORT
+try:
+    IMPORT
+except Exception as exc:  # the importer's own words, last line: 'ERROR: Not a binary FBX file'...
+    words = [line for line in str(exc).splitlines() if line.strip()]
+    print("MLMG-ERROR: Blender's importer failed:", words[-1].strip() if words else type(exc).__name__)
+    sys.exit(3)
 arms = [o for o in scene.objects if o.type == "ARMATURE"]
 if not arms:
     print("MLMG-ERROR: it holds no armature (a skeleton) to write as BVH")
@@ -158,7 +163,8 @@ def convert(files: Sequence[Path], out: Path, *, blender: str | None = None, for
     exe = find_blender(blender)
     if out.exists() and not out.is_dir():
         raise MlmgError(f"{out}: not a folder (mlmg convert -o names the folder the BVH files go to)")
-    out.mkdir(parents=True, exist_ok=True)
+    if not out.parent.is_dir():
+        raise MlmgError(f"{out}: the folder {out.parent} does not exist")
     read: dict[Path, list[tuple[str, bytes]]] = {}
     with tempfile.TemporaryDirectory(prefix="mlmg-convert-") as tmp:
         for i, f in enumerate(files):
@@ -178,6 +184,7 @@ def convert(files: Sequence[Path], out: Path, *, blender: str | None = None, for
         target = out / name
         if target.exists() and not force:
             raise MlmgError(f"{target} already exists; pass --force to replace it")
+    out.mkdir(exist_ok=True)
     written = []
     for (f, i), name in names.items():
         atomic_write_bytes(out / name, read[f][i][1])
