@@ -9,7 +9,8 @@ from pathlib import Path
 
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
-from mlmg.motion.gltf_read import GLTF_SUFFIXES, load_gltf
+from mlmg.motion.gltf import GLTF_SUFFIXES
+from mlmg.motion.gltf_read import load_gltf
 
 CLIP_SUFFIXES = (".bvh", *GLTF_SUFFIXES)
 # what Blender imports and `mlmg convert` turns into BVH (a folder of only these needs it first)
@@ -23,6 +24,11 @@ def is_gltf(path: str | os.PathLike[str]) -> bool:
 def clip_files(folder: Path) -> list[Path]:
     """The folder's clip files (not its subfolders'), sorted by name."""
     return sorted(f for f in folder.iterdir() if f.suffix.lower() in CLIP_SUFFIXES) if folder.is_dir() else []
+
+
+def convertible_files(folder: Path) -> list[Path]:
+    """The folder's files that Blender reads and mlmg does not (``mlmg convert`` them first)."""
+    return sorted(f for f in folder.iterdir() if f.suffix.lower() in CONVERTIBLE_SUFFIXES) if folder.is_dir() else []
 
 
 def load_clip_file(path: str | os.PathLike[str]) -> list[Clip]:
