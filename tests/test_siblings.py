@@ -167,6 +167,9 @@ def test_the_siblings_clips_are_chosen_together(sample_graph):
     apart = tuple(int(alone.tracks[li].pending.targets[0]) for li in (2, 3))
     assert apart != chosen  # the case tells the joint choice from two separate ones
     assert cost(g, parent, *chosen) < cost(g, parent, *apart)
+    # what docs/motion-script.md says of this case
+    assert [g.clip_names[c] for c in chosen] == ["bye_normal", "bye_normal"]
+    assert [g.clip_names[c] for c in apart] == ["bye_happy", "bye_normal"]
 
 
 def test_request_together_refuses_layers_that_nest(sample_graph):
