@@ -433,12 +433,14 @@ def test_fuzz_random_token_sequences(resolver, vocabulary, data):
 @budget(3)
 @given(data=st.data())
 def test_fuzz_long_well_formed_commands(resolver, vocabulary, data):
-    """Up to ~10,000 characters that mostly parse, so the resolver sees long and/with chains."""
+    """Up to ~10,000 characters that mostly parse, so the resolver sees long and/with chains and
+    sibling lists (a ',' turns every later 'with' into a ',': siblings end the chain)."""
     reserved = {"and", "with", "for", "s", "sec", "min"}
     words = [w for w in vocabulary if w[:1].isalpha() and w.isascii() and w.lower() not in reserved]
     n = data.draw(st.integers(1, 1400))
     terms = data.draw(st.lists(st.sampled_from(words), min_size=n, max_size=n))
-    ops = data.draw(st.lists(st.sampled_from(["and", "with"]), min_size=n - 1, max_size=n - 1))
+    ops = data.draw(st.lists(st.sampled_from(["and", "with", ","]), min_size=n - 1, max_size=n - 1))
+    ops = [("," if op == "with" and "," in ops[:i] else op) for i, op in enumerate(ops)]
     text = terms[0] + "".join(f" {op} {term}" for op, term in zip(ops, terms[1:], strict=True))
     if data.draw(st.booleans()):
         text += " for 2 sec"

@@ -20,7 +20,7 @@ from mlmg.apps.server.session import GraphPlayer
 from mlmg.errors import RequestError, ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller
-from mlmg.script import parse_command
+from mlmg.script import Hybrid, Link, Term, parse_command
 from mlmg.script.resolver import Resolver
 
 ARMS = "WALK with Left-Arm WAVE, Right-Arm CALL"
@@ -75,6 +75,13 @@ def test_siblings_go_side_by_side_below_their_parent(sample_graph, resolver, tex
     for a in resolution.assignments:  # every clip carries the term's tag on its layer
         layer = sample_graph.layers[a.layer].name
         assert {sample_graph.clip_names[c] for c in a.clips} <= tagged(sample_graph, layer, a.terms[0].word)
+
+
+def test_a_syntax_tree_has_no_with_after_a_comma():
+    terms = tuple(Term(None, w, False, 1, i + 1, i + 1) for i, w in enumerate("ABC"))
+    with pytest.raises(ValueError, match="no 'with' after a ','"):
+        Hybrid(terms, (Link(",", 2), Link("with", 4)))
+    assert Hybrid(terms, (Link("with", 2), Link(",", 4))).ops == ("with", ",")
 
 
 def test_without_a_comma_there_are_no_siblings(resolver):
