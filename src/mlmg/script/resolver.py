@@ -336,7 +336,8 @@ class Resolver:
         shared = self.graph.shared_joints(a.layer, sibling.layer)
         if shared.size:
             joints = _listed([self.graph.skeleton.names[j] for j in shared[:3]]) + (" ..." if shared.size > 3 else "")
-            raise _Problem(a.terms[0], f"{name} and {other}, its sibling, share joints ({joints}): {why}, apart")
+            message = f"{name} and {other}, its sibling, share joints ({joints}): {why}, with no joint in common"
+            raise _Problem(a.terms[0], message)
 
     def _rule_one(self, assignments: list[Assignment], notes: list[str]) -> list[Assignment]:
         """Rule 1 ahead of time: a child needs its parent's clip in its graph; narrow the
