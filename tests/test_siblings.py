@@ -22,6 +22,7 @@ from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller
 from mlmg.script import Hybrid, Link, Term, parse_command
 from mlmg.script.resolver import Resolver
+from mlmg.script.runner import ScriptRunner
 
 ARMS = "WALK with Left-Arm WAVE, Right-Arm CALL"
 
@@ -246,6 +247,30 @@ def test_the_servers_player_asks_both_arms_in_one_frame(sample_graph):
     for _ in range(90):
         player.step()
     check_same_frame(sample_graph, [e.as_dict() for e in player.controller.events])
+
+
+def test_a_sibling_not_ready_holds_back_the_others(sample_graph):
+    """With early_children a part may go while its parent is on its way, if its way is no rougher
+    (early_fits). Right-Arm's check says no for its first ten asks: Left-Arm, whose check says yes
+    from the first, waits for it, and both go in one frame."""
+    controller = Controller(sample_graph, start="bye_normal", seed=0)  # standing: the walk takes a way
+    said: dict[int, list[tuple[float, bool]]] = {2: [], 3: []}
+
+    def early_fits(layer, clips):
+        yes = layer != 3 or len(said[3]) >= 10
+        said[layer].append((controller.time, yes))
+        return yes
+
+    controller.early_fits = early_fits
+    runner = ScriptRunner(controller)
+    runner.submit(ARMS)
+    for _ in range(150):
+        runner.step()
+    left_yes = min(t for t, yes in said[2] if yes)
+    asked = requests_at([e.as_dict() for e in controller.events], ("Left-Arm", "Right-Arm"))
+    (left_time, _), (right_time, _) = asked["Left-Arm"][0], asked["Right-Arm"][0]
+    assert left_time == right_time > left_yes
+    assert [yes for _, yes in said[3]][:11] == [False] * 10 + [True]
 
 
 # --- completion ---------------------------------------------------------------------------------
