@@ -20,8 +20,9 @@ from mlmg.apps.server.session import GraphPlayer
 from mlmg.errors import RequestError, ScriptError
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.runtime.controller import Controller
-from mlmg.script import parse_command
+from mlmg.script import Hybrid, Link, Term, parse_command
 from mlmg.script.resolver import Resolver
+from mlmg.script.runner import ScriptRunner
 
 ARMS = "WALK with Left-Arm WAVE, Right-Arm CALL"
 
@@ -75,6 +76,13 @@ def test_siblings_go_side_by_side_below_their_parent(sample_graph, resolver, tex
     for a in resolution.assignments:  # every clip carries the term's tag on its layer
         layer = sample_graph.layers[a.layer].name
         assert {sample_graph.clip_names[c] for c in a.clips} <= tagged(sample_graph, layer, a.terms[0].word)
+
+
+def test_a_syntax_tree_has_no_with_after_a_comma():
+    terms = tuple(Term(None, w, False, 1, i + 1, i + 1) for i, w in enumerate("ABC"))
+    with pytest.raises(ValueError, match="no 'with' after a ','"):
+        Hybrid(terms, (Link(",", 2), Link("with", 4)))
+    assert Hybrid(terms, (Link("with", 2), Link(",", 4))).ops == ("with", ",")
 
 
 def test_without_a_comma_there_are_no_siblings(resolver):
@@ -167,6 +175,9 @@ def test_the_siblings_clips_are_chosen_together(sample_graph):
     apart = tuple(int(alone.tracks[li].pending.targets[0]) for li in (2, 3))
     assert apart != chosen  # the case tells the joint choice from two separate ones
     assert cost(g, parent, *chosen) < cost(g, parent, *apart)
+    # what docs/motion-script.md says of this case
+    assert [g.clip_names[c] for c in chosen] == ["bye_normal", "bye_normal"]
+    assert [g.clip_names[c] for c in apart] == ["bye_happy", "bye_normal"]
 
 
 def test_request_together_refuses_layers_that_nest(sample_graph):
@@ -236,6 +247,30 @@ def test_the_servers_player_asks_both_arms_in_one_frame(sample_graph):
     for _ in range(90):
         player.step()
     check_same_frame(sample_graph, [e.as_dict() for e in player.controller.events])
+
+
+def test_a_sibling_not_ready_holds_back_the_others(sample_graph):
+    """With early_children a part may go while its parent is on its way, if its way is no rougher
+    (early_fits). Right-Arm's check says no for its first ten asks: Left-Arm, whose check says yes
+    from the first, waits for it, and both go in one frame."""
+    controller = Controller(sample_graph, start="bye_normal", seed=0)  # standing: the walk takes a way
+    said: dict[int, list[tuple[float, bool]]] = {2: [], 3: []}
+
+    def early_fits(layer, clips):
+        yes = layer != 3 or len(said[3]) >= 10
+        said[layer].append((controller.time, yes))
+        return yes
+
+    controller.early_fits = early_fits
+    runner = ScriptRunner(controller)
+    runner.submit(ARMS)
+    for _ in range(150):
+        runner.step()
+    left_yes = min(t for t, yes in said[2] if yes)
+    asked = requests_at([e.as_dict() for e in controller.events], ("Left-Arm", "Right-Arm"))
+    (left_time, _), (right_time, _) = asked["Left-Arm"][0], asked["Right-Arm"][0]
+    assert left_time == right_time > left_yes
+    assert [yes for _, yes in said[3]][:11] == [False] * 10 + [True]
 
 
 # --- completion ---------------------------------------------------------------------------------
