@@ -61,27 +61,57 @@ def hand_into_chest(clip: Clip) -> Clip:
     return replace(clip, rotations=local, channel_values=None)
 
 
+def chest_turned_away(clip: Clip) -> Clip:
+    """``clip`` with its chest turned half a turn about the vertical, the left arm's clavicle kept
+    as it was in the world: the left arm keeps its posture but hangs from the other side, away
+    from the clip's own body."""
+    sk = clip.skeleton
+    spine, chest, root = (sk.index(n) for n in ("Spine", "Chest", "Shoulder_L"))
+    rot, _ = forward_kinematics(sk, clip.rotations, clip.translations)
+    turned = Rotation.from_rotvec([0.0, np.pi, 0.0]).as_matrix() @ rot[:, chest]
+    local = clip.rotations.copy()
+    local[:, chest] = Rotation.from_matrix(np.swapaxes(rot[:, spine], 1, 2) @ turned).as_quat()
+    local[:, root] = Rotation.from_matrix(np.swapaxes(turned, 1, 2) @ rot[:, root]).as_quat()
+    return replace(clip, rotations=local, channel_values=None)
+
+
 @pytest.fixture(scope="module")
 def edited(sample_graph):
-    """The sample graph with the Left-Arm candidate that fits walk_normal best by OMS given a hand
-    through the chest, measured again; returns the graph, that clip and the runner-up."""
+    """The sample graph with the Left-Arm candidate that fits walk_normal best by OMS given an arm
+    that puts the wrist through the chest of any body but its own (its own chest turned away),
+    measured again; returns the graph, that clip and the runner-up."""
     graph = replace(sample_graph, clips=list(sample_graph.clips), layers=[replace(lg) for lg in sample_graph.layers])
     lg = graph.layers[graph.layer_index("Left-Arm")]
     body = graph.clip_index(BODY)
     candidates = [int(c) for c in lg.graph.clips_present() if c != body and lg.plausibility.badness[body, c] <= 1]
     bad, good = sorted(candidates, key=lambda c: lg.oms[body, c])[:2]
-    graph.clips[bad] = hand_into_chest(graph.clips[bad])
+    graph.clips[bad] = chest_turned_away(hand_into_chest(graph.clips[bad]))
     measure_plausibility(graph, [c.positions() for c in graph.clips], graph.layers[0].connectivity.height)
     return graph, bad, good
 
 
-def test_the_edit_puts_the_wrist_on_the_chest(edited):
-    graph, bad, _ = edited
-    clip = graph.clips[bad]
+def test_the_edit_puts_the_wrist_on_the_chest(sample_graph):
+    clip = hand_into_chest(sample_graph.clips[sample_graph.clip_index("bye_normal")])
     sk = clip.skeleton
     _, pos = forward_kinematics(sk, clip.rotations, clip.translations)
     target = 0.5 * (pos[:, sk.index("Chest")] + pos[:, sk.index("Neck")])
     assert np.abs(pos[:, sk.index("Hand_L")] - target).max() < 0.5
+
+
+def test_a_clip_is_measured_against_what_it_shows_over_its_own_body(sample_graph, edited):
+    """A hand in the chest that the clip itself shows is as captured, not flagged; the same arm
+    over its own body turned away is clean there and flagged over another's."""
+    graph, bad, _ = edited
+    lg = graph.layers[graph.layer_index("Left-Arm")]
+    inside = replace(sample_graph, clips=list(graph.clips), layers=[replace(x) for x in graph.layers])
+    inside.clips[bad] = hand_into_chest(sample_graph.clips[bad])
+    measure_plausibility(inside, [c.positions() for c in inside.clips], graph.layers[0].connectivity.height)
+    body = graph.clip_index(BODY)
+    assert inside.layers[graph.layer_index("Left-Arm")].plausibility.badness[body, bad] <= 1.0
+    measured = {tuple(pair) for pair in lg.plausibility.pairs.T.tolist()}
+    assert (bad, bad) in measured
+    assert lg.plausibility.badness[bad, bad] <= 1.0
+    assert lg.plausibility.badness[body, bad] > 1.0
 
 
 def test_a_hand_through_the_chest_is_flagged_as_a_hand_in_the_torso(edited):

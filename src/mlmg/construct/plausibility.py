@@ -13,15 +13,18 @@ composed with each other, all pairs of them, and three depths are taken, the wor
   the head's capsule;
 - ``floor``: how far a joint of the part is below the floor (the planted toes' median height).
 
-Radii, in shares of the figure's height ``h`` (``construct.threshold.figure_height``: toes to the
-head joint, 135 cm for Bandai's figure): the torso's bones (from the pelvis up to the neck) 0.06 h,
-the neck 0.035 h, the head a capsule 0.06 h long above the head joint, 0.055 h round; a limb's
-bone 0.14 of its length, at most 0.035 h (bones thinner than 0.015 h, a clavicle or a toe, take no
-part in the penetration test). A pair is flagged when a depth is over its bound (``BOUNDS``):
-0.035 h for a bone into the body, 0.02 h for a hand and for the floor; the sample's clips, each
-composed with itself frame by frame (as captured), reach 3.5 cm, none and none. Everything is
-numpy over chunks of pairs x samples x samples x segment pairs, the segment pairs that cannot meet
-left out first by bounding spheres.
+Each is stored as how much deeper the pair goes than the part clip goes over its own body, as
+captured (each sample composed with the same frame of its own clip): what a clip shows is
+plausible, and a capsule figure's errors (hands clasped on a belly its capsule makes too deep)
+cancel. A pair is flagged when a depth is over its bound (``BOUNDS``, in shares of the figure's
+height ``h``: 0.035 h for a bone or a hand, 0.02 h for the floor). ``h`` is
+``construct.threshold.figure_height`` (toes to the head joint: 135 cm for Bandai's figure).
+
+Radii, in shares of h: the torso's bones (from the pelvis up to the neck) 0.06 h, the neck
+0.035 h, the head a capsule 0.06 h long above the head joint, 0.055 h round; a limb's bone 0.14
+of its length, at most 0.035 h (bones thinner than 0.015 h, a clavicle or a toe, take no part in
+the penetration test). Everything is numpy over chunks of pairs x samples x samples x segment
+pairs, the segment pairs that cannot meet left out first by bounding spheres.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from mlmg.motion.skeleton import Skeleton, world_transforms
 
 SAMPLES = 8  # frames per clip composed with each of the parent clip's
 # x the figure's height: how deep a pair may go on each measure before it is flagged
-BOUNDS = {"penetration": 0.035, "hand": 0.02, "floor": 0.02}
+BOUNDS = {"penetration": 0.035, "hand": 0.035, "floor": 0.02}
 TORSO_RADIUS, NECK_RADIUS, HEAD_RADIUS, HEAD_LENGTH = 0.06, 0.035, 0.055, 0.06  # x the height
 LIMB_RADIUS, LIMB_RADIUS_MAX = 0.14, 0.035  # x the bone's length, at most x the height
 THIN = 0.015  # x the height: bones of a smaller radius take no part in the penetration test
@@ -147,8 +150,12 @@ def measure_plausibility(graph: MultiLayerGraph, positions: Sequence[np.ndarray]
         present = lg.graph.clips_present()
         parents = np.intersect1d(present, graph.layers[lg.parent].graph.clips_present())
         p, c = (a.ravel() for a in np.meshgrid(parents, present, indexing="ij"))
-        depths, _ = LayerMeasure(LayerPoses(graph, li, clips, capsules), capsules, floor).depths(p, c)
-        lg.plausibility = Plausibility(np.stack([p, c]), depths, bounds, samples, len(graph.clips))
+        measurer = LayerMeasure(LayerPoses(graph, li, clips, capsules), capsules, floor)
+        depths, _ = measurer.depths(p, c)
+        own = np.zeros((len(graph.clips), len(MEASURES)))
+        own[present] = measurer.captured(present)
+        lg.plausibility = Plausibility(np.stack([p, c]), np.maximum(depths - own[c], 0.0), bounds, samples,
+                                       len(graph.clips))
 
 
 @dataclass(frozen=True)
@@ -322,6 +329,21 @@ class LayerMeasure:
                 where[rows[better], cols[better]] = at[order][last][better]
         return np.maximum(depth, 0.0), where
 
+    def captured(self, clips: np.ndarray) -> np.ndarray:
+        """Per clip its three depths over its own body as captured (each sample with the same
+        frame of the body: the composition of a clip with itself), (N, 3), >= 0."""
+        n_s = self.poses.attach_y.shape[1]
+        out = np.zeros((clips.size, len(MEASURES)))
+        out[:, 1] = self.own_hand[clips].max(axis=1)
+        out[:, 2] = self.floor - (self.poses.attach_y[clips] + self.lowest[clips]).min(axis=1)
+        if self.reach.size:
+            i, k = (a.ravel() for a in np.meshgrid(np.arange(clips.size), np.arange(self.reach.size), indexing="ij"))
+            same = self._segment_depths(clips[i], clips[i], k)[:, np.arange(n_s), np.arange(n_s)].max(axis=1)
+            same = same.reshape(clips.size, self.reach.size)
+            out[:, 0] = same[:, ~self.is_hand].max(axis=1, initial=0.0)
+            out[:, 1] = np.maximum(out[:, 1], same[:, self.is_hand].max(axis=1, initial=0.0))
+        return np.maximum(out, 0.0)
+
     def _may_meet(self, p: np.ndarray, c: np.ndarray) -> np.ndarray:
         """(M, K): whether pair i's segment pair k may come within its reach at some samples."""
         gap = self.part_centre[c] - self.rest_centre[p]  # (M, K, 3)
@@ -357,3 +379,46 @@ def _near(a: np.ndarray, b: np.ndarray, capsules: Capsules) -> np.ndarray:
     up = capsules.parents
     ends_a, ends_b = a[:, :, None], b[:, None, :]
     return ((ends_a == ends_b) | (up[ends_a] == ends_b) | (ends_a == up[ends_b])).any(axis=(1, 2))
+
+
+@dataclass(frozen=True)
+class WorstPoses:
+    """For pictures of what the build flags: per pair its depths (M, 3), the measure furthest over
+    (or nearest to) its bound, the composed pose there (M, J + 1, 3: in the parent's heading frame,
+    facing +Z), and the two segments (rows of their ends, (M, 2, 2)) that go deepest in it (a
+    hand as a point; for the floor, the lowest joint twice)."""
+
+    depths: np.ndarray
+    measure: np.ndarray
+    poses: np.ndarray
+    segments: np.ndarray
+    capsules: Capsules
+
+
+def worst_poses(graph: MultiLayerGraph, li: int, parents: np.ndarray, parts: np.ndarray,
+                positions: Sequence[np.ndarray] | None = None) -> WorstPoses:
+    """Each pair of ``parents`` x ``parts`` at its worst (:class:`WorstPoses`)."""
+    positions = [c.positions() for c in graph.clips] if positions is None else positions
+    height = graph.layers[graph.root_layer].connectivity.height
+    capsules = Capsules.of(graph.skeleton, positions[0], height)
+    poses = LayerPoses(graph, li, ClipSamples.of(graph, positions, capsules, height), capsules)
+    measurer = LayerMeasure(poses, capsules, floor_height(graph, positions))
+    depths, where = measurer.depths(parents, parts)
+    depths = np.maximum(depths - measurer.captured(parts), 0.0)  # what the build stores
+    n_s = poses.attach_y.shape[1]
+    measure = np.argmax(depths / (np.array([BOUNDS[m] for m in MEASURES]) * height), axis=1)
+    pick = where[np.arange(parents.size), measure]
+    out = np.stack([poses.compose(parents[i : i + 1], parts[i : i + 1])[0, f // n_s, f % n_s]
+                    for i, f in enumerate(pick.tolist())]) if parents.size else np.zeros((0, poses.part_rows.size, 3))
+    segments = np.zeros((parents.size, 2, 2), dtype=np.int64)
+    for i, pose in enumerate(out):
+        if measure[i] == MEASURES.index("floor"):
+            low = int(measurer.part_joints[np.argmin(pose[measurer.part_joints, 1])])
+            segments[i] = low
+            continue
+        ends = [tuple(pose[e][:, axis] for axis in range(3)) for e in (*measurer.part_ends.T, *measurer.rest_ends.T)]
+        depth = measurer.reach - segment_distance(*ends)
+        depth[measurer.is_hand != (measure[i] == MEASURES.index("hand"))] = -np.inf
+        k = int(np.argmax(depth))
+        segments[i] = measurer.part_ends[k], measurer.rest_ends[k]
+    return WorstPoses(depths, measure, out, segments, capsules)
