@@ -9,17 +9,27 @@ stands in for the thesis' visual judgement; the contact sheet shows each composi
 second of play, the upper body in orange, so a person can judge too. The thesis: 8 clips gave
 49 combinations, 24 visually usable.
 
+Each combination also carries the build's plausibility flag (construct/plausibility.py: a bone
+into the body, a hand into the torso or head, a joint below the floor, over their bounds), which
+the run time avoids. A second sheet draws ``--judge`` random flagged and as many random clean
+combinations (seed ``--seed``) at the sampled frames where each goes deepest, from the front and
+from the side, so that the flags can be checked by eye.
+
     python experiments/combinations.py [--graph bandai.mlmg] [--out experiments/out] [--sheet 24]
+        [--judge 12] [--seed 0]
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 from common import arguments, save_figure, save_json
 
+from mlmg.construct.plausibility import worst_poses
+from mlmg.graph.plausibility import MEASURE_WORDS, MEASURES
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller
 from mlmg.script.runner import ScriptRunner
@@ -33,17 +43,22 @@ def combinations(graph) -> list[dict]:
     upper = graph.layers[graph.layer_index("Upper-Body")]
     in_root = set(root.graph.clips_present().tolist())
     in_upper = set(upper.graph.clips_present().tolist())
+    table = upper.plausibility
     out = []
     for p in sorted(in_root & in_upper):
         for c in sorted(in_upper - {p}):
             if np.isfinite(upper.level.dist[p, c]):
                 fit = float(upper.oms[p, c])
+                measure, depth = table.worst_measure(p, c)
                 out.append(
                     {
                         "body": graph.clip_names[p],
                         "upper": graph.clip_names[c],
                         "oms": fit,
                         "usable": fit <= USABLE_FACTOR * upper.threshold,
+                        "flagged": bool(table.badness[p, c] > 1.0),
+                        "worst": measure,
+                        "depth": depth,
                     }
                 )
     return sorted(out, key=lambda r: r["oms"])
@@ -103,8 +118,57 @@ def contact_sheet(graph, rows: list[dict], path: Path) -> None:
     save_figure(fig, path)
 
 
+def judging_sheet(graph, rows: list[dict], path: Path, cols: int = 4, inch: float = 1.7) -> None:
+    """Each combination at the samples where it goes deepest, front and side (upper body orange,
+    bones as capsules to scale, the two segments that go deepest red), titled with its flag: the
+    sheet to check the flags by eye."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    li = graph.layer_index("Upper-Body")
+    parents = np.array([graph.clip_index(r["body"]) for r in rows], dtype=np.int64)
+    parts = np.array([graph.clip_index(r["upper"]) for r in rows], dtype=np.int64)
+    worst = worst_poses(graph, li, parents, parts)
+    capsules = worst.capsules
+    part_rows = np.zeros(worst.poses.shape[1], dtype=bool)
+    part_rows[list(graph.layers[li].layer.joints)] = True
+    part_rows[-1] = part_rows[capsules.head]
+    span = 170.0  # each view spans `span` units in `inch` inches
+    prefix = os.path.commonprefix(list(graph.clip_names))  # "dataset-1_" of a whole Bandai set
+    n_rows = -(-len(rows) // cols)
+    fig = Figure(figsize=(cols * 2 * inch, n_rows * inch * 1.15), dpi=110)
+    FigureCanvasAgg(fig)
+    points_per_unit = inch * 72 / span
+    for i, row in enumerate(rows):
+        pose = worst.poses[i]
+        for view, axis in enumerate((0, 2)):  # front: across the body (x); side: along its facing (z)
+            ax = fig.add_subplot(n_rows, 2 * cols, 2 * i + view + 1)
+            for (a, b), radius in zip(capsules.bones, capsules.radii, strict=True):
+                colour = "#f5a623" if part_rows[a] and part_rows[b] else "#8a93a6"
+                ax.plot([pose[a, axis], pose[b, axis]], [pose[a, 1], pose[b, 1]], color=colour, alpha=0.55,
+                        lw=max(0.8, 2 * radius * points_per_unit), solid_capstyle="round")
+            for a, b in worst.segments[i]:
+                ax.plot([pose[a, axis], pose[b, axis]], [pose[a, 1], pose[b, 1]], color="#e0002a", lw=1.6,
+                        marker="o", markersize=2.5)
+            ax.axhline(0.0, color="#444", lw=0.6)
+            ax.set_xlim(-span / 2, span / 2)
+            ax.set_ylim(-10, span - 10)
+            ax.set_aspect("equal")
+            ax.axis("off")
+        k = int(worst.measure[i])
+        mark = "FLAGGED" if row["flagged"] else "clean"
+        names = " + ".join(row[key].removeprefix(prefix) for key in ("body", "upper"))
+        title = ax.set_title(f"{i + 1}. {names}: {mark}, {MEASURES[k]} {worst.depths[i, k]:.1f}", fontsize=6.5,
+                             loc="right")
+        title.set_in_layout(False)  # it spans both views
+    fig.suptitle("Upper body (orange) over another clip's body (grey) where the pair goes deepest, front and "
+                 "side; red: the two segments that go deepest", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def main() -> None:
-    args, graph = arguments(__doc__, sheet=24)
+    args, graph = arguments(__doc__, sheet=24, judge=12, seed=0)
     rows = combinations(graph)
     usable = [r for r in rows if r["usable"]]
     bodies = sorted({r["body"] for r in rows})
@@ -122,8 +186,18 @@ def main() -> None:
     kind = {c.name: graph.layers[graph.root_layer].tags[i][:1] for i, c in enumerate(graph.clips)}
     new = [r for r in usable if kind[r["body"]] != kind[r["upper"]]]
     result["usable_across_kinds"] = len(new)
+    flagged = [r for r in rows if r["flagged"]]
+    result["flagged"] = len(flagged)
+    result["flagged_usable"] = sum(r["usable"] for r in flagged)
+    result["flagged_by"] = {m: sum(r["worst"] == m for r in flagged) for m in MEASURES}
     shown = new[: max(args.sheet - 6, 0)] + rows[-6:]
     contact_sheet(graph, shown, args.out / "combinations.png")
+    rng = np.random.default_rng(args.seed)
+    clean = [r for r in rows if not r["flagged"]]
+    judged = [flagged[i] for i in sorted(rng.permutation(len(flagged))[: args.judge].tolist())]
+    judged += [clean[i] for i in sorted(rng.permutation(len(clean))[: args.judge].tolist())]
+    result["judged_flagged"], result["judged_clean"] = min(args.judge, len(flagged)), min(args.judge, len(clean))
+    judging_sheet(graph, judged, args.out / "combinations-flags.png")
     save_json(result, args.out / "combinations.json")
     print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=1))
     print()
@@ -132,7 +206,11 @@ def main() -> None:
         f"{len(usable)} fit (OMS <= {result['usable_bound_oms']:.1f} cm). Thesis: 49 of 8 clips, 24 usable."
     )
     print(f"{len(new)} of the usable ones join different kinds of clip (e.g. a walk with a talking upper body).")
-    print(f"wrote {args.out / 'combinations.png'} and {args.out / 'combinations.json'}")
+    words = ", ".join(f"{n} {MEASURE_WORDS[m]}" for m, n in result["flagged_by"].items())
+    print(f"{len(flagged)} look implausible (flagged by the build: {words}), {result['flagged_usable']} of them "
+          "usable by OMS; the run time avoids them.")
+    print(f"wrote {args.out / 'combinations.png'}, {args.out / 'combinations-flags.png'} and "
+          f"{args.out / 'combinations.json'}")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from mlmg._version import __version__
 from mlmg.fileio import atomic_write_bytes
+from mlmg.graph.plausibility import MEASURE_WORDS
 
 REPO = Path(__file__).resolve().parents[1]
 # the thesis' reported results (docs/experiments.md puts them beside ours)
@@ -128,7 +129,10 @@ def combinations_section(r: dict) -> str:
         f"| usable | {THESIS_COMBINATIONS['usable']} (by eye) "
         f"| {r['usable']} (OMS <= {r['usable_bound_oms']:.1f} cm) |",
         f"| usable, body and upper body from different kinds of clip | – | {r['usable_across_kinds']} |",
+        f"| flagged as implausible by the build (avoided at run time) | – (future work in its chapter 7) "
+        f"| {r['flagged']} ({r['flagged'] / r['combinations']:.0%}; {r['flagged_usable']} of them usable) |",
     ]
+    by = ", ".join(f"{n} {MEASURE_WORDS[m]}" for m, n in r["flagged_by"].items())
     thesis_usable = THESIS_COMBINATIONS["usable"] / THESIS_COMBINATIONS["combinations"]
     every = r["combinations"] == r["bodies"] * (r["bodies"] - 1)
     kept = (f"every ordered pair of the {r['bodies']} that remain plays" if every
@@ -153,6 +157,26 @@ needs; {kept}. "Usable" is a judgement by eye in the thesis; here it is an OMS b
 (1.5 x the Upper-Body threshold, about the fit of a clip's own graph neighbours), which counts
 {r['usable'] / r['combinations']:.0%} of the combinations usable where the thesis' eye counted
 {thesis_usable:.0%}. The contact sheet is there to judge by eye.
+
+**Plausibility.** The build composes every pair the Upper-Body graph can play as the run time does
+(`construct/plausibility.py`: 8 frames of each clip with 8 of the other) and flags it where it goes
+deeper than the upper body's own clip does over its own body by 0.035 of the figure's height (4.7 cm)
+with a bone into the body or a hand into the torso or head, or 0.02 of it (2.7 cm) below the floor:
+{r['flagged']} of the {r['combinations']} here ({by}). The second sheet draws every flagged one
+and {r['judged_clean']} random clean ones where each goes deepest, front and side, the two segments
+that go deepest in red:
+
+![Flagged and clean combinations](experiments/combinations-flags.png)
+
+Checked by eye on the whole 174-clip Bandai-Namco set (582 of 25,200 playable combinations flagged),
+30 random flagged and 30 random clean ones (the 60 that `--judge 30 --seed 0` draws there, looked at
+12 to a sheet, 2.6 in a view): 26 of the
+flagged show a forearm or a hand inside the pelvis, the belly or a lifted thigh (a bow's hands
+clasped at the groin over a body whose pelvis does not bow, an arm hanging through a lunging or
+dancing thigh); 4 are borderline (hands clasped on the belly pushed about 5 cm deeper than the
+clip's own capture, which the capsules show and a person might pass). All 30 clean ones show
+nothing through the body. What the measure does not judge: an upper body leaning like a run's over
+a walking body is clean.
 """
 
 
