@@ -37,7 +37,7 @@ def write_parts(
     manifest: dict | None = None,
     zeros: dict[str, tuple[bytes, int]] | None = None,
 ) -> Path:
-    """A schema-3 file of these parts (``raw``: entries written as given bytes, e.g. a hand-made
+    """A file of these parts at the current schema (``raw``: entries written as given bytes, e.g. a hand-made
     .npy header), its manifest's checksums recomputed; ``manifest`` entries override the manifest's.
     The arrays named in ``compressed`` (default: all) are written with ``compress``, the rest stored.
     ``zeros``: entries of a header and that many zero bytes, deflated as they are written (a

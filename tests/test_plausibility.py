@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from graph_files import read_parts, write_parts
 from scipy.spatial.transform import Rotation
 
 from mlmg.construct.plausibility import (
@@ -16,6 +17,7 @@ from mlmg.construct.plausibility import (
     measure_plausibility,
     segment_distance,
 )
+from mlmg.errors import GraphFileError
 from mlmg.graph.store import load_graph, save_graph
 from mlmg.motion.alignment import rotate_y
 from mlmg.motion.clip import Clip
@@ -199,3 +201,25 @@ def test_a_composed_pose_is_the_run_times_splice(sample_graph):
     at = runtime[0, root] * np.array([1.0, 0.0, 1.0])
     theirs = rotate_y(runtime[0] - at, -float(rhythm_body.heading[pf]))
     np.testing.assert_allclose(mine, theirs, atol=1e-6 * height)
+
+
+def test_a_schema_3_file_without_the_table_loads_and_flags_nothing(sample_graph_path, tmp_path):
+    meta, arrays = read_parts(sample_graph_path)
+    for lm in meta["layers"]:
+        lm.pop("plausibility", None)
+    arrays = {k: v for k, v in arrays.items() if "plausibility" not in k}
+    graph = load_graph(write_parts(tmp_path / "old.mlmg", meta, arrays, manifest={"schema": 3}))
+    assert [lg.plausibility for lg in graph.layers] == [None] * len(graph.layers)
+    body, li = graph.clip_index(BODY), graph.layer_index("Left-Arm")
+    clips = [int(c) for c in graph.layers[li].graph.clips_present() if c != body]
+    controller = Controller(graph, start=BODY)
+    controller.request("Left-Arm", clips)
+    assert not [e for e in controller.state.events if e.event == "implausible"]
+    assert controller.tracks[li].pending.targets.tolist() == [min(clips, key=lambda c: graph.layers[li].oms[body, c])]
+
+
+def test_a_half_written_table_is_a_clear_error(sample_graph_path, tmp_path):
+    meta, arrays = read_parts(sample_graph_path)
+    del arrays["layers/2/plausibility_depths"]
+    with pytest.raises(GraphFileError, match="array layers/2/plausibility_depths is missing"):
+        load_graph(write_parts(tmp_path / "half.mlmg", meta, arrays))
