@@ -202,6 +202,7 @@ def run(data: Path, workdir: Path, profile: cProfile.Profile | None) -> dict:
         "numba_warmup_s": round(warm_s, 3),
         "load_s": round(t_load, 3),
         "fk_s": round(info["fk_seconds"], 3),
+        "plausibility_s": round(info["plausibility_seconds"], 3),
         "build_s": round(t_build, 3),
         "save_s": round(t_save, 3),
         "total_s": round(total, 3),

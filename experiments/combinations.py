@@ -56,7 +56,7 @@ def combinations(graph) -> list[dict]:
                         "upper": graph.clip_names[c],
                         "oms": fit,
                         "usable": fit <= USABLE_FACTOR * upper.threshold,
-                        "flagged": bool(table.badness[p, c] > 1.0),
+                        "flagged": bool(table.badness(p, c) > 1.0),
                         "worst": measure,
                         "depth": depth,
                     }

@@ -158,7 +158,7 @@ needs; {kept}. "Usable" is a judgement by eye in the thesis; here it is an OMS b
 {r['usable'] / r['combinations']:.0%} of the combinations usable where the thesis' eye counted
 {thesis_usable:.0%}. The contact sheet is there to judge by eye.
 
-**Plausibility.** The build composes every pair the Upper-Body graph can play as the run time does
+**Plausibility.** The build composes the pairs the Upper-Body graph can play (here every one) as the run time does
 (`construct/plausibility.py`: 8 frames of each clip with 8 of the other) and flags it where it goes
 deeper than the upper body's own clip does over its own body by 0.035 of the figure's height (4.7 cm)
 with a bone into the body or a hand into the torso or head, or 0.02 of it (2.7 cm) below the floor:
@@ -168,9 +168,10 @@ that go deepest in red:
 
 ![Flagged and clean combinations](experiments/combinations-flags.png)
 
-Checked by eye on the whole 174-clip Bandai-Namco set (582 of 25,200 playable combinations flagged),
-30 random flagged and 30 random clean ones (the 60 that `--judge 30 --seed 0` draws there, looked at
-12 to a sheet, 2.6 in a view): 26 of the
+Checked by eye on the whole 174-clip Bandai-Namco set, every playable pair measured (the build
+measures the 64 part clips of the lowest OMS under each parent clip, all of them on the sample;
+measured so, 582 of the 25,200 are flagged), 30 random flagged and 30 random clean ones (drawn with
+this sheet's function, 12 to a sheet, 2.6 in a view; `/work/notes/plausible.md` has the script): 26 of the
 flagged show a forearm or a hand inside the pelvis, the belly or a lifted thigh (a bow's hands
 clasped at the groin over a body whose pelvis does not bow, an arm hanging through a lunging or
 dancing thigh); 4 are borderline (hands clasped on the belly pushed about 5 cm deeper than the

@@ -85,7 +85,7 @@ def edited(sample_graph):
     graph = replace(sample_graph, clips=list(sample_graph.clips), layers=[replace(lg) for lg in sample_graph.layers])
     lg = graph.layers[graph.layer_index("Left-Arm")]
     body = graph.clip_index(BODY)
-    candidates = [int(c) for c in lg.graph.clips_present() if c != body and lg.plausibility.badness[body, c] <= 1]
+    candidates = [int(c) for c in lg.graph.clips_present() if c != body and lg.plausibility.badness(body, c) <= 1]
     bad, good = sorted(candidates, key=lambda c: lg.oms[body, c])[:2]
     graph.clips[bad] = chest_turned_away(hand_into_chest(graph.clips[bad]))
     measure_plausibility(graph, [c.positions() for c in graph.clips], graph.layers[0].connectivity.height)
@@ -109,11 +109,11 @@ def test_a_clip_is_measured_against_what_it_shows_over_its_own_body(sample_graph
     inside.clips[bad] = hand_into_chest(sample_graph.clips[bad])
     measure_plausibility(inside, [c.positions() for c in inside.clips], graph.layers[0].connectivity.height)
     body = graph.clip_index(BODY)
-    assert inside.layers[graph.layer_index("Left-Arm")].plausibility.badness[body, bad] <= 1.0
+    assert inside.layers[graph.layer_index("Left-Arm")].plausibility.badness(body, bad) <= 1.0
     measured = {tuple(pair) for pair in lg.plausibility.pairs.T.tolist()}
     assert (bad, bad) in measured
-    assert lg.plausibility.badness[bad, bad] <= 1.0
-    assert lg.plausibility.badness[body, bad] > 1.0
+    assert lg.plausibility.badness(bad, bad) <= 1.0
+    assert lg.plausibility.badness(body, bad) > 1.0
 
 
 def test_a_hand_through_the_chest_is_flagged_as_a_hand_in_the_torso(edited):
@@ -121,11 +121,11 @@ def test_a_hand_through_the_chest_is_flagged_as_a_hand_in_the_torso(edited):
     table = graph.layers[graph.layer_index("Left-Arm")].plausibility
     body = graph.clip_index(BODY)
     measure, depth = table.worst_measure(body, bad)
-    assert table.badness[body, bad] > 1.0
+    assert table.badness(body, bad) > 1.0
     assert measure == "hand"
     capsules = Capsules.of(graph.skeleton, graph.clips[0].positions(), graph.layers[0].connectivity.height)
     assert depth > 0.9 * capsules.radii[capsules.trunk].max()  # the wrist on the torso's axis
-    assert table.badness[body, good] <= 1.0
+    assert table.badness(body, good) <= 1.0
 
 
 def test_the_run_time_avoids_the_flagged_clip_the_oms_would_choose(edited):

@@ -40,6 +40,7 @@ from mlmg.motion.alignment import smoothed_heading
 from mlmg.motion.skeleton import Skeleton, world_transforms
 
 SAMPLES = 8  # frames per clip composed with each of the parent clip's
+PARTS_PER_PARENT = 64  # the part clips measured under each parent clip: those of the lowest OMS
 # x the figure's height: how deep a pair may go on each measure before it is flagged
 BOUNDS = {"penetration": 0.035, "hand": 0.035, "floor": 0.02}
 TORSO_RADIUS, NECK_RADIUS, HEAD_RADIUS, HEAD_LENGTH = 0.06, 0.035, 0.055, 0.06  # x the height
@@ -139,7 +140,9 @@ def measure_plausibility(graph: MultiLayerGraph, positions: Sequence[np.ndarray]
                          samples: int = SAMPLES) -> None:
     """The build's plausibility phase: every child layer's ``plausibility``, over the pairs it can
     play (rule 1: the parent's clip in the layer's graph and its own; the part's clip in the
-    layer's graph). ``positions`` are the clips' world joint positions, ``height`` the figure's."""
+    layer's graph) that OMS lets through: under each parent clip the ``PARTS_PER_PARENT`` part
+    clips that fit it best (all of them on the sample), so the work grows with the clips, not
+    their square. ``positions`` are the clips' world joint positions, ``height`` the figure's."""
     capsules = Capsules.of(graph.skeleton, positions[0], height)
     floor = floor_height(graph, positions)
     clips = ClipSamples.of(graph, positions, capsules, height, samples)
@@ -149,7 +152,8 @@ def measure_plausibility(graph: MultiLayerGraph, positions: Sequence[np.ndarray]
             continue
         present = lg.graph.clips_present()
         parents = np.intersect1d(present, graph.layers[lg.parent].graph.clips_present())
-        p, c = (a.ravel() for a in np.meshgrid(parents, present, indexing="ij"))
+        best = np.argsort(lg.oms[np.ix_(parents, present)], axis=1, kind="stable")[:, :PARTS_PER_PARENT]
+        p, c = np.repeat(parents, best.shape[1]), present[best].ravel()
         measurer = LayerMeasure(LayerPoses(graph, li, clips, capsules), capsules, floor)
         depths, _ = measurer.depths(p, c)
         own = np.zeros((len(graph.clips), len(MEASURES)))

@@ -42,20 +42,37 @@ class Plausibility:
         return (self.ratios > 1.0).any(axis=1)
 
     @functools.cached_property
-    def badness(self) -> np.ndarray:
-        """(parent clip, part clip) -> the largest depth-over-bound ratio of the pair (0 where
-        unmeasured: a pair the run time cannot play, rule 1), float32, made once."""
-        table = np.zeros((self.n_clips, self.n_clips), dtype=np.float32)
-        table[self.pairs[0], self.pairs[1]] = self.ratios.max(axis=1) if self.depths.size else 0.0
-        return table
+    def _lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pairs' keys (parent * clips + part) sorted, where each sits, and each pair's largest
+        depth-over-bound ratio: made once, so a look-up is a binary search and no clips x clips
+        table is held."""
+        keys = self.pairs[0].astype(np.int64) * self.n_clips + self.pairs[1]
+        order = np.argsort(keys, kind="stable")
+        return keys[order], order, self.ratios.max(axis=1) if self.depths.size else np.zeros(0)
+
+    def _index(self, parents: np.ndarray | int, parts: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+        """Where each (parent, part) pair is among ``pairs`` (broadcast), and whether it is there."""
+        keys, order, _ = self._lookup
+        p, c = np.broadcast_arrays(np.asarray(parents, dtype=np.int64), np.asarray(parts, dtype=np.int64))
+        want = p * self.n_clips + c
+        if keys.size == 0:
+            return np.zeros(want.shape, dtype=np.int64), np.zeros(want.shape, dtype=bool)
+        at = np.minimum(np.searchsorted(keys, want), keys.size - 1)
+        return order[at], keys[at] == want
+
+    def badness(self, parents: np.ndarray | int, parts: np.ndarray | int) -> np.ndarray:
+        """Each (parent clip, part clip) pair's largest depth-over-bound ratio (broadcast): above 1
+        is flagged; 0 for a pair not measured."""
+        at, found = self._index(parents, parts)
+        return np.where(found, self._lookup[2][at] if self._lookup[2].size else 0.0, 0.0)
 
     def worst_measure(self, parent: int, part: int) -> tuple[str, float]:
         """The measure of a pair furthest over (or nearest to) its bound, and its depth."""
-        at = np.flatnonzero((self.pairs[0] == parent) & (self.pairs[1] == part))
-        if at.size == 0:
+        at, found = self._index(parent, part)
+        if not found:
             return MEASURES[0], 0.0
-        m = int(np.argmax(self.ratios[at[0]]))
-        return MEASURES[m], float(self.depths[at[0], m])
+        m = int(np.argmax(self.ratios[int(at)]))
+        return MEASURES[m], float(self.depths[int(at), m])
 
     def to_meta(self) -> dict:
         return {"bounds": [float(b) for b in self.bounds], "samples": self.samples}

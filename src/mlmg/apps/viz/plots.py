@@ -283,7 +283,7 @@ def _flagged_cells(lg: LayerGraph, members: np.ndarray) -> np.ndarray:
     """The OMS table's cells (parent's clip, candidate) whose pair the build flagged as implausible."""
     if lg.plausibility is None:
         return np.zeros((members.size, members.size), dtype=bool)
-    return lg.plausibility.badness[np.ix_(members, members)] > 1.0
+    return lg.plausibility.badness(members[:, None], members[None, :]) > 1.0
 
 
 # --------------------------------------------------------------------------------------------

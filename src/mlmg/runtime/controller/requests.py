@@ -56,7 +56,7 @@ def plausible(state: State, li: int, usable: np.ndarray, *, log: bool = False) -
     if table is None or not state.settings.avoid_implausible or usable.size == 0:
         return usable
     parent = state.destination(state.graph.layers[li].parent)
-    badness = table.badness[parent, usable]
+    badness = table.badness(parent, usable)
     if (badness <= 1.0).any():
         return usable[badness <= 1.0]
     least = int(usable[np.argmin(badness)])
@@ -223,7 +223,7 @@ def _unwind(state: State, busy: list[int], targets: np.ndarray) -> None:
             fit_now = lg.oms[own, parent_now]
             fits = lg.oms[own, targets] <= state.settings.keep_oms_bound * fit_now
             if lg.plausibility is not None and state.settings.avoid_implausible:  # and looks right over them
-                fits &= lg.plausibility.badness[targets, own] <= 1.0
+                fits &= lg.plausibility.badness(targets, own) <= 1.0
             if np.all(np.isin(targets, lg.graph.clips_present())) and np.all(fits):
                 kept.add(c)
     state.kept = frozenset(kept)
