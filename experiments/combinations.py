@@ -13,10 +13,12 @@ Each combination also carries the build's plausibility flag (construct/plausibil
 into the body, a hand into the torso or head, a joint below the floor, over their bounds), which
 the run time avoids. A second sheet draws ``--judge`` random flagged and as many random clean
 combinations (seed ``--seed``) at the sampled frames where each goes deepest, from the front and
-from the side, so that the flags can be checked by eye.
+from the side, so that the flags can be checked by eye. A file's table holds the 64 part clips of
+the lowest OMS under each parent clip (every one on the sample); ``--remeasure 1`` measures every
+playable pair again first.
 
     python experiments/combinations.py [--graph bandai.mlmg] [--out experiments/out] [--sheet 24]
-        [--judge 12] [--seed 0]
+        [--judge 12] [--seed 0] [--remeasure 1]
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from common import arguments, save_figure, save_json
 
-from mlmg.construct.plausibility import worst_poses
+from mlmg.construct.plausibility import measure_plausibility, worst_poses
 from mlmg.graph.plausibility import MEASURE_WORDS, MEASURES
 from mlmg.motion.skeleton import forward_kinematics
 from mlmg.runtime.controller import Controller
@@ -168,7 +170,10 @@ def judging_sheet(graph, rows: list[dict], path: Path, cols: int = 4, inch: floa
 
 
 def main() -> None:
-    args, graph = arguments(__doc__, sheet=24, judge=12, seed=0)
+    args, graph = arguments(__doc__, sheet=24, judge=12, seed=0, remeasure=0)
+    if args.remeasure:
+        measure_plausibility(graph, [c.positions() for c in graph.clips],
+                             graph.layers[graph.root_layer].connectivity.height, parts_per_parent=len(graph.clips))
     rows = combinations(graph)
     usable = [r for r in rows if r["usable"]]
     bodies = sorted({r["body"] for r in rows})

@@ -170,8 +170,8 @@ that go deepest in red:
 
 Checked by eye on the whole 174-clip Bandai-Namco set, every playable pair measured (the build
 measures the 64 part clips of the lowest OMS under each parent clip, all of them on the sample;
-measured so, 582 of the 25,200 are flagged), 30 random flagged and 30 random clean ones (drawn with
-this sheet's function, 12 to a sheet, 2.6 in a view; `/work/notes/plausible.md` has the script): 26 of the
+measured so, 582 of the 25,200 are flagged), 30 random flagged and 30 random clean ones (the 60 of
+`--judge 30 --seed 0 --remeasure 1` on a build of the set, looked at 12 at a time, enlarged): 26 of the
 flagged show a forearm or a hand inside the pelvis, the belly or a lifted thigh (a bow's hands
 clasped at the groin over a body whose pelvis does not bow, an arm hanging through a lunging or
 dancing thigh); 4 are borderline (hands clasped on the belly pushed about 5 cm deeper than the

@@ -137,10 +137,10 @@ def sample_frames(n_frames: int, segment: int, samples: int = SAMPLES) -> np.nda
 
 
 def measure_plausibility(graph: MultiLayerGraph, positions: Sequence[np.ndarray], height: float,
-                         samples: int = SAMPLES) -> None:
+                         samples: int = SAMPLES, parts_per_parent: int = PARTS_PER_PARENT) -> None:
     """The build's plausibility phase: every child layer's ``plausibility``, over the pairs it can
     play (rule 1: the parent's clip in the layer's graph and its own; the part's clip in the
-    layer's graph) that OMS lets through: under each parent clip the ``PARTS_PER_PARENT`` part
+    layer's graph) that OMS lets through: under each parent clip the ``parts_per_parent`` part
     clips that fit it best (all of them on the sample), so the work grows with the clips, not
     their square. ``positions`` are the clips' world joint positions, ``height`` the figure's."""
     capsules = Capsules.of(graph.skeleton, positions[0], height)
@@ -152,7 +152,7 @@ def measure_plausibility(graph: MultiLayerGraph, positions: Sequence[np.ndarray]
             continue
         present = lg.graph.clips_present()
         parents = np.intersect1d(present, graph.layers[lg.parent].graph.clips_present())
-        best = np.argsort(lg.oms[np.ix_(parents, present)], axis=1, kind="stable")[:, :PARTS_PER_PARENT]
+        best = np.argsort(lg.oms[np.ix_(parents, present)], axis=1, kind="stable")[:, :parts_per_parent]
         p, c = np.repeat(parents, best.shape[1]), present[best].ravel()
         measurer = LayerMeasure(LayerPoses(graph, li, clips, capsules), capsules, floor)
         depths, _ = measurer.depths(p, c)
