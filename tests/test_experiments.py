@@ -12,7 +12,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "experiments"))
 
-from report import path_section  # noqa: E402
+from report import combinations_section, path_section  # noqa: E402
 
 pytestmark = pytest.mark.long
 
@@ -35,3 +35,19 @@ def test_path_following_writes_the_figure_and_the_json_its_report_section_reads(
     assert max(s["deviation_m_mean"] for s in data["paths"].values()) <= 0.25
     (wave,) = [s for s in data["paths"].values() if "upper_wave_share" in s]
     assert wave["upper_wave_share"] >= 0.9
+
+
+def test_combinations_writes_the_flags_its_report_section_reads(sample_graph_path, tmp_path):
+    script = REPO / "experiments" / "combinations.py"
+    done = subprocess.run(
+        [sys.executable, str(script), "--graph", str(sample_graph_path), "--out", str(tmp_path), "--sheet", "6",
+         "--judge", "2"],
+        capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "combinations-flags.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = json.loads((tmp_path / "combinations.json").read_text(encoding="utf-8"))
+    section = combinations_section(data)  # a field the report reads and the script does not write: KeyError
+    flagged = [r for r in data["rows"] if r["flagged"]]
+    assert data["flagged"] == len(flagged) > 0
+    assert f"| {len(flagged)} ({len(flagged) / data['combinations']:.0%};" in section
