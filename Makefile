@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DOCS_STAMP := $(VENV)/.docs-stamp
 
-.PHONY: demo test fuzz bench experiments docs clean
+.PHONY: demo test fuzz bench experiments docs timeline-figure clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,6 +43,11 @@ experiments: $(STAMP)
 	  $(BIN)/python $$e --graph $(EXPERIMENT_GRAPH) --out docs/experiments || exit 1; \
 	done
 	$(BIN)/python experiments/report.py
+
+# The timeline of the README and the guide: the demo's run (out/demo.events.json) drawn by `mlmg plot timeline`.
+timeline-figure: $(STAMP)
+	$(BIN)/mlmg demo --no-serve --out out
+	$(BIN)/mlmg plot timeline out/demo.events.json -o docs/img/timeline.png
 
 # The user docs (docs/, mkdocs.yml) into site/; --strict turns a broken link or API reference into a failure.
 $(DOCS_STAMP): $(STAMP)

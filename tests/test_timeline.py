@@ -146,3 +146,40 @@ def test_the_timeline_of_an_empty_log_is_the_start_clip_only():
     assert isinstance(tl, Timeline)
     assert [(s.clip, s.own) for s in tl.lanes[0].segments] == [("idle", True)]
     assert [(s.start, s.end, s.clip, s.own) for s in tl.lanes[1].segments] == [(0.0, 2.0, "idle", False)]
+
+
+def test_a_viewer_tabs_events_json_is_the_events_file_of_what_it_played(sample_graph_path, tmp_path):
+    """The viewer's `events.json` link (in its hello) is an events file `mlmg plot timeline` reads:
+    its length is the frames the tab played, its lanes take the command the tab ran."""
+    from fastapi.testclient import TestClient
+
+    from mlmg.apps.server import create_app
+
+    def text(ws, want: str) -> dict:  # noqa: ANN001 - a test websocket
+        for _ in range(2000):
+            message = ws.receive()
+            if message.get("text") is not None and json.loads(message["text"])["type"] == want:
+                return json.loads(message["text"])
+        raise AssertionError(f"no {want!r} message")
+
+    command = "walk_normal with Upper-Body guide_normal"
+    with TestClient(create_app(graph_path=sample_graph_path, max_sessions=1)) as client:
+        with client.websocket_connect("/ws") as ws:
+            hello = text(ws, "hello")
+            ws.send_json({"type": "pause", "paused": True})
+            text(ws, "reply")
+            ws.send_json({"type": "script", "text": command})
+            text(ws, "reply")
+            ws.send_json({"type": "step", "frames": 240})
+            while not text(ws, "reply")["message"].startswith("stepped"):
+                pass
+            response = client.get(hello["events"])
+            assert response.status_code == 200 and "attachment" in response.headers["content-disposition"]
+            (tmp_path / "tab.events.json").write_bytes(response.content)
+            tl = read_timeline(tmp_path / "tab.events.json")
+        assert client.get(hello["events"]).status_code == 404  # gone with its page
+    played = json.loads(response.content)
+    assert tl.seconds == pytest.approx(played["seconds"]) and played["seconds"] >= 240 / played["fps"]
+    assert [f.text for f in tl.commands] == [command]
+    upper = next(lane for lane in tl.lanes if lane.name == "Upper-Body")
+    assert any(s.own and s.clip == "guide_normal" for s in upper.segments), upper.segments

@@ -45,6 +45,7 @@ from mlmg.apps.server.session import (
     decode,
 )
 from mlmg.apps.server.stepper import Clock, LoopClock, Outbox, Stepper
+from mlmg.apps.timeline import events_document
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
 from mlmg.motion.axes import upright
@@ -172,6 +173,20 @@ def create_app(
         filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + "-played.bvh"
         return Download(formatter.pieces(snapshot), filename, done=lambda: downloading.discard(session_id))
 
+    layers = [(layer["name"], layer["parent"]) for layer in info["layers"]]
+
+    @app.get("/api/sessions/{session_id}/events.json")
+    async def events_file(session_id: str) -> JSONResponse:
+        """A live session's event log (its newest EVENT_LIMIT events) as an events file, which
+        `mlmg plot timeline` draws: the timeline the page shows, and further back."""
+        session = sessions.get(session_id)
+        if session is None:
+            raise HTTPException(404, "no such session: an event log lives as long as its page is open")
+        source = session.source
+        doc = events_document(layers, session.fps, source.time, [e.as_dict() for e in source.events])
+        filename = re.sub(r"[^A-Za-z0-9_.-]+", "_", session.name)[:60] + ".events.json"
+        return JSONResponse(doc, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
     @app.websocket("/ws")
     async def stream(ws: WebSocket) -> None:
         if not _same_origin(ws):
@@ -244,6 +259,7 @@ async def _run(ws: WebSocket, session: Session, stepper: Stepper, worker: anyio.
         "type": "hello",
         "session": session.id,
         "download": f"/api/sessions/{session.id}/played.bvh",
+        "events": f"/api/sessions/{session.id}/events.json",
     }
     await send([hello, session.status_message()])
     async with anyio.create_task_group() as tasks:

@@ -3,6 +3,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+import { Timeline } from "./timeline.js";
 
 const LAYER_COLORS = ["#c3cede", "#f5a524", "#34d399", "#a78bfa", "#f472b6", "#38bdf8", "#facc15"];
 const MODE_HELP = {
@@ -538,6 +539,14 @@ function showEvents(events) {
 
 // --- wiring --------------------------------------------------------------------------------------
 
+/** A link made live: its address, and no longer greyed. */
+function enable(link, href) {
+  if (!href) return;
+  link.href = href;
+  link.classList.remove("disabled");
+  link.removeAttribute("aria-disabled");
+}
+
 function setConnection(state, text) {
   const conn = document.getElementById("conn");
   conn.className = `conn ${state}`;
@@ -596,6 +605,11 @@ async function main() {
   let paused = false;
   let conn = null;
   const panel = new Panel(info, (message) => conn.send(message));
+  const timeline = new Timeline(document.getElementById("timeline"), info, {
+    hold: (data) => { latest = data; }, // drawn by the next tick, as a frame just received is
+    pause: (on) => conn.send({ type: "pause", paused: on }),
+    isPaused: () => paused,
+  });
   const steering = info.mode === "graph" ? new Steering(stage, (message) => conn.send(message)) : null;
   const rootName = info.layers[rootIndex].name;
   const followButton = document.getElementById("follow");
@@ -613,6 +627,7 @@ async function main() {
     switch (msg.type) {
       case "hello":
         download.href = msg.download;
+        enable(document.getElementById("timeline-events"), msg.events);
         setConnection("live", "live");
         break;
       case "status": {
@@ -633,6 +648,7 @@ async function main() {
       }
       case "events":
         showEvents(msg.events);
+        timeline.addEvents(msg.events);
         break;
       case "reply":
       case "error":
@@ -659,7 +675,8 @@ async function main() {
   };
   let trace = null; // {left, poses}: the poses of the next frames received, kept for mlmgViewer.traced()
   const onFrame = (data) => {
-    latest = data;
+    timeline.addFrame(data);
+    if (!timeline.scrubbing) latest = data; // a scrubbed page holds the pose it was scrubbed to
     if (trace?.left > 0) {
       figure.setPose(data);
       trace.poses.push({ frame: data[0], time: data[1], joints: figure.pos.map((p) => p.toArray()) });
@@ -670,7 +687,10 @@ async function main() {
   };
   conn = connect(onText, onFrame);
 
-  const togglePause = () => conn.send({ type: "pause", paused: !paused });
+  const togglePause = () => {
+    if (timeline.scrubbing) timeline.live(true); // scrubbed: back to now, playing
+    else conn.send({ type: "pause", paused: !paused });
+  };
   const step = () => conn.send({ type: "step" });
   pauseButton.addEventListener("click", togglePause);
   document.getElementById("step").addEventListener("click", step);
@@ -712,6 +732,7 @@ async function main() {
     if (changed || stage.framed) changed = stage.follow(figure, (now - before) / 1000) || changed;
     before = now;
     steering?.update();
+    timeline.draw(now);
     stage.render(changed);
     requestAnimationFrame(tick);
   };
@@ -732,6 +753,7 @@ async function main() {
     camera: () => stage.camera.position.toArray(),
     paths: () => steering?.drawn() ?? null,
     drawn: () => [...new Set([...figure.joints, ...figure.bones].map((part) => part.mesh.userData.joint))],
+    timeline: () => timeline.shown(),
   });
 }
 
