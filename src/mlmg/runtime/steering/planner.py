@@ -25,7 +25,10 @@ COST_WEIGHT = 6.0  # a transition's cost t in [0, 1) weighs like this (in the sa
 STAY_BONUS = 0.02  # playing on wins near-ties: fewer transitions, fewer blends
 STANDING_SHARE = 0.2  # untagged, a clip stands whose root is slower than this share of the pelvis' height a second
 SECOND_STOP_SECONDS = 1.0  # a stop may take one more transition first, and then one this soon after it
-APPROACH_WEIGHT = 3.0  # near a stop, each second (squared, up to 2) until a landing's clip can stop weighs this
+APPROACH_WEIGHT = 1.0  # near a stop, each second (squared) until a stop can be taken from a landing weighs this
+APPROACH_CAP_SECONDS = 3.0  # up to this many seconds
+SEEN_SECONDS = HORIZON_SECONDS + SECOND_STOP_SECONDS  # how far ahead ``stops`` finds a way to stand
+STOP_HOPS = 8  # the stop times follow at most this many transitions (through the asked clips) into a standing clip
 
 Aim = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
@@ -54,16 +57,52 @@ class SteerGraph:
         into = np.flatnonzero(self.is_standing[t.dst_clip])  # the transitions into a standing clip, by source
         key = t.src_clip[into].astype(np.int64) * (1 << 32) + t.src_frame[into]
         self.stop_order, self.stop_key = into[np.argsort(key, kind="stable")], np.sort(key)
-        self.stop_wait = self._stop_wait()
+        self.src_row = self.traj.row(t.src_clip, t.src_frame.astype(np.int64))
+        self._stop_times: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _stop_wait(self) -> np.ndarray:
-        """Per frame row: seconds until its clip's next transition into a standing clip (inf: none)."""
-        keys, traj = self.stop_key, self.traj
-        here = traj.clip_of.astype(np.int64) * (1 << 32) + traj.frame_of
-        at = np.searchsorted(keys, here)
-        found = np.append(keys, np.iinfo(np.int64).max)[at]
-        same = (found >> 32) == traj.clip_of
-        return np.where(same, ((found & 0xFFFFFFFF) - traj.frame_of) / self.fps, np.inf)
+    def stop_time(self, allowed: np.ndarray) -> np.ndarray:
+        """Per frame row: the fewest seconds until a stop's transition can be taken from there, playing
+        on and taking transitions into ``allowed`` clips (a mask) and at last into a standing one
+        (inf: none within ``STOP_HOPS``). A walk whose clip never stops may reach a stop through
+        two or three others (Bandai's walk_musical takes 3-4 s): ``stops`` sees two hops, ``SEEN_SECONDS``
+        ahead, so the approach begins earlier and leaves such a clip for one it can stop from.
+        Made once per mask (a character's asked clips) and kept."""
+        return self._stop_table(allowed)[0]
+
+    def stop_via(self, allowed: np.ndarray) -> np.ndarray:
+        """Per frame row: the transition the soonest stop (``stop_time``) takes next (-1: none)."""
+        return self._stop_table(allowed)[1]
+
+    def _stop_table(self, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = allowed.tobytes()
+        if key not in self._stop_times:
+            self._stop_times[key] = self._stop_time(allowed)
+        return self._stop_times[key]
+
+    def _stop_time(self, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t, traj = self.table, self.traj
+        rows = traj.pos.shape[0]
+        stands = self.is_standing[traj.clip_of]
+        usable = allowed[t.src_clip] & (allowed[t.dst_clip] | self.is_standing[t.dst_clip])
+        edges, land = np.flatnonzero(usable), self.dst_row[usable]
+        # when a hop lands (the next clip plays on from there), or the stop's transition is taken
+        # (as far as stops() weighs by the horizon), from the source clip's frame 0
+        at = (t.src_frame[edges] + np.where(self.is_standing[t.dst_clip[edges]], 0, self.window)) / self.fps
+        time, via = np.where(stands, 0.0, np.inf), np.full(rows, -1, dtype=np.int64)
+        for _ in range(STOP_HOPS):
+            value = at + time[land]
+            # per source row the soonest stop through a transition there, then from each row on
+            order = np.lexsort((value, self.src_row[edges]))
+            first, head = np.unique(self.src_row[edges][order], return_index=True)
+            best, edge = np.full(rows, np.inf), np.full(rows, -1, dtype=np.int64)
+            best[first], edge[first] = value[order][head], edges[order][head]
+            later, at_row = _suffix_min(best, traj.clip_start)
+            new = np.where(stands, 0.0, later - traj.frame_of / self.fps)
+            via = np.where(stands | ~np.isfinite(new), -1, edge[at_row])
+            if np.array_equal(new, time):
+                break
+            time = new
+        return time, via
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> SteerGraph:
@@ -76,6 +115,18 @@ class SteerGraph:
         lo = np.searchsorted(self.key, base + int(np.floor(after)) + 1)
         hi = np.searchsorted(self.key, base + int(np.floor(until)), side="right")
         return self.order[lo:hi]
+
+
+def _suffix_min(values: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the least of ``values`` from it to its clip's end (clips from ``starts``), and
+    the nearest row that holds it."""
+    out, where = values.copy(), np.arange(values.size)
+    for a, b in zip(starts[:-1].tolist(), starts[1:].tolist(), strict=True):
+        back = values[a:b][::-1]
+        least = np.minimum.accumulate(back)
+        held = np.maximum.accumulate(np.where(back <= least, np.arange(b - a), 0))
+        out[a:b], where[a:b] = least[::-1], (b - 1 - held)[::-1]
+    return out, where
 
 
 def standing_clips(graph: MultiLayerGraph, traj: RootTrajectory, present: np.ndarray) -> np.ndarray:
@@ -128,13 +179,15 @@ def choose(
     aim: Aim,
     scale: float,
     can_stay: bool,
-    approach: bool = False,
+    stop_time: np.ndarray | None = None,
+    cost_weight: float = COST_WEIGHT,
 ) -> Choice | None:
     """The cheapest way on from (clip, frame) among playing on (when ``can_stay``) and the
     transitions within the horizon into a clip ``allowed`` (a mask over clips); None if none.
     ``now`` is the root's world (x, z, facing), ``aim(x, z, tau)`` the desired trajectory,
     ``scale`` the distance (a second's walk) that a squared position error is measured against;
-    with ``approach`` (a stop is near) a landing whose clip cannot stop soon costs more."""
+    with ``stop_time`` (a stop is near: ``SteerGraph.stop_time`` of the asked clips) a landing
+    from which no stop lands soon costs more; ``cost_weight`` weighs the transitions' costs."""
     traj = sg.traj
     edges = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
     edges = edges[allowed[sg.table.dst_clip[edges]]]
@@ -155,10 +208,10 @@ def choose(
     # the landing itself against where the goal wanted the root by then, from here
     bx, bz, _ = aim(np.full(1, now[0]), np.full(1, now[1]), seconds[None, :])
     cost += ((lx - bx[0]) ** 2 + (lz - bz[0]) ** 2) / scale**2
-    if approach:
-        cost += APPROACH_WEIGHT * np.minimum(sg.stop_wait[row], 2.0) ** 2
+    if stop_time is not None:  # how soon a stop can be taken from the landing, through any clips asked
+        cost += APPROACH_WEIGHT * np.minimum(stop_time[row], APPROACH_CAP_SECONDS) ** 2
     n_edges = edges.size
-    cost[:n_edges] += COST_WEIGHT * sg.table.cost[edges]
+    cost[:n_edges] += cost_weight * sg.table.cost[edges]
     if can_stay:
         cost[n_edges] -= STAY_BONUS
     best = int(np.argmin(cost))
@@ -187,15 +240,80 @@ def stops(
     counts = hi - lo
     pick = np.repeat(np.arange(e1.size), counts)
     e2 = sg.stop_order[np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + lo[pick]]
-    theta, x0, z0 = align
-    tx, tz = rotate(theta, t.x0[e1], t.z0[e1])  # the world alignment after each first transition
-    inner = (theta + t.theta[e1][pick], (tx + x0)[pick], (tz + z0)[pick])
+    th, ox, oz = _through(sg, align, e1)  # the world alignment after each first transition
+    inner = (th[pick], ox[pick], oz[pick])
     s2, lx2, lz2, lf2, row2 = _landings(sg, e2, land[pick].astype(np.float64), inner)
     firsts = np.concatenate([first[standing], e1[pick]])
     seconds = np.concatenate([seconds[standing], seconds[via][pick] + s2])
     lx, lz = np.concatenate([lx[standing], lx2]), np.concatenate([lz[standing], lz2])
     lf, row = np.concatenate([lf[standing], lf2]), np.concatenate([row[standing], row2])
-    fx, fz = rotate(lf, sg.traj.future[row, -1, 0], sg.traj.future[row, -1, 1])
-    rest = np.hypot(lx + fx - target[0], lz + fz - target[1])
+    at = _rest(sg, lx, lz, lf, row)
+    rest = np.hypot(at[:, 0] - target[0], at[:, 1] - target[1])
     costs = t.cost[firsts] + np.concatenate([np.zeros(int(standing.sum())), t.cost[e2]])
     return firsts, np.concatenate([np.full(int(standing.sum()), -1), e2]), rest, seconds, costs
+
+
+def soonest_stops(
+    sg: SteerGraph, clip: int, frame: float, align: Alignment, allowed: np.ndarray
+) -> tuple[list[tuple[int, ...]], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ways to stand past what ``stops`` sees: playing on, or each transition into an ``allowed``
+    clip within the horizon, then the soonest stop from there (``SteerGraph.stop_via``, up to
+    ``STOP_HOPS`` transitions). (plans, rest x, rest z (the root 1 s after the standing clip's
+    landing, as ``stops``), seconds to that landing, the plans' transition costs); only those
+    that stand."""
+    t, traj, via = sg.table, sg.traj, sg.stop_via(allowed)
+    first = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
+    first = first[allowed[t.dst_clip[first]] & ~sg.is_standing[t.dst_clip[first]]]
+    seconds, _, _, _, row = _landings(sg, first, frame, align)
+    th, ox, oz = _through(sg, align, first)
+    row = np.append(row, traj.row_at(clip, int(frame)))  # the last: playing on
+    seconds = np.append(seconds, 0.0)
+    th, ox, oz = np.append(th, align[0]), np.append(ox, align[1]), np.append(oz, align[2])
+    plans: list[list[int]] = [[int(e)] for e in first] + [[]]
+    cost = np.append(t.cost[first], 0.0)
+    rest = np.full((row.size, 2), np.nan)
+    live = np.arange(row.size)
+    for _ in range(STOP_HOPS):
+        e = via[row[live]]
+        live, e = live[e >= 0], e[e >= 0]
+        if live.size == 0:
+            break
+        at = traj.frame_of[row[live]].astype(np.float64)
+        s, lx, lz, lf, land = _landings(sg, e, at, (th[live], ox[live], oz[live]))
+        seconds[live] += s
+        cost[live] += t.cost[e]
+        for i, edge in zip(live.tolist(), e.tolist(), strict=True):
+            plans[i].append(edge)
+        done = sg.is_standing[t.dst_clip[e]]
+        rest[live[done]] = _rest(sg, lx[done], lz[done], lf[done], land[done])
+        th[live], ox[live], oz[live] = _through(sg, (th[live], ox[live], oz[live]), e)
+        row[live] = land
+        live = live[~done]
+    ok = np.flatnonzero(np.isfinite(rest[:, 0]))
+    return [tuple(plans[i]) for i in ok], rest[ok, 0], rest[ok, 1], seconds[ok], cost[ok]
+
+
+def plan_rest(sg: SteerGraph, clip: int, frame: float, align: Alignment, plan: tuple[int, ...]) -> tuple[float, float]:
+    """Where the root comes to rest (as ``stops`` measures it) along ``plan``, a way from (clip,
+    frame) with ``align`` that ends in a standing clip."""
+    at, th, ox, oz = float(frame), *(np.array([a], dtype=np.float64) for a in align)
+    for e in plan:
+        edge = np.array([e])
+        _, lx, lz, lf, land = _landings(sg, edge, at, (th, ox, oz))
+        th, ox, oz = _through(sg, (th, ox, oz), edge)
+        at = float(sg.traj.frame_of[land[0]])
+    x, z = _rest(sg, lx, lz, lf, land)[0]
+    return float(x), float(z)
+
+
+def _rest(sg: SteerGraph, x: np.ndarray, z: np.ndarray, facing: np.ndarray, row: np.ndarray) -> np.ndarray:
+    """(n, 2): where roots landed at (x, z, facing) on ``row`` are 1 s later (the rest point)."""
+    fx, fz = rotate(facing, sg.traj.future[row, -1, 0], sg.traj.future[row, -1, 1])
+    return np.stack([x + fx, z + fz], axis=1)
+
+
+def _through(sg: SteerGraph, align: tuple, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The alignments (theta, x0, z0) past each of ``edges`` (``root.through``, vectorized)."""
+    t, (theta, x0, z0) = sg.table, align
+    tx, tz = rotate(theta, t.x0[edges], t.z0[edges])
+    return theta + t.theta[edges], tx + x0, tz + z0

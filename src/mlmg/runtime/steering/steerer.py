@@ -12,9 +12,13 @@ it started). The foot lock holds the planted feet where they are meanwhile.
 Arrival (a point, or a path's end): within reach, the ways into a standing clip
 (``planner.stops``: one transition, or one more into an asked clip first) are weighed by where
 the root comes to rest; once some rest within ``radius`` and land early enough that later ones
-are in sight too, the nearest (then the cleanest) is taken as the track's plan. A character with
-none (a run that only leads to walks) is sent to a standing clip by an ordinary request once
-within ``radius``. The goal is reached when the standing clip plays; a new goal sends the track
+are in sight too, the nearest (then the cleanest) is taken as the track's plan. Without one, the
+soonest ways to stand through any number of asked clips (``planner.soonest_stops``) are weighed
+by how far from the root they rest against the target; the warp then turns the chosen one's rest
+point onto the target. Near a stop, the plan prefers landings from which a stop comes soon
+(``SteerGraph.stop_time``), and begins that earlier where the soonest stop is far (a walk style
+that only leads to other walks). A character with no way at all is sent to a standing clip by an
+ordinary request once within ``radius``. The goal is reached when the standing clip plays; a new goal sends the track
 back to the clips asked before the stop.
 """
 
@@ -32,10 +36,14 @@ from mlmg.runtime.steering.aim import Path, aim
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal, Stick
 from mlmg.runtime.steering.goal import target as goal_target
 from mlmg.runtime.steering.planner import (
+    COST_WEIGHT,
     HORIZON_SECONDS,
     SECOND_STOP_SECONDS,
+    SEEN_SECONDS,
     SteerGraph,
     choose,
+    plan_rest,
+    soonest_stops,
     stops,
 )
 from mlmg.runtime.steering.root import turned, turned_blend, world_root
@@ -50,13 +58,22 @@ TURN_GAIN = 5.0  # per second: the warp closes this share of the facing error a 
 MOVING_SHARE = 0.3  # the warp acts while the root moves faster than this share of the asked speed
 LOOKAHEAD_SECONDS = 0.6  # a path is pursued toward the point this far ahead along it
 STOP_COST_WEIGHT = 1.0  # a stop's transition costs against how near it rests (a share of the radius)
+APPROACH_SECONDS = 3.0  # within this many seconds' walk of a stop, the plan prefers clips that can stop
+FAR_SECONDS = 2.0  # a stop past what stops() sees is looked for this much earlier than the soonest takes
+FAR_TOLERANCE = 2.0  # such a stop may rest this many radii off (its ways are few)
 LATE_SHARE = 0.7  # a stop whose landing lies past this share of the horizon waits: a later one may rest nearer
 
 
 class Steerer:
     """The steering of one character (see the module docstring); ``goal`` None: off."""
 
-    def __init__(self, max_turn_degrees: float = MAX_TURN_DEGREES, turn_gain: float = TURN_GAIN, plan: bool = True):
+    def __init__(
+        self,
+        max_turn_degrees: float = MAX_TURN_DEGREES,
+        turn_gain: float = TURN_GAIN,
+        plan: bool = True,
+        cost_weight: float = COST_WEIGHT,
+    ):
         self.goal: Goal | None = None
         self.reached = False
         self.max_turn = math.radians(max_turn_degrees)
@@ -64,10 +81,12 @@ class Steerer:
         # False: warp only, and a standing clip requested within the radius (the baseline that
         # turns the root to face the goal)
         self.plan = plan
+        self.cost_weight = cost_weight  # the planner's weight of a transition's cost
         self._path: Path | None = None
         self._progress = 0.0
         self._asked: tuple[int, ...] = ()  # the Full-Body clips asked, kept while stopped in a standing one
         self._stopping = False
+        self._aim_rest = False  # a stop by soonest_stops: the warp turns its rest point onto the target
         self._speed = 0.0
         self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
@@ -90,7 +109,7 @@ class Steerer:
         if goal is not None and self._asked and not _stands(goal):
             requests.request(state, state.root, list(self._asked))
             self._asked = ()
-        self._stopping = False
+        self._stopping = self._aim_rest = False
         if goal is not None:
             state.log(state.root, "goal", _describe(goal))
         elif track.plan and track.arrived:  # our plan: drop it, the track loops as it would
@@ -111,6 +130,8 @@ class Steerer:
         if self._stopping:
             if track.pending is None and track.blend is None and not track.plan and sg.is_standing[track.clip]:
                 self._arrive(state)
+            elif self._aim_rest and track.blend is None and track.plan:
+                self._warp_rest(state, sg)
             return
         now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
         homes = asked(track)
@@ -148,11 +169,16 @@ class Steerer:
                 self._arrive(state)
                 return True
             return False
-        if distance > self._speed * (HORIZON_SECONDS + SECOND_STOP_SECONDS) + goal.radius or track.blend is not None:
+        if track.blend is not None or state.n_steps % DECIDE_EVERY != 1:  # one frame in three, between plans
             return False
-        if state.n_steps % DECIDE_EVERY != 1:  # between the plan's decisions, one frame in three
+        wait = self._wait(sg, track)
+        if distance > self._speed * (max(wait, SEEN_SECONDS) + FAR_SECONDS * (wait > SEEN_SECONDS)) + goal.radius:
             return False
         return self._stop(state, sg, now, target, goal.radius, late=distance > goal.radius)
+
+    def _wait(self, sg: SteerGraph, track: Track) -> float:
+        """Seconds until the soonest stop from the track's frame (``SteerGraph.stop_time``)."""
+        return float(sg.stop_time(_mask(sg, asked(track)))[sg.traj.row_at(track.clip, int(track.frame))])
 
     def _stop(self, state: State, sg: SteerGraph, now: tuple, target: tuple, radius: float, late: bool = False) -> bool:
         """Take the way into a standing clip (``planner.stops``) that rests within ``radius`` of
@@ -174,12 +200,56 @@ class Steerer:
             self._commit_stop(state, sg, plan, float(rest[best]))
             return True
         at = math.hypot(target[0] - now[0], target[1] - now[1])
+        if self.plan and radius < np.inf and self._stop_soonest(state, sg, now, target, radius):
+            return True
         if at <= radius or radius == np.inf:
             self._asked = self._asked or asked(track)
             requests.request(state, state.root, [int(c) for c in sg.standing])
             self._stopping = True
             return True
         return False
+
+    def _stop_soonest(self, state: State, sg: SteerGraph, now: tuple, target: tuple, radius: float) -> bool:
+        """When ``stops`` has no way in time: the soonest ways to stand from here or past each
+        transition in the horizon (``soonest_stops``, up to ``STOP_HOPS`` transitions). One that
+        rests as far from the root as the target does (within ``radius``; ``FAR_TOLERANCE`` radii
+        when even the soonest stop lies past what ``stops`` sees) and whose bearing the warp can
+        turn onto the target at half its bound before it lands; once every way rests past the
+        target, the nearest. The warp then turns its rest point onto the target (``_warp_rest``).
+        True once stopping."""
+        track = state.tracks[state.root]
+        plans, rx, rz, seconds, cost = soonest_stops(sg, track.clip, track.frame, track.align, _mask(sg, asked(track)))
+        self.decisions += 1
+        if not plans:
+            return False
+        distance = math.hypot(target[0] - now[0], target[1] - now[1])
+        reach = np.hypot(rx - now[0], rz - now[1])
+        gap = np.abs(reach - distance)
+        off = np.abs(wrap(np.arctan2(target[0] - now[0], target[1] - now[1]) - np.arctan2(rx - now[0], rz - now[1])))
+        # past what stops() sees, ways are few (Bandai's walk_musical: an exit every second or two)
+        within = radius * (FAR_TOLERANCE if self._wait(sg, track) > SEEN_SECONDS else 1.0)
+        ok = (gap <= within) & (off <= 0.5 * self.max_turn * seconds)
+        if ok.any():
+            best = int(np.argmin(np.where(ok, gap / within + STOP_COST_WEIGHT * cost, np.inf)))
+        elif reach.min() > distance + radius:  # every way rests past the target: later ones only further
+            best = int(np.argmin(gap))
+        else:
+            return False
+        self._commit_stop(state, sg, list(plans[best]), float(math.hypot(rx[best] - target[0], rz[best] - target[1])))
+        self._aim_rest = True
+        return True
+
+    def _warp_rest(self, state: State, sg: SteerGraph) -> None:
+        """During a long stop: turn the root, within the bound, so its rest point lies toward the target."""
+        track = state.tracks[state.root]
+        now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
+        rx, rz = plan_rest(sg, track.clip, track.frame, track.align, track.plan)
+        target = goal_target(self.goal)
+        assert target is not None
+        error = float(wrap(math.atan2(target[0] - now[0], target[1] - now[1]) - math.atan2(rx - now[0], rz - now[1])))
+        step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
+        track.align = turned(track.align, step, now[0], now[1])
+        self.turned += abs(step)
 
     def _commit_stop(self, state: State, sg: SteerGraph, plan: list[int], rest: float) -> None:
         """Take ``plan`` (ending in a standing clip) as the track's way, as a request's would be."""
@@ -193,7 +263,7 @@ class Steerer:
         state.log(state.root, "steer-stop", f"rests {rest:.1f} from the target{via}")
 
     def _arrive(self, state: State) -> None:
-        self.reached, self._stopping = True, False
+        self.reached, self._stopping, self._aim_rest = True, False, False
         state.log(state.root, "goal-reached", _describe(self.goal))
 
     def _warp(self, state: State, sg: SteerGraph, now: tuple[float, float, float]) -> None:
@@ -251,11 +321,13 @@ class Steerer:
             return aim(goal, path, progress, speed_aim, x, z, tau, reach)
 
         target = goal_target(self.goal)
-        near = target is not None and math.hypot(target[0] - now[0], target[1] - now[1]) < 3 * speed
-        approach = near and isinstance(goal, PointGoal | PathGoal) and goal.stop
+        approach = isinstance(goal, PointGoal | PathGoal) and goal.stop and target is not None
+        if approach:  # near: within 3 s, or the time the soonest stop takes from here and 2 s more
+            near = speed * max(APPROACH_SECONDS, self._wait(sg, track) + SEEN_SECONDS)
+            approach = math.hypot(target[0] - now[0], target[1] - now[1]) < near
         self.decisions += 1
         found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending,
-                       approach)  # fmt: skip
+                       sg.stop_time(allowed) if approach else None, self.cost_weight)  # fmt: skip
         if found is None:
             return
         if found.edge < 0:
