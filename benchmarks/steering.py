@@ -8,17 +8,24 @@ body shows a WAVE clip is reported too.
 
 Per method, from fixed seeds: for goals 3-20 m away in random directions, the distance left at the
 end (1 s after the goal is reached, or when the run's time is up; median, p90) and the time to
-arrive against the straight-line distance at the walking clips' speed (the mean root speed over
-the WALK clips' frames); on random smooth 15 m paths (a spline through points 3 m apart, each
-turning up to 50 degrees), the mean and p95 distance of the root from the path; over all those
-runs, foot skating against the clips' own (by the frames each clip gave), the mean Full-Body
-transition RMS before the stop began (the plain walk never stops; with the stops' transitions
-too in the JSON) against the plain walk's, and the steering's cost per decision: p50 and p99 ms
-of the thread's CPU time (other programs on a shared machine do not count; the wall-clock p99 is
-beside it in the JSON) of each step that planned (every third one) or searched the stops near a
-target (one in three between), the whole steering step with its warp and arrival check. Prints JSON and a table.
+arrive (until the standing clip plays) against the straight-line distance at the speed of the walks
+it played (the clips' own root speed over the frames before the stop began: the time lost to turns,
+detours and the stop), and beside it against the WALK clips' mean speed (which also counts the walk
+style each seed starts in: the sample's walks go 0.74-1.37 m/s); on random smooth 15 m paths (a
+spline through points 3 m apart, each turning up to 50 degrees), the mean and p95 distance of the
+root from the path; over all those runs, foot skating against the clips' own (by the frames each
+clip gave), the mean Full-Body transition RMS before the stop began (the plain walk never stops;
+with the stops' transitions too in the JSON) against the plain walk's, and the steering's cost per
+decision: p50 and p99 ms of the thread's CPU time (other programs on a shared machine do not count;
+the wall-clock p99 is beside it in the JSON) of each step that planned (every third one) or
+searched the stops near a target (one in three between), the whole steering step with its warp and
+arrival check. Stick turns (steer only): from a walk, the stick turns 60-150 degrees; seconds until
+the heading has turned 10 degrees toward it and until it is within 20 degrees. With ``--sweep``,
+those turns and the steered runs' quality per heading warp bound and transition cost weight (issue
+24, point 5: latency against transition RMS against skating). Prints JSON and a table.
 
     python benchmarks/steering.py [--graph bandai.mlmg] [--goals 20] [--paths 10] [--unit 100] [--max-turn 120]
+    python benchmarks/steering.py --sweep [--goals 12 --paths 6]
     python benchmarks/steering.py --variant 120fps   # the sample's clips as libraries.py turns them
                                                      # (120fps, mirrored, z-up, ...), through mlmg init
 """
@@ -46,8 +53,9 @@ from mlmg.runtime.controller import Controller
 from mlmg.runtime.metrics import evaluate, source_foot_skating
 from mlmg.runtime.steering.aim import Path as Polyline
 from mlmg.runtime.steering.goal import PathGoal, PointGoal
-from mlmg.runtime.steering.planner import SteerGraph
+from mlmg.runtime.steering.planner import COST_WEIGHT, SteerGraph
 from mlmg.runtime.steering.steerer import MAX_TURN_DEGREES, Steerer
+from mlmg.runtime.steering.trajectory import wrap
 from mlmg.script.runner import ScriptRunner
 
 WARMUP_STEPS = 30  # walking before the goal is set
@@ -70,14 +78,16 @@ def walking_speed(graph, walks: list[int]) -> float:  # noqa: ANN001
     return float(np.mean(np.concatenate([traj.speed[traj.clip_start[c] : traj.clip_start[c + 1]] for c in walks])))
 
 
-def character(graph, method: str, seed: int, walks: list[int], turn: float) -> tuple[Controller, Callable]:  # noqa: ANN001
+def character(  # noqa: ANN001 - graph: MultiLayerGraph
+    graph, method: str, seed: int, walks: list[int], turn: float, weight: float = COST_WEIGHT
+) -> tuple[Controller, Callable]:
     """A walking character and what steps it: the controller, or (``wave``) a script runner
     playing ``WALK with Upper-Body WAVE``, whose part has arrived before the goal is set."""
     c = Controller(graph, start=graph.clip_names[walks[seed % len(walks)]], seed=seed)
     if method == "face":
         c.state.steering = Steerer(max_turn_degrees=1e6, turn_gain=graph.fps, plan=False)
-    elif turn != MAX_TURN_DEGREES:
-        c.state.steering = Steerer(max_turn_degrees=turn)
+    elif turn != MAX_TURN_DEGREES or weight != COST_WEIGHT:
+        c.state.steering = Steerer(max_turn_degrees=turn, cost_weight=weight)
     step = c.step
     if method == "wave":
         runner = ScriptRunner(c, record=False)
@@ -107,11 +117,12 @@ def play(c: Controller, step, goal, method: str, limit: int, costs: list[float])
     Upper-Body's clip per frame (-1 without that layer)."""
     if method != "plain":
         c.set_goal(goal)
-    rot, trans, track, upper = [], [], [], []
+    rot, trans, track, upper, speed = [], [], [], [], []
     layers = [lg.name.lower() for lg in c.graph.layers]
     body = layers.index("upper-body") if "upper-body" in layers else -1
     steer = c.steering
     before = steer.before_step
+    traj, root = SteerGraph.of(c.graph).traj, c.state.tracks[c.root]
 
     def timed(state) -> None:  # noqa: ANN001
         t0, c0, made = time.perf_counter(), time.thread_time(), steer.decisions
@@ -120,11 +131,14 @@ def play(c: Controller, step, goal, method: str, limit: int, costs: list[float])
             costs.append((time.thread_time() - c0, time.perf_counter() - t0))
         if steer.stopping and not stop_at:
             stop_at.append(state.n_steps)
+            stop_index.append(len(rot))
 
     stop_at: list[int] = []  # the step the stop began (its transitions are the arrival's)
+    stop_index: list[int] = []  # and its index among the steps measured
     steer.before_step = timed  # type: ignore[method-assign]
     steps, settle = 0, round(SETTLE_SECONDS * c.fps)
     while steps < limit and not (method != "plain" and c.goal_reached()):
+        speed.append(traj.speed[traj.row_at(root.clip, int(root.frame))])
         r, t = step()
         rot.append(r)
         trans.append(t)
@@ -135,7 +149,9 @@ def play(c: Controller, step, goal, method: str, limit: int, costs: list[float])
     if c.goal_reached():  # where it comes to rest
         for _ in range(settle):
             step()
-    return {"steps": steps, "rest": c.root_position(), "played": played, "stop_at": stop_at[0] if stop_at else None,
+    walked = speed[: stop_index[0]] if stop_index and stop_index[0] > 0 else speed
+    return {"steps": steps, "rest": c.root_position(), "speed": float(np.mean(walked)) if walked else 0.0,
+             "played": played, "stop_at": stop_at[0] if stop_at else None,
             "rot": np.array(rot), "trans": np.array(trans),
             "track": np.array(track), "reached": c.goal_reached(), "turned": steer.turned,
             "upper": np.array(upper)}  # fmt: skip
@@ -176,14 +192,16 @@ def quality(graph, runs: list[dict], played: np.ndarray) -> tuple[float, ...]:  
     return skating / max(low, 1), source, float(np.mean(rms)) if rms else 0.0, float(np.mean(every)) if every else 0.0
 
 
-def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float = MAX_TURN_DEGREES) -> dict:  # noqa: ANN001
+def measure(  # noqa: ANN001 - graph: MultiLayerGraph
+    graph, method: str, goals: int, paths: int, unit: float, turn: float = MAX_TURN_DEGREES, weight: float = COST_WEIGHT
+) -> dict:
     walks = walking(graph)
     speed = walking_speed(graph, walks)
-    arrival, ratio, deviation, runs, costs = [], [], [], [], []
+    arrival, ratio, ratio_mean, deviation, runs, costs = [], [], [], [], [], []
     played = np.zeros(len(graph.clips), dtype=np.int64)
     for seed in range(goals):
         rng = np.random.default_rng(seed)
-        c, step = character(graph, method, seed, walks, turn)
+        c, step = character(graph, method, seed, walks, turn, weight)
         x, z = c.root_position()
         d, a = rng.uniform(3.0, 20.0) * unit, rng.uniform(-math.pi, math.pi)
         target = (x + d * math.sin(a), z + d * math.cos(a))
@@ -191,13 +209,15 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         run = play(c, step, PointGoal(target, RADIUS_M * unit), method, int((2.5 * straight + 10) * graph.fps), costs)
         end = run["rest"]
         arrival.append(math.hypot(end[0] - target[0], end[1] - target[1]) / unit)
-        ratio.append(run["steps"] / graph.fps / straight if run["reached"] else math.inf)
+        took = run["steps"] / graph.fps if run["reached"] else math.inf
+        ratio.append(took / (d / max(run["speed"], 1e-9)))  # at the speed of the walks it played
+        ratio_mean.append(took / straight)  # at the WALK clips' mean speed
         run["rms"], run["rms_all"] = walking_rms(c, run["stop_at"])
         played += run["played"]
         runs.append(run)
     for seed in range(paths):
         rng = np.random.default_rng(1000 + seed)
-        c, step = character(graph, method, seed, walks, turn)
+        c, step = character(graph, method, seed, walks, turn, weight)
         points = smooth_path(rng, c.root_position(), c.root_heading(), unit)
         line = Polyline(points)
         limit = int((2.5 * line.total / speed + 10) * graph.fps)
@@ -211,6 +231,7 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
     upper = np.concatenate([run["upper"] for run in runs])
     dev = np.concatenate(deviation) if deviation else np.zeros(1)
     finite = np.array(ratio)[np.isfinite(ratio)]
+    mean_walk = np.array(ratio_mean)[np.isfinite(ratio_mean)]
     ms = np.array(costs) * 1e3 if costs else np.zeros((1, 2))
     seconds = sum(r["steps"] for r in runs) / graph.fps
     return {
@@ -218,6 +239,8 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         "reached_share": float(np.isfinite(ratio).mean()),
         "time_ratio_median": float(np.median(finite)) if finite.size else math.inf,
         "time_ratio_p90": float(np.percentile(finite, 90)) if finite.size else math.inf,
+        "time_ratio_mean_walk_median": float(np.median(mean_walk)) if finite.size else math.inf,
+        "time_ratio_mean_walk_p90": float(np.percentile(mean_walk, 90)) if finite.size else math.inf,
         "path_deviation_m_mean": float(np.mean([d.mean() for d in deviation])) if deviation else 0.0,
         "path_deviation_m_p95": float(np.percentile(dev, 95)),
         "skating": skating, "skating_source": source, "skating_ratio": skating / max(source, 1e-9),
@@ -228,6 +251,57 @@ def measure(graph, method: str, goals: int, paths: int, unit: float, turn: float
         "upper_body_wave_share": float(np.isin(upper, waves).mean()) if waves is not None else None,
         "warp_deg_per_s_mean": float(np.degrees(sum(r["turned"] for r in runs)) / seconds),
     }  # fmt: skip
+
+
+def responsiveness(graph, trials: int, turn: float = MAX_TURN_DEGREES, weight: float = COST_WEIGHT) -> dict:  # noqa: ANN001
+    """Stick turns: a character walks 0.5-3 s, then the stick turns 60-150 degrees to a side at
+    the walks' speed. Seconds until the root's heading has turned 10 degrees toward it (the turn
+    began) and until it is within 20 degrees of it (median, p90; inf: not within 3 s)."""
+    walks, fps = walking(graph), graph.fps
+    speed = walking_speed(graph, walks)
+    began, within = [], []
+    for seed in range(trials):
+        rng = np.random.default_rng(2000 + seed)
+        c, step = character(graph, "steer", seed, walks, turn, weight)
+        for _ in range(round(rng.uniform(0.5, 3.0) * fps)):
+            step()
+        h0, side = c.root_heading(), float(rng.choice([-1.0, 1.0]))
+        want = h0 + side * math.radians(rng.uniform(60.0, 150.0))
+        c.steer((math.sin(want), math.cos(want)), speed)
+        times = [math.inf, math.inf]
+        for i in range(round(3.0 * fps)):
+            step()
+            h = c.root_heading()
+            if times[0] == math.inf and side * float(wrap(h - h0)) >= math.radians(10.0):
+                times[0] = (i + 1) / fps
+            if abs(float(wrap(want - h))) <= math.radians(20.0):
+                times[1] = (i + 1) / fps
+                break
+        began.append(times[0])
+        within.append(times[1])
+    return {"turn_began_s_median": float(np.median(began)),
+            "turn_began_s_p90": float(np.percentile(began, 90)),
+            "within_20_s_median": float(np.median(within)),
+            "within_20_s_p90": float(np.percentile(within, 90))}  # fmt: skip
+
+
+SWEEP_TURNS = (60.0, 120.0, 180.0, 240.0)  # the heading warp's bound, deg/s
+SWEEP_WEIGHTS = (2.0, 6.0, 10.0)  # the planner's weight of a transition's cost
+SWEPT = ("skating_ratio", "time_ratio_median", "time_ratio_p90", "arrival_m_median", "arrival_m_p90",
+         "path_deviation_m_p95")  # fmt: skip
+
+
+def sweep(graph, goals: int, paths: int, unit: float, trials: int, plain_rms: float) -> list[dict]:  # noqa: ANN001
+    """Latency against transition RMS against foot skating (issue 24, point 5): per warp bound and
+    transition cost weight, the stick turns' responsiveness and the steered runs' quality."""
+    rows = []
+    for turn in SWEEP_TURNS:
+        for weight in SWEEP_WEIGHTS:
+            r = measure(graph, "steer", goals, paths, unit, turn, weight)
+            rows.append({"max_turn_deg_s": turn, "cost_weight": weight, **responsiveness(graph, trials, turn, weight),
+                         "rms_vs_plain": r["transition_rms_mean"] / max(plain_rms, 1e-9),
+                         **{k: r[k] for k in SWEPT}})  # fmt: skip
+    return rows
 
 
 def variant_graph(name: str, workdir: Path):  # noqa: ANN201 - MultiLayerGraph
@@ -251,6 +325,8 @@ def main() -> None:
     parser.add_argument("--unit", type=float, default=100.0, help="graph units per metre (Bandai: cm)")
     parser.add_argument("--max-turn", type=float, default=MAX_TURN_DEGREES, help="the heading warp's bound, deg/s")
     parser.add_argument("--variant", choices=sorted(VARIANTS), default=None, help="the sample's clips turned so")
+    parser.add_argument("--turns", type=int, default=20, help="stick turns for the responsiveness figures")
+    parser.add_argument("--sweep", action="store_true", help="also the warp bound x cost weight table (steer only)")
     parser.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "mlmg-steering-variants")
     args = parser.parse_args()
     graph = variant_graph(args.variant, args.workdir) if args.variant else sample_graph(args.graph)
@@ -259,6 +335,9 @@ def main() -> None:
     plain_rms = result["plain"]["transition_rms_mean"]
     for r in result.values():
         r["rms_vs_plain"] = r["transition_rms_mean"] / max(plain_rms, 1e-9)
+    result["steer"].update(responsiveness(graph, args.turns))
+    if args.sweep:
+        result["sweep"] = sweep(graph, args.goals, args.paths, args.unit, args.turns, plain_rms)  # type: ignore[assignment]
     print(json.dumps(result, indent=1))
     print()
     print(f"{'method':>6} {'arrive m med':>12} {'p90':>6} {'time x med':>10} {'p90':>6} {'path m mean':>11} "
@@ -271,6 +350,19 @@ def main() -> None:
               f"{r['time_ratio_p90']:>6.2f} {r['path_deviation_m_mean']:>11.2f} {r['path_deviation_m_p95']:>6.2f} "
               f"{r['skating_ratio']:>9.2f} {r['rms_vs_plain']:>9.2f} {r['plan_ms_p50']:>11.3f} "
               f"{r['plan_ms_p99']:>6.3f} {wave:>6}")  # fmt: skip
+    r = result["steer"]
+    print(f"\nstick turns (steer): began {r['turn_began_s_median']:.2f} s median (p90 {r['turn_began_s_p90']:.2f}), "
+          f"within 20 degrees {r['within_20_s_median']:.2f} s (p90 {r['within_20_s_p90']:.2f}); "
+          f"time x at the WALK clips' mean speed {r['time_ratio_mean_walk_median']:.2f} "
+          f"(p90 {r['time_ratio_mean_walk_p90']:.2f})")  # fmt: skip
+    if args.sweep:
+        print(f"\n{'deg/s':>6} {'weight':>6} {'began s':>7} {'p90':>5} {'in 20 s':>7} {'p90':>5} {'rms/plain':>9} "
+              f"{'skate/src':>9} {'time x':>6} {'p90':>5} {'arrive p90':>10}")  # fmt: skip
+        for w in result["sweep"]:
+            print(f"{w['max_turn_deg_s']:>6.0f} {w['cost_weight']:>6.1f} {w['turn_began_s_median']:>7.2f} "
+                  f"{w['turn_began_s_p90']:>5.2f} {w['within_20_s_median']:>7.2f} {w['within_20_s_p90']:>5.2f} "
+                  f"{w['rms_vs_plain']:>9.2f} {w['skating_ratio']:>9.2f} {w['time_ratio_median']:>6.2f} "
+                  f"{w['time_ratio_p90']:>5.2f} {w['arrival_m_p90']:>10.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":
