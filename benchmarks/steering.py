@@ -326,13 +326,15 @@ def main() -> None:
     parser.add_argument("--max-turn", type=float, default=MAX_TURN_DEGREES, help="the heading warp's bound, deg/s")
     parser.add_argument("--variant", choices=sorted(VARIANTS), default=None, help="the sample's clips turned so")
     parser.add_argument("--turns", type=int, default=20, help="stick turns for the responsiveness figures")
+    parser.add_argument("--methods", default=",".join(METHODS), help="which of steer,face,plain,wave (steer always)")
     parser.add_argument("--sweep", action="store_true", help="also the warp bound x cost weight table (steer only)")
     parser.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "mlmg-steering-variants")
     args = parser.parse_args()
     graph = variant_graph(args.variant, args.workdir) if args.variant else sample_graph(args.graph)
-    methods = [m for m in METHODS if m != "wave" or waving(graph) is not None]
+    asked = {"steer", *args.methods.split(",")}
+    methods = [m for m in METHODS if m in asked and (m != "wave" or waving(graph) is not None)]
     result = {m: measure(graph, m, args.goals, args.paths, args.unit, args.max_turn) for m in methods}
-    plain_rms = result["plain"]["transition_rms_mean"]
+    plain_rms = result["plain"]["transition_rms_mean"] if "plain" in result else math.nan
     for r in result.values():
         r["rms_vs_plain"] = r["transition_rms_mean"] / max(plain_rms, 1e-9)
     result["steer"].update(responsiveness(graph, args.turns))
