@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from weakref import WeakKeyDictionary
 
 import numpy as np
+from numba import njit
 
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.motion.alignment import Alignment
@@ -81,28 +82,14 @@ class SteerGraph:
 
     def _stop_time(self, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t, traj = self.table, self.traj
-        rows = traj.pos.shape[0]
         stands = self.is_standing[traj.clip_of]
         usable = allowed[t.src_clip] & (allowed[t.dst_clip] | self.is_standing[t.dst_clip])
         edges, land = np.flatnonzero(usable), self.dst_row[usable]
         # when a hop lands (the next clip plays on from there), or the stop's transition is taken
         # (as far as stops() weighs by the horizon), from the source clip's frame 0
         at = (t.src_frame[edges] + np.where(self.is_standing[t.dst_clip[edges]], 0, self.window)) / self.fps
-        time, via = np.where(stands, 0.0, np.inf), np.full(rows, -1, dtype=np.int64)
-        for _ in range(STOP_HOPS):
-            value = at + time[land]
-            # per source row the soonest stop through a transition there, then from each row on
-            order = np.lexsort((value, self.src_row[edges]))
-            first, head = np.unique(self.src_row[edges][order], return_index=True)
-            best, edge = np.full(rows, np.inf), np.full(rows, -1, dtype=np.int64)
-            best[first], edge[first] = value[order][head], edges[order][head]
-            later, at_row = _suffix_min(best, traj.clip_start)
-            new = np.where(stands, 0.0, later - traj.frame_of / self.fps)
-            via = np.where(stands | ~np.isfinite(new), -1, edge[at_row])
-            if np.array_equal(new, time):
-                break
-            time = new
-        return time, via
+        frame_seconds = traj.frame_of / self.fps
+        return _soonest(at, self.src_row[edges], land, edges, stands, traj.clip_start, frame_seconds, STOP_HOPS)
 
     @classmethod
     def of(cls, graph: MultiLayerGraph) -> SteerGraph:
@@ -117,16 +104,47 @@ class SteerGraph:
         return self.order[lo:hi]
 
 
-def _suffix_min(values: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, the least of ``values`` from it to its clip's end (clips from ``starts``), and
-    the nearest row that holds it."""
-    out, where = values.copy(), np.arange(values.size)
-    for a, b in zip(starts[:-1].tolist(), starts[1:].tolist(), strict=True):
-        back = values[a:b][::-1]
-        least = np.minimum.accumulate(back)
-        held = np.maximum.accumulate(np.where(back <= least, np.arange(b - a), 0))
-        out[a:b], where[a:b] = least[::-1], (b - 1 - held)[::-1]
-    return out, where
+@njit(cache=True)
+def _soonest(  # pragma: no cover - numba
+    at: np.ndarray,
+    src_row: np.ndarray,
+    land: np.ndarray,
+    edges: np.ndarray,
+    stands: np.ndarray,
+    starts: np.ndarray,
+    frame_seconds: np.ndarray,
+    hops: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``SteerGraph.stop_time`` and ``stop_via`` by repeated relaxation: per transition ``edges[i]``
+    (from ``src_row``, landing on ``land``, ``at`` seconds from its source clip's frame 0) the
+    soonest stop through it, per row the least over its clip's transitions at or after it (one
+    backward pass per clip), until nothing changes or after ``hops`` rounds. One fused loop: the
+    numpy version's sorts and 2,900 clips' slices took seconds on a 385k-frame graph."""
+    rows = stands.size
+    time = np.where(stands, 0.0, np.inf)
+    via = np.full(rows, -1, dtype=np.int64)
+    best, edge = np.empty(rows), np.empty(rows, dtype=np.int64)
+    for _ in range(hops):
+        best[:] = np.inf
+        edge[:] = -1
+        for i in range(at.size):  # per source row, the soonest stop through a transition there
+            v = at[i] + time[land[i]]
+            if v < best[src_row[i]]:
+                best[src_row[i]], edge[src_row[i]] = v, edges[i]
+        changed = False
+        for k in range(starts.size - 1):  # then from each row on, to its clip's end
+            least, take = np.inf, -1
+            for r in range(starts[k + 1] - 1, starts[k] - 1, -1):
+                if best[r] <= least:
+                    least, take = best[r], edge[r]
+                new = 0.0 if stands[r] else least - frame_seconds[r]
+                if new != time[r]:
+                    changed = True
+                time[r] = new
+                via[r] = -1 if stands[r] or not np.isfinite(new) else take
+        if not changed:
+            break
+    return time, via
 
 
 def standing_clips(graph: MultiLayerGraph, traj: RootTrajectory, present: np.ndarray) -> np.ndarray:
