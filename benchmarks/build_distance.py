@@ -10,6 +10,14 @@ are exact float64) timed in this run, peak RSS, minima found, the reference's pa
 on a random sample of minima (so the speed-up is a ratio from one run) and the largest
 difference between the two on that sample.
 Prints a table, then the same numbers as JSON.
+
+    .venv/bin/python benchmarks/build_distance.py --project PROJECT.toml [--every 6] [--tile 2048]
+
+instead scans each layer of a project as `mlmg build` does (its points, weights, bound, budget
+and OMS; every ``--every``-th clip of it), and reports per layer the nanoseconds per window pair
+and core: of the GEMM and kernel (the workers' thread CPU time) and of the whole scan (the
+process's CPU time, the tiles' bookkeeping and the budget store included), and a digest of the
+scan's result (the same on any CPU, tile size and executor).
 """
 
 from __future__ import annotations
@@ -43,6 +51,63 @@ def matmul_gflops(shape_a: tuple[int, int], shape_b: tuple[int, int], seconds: f
     return 2.0 * shape_a[0] * shape_a[1] * shape_b[1] * runs / (time.perf_counter() - start) / 1e9
 
 
+def _subset(project: Path, every: int, tile: int) -> Path:
+    """A temporary copy of the project with every ``every``-th clip and this tile size."""
+    import tomllib
+
+    import tomli_w
+
+    config = tomllib.loads(project.read_text())
+    config["clip_dir"] = str((project.parent / config.get("clip_dir", ".")).resolve())
+    config["clips"] = config["clips"][::every]
+    config.setdefault("build", {})["tile"] = tile
+    out = Path(tempfile.mkdtemp(prefix="mlmg-bench-")) / project.name
+    out.write_bytes(tomli_w.dumps(config).encode("utf-8"))
+    return out
+
+
+def layer_scans(project_file: Path, every: int, tile: int) -> dict:
+    """Each layer's scan of a project, as the build runs it: ns per window pair and core."""
+    import hashlib
+
+    import numpy as np
+
+    from mlmg.construct.layers import _layer_clouds, _scan_layer
+    from mlmg.construct.threshold import ThresholdRule, figure_height
+    from mlmg.project import load_project
+
+    project = load_project(_subset(project_file, every, tile))
+    clouds, positions = _layer_clouds(project)
+    height = figure_height(project, positions)
+    report = {"project": str(project_file), "every": every, "clips": len(project.clips),
+              "frames": int(sum(c.n_frames for c in project.clips)), "tile": tile, "layers": {}}
+    for li, layer in enumerate(project.layers):
+        members = project.members(li)
+        points = [clouds[li][c] for c in members]
+        rule = ThresholdRule.of_layer(project, li, height)
+        _scan_layer(project, li, members[:3], points[:3], rule.keep_below, None, None, None)  # compiles
+        cpu = time.process_time()
+        res = _scan_layer(project, li, members, points, rule.keep_below, None, None, None)
+        cpu = time.process_time() - cpu
+        pairs = res.stats["pairs"]
+        digest = hashlib.sha256()
+        for a in (*vars(res.pairs).values(), res.oms, res.hist_counts, res.direction):
+            digest.update(np.ascontiguousarray(a).tobytes())
+        report["layers"][layer.name] = {
+            "window_pairs": int(pairs),
+            "gemm_ns": round(res.timings["gemm"] / pairs * 1e9, 2),
+            "kernel_ns": round(res.timings["kernel"] / pairs * 1e9, 2),
+            "process_cpu_ns": round(cpu / pairs * 1e9, 2),
+            "wall_s": round(res.timings["total"], 1),
+            "candidates": res.size,
+            "store_dropped_on_arrival": int(res.stats.get("dropped", 0)),
+            "digest": digest.hexdigest()[:16],
+        }
+        print(layer.name, json.dumps(report["layers"][layer.name]), flush=True)
+    report["load_average"] = os.getloadavg()
+    return report
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
@@ -51,7 +116,12 @@ def main() -> int:
     parser.add_argument("--sample", type=int, default=2000, help="minima checked against the reference")
     parser.add_argument("--oms-segment", type=int, default=30, help="segment of the extra OMS run")
     parser.add_argument("--warm-cache", action="store_true", help="use numba's on-disk cache")
+    parser.add_argument("--project", type=Path, help="scan each layer of this project instead")
+    parser.add_argument("--every", type=int, default=1, help="with --project: every n-th clip")
     args = parser.parse_args()
+    if args.project is not None:
+        print(json.dumps(layer_scans(args.project, args.every, args.tile), indent=2))
+        return 0
     if not args.warm_cache:
         os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="mlmg-bench-numba-")
 
