@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import SAMPLES
-from fuzzing import budget
+from fuzzing import budget, flipped, truncated
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -31,18 +31,15 @@ pytestmark = pytest.mark.fuzz
 
 
 @fuzz
-@given(st.integers(min_value=0, max_value=len(SOURCE)))
-def test_truncated_anywhere(cut):
-    parse_or_bvh_error(SOURCE[:cut])
+@given(truncated(SOURCE))
+def test_truncated_anywhere(data):
+    parse_or_bvh_error(data)
 
 
 @fuzz
-@given(st.lists(st.tuples(st.integers(0, len(SOURCE) - 1), st.integers(0, 255)), min_size=1, max_size=8))
-def test_flipped_bytes(flips):
-    data = bytearray(SOURCE)
-    for at, value in flips:
-        data[at] = value
-    parse_or_bvh_error(bytes(data))
+@given(flipped(SOURCE))
+def test_flipped_bytes(data):
+    parse_or_bvh_error(data)
 
 
 @fuzz

@@ -20,6 +20,7 @@ import base64
 import binascii
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,10 +62,12 @@ class _Reader:
     def __init__(self, data: bytes, path: str):
         self.path = path
         try:  # pygltflib raises whatever its parsing meets (struct, JSON, key, type errors)
-            if data[:4] == b"glTF":
-                self.doc = pygltflib.GLTF2.load_from_bytes(data)
-            else:
-                self.doc = pygltflib.GLTF2.gltf_from_json(data.decode("utf-8"))
+            with warnings.catch_warnings():  # and warns of what it skips (a chunk of unknown type): an error here
+                warnings.simplefilter("error")
+                if data[:4] == b"glTF":
+                    self.doc = pygltflib.GLTF2.load_from_bytes(data)
+                else:
+                    self.doc = pygltflib.GLTF2.gltf_from_json(data.decode("utf-8"))
         except Exception as exc:  # noqa: BLE001 - the library's error types are not documented
             message = f"not a glTF 2.0 file pygltflib can read ({type(exc).__name__}: {exc})"
             raise GLTFError(message[:200], path) from None
