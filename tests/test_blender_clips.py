@@ -21,6 +21,7 @@ from mlmg.apps.synthesis import run_script
 from mlmg.construct.layers import build_multilayer
 from mlmg.motion.axes import detect_up, to_y_up
 from mlmg.motion.bvh import load_bvh
+from mlmg.motion.clip import Clip
 from mlmg.motion.gltf import save_gltf
 from mlmg.motion.gltf_read import load_gltf
 from mlmg.project.init import write_default_config
@@ -31,7 +32,8 @@ needs_blender = pytest.mark.skipif(BLENDER is None, reason="needs Blender with i
                                    "(apt-get install blender)")  # fmt: skip
 SCRIPT = "WALK for 2 sec\nRUN for 2 sec\nWALK with Upper-Body BYE for 2 sec\n"  # tags mlmg init gives the sample
 
-# Import each glTF mlmg wrote (30 fps, its frames as Blender's), export it as GLB or FBX
+# Import each glTF mlmg wrote (30 fps, its frames as Blender's), export it as GLB or FBX (for
+# "takes": FBX of two takes, the clip as "walk" and a copy as "walk_again")
 EXPORT = r"""
 import sys
 sys.path.append("/usr/lib/python3/dist-packages")  # Debian's numpy, which the glTF add-on needs
@@ -44,18 +46,23 @@ for path in files:
     scene.render.fps, scene.render.fps_base = 30, 1.0
     bpy.ops.import_scene.gltf(filepath=path, import_shading="FLAT")
     arm = next(o for o in scene.objects if o.type == "ARMATURE")
+    if kind == "takes":
+        arm.animation_data.action.name = "walk"
+        arm.animation_data.action.copy().name = "walk_again"
     # glTF's float32 times land a hair off Blender's frames (137/30 s is frame 136.9999), and its
     # exporter truncates the last: put every key on its frame
-    for curve in arm.animation_data.action.fcurves:
-        for key in curve.keyframe_points:
-            key.co.x = round(key.co.x)
+    for action in bpy.data.actions:
+        action.use_fake_user = True  # a copy no object plays is kept for the export
+        for curve in action.fcurves:
+            for key in curve.keyframe_points:
+                key.co.x = round(key.co.x)
     scene.frame_start, scene.frame_end = (int(round(f)) for f in arm.animation_data.action.frame_range)
     name = path.rsplit("/", 1)[-1].rsplit(".", 1)[0]
     if kind == "glb":
         bpy.ops.export_scene.gltf(filepath=f"{out}/{name}.glb", export_format="GLB")
     else:  # every frame's key as it is: no curve simplification
         bpy.ops.export_scene.fbx(filepath=f"{out}/{name}.fbx", add_leaf_bones=False, bake_anim=True,
-                                 bake_anim_use_all_actions=False, bake_anim_use_nla_strips=False,
+                                 bake_anim_use_all_actions=kind == "takes", bake_anim_use_nla_strips=False,
                                  bake_anim_simplify_factor=0.0)
 """
 
@@ -69,7 +76,7 @@ def blender_export(kind: str, sources: list[Path], out: Path) -> list[Path]:
          str(out), *map(str, sources)], capture_output=True, text=True, env=clean_env(), timeout=600,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return [out / f"{s.stem}.{kind}" for s in sources]
+    return [out / f"{s.stem}.{'glb' if kind == 'glb' else 'fbx'}" for s in sources]
 
 
 @pytest.fixture(scope="module")
@@ -126,19 +133,27 @@ def test_a_folder_of_blenders_glbs_builds_and_plays_like_its_bvh_twin(blender_gl
     assert abs(glb_run.clip.n_frames - bvh_run.clip.n_frames) <= 0.02 * bvh_run.clip.n_frames  # 274 and 276 here
 
 
-@needs_blender
-def test_convert_turns_an_fbx_blender_writes_back_into_the_clips_poses(tmp_path, sample_bvhs):
-    clip = load_bvh(sample_bvhs[-1])
-    save_gltf(clip, tmp_path / f"{clip.name}.glb", scale=SCALE)
-    (fbx,) = blender_export("fbx", [tmp_path / f"{clip.name}.glb"], tmp_path)
-    result = CliRunner().invoke(app, ["convert", str(fbx), "-o", str(tmp_path / "out")])
-    assert result.exit_code == 0, result.output
-    back = load_bvh(tmp_path / "out" / f"{clip.name}.bvh")
+def _pose_error(clip: Clip, bvh: Path) -> float:
+    """The largest joint error of a BVH Blender wrote against ``clip``, over the figure's height."""
+    back = load_bvh(bvh)
     back = to_y_up(back, detect_up([back]))  # Blender's BVH is its world's, +Z up
     assert back.n_frames == clip.n_frames
     index = [back.skeleton.index(name) for name in clip.skeleton.names]
-    err = np.abs(back.positions()[:, index] - clip.positions() * SCALE).max()
-    assert err <= 1e-4 * figure_height(clip, SCALE), err / figure_height(clip, SCALE)
+    return float(np.abs(back.positions()[:, index] - clip.positions() * SCALE).max()) / figure_height(clip, SCALE)
+
+
+@needs_blender
+@pytest.mark.parametrize("takes", [False, True])
+def test_convert_turns_an_fbx_blender_writes_back_into_the_clips_poses(takes, tmp_path, sample_bvhs):
+    clip = load_bvh(sample_bvhs[-1])
+    save_gltf(clip, tmp_path / f"{clip.name}.glb", scale=SCALE)
+    (fbx,) = blender_export("takes" if takes else "fbx", [tmp_path / f"{clip.name}.glb"], tmp_path)
+    result = CliRunner().invoke(app, ["convert", str(fbx), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    names = [f"{clip.name}_walk.bvh", f"{clip.name}_walk_again.bvh"] if takes else [f"{clip.name}.bvh"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == names  # one BVH per take
+    for name in names:
+        assert _pose_error(clip, tmp_path / "out" / name) <= 1e-4
 
 
 def test_convert_without_blender_says_how_to_install_it(tmp_path, monkeypatch):
