@@ -30,6 +30,7 @@ from mlmg.script import parse_script
 
 needs_blender = pytest.mark.skipif(BLENDER is None, reason="needs Blender with its glTF and FBX add-ons "
                                    "(apt-get install blender)")  # fmt: skip
+pytestmark = pytest.mark.long  # two builds and Blender's runs (2 min here): runs first under pytest-xdist
 SCRIPT = "WALK for 2 sec\nRUN for 2 sec\nWALK with Upper-Body BYE for 2 sec\n"  # tags mlmg init gives the sample
 
 # Import each glTF mlmg wrote (30 fps, its frames as Blender's), export it as GLB or FBX (for
