@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from mlmg.errors import BVHError
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.gltf import GLTF_SUFFIXES
@@ -32,7 +33,12 @@ def convertible_files(folder: Path) -> list[Path]:
 
 
 def load_clip_file(path: str | os.PathLike[str]) -> list[Clip]:
-    """The clips of one file: ``[clip]`` for BVH, each animation for glTF."""
+    """The clips of one file: ``[clip]`` for BVH, each animation for glTF; a file only Blender
+    reads (FBX) is sent to ``mlmg convert``."""
+    if Path(path).suffix.lower() in CONVERTIBLE_SUFFIXES:
+        kind = Path(path).suffix.lower()[1:].upper()
+        raise BVHError(f"mlmg reads BVH and glTF clips, not {kind}: turn it into BVH with mlmg convert {path} "
+                       "-o FOLDER", os.fspath(path))
     return load_gltf(path) if is_gltf(path) else [load_bvh(path)]
 
 
