@@ -1,7 +1,8 @@
 """Clips from Blender: the sample's clips exported by Blender's glTF exporter read back to the
-BVH's world positions and build and play like their BVH twin; `mlmg convert` turns an FBX that
-Blender writes back into the same poses. Blender runs in the background (apt's blender, its glTF
-and FBX add-ons); without it these tests skip, saying so. The convert errors need no Blender."""
+BVH's world positions, and a folder of them (or of mlmg's own GLB files, which needs no Blender)
+builds and plays like its BVH twin; `mlmg convert` turns an FBX that Blender writes back into the
+same poses. Blender runs in the background (apt's blender, its glTF and FBX add-ons); without it
+those tests skip, saying so. The convert errors need no Blender."""
 
 from __future__ import annotations
 
@@ -86,12 +87,18 @@ def sample_bvhs() -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def blender_glbs(tmp_path_factory, sample_bvhs) -> list[Path]:
-    """Every sample clip through mlmg's GLB, Blender's importer and Blender's GLB exporter."""
-    ours, theirs = tmp_path_factory.mktemp("mlmg-glb"), tmp_path_factory.mktemp("blender-glb")
+def mlmg_glbs(tmp_path_factory, sample_bvhs) -> list[Path]:
+    """Every sample clip as the GLB mlmg writes."""
+    ours = tmp_path_factory.mktemp("mlmg-glb")
     for bvh in sample_bvhs:
         save_gltf(load_bvh(bvh), ours / f"{bvh.stem}.glb", scale=SCALE)
-    return blender_export("glb", sorted(ours.glob("*.glb")), theirs)
+    return sorted(ours.glob("*.glb"))
+
+
+@pytest.fixture(scope="module")
+def blender_glbs(tmp_path_factory, mlmg_glbs) -> list[Path]:
+    """Every sample clip through mlmg's GLB, Blender's importer and Blender's GLB exporter."""
+    return blender_export("glb", mlmg_glbs, tmp_path_factory.mktemp("blender-glb"))
 
 
 @needs_blender
@@ -112,13 +119,19 @@ def _built(folder: Path, tmp: Path):
     return build_multilayer(load_project(config))
 
 
-@needs_blender
-def test_a_folder_of_blenders_glbs_builds_and_plays_like_its_bvh_twin(blender_glbs, sample_bvhs, tmp_path):
-    twin = tmp_path / "bvh"
-    twin.mkdir()
+@pytest.fixture(scope="module")
+def bvh_twin(tmp_path_factory, sample_bvhs):
+    """The graph `mlmg init` and the build make of the sample's BVH files."""
+    twin = tmp_path_factory.mktemp("bvh")
     for bvh in sample_bvhs:
         shutil.copy(bvh, twin)
-    bvh_graph, glb_graph = _built(twin, tmp_path), _built(blender_glbs[0].parent, tmp_path)
+    return _built(twin, tmp_path_factory.mktemp("bvh-config"))
+
+
+@pytest.mark.parametrize("writer", ["mlmg", pytest.param("blender", marks=needs_blender)])
+def test_a_folder_of_glbs_builds_and_plays_like_its_bvh_twin(writer, bvh_twin, request, tmp_path):
+    glbs = request.getfixturevalue(f"{writer}_glbs")
+    bvh_graph, glb_graph = bvh_twin, _built(glbs[0].parent, tmp_path)
     assert [c.name for c in glb_graph.clips] == [c.name for c in bvh_graph.clips]
     assert [c.n_frames for c in glb_graph.clips] == [c.n_frames for c in bvh_graph.clips]
     assert [(la.layer.name, la.layer.root) for la in glb_graph.layers] == [
@@ -131,7 +144,7 @@ def test_a_folder_of_blenders_glbs_builds_and_plays_like_its_bvh_twin(blender_gl
     glb_run, bvh_run = run_script(glb_graph, script, seed=0), run_script(bvh_graph, script, seed=0)
     played = [[(e["layer"], e["clip"]) for e in run.events if e["event"] == "arrive"] for run in (glb_run, bvh_run)]
     assert played[0] == played[1] and played[0]  # the same clips arrive in the same order
-    assert abs(glb_run.clip.n_frames - bvh_run.clip.n_frames) <= 0.02 * bvh_run.clip.n_frames  # 274 and 276 here
+    assert abs(glb_run.clip.n_frames - bvh_run.clip.n_frames) <= 0.02 * bvh_run.clip.n_frames  # Blender's: 274, 276
 
 
 def _pose_error(clip: Clip, bvh: Path) -> float:
