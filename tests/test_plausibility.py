@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from mlmg.construct.plausibility import (
     Capsules,
     ClipSamples,
+    LayerMeasure,
     LayerPoses,
     measure_plausibility,
     segment_distance,
@@ -223,3 +224,26 @@ def test_a_half_written_table_is_a_clear_error(sample_graph_path, tmp_path):
     del arrays["layers/2/plausibility_depths"]
     with pytest.raises(GraphFileError, match="array layers/2/plausibility_depths is missing"):
         load_graph(write_parts(tmp_path / "half.mlmg", meta, arrays))
+
+
+def test_a_subtree_the_layer_leaves_out_takes_no_part(sample_graph):
+    """An Upper-Body that excludes the left arm: at run time that arm hangs from the part's chest
+    with the parent clip's rotations, which the build's world positions cannot compose."""
+    graph = sample_graph
+    sk = graph.skeleton
+    li = graph.layer_index("Upper-Body")
+    arm = set(sk.subtree(sk.index("Shoulder_L")))
+    layers = list(graph.layers)
+    layers[li] = replace(layers[li], layer=replace(layers[li].layer, joints=tuple(
+        j for j in layers[li].layer.joints if j not in arm)))
+    cut = replace(graph, layers=layers)
+    height = graph.layers[0].connectivity.height
+    positions = [c.positions() for c in graph.clips]
+    capsules = Capsules.of(sk, positions[0], height)
+    samples = ClipSamples.of(graph, positions, capsules, height)
+    whole, without = (LayerMeasure(LayerPoses(g, li, samples, capsules), capsules, 0.0) for g in (graph, cut))
+    def rows(m: LayerMeasure) -> set[int]:
+        return set(np.concatenate([m.part_ends.ravel(), m.rest_ends.ravel()]).tolist())
+
+    assert arm & rows(whole)
+    assert not arm & rows(without)

@@ -270,6 +270,7 @@ class LayerMeasure:
         part, bones, radii = poses.part_rows, capsules.bones, capsules.radii
         own = part[bones].all(axis=1)  # a bone of the part: both ends from the part clip
         seen = radii >= THIN * capsules.height  # thinner bones (a clavicle, a toe) are left to the others
+        seen &= ~_detached(part, capsules.parents)[bones].any(axis=1)
         mine, theirs = np.flatnonzero(own & seen), np.flatnonzero(~own & seen)
         a, b = np.repeat(mine, theirs.size), np.tile(theirs, mine.size)
         a, b = a[~_near(bones[a], bones[b], capsules)], b[~_near(bones[a], bones[b], capsules)]
@@ -376,6 +377,16 @@ def _bounding_spheres(points: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray,
     both = np.concatenate([points[:, :, ends[:, 0]], points[:, :, ends[:, 1]]], axis=1)  # (N, 2S, K, 3)
     centre = both.mean(axis=1)
     return centre, np.linalg.norm(both - centre[:, None], axis=-1).max(axis=1)
+
+
+def _detached(part: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Rows below the part that it leaves out (a layer's ``exclude``): at run time they hang from
+    the part's joints with the parent clip's rotations, which world positions cannot compose, so
+    their bones are not measured."""
+    below = part.copy()
+    for j in range(1, parents.size):  # parents come first (the head's top, last, hangs from the head)
+        below[j] |= below[parents[j]]
+    return below & ~part
 
 
 def _near(a: np.ndarray, b: np.ndarray, capsules: Capsules) -> np.ndarray:
