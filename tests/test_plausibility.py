@@ -8,8 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from graph_files import read_parts, write_parts
+from rich.console import Console
 from scipy.spatial.transform import Rotation
 
+from mlmg.apps.report import print_plausibility
+from mlmg.apps.viz import plot_oms
 from mlmg.construct.plausibility import (
     Capsules,
     ClipSamples,
@@ -247,3 +250,26 @@ def test_a_subtree_the_layer_leaves_out_takes_no_part(sample_graph):
 
     assert arm & rows(whole)
     assert not arm & rows(without)
+
+
+def test_plot_oms_crosses_the_flagged_cells(sample_graph, tmp_path, drawn):
+    lg = sample_graph.layers[sample_graph.layer_index("Left-Arm")]
+    plot_oms(sample_graph, "Left-Arm", tmp_path / "oms.png")
+    (crosses,) = [line for line in drawn[-1].axes[0].lines if line.get_marker() == "x"]
+    members = np.asarray(lg.members)
+    flagged = lg.plausibility.badness(members[:, None], members[None, :]) > 1.0
+    assert flagged.any()
+    got = {(int(r), int(c)) for c, r in zip(crosses.get_xdata(), crosses.get_ydata(), strict=True)}
+    assert got == {(int(r), int(c)) for r, c in np.argwhere(flagged)}
+
+
+def test_info_counts_each_layers_flagged_pairs_and_names_the_worst(sample_graph):
+    console = Console(record=True, width=400)
+    print_plausibility(sample_graph, console)
+    text = console.export_text()
+    for lg in sample_graph.layers[1:]:
+        table = lg.plausibility
+        worst = int(np.argmax(table.ratios.max(axis=1)))
+        parent, part = (sample_graph.clip_names[int(x)] for x in table.pairs[:, worst])
+        assert f"{lg.name} plausibility: {int(table.flagged.sum())} of {table.flagged.size} " in text
+        assert f"worst {parent} + {part} (" in text
