@@ -8,11 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from graph_files import read_parts, write_parts
+from rich.console import Console
 from scipy.spatial.transform import Rotation
 
+from mlmg.apps.report import print_plausibility
+from mlmg.apps.viz import plot_oms
 from mlmg.construct.plausibility import (
     Capsules,
     ClipSamples,
+    LayerMeasure,
     LayerPoses,
     measure_plausibility,
     segment_distance,
@@ -223,3 +227,49 @@ def test_a_half_written_table_is_a_clear_error(sample_graph_path, tmp_path):
     del arrays["layers/2/plausibility_depths"]
     with pytest.raises(GraphFileError, match="array layers/2/plausibility_depths is missing"):
         load_graph(write_parts(tmp_path / "half.mlmg", meta, arrays))
+
+
+def test_a_subtree_the_layer_leaves_out_takes_no_part(sample_graph):
+    """An Upper-Body that excludes the left arm: at run time that arm hangs from the part's chest
+    with the parent clip's rotations, which the build's world positions cannot compose."""
+    graph = sample_graph
+    sk = graph.skeleton
+    li = graph.layer_index("Upper-Body")
+    arm = set(sk.subtree(sk.index("Shoulder_L")))
+    layers = list(graph.layers)
+    layers[li] = replace(layers[li], layer=replace(layers[li].layer, joints=tuple(
+        j for j in layers[li].layer.joints if j not in arm)))
+    cut = replace(graph, layers=layers)
+    height = graph.layers[0].connectivity.height
+    positions = [c.positions() for c in graph.clips]
+    capsules = Capsules.of(sk, positions[0], height)
+    samples = ClipSamples.of(graph, positions, capsules, height)
+    whole, without = (LayerMeasure(LayerPoses(g, li, samples, capsules), capsules, 0.0) for g in (graph, cut))
+    def rows(m: LayerMeasure) -> set[int]:
+        return set(np.concatenate([m.part_ends.ravel(), m.rest_ends.ravel()]).tolist())
+
+    assert arm & rows(whole)
+    assert not arm & rows(without)
+
+
+def test_plot_oms_crosses_the_flagged_cells(sample_graph, tmp_path, drawn):
+    lg = sample_graph.layers[sample_graph.layer_index("Left-Arm")]
+    plot_oms(sample_graph, "Left-Arm", tmp_path / "oms.png")
+    (crosses,) = [line for line in drawn[-1].axes[0].lines if line.get_marker() == "x"]
+    members = np.asarray(lg.members)
+    flagged = lg.plausibility.badness(members[:, None], members[None, :]) > 1.0
+    assert flagged.any()
+    got = {(int(r), int(c)) for c, r in zip(crosses.get_xdata(), crosses.get_ydata(), strict=True)}
+    assert got == {(int(r), int(c)) for r, c in np.argwhere(flagged)}
+
+
+def test_info_counts_each_layers_flagged_pairs_and_names_the_worst(sample_graph):
+    console = Console(record=True, width=400)
+    print_plausibility(sample_graph, console)
+    text = console.export_text()
+    for lg in sample_graph.layers[1:]:
+        table = lg.plausibility
+        worst = int(np.argmax(table.ratios.max(axis=1)))
+        parent, part = (sample_graph.clip_names[int(x)] for x in table.pairs[:, worst])
+        assert f"{lg.name} plausibility: {int(table.flagged.sum())} of {table.flagged.size} " in text
+        assert f"worst {parent} + {part} (" in text
