@@ -35,9 +35,13 @@ def servers(sample_graph_path) -> Iterator[dict[str, Server]]:
 
 
 def run(tab: Tab, command: str) -> None:
+    """Run a command while paused, then play: no frame is streamed while the server checks it (a
+    first command loads the parser, which on a starved machine held the stream past its send timeout)."""
+    tab.toggle_pause(True)
     tab.page.fill("#script-input", command)
     tab.page.press("#script-input", "Enter")
-    expect(tab.page.locator("#script-result")).to_be_visible(timeout=20_000)
+    expect(tab.page.locator("#script-result")).to_contain_text(command, timeout=60_000)
+    tab.toggle_pause(False)
 
 
 def wait_for(tab: Tab, layer: str, start: str, timeout: float = 120_000) -> None:

@@ -27,9 +27,23 @@ function clipColour(name, alpha) {
   return `hsla(${(hash * 137.508) % 360}, 58%, 56%, ${alpha})`;
 }
 
+const ELIDED = new Map(); // (text, whole px of room) -> label: a bar's width changes only while it grows
+const ELIDED_MAX = 2000;
+
 /** ``text`` if it fits in ``room`` px, else its longest start that fits with "…" (two letters at least), else "". */
 function elided(ctx, text, room) {
   if (room <= 0) return "";
+  const key = `${Math.floor(room)}|${text}`;
+  let label = ELIDED.get(key);
+  if (label === undefined) {
+    if (ELIDED.size >= ELIDED_MAX) ELIDED.clear();
+    label = measured(ctx, text, Math.floor(room));
+    ELIDED.set(key, label);
+  }
+  return label;
+}
+
+function measured(ctx, text, room) {
   if (ctx.measureText(text).width <= room) return text;
   let lo = 0;
   let hi = text.length;
