@@ -608,8 +608,8 @@ def test_no_path_outside_the_package_is_served(client, path):
 def test_no_route_takes_a_file_path(graph_app):
     """The only files served are the package's static ones; no route names a file to open."""
     paths = sorted(getattr(route, "path", "") for route in graph_app.routes)
-    assert paths == ["/", "/api/info", "/api/sessions/{session_id}/events.json", "/api/sessions/{session_id}/played.bvh",
-                     "/static", "/ws"]  # fmt: skip
+    sessions = ["/api/sessions/{session_id}/events.json", "/api/sessions/{session_id}/played.bvh"]
+    assert paths == ["/", "/api/info", *sessions, "/static", "/ws"]
 
 
 def test_cross_site_pages_cannot_open_a_session(client):

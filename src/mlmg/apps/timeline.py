@@ -55,7 +55,6 @@ class Blend:
 @dataclass(frozen=True)
 class Lane:
     name: str
-    depth: int
     segments: list[Segment] = field(default_factory=list)
     blends: list[Blend] = field(default_factory=list)
 
@@ -108,10 +107,8 @@ def timeline(layers: list[tuple[str, int]], events: list[dict], seconds: float) 
             own[li].append(switch)
     resolved: list[list[Segment]] = [[] for _ in layers]
     shared: list[list[Blend]] = [[] for _ in layers]
-    depth = [0] * len(layers)
     for li in _depth_first(parents):
         p = parents[li]
-        depth[li] = depth[p] + 1 if p >= 0 else 0
         for start, end, clip in _pieces(own[li], seconds):
             if clip is not None:
                 resolved[li].append(Segment(start, end, clip, True))
@@ -121,7 +118,7 @@ def timeline(layers: list[tuple[str, int]], events: list[dict], seconds: float) 
                 shared[li] += [Blend(max(b.start, start), min(b.end, end), False)
                                for b in shared[p] if b.end > start and b.start < end]  # fmt: skip
         shared[li] = sorted(shared[li] + [Blend(s, e, True) for s, e in blends[li]], key=lambda b: b.start)
-    lanes = [Lane(layers[li][0], depth[li], _merged(resolved[li]), shared[li]) for li in _depth_first(parents)]
+    lanes = [Lane(layers[li][0], _merged(resolved[li]), shared[li]) for li in _depth_first(parents)]
     return Timeline(lanes, commands, seconds)
 
 
