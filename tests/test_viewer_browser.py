@@ -204,7 +204,7 @@ def test_page_loads_with_every_layer_and_no_console_errors(context, graph_url, i
         assert buttons.evaluate_all("bs => bs.map(b => b.dataset.clip)") == [c["name"] for c in layer["clips"]]
         tags = {t for c in layer["clips"] for t in c["tags"]}
         expect(row.locator("button.tag")).to_have_count(len(tags))
-    expect(tab.page.locator("canvas")).to_be_visible()
+    expect(tab.page.locator("#view canvas")).to_be_visible()
     assert tab.errors == []
 
 

@@ -231,7 +231,7 @@ def test_a_click_on_the_ground_sends_the_figure_there(tab):
     pelvis = tab.page.evaluate("() => fetch('/api/info').then(r => r.json()).then(i => i.skeleton.pelvis)")
     tab.page.keyboard.press("f")  # the camera stays put: the pixel clicked shows the point looked up
     expect(tab.page.locator("#follow")).to_have_attribute("aria-pressed", "false")
-    box = tab.page.locator("canvas").bounding_box()
+    box = tab.page.locator("#view canvas").bounding_box()
     root = tab.shown()[1][pelvis]
     # a pixel on the left half whose ground point lies 2.5 to 4 m from the figure
     pixels = [(box["x"] + box["width"] * u, box["y"] + box["height"] * v) for v in (0.5, 0.6, 0.7) for u in (0.1, 0.25)]
@@ -286,7 +286,7 @@ def test_shift_clicks_lay_a_path_that_is_drawn_and_the_camera_follows_when_asked
     expect(follow).to_have_attribute("aria-pressed", "true")
     follow.click()  # the camera stays put from here, so a pixel shows the same ground point
     expect(follow).to_have_attribute("aria-pressed", "false")
-    canvas = tab.page.locator("canvas")
+    canvas = tab.page.locator("#view canvas")
     box = canvas.bounding_box()
     camera = tab.page.evaluate("() => mlmgViewer.camera()")
     clicked = []

@@ -18,7 +18,7 @@ const FLAGS = 16; // px above the lanes for the commands
 const AXIS = 16; // px below them for the seconds
 const GUTTER = 92; // px left of them for the layer names
 const FONT = "11px system-ui, 'DejaVu Sans', sans-serif";
-const REDRAW_MS = 66; // the lanes move a pixel in ~0.1 s: 15 redraws a second are smooth, and cheap beside the 3D view
+const REDRAW_MS = 100; // 10 redraws a second (the lanes move 2 px a redraw): ~2 ms each in software Chromium, 1 % of its main thread
 
 /** One hue per clip name, the same in every lane and every session. */
 function clipColour(name, alpha) {
