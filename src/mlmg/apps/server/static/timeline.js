@@ -18,7 +18,7 @@ const FLAGS = 16; // px above the lanes for the commands
 const AXIS = 16; // px below them for the seconds
 const GUTTER = 92; // px left of them for the layer names
 const FONT = "11px system-ui, 'DejaVu Sans', sans-serif";
-const REDRAW_MS = 66; // the lanes move a pixel in ~0.1 s: 15 redraws a second are smooth, and cheap beside the 3D view
+const REDRAW_MS = 100; // 10 redraws a second (the lanes move 2 px a redraw): ~2 ms each in software Chromium, 1 % of its main thread
 
 /** One hue per clip name, the same in every lane and every session. */
 function clipColour(name, alpha) {
@@ -27,9 +27,23 @@ function clipColour(name, alpha) {
   return `hsla(${(hash * 137.508) % 360}, 58%, 56%, ${alpha})`;
 }
 
+const ELIDED = new Map(); // (text, whole px of room) -> label: a bar's width changes only while it grows
+const ELIDED_MAX = 2000;
+
 /** ``text`` if it fits in ``room`` px, else its longest start that fits with "…" (two letters at least), else "". */
 function elided(ctx, text, room) {
   if (room <= 0) return "";
+  const key = `${Math.floor(room)}|${text}`;
+  let label = ELIDED.get(key);
+  if (label === undefined) {
+    if (ELIDED.size >= ELIDED_MAX) ELIDED.clear();
+    label = measured(ctx, text, Math.floor(room));
+    ELIDED.set(key, label);
+  }
+  return label;
+}
+
+function measured(ctx, text, room) {
   if (ctx.measureText(text).width <= room) return text;
   let lo = 0;
   let hi = text.length;
