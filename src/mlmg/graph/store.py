@@ -55,6 +55,7 @@ MAX_JSON_CONTAINERS = 2_000_000
 MAX_JSON_VALUES = 6_000_000
 MAX_INFLATED_BYTES = 256 << 20  # compressed (schema 1 and 2) arrays are read into memory, all of them
 _LOCAL_HEADER = struct.Struct("<4s5H3L2H")  # zip local file header, 30 bytes
+_HASH_CHUNK = 8 << 20  # bytes read at a time to check a stored entry's checksum
 
 
 def _entry(name: str, compress: int) -> zipfile.ZipInfo:
@@ -246,23 +247,25 @@ def _check_digest(found: str, digest: str, name: str, path: Path) -> None:
 
 def _verify_all(zf: zipfile.ZipFile, fh: BinaryIO, sums: dict[str, str], headers: dict[str, _Header],
                 path: Path) -> None:
-    """Every entry's SHA-256: a stored one hashed where the file maps it (no read through the
-    zip module, whose copies and CRC took half the time of a large graph's load), a
-    compressed one streamed. ``headers`` (``_header``) place the stored ones, checked to be
-    inside the file already."""
+    """Every entry's SHA-256: a stored one read straight from the file into one reused buffer
+    (not through the zip module, whose copies and CRC took half the time of a large graph's
+    load, nor through a map, whose pages would all count in the process's resident memory: a
+    1.7 GB graph's), a compressed one streamed. ``headers`` (``_header``) place the stored ones,
+    checked to be inside the file already."""
     stored = {n: h.file_offset - h.data_start for n, h in headers.items() if n in sums and h.file_offset is not None}
     for name in sums.keys() - stored:
         _verify(zf, name, sums[name], path)
-    if not stored:
-        return
-    with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as view:
-        data = memoryview(view)
-        try:
-            for name, begin in sorted(stored.items()):
-                size = zf.getinfo(name).file_size
-                _check_digest(hashlib.sha256(data[begin : begin + size]).hexdigest(), sums[name], name, path)
-        finally:
-            data.release()
+    buffer = memoryview(bytearray(_HASH_CHUNK))
+    for name, begin in sorted(stored.items()):
+        h, left = hashlib.sha256(), zf.getinfo(name).file_size
+        fh.seek(begin)
+        while left > 0:
+            got = fh.readinto(buffer[: min(left, _HASH_CHUNK)])
+            if not got:
+                raise GraphFileError(f"entry {name} ends before its data does", path)
+            h.update(buffer[:got])
+            left -= got
+        _check_digest(h.hexdigest(), sums[name], name, path)
 
 
 def _check_entries(zf: zipfile.ZipFile, file_size: int, path: Path) -> None:
