@@ -133,13 +133,13 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
 def profile_table(profile: Profile, title: str) -> Table:
     """A build's phases: seconds per layer and in all, and each phase's peak resident memory."""
     layers = list(dict.fromkeys(p.layer for p in profile.phases if p.layer is not None))
-    table = Table(title=title)
-    table.add_column("phase")
+    table = Table(title=f"{title} (seconds; peak resident memory in GB)")
+    table.add_column("phase", no_wrap=True)
     for name in layers:
-        table.add_column(f"{plain(name)} s", justify="right")
-    table.add_column("all s", justify="right")
-    table.add_column("share", justify="right")
-    table.add_column("peak RSS GB", justify="right")
+        table.add_column(plain(name), justify="right")
+    table.add_column("all", justify="right", no_wrap=True)
+    table.add_column("share", justify="right", no_wrap=True)
+    table.add_column("peak", justify="right", no_wrap=True)
     total = max(profile.seconds, 1e-9)
     for phase, (seconds, peak) in profile.totals().items():
         per = {p.layer: p.seconds for p in profile.phases if p.phase == phase}

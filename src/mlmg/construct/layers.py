@@ -47,10 +47,11 @@ def build_multilayer(
     clouds, positions = _layer_clouds(project)
     height = figure_height(project, positions)
     profile.lap("forward kinematics")
+    feet = FootData.from_clips(project.skeleton, project.clips, positions)
+    del positions  # every joint's world position of every frame (200 MB at 385k frames): not held over the scans
+    profile.lap("feet")
     layers = [_build_layer(project, li, clouds, height, profile, progress, executor, cache)
               for li in range(len(project.layers))]  # fmt: skip
-    feet = FootData.from_clips(project.skeleton, project.clips, positions)
-    profile.lap("feet")
     if own:
         profile.close()
     return MultiLayerGraph(
@@ -100,6 +101,7 @@ def _build_layer(
         result.pairs.in_clips(members),
         allowed=project.allowed_pairs(li), rule_limit=rule.marks, direction=result.direction,
     )  # fmt: skip
+    result.pairs, result.direction = result.pairs.subset(slice(0, 0)), None  # the candidates hold them now
     lengths = np.array([c.n_frames for c in project.clips])
     conn = Connector(cands, Layout(members, lengths, k))
     lap("candidates")
