@@ -1,29 +1,26 @@
-"""Scale: the four-layer build, its memory and file, loading and planning on large libraries.
+"""Scale: a library shaped like real ones, built and used as a user would.
 
-    python benchmarks/scale.py [--sizes 32k,128k,400k] [--dask-sizes 32k] [--workdir DIR] [--reuse]
+    python benchmarks/scale.py [--sizes 32k,128k,385k] [--dask-sizes SIZES] [--workdir DIR] [--reuse]
 
-Libraries of about 32k, 128k and 400k frames are made from ../shared/data/bandai-namco-1
-(mirrored left/right and time-warped copies, so frames differ: benchmarks/scale_library.py) in a
-temporary folder (or --workdir, reused across runs). Each is built with the four layers of
-examples/bandai.toml by `mlmg build --no-cache` in a child process, measuring wall seconds and
-peak RSS (the process tree's resident memory, sampled every 0.1 s, and the child's own peak);
-then, each in a fresh process: the graph's load time, the first controller's creation time
-(ctl s), transitions kept per frame, the planning time of 200 requests (p50, p99),
-`mlmg run G -c "WALK for 5 sec"` (seconds, peak RSS)
-and `mlmg serve G` (seconds from start to the first pose frame on a websocket). For the sizes in
---dask-sizes the build runs again on a 2-worker LocalCluster (--workers 2); both files must have
-the same SHA-256. The build time is fitted as a + b x (window pairs over the four layers); b
-per core projects a 5 M-frame library on a 64-core cluster (an estimate: it assumes this
-machine's per-core speed and perfect scaling). The reference: the direct per-pair distance of
-benchmarks/build_layers.py, timed in the same run. Prints a table, then JSON.
-Goals (issue 15): 400k frames under 20 min, peak RSS under 6 GB, file under 1.5 GB; 128k under
-3 min; run under 20 s and 3 GB; first served frame within 10 s.
+Libraries of about 32k, 128k and 385k frames of short takes (0.5-15 s, median about 4 s: at 385k,
+2,921 clips) are cut from mirrored, time-warped copies of ../shared/data/bandai-namco-1
+(benchmarks/scale_library.py) in a temporary folder (or --workdir, reused across runs). Each is
+configured by `mlmg init FOLDER -o project.toml` and built by `mlmg build project.toml` with no
+edits (so no fixed thresholds: each layer's is chosen for coverage) and --no-cache, each command
+a child process measured for wall seconds and peak RSS (the process tree's resident memory,
+sampled every 0.1 s, and the child's own peak). Then `mlmg run G -c "WALK for 5 sec"`, `mlmg
+serve G` (seconds to the first pose frame on a websocket), `mlmg info G`, and the file's size
+(the first run, unmeasured, compiles the run time's numba kernels into their cache first);
+the build's own profile (each phase's seconds and peak memory) is read from the file. For the
+sizes in --dask-sizes the build runs again on a 2-worker LocalCluster (--workers 2): both files
+must hold the same graph (mlmg.graph.store.content_digest). Prints a table per size, then JSON.
+Goals (issue 25) at 385k frames: build <= 600 s and <= 4 GB, file <= 1.2 GB, run <= 8 s and <= 2
+GB, first served frame <= 8 s, info <= 5 s.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import socket
@@ -32,51 +29,26 @@ import sys
 import tempfile
 import threading
 import time
+import zipfile
 from pathlib import Path
 
 from scale_library import DEFAULT_DATA, make_library
 
-REPO = Path(__file__).resolve().parents[1]
 MLMG = [sys.executable, "-m", "mlmg"]
-SIZES = {"32k": 32_000, "128k": 128_000, "400k": 400_000}
-GOALS = {"build_400k_s": 1200, "rss_400k_gb": 6.0, "file_400k_gb": 1.5, "build_128k_s": 180, "run_s": 20,
-         "run_rss_gb": 3.0, "serve_s": 10}
+SIZES = {"32k": 32_000, "128k": 128_000, "385k": 385_000}
+GOALS = {"build_s": 600, "build_rss_gb": 4.0, "file_gb": 1.2, "run_s": 8, "run_rss_gb": 2.0,
+         "serve_first_frame_s": 8, "info_s": 5}  # fmt: skip
+GOAL_SIZE = "385k"
 
 PROBE = """
-import json, sys, time
-t0 = time.perf_counter()
+import json, sys
 from mlmg.graph.store import load_graph
 graph = load_graph(sys.argv[1])
-load_s = time.perf_counter() - t0
-import numpy as np
-from mlmg.runtime import search
-from mlmg.runtime.controller import Controller
 frames = sum(c.n_frames for c in graph.clips)
-windows = sum(c.n_frames - graph.window + 1 for c in graph.clips)
-layers = {lg.name: {"transitions": int(lg.graph.transitions.size), "per_frame": lg.graph.transitions.size / frames,
-                    "clips": int(lg.graph.clips_present().size)} for lg in graph.layers}
-t0 = time.perf_counter()
-controller = Controller(graph, seed=0)
-init_s = time.perf_counter() - t0
-times = []
-plan = search.LayerSearch.plan
-def timed(self, *args, **kwargs):
-    t = time.perf_counter()
-    out = plan(self, *args, **kwargs)
-    times.append(time.perf_counter() - t)
-    return out
-search.LayerSearch.plan = timed
-rng = np.random.default_rng(0)
-present = graph.layers[graph.root_layer].graph.clips_present()
-for _ in range(200):
-    controller.request(graph.root_layer, [int(rng.choice(present))])
-    for _ in range(10):
-        controller.step()
-ms = np.array(times[1:]) * 1000  # the first search loads the compiled kernel
-pairs = len(graph.layers) * windows * (windows + 1) / 2
-print(json.dumps({"frames": frames, "pairs": pairs, "load_s": load_s, "controller_s": init_s, "layers": layers,
-                  "plans": int(ms.size), "plan_p50_ms": float(np.percentile(ms, 50)),
-                  "plan_p99_ms": float(np.percentile(ms, 99))}))
+print(json.dumps({"frames": frames, "clips": len(graph.clips), "layers": {
+    lg.name: {"threshold": lg.threshold, "transitions": int(lg.graph.transitions.size),
+              "per_frame": lg.graph.transitions.size / frames, "clips_kept": int(lg.graph.clips_present().size)}
+    for lg in graph.layers}}))
 """
 
 
@@ -141,99 +113,81 @@ def first_frame(graph: Path) -> dict:
     return measured([*MLMG, "serve", str(graph), "--port", str(port)], until=wait)
 
 
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(1 << 24):
-            h.update(chunk)
-    return h.hexdigest()
+def build_profile(graph: Path) -> list[dict]:
+    """The phases `mlmg build` kept in the file's manifest."""
+    with zipfile.ZipFile(graph) as zf:
+        return json.loads(zf.read("manifest.json"))["build_profile"]["phases"]
+
+
+_warm: list[bool] = []  # whether a run has compiled the run time's kernels yet
 
 
 def run_size(name: str, frames: int, workdir: Path, dask: bool, reuse: bool) -> dict:
-    config = make_library(frames, workdir / f"lib-{name}")
-    graph = workdir / f"{name}.mlmg"
-    row: dict = {"size": name}
+    from mlmg.graph.store import content_digest
+
+    folder = make_library(frames, workdir / f"lib-{name}")
+    config, graph = workdir / f"{name}.toml", workdir / f"{name}.mlmg"
+    row: dict = {"size": name, "library": json.loads((folder / "library.json").read_text())}
     record = workdir / f"{name}.build.json"
     if not (reuse and graph.is_file() and record.is_file()):
-        build = measured([*MLMG, "build", str(config), "-o", str(graph), "--no-cache"])
-        record.write_text(json.dumps({"build_s": build["seconds"], "build_rss_gb": build["peak_rss_gb"]}))
-    row.update(json.loads(record.read_text()), file_gb=graph.stat().st_size / 1e9)
+        init = measured([*MLMG, "init", str(folder), "-o", str(config), "--force"])
+        build = measured([*MLMG, "build", str(config), "-o", str(graph), "--no-cache", "--force"])
+        record.write_text(json.dumps({"init_s": init["seconds"], "build_s": build["seconds"],
+                                      "build_rss_gb": build["peak_rss_gb"]}))  # fmt: skip
+    row.update(json.loads(record.read_text()), file_gb=graph.stat().st_size / 1e9, profile=build_profile(graph))
     probe = subprocess.run([sys.executable, "-c", PROBE, str(graph)], capture_output=True, text=True, check=True)
     row.update(json.loads(probe.stdout))
-    run = measured([*MLMG, "run", str(graph), "-c", "WALK for 5 sec", "-o", str(workdir / f"{name}-walk.bvh")])
+    walk = [*MLMG, "run", str(graph), "-c", "WALK for 5 sec", "-o", str(workdir / f"{name}-walk.bvh")]
+    if not _warm:  # the first run in a fresh clone compiles (and caches) the run time's numba kernels
+        measured(walk)
+        _warm.append(True)
+    run = measured(walk)
     row.update(run_s=run["seconds"], run_rss_gb=run["peak_rss_gb"])
+    info = measured([*MLMG, "info", str(graph)])
+    row.update(info_s=info["seconds"], info_rss_gb=info["peak_rss_gb"])
     row["serve_first_frame_s"] = first_frame(graph)["seconds"]
     if dask:
         other = workdir / f"{name}-dask.mlmg"
-        cluster = measured([*MLMG, "build", str(config), "-o", str(other), "--no-cache", "--workers", "2"])
+        cluster = measured([*MLMG, "build", str(config), "-o", str(other), "--no-cache", "--force", "--workers", "2"])
         row.update(dask_build_s=cluster["seconds"], dask_build_rss_gb=cluster["peak_rss_gb"],
-                   dask_same_file=sha256(graph) == sha256(other))
+                   dask_same_graph=content_digest(graph) == content_digest(other))
     return row
 
 
-def reference_pairs_per_s(samples: int = 2000) -> float:
-    """The direct per-pair distance (full body, uniform weights) on random window pairs."""
-    import numpy as np
-
-    import mlmg
-    from mlmg.construct.distance import reference_window_distance
-
-    files = sorted(DEFAULT_DATA.glob("*.bvh"))[:12]
-    points = [mlmg.load_bvh(f).positions() for f in files]
-    rng = np.random.default_rng(0)
-    picks = [(points[a], points[b], int(rng.integers(len(points[a]) - 10)), int(rng.integers(len(points[b]) - 10)))
-             for a, b in rng.integers(len(points), size=(samples, 2))]
-    w = np.ones(points[0].shape[1])
-    t0 = time.perf_counter()
-    for pa, pb, i, j in picks:
-        reference_window_distance(pa, pb, i, j, w, 10)
-    return samples / (time.perf_counter() - t0)
-
-
-def fit(rows: list[dict]) -> dict:
-    """build_s = a + b x pairs (least squares); b per core projects 5 M frames on 64 cores."""
-    import numpy as np
-
-    pairs = np.array([r["pairs"] for r in rows])
-    seconds = np.array([r["build_s"] for r in rows])
-    if len(rows) >= 2:
-        b, a = np.polyfit(pairs, seconds, 1)
-    else:
-        a, b = 0.0, float(seconds[0] / pairs[0])
-    per_core_ns = b * (os.cpu_count() or 1) * 1e9
-    big = 4 * 5_000_000 * (5_000_000 + 1) / 2
-    return {"a_s": float(a), "b_ns_per_pair": float(b * 1e9), "per_core_ns_per_pair": float(per_core_ns),
-            "projection_5M_frames_64_cores_h": float(big * per_core_ns * 1e-9 / 64 / 3600),
-            "projection_note": "estimate: this machine's per-core speed, perfect scaling over 64 cores, four "
-                               "layers of the sample's joints, the clips-x-clips tables not included"}
-
-
-def print_table(rows: list[dict], reference: float, fitted: dict) -> None:
-    head = ["size", "frames", "build s", "RSS GB", "file GB", "trans/frame", "load s", "ctl s", "plan p50", "p99 ms",
-            "run s", "run GB", "serve s", "dask s", "same"]
+def print_table(rows: list[dict]) -> None:
+    """One line per size (goals checked on GOAL_SIZE), then each build's phases."""
+    head = ["size", "clips", "frames", "build s", "RSS GB", "file GB", "kept clips", "trans/frame", "run s",
+            "run GB", "serve s", "info s", "dask same"]
     lines = [head]
     for r in rows:
         per_frame = sum(v["per_frame"] for v in r["layers"].values())
-        lines.append([r["size"], f"{r['frames']}", f"{r['build_s']:.0f}", f"{r['build_rss_gb']:.2f}",
-                      f"{r['file_gb']:.2f}", f"{per_frame:.1f}", f"{r['load_s']:.2f}", f"{r['controller_s']:.2f}",
-                      f"{r['plan_p50_ms']:.2f}",
-                      f"{r['plan_p99_ms']:.2f}", f"{r['run_s']:.1f}", f"{r['run_rss_gb']:.2f}",
-                      f"{r['serve_first_frame_s']:.1f}", f"{r.get('dask_build_s', float('nan')):.0f}",
-                      str(r.get("dask_same_file", "-"))])
+        kept = "/".join(str(v["clips_kept"]) for v in r["layers"].values())
+        lines.append([r["size"], f"{r['clips']}", f"{r['frames']}", f"{r['build_s']:.0f}", f"{r['build_rss_gb']:.2f}",
+                      f"{r['file_gb']:.2f}", kept, f"{per_frame:.1f}", f"{r['run_s']:.1f}", f"{r['run_rss_gb']:.2f}",
+                      f"{r['serve_first_frame_s']:.1f}", f"{r['info_s']:.1f}", str(r.get("dask_same_graph", "-"))])
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     for line in lines:
         print("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)))
-    print(f"\nfit: build = {fitted['a_s']:.1f} s + {fitted['b_ns_per_pair']:.3f} ns x window pairs "
-          f"({fitted['per_core_ns_per_pair']:.2f} ns per pair and core; the per-pair reference: "
-          f"{1e9 / reference:.0f} ns)")
-    print(f"projection, 5 M frames on 64 cores: {fitted['projection_5M_frames_64_cores_h']:.1f} h "
-          f"({fitted['projection_note']})\n")
+    for r in rows:
+        if r["size"] == GOAL_SIZE:
+            met = {k: r[k] <= v for k, v in GOALS.items()}
+            print(f"\ngoals at {GOAL_SIZE}: " + ", ".join(f"{k} {r[k]:.2f} <= {v} {'yes' if ok else 'NO'}"
+                                                      for (k, v), ok in zip(GOALS.items(), met.values(), strict=True)))
+    for r in rows:
+        print(f"\n{r['size']}: the build's phases (seconds summed over the layers, largest peak RSS)")
+        totals: dict[str, list[float]] = {}
+        for p in r["profile"]:
+            t = totals.setdefault(p["phase"], [0.0, 0.0])
+            t[0] += p["seconds"]
+            t[1] = max(t[1], p["peak_bytes"] / 1e9)
+        for phase, (seconds, peak) in totals.items():
+            print(f"  {phase:<20} {seconds:8.1f} s  {peak:6.2f} GB")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sizes", default="32k,128k,400k", help="comma-separated: 32k, 128k, 400k")
-    parser.add_argument("--dask-sizes", default="32k", help="sizes built again on a 2-worker LocalCluster")
+    parser.add_argument("--sizes", default="32k,128k,385k", help="comma-separated: 32k, 128k, 385k")
+    parser.add_argument("--dask-sizes", default="", help="sizes built again on a 2-worker LocalCluster")
     parser.add_argument("--workdir", type=Path, default=None, help="keep libraries and graphs here (reused)")
     parser.add_argument("--reuse", action="store_true", help="keep a graph already built in --workdir (and its "
                         "recorded build time and memory) instead of building it again")
@@ -242,15 +196,16 @@ def main() -> int:
         print(f"the Bandai-Namco data set is not at {DEFAULT_DATA}: this benchmark needs it", file=sys.stderr)
         return 2
     sizes = [s for s in args.sizes.split(",") if s]
+    unknown = [s for s in sizes if s not in SIZES]
+    if unknown:
+        print(f"unknown size {unknown[0]!r}: the sizes are {', '.join(SIZES)}", file=sys.stderr)
+        return 2
     dask = set(args.dask_sizes.split(",")) if args.dask_sizes else set()
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="mlmg-scale-"))
     workdir.mkdir(parents=True, exist_ok=True)
     rows = [run_size(s, SIZES[s], workdir, s in dask, args.reuse) for s in sizes]
-    reference = reference_pairs_per_s()
-    fitted = fit(rows)
-    print_table(rows, reference, fitted)
-    report = {"cpus": os.cpu_count(), "load_average": os.getloadavg(), "rows": rows, "fit": fitted,
-              "reference_pairs_per_s": reference, "goals": GOALS}
+    print_table(rows)
+    report = {"cpus": os.cpu_count(), "load_average": os.getloadavg(), "rows": rows, "goals": GOALS}
     print(json.dumps(report, indent=1))
     return 0
 
