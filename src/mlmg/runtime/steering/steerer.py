@@ -88,6 +88,7 @@ class Steerer:
         self._stopping = False
         self._aim_rest = False  # a stop by soonest_stops: the warp turns its rest point onto the target
         self._speed = 0.0
+        self._tables: tuple[tuple[int, ...], SteerGraph, tuple[np.ndarray, np.ndarray, float]] | None = None
         self.decisions = 0  # plans and stop searches made so far (for the benchmark's timing)
         self.turned = 0.0  # radians of heading warp applied so far
 
@@ -135,7 +136,7 @@ class Steerer:
             return
         now = world_root(sg.traj, track, sg.table, state.settings.blending == "inertialize")
         homes = asked(track)
-        self._speed = float(np.mean(sg.traj.clip_speed[list(homes)])) or 1.0
+        self._speed = self._clips(sg, homes)[2]
         if self._path is not None:
             ahead = self._speed * (HORIZON_SECONDS + 1.0)  # the farthest a step's projection may move on
             here = self._path.project(np.array([now[0]]), np.array([now[1]]), self._progress, self._progress + ahead)
@@ -150,7 +151,7 @@ class Steerer:
         """Reached, or stopping toward the target now?"""
         goal, track = self.goal, state.tracks[state.root]
         if isinstance(goal, HeadingGoal):
-            if abs(float(wrap(goal.heading - now[2]))) <= goal.tolerance:
+            if abs(math.remainder(goal.heading - now[2], math.tau)) <= goal.tolerance:
                 self._arrive(state)
                 return True
             return False
@@ -178,7 +179,17 @@ class Steerer:
 
     def _wait(self, sg: SteerGraph, track: Track) -> float:
         """Seconds until the soonest stop from the track's frame (``SteerGraph.stop_time``)."""
-        return float(sg.stop_time(_mask(sg, asked(track)))[sg.traj.row_at(track.clip, int(track.frame))])
+        return float(self._clips(sg, asked(track))[1][sg.traj.row_at(track.clip, int(track.frame))])
+
+    def _clips(self, sg: SteerGraph, clips: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, float]:
+        """``clips`` as a mask over the graph's clips, their stop table and their mean speed, kept
+        while the same clips are asked (every member of a crowd asks this each step)."""
+        if self._tables is None or self._tables[0] != clips or self._tables[1] is not sg:
+            mask = np.zeros(sg.present.size, dtype=bool)
+            mask[list(clips)] = True
+            speed = float(np.mean(sg.traj.clip_speed[list(clips)])) or 1.0
+            self._tables = (clips, sg, (mask, sg.stop_time(mask), speed))
+        return self._tables[2]
 
     def _stop(self, state: State, sg: SteerGraph, now: tuple, target: tuple, radius: float, late: bool = False) -> bool:
         """Take the way into a standing clip (``planner.stops``) that rests within ``radius`` of
@@ -188,7 +199,7 @@ class Steerer:
         track = state.tracks[state.root]
         if track.pending is not None or not track.arrived:
             return False
-        allowed = _mask(sg, asked(track))
+        allowed = self._clips(sg, asked(track))[0]
         first, second, rest, seconds, cost = stops(sg, track.clip, track.frame, track.align, target, allowed)
         self.decisions += 1
         reach = HORIZON_SECONDS + np.where(second >= 0, SECOND_STOP_SECONDS, 0.0)
@@ -218,7 +229,9 @@ class Steerer:
         target, the nearest. The warp then turns its rest point onto the target (``_warp_rest``).
         True once stopping."""
         track = state.tracks[state.root]
-        plans, rx, rz, seconds, cost = soonest_stops(sg, track.clip, track.frame, track.align, _mask(sg, asked(track)))
+        plans, rx, rz, seconds, cost = soonest_stops(
+            sg, track.clip, track.frame, track.align, self._clips(sg, asked(track))[0]
+        )
         self.decisions += 1
         if not plans:
             return False
@@ -246,7 +259,9 @@ class Steerer:
         rx, rz = plan_rest(sg, track.clip, track.frame, track.align, track.plan)
         target = goal_target(self.goal)
         assert target is not None
-        error = float(wrap(math.atan2(target[0] - now[0], target[1] - now[1]) - math.atan2(rx - now[0], rz - now[1])))
+        error = math.remainder(
+            math.atan2(target[0] - now[0], target[1] - now[1]) - math.atan2(rx - now[0], rz - now[1]), math.tau
+        )
         step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
         track.align = turned(track.align, step, now[0], now[1])
         self.turned += abs(step)
@@ -275,7 +290,7 @@ class Steerer:
         want = self._facing(now)
         if want is None:
             return
-        error = float(wrap(want - now[2]))
+        error = math.remainder(want - now[2], math.tau)  # wrapped, in plain Python (every step)
         step = max(-self.max_turn, min(self.max_turn, self.turn_gain * error)) / state.fps
         if step == 0.0:
             return
@@ -311,7 +326,7 @@ class Steerer:
         ending = track.frame + DECIDE_EVERY + 2 >= last
         if state.n_steps % DECIDE_EVERY and not (ending and not track.plan):
             return
-        allowed = _mask(sg, homes)
+        allowed, stop_time, _ = self._clips(sg, homes)
         goal, path, progress, speed = self.goal, self._path, self._progress, self._speed
         assert goal is not None
         speed_aim = goal.speed if isinstance(goal, Stick) else speed
@@ -327,7 +342,7 @@ class Steerer:
             approach = math.hypot(target[0] - now[0], target[1] - now[1]) < near
         self.decisions += 1
         found = choose(sg, track.clip, track.frame, track.align, now, allowed, desired, max(speed, 1e-6), not ending,
-                       sg.stop_time(allowed) if approach else None, self.cost_weight)  # fmt: skip
+                       stop_time if approach else None, self.cost_weight)  # fmt: skip
         if found is None:
             return
         if found.edge < 0:
@@ -339,13 +354,6 @@ class Steerer:
 def asked(track: Track) -> tuple[int, ...]:
     """The clips a track was asked for: those that answer its request, else its home."""
     return tuple(track.homes or (track.home,))
-
-
-def _mask(sg: SteerGraph, clips: tuple[int, ...]) -> np.ndarray:
-    """``clips`` as a mask over the graph's clips."""
-    mask = np.zeros(sg.present.size, dtype=bool)
-    mask[list(clips)] = True
-    return mask
 
 
 def _stands(goal: Goal) -> bool:
