@@ -337,7 +337,7 @@ def main() -> None:
     plain_rms = result["plain"]["transition_rms_mean"] if "plain" in result else math.nan
     for r in result.values():
         r["rms_vs_plain"] = r["transition_rms_mean"] / max(plain_rms, 1e-9)
-    result["steer"].update(responsiveness(graph, args.turns))
+    result["steer"].update(responsiveness(graph, args.turns, args.max_turn))
     if args.sweep:
         result["sweep"] = sweep(graph, args.goals, args.paths, args.unit, args.turns, plain_rms)  # type: ignore[assignment]
     print(json.dumps(result, indent=1))
