@@ -273,12 +273,12 @@ def stops(
 
 def soonest_stops(
     sg: SteerGraph, clip: int, frame: float, align: Alignment, allowed: np.ndarray
-) -> tuple[list[tuple[int, ...]], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, ...]:
     """Ways to stand past what ``stops`` sees: playing on, or each transition into an ``allowed``
     clip within the horizon, then the soonest stop from there (``SteerGraph.stop_via``, up to
-    ``STOP_HOPS`` transitions). (plans, rest x, rest z (the root 1 s after the standing clip's
-    landing, as ``stops``), seconds to that landing, the plans' transition costs); only those
-    that stand."""
+    ``STOP_HOPS`` transitions). (plans (n, ``STOP_HOPS`` + 1): each way's transitions, -1 past
+    its end; rest x, rest z (the root 1 s after the standing clip's landing, as ``stops``),
+    seconds to that landing, the plans' transition costs); only those that stand."""
     t, traj, via = sg.table, sg.traj, sg.stop_via(allowed)
     first = sg.leaving(clip, frame + 1, frame + HORIZON_SECONDS * sg.fps)
     first = first[allowed[t.dst_clip[first]] & ~sg.is_standing[t.dst_clip[first]]]
@@ -287,7 +287,9 @@ def soonest_stops(
     row = np.append(row, traj.row_at(clip, int(frame)))  # the last: playing on
     seconds = np.append(seconds, 0.0)
     th, ox, oz = np.append(th, align[0]), np.append(ox, align[1]), np.append(oz, align[2])
-    plans: list[list[int]] = [[int(e)] for e in first] + [[]]
+    plans = np.full((row.size, STOP_HOPS + 1), -1, dtype=np.int64)  # each way's transitions, -1 past its end
+    plans[:-1, 0] = first
+    hop = np.append(np.ones(first.size, dtype=np.int64), 0)  # where each way's next transition goes
     cost = np.append(t.cost[first], 0.0)
     rest = np.full((row.size, 2), np.nan)
     live = np.arange(row.size)
@@ -300,15 +302,15 @@ def soonest_stops(
         s, lx, lz, lf, land = _landings(sg, e, at, (th[live], ox[live], oz[live]))
         seconds[live] += s
         cost[live] += t.cost[e]
-        for i, edge in zip(live.tolist(), e.tolist(), strict=True):
-            plans[i].append(edge)
+        plans[live, hop[live]] = e
+        hop[live] += 1
         done = sg.is_standing[t.dst_clip[e]]
         rest[live[done]] = _rest(sg, lx[done], lz[done], lf[done], land[done])
         th[live], ox[live], oz[live] = _through(sg, (th[live], ox[live], oz[live]), e)
         row[live] = land
         live = live[~done]
     ok = np.flatnonzero(np.isfinite(rest[:, 0]))
-    return [tuple(plans[i]) for i in ok], rest[ok, 0], rest[ok, 1], seconds[ok], cost[ok]
+    return plans[ok], rest[ok, 0], rest[ok, 1], seconds[ok], cost[ok]
 
 
 def plan_rest(sg: SteerGraph, clip: int, frame: float, align: Alignment, plan: tuple[int, ...]) -> tuple[float, float]:

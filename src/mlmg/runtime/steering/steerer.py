@@ -233,7 +233,7 @@ class Steerer:
             sg, track.clip, track.frame, track.align, self._clips(sg, asked(track))[0]
         )
         self.decisions += 1
-        if not plans:
+        if not len(plans):
             return False
         distance = math.hypot(target[0] - now[0], target[1] - now[1])
         reach = np.hypot(rx - now[0], rz - now[1])
@@ -248,7 +248,8 @@ class Steerer:
             best = int(np.argmin(gap))
         else:
             return False
-        self._commit_stop(state, sg, list(plans[best]), float(math.hypot(rx[best] - target[0], rz[best] - target[1])))
+        plan = [int(e) for e in plans[best] if e >= 0]
+        self._commit_stop(state, sg, plan, float(math.hypot(rx[best] - target[0], rz[best] - target[1])))
         self._aim_rest = True
         return True
 
