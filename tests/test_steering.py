@@ -201,3 +201,27 @@ def test_a_library_without_idle_tags_stops_in_its_slowest_clips():
     assert standing_clips(graph, traj, present).tolist() == [1, 2]
     layer.tags[2] = ("BOW", "IDLE")  # a tag says it: only the tagged clip
     assert standing_clips(graph, traj, present).tolist() == [2]
+
+
+def test_the_stop_table_leads_by_its_transitions_into_a_standing_clip_in_the_time_it_says(sample_graph):
+    sg = SteerGraph.of(sample_graph)
+    t, traj = sg.table, sg.traj
+    allowed = np.zeros(len(sample_graph.clips), dtype=bool)
+    allowed[[sample_graph.clip_index(w) for w in WALKS]] = True
+    time, via = sg.stop_time(allowed), sg.stop_via(allowed)
+    rows = np.flatnonzero(allowed[traj.clip_of] & np.isfinite(time))
+    assert rows.size > 0.5 * np.flatnonzero(allowed[traj.clip_of]).size  # most walking frames can stop
+    for row in rows[:: max(1, rows.size // 200)]:
+        at, spent = int(row), 0.0
+        for _ in range(8):
+            e = int(via[at])
+            assert t.src_clip[e] == traj.clip_of[at] and t.src_frame[e] >= traj.frame_of[at]
+            if sg.is_standing[t.dst_clip[e]]:  # counted to the stop's transition
+                spent += (t.src_frame[e] - traj.frame_of[at]) / sg.fps
+                break
+            assert allowed[t.dst_clip[e]]  # through the asked clips only
+            spent += (t.src_frame[e] + sg.window - traj.frame_of[at]) / sg.fps
+            at = int(sg.dst_row[e])
+        else:
+            raise AssertionError(f"row {row}: no standing clip within 8 transitions")
+        assert spent == pytest.approx(time[row], abs=1e-9)
