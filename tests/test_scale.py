@@ -26,7 +26,7 @@ from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.executors import DaskExecutor, LocalExecutor
 from mlmg.construct.layers import build_multilayer
 from mlmg.construct.plan import tile_counts
-from mlmg.graph.store import load_graph, save_graph
+from mlmg.graph.store import content_digest, load_graph, save_graph
 from mlmg.project import load_project
 from mlmg.runtime import search
 
@@ -157,7 +157,7 @@ def test_a_killed_build_resumes_to_the_same_file(tmp_path):
     resumed = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=os.environ | {"COLUMNS": "200"})
     assert resumed.returncode == 0, resumed.stderr
     assert f"{done} of {total} tiles from the cache" in resumed.stdout
-    assert digest(tmp_path / "g.mlmg") == digest(clean)
+    assert content_digest(tmp_path / "g.mlmg") == content_digest(clean)  # mlmg build's file adds its profile
 
 
 def test_tile_size_executor_and_threads_do_not_change_a_bit(clips):
