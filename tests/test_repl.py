@@ -245,8 +245,8 @@ def test_save_writes_the_events_file_beside_the_motion_as_run_does(sample_graph,
     events_path = tmp_path / "tail.events.json"
     assert f"wrote {path}: 60 frames (2.0 s, the last of 5.0 s played) and {events_path}" in out.getvalue()
     saved = json.loads(events_path.read_text())
-    assert set(saved) == {"kind", "version", "layers", "fps", "seconds", "metrics", "source_foot_skating_ratio", "problems",
-                          "events"}
+    assert set(saved) == {"kind", "version", "layers", "fps", "seconds", "metrics", "source_foot_skating_ratio",
+                          "problems", "events"}
     assert saved["metrics"]["frames"] == mlmg.load_bvh(path).n_frames == 60
     start = 90 / sample_graph.fps  # the first frame saved
     logged = [e.as_dict() for e in session.controller.events if e.time >= start - 1e-9]
