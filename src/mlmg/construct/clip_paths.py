@@ -31,4 +31,4 @@ def motion_level(graph: MotionGraph, n_clips: int) -> MotionLevel:
         sparse = csr_matrix((weights[rows, cols], (rows, cols)), shape=(n_clips, n_clips))
         dist, pred = shortest_path(sparse, method="D", directed=True, return_predecessors=True)
     np.fill_diagonal(dist, 0.0)
-    return MotionLevel(cost=cost, dist=dist, pred=pred.astype(np.int16 if n_clips < 2**15 else np.int32))
+    return MotionLevel.from_dense(cost, dist, pred.astype(np.int16 if n_clips < 2**15 else np.int32))

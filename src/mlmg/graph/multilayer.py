@@ -43,15 +43,13 @@ def _transition_table(arrays: dict[str, np.ndarray], prefix: str, window: int) -
     return TransitionTable.from_arrays(columns)
 
 
-def _dense_cost(arrays: dict[str, np.ndarray], prefix: str, n_clips: int) -> np.ndarray:
-    """The clips x clips cheapest-transition table from its finite entries (schema 1 files kept
-    it dense)."""
+def _level(arrays: dict[str, np.ndarray], prefix: str) -> MotionLevel:
+    """A layer's clip-to-clip paths; the cheapest-transition table as its finite entries (schema 1
+    files kept it dense)."""
+    dist, pred = arrays[prefix + "level_dist"], arrays[prefix + "level_pred"]
     if prefix + "level_cost" in arrays:
-        return arrays[prefix + "level_cost"]
-    cost = np.full((n_clips, n_clips), np.inf)
-    rows, cols = arrays[prefix + "level_cost_pairs"]
-    cost[rows, cols] = arrays[prefix + "level_cost_values"]
-    return cost
+        return MotionLevel.from_dense(arrays[prefix + "level_cost"], dist, pred)
+    return MotionLevel(arrays[prefix + "level_cost_pairs"], arrays[prefix + "level_cost_values"], dist, pred)
 
 
 @dataclass(eq=False)
@@ -166,9 +164,8 @@ class MultiLayerGraph:
             for key, value in g.transitions.arrays().items():
                 if key not in NODE_COLUMNS:  # the nodes say them: see _transition_table
                     arrays[prefix + "transitions/" + key] = value
-            rows, cols = np.nonzero(np.isfinite(lg.level.cost))  # clip pairs a transition joins: few
-            arrays[prefix + "level_cost_pairs"] = np.stack([rows, cols]).astype(np.int32)
-            arrays[prefix + "level_cost_values"] = lg.level.cost[rows, cols]
+            arrays[prefix + "level_cost_pairs"] = lg.level.pairs  # clip pairs a transition joins: few
+            arrays[prefix + "level_cost_values"] = lg.level.values
             arrays[prefix + "level_dist"] = lg.level.dist
             arrays[prefix + "level_pred"] = lg.level.pred
             arrays[prefix + "oms"] = lg.oms
@@ -282,11 +279,7 @@ class MultiLayerGraph:
                     members=arrays[prefix + "members"],
                     tags=[tuple(t) for t in lm["tags"]],
                     graph=graph,
-                    level=MotionLevel(
-                        cost=_dense_cost(arrays, prefix, len(clips)),
-                        dist=arrays[prefix + "level_dist"],
-                        pred=arrays[prefix + "level_pred"],
-                    ),
+                    level=_level(arrays, prefix),
                     oms=arrays[prefix + "oms"],
                     connectivity=(
                         Connectivity.from_meta(lm["connectivity"], arrays[prefix + "connectivity_curve"])
