@@ -91,7 +91,11 @@ class LocalExecutor:
             with blas_single_threaded():
                 futures = {pool.submit(fn, *_resolve(t, shared)): i for i, t in enumerate(tasks)}
                 for future in as_completed(futures):
-                    yield futures[future], future.result()
+                    # a finished future holds its result: kept in the dict, every tile's output
+                    # of a layer stayed in memory until its scan ended (GBs on a large library)
+                    i, out = futures.pop(future), future.result()
+                    del future
+                    yield i, out
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -198,8 +202,10 @@ class DaskExecutor:
                 futures[self.client.submit(_on_worker, fn, *args, pure=False)] = i
             for future in dask_completed(futures):
                 out = future.result()
-                left.discard(futures[future])
-                yield futures[future], out
+                i = futures.pop(future)  # released: the workers may drop its result
+                left.discard(i)
+                del future
+                yield i, out
         finally:
             self.client.cancel(list(futures) + list(remote.values()))
 
