@@ -19,6 +19,9 @@ from mlmg.runtime.controller import Settings
 
 MAX_CLIP_ROWS = 60  # a larger library's clip table shows its least covered clips only
 HARD_TO_REACH_SECONDS = Settings.fade_in_seconds  # a clip this far away is named (parts blend in past it)
+# clips named in one line at most (a lost clip's part on a 2,921-clip library held hundreds: one
+# such line per lost clip made `mlmg info` print megabytes)
+NAMED_CLIPS = 6
 
 
 def _rich_tree(tree: LayerTree, label: Callable[[int], Text]) -> Tree:
@@ -200,8 +203,9 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
     ]
     for lost in c.lost:
         others = [names[x] for x in lost.component if x != lost.clip]
+        more = f" and {len(others) - NAMED_CLIPS} more" if len(others) > NAMED_CLIPS else ""
         where = (
-            f"in a strong part with {', '.join(others)}" if others
+            f"in a strong part with {', '.join(others[:NAMED_CLIPS])}{more}" if others
             else "in a strong part of its own" if lost.component
             else "in no strong part (every way through it is one-way)"
         )  # fmt: skip
@@ -247,8 +251,8 @@ def print_connectivity(graph: MultiLayerGraph, console: Console) -> None:
         far = hard_to_reach(graph, li)
         if far:
             listed = ", ".join(f"{plain(graph.clip_names[c])} ({s:.1f} s, {n} transition{'s' * (n != 1)} in)"
-                               for c, s, n in far[:6])  # fmt: skip
-            more = f" and {len(far) - 6} more" if len(far) > 6 else ""
+                               for c, s, n in far[:NAMED_CLIPS])  # fmt: skip
+            more = f" and {len(far) - NAMED_CLIPS} more" if len(far) > NAMED_CLIPS else ""
             then = "the body takes that long to get there" if li == graph.root_layer else (
                 "a part asked for one blends in from its parent's motion (fade_in_seconds)")
             console.print(f"  hard to reach from the other clips (typically over {HARD_TO_REACH_SECONDS:g} s): "
