@@ -1,6 +1,7 @@
 """glTF 2.0 in: each animation of a ``.glb`` or ``.gltf`` file as a clip, sampled at a fixed rate.
 
-The container (the GLB chunks, the JSON into typed objects, data URIs) is read by pygltflib; this
+The container (the GLB chunks, the JSON into typed objects, data URIs) is read by pygltflib (its
+JSON decoded by motion/gltf_json.py, which is faster); this
 module turns what it holds into mlmg's skeleton and clips. The joints are the skin's (the first
 skin with the most joints, and the nodes between them), or without a skin the node tree that
 holds the animated nodes. The rest pose is the nodes' TRS (or matrix); an
@@ -34,6 +35,7 @@ from mlmg.motion import bvh as bvh_limits
 from mlmg.motion import quat
 from mlmg.motion.bvh import MAX_COORDINATE
 from mlmg.motion.clip import Clip
+from mlmg.motion.gltf_json import FastGLTF2
 from mlmg.motion.resample import MAX_FPS, nominal_rate
 from mlmg.motion.skeleton import BONE_TOLERANCE, POSITION_CHANNELS, Skeleton
 
@@ -65,9 +67,9 @@ class _Reader:
             with warnings.catch_warnings():  # and warns of what it skips (a chunk of unknown type): an error here
                 warnings.simplefilter("error")
                 if data[:4] == b"glTF":
-                    self.doc = pygltflib.GLTF2.load_from_bytes(data)
+                    self.doc = FastGLTF2.load_from_bytes(data)
                 else:
-                    self.doc = pygltflib.GLTF2.gltf_from_json(data.decode("utf-8"))
+                    self.doc = FastGLTF2.gltf_from_json(data.decode("utf-8"))
         except Exception as exc:  # noqa: BLE001 - the library's error types are not documented
             message = f"not a glTF 2.0 file pygltflib can read ({type(exc).__name__}: {exc})"
             raise GLTFError(message[:200], path) from None
