@@ -21,8 +21,8 @@ import pygltflib
 
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clipfiles import load_clip_files
-from mlmg.motion.gltf_json import FastGLTF2
 from mlmg.motion.gltf import save_gltf
+from mlmg.motion.gltf_json import FastGLTF2
 from mlmg.project.sample import sample_config
 
 

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from mlmg.construct.layers import build_multilayer
 from mlmg.errors import ConfigError, GraphFileError
 from mlmg.graph.store import load_graph, save_graph
-from mlmg.motion.axes import detect_up, to_y_up, written_up
+from mlmg.motion.axes import detect_up, ground_turn, to_y_up, written_up
 from mlmg.motion.bvh import format_bvh, load_bvh, load_bvhs, save_bvh
 from mlmg.motion.clip import Clip
 from mlmg.motion.skeleton import Skeleton
@@ -155,3 +155,15 @@ def test_a_graph_file_with_an_unknown_up_axis_is_refused(sample_graph_path, tmp_
     damaged = write_parts(tmp_path / "up.mlmg", meta, arrays)
     with pytest.raises(GraphFileError, match=r"meta.skeleton.up is 'w', not one of y, z, x, -y, -z, -x"):
         load_graph(damaged)
+
+
+@pytest.mark.parametrize("up", sorted(FROM_Y_UP))
+def test_a_point_on_the_files_ground_is_where_the_turned_world_has_it(up):
+    """(a, b) on the two axes other than up, in order, is mlmg's (x, z) as the reference turn puts it."""
+    axis = "xyz".index(up[-1])
+    a, b = 3.0, -2.0
+    point = np.zeros(3)
+    point[[i for i in range(3) if i != axis]] = (a, b)
+    inside = FROM_Y_UP[up].inv().apply(point)
+    assert inside[1] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(ground_turn(up) @ (a, b), inside[[0, 2]], atol=1e-12)

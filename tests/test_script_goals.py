@@ -22,7 +22,7 @@ from mlmg.motion.units import METRES, guess_unit
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.steering.goal import HeadingGoal, PathGoal, PointGoal
 from mlmg.script import parse_command, parse_script, pathfile
-from mlmg.script.goals import Face, Lengths, Turn, figure_height, goal_at_start
+from mlmg.script.goals import Face, Lengths, Turn, figure_height, goal_at_start, resolve_goal
 from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
 
@@ -282,6 +282,26 @@ def test_explain_says_where_the_root_goes_and_what_happens_on_arrival(sample_gra
         "  goal: the root turns 45 degrees right from its heading when the command starts",
         "      done when it faces that way (within 10 degrees)",
     ]
+
+
+def test_on_a_z_up_library_points_are_on_the_files_ground_x_y(tmp_path):
+    """A Z-up user's (5 m, 2 m) is x 500, y 200 in their files: mlmg's ground (x, z) = (500, -200)."""
+    lengths = Lengths("cm", False, 170.0, "z")
+
+    def goal(text: str, folder: Path | None = None):
+        command = parse_command(text)
+        return resolve_goal(command.goal, command, lengths, folder)
+
+    point, said = goal("WALK to (5 m, 2 m)")
+    assert point.target == pytest.approx((500.0, -200.0))
+    assert said[0] == "the root goes to (500, 200) cm, (5, 2) m"
+    face, _ = goal("FACE (0, 3 m)")
+    assert face.target == pytest.approx((0.0, -300.0))
+    path, _ = goal("RUN along (0, 0) (1 m, 2 m)")
+    np.testing.assert_allclose(path.points, [[0.0, 0.0], [100.0, -200.0]])
+    (tmp_path / "p.json").write_text('{"units": "m", "points": [[0, 0], [3, 4]]}')
+    from_file, _ = goal("WALK along p.json", tmp_path)
+    np.testing.assert_allclose(from_file.points, [[0.0, 0.0], [300.0, -400.0]])
 
 
 def test_explain_cli_takes_the_unit_and_reads_path_files_here(sample_graph_path, tmp_path, monkeypatch):

@@ -101,6 +101,15 @@ def file_pose(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     return _turn_pose(rotations, translations, _TURNS[skeleton.up].T)
 
 
+def ground_turn(up: str) -> np.ndarray:
+    """The (2, 2) matrix taking a point on the ground of files with ``up`` up, written on their two
+    other axes in order ((x, z) when Y is up, (x, y) when Z is), to mlmg's ground (x, z): where a
+    Z-up user's (5, 2) is inside mlmg, (5, -2)."""
+    axis = "xyz".index(check_up(up)[-1])
+    others = [i for i in range(3) if i != axis]
+    return _TURNS[up][np.ix_([0, 2], others)].astype(np.float64)
+
+
 def detect_up(clips: Sequence[Clip]) -> str:
     """The up axis of a library's files, voted by frames over its clips (see the module)."""
     moving = [clip for clip in clips if clip.n_frames >= 2]

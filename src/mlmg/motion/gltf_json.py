@@ -2,9 +2,9 @@
 
 pygltflib turns the JSON into its dataclasses through dataclasses_json, which looks up every
 field's type hints again for every object and every list item: the documents of the sample's 21
-clips as GLB (written by mlmg) took 1.9 s that way, 0.04 s this way, and reading the clips went
-from 1.6 s to 0.13 s (tests/test_gltf_json.py's files, timed on the shared 2-core machine). ``FastGLTF2`` keeps pygltflib's
-container (GLB chunks, binary blob) and object model, and decodes with one plan per class made
+clips as GLB (written by mlmg) took 2.01 s that way, 0.04 s this way, and reading the clips 0.25 s
+against 0.12 s as BVH (`python benchmarks/gltf_read.py`, load 8.7 on 2 cores). ``FastGLTF2`` keeps
+pygltflib's container (GLB chunks, binary blob) and object model, and decodes with one plan per class made
 once: the same result, field for field, as dataclasses_json's (missing fields take their
 default, else None; unknown keys are dropped; int/float/str/bool values are cast the way it
 casts them, lists item by item; anything else is kept as the JSON has it; a primitive's

@@ -8,7 +8,9 @@
   they resolve to :class:`Turn` and :class:`Face`, which the runner makes a HeadingGoal then.
 
 Bare numbers are in the files' unit; ``6 m`` is converted with the files' unit (set, or guessed
-from the figure's height by ``motion.units``).
+from the figure's height by ``motion.units``). Points are on the files' ground, (x, z) when Y is up
+and (x, y) when Z is, and are turned to mlmg's Y-up ground (``motion.axes.ground_turn``); explain
+shows them as written.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mlmg.graph.multilayer import MultiLayerGraph
+from mlmg.motion.axes import ground_turn
 from mlmg.motion.units import METRES, guess_unit
 from mlmg.runtime.steering.goal import Goal, HeadingGoal, PathGoal, PointGoal
 from mlmg.script.ast import Command, Coordinate, GoalClause
@@ -86,19 +89,25 @@ def figure_height(graph: MultiLayerGraph) -> float:
 
 @dataclass(frozen=True)
 class Lengths:
-    """The files' length unit (None: not known), whether it was guessed, and the figure's height."""
+    """The files' length unit (None: not known), whether it was guessed, the figure's height, and
+    the files' up axis (which two axes a point's coordinates are on)."""
 
     unit: str | None
     guessed: bool
     height: float
+    up: str = "y"
 
     @classmethod
     def of(cls, graph: MultiLayerGraph, unit: str | None = None) -> Lengths:
         """``unit`` as set by the user; None or "" guesses it from the figure's height."""
-        height = figure_height(graph)
+        height, up = figure_height(graph), graph.skeleton.up
         if unit:
-            return cls(unit, False, height)
-        return cls(guess_unit(height), True, height)
+            return cls(unit, False, height, up)
+        return cls(guess_unit(height), True, height, up)
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Points (N, 2) on the files' ground as mlmg's ground (x, z) has them."""
+        return points @ ground_turn(self.up).T
 
     @property
     def radius(self) -> float:
@@ -167,21 +176,22 @@ def resolve_goal(
         return goal, [said, f"    done when it faces that way ({within})"]
     points = np.array([(lengths.coordinate(p.x), lengths.coordinate(p.z)) for p in clause.points]).reshape(-1, 2)
     if clause.kind == "face":
-        x, z = points[0]
+        x, z = lengths.inside(points)[0]
         goal = Face((float(x), float(z)), tolerance)
-        said = f"the root turns to face {lengths.points((x, z))}, from where it stands when the command starts"
+        at = lengths.points(tuple(points[0]))
+        said = f"the root turns to face {at}, from where it stands when the command starts"
         return goal, [said, f"    done when it faces that way ({within})", f"units: {lengths.described()}"]
     radius = lengths.radius
     if clause.kind == "to":
-        x, z = points[0]
+        x, z = lengths.inside(points)[0]
         goal = PointGoal((float(x), float(z)), radius, stop)
-        said = f"the root goes to {lengths.points((x, z))}"
+        said = f"the root goes to {lengths.points(tuple(points[0]))}"
     else:
         source = "a path"
         if clause.path_file is not None:
             points = _read_path(clause, lengths, folder)
             source = f"the path in {clause.path_file}"
-        goal = PathGoal(points, radius, stop)
+        goal = PathGoal(lengths.inside(points), radius, stop)
         long = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
         ends = (tuple(points[0]), tuple(points[-1]))
         said = f"the root follows {source}, {len(points)} points, {lengths.points(*ends)}, {lengths.length(long)} long"
