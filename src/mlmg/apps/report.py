@@ -22,6 +22,14 @@ MAX_CLIP_ROWS = 60  # a larger library's clip table shows its least covered clip
 HARD_TO_REACH_SECONDS = Settings.fade_in_seconds  # a clip this far away is named (parts blend in past it)
 
 
+def length(value: float, decimals: int) -> str:
+    """A length in the files' unit with ``decimals`` decimals, more where that would leave fewer
+    than two significant digits: a metre library's 0.047 would be 0.0 at one."""
+    if value and np.isfinite(value):
+        decimals = max(decimals, 1 - int(np.floor(np.log10(abs(value)))))
+    return f"{value:.{decimals}f}"
+
+
 def _rich_tree(tree: LayerTree, label: Callable[[int], Text]) -> Tree:
     """A rich Tree of the layers, parents before children."""
     nodes: dict[int, Tree] = {}
@@ -87,7 +95,8 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
         return Text.assemble(
             (plain(lg.name), "bold"),
             " ",
-            (f"(root {plain(lg.layer.root)}, {len(lg.layer.joints)} joints, threshold {lg.threshold:.2f})", "dim"),
+            (f"(root {plain(lg.layer.root)}, {len(lg.layer.joints)} joints, "
+             f"threshold {length(lg.threshold, 2)})", "dim"),
             f" nodes {b.nodes}->{a.nodes}, transitions {b.transition_edges}->{a.transition_edges}, "
             f"clips {b.clips}->{a.clips}",
         )
@@ -121,7 +130,7 @@ def print_graph_info(graph: MultiLayerGraph, console: Console) -> None:
             fit[lg.members == c] = np.inf
             if np.isfinite(fit).any():
                 best = lg.members[int(np.argmin(fit))]
-                rows.append(f"{names[c]} -> {names[best]} ({lg.oms[c, best]:.2f})")
+                rows.append(f"{names[c]} -> {names[best]} ({length(lg.oms[c, best], 2)})")
         more = " ..." if len(rows) > 8 else ""
         console.print(Text.assemble((plain(lg.name), "bold"), " best OMS match: " + "; ".join(rows[:8]) + more))
     print_plausibility(graph, console)
@@ -167,13 +176,14 @@ def print_plausibility(graph: MultiLayerGraph, console: Console, worst: int = 5)
             continue
         ratios, flagged = table.ratios, table.flagged
         counts = ", ".join(f"{m} {int(n)}" for m, n in zip(MEASURES, (ratios > 1.0).sum(axis=0), strict=True))
-        bounds = " / ".join(f"{b:.1f}" for b in table.bounds)
+        bounds = " / ".join(length(b, 1) for b in table.bounds)
         order = np.argsort(-ratios.max(axis=1), kind="stable")[: min(worst, int(flagged.sum()))]
         shown = []
         for i in order.tolist():
             m = int(np.argmax(ratios[i]))
             parent, part = (int(x) for x in table.pairs[:, i])
-            shown.append(f"{names[parent]} + {names[part]} ({MEASURE_WORDS[MEASURES[m]]}, {table.depths[i, m]:.1f})")
+            depth = length(table.depths[i, m], 1)
+            shown.append(f"{names[parent]} + {names[part]} ({MEASURE_WORDS[MEASURES[m]]}, {depth})")
         console.print(head, f"{int(flagged.sum())} of {flagged.size} (parent clip + part clip) pairs flagged "
                       f"({counts}; bounds {bounds})" + (": worst " + "; ".join(shown) if shown else ""))
 
@@ -194,7 +204,7 @@ def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
     text = Text.assemble(
         (plain(lg.name), "bold"),
         f": keeps {held.size} of {members.size} clips ({share:.0%}; it plays {played:.0%} of their frames) "
-        f"at threshold {lg.threshold:.2f}",
+        f"at threshold {length(lg.threshold, 2)}",
     )
     c = lg.connectivity
     if c is None:
@@ -204,9 +214,10 @@ def coverage_line(graph: MultiLayerGraph, li: int) -> Text:
         "fixed": "set in the config",
         "quantile": "a quantile of the minima",
     }[c.mode]
-    text.append(f" ({how}; ceiling {c.ceiling:.1f}, figure height {c.height:.1f})")
+    text.append(f" ({how}; ceiling {length(c.ceiling, 1)}, figure height {length(c.height, 1)})")
     if c.bridges:
-        text.append(f"; {len(c.bridges)} bridge{'s' * (len(c.bridges) > 1)} up to {max(b.rms for b in c.bridges):.2f}")
+        worst = length(max(b.rms for b in c.bridges), 2)
+        text.append(f"; {len(c.bridges)} bridge{'s' * (len(c.bridges) > 1)} up to {worst}")
     if c.rough:
         text.append(f", {len(c.rough)} of them rough (above the ceiling: no bridge under it joins what they join; "
                     "blended longer)")
@@ -222,7 +233,7 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
     names = [plain(n) for n in graph.clip_names]
     lines = [
         Text(f"  {'rough bridge' if b.rms > c.ceiling else 'bridge'} {_at(graph, b.clip_a, b.frame_a)} <-> "
-             f"{_at(graph, b.clip_b, b.frame_b)}, RMS {b.rms:.2f}")
+             f"{_at(graph, b.clip_b, b.frame_b)}, RMS {length(b.rms, 2)}")
         for b in c.bridges
     ]
     for lost in c.lost:
@@ -234,11 +245,11 @@ def connectivity_notes(graph: MultiLayerGraph, li: int) -> list[Text]:
         )  # fmt: skip
         if lost.keep_at is None:
             fix = ": raise build.ceiling, or drop the clip" if c.mode == "auto" else " (the build looks no further)"
-            why = f"no threshold up to {c.reach:.1f} would keep it{fix}"
+            why = f"no threshold up to {length(c.reach, 1)} would keep it{fix}"
         elif lost.keep_at > c.ceiling:
-            why = f"a threshold of {lost.keep_at:.2f} would keep it, above the ceiling {c.ceiling:.1f}"
+            why = f"a threshold of {length(lost.keep_at, 2)} would keep it, above the ceiling {length(c.ceiling, 1)}"
         else:
-            why = f"a threshold of {lost.keep_at:.2f} would keep it"
+            why = f"a threshold of {length(lost.keep_at, 2)} would keep it"
         lines.append(Text.assemble("  ", ("lost", "red"), f" {names[lost.clip]}: {where}; {why}"))
     return lines
 
