@@ -23,13 +23,16 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 
+from mlmg.apps.report import length
 from mlmg.construct.candidates import BRIDGE_PENALTY as BRIDGE_COST
 from mlmg.construct.distance import distance_block, find_local_minima
 from mlmg.errors import MlmgError
 from mlmg.fileio import atomic_write_bytes
 from mlmg.graph.multilayer import LayerGraph, MultiLayerGraph
 from mlmg.motion.clip import cloud_mask, layer_points
+from mlmg.motion.units import guess_unit
 from mlmg.names import NameIndex
+from mlmg.script.goals import figure_height
 
 __all__ = [
     "PlotError",
@@ -59,6 +62,12 @@ class PlotError(MlmgError):
 def _pick(kind: str, name: str, choices: list[str]) -> int:
     """Index of ``name`` among ``choices`` ignoring case, or a PlotError with close matches."""
     return NameIndex(choices, kind, PlotError).find(name)
+
+
+def _units(graph: MultiLayerGraph, units: str | None) -> str:
+    """The files' length unit to label lengths with: ``units`` if given, else the one the figure's
+    height is a person's height in (cm for the sample, m for glTF), else skeleton units."""
+    return units or guess_unit(figure_height(graph)) or "skeleton units"
 
 
 def _layer(graph: MultiLayerGraph, layer: str | None) -> LayerGraph:
@@ -158,7 +167,7 @@ def plot_distance(
     layer: str | None = None,
     out: str | os.PathLike[str] = "distance.png",
     *,
-    units: str = "cm",
+    units: str | None = None,
 ) -> Path:
     """Heatmap of the windowed distance between two clips with the graph's transitions on it.
 
@@ -169,6 +178,7 @@ def plot_distance(
     white line is the layer threshold.
     """
     lg = _layer(graph, layer)
+    units = _units(graph, units)
     a, b = _member_clip(graph, lg, clip_a), _member_clip(graph, lg, clip_b)
     d = _distance(graph, lg, a, b)
     name_a, name_b = graph.clip_names[a], graph.clip_names[b]
@@ -239,7 +249,7 @@ def plot_oms(
     layer: str | None = None,
     out: str | os.PathLike[str] = "oms.png",
     *,
-    units: str = "cm",
+    units: str | None = None,
 ) -> Path:
     """A layer's Overall Motion Similarity table over its member clips, best match per row boxed.
 
@@ -248,6 +258,7 @@ def plot_oms(
     layer when the parent plays the row's clip.
     """
     lg = _layer(graph, layer)
+    units = _units(graph, units)
     members = np.asarray(lg.members)
     names = [graph.clip_names[c] for c in members]
     table = lg.oms[np.ix_(members, members)]
@@ -278,7 +289,7 @@ def plot_oms(
                     ax.text(
                         c,
                         r,
-                        f"{table[r, c]:.1f}",
+                        length(float(table[r, c]), 1),
                         ha="center",
                         va="center",
                         fontsize=font - 1,
@@ -342,13 +353,14 @@ def plot_motion_graph(
     layer: str | None = None,
     out: str | os.PathLike[str] = "graph.png",
     *,
-    units: str = "cm",
+    units: str | None = None,
 ) -> Path:
     """A layer's clip-to-clip graph: clips on a circle grouped by their first tag, an arrow
     a -> b where some transition leaves a for b, drawn darker and thicker the cheaper the
     cheapest one is. Member clips the SCC pruning removed are grey: no walk reaches them.
     """
     lg = _layer(graph, layer)
+    units = _units(graph, units)
     members = [int(c) for c in lg.members]
     present = set(lg.clips_in_graph().tolist())
     order = sorted(members, key=lambda c: (_group(lg.tags[c]), graph.clip_names[c]))
