@@ -144,6 +144,15 @@ def test_and_finds_one_motion_with_both_tags(sample_graph, resolver):
     assert placed(resolver, "IDLE and TIRED and GUIDE") == {"Full-Body": ("IDLE", "TIRED", "GUIDE")}
 
 
+def test_an_and_that_neither_one_motion_nor_a_split_can_play_says_both(resolver):
+    """On Left-Arm no clip is WAVE and HAPPY (its layer tags are WAVE, BYE), and no graph is below it:
+    the error said only the second, as if 'and' meant 'with'."""
+    text = "WALK with Left-Arm WAVE and HAPPY, Right-Arm CALL"
+    said = error(resolver, text)
+    assert "no single motion has WAVE and HAPPY, and split over nested graphs: there is no graph below Left-Arm" in said
+    assert said.splitlines()[2].index("^") == len("  WALK with Left-Arm WAVE and ")  # under HAPPY, as before
+
+
 def test_and_otherwise_splits_over_nested_graphs(sample_graph, resolver):
     resolution = resolve(resolver, "TALK and IDLE")
     assert placed(resolver, "TALK and IDLE") == {"Full-Body": ("IDLE",), "Upper-Body": ("TALK",)}

@@ -223,7 +223,11 @@ class Resolver:
             except _Problem as problem:
                 first_problem = first_problem or problem
         assert first_problem is not None
-        raise first_problem
+        words = " and ".join(t.word for t in terms)
+        problem = _Problem(first_problem.term, f"no single motion has {words}, and split over nested graphs: "
+                           f"{first_problem.message}")  # fmt: skip
+        problem.column = first_problem.column
+        raise problem
 
     # --- commands --------------------------------------------------------------------------
 
