@@ -179,3 +179,21 @@ def test_init_names_the_fbx_files_it_leaves_out_beside_clips_it_reads(legs_folde
     assert result.exit_code == 0, result.output
     assert "left out what mlmg does not read (walk.fbx): `mlmg convert` turns it into BVH" in " ".join(
         result.output.split())
+
+
+def test_plot_feet_and_view_take_a_glb_as_mlmg_run_writes_it(tmp_path):
+    """`mlmg run -o out.glb` writes glTF; `plot feet` and `view` read it (they said the HIERARCHY
+    was not UTF-8 text, reading it as BVH)."""
+    from fastapi.testclient import TestClient
+
+    from mlmg.apps.server import create_app
+
+    walk = load_bvh(SAMPLES / "dataset-1_walk_normal_001.bvh")
+    glb = tmp_path / "out.glb"
+    save_gltf(walk, glb, scale=0.01)
+    result = CliRunner().invoke(app, ["plot", "feet", str(glb), "-o", str(tmp_path / "feet.png")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "feet.png").stat().st_size > 0
+    with TestClient(create_app(bvh_path=glb)) as client:
+        info = client.get("/api/info").json()
+    assert info["mode"] == "bvh" and info["layers"][0]["clips"][0]["name"] == walk.name

@@ -465,12 +465,14 @@ def serve(
 @app.command()
 @user_errors
 def view(
-    bvh_path: Annotated[Path, typer.Argument(metavar="BVH", help="A BVH file.")],
+    bvh_path: Annotated[
+        Path, typer.Argument(metavar="CLIP", help="A BVH or glTF file (of a glTF, its first animation).")
+    ],
     host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port.")] = 8000,
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a browser.")] = False,
 ) -> None:
-    """Any BVH file in the same viewer, played in a loop."""
+    """Any BVH or glTF clip in the same viewer, played in a loop."""
     from mlmg.apps.server.launch import view as view_bvh
 
     view_bvh(bvh_path, host=host, port=port, open_browser=open_browser)

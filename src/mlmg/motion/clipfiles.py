@@ -42,6 +42,12 @@ def load_clip_file(path: str | os.PathLike[str]) -> list[Clip]:
     return load_gltf(path) if is_gltf(path) else [load_bvh(path)]
 
 
+def load_one_clip(path: str | os.PathLike[str]) -> Clip:
+    """The clip of a file shown or plotted on its own (``mlmg view``, ``mlmg plot feet``): a BVH
+    file's, or a glTF file's first animation (``mlmg run -o out.glb`` writes one)."""
+    return load_clip_file(path)[0]
+
+
 def load_clip_files(paths: Sequence[str | os.PathLike[str]]) -> list[list[Clip]]:
     """Each file's clips, files read side by side (the BVH scanner releases the GIL)."""
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:

@@ -49,8 +49,8 @@ from mlmg.apps.timeline import events_document
 from mlmg.graph.multilayer import MultiLayerGraph
 from mlmg.graph.store import load_graph
 from mlmg.motion.axes import upright
-from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clip import Clip
+from mlmg.motion.clipfiles import load_one_clip
 from mlmg.motion.skeleton import Skeleton
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.runtime.crowd import Crowd
@@ -106,7 +106,7 @@ def create_app(
             assert isinstance(session.source, GraphPlayer)
             crowd.remove(session.source.controller)
     else:
-        clip = upright(load_bvh(bvh_path))
+        clip = upright(load_one_clip(bvh_path))
         info = clip_info(clip)
         stepper = Stepper(clip.fps, clock())
 

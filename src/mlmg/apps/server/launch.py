@@ -52,7 +52,7 @@ def serve(
 def view(bvh_path: Path, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, open_browser: bool = False) -> None:
     """Serve the viewer playing one BVH file in a loop until Ctrl+C."""
     app = create_app(bvh_path=bvh_path, loopback_only=is_loopback(host))
-    _serve(app, host, port, open_browser, f"BVH file {bvh_path}")
+    _serve(app, host, port, open_browser, f"clip file {bvh_path}")
 
 
 def _listen(host: str, port: int) -> socket.socket:

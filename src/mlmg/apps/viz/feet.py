@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from mlmg.apps.report import length
 from mlmg.apps.viz.plots import PlotError, save_figure
 from mlmg.motion.clip import Clip
 from mlmg.motion.feet import detect_contacts, find_legs
@@ -39,7 +40,7 @@ def plot_feet(clip: Clip, out: str | os.PathLike[str] = "feet.png") -> Path:
         slide = speed[planted].mean() if planted.any() else 0.0
         ax.set_title(
             f"{clip.skeleton.names[leg.toe]}: planted {planted.mean():.0%} of the time, "
-            f"mean speed while planted {slide:.1f} units/s",
+            f"mean speed while planted {length(slide, 1)} units/s",
             fontsize=10,
         )
         ax.legend(loc="upper left", fontsize=8)

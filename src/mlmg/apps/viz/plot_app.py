@@ -91,15 +91,16 @@ def connectivity(
 @plot_app.command()
 @user_errors
 def feet(
-    bvh_path: Annotated[Path, typer.Argument(metavar="BVH", help="A BVH clip (e.g. what mlmg run wrote).")],
+    clip_path: Annotated[Path, typer.Argument(
+        metavar="CLIP", help="A BVH or glTF clip (e.g. what mlmg run wrote); of a glTF, its first animation.")],
     output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")] = Path("feet.png"),
 ) -> None:
     """Foot height and speed over time with the planted frames shaded."""
     from mlmg.apps.viz.feet import plot_feet
     from mlmg.motion.axes import upright
-    from mlmg.motion.bvh import load_bvh
+    from mlmg.motion.clipfiles import load_one_clip
 
-    console.print(f"wrote {plot_feet(upright(load_bvh(bvh_path)), output)}")
+    console.print(f"wrote {plot_feet(upright(load_one_clip(clip_path)), output)}")
 
 
 @plot_app.command()
