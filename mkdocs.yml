@@ -2,14 +2,19 @@ site_name: mlmg
 site_description: Multi-layered motion graphs from BVH clips, driven by Motion Script
 docs_dir: docs
 strict: true
+# The site opens from disk (site/index.html) with no network: pages are NAME.html files, not
+# folders a browser lists, and the theme uses the system's fonts rather than Google's.
+use_directory_urls: false
 theme:
   name: material
+  font: false
   features:
     - content.code.copy
     - navigation.sections
 nav:
   - Home: index.md
   - Guide (your clips in ten minutes): guide.md
+  - Importing clips (glTF, FBX): importing.md
   - Motion Script: motion-script.md
   - Export to engines (glTF): export.md
   - The .mlmg file: format.md

@@ -78,6 +78,9 @@ EDITS: dict[str, Callable[[dict, dict], None]] = {
     "clip-name-twice": _meta(lambda m: m["clips"][1].update(name=m["clips"][0]["name"].upper())),
     "layer-name-twice": _meta(lambda m: m["layers"][1].update(name=m["layers"][0]["name"])),
     "position-1e200": _set("clips/translations", (0, 0, 0), 1e200),
+    "plausibility-nan": _set("layers/2/plausibility_depths", (0, 1), np.nan),
+    "plausibility-clip": _set("layers/2/plausibility_pairs", (1, 0), 21),
+    "plausibility-bound-zero": _meta(lambda m: m["layers"][2]["plausibility"].update(bounds=[1.0, 0.0, 1.0])),
 }
 # generated .mlmg cases of a size measured in hundreds of MB once unpacked (entry, its .npy header's
 # shape and the array it replaces): deflated zeros, checksums right
@@ -151,7 +154,7 @@ def make_inputs(folder: Path) -> None:
 def workspace(sample: Path, folder: Path) -> Path:
     """A folder to run the cases in: the stored cases linked in, the generated ones made, and the
     good sample graph as sample.mlmg, so every path in a message is relative and the same each run."""
-    for area in ("bvh", "config", "script"):
+    for area in ("bvh", "config", "script", "events", "gltf"):
         (folder / area).symlink_to(BAD / area, target_is_directory=True)
     (folder / "mlmg").mkdir()
     for stored in (BAD / "mlmg").iterdir():

@@ -31,6 +31,17 @@ def test_version_and_help():
     assert {"info", "init", "build", "run", "explain", "repl", "serve", "view", "demo", "plot"} <= set(listed)
 
 
+def test_help_shows_no_type_after_a_flag_and_no_line_break_inside_a_sentence():
+    shown = runner.invoke(app, ["build", "--help"], env={"COLUMNS": "200"}).output
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^│ (--[\w-]+)\s+(?:-\w\s+)?(.*?)\s*│$", shown, re.M)}
+    assert rows["--force"] == "Replace an output file even if it is read-only."
+    assert rows["--no-cache"] == "Keep no tiles (a stopped build starts over)."
+    assert rows["--help"] == "Show this message and exit."
+    assert rows["--output"].startswith("<str> ")
+    lines = [line.strip() for line in shown.splitlines()]
+    assert "Finished tiles are cached: a stopped build resumes, an edited clip recomputes only its tiles." in lines
+
+
 def test_info_on_a_clip_and_a_graph(sample_graph_path):
     result = runner.invoke(app, ["info", str(SAMPLES / "dataset-1_walk_normal_001.bvh")])
     assert result.exit_code == 0
@@ -146,3 +157,28 @@ def test_the_repl_plays_with_the_settings_given(sample_graph):
     settings = Settings().with_pairs(["blending=inertialize", "early_children=yes"])
     assert settings.blending == "inertialize" and settings.early_children is True
     assert Session(sample_graph, settings=settings).controller.settings == settings
+
+
+def test_output_to_a_pipe_is_not_wrapped_even_with_a_narrow_terminal_on_stdin():
+    """``mlmg info clip.bvh | cat`` from a 40-column terminal: each line comes whole (rich would take
+    the width of stdin's terminal and break ``Y up (detected)`` mid-phrase)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 25, 40, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    try:
+        command = [sys.executable, "-m", "mlmg", "info", str(SAMPLES / "dataset-1_walk_normal_001.bvh")]
+        proc = subprocess.run(command, stdin=follower, capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    finally:
+        os.close(follower)
+        os.close(leader)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert "joints 22, channels 132, frames 195, fps 30.000, duration 6.50 s, Y up (detected)" in lines
+    guess = "Full-Body (joint_Root), Upper-Body (Spine), Left-Arm (Shoulder_L), Right-Arm (Shoulder_R)"
+    assert f"layers mlmg init would guess: {guess}" in lines

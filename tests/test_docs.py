@@ -1,17 +1,20 @@
 """The user docs stay true: the Python API page's examples run, every command shown in the Motion
 Script reference prints what the page says it prints, the .mlmg format page names every entry
-a saved graph holds, and the architecture page places every module in its stage. (`make docs`
-builds the site with mkdocs --strict; CI runs it.)"""
+a saved graph holds, the architecture page places every module in its stage, and the site `make
+docs` builds (mkdocs --strict; CI runs it) opens from disk with no network."""
 
 from __future__ import annotations
 
 import re
 import shlex
-import shutil
+import subprocess
+import sys
 import zipfile
+from html.parser import HTMLParser
 
+import guide_check
 import pytest
-from conftest import REPO, sample_files
+from conftest import REPO
 from typer.testing import CliRunner
 
 from mlmg.apps.cli import app
@@ -66,23 +69,19 @@ def test_the_format_page_names_every_entry_of_a_saved_graph(sample_graph_path):
     assert not missing, f"docs/format.md does not describe {sorted(set(missing))}"
 
 
-def test_the_own_clips_guide_shows_what_init_build_and_info_print(tmp_path, monkeypatch):
-    """The guide's walkthrough on the sample clips copied as one's own: the lines it shows for
-    `mlmg info` of a clip and `mlmg init`, and `mlmg info` of the built graph's layer summary."""
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "clips").mkdir()
-    for f in sample_files():
-        shutil.copy(f, tmp_path / "clips" / f.name)
-    env = {"COLUMNS": "300"}
-    (_, console), (_, info_block) = blocks("guide.md", "console")[0], blocks("guide.md", "text")[0]
-    shown = [line for line in console.splitlines() if not line.startswith(("$", "..."))]
-    clip_info = CliRunner().invoke(app, ["info", "clips/dataset-1_walk_normal_001.bvh"], env=env)
-    init = CliRunner().invoke(app, ["init", "clips", "-o", "my.toml"], env=env)
-    assert clip_info.exit_code == 0 and init.exit_code == 0
-    assert shown == clip_info.output.splitlines()[-3:] + init.output.splitlines()
-    assert CliRunner().invoke(app, ["build", "my.toml", "-o", "my.mlmg"], env=env).exit_code == 0
-    graph_info = CliRunner().invoke(app, ["info", "my.mlmg"], env=env).output.splitlines()
-    assert info_block.splitlines() == graph_info[: len(info_block.splitlines())]
+@pytest.mark.long
+def test_the_guide_followed_word_for_word_prints_what_it_shows(tmp_path):
+    """Every command of docs/guide.md, run in order in an empty folder (tests/guide_check.py), prints
+    what the guide shows, and the prose names no command the check does not run."""
+    assert guide_check.check(tmp_path) == []
+
+
+def test_the_guide_check_finds_a_difference_and_a_command_it_does_not_run(tmp_path):
+    page = "Run `mlmg explain x.mlmg WALK`.\n\n```console\n$ mlmg --version\nmlmg 0.0.0-never\n...\n```\n"
+    problems = guide_check.check(tmp_path, page)
+    assert len(problems) == 2
+    assert problems[0].startswith("docs/guide.md:4: $ mlmg --version (exit 0)\n") and "+mlmg " in problems[0]
+    assert problems[1] == "docs/guide.md: `mlmg explain x.mlmg WALK` is in the prose but no console block runs it"
 
 
 def test_the_architecture_page_places_every_module_in_its_stage():
@@ -99,3 +98,43 @@ def test_the_architecture_page_places_every_module_in_its_stage():
     assert len(modules) > 90 and len(entries) == 9
     unplaced = [str(m) for m in modules if f"`{m.stem}`" not in entries.get(m.parts[0] if len(m.parts) > 1 else "", "")]
     assert unplaced == []
+
+
+class _Refs(HTMLParser):
+    """The resources a page loads (link href, script and img src) and the links it has (a href)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loads: list[str] = []
+        self.links: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        found = dict(attrs)
+        if tag == "a" and found.get("href"):
+            self.links.append(found["href"] or "")
+        elif tag in ("link", "script", "img") and (found.get("href") or found.get("src")):
+            self.loads.append(found.get("href") or found.get("src") or "")
+
+
+def test_the_site_opens_from_disk_with_no_network(tmp_path):
+    """The built site loads nothing from the network (no web fonts, no CDN: fonts.googleapis.com
+    failed offline) and every link between its pages names an .html file that is there (a folder
+    URL, guide/, opened from disk shows a directory listing)."""
+    pytest.importorskip("material", reason="the docs extra (make docs installs it)")
+    site = tmp_path / "site"
+    command = [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)]
+    env = {"NO_MKDOCS_2_WARNING": "1", "PATH": ""}
+    build = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=300)
+    assert build.returncode == 0, build.stderr
+    pages = sorted(p for p in site.rglob("*.html") if p.name != "404.html")  # a server's page, site-absolute
+    assert len(pages) >= 10
+    remote = re.compile(r"^(https?:)?//")
+    for page in pages:
+        refs = _Refs()
+        refs.feed(page.read_text(encoding="utf-8"))
+        assert [u for u in refs.loads if remote.match(u)] == [], page.name
+        local = [u.split("#")[0] for u in refs.links if not remote.match(u) and not u.startswith(("#", "mailto:"))]
+        assert local and [u for u in local if not u.endswith(".html")] == [], page.name
+        assert all((page.parent / u).is_file() for u in local), page.name
+    styles = "".join(p.read_text(encoding="utf-8") for p in site.rglob("*.css"))
+    assert not re.search(r"@import|url\((['\"]?)(https?:)?//", styles)

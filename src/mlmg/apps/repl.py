@@ -4,8 +4,9 @@ A live controller plays on between commands: before each input is handled it is 
 wall-clock time spent at the prompt (capped, so a long pause does not record minutes of motion),
 or explicitly with ``:play SECONDS``. Everything the user can get wrong prints one message and
 the prompt comes back; what has played (its last ``RECORD_SECONDS``, 10 minutes) can be written
-out with ``:save out.bvh``. The recording and the event log are bounded, so a session left open
-for a day uses no more memory than one left open for ten minutes.
+out with ``:save out.bvh``, with ``out.events.json`` beside it as ``mlmg run`` writes. The
+recording and the event log are bounded, so a session left open for a day uses no more memory
+than one left open for ten minutes.
 """
 
 from __future__ import annotations
@@ -21,14 +22,14 @@ from typing import TextIO
 import numpy as np
 
 from mlmg.apps.recording import Recorder
+from mlmg.apps.synthesis import events_path_of, played, write_run
 from mlmg.errors import MlmgError, ScriptError
+from mlmg.fileio import check_writable
 from mlmg.graph.multilayer import MultiLayerGraph
-from mlmg.motion.bvh import save_bvh
-from mlmg.motion.clip import Clip
 from mlmg.names import did_you_mean
 from mlmg.runtime.controller import Controller, Settings
 from mlmg.script.parser import LENGTH_UNITS, completion_context, parse_command
-from mlmg.script.resolver import Resolution
+from mlmg.script.resolver import Resolution, Resolver
 from mlmg.script.runner import ScriptRunner
 
 PROMPT = "Motion Script>>> "
@@ -45,7 +46,8 @@ META = {
     ":status": "each layer's mode, clip and frame, and the command playing",
     ":explain CMD": "which graph and clips each term of CMD would go to, and why (plays nothing)",
     ":play SECONDS": "play on for that long",
-    ":save FILE.bvh": f"write what has played (at most its last {RECORD_SECONDS / 60:g} minutes) as BVH",
+    ":save FILE.bvh": f"write what has played (at most its last {RECORD_SECONDS / 60:g} minutes) as BVH (or .glb), "
+    "and FILE.events.json",
     ":quit": "leave (so does Ctrl-D)",
 }
 _META_NAMES = tuple(key.split()[0] for key in META) + (":exit",)
@@ -67,6 +69,8 @@ class Completer:
     """Tab completion from the graph's vocabulary, offering only what the grammar takes there."""
 
     def __init__(self, graph: MultiLayerGraph):
+        self.graph = graph
+        self.resolver = Resolver(graph)  # where a sibling after ',' may go
         self.graphs = [lg.name for lg in graph.layers] + ["Sub"]
         self.by_graph: dict[str, list[str]] = {}
         for lg in graph.layers:
@@ -89,6 +93,9 @@ class Completer:
             before = rest
         partial, kinds = completion_context(before)
         words: list[str] = []
+        head = before[: len(before) - len(partial)].rstrip()
+        if "graph" in kinds and head.endswith(","):  # a sibling: the parts still free beside the others
+            return partial, self._starting(partial, self._siblings(head[:-1]))
         if "graph" in kinds:
             words += self.graphs + self.motions
         elif "motion" in kinds:
@@ -103,6 +110,15 @@ class Completer:
             if kind in kinds:
                 words += keywords
         return partial, self._starting(partial, words)
+
+    def _siblings(self, command: str) -> list[str]:
+        """The graphs a sibling after ``command`` may name (a bare motion there is searched from
+        the top of the level, where it would land on a layer holding the others: not offered)."""
+        try:
+            layers = self.resolver.sibling_layers(parse_command(command))
+        except ScriptError:
+            return []
+        return [self.graph.layers[li].name for li in layers]
 
     @staticmethod
     def _starting(partial: str, words: list[str]) -> list[str]:
@@ -137,8 +153,10 @@ class Session:
         record_seconds: float = RECORD_SECONDS,
         event_limit: int = EVENT_LIMIT,
         settings: Settings | None = None,
+        inputs: tuple[Path, ...] = (),
     ):
         self.graph = graph
+        self.inputs = inputs  # files :save may not write over (the graph file)
         self.controller = Controller(graph, start=start, seed=seed, event_limit=event_limit, settings=settings)
         # the session keeps a bounded recording; path files (WALK along p.json) are the current folder's
         self.runner = ScriptRunner(self.controller, record=False, folder=Path("."))
@@ -223,6 +241,9 @@ class Session:
                 shown += f" +{len(clips) - SHOWN_CLIPS} more"
             words = " and ".join(t.word for t in a.terms)
             rows.append(f"  {layers[a.layer].name:<{self.width}}  {words}: {shown}")
+        for group in resolution.siblings:
+            together = " and ".join(layers[li].name for li in group)
+            rows.append(f"  siblings {together}: asked in one frame, their clips chosen together")
         for li in resolution.releases:
             if was_active[li]:
                 rows.append(f"  {layers[li].name:<{self.width}}  handed back to {layers[layers[li].parent].name}")
@@ -259,6 +280,7 @@ class Session:
         self.say("  GRAPH MOTION            only that graph, e.g. Upper-Body TALK")
         self.say("  A with B                B on a graph below A's ('Sub MOTION': the next layer down)")
         self.say("  A and B                 one motion with both tags, else A and B on nested graphs")
+        self.say("  A with B, C             B and C side by side below A (Left-Arm WAVE, Right-Arm CALL)")
         self.say("  ... for N sec|min       hold once reached (the REPL plays on afterwards)")
         self.say("  WALK to (6 m, 2 m)      go there (x, z; bare numbers in the files' unit), then stand")
         self.say("  WALK along (0,0) (4,1)  follow the points (or a .json/.csv path file), then stand")
@@ -299,19 +321,21 @@ class Session:
         self.say(f"played {seconds:g} s; t = {self.controller.time:.2f} s")
 
     def save(self, rest: str) -> None:
-        """Write what has played (its recorded end) as BVH (atomically: the old file or the whole new one)."""
+        """Write what has played (its recorded end) as BVH or glTF and its events file beside it, as
+        ``mlmg run`` does: both checked before either is written, then written as a pair."""
         if not rest:
             raise MlmgError("usage: :save FILE.bvh")
         if not self.recorder.count:
             raise MlmgError("nothing has played yet; :play SECONDS first")
-        path = Path(rest).expanduser()
+        path = check_writable(Path(rest).expanduser(), inputs=self.inputs)  # an OutputError names the file
+        check_writable(events_path_of(path), inputs=self.inputs)
         rotations, translations = self.recorder.poses()
-        clip = Clip(self.graph.skeleton, rotations, translations, fps=self.graph.fps, name="repl")
-        save_bvh(clip, path)  # an OutputError names the file
+        frames = rotations.shape[0]
+        result = played(self.graph, self.runner, rotations, translations, [], first_frame=self.recorder.count - frames)
+        events = write_run(result, path)
         fps = self.graph.fps
-        dropped = self.recorder.count - clip.n_frames
-        note = f", the last of {self.recorder.count / fps:.1f} s played" if dropped else ""
-        self.say(f"wrote {path}: {clip.n_frames} frames ({clip.n_frames / fps:.1f} s{note})")
+        note = f", the last of {self.recorder.count / fps:.1f} s played" if frames < self.recorder.count else ""
+        self.say(f"wrote {path}: {frames} frames ({frames / fps:.1f} s{note}) and {events}")
 
 
 def _meta_hint(line: str) -> str:
@@ -338,7 +362,7 @@ def run_repl(
     from mlmg.graph.store import load_graph
 
     graph = load_graph(graph_path)
-    session = Session(graph, seed=seed, start=start, settings=settings)
+    session = Session(graph, seed=seed, start=start, settings=settings, inputs=(Path(graph_path),))
     interactive = sys.stdin.isatty()
     history = Path(history_file if history_file is not None else DEFAULT_HISTORY).expanduser()
     restore = _setup_readline(Completer(graph), history) if interactive else None

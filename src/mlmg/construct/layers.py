@@ -1,6 +1,7 @@
 """Build every layer's graph from one loaded project: forward kinematics once, then per layer the
 phases :func:`_build_layer` names in order: scan, candidates, threshold, bridges, pruning, paths,
-diagnostics, OMS; each one's seconds and peak memory go into the build's profile."""
+diagnostics, OMS; then the plausibility of every child layer's pairs (its own phase). Each one's
+seconds and peak memory go into the build's profile."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from mlmg.construct.coverage import Connector, Layout, bridges_of, coverage_curv
 from mlmg.construct.distance import ScanResult, scan
 from mlmg.construct.distance.cache import TileCache
 from mlmg.construct.plan import scan_options
+from mlmg.construct.plausibility import measure_plausibility
 from mlmg.construct.profile import Profile
 from mlmg.construct.prune import build_graph
 from mlmg.construct.threshold import ThresholdRule, figure_height
@@ -52,9 +54,7 @@ def build_multilayer(
     profile.lap("feet")
     layers = [_build_layer(project, li, clouds, height, profile, progress, executor, cache)
               for li in range(len(project.layers))]  # fmt: skip
-    if own:
-        profile.close()
-    return MultiLayerGraph(
+    graph = MultiLayerGraph(
         name=project.config.name,
         skeleton=project.skeleton,
         clips=project.clips,
@@ -70,6 +70,12 @@ def build_multilayer(
         },
         feet=feet,
     )
+    # forward kinematics again (seconds at 385k frames) rather than every joint's positions held over the scans
+    measure_plausibility(graph, [clip.global_transforms()[1] for clip in project.clips], height)
+    profile.lap("plausibility")
+    if own:
+        profile.close()
+    return graph
 
 
 def _build_layer(

@@ -15,6 +15,7 @@ from mlmg.graph.feet import FootData
 from mlmg.graph.layer_tree import LayerTree
 from mlmg.graph.motion_graph import GraphStats, MotionGraph
 from mlmg.graph.motion_level import MotionLevel
+from mlmg.graph.plausibility import Plausibility
 from mlmg.graph.transitions import TransitionTable
 from mlmg.graph.validate import check_parts
 from mlmg.motion.clip import Clip
@@ -66,6 +67,7 @@ class LayerGraph:
     level: MotionLevel
     oms: np.ndarray
     connectivity: Connectivity | None = None  # None in files from before it was recorded
+    plausibility: Plausibility | None = None  # child layers; None in files before schema 4 and for the root
 
     @property
     def name(self) -> str:
@@ -133,6 +135,11 @@ class MultiLayerGraph:
     def clip_index(self, name: str) -> int:
         return self.clip_lookup.find(name)
 
+    def shared_joints(self, one: int, other: int) -> np.ndarray:
+        """The joints two layers both hold: all of the smaller where they nest, none for parts side
+        by side (a file's layers that do not nest may still share some)."""
+        return np.intersect1d(self.layers[one].layer.joints, self.layers[other].layer.joints)
+
     # --- (de)serialization into JSON metadata + named arrays, used by mlmg.graph.store -----------
 
     def to_parts(self) -> tuple[dict, dict[str, np.ndarray | list[np.ndarray]]]:
@@ -186,6 +193,9 @@ class MultiLayerGraph:
             if lg.connectivity is not None:
                 layer_meta["connectivity"] = lg.connectivity.to_meta()
                 arrays[prefix + "connectivity_curve"] = lg.connectivity.curve
+            if lg.plausibility is not None:
+                layer_meta["plausibility"] = lg.plausibility.to_meta()
+                arrays.update(lg.plausibility.arrays(prefix))
             layers_meta.append(layer_meta)
         meta = {
             "name": self.name,
@@ -284,6 +294,11 @@ class MultiLayerGraph:
                     connectivity=(
                         Connectivity.from_meta(lm["connectivity"], arrays[prefix + "connectivity_curve"])
                         if "connectivity" in lm
+                        else None
+                    ),
+                    plausibility=(
+                        Plausibility.from_parts(lm["plausibility"], arrays, prefix, len(clips))
+                        if "plausibility" in lm
                         else None
                     ),
                 )

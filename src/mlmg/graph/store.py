@@ -11,8 +11,10 @@ so opening a large graph reads no more than the checksums need and holds only th
 time touches. The bytes are a function of the graph only (fixed entry dates and order, no
 timings), so the same build gives the same file. `mlmg build` adds its profile (each phase's
 seconds and peak memory) to the manifest, outside the checksummed entries: two builds of one graph
-differ there only, and :func:`content_digest` is the same for both. Schema 1 and 2 files still
-load (their compressed arrays are read; schema 1 clips have no source or channel table).
+differ there only, and :func:`content_digest` is the same for both. Schema 4 adds each child
+layer's plausibility table (``graph/plausibility.py``). Schema 1 to 3 files still load (their
+compressed arrays are read; schema 1 clips have no source or channel table; before schema 4 no
+pair is flagged).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from mlmg.graph.validate import PartsError, array_limits, check_meta
 from mlmg.names import shortened
 
 FORMAT = "mlmg-graph"
-SCHEMA = 3
+SCHEMA = 4
 MANIFEST = "manifest.json"
 META = "meta.json"
 ALIGN = 64

@@ -3,7 +3,9 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+import { Timeline } from "./timeline.js";
 
+const STEERS = ["goal", "stick"]; // the messages that steer the root, asking it something else
 const LAYER_COLORS = ["#c3cede", "#f5a524", "#34d399", "#a78bfa", "#f472b6", "#38bdf8", "#facc15"];
 const MODE_HELP = {
   play: "playing its own motion",
@@ -485,7 +487,7 @@ class Panel {
       ...(tags.length ? [h("div", { class: "tags" }, ...tags)] : []),
       h("div", { class: "clips" }, ...buttons.values()),
       note);
-    return { element, status, note, buttons, parent };
+    return { element, status, note, buttons, parent, current: null };
   }
 
   showStatus(layers) {
@@ -500,6 +502,7 @@ class Panel {
       if (st.planned_transitions) parts.push(`${st.planned_transitions} transition${st.planned_transitions > 1 ? "s" : ""} planned`);
       if (st.steering) parts.push(h("span", { class: "steer" }, steeringText(st.steering)));
       row.status.replaceChildren(...parts.flatMap((p, i) => (i ? [" · ", p] : [p])));
+      if (row.current && !row.current(st)) this.clearNote(row);
       row.element.classList.toggle("active", own);
       for (const [clip, button] of row.buttons) {
         button.classList.toggle("current", clip === st.clip);
@@ -509,11 +512,26 @@ class Panel {
     }
   }
 
-  showReply(layer, ok, message) {
+  /** A request's or a release's answer in its layer's card, kept while it is current: a request's
+   * (taken or refused) until the layer is asked something else (another request, a script, for the
+   * root a click or a key that steers it), a release's until the layer follows its parent. */
+  showReply(layer, ok, message, re) {
     const row = this.rows.get(layer);
     if (!row) return;
     row.note.textContent = message;
     row.note.classList.toggle("refused", !ok);
+    row.current = ok && re === "release" ? (st) => st.mode !== "follow" : null;
+  }
+
+  clearNote(row) {
+    row.note.textContent = "";
+    row.note.classList.remove("refused");
+    row.current = null;
+  }
+
+  /** A script asks every layer afresh (steering, the root): the cards' answers to what was asked before go. */
+  clearNotes(layers = this.rows.keys()) {
+    for (const name of layers) this.clearNote(this.rows.get(name));
   }
 }
 
@@ -537,6 +555,14 @@ function showEvents(events) {
 }
 
 // --- wiring --------------------------------------------------------------------------------------
+
+/** A link made live: its address, and no longer greyed. */
+function enable(link, href) {
+  if (!href) return;
+  link.href = href;
+  link.classList.remove("disabled");
+  link.removeAttribute("aria-disabled");
+}
 
 function setConnection(state, text) {
   const conn = document.getElementById("conn");
@@ -596,6 +622,11 @@ async function main() {
   let paused = false;
   let conn = null;
   const panel = new Panel(info, (message) => conn.send(message));
+  const timeline = new Timeline(document.getElementById("timeline"), info, {
+    hold: (data) => { latest = data; }, // drawn by the next tick, as a frame just received is
+    pause: (on) => conn.send({ type: "pause", paused: on }),
+    isPaused: () => paused,
+  });
   const steering = info.mode === "graph" ? new Steering(stage, (message) => conn.send(message)) : null;
   const rootName = info.layers[rootIndex].name;
   const followButton = document.getElementById("follow");
@@ -613,6 +644,7 @@ async function main() {
     switch (msg.type) {
       case "hello":
         download.href = msg.download;
+        enable(document.getElementById("timeline-events"), msg.events);
         setConnection("live", "live");
         break;
       case "status": {
@@ -633,6 +665,7 @@ async function main() {
       }
       case "events":
         showEvents(msg.events);
+        timeline.addEvents(msg.events);
         break;
       case "reply":
       case "error":
@@ -641,8 +674,11 @@ async function main() {
           scriptError.hidden = ok;
           scriptResult.hidden = !ok;
           (ok ? scriptResult : scriptError).textContent = msg.message;
+          if (ok) panel.clearNotes();
         } else if (msg.layer) {
-          panel.showReply(msg.layer, msg.type === "reply" && msg.ok, msg.message);
+          panel.showReply(msg.layer, msg.type === "reply" && msg.ok, msg.message, msg.re);
+        } else if (STEERS.includes(msg.re) && msg.type === "reply" && msg.ok) {
+          panel.clearNotes([rootName]);
         } else if (msg.type === "error") {
           showBanner(msg.message);
         }
@@ -659,7 +695,8 @@ async function main() {
   };
   let trace = null; // {left, poses}: the poses of the next frames received, kept for mlmgViewer.traced()
   const onFrame = (data) => {
-    latest = data;
+    timeline.addFrame(data);
+    if (!timeline.scrubbing) latest = data; // a scrubbed page holds the pose it was scrubbed to
     if (trace?.left > 0) {
       figure.setPose(data);
       trace.poses.push({ frame: data[0], time: data[1], joints: figure.pos.map((p) => p.toArray()) });
@@ -670,7 +707,10 @@ async function main() {
   };
   conn = connect(onText, onFrame);
 
-  const togglePause = () => conn.send({ type: "pause", paused: !paused });
+  const togglePause = () => {
+    if (timeline.scrubbing) timeline.live(true); // scrubbed: back to now, playing
+    else conn.send({ type: "pause", paused: !paused });
+  };
   const step = () => conn.send({ type: "step" });
   pauseButton.addEventListener("click", togglePause);
   document.getElementById("step").addEventListener("click", step);
@@ -712,6 +752,7 @@ async function main() {
     if (changed || stage.framed) changed = stage.follow(figure, (now - before) / 1000) || changed;
     before = now;
     steering?.update();
+    timeline.draw(now);
     stage.render(changed);
     requestAnimationFrame(tick);
   };
@@ -732,6 +773,7 @@ async function main() {
     camera: () => stage.camera.position.toArray(),
     paths: () => steering?.drawn() ?? null,
     drawn: () => [...new Set([...figure.joints, ...figure.bones].map((part) => part.mesh.userData.joint))],
+    timeline: () => timeline.shown(),
   });
 }
 
