@@ -459,6 +459,18 @@ def test_bit_flips_in_the_real_file(flip_target, flips):
                 fh.write(bytes([byte]))
 
 
+def test_a_npy_header_whose_dict_does_not_close_is_a_graph_file_error(sample_graph_path, tmp_path):
+    """A flipped bit can leave an array's header dict unclosed ('}' to '|'), which numpy's header
+    parser meets as a tokenizer error, not a ValueError: the fuzz above found it."""
+    data = bytearray(sample_graph_path.read_bytes())
+    at = data.index(b"), }") + 3
+    data[at] ^= 1  # '}' -> '|'
+    broken = tmp_path / "broken.mlmg"
+    broken.write_bytes(bytes(data))
+    with pytest.raises(GraphFileError, match=r"\.npy header"):
+        load_graph(broken)
+
+
 EXTREMES = [0.0, -0.0, 5e-324, 1e-300, 1e-9, 0.5, 1.0, 29.99, 60.0, 1e6, 1e200, 1e300, -1e300, np.inf, -np.inf,
             np.nan]
 FIELD_VALUES = [*EXTREMES, None, "x", "", "\u001b[2J", [], {}, [[]], True, 0, -1, 2**63, {"clip": 1e300}, "auto"]

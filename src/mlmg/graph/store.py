@@ -27,6 +27,7 @@ import math
 import mmap
 import os
 import struct
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator
@@ -162,12 +163,13 @@ def _read_npy_header(fh: IO[bytes], name: str, size: int, path: Path) -> tuple[t
     exactly the bytes its shape needs (a header claiming 10**12 elements is refused here)."""
     start = fh.tell()
     version = np.lib.format.read_magic(fh)
-    if version == (1, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-    elif version == (2, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-    else:
+    if version not in ((1, 0), (2, 0)):
         raise GraphFileError(f"entry {name} is a .npy file of version {version}, which mlmg does not write", path)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    try:
+        shape, fortran, dtype = read(fh)
+    except (ValueError, SyntaxError, tokenize.TokenError):  # numpy parses the header dict as Python
+        raise GraphFileError(f"entry {name} has a damaged .npy header", path) from None
     if dtype.kind not in "biuf" or dtype.fields is not None or dtype.subdtype is not None or dtype.byteorder == ">":
         raise GraphFileError(f"entry {name} holds {dtype.str} values, not plain little-endian numbers", path)
     if any(n < 0 for n in shape):
