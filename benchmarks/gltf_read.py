@@ -11,29 +11,17 @@ Times are medians of ``--runs`` runs after a warm-up, on one machine under one l
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pygltflib
+from bvh_io import median_time
 
 from mlmg.motion.bvh import load_bvh
 from mlmg.motion.clipfiles import load_clip_files
 from mlmg.motion.gltf import save_gltf
 from mlmg.motion.gltf_json import FastGLTF2
 from mlmg.project.sample import sample_config
-
-
-def median_time(fn: Callable[[], object], runs: int) -> float:
-    fn()
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main() -> None:
